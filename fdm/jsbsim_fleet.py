@@ -1,0 +1,402 @@
+"""A fleet of JSBSim fixed-wing aircraft behind the :class:`fdm.base.Fleet` protocol.
+
+One ``jsbsim.FGFDMExec`` per aircraft, each flying the project's
+``shoal_uav`` model (``aircraft/models``) under an
+:class:`aircraft.flight_controller.FlightController` that tracks the bank
+command and holds altitude and airspeed.
+
+Frames.  The fleet talks ENU (x east, y north, metres; course counter-clockwise
+from east, radians).  JSBSim talks geodetic position and a heading ``psi``
+clockwise from north.  Positions go through :mod:`fdm.geo` (the one
+geodetic<->ENU pair); the heading convention is converted in exactly one place,
+:func:`course_to_jsbsim_psi_deg`, used for the initial conditions.  Afterwards
+the course is measured from JSBSim's ground-velocity vector
+(``velocities/v-north-fps``, ``v-east-fps``), never from ``psi``.
+
+Step.  ``step(dt_s)`` runs ``round(dt_s * fdm_rate_hz)`` FDM steps on every
+aircraft, calling the flight controller before each one.  The time actually
+simulated is that whole number of FDM steps; :attr:`JsbsimFleet.sim_time_s`
+keeps the total.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from aircraft.flight_controller import ControllerGains, FlightController, FlightMode
+from fdm.base import CommandKind, FleetState
+from fdm.geo import GeoOrigin, enu_to_geodetic, geodetic_to_enu
+
+import jsbsim
+
+FT_TO_M = 0.3048
+M_TO_FT = 1.0 / FT_TO_M
+
+MODEL_NAME = "shoal_uav"
+MODEL_ROOT_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "aircraft", "models")
+
+# JSBSim's FGTrim modes (FGTrim.h): 0 longitudinal, 1 full
+TRIM_FULL = 1
+
+# spin-up before the trim: JSBSim's trim keeps the propeller's RPM frozen
+# except inside FGPropulsion::GetSteadyState, which marches 0.5 s steps; from a
+# standing propeller that march diverges, so the prop is brought to speed first
+_SPINUP_THROTTLE = 0.2
+_SPINUP_S = 2.0
+
+
+def course_to_jsbsim_psi_deg(course_rad):
+    """ENU course (rad, counter-clockwise from east) -> JSBSim psi (deg, clockwise from north).
+
+    The single place where the two heading conventions meet.
+    """
+    return np.mod(90.0 - np.degrees(course_rad), 360.0)
+
+
+@dataclass(frozen=True)
+class Turbulence:
+    """JSBSim's MIL-F-8785C / MIL-HDBK-1797 turbulence (``atmosphere/turb-type`` 3).
+
+    windspeed_20ft_m_s : wind speed 20 ft above ground, sets the low-altitude intensity.
+    severity : JSBSim's probability-of-exceedance index, 0 (off) ... 7
+        (3 is about "moderate").
+    seed : random seed; aircraft ``i`` uses ``seed + i``.
+    """
+
+    windspeed_20ft_m_s: float = 5.0
+    severity: int = 3
+    seed: int = 1
+
+
+def _quiet_jsbsim() -> None:
+    # FGJSBBase::debug_lvl is one static for the whole library: set it before
+    # the first FGFDMExec exists so not even the start-up banner is printed
+    jsbsim.FGJSBBase().debug_lvl = 0
+
+
+def make_trimmed_fdm(
+    lat_deg: float,
+    lon_deg: float,
+    h_sl_m: float,
+    course_rad: float,
+    airspeed_m_s: float,
+    fdm_rate_hz: float = 120.0,
+    wind_enu_m_s=(0.0, 0.0, 0.0),
+    terrain_m: float = 0.0,
+    root_dir: str = MODEL_ROOT_DIR,
+):
+    """A loaded, silent, trimmed ``FGFDMExec`` flying level at ``airspeed_m_s``.
+
+    ``course_rad`` is the course over ground wanted (ENU convention); with a
+    wind the heading is crabbed so that the trimmed ground track has that course.
+    Raises ``RuntimeError`` if JSBSim's trim fails.
+    """
+    _quiet_jsbsim()
+    fdm = jsbsim.FGFDMExec(root_dir)
+    fdm.set_debug_level(0)
+    fdm.disable_output()
+    if not fdm.load_model(MODEL_NAME):
+        raise RuntimeError(f"JSBSim could not load {MODEL_NAME!r} from {root_dir}")
+    fdm.set_dt(1.0 / fdm_rate_hz)
+
+    we, wn, wu = (float(w) for w in wind_enu_m_s)
+    # wind triangle: heading such that air velocity + wind lies along the course
+    cross = -we * math.sin(course_rad) + wn * math.cos(course_rad)
+    if abs(cross) >= airspeed_m_s:
+        raise ValueError(f"crosswind {cross:.1f} m/s exceeds airspeed {airspeed_m_s} m/s")
+    heading_rad = course_rad + math.asin(-cross / airspeed_m_s)
+
+    fdm["ic/terrain-elevation-ft"] = terrain_m * M_TO_FT
+    fdm["ic/lat-geod-deg"] = lat_deg
+    fdm["ic/long-gc-deg"] = lon_deg
+    fdm["ic/h-sl-ft"] = h_sl_m * M_TO_FT
+    # JSBSim's initial-condition setters each keep some other quantity fixed, so
+    # the order matters: horizontal wind first (ic/vw-dir-deg is the direction
+    # the wind blows towards, clockwise from north), then the heading, then the
+    # ground velocity last (air velocity along the heading + wind), which leaves
+    # sideslip and angle of attack zero and the airspeed as asked
+    fdm["ic/vw-mag-fps"] = math.hypot(we, wn) * M_TO_FT
+    fdm["ic/vw-dir-deg"] = math.degrees(math.atan2(we, wn))
+    fdm["ic/psi-true-deg"] = float(course_to_jsbsim_psi_deg(heading_rad))
+    fdm["ic/phi-deg"] = 0.0
+    fdm["ic/p-rad_sec"] = 0.0
+    fdm["ic/q-rad_sec"] = 0.0
+    fdm["ic/r-rad_sec"] = 0.0
+    fdm["ic/vn-fps"] = (airspeed_m_s * math.sin(heading_rad) + wn) * M_TO_FT
+    fdm["ic/ve-fps"] = (airspeed_m_s * math.cos(heading_rad) + we) * M_TO_FT
+    fdm["ic/vd-fps"] = 0.0
+    if not fdm.run_ic():
+        raise RuntimeError("JSBSim run_ic failed")
+
+    # bring the propeller to speed (the RPM survives run_ic), then start over
+    fdm["fcs/throttle-cmd-norm"] = _SPINUP_THROTTLE
+    for _ in range(int(round(_SPINUP_S * fdm_rate_hz))):
+        fdm.run()
+    if not fdm.run_ic():
+        raise RuntimeError("JSBSim run_ic failed")
+
+    try:
+        fdm["simulation/do_simple_trim"] = TRIM_FULL
+    except jsbsim.TrimFailureError as exc:
+        raise RuntimeError(f"JSBSim trim failed at {airspeed_m_s} m/s, {h_sl_m} m: {exc}") from exc
+    # the initial conditions carry only a horizontal wind; a vertical one is
+    # applied after the trim (the autopilot absorbs it)
+    if wu != 0.0:
+        fdm["atmosphere/wind-down-fps"] = -wu * M_TO_FT
+    return fdm
+
+
+def _apply_turbulence(fdm, turb: Turbulence, seed: int) -> None:
+    pm = fdm.get_property_manager()
+    for path in ("simulation/randomseed", "atmosphere/randomseed"):
+        if pm.hasNode(path):
+            fdm[path] = seed
+    fdm["atmosphere/turbulence/milspec/windspeed_at_20ft_AGL-fps"] = turb.windspeed_20ft_m_s * M_TO_FT
+    fdm["atmosphere/turbulence/milspec/severity"] = int(turb.severity)
+    fdm["atmosphere/turb-type"] = 3 if turb.severity > 0 else 0
+
+
+class JsbsimFleet:
+    """N JSBSim aircraft commanded by bank angle (:class:`fdm.base.Fleet`).
+
+    Parameters
+    ----------
+    origin_lat_deg, origin_lon_deg : geodetic origin of the ENU frame.
+    pos_m : (N, 2) initial ENU positions (x east, y north), metres.
+    course_rad : (N,) or scalar initial course over ground, counter-clockwise from east.
+    airspeed_m_s : (N,) or scalar true-airspeed setpoints (also the trim speeds).
+    alt_m : (N,) or scalar altitude above the origin (held by the autopilot).
+    bank_limit_rad : bank commands are clipped to +-this.
+    fdm_rate_hz : JSBSim integration rate.
+    wind_enu_m_s : constant wind (east, north, up), m/s.
+    turbulence : :class:`Turbulence` or None.
+    origin_h_m : height of the origin above mean sea level; the terrain is put there.
+    gains : :class:`ControllerGains` shared by every aircraft.
+    """
+
+    command_kind = CommandKind.BANK_ANGLE
+
+    def __init__(
+        self,
+        origin_lat_deg: float,
+        origin_lon_deg: float,
+        pos_m,
+        course_rad,
+        airspeed_m_s=22.0,
+        alt_m=100.0,
+        bank_limit_rad: float = math.radians(45.0),
+        fdm_rate_hz: float = 120.0,
+        wind_enu_m_s=None,
+        turbulence: Turbulence | None = None,
+        origin_h_m: float = 0.0,
+        gains: ControllerGains | None = None,
+    ) -> None:
+        pos = np.atleast_2d(np.asarray(pos_m, dtype=float))
+        if pos.ndim != 2 or pos.shape[1] != 2:
+            raise ValueError(f"pos_m must be (N, 2), got {pos.shape}")
+        n = pos.shape[0]
+        if n < 1:
+            raise ValueError("a fleet needs at least one aircraft")
+        course = np.broadcast_to(np.asarray(course_rad, dtype=float), (n,)).copy()
+        airspeed = np.broadcast_to(np.asarray(airspeed_m_s, dtype=float), (n,)).copy()
+        alt = np.broadcast_to(np.asarray(alt_m, dtype=float), (n,)).copy()
+        if fdm_rate_hz <= 0:
+            raise ValueError("fdm_rate_hz must be positive")
+
+        self._n = n
+        self.origin = GeoOrigin(float(origin_lat_deg), float(origin_lon_deg), float(origin_h_m))
+        self.fdm_rate_hz = float(fdm_rate_hz)
+        self.fdm_dt_s = 1.0 / self.fdm_rate_hz
+        self.bank_limit_rad = float(bank_limit_rad)
+        self.wind_enu_m_s = tuple(float(w) for w in (wind_enu_m_s if wind_enu_m_s is not None else (0.0, 0.0, 0.0)))
+        self.turbulence = turbulence
+        self.sim_time_s = 0.0
+        self.wall_time_in_step_s = 0.0
+        self.aircraft_fdm_steps = 0
+
+        lat, lon, h_sl = enu_to_geodetic(pos[:, 0], pos[:, 1], alt, self.origin)
+        self._fdms = []
+        self._controllers: list[FlightController] = []
+        try:
+            for i in range(n):
+                fdm = make_trimmed_fdm(
+                    float(lat[i]),
+                    float(lon[i]),
+                    float(h_sl[i]),
+                    float(course[i]),
+                    float(airspeed[i]),
+                    fdm_rate_hz=self.fdm_rate_hz,
+                    wind_enu_m_s=self.wind_enu_m_s,
+                    terrain_m=self.origin.h_m,
+                )
+                if turbulence is not None:
+                    _apply_turbulence(fdm, turbulence, turbulence.seed + i)
+                ctrl = FlightController(
+                    fdm,
+                    airspeed_m_s=float(airspeed[i]),
+                    altitude_m=float(h_sl[i]),
+                    bank_limit_rad=self.bank_limit_rad,
+                    gains=gains,
+                )
+                self._fdms.append(fdm)
+                self._controllers.append(ctrl)
+        except Exception:
+            self.close()
+            raise
+
+        # cached state readers, one tuple per aircraft
+        self._readers = []
+        for fdm in self._fdms:
+            node = fdm.get_property_manager().get_node
+            self._readers.append(
+                tuple(
+                    node(p).get_double_value
+                    for p in (
+                        "position/lat-geod-deg",
+                        "position/long-gc-deg",
+                        "position/h-sl-ft",
+                        "velocities/v-north-fps",
+                        "velocities/v-east-fps",
+                        "velocities/vt-fps",
+                        "attitude/phi-rad",
+                    )
+                )
+            )
+        self._runs = [fdm.run for fdm in self._fdms]
+        self._snapshot = self._read()
+        self._turn_rate = self._initial_turn_rate()
+
+    # ---------------------------------------------------------------- protocol
+    @property
+    def n(self) -> int:
+        return self._n
+
+    @property
+    def controllers(self) -> list[FlightController]:
+        """The per-aircraft flight controllers (modes, setpoints, gains)."""
+        return self._controllers
+
+    @property
+    def fdms(self) -> list:
+        """The per-aircraft ``FGFDMExec`` instances (read-only use, please)."""
+        return self._fdms
+
+    def command(self, values) -> None:
+        """Bank-angle commands, (N,) radians, right wing down positive."""
+        v = np.asarray(values, dtype=float).reshape(-1)
+        if v.shape[0] != self._n:
+            raise ValueError(f"expected {self._n} bank commands, got {v.shape[0]}")
+        for ctrl, b in zip(self._controllers, v.tolist()):
+            ctrl.bank_cmd_rad = b
+
+    def set_mode(self, mode: FlightMode, index=None) -> None:
+        """Set the flight mode of every aircraft, or of aircraft ``index`` (int or iterable)."""
+        idx = range(self._n) if index is None else ([index] if isinstance(index, int) else index)
+        for i in idx:
+            self._controllers[i].set_mode(mode)
+
+    def step(self, dt_s: float) -> None:
+        n_sub = int(round(dt_s * self.fdm_rate_hz))
+        if n_sub < 1:
+            raise ValueError(f"dt_s={dt_s} is shorter than one FDM step ({self.fdm_dt_s} s)")
+        prev_course = self._snapshot[3]
+        dt_fdm = self.fdm_dt_s
+        rng = range(n_sub)
+        t0 = time.perf_counter()
+        for ctrl, run in zip(self._controllers, self._runs):
+            update = ctrl.update
+            for _ in rng:
+                update(dt_fdm)
+                run()
+        self.wall_time_in_step_s += time.perf_counter() - t0
+        self.aircraft_fdm_steps += n_sub * self._n
+        stepped_s = n_sub * dt_fdm
+        self.sim_time_s += stepped_s
+        self._snapshot = self._read()
+        dcourse = np.mod(self._snapshot[3] - prev_course + np.pi, 2.0 * np.pi) - np.pi
+        self._turn_rate = dcourse / stepped_s
+
+    def state(self) -> FleetState:
+        lat, lon, h_sl, course, gs, vt, phi = self._snapshot
+        e, nrt, up = geodetic_to_enu(lat, lon, h_sl, self.origin)
+        return FleetState(
+            pos_m=np.stack((e, nrt), axis=-1),
+            course_rad=course.copy(),
+            ground_speed_m_s=gs.copy(),
+            turn_rate_rad_s=self._turn_rate.copy(),
+            alt_m=up,
+            airspeed_m_s=vt.copy(),
+            bank_rad=phi.copy(),
+            lat_deg=lat.copy(),
+            lon_deg=lon.copy(),
+        )
+
+    def close(self) -> None:
+        self._controllers = []
+        self._runs = []
+        self._readers = []
+        self._fdms = []
+
+    def __enter__(self) -> "JsbsimFleet":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    # ------------------------------------------------------------- internals
+    def _read(self):
+        raw = np.array([[f() for f in rd] for rd in self._readers], dtype=float)
+        lat, lon = raw[:, 0], raw[:, 1]
+        h_sl = raw[:, 2] * FT_TO_M
+        vn, ve = raw[:, 3] * FT_TO_M, raw[:, 4] * FT_TO_M
+        course = np.arctan2(vn, ve)
+        gs = np.hypot(vn, ve)
+        return lat, lon, h_sl, course, gs, raw[:, 5] * FT_TO_M, raw[:, 6]
+
+    def _initial_turn_rate(self) -> np.ndarray:
+        # before any step: the coordinated-turn rate at the current bank, -g tan(phi) / V
+        _, _, _, _, gs, _, phi = self._snapshot
+        return -9.80665 * np.tan(phi) / np.maximum(gs, 1.0)
+
+    @property
+    def throughput_aircraft_steps_per_s(self) -> float:
+        """Aircraft-FDM-steps per wall-clock second spent inside :meth:`step` so far."""
+        if self.wall_time_in_step_s <= 0.0:
+            return float("nan")
+        return self.aircraft_fdm_steps / self.wall_time_in_step_s
+
+
+def bare_step_throughput(n_aircraft: int = 10, seconds: float = 5.0, fdm_rate_hz: float = 120.0) -> float:
+    """Aircraft-FDM-steps per second of bare JSBSim: the same trimmed model, ``run()`` only.
+
+    No flight controller, no property reads: the floor any runner built on
+    JSBSim pays.  Set-up (loading and trimming) is not timed.
+    """
+    fdms = [
+        make_trimmed_fdm(47.0, 8.0, 100.0, 0.0, 22.0, fdm_rate_hz=fdm_rate_hz)
+        for _ in range(n_aircraft)
+    ]
+    runs = [f.run for f in fdms]
+    n_steps = int(round(seconds * fdm_rate_hz))
+    rng = range(n_steps)
+    t0 = time.perf_counter()
+    for run in runs:
+        for _ in rng:
+            run()
+    wall = time.perf_counter() - t0
+    return n_aircraft * n_steps / wall
+
+
+def controlled_step_throughput(n_aircraft: int = 10, seconds: float = 5.0, fdm_rate_hz: float = 120.0) -> float:
+    """Aircraft-FDM-steps per second of :class:`JsbsimFleet` (controller every FDM step)."""
+    pos = np.stack((np.arange(n_aircraft) * 100.0, np.zeros(n_aircraft)), axis=-1)
+    with JsbsimFleet(47.0, 8.0, pos, 0.0, 22.0, 100.0, fdm_rate_hz=fdm_rate_hz) as fleet:
+        fleet.command(np.full(n_aircraft, math.radians(20.0)))
+        for _ in range(int(round(seconds * 10))):
+            fleet.step(0.1)
+        return fleet.throughput_aircraft_steps_per_s

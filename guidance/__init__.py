@@ -1,0 +1,15 @@
+"""Pure guidance maths for shoal: numpy in, numpy out.
+
+No I/O, no clocks, no globals. Modules:
+
+* :mod:`guidance.paths` -- convex closed paths as implicit functions phi(p) = 0.
+* :mod:`guidance.gvf` -- guiding vector field and the heading controller (omega_ref).
+* :mod:`guidance.c3bf` -- collision-cone CBF pair terms with the adaptive radius.
+* :mod:`guidance.swarm` -- overtaking rule and swarm law (u_safe, omega).
+* :mod:`guidance.neighbours` -- pairs within a sensing range (cell list).
+* :mod:`guidance.fixedwing` -- turn rate <-> bank angle.
+"""
+
+from guidance.types import Direction, GvfLaw, NeighbourRate, Relation
+
+__all__ = ["Direction", "GvfLaw", "NeighbourRate", "Relation"]

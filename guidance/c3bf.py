@@ -1,0 +1,112 @@
+"""Collision-cone control barrier function (C3BF) with an adaptive radius.
+
+For robot i and obstacle j (seed paper, eqs. c3bf, h_dot, lghi, lghj):
+
+    p = p_j - p_i,  v = v_j - v_i
+    rho = r (|p| / r)^d                  adaptive virtual radius, rho(r) = r
+    q = sqrt(|p|^2 - rho^2)
+    h = p . v + |v| q
+    rho_dot = d (|p|/r)^(d-1) (p . v) / |p|
+    Lf h = |v|^2 + |v| (p . v - rho rho_dot) / q
+    c = p + v q / |v|
+    Lg h^i = c . (E v_i),  Lg h^j = -c . (E v_j)
+    Psi = Lf h + Lg h^i omega_i + Lg h^j omega_j + gamma h^3
+
+so that along the unicycle dynamics dh/dt = Lf h + Lg h^i omega_i + Lg h^j omega_j.
+
+Degenerate geometry is made finite rather than raising, because it happens in a
+running swarm: for |v| -> 0 the direction v/|v| is taken as 0 (then c = p);
+inside the real radius (|p| <= r, already a collision) q is clipped at 0 and the
+``inside`` flag is set.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+_EPS = 1e-12
+
+
+@dataclass(frozen=True)
+class PairTerms:
+    """C3BF terms of pairs (i overtakes j), each of shape (...,).
+
+    rho : adaptive radius; q : sqrt(|p|^2 - rho^2); h : barrier value;
+    lf : Lf h; lg_i : Lg h^i; lg_j : Lg h^j; dist : |p|; inside : |p| <= r.
+    """
+
+    rho: np.ndarray
+    q: np.ndarray
+    h: np.ndarray
+    lf: np.ndarray
+    lg_i: np.ndarray
+    lg_j: np.ndarray
+    dist: np.ndarray
+    inside: np.ndarray
+
+    def psi(self, omega_i: np.ndarray, omega_j_term: np.ndarray, gamma: float | np.ndarray
+            ) -> np.ndarray:
+        """Psi = Lf h + Lg h^i omega_i + [Lg h^j omega_j] + gamma h^3.
+
+        ``omega_j_term`` is the already multiplied Lg h^j omega_j (so that a worst case
+        such as -|Lg h^j| omega_max can be passed directly).
+        """
+        return self.lf + self.lg_i * omega_i + omega_j_term + gamma * self.h**3
+
+
+def pair_terms(p_i: np.ndarray, v_i: np.ndarray, p_j: np.ndarray, v_j: np.ndarray,
+               r: float | np.ndarray, d: float | np.ndarray) -> PairTerms:
+    """C3BF terms for robot i overtaking obstacle j.
+
+    Parameters
+    ----------
+    p_i, p_j : (..., 2) positions; v_i, v_j : (..., 2) velocities (ground velocity for
+        aircraft); all broadcast against each other.
+    r : safety radius (> 0), broadcasts over (...,).
+    d : adaptive-radius exponent in [0, 1], broadcasts.
+    """
+    p_i, v_i, p_j, v_j = np.broadcast_arrays(*(np.asarray(a, dtype=float) for a in (p_i, v_i, p_j, v_j)))
+    return terms_xy(p_j[..., 0] - p_i[..., 0], p_j[..., 1] - p_i[..., 1],
+                    v_i[..., 0], v_i[..., 1], v_j[..., 0], v_j[..., 1], r, d)
+
+
+def terms_xy(px: np.ndarray, py: np.ndarray, vix: np.ndarray, viy: np.ndarray,
+             vjx: np.ndarray, vjy: np.ndarray, r, d) -> PairTerms:
+    """:func:`pair_terms` on separate components: relative position p = p_j - p_i
+    (px, py) and the two velocities. Same broadcasting; the hot path of the swarm law."""
+    r = np.asarray(r, dtype=float)
+    d = np.asarray(d, dtype=float)
+    vx = vjx - vix
+    vy = vjy - viy
+    dist2 = px * px + py * py
+    dist = np.sqrt(dist2)
+    vnorm = np.sqrt(vx * vx + vy * vy)
+    pv = px * vx + py * vy
+    ratio = dist / r
+    if d.ndim == 0:
+        ratio_dm1 = ratio ** (float(d) - 1.0)
+    else:
+        ratio_dm1 = ratio ** (d - 1.0)
+    rho = r * ratio_dm1 * ratio  # r (|p|/r)^d
+    q2 = dist2 - rho * rho
+    inside = q2 <= 0.0
+    q = np.sqrt(np.maximum(q2, 0.0))
+    h = pv + vnorm * q
+    rho_dot = d * ratio_dm1 * pv / np.maximum(dist, _EPS)
+    lf = vnorm * vnorm + vnorm * (pv - rho * rho_dot) / np.maximum(q, _EPS)
+    scale = q / np.maximum(vnorm, _EPS)
+    scale = np.where(vnorm > _EPS, scale, 0.0)
+    cx = px + vx * scale
+    cy = py + vy * scale
+    # E v = (v_y, -v_x)
+    lg_i = cx * viy - cy * vix
+    lg_j = cy * vjx - cx * vjy
+    return PairTerms(rho=rho, q=q, h=h, lf=lf, lg_i=lg_i, lg_j=lg_j, dist=dist, inside=inside)
+
+
+def barrier(p_i, v_i, p_j, v_j, r, d) -> np.ndarray:
+    """h alone (for finite-difference checks and analysis), shape (...,)."""
+    return pair_terms(p_i, v_i, p_j, v_j, r, d).h

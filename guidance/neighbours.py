@@ -1,0 +1,137 @@
+"""Pairs of robots within a sensing range, without an all-pairs search.
+
+A uniform cell list (cell side = range) bins the positions; each robot is compared
+only with the robots in its own and the eight surrounding cells. Everything is
+vectorised: sorting, run-length lookup and pair expansion use numpy primitives,
+so cost grows with N times the local density, not with N^2.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+_BRUTE_FORCE_MAX = 48  # below this many robots an all-pairs check is cheaper
+
+
+def pairs_within(pos: np.ndarray, radius: float, members: np.ndarray | None = None
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """Directed pairs (i, j), i != j, with |pos_j - pos_i| <= radius.
+
+    Parameters
+    ----------
+    pos : (N, 2) positions.
+    radius : sensing range (> 0; ``inf`` means every pair).
+    members : optional (M,) integer indices of the robots to consider (e.g. the
+        active ones); others never appear in a pair.
+
+    Returns
+    -------
+    (i, j) : two (P,) int64 arrays of indices into ``pos``; both (i, j) and (j, i)
+    are present. Order is unspecified.
+    """
+    pos = np.asarray(pos, dtype=float)
+    idx = np.arange(len(pos)) if members is None else np.asarray(members, dtype=np.int64)
+    m = len(idx)
+    if m < 2:
+        empty = np.empty(0, dtype=np.int64)
+        return empty, empty
+    if not radius > 0:
+        raise ValueError(f"sensing radius must be > 0, got {radius!r}")
+    sub = pos[idx]
+    if m <= _BRUTE_FORCE_MAX or not np.isfinite(radius):
+        a, b = np.nonzero(~np.eye(m, dtype=bool))
+        if np.isfinite(radius):
+            dd = sub[b] - sub[a]
+            keep = dd[:, 0] ** 2 + dd[:, 1] ** 2 <= radius * radius
+            a, b = a[keep], b[keep]
+        return idx[a], idx[b]
+    a, b = _cell_pairs(sub, float(radius))
+    return idx[a], idx[b]
+
+
+_OFFSETS = np.array([(dx, dy) for dx in (-1, 0, 1) for dy in (-1, 0, 1)], dtype=np.int64)
+
+
+def _cell_pairs(pos: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
+    n = len(pos)
+    cell = np.floor(pos / radius).astype(np.int64)
+    cell -= cell.min(axis=0) - 1  # at least 1, so neighbour offsets stay >= 0
+    ny = int(cell[:, 1].max()) + 2
+    key = cell[:, 0] * ny + cell[:, 1]
+    order = np.argsort(key, kind="stable")
+    skey = key[order]
+    head = np.empty(n, dtype=bool)
+    head[0] = True
+    np.not_equal(skey[1:], skey[:-1], out=head[1:])
+    starts = np.flatnonzero(head)
+    ukeys = skey[starts]
+    counts = np.diff(np.append(starts, n))
+    offs = _OFFSETS[:, 0] * ny + _OFFSETS[:, 1]
+    # only the distinct occupied cells need a lookup; robots share their cell's result
+    qkeys = ukeys[:, None] + offs[None, :]  # (C, 9)
+    loc = np.searchsorted(ukeys, qkeys)
+    loc_c = np.minimum(loc, len(ukeys) - 1)
+    found = ukeys[loc_c] == qkeys
+    ncount = np.where(found, counts[loc_c], 0)  # (C, 9)
+    nstart = starts[loc_c]
+    # per robot (sorted order): its cell's row
+    cell_of = np.cumsum(head) - 1  # (n,) row into ukeys
+    rc = ncount[cell_of].ravel()  # (n*9,)
+    rs = nstart[cell_of].ravel()
+    total = int(rc.sum())
+    owner = np.repeat(np.repeat(np.arange(n), 9), rc)
+    first = np.cumsum(rc) - rc
+    within = np.arange(total) - np.repeat(first, rc)
+    other = np.repeat(rs, rc) + within
+    spos = pos[order]
+    dx = spos[other, 0] - spos[owner, 0]
+    dy = spos[other, 1] - spos[owner, 1]
+    keep = dx * dx + dy * dy <= radius * radius
+    keep &= owner != other
+    return order[owner[keep]], order[other[keep]]
+
+
+class VerletPairs:
+    """Reuses a pair list built at ``radius + skin`` until some robot has moved more
+    than ``skin / 2`` since the build (or the member set changed); each call returns
+    exactly the pairs within ``radius``, the same set :func:`pairs_within` gives.
+
+    Holds only the positions and pairs of the last build: no clock, no I/O.
+    """
+
+    def __init__(self, radius: float, skin: float) -> None:
+        if not radius > 0:
+            raise ValueError(f"sensing radius must be > 0, got {radius!r}")
+        if not skin >= 0:
+            raise ValueError(f"Verlet skin must be >= 0, got {skin!r}")
+        self.radius = float(radius)
+        self.skin = float(skin) if np.isfinite(radius) else 0.0
+        self.builds = 0
+        self._ref: np.ndarray | None = None
+        self._members: np.ndarray | None = None
+        self._ci = self._cj = np.empty(0, dtype=np.int64)
+
+    def pairs(self, pos: np.ndarray, members: np.ndarray | None = None
+              ) -> tuple[np.ndarray, np.ndarray]:
+        """Directed pairs within ``radius`` among ``members`` (all robots if None)."""
+        pos = np.asarray(pos, dtype=float)
+        mem = np.arange(len(pos)) if members is None else np.asarray(members, dtype=np.int64)
+        if not np.isfinite(self.radius):
+            return pairs_within(pos, self.radius, mem)
+        stale = (
+            self._ref is None
+            or self._ref.shape != pos.shape
+            or not np.array_equal(mem, self._members)
+        )
+        if not stale:
+            disp = pos[mem] - self._ref[mem]
+            stale = float(np.max(disp[:, 0] ** 2 + disp[:, 1] ** 2, initial=0.0)) > (self.skin / 2) ** 2
+        if stale:
+            self._ci, self._cj = pairs_within(pos, self.radius + self.skin, mem)
+            self._ref = pos.copy()
+            self._members = mem.copy()
+            self.builds += 1
+        dx = pos[:, 0][self._cj] - pos[:, 0][self._ci]
+        dy = pos[:, 1][self._cj] - pos[:, 1][self._ci]
+        keep = dx * dx + dy * dy <= self.radius * self.radius
+        return self._ci[keep], self._cj[keep]

@@ -1,0 +1,161 @@
+"""Overtaking rule and swarm law (seed paper, Definition "Overtaking" and eq. u_safe_coop).
+
+For each directed pair (i overtakes j) with C3BF terms from :func:`guidance.c3bf.pair_terms`:
+
+* overtaking rule, both orbit directions: j is in N_i when sigma_i Lg h^i > 0;
+* a constraint is *active* when j in N_i, Psi < 0 and |Lg h^i| >= the singularity
+  guard; then u_safe^ij = -Psi / Lg h^i (which has the sign of sigma_i);
+* swarm law: u_safe^i = sigma_i max_j (sigma_i u_safe^ij), 0 with no active constraint;
+* omega_i = omega_ref_i + u_safe^i, clipped to +/- omega_max_i.
+
+omega_j in Psi is the neighbour's last applied turn rate when known, otherwise the
+worst case: the term Lg h^j omega_j is replaced by -|Lg h^j| omega_max_j (seed,
+Remark on local information). A static obstacle has v_j = 0, so Lg h^j = 0.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from guidance.c3bf import PairTerms, pair_terms, terms_xy
+from guidance.gvf import rot_e
+
+
+@dataclass(frozen=True)
+class Constraints:
+    """Per-pair results, each (P,): the terms, Psi, u_safe^ij and the rule's flags.
+
+    in_ni : sigma_i Lg h^i > 0 (j is in N_i); active : in_ni, Psi < 0 and not guarded;
+    guarded : in N_i with Psi < 0 but |Lg h^i| below the guard, hence ignored.
+    """
+
+    terms: PairTerms
+    psi: np.ndarray
+    u_ij: np.ndarray
+    in_ni: np.ndarray
+    active: np.ndarray
+    guarded: np.ndarray
+
+
+def pair_constraints(p_i: np.ndarray, v_i: np.ndarray, omega_ref_i: np.ndarray,
+                     p_j: np.ndarray, v_j: np.ndarray, omega_j: np.ndarray,
+                     omega_j_known: np.ndarray, omega_max_j: np.ndarray,
+                     r: np.ndarray, d: np.ndarray, gamma: np.ndarray, sigma_i: np.ndarray,
+                     lg_guard: float) -> Constraints:
+    """Evaluate the overtaking rule and u_safe^ij for P directed pairs.
+
+    All array arguments are per pair: positions/velocities (P, 2), the rest (P,)
+    (scalars broadcast). ``omega_j_known`` is a bool mask; where False the worst case
+    -|Lg h^j| omega_max_j is used. Pass v_j = 0 and omega_j = 0 for static obstacles.
+    ``r``, ``d``, ``gamma`` are robot i's (the overtaker's) parameters.
+    """
+    t = pair_terms(p_i, v_i, p_j, v_j, r, d)
+    return _rule(t, omega_ref_i, omega_j, omega_j_known, omega_max_j, gamma, sigma_i, lg_guard)
+
+
+def _rule(t: PairTerms, omega_ref_i, omega_j, omega_j_known, omega_max_j, gamma, sigma_i,
+          lg_guard) -> Constraints:
+    lgj_w = np.where(omega_j_known, t.lg_j * omega_j, -np.abs(t.lg_j) * omega_max_j)
+    psi = t.psi(omega_ref_i, lgj_w, gamma)
+    s_lg = sigma_i * t.lg_i
+    in_ni = s_lg > 0.0
+    want = in_ni & (psi < 0.0)
+    guarded = want & (s_lg < lg_guard)
+    active = want & ~guarded
+    u_ij = np.zeros_like(psi)
+    np.divide(-psi, t.lg_i, out=u_ij, where=active)
+    return Constraints(terms=t, psi=psi, u_ij=u_ij, in_ni=in_ni, active=active, guarded=guarded)
+
+
+def combine(n: int, pair_i: np.ndarray, c: Constraints, sigma: np.ndarray) -> np.ndarray:
+    """u_safe^i = sigma_i max_j (sigma_i u_safe^ij) over active constraints; (n,) array."""
+    best = np.zeros(n)
+    sel = np.flatnonzero(c.active)
+    if sel.size:
+        ii = pair_i[sel]
+        np.maximum.at(best, ii, np.asarray(sigma, dtype=float)[ii] * c.u_ij[sel])
+    return np.asarray(sigma, dtype=float) * best
+
+
+@dataclass(frozen=True)
+class SwarmStep:
+    """Result of the swarm law for N robots: (N,) omega, u_safe and active-constraint count,
+    plus the per-pair :class:`Constraints` for diagnostics."""
+
+    omega: np.ndarray
+    u_safe: np.ndarray
+    n_active: np.ndarray
+    constraints: Constraints
+
+
+def swarm_law(pos: np.ndarray, vel: np.ndarray, omega_ref: np.ndarray,
+              pair_i: np.ndarray, pair_j: np.ndarray, *, omega_last: np.ndarray,
+              omega_known: np.ndarray, omega_max: np.ndarray, r: np.ndarray, d: np.ndarray,
+              gamma: np.ndarray, sigma: np.ndarray, lg_guard: float,
+              static_pair: np.ndarray | None = None,
+              unknown_rate_pair: np.ndarray | None = None) -> SwarmStep:
+    """Safe turn rates for N robots from true states (the batch, perfect-comms case).
+
+    Parameters
+    ----------
+    pos, vel : (N, 2) positions and ground velocities.
+    omega_ref : (N,) GVF turn rates.
+    pair_i, pair_j : (P,) directed candidate pairs (i considers j).
+    omega_last : (N,) each robot's last applied turn rate; omega_known : (N,) bool,
+        whether the others may use it (False: worst case).
+    omega_max, r, d, gamma, sigma : (N,) per-robot limits and C3BF parameters.
+    lg_guard : singularity guard on |Lg h^i|.
+    static_pair : optional (P,) bool, pairs where j is treated as a static obstacle.
+    unknown_rate_pair : optional (P,) bool, pairs where j's turn rate is never trusted
+        (a non-cooperating obstacle: worst case -|Lg h^j| omega_max_j).
+    """
+    n = len(pos)
+    vjx = vel[:, 0][pair_j]
+    vjy = vel[:, 1][pair_j]
+    wj = omega_last[pair_j]
+    known = omega_known[pair_j]
+    if static_pair is not None and static_pair.any():
+        moving = ~static_pair
+        vjx = vjx * moving
+        vjy = vjy * moving
+        wj = wj * moving
+        known = known | static_pair
+    if unknown_rate_pair is not None and unknown_rate_pair.any():
+        known = known & ~unknown_rate_pair
+    px = pos[:, 0][pair_j] - pos[:, 0][pair_i]
+    py = pos[:, 1][pair_j] - pos[:, 1][pair_i]
+    t = terms_xy(px, py, vel[:, 0][pair_i], vel[:, 1][pair_i], vjx, vjy,
+                 _gather(r, pair_i), _gather(d, pair_i))
+    c = _rule(t, omega_ref[pair_i], wj, known, _gather(omega_max, pair_j), _gather(gamma, pair_i),
+              _gather(sigma, pair_i), lg_guard)
+    u_safe = combine(n, pair_i, c, sigma)
+    omega = np.clip(omega_ref + u_safe, -omega_max, omega_max)
+    n_active = np.bincount(pair_i[c.active], minlength=n)
+    return SwarmStep(omega=omega, u_safe=u_safe, n_active=n_active, constraints=c)
+
+
+def assumption_margin(p_i: np.ndarray, p_j: np.ndarray, v_i: np.ndarray) -> np.ndarray:
+    """p_hat_ij . E v_hat_i, the seed's Assumption 1 quantity (> 0 assumed while overtaking)."""
+    p = p_j - p_i
+    pn = np.linalg.norm(p, axis=-1, keepdims=True)
+    vn = np.linalg.norm(v_i, axis=-1, keepdims=True)
+    return np.sum(p / np.maximum(pn, 1e-12) * rot_e(v_i / np.maximum(vn, 1e-12)), axis=-1)
+
+
+def stage_indicator(v_i: np.ndarray, v_j: np.ndarray) -> np.ndarray:
+    """v_hat_j . E v_hat_i: >= 0 in overtaking Stage 1, < 0 in Stage 2."""
+    ni = np.linalg.norm(v_i, axis=-1, keepdims=True)
+    nj = np.linalg.norm(v_j, axis=-1, keepdims=True)
+    return np.sum(v_j / np.maximum(nj, 1e-12) * rot_e(v_i / np.maximum(ni, 1e-12)), axis=-1)
+
+
+def _gather(values: np.ndarray, index: np.ndarray) -> np.ndarray:
+    """values[index], but a scalar when every value is the same (cheaper broadcasting)."""
+    values = np.asarray(values, dtype=float)
+    if values.ndim == 0:
+        return values
+    if values.size and values.min() == values.max():
+        return np.asarray(values.flat[0])
+    return values[index]

@@ -1,0 +1,180 @@
+"""Metrics computed from a run's logs on disk, never from the runner's own counters.
+
+All separation figures come from trajectory.parquet: every pair of active robots at
+every logged tick (an all-pairs distance check, chunked over ticks).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from fdm.unicycle import arc_step
+from guidance.gvf import omega_ref
+from guidance.paths import Path as GPath
+from shoal.log import read_table
+from shoal.scenario import Scenario
+from shoal.swarm import SwarmSpec, level_set_start
+
+
+@dataclass(frozen=True)
+class Grid:
+    """A trajectory log reshaped to (T, N) arrays (ticks x robots)."""
+
+    t: np.ndarray  # (T,)
+    cols: dict[str, np.ndarray]  # name -> (T, N)
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        return self.cols[name]
+
+
+def load_grid(path: str | Path) -> Grid:
+    """Read trajectory.parquet into (T, N) arrays, checking every tick holds all robots."""
+    tab = read_table(path)
+    ids = tab["id"]
+    n = int(ids.max()) + 1
+    order = np.lexsort((ids, tab["t"]))
+    rows = len(order)
+    if rows % n:
+        raise ValueError(f"{path}: {rows} rows is not a whole number of ticks of {n} robots")
+    cols = {k: v[order].reshape(rows // n, n) for k, v in tab.items()}
+    if not np.all(cols["id"] == np.arange(n)):
+        raise ValueError(f"{path}: some tick does not hold every robot id exactly once")
+    return Grid(t=cols["t"][:, 0], cols=cols)
+
+
+def pair_separation(x: np.ndarray, y: np.ndarray, active: np.ndarray, r_pair: np.ndarray,
+                    chunk: int = 256) -> tuple[np.ndarray, int]:
+    """Minimum distance between active robots per tick (inf with < 2 active) and the number
+    of pair-ticks closer than r_pair (N, N). x, y, active: (T, N)."""
+    T, n = x.shape
+    iu = np.triu_indices(n, 1)
+    rmin = r_pair[iu]
+    min_d = np.full(T, np.inf)
+    violations = 0
+    for s in range(0, T, chunk):
+        xs, ys, a = x[s:s + chunk], y[s:s + chunk], active[s:s + chunk]
+        dx = xs[:, :, None] - xs[:, None, :]
+        dy = ys[:, :, None] - ys[:, None, :]
+        d = np.sqrt(dx * dx + dy * dy)[:, iu[0], iu[1]]
+        both = a[:, iu[0]] & a[:, iu[1]]
+        d = np.where(both, d, np.inf)
+        min_d[s:s + chunk] = d.min(axis=1) if d.shape[1] else np.inf
+        violations += int(np.sum(d < rmin))
+    return min_d, violations
+
+
+def lone_orbit_band(sc: Scenario, spec: SwarmSpec, path: GPath, laps: float = 3.0
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """phi range [lo, hi] (N,) of each robot's own orbit when it flies alone.
+
+    Each robot starts on the path and flies ``laps`` laps with the scenario's GVF law,
+    gains and turn-rate limit and no neighbours; the band is phi over its last lap.
+    With the correct law it is ~[0, 0]; with the published one it sits outside the path
+    by an amount that grows with speed.
+    """
+    n = spec.n
+    p, h = level_set_start(path, n, 0.0, 0.0, 1)
+    # each robot alone: start them all at the same point, they never interact here
+    p[:] = p[0]
+    sig = spec.sigma
+    h = np.where(sig > 0, h[0], h[0] + np.pi)
+    perim = path.perimeter() if hasattr(path, "perimeter") else 2 * np.pi * np.max(np.abs(p[0]))
+    dt = sc.dt_s
+    lap_s = perim / spec.speed
+    total = laps * lap_s.max()
+    steps = int(np.ceil(total / dt))
+    lo = np.full(n, np.inf)
+    hi = np.full(n, -np.inf)
+    g = sc.guidance
+    for k in range(steps):
+        w = omega_ref(path, p, h, spec.speed, g.ke, g.kd, sig, g.gvf_law)
+        w = np.clip(w, -spec.omega_max, spec.omega_max)
+        p, h = arc_step(p, h, spec.speed, w, dt)
+        t = (k + 1) * dt
+        last = t >= laps * lap_s - lap_s  # robot's final lap
+        if last.any():
+            e = path.phi(p)
+            lo = np.where(last, np.minimum(lo, e), lo)
+            hi = np.where(last, np.maximum(hi, e), hi)
+    return lo, hi
+
+
+def summarize(out_dir: str | Path, sc: Scenario) -> dict:
+    """Safety, path-following and effort metrics of a run, from its logs."""
+    out = Path(out_dir)
+    grid = load_grid(out / "trajectory.parquet")
+    spec = SwarmSpec.from_scenario(sc)
+    path = sc.path.build()
+    r_pair = np.maximum(spec.r[:, None], spec.r[None, :])
+    active = grid["active"].astype(bool)
+    min_d, violations = pair_separation(grid["x"], grid["y"], active, r_pair)
+    settled = grid.t >= sc.settle_s
+    final = grid.t >= grid.t[-1] - sc.final_window_s
+    e = np.abs(grid["path_error"])
+    ea = np.where(active, e, 0.0)
+    lo, hi = lone_orbit_band(sc, spec, path)
+    phi = grid["path_error"]
+    orbit_err = np.maximum(0.0, np.maximum(phi - hi, lo - phi))
+    orbit_err = np.where(active, orbit_err, 0.0)
+    omega = np.where(active, np.abs(grid["omega"]), 0.0)
+    res = {
+        "n_robots": spec.n,
+        "n_launched": int(active[-1].sum()),
+        "log_ticks": int(len(grid.t)),
+        "r": float(spec.r.min()) if np.all(spec.r == spec.r[0]) else spec.r.tolist(),
+        "min_separation": float(min_d.min()),
+        "separation_violations": violations,
+        "max_abs_path_error": float(ea[settled].max()) if settled.any() else None,
+        "final_max_abs_path_error": float(ea[final].max()),
+        "max_abs_orbit_error": float(orbit_err[settled].max()) if settled.any() else None,
+        "final_max_abs_orbit_error": float(orbit_err[final].max()),
+        "lone_orbit_band_max": float(np.max(np.maximum(np.abs(lo), np.abs(hi)))),
+        "max_abs_omega": float(omega.max()),
+        "omega_limit": float(spec.omega_max.max()),
+        "omega_within_limit": bool(np.all(omega <= spec.omega_max[None, :] + 1e-9)),
+        "settle_s": sc.settle_s,
+        "parameters": _parameters(sc),
+    }
+    if sc.max_path_error is not None:
+        res["max_path_error_band"] = sc.max_path_error
+        res["path_error_within_band"] = bool(res["final_max_abs_path_error"] <= sc.max_path_error)
+    if sc.max_orbit_error is not None:
+        res["max_orbit_error_band"] = sc.max_orbit_error
+        res["orbit_error_within_band"] = bool(res["final_max_abs_orbit_error"] <= sc.max_orbit_error)
+    cons_path = out / "constraints.parquet"
+    if cons_path.exists():
+        res.update(_constraint_metrics(read_table(cons_path), spec))
+    return res
+
+
+def _constraint_metrics(c: dict, spec: SwarmSpec) -> dict:
+    if len(c["t"]) == 0:
+        return {"constraint_rows": 0}
+    sig = spec.sigma[c["i"]]
+    neg = c["psi"] < 0
+    s_lg = sig * c["lg_i"]
+    active = c["active"]
+    return {
+        "constraint_rows": int(len(c["t"])),
+        "active_constraint_rows": int(active.sum()),
+        "guarded_rows": int(c["guarded"].sum()),
+        "min_sigma_lg_i_when_psi_negative": float(s_lg[neg].min()) if neg.any() else None,
+        "assumption_violation_rows": int(np.sum(active & (c["assumption"] <= 0))),
+    }
+
+
+def _parameters(sc: Scenario) -> dict:
+    g = sc.guidance
+    return {
+        "path": {k: v for k, v in vars(sc.path).items() if v is not None},
+        "ke": g.ke, "kd": g.kd, "gvf_law": g.gvf_law.value, "sensing_range": g.sensing_range,
+        "lg_guard": g.lg_guard, "neighbour_rate": g.neighbour_rate.value,
+        "duration_s": sc.duration_s, "dt_s": sc.dt_s,
+        "groups": [{"name": gr.name, "count": gr.count, "direction": gr.direction.name.lower(),
+                    "r": gr.r, "d": gr.d, "gamma": gr.gamma, "omega_max_rad_s": gr.omega_max_rad_s,
+                    "speed_min": min(gr.speeds), "speed_max": max(gr.speeds),
+                    "avoid": {k: v.value for k, v in gr.avoid.items()}} for gr in sc.groups],
+    }

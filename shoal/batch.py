@@ -1,0 +1,146 @@
+"""The batch runner: one process, fixed step, every robot stepped together.
+
+Tick order (t = k dt):
+  1. read the fleet state; robots still on a mother ship ride it; at most one launches;
+  2. guidance decides omega for every active robot from the states it knows
+     (here the true ones, neighbours' last applied turn rates);
+  3. log the tick (every ``log_every`` ticks);
+  4. command the fleet and step it by dt.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from guidance.swarm import assumption_margin, stage_indicator
+from shoal import analysis
+from shoal.log import CONSTRAINT_SCHEMA, TableWriter, trajectory_schema
+from shoal.fleets import make_fleet
+from shoal.scenario import ConstraintLog, Scenario
+from shoal.swarm import Decision, GuidanceCore, SwarmSpec, initial_states
+
+ProgressFn = Callable[[float, float, float], None]  # (t_sim_s, duration_s, wall_s)
+
+
+@dataclass
+class RunResult:
+    summary: dict
+    out_dir: Path | None
+    ticks: int
+    wall_time_s: float
+    extras: dict = field(default_factory=dict)
+
+
+def run(sc: Scenario, out_dir: str | Path | None, *, progress: ProgressFn | None = None,
+        progress_every_s: float = 1.0, write_summary: bool = True) -> RunResult:
+    """Run a scenario in batch mode; write logs and summary to ``out_dir`` (None: no files).
+
+    Returns the summary (metrics computed from the written log when there is one).
+    """
+    spec = SwarmSpec.from_scenario(sc)
+    core = GuidanceCore.from_scenario(sc, spec)
+    pos0, heading0, active, ships = initial_states(sc, spec, core.path)
+    fleet = make_fleet(sc, spec, pos0, heading0)
+    out = Path(out_dir) if out_dir is not None else None
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+    n_ticks = int(round(sc.duration_s / sc.dt_s))
+    group_name = np.asarray(spec.group_names, dtype=object)[spec.group]
+    ids = np.arange(spec.n, dtype=np.int32)
+    omega_last = np.zeros(spec.n)
+    traj = cons = None
+    wall0 = time.perf_counter()
+    last_report = wall0
+    try:
+        if out is not None:
+            traj = TableWriter(out / "trajectory.parquet", trajectory_schema(fleet.fixed_wing))
+            if sc.constraint_log is not ConstraintLog.NONE:
+                cons = TableWriter(out / "constraints.parquet", CONSTRAINT_SCHEMA)
+        for k in range(n_ticks + 1):
+            t = k * sc.dt_s
+            if ships:
+                for ship in ships:
+                    waiting = ship.waiting()
+                    if waiting.size:
+                        fleet.place(waiting, ship.position(t), ship.heading_rad)
+                st = fleet.fleet.state()
+                for ship in ships:
+                    rid = ship.try_launch(t, st.pos_m, st.vel_m_s, active, spec)
+                    if rid is not None:
+                        active[rid] = True
+            st = fleet.fleet.state()
+            vel = st.vel_m_s
+            dec = core.decide(st.pos_m, vel, st.course_rad, st.ground_speed_m_s, active, omega_last)
+            cmd = fleet.command_turn_rate(dec.omega, st)
+            if traj is not None and k % sc.log_every == 0:
+                _log_tick(traj, cons, sc, core, t, ids, group_name, st, vel, dec, active,
+                          fleet.extra_columns(st, cmd))
+            if k == n_ticks:
+                break
+            fleet.fleet.step(sc.dt_s)
+            omega_last = dec.omega
+            if progress is not None:
+                now = time.perf_counter()
+                if now - last_report >= progress_every_s:
+                    progress(t + sc.dt_s, sc.duration_s, now - wall0)
+                    last_report = now
+    finally:
+        for w in (traj, cons):
+            if w is not None:
+                w.close()
+        fleet.close()
+    wall = time.perf_counter() - wall0
+    summary = {
+        "scenario": sc.name, "source": sc.source, "mode": "batch", "backend": sc.backend.value,
+        "n": spec.n, "ticks": n_ticks, "wall_time_s": wall,
+        "real_time_factor": sc.duration_s / wall if wall > 0 else float("inf"),
+        "agent_steps_per_s": spec.n * n_ticks / wall if wall > 0 else float("inf"),
+        "neighbour_list_builds": core.neighbours.builds,
+    }
+    if out is not None:
+        summary.update(analysis.summarize(out, sc))
+        if write_summary:
+            (out / "summary.json").write_text(json.dumps(summary, indent=2, default=_json_default))
+    return RunResult(summary=summary, out_dir=out, ticks=n_ticks, wall_time_s=wall)
+
+
+def _json_default(x):
+    if isinstance(x, (np.floating, np.integer)):
+        return x.item()
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    return str(x)
+
+
+def _log_tick(traj: TableWriter, cons: TableWriter | None, sc: Scenario, core: GuidanceCore,
+              t: float, ids, group_name, st, vel, dec: Decision, active, extra: dict) -> None:
+    n = len(ids)
+    traj.append(extra | {
+        "t": np.full(n, t), "id": ids, "group": group_name,
+        "x": st.pos_m[:, 0], "y": st.pos_m[:, 1], "heading": st.course_rad,
+        "speed": st.ground_speed_m_s, "omega": dec.omega, "omega_ref": dec.omega_ref,
+        "u_safe": dec.u_safe, "path_error": core.path.phi(st.pos_m), "active": active.copy(),
+        "n_constraints": dec.n_active.astype(np.int32),
+    })
+    if cons is None or dec.step is None:
+        return
+    c = dec.step.constraints
+    neg = c.psi < 0
+    sel = neg & c.in_ni if sc.constraint_log is ConstraintLog.OVERTAKING else neg
+    idx = np.flatnonzero(sel)
+    if idx.size == 0:
+        return
+    i, j = dec.pair_i[idx], dec.pair_j[idx]
+    cons.append({
+        "t": np.full(idx.size, t), "i": i.astype(np.int32), "j": j.astype(np.int32),
+        "psi": c.psi[idx], "h": c.terms.h[idx], "lg_i": c.terms.lg_i[idx], "lg_j": c.terms.lg_j[idx],
+        "dist": c.terms.dist[idx], "in_ni": c.in_ni[idx], "active": c.active[idx],
+        "guarded": c.guarded[idx], "stage": stage_indicator(vel[i], vel[j]),
+        "assumption": assumption_margin(st.pos_m[i], st.pos_m[j], vel[i]),
+    })

@@ -1,0 +1,109 @@
+"""The ``shoal`` command line.
+
+    shoal run SCENARIO.toml --out DIR [--mode batch] [--gvf-law correct|published]
+              [--duration S] [--plots] [--quiet]
+    shoal check SCENARIO.toml        validate a scenario file and print what it holds
+
+Argument parsing is kept apart from :func:`main_run`, which tests call directly.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from guidance import GvfLaw
+from shoal.errors import ShoalError
+from shoal.scenario import Mode, Scenario, load
+
+
+def _progress(t_s: float, duration_s: float, wall_s: float) -> None:
+    rtf = t_s / wall_s if wall_s > 0 else float("inf")
+    sys.stderr.write(f"\r  t = {t_s:7.2f} / {duration_s:.2f} s  ({100 * t_s / duration_s:5.1f} %)"
+                     f"  wall {wall_s:6.1f} s  x{rtf:5.1f} real time")
+    sys.stderr.flush()
+
+
+def main_run(sc: Scenario, out_dir: Path, *, plots: bool = False, quiet: bool = False) -> dict:
+    """Run a loaded scenario, write its outputs, return the summary."""
+    from shoal import batch
+
+    if sc.mode is not Mode.BATCH:  # pragma: no cover - only batch exists today
+        raise ShoalError(f"mode {sc.mode.value!r} is not available in this build")
+    res = batch.run(sc, out_dir, progress=None if quiet else _progress)
+    if not quiet:
+        sys.stderr.write("\n")
+    if plots:
+        from shoal.plots import plot_run
+
+        res.summary["plots"] = [str(p) for p in plot_run(out_dir, sc)]
+        (Path(out_dir) / "summary.json").write_text(json.dumps(res.summary, indent=2, default=str))
+    return res.summary
+
+
+def _brief(s: dict) -> str:
+    keys = ["scenario", "n_robots", "n_launched", "min_separation", "separation_violations",
+            "max_abs_path_error", "final_max_abs_path_error", "final_max_abs_orbit_error",
+            "max_abs_omega", "omega_limit", "wall_time_s", "real_time_factor"]
+    lines = []
+    for k in keys:
+        v = s.get(k)
+        if v is None:
+            continue
+        lines.append(f"  {k:28s} {v:.4g}" if isinstance(v, float) else f"  {k:28s} {v}")
+    return "\n".join(lines)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="shoal", description="Fixed-wing swarm flight on a convex "
+                                "closed path: GVF path following and C3BF overtaking.")
+    sub = p.add_subparsers(dest="cmd", required=True)
+    r = sub.add_parser("run", help="run a scenario and write trajectory.parquet and summary.json")
+    r.add_argument("scenario", type=Path, help="scenario TOML file")
+    r.add_argument("--out", type=Path, required=True, help="output directory (created)")
+    r.add_argument("--mode", choices=[m.value for m in Mode], default=None,
+                   help="override the scenario's mode")
+    r.add_argument("--gvf-law", choices=[g.value for g in GvfLaw], default=None,
+                   help="override the GVF feed-forward law (correct = along p_dot, default; "
+                        "published = along m_d, as in the seed's simulations)")
+    r.add_argument("--duration", type=float, default=None, help="override duration_s (s)")
+    r.add_argument("--plots", action="store_true", help="also write trajectories.png and panels.png")
+    r.add_argument("--quiet", action="store_true", help="no progress line")
+    c = sub.add_parser("check", help="validate a scenario file")
+    c.add_argument("scenario", type=Path)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        sc = load(args.scenario)
+        if args.cmd == "check":
+            print(f"{args.scenario}: ok: scenario {sc.name!r}, {sc.n} robots in "
+                  f"{len(sc.groups)} group(s), {sc.duration_s:g} s at dt {sc.dt_s:g} s")
+            return 0
+        if args.mode is not None:
+            from dataclasses import replace
+
+            sc = replace(sc, mode=Mode(args.mode))
+        if args.gvf_law is not None:
+            sc = sc.with_gvf_law(GvfLaw(args.gvf_law))
+        if args.duration is not None:
+            sc = sc.with_duration(args.duration)
+        summary = main_run(sc, args.out, plots=args.plots, quiet=args.quiet)
+    except ShoalError as exc:
+        print(f"shoal: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("\nshoal: interrupted; logs written so far are kept", file=sys.stderr)
+        return 130
+    print(f"{sc.name}: wrote {args.out}/trajectory.parquet, summary.json"
+          + (", plots" if args.plots else ""))
+    print(_brief(summary))
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

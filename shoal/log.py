@@ -1,0 +1,105 @@
+"""Run logs on disk: Parquet files written in row groups as the run goes.
+
+A :class:`TableWriter` buffers rows and flushes a row group every ``flush_rows``
+rows; closing it (also on an exception, through ``with``) flushes the rest, so a run
+that fails part-way keeps everything logged up to the failure.
+
+trajectory.parquet columns (DESIGN contract): t, id, group, x, y, heading, speed,
+omega, omega_ref, u_safe, path_error, active, plus n_constraints (active C3BF
+constraints of the robot); JSBSim runs add z, airspeed, bank, bank_cmd, lat, lon.
+
+constraints.parquet: one row per logged directed pair (i considers j) with
+t, i, j, psi, h, lg_i, lg_j, dist, in_ni, active, guarded, stage (v_hat_j . E v_hat_i),
+assumption (p_hat_ij . E v_hat_i).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+TRAJECTORY_SCHEMA = pa.schema([
+    ("t", pa.float64()), ("id", pa.int32()), ("group", pa.string()),
+    ("x", pa.float64()), ("y", pa.float64()), ("heading", pa.float64()),
+    ("speed", pa.float64()), ("omega", pa.float64()), ("omega_ref", pa.float64()),
+    ("u_safe", pa.float64()), ("path_error", pa.float64()), ("active", pa.bool_()),
+    ("n_constraints", pa.int32()),
+])
+
+FIXED_WING_FIELDS = [("z", pa.float64()), ("airspeed", pa.float64()), ("bank", pa.float64()),
+                     ("bank_cmd", pa.float64()), ("lat", pa.float64()), ("lon", pa.float64())]
+
+CONSTRAINT_SCHEMA = pa.schema([
+    ("t", pa.float64()), ("i", pa.int32()), ("j", pa.int32()), ("psi", pa.float64()),
+    ("h", pa.float64()), ("lg_i", pa.float64()), ("lg_j", pa.float64()), ("dist", pa.float64()),
+    ("in_ni", pa.bool_()), ("active", pa.bool_()), ("guarded", pa.bool_()),
+    ("stage", pa.float64()), ("assumption", pa.float64()),
+])
+
+
+def trajectory_schema(fixed_wing: bool) -> pa.Schema:
+    schema = TRAJECTORY_SCHEMA
+    if fixed_wing:
+        for name, typ in FIXED_WING_FIELDS:
+            schema = schema.append(pa.field(name, typ))
+    return schema
+
+
+class TableWriter:
+    """Append column dicts of equal-length arrays; flushed to Parquet in row groups."""
+
+    def __init__(self, path: str | Path, schema: pa.Schema, flush_rows: int = 200_000) -> None:
+        self.path = Path(path)
+        self.schema = schema
+        self.flush_rows = int(flush_rows)
+        self.rows = 0
+        self._buf: list[dict[str, np.ndarray]] = []
+        self._buffered = 0
+        self._writer = pq.ParquetWriter(self.path, schema, compression="zstd")
+
+    def append(self, columns: dict[str, np.ndarray]) -> None:
+        n = len(next(iter(columns.values())))
+        if n == 0:
+            return
+        self._buf.append(columns)
+        self._buffered += n
+        if self._buffered >= self.flush_rows:
+            self.flush()
+
+    def flush(self) -> None:
+        if not self._buf or self._writer is None:
+            return
+        cols = {}
+        for f in self.schema:
+            parts = [b[f.name] for b in self._buf]
+            if pa.types.is_string(f.type):
+                cols[f.name] = pa.array(np.concatenate([np.asarray(p, dtype=object) for p in parts]),
+                                        type=f.type)
+            else:
+                cols[f.name] = pa.array(np.concatenate(parts), type=f.type)
+        self._writer.write_table(pa.table(cols, schema=self.schema))
+        self.rows += self._buffered
+        self._buf, self._buffered = [], 0
+
+    def close(self) -> None:
+        if self._writer is not None:
+            try:
+                self.flush()
+            finally:
+                self._writer.close()
+                self._writer = None
+
+    def __enter__(self) -> "TableWriter":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def read_table(path: str | Path) -> dict[str, np.ndarray]:
+    """Read a Parquet log into a dict of numpy arrays (strings as object arrays)."""
+    t = pq.read_table(path)
+    return {name: t.column(name).to_numpy(zero_copy_only=False) for name in t.column_names}

@@ -1,0 +1,497 @@
+"""Scenario files: TOML loaded once into frozen, validated dataclasses.
+
+Every key is declared with its type, unit and range. A wrong key, type or range
+raises :class:`~shoal.errors.ScenarioError` naming the file, the key path and what
+was expected; nothing runs on a bad file. ``docs/scenarios.md`` lists every key.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+import tomllib
+from dataclasses import dataclass, field, replace
+from pathlib import Path as FsPath
+from typing import Any, Callable
+
+import numpy as np
+
+from guidance import Direction, GvfLaw, NeighbourRate, Relation
+from guidance.paths import Circle, Ellipse, Path, Superellipse
+from shoal.errors import ScenarioError
+
+
+class Backend(enum.Enum):
+    UNICYCLE = "unicycle"
+    JSBSIM = "jsbsim"
+
+
+class Mode(enum.Enum):
+    BATCH = "batch"
+
+
+class InitKind(enum.Enum):
+    EXPLICIT = "explicit"  # positions and headings listed
+    LEVEL_SET = "level_set"  # evenly spaced on phi = level, heading along the orbit
+    MOTHER_SHIP = "mother_ship"  # launched one by one from a moving ship
+    BAND = "band"  # random in a band of level sets, every pair starting in its safe set
+
+
+class ConstraintLog(enum.Enum):
+    NONE = "none"  # no constraints.parquet
+    OVERTAKING = "overtaking"  # pairs with j in N_i and Psi < 0
+    ALL_NEGATIVE = "all_negative"  # every sensed pair with Psi < 0
+
+
+# --------------------------------------------------------------------------- schema
+
+
+@dataclass(frozen=True)
+class _Key:
+    kind: str  # "float", "int", "str", "bool", "vec2", "floats", "enum", "table"
+    required: bool = False
+    default: Any = None
+    lo: float | None = None
+    hi: float | None = None
+    lo_open: bool = False
+    enum: type[enum.Enum] | None = None
+    unit: str = ""
+    doc: str = ""
+
+    def expected(self) -> str:
+        if self.kind == "enum":
+            return "one of " + ", ".join(repr(e.value) for e in self.enum)
+        text = {"float": "a number", "int": "an integer", "str": "a string", "bool": "true or false",
+                "vec2": "a list of two numbers", "floats": "a list of numbers",
+                "table": "a table", "vec2s": "a list of [x, y] pairs"}[self.kind]
+        if self.lo is not None or self.hi is not None:
+            lo = "-inf" if self.lo is None else f"{self.lo:g}"
+            hi = "inf" if self.hi is None else f"{self.hi:g}"
+            text += f" in {'(' if self.lo_open else '['}{lo}, {hi}]"
+        if self.unit:
+            text += f" ({self.unit})"
+        return text
+
+
+class _Section:
+    """Reads one TOML table against a dict of keys; reports errors with file and key."""
+
+    def __init__(self, file: str, where: str, table: Any, keys: dict[str, _Key]) -> None:
+        self.file, self.where, self.keys = file, where, keys
+        if not isinstance(table, dict):
+            self.fail(None, f"must be a table, got {type(table).__name__}")
+        unknown = sorted(set(table) - set(keys))
+        if unknown:
+            self.fail(unknown[0], f"unknown key; expected one of {', '.join(sorted(keys))}")
+        self.table = table
+
+    def fail(self, key: str | None, msg: str):
+        path = self.where if key is None else (f"{self.where}.{key}" if self.where else key)
+        raise ScenarioError(f"{self.file}: [{path}] {msg}")
+
+    def get(self, key: str) -> Any:
+        spec = self.keys[key]
+        if key not in self.table:
+            if spec.required:
+                self.fail(key, f"missing; expected {spec.expected()}")
+            return spec.default
+        value = self.table[key]
+        bad = lambda: self.fail(key, f"expected {spec.expected()}, got {value!r}")  # noqa: E731
+        k = spec.kind
+        if k == "float":
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                bad()
+            value = float(value)
+            if math.isnan(value):
+                bad()
+            self._range(key, spec, value, bad)
+        elif k == "int":
+            if isinstance(value, bool) or not isinstance(value, int):
+                bad()
+            self._range(key, spec, value, bad)
+        elif k == "str":
+            if not isinstance(value, str):
+                bad()
+        elif k == "bool":
+            if not isinstance(value, bool):
+                bad()
+        elif k == "enum":
+            if not isinstance(value, str):
+                bad()
+            try:
+                value = spec.enum(value)
+            except ValueError:
+                bad()
+        elif k == "vec2":
+            if not (isinstance(value, list) and len(value) == 2
+                    and all(isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+                            for x in value)):
+                bad()
+            value = (float(value[0]), float(value[1]))
+        elif k == "floats":
+            if not (isinstance(value, list) and value and all(
+                    isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+                    for x in value)):
+                bad()
+            value = tuple(float(x) for x in value)
+            for x in value:
+                self._range(key, spec, x, bad)
+        elif k == "vec2s":
+            if not (isinstance(value, list) and value and all(
+                    isinstance(v, list) and len(v) == 2 and all(
+                        isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+                        for x in v) for v in value)):
+                bad()
+            value = tuple((float(v[0]), float(v[1])) for v in value)
+        elif k == "table":
+            if not isinstance(value, dict):
+                bad()
+        return value
+
+    @staticmethod
+    def _range(key, spec: _Key, value, bad: Callable) -> None:
+        if spec.lo is not None and (value < spec.lo or (spec.lo_open and value == spec.lo)):
+            bad()
+        if spec.hi is not None and value > spec.hi:
+            bad()
+
+
+def _pos(unit: str = "", doc: str = "", **kw) -> _Key:
+    return _Key("float", lo=0.0, lo_open=True, unit=unit, doc=doc, **kw)
+
+
+SCENARIO_KEYS = {
+    "name": _Key("str", required=True, doc="scenario name, copied into summary.json"),
+    "description": _Key("str", default=""),
+    "duration_s": _pos("s", required=True),
+    "dt_s": _Key("float", required=True, lo=0.0, lo_open=True, hi=1.0, unit="s",
+                 doc="guidance (and unicycle) step"),
+    "log_every": _Key("int", default=1, lo=1, doc="log one tick out of this many"),
+    "settle_s": _Key("float", default=None, lo=0.0, unit="s",
+                     doc="path-error metrics count from here; default half the duration"),
+    "final_window_s": _Key("float", default=1.0, lo=0.0, unit="s",
+                           doc="'ends within the band' metrics use the last this many seconds"),
+    "backend": _Key("enum", default=Backend.UNICYCLE, enum=Backend),
+    "mode": _Key("enum", default=Mode.BATCH, enum=Mode),
+    "constraint_log": _Key("enum", default=ConstraintLog.OVERTAKING, enum=ConstraintLog),
+    "max_path_error": _Key("float", default=None, lo=0.0,
+                           doc="documented band |phi| after settling (correct GVF law)"),
+    "max_orbit_error": _Key("float", default=None, lo=0.0,
+                            doc="documented band around each robot's own lone orbit"),
+}
+
+PATH_KEYS = {
+    "kind": _Key("str", required=True, doc="ellipse, circle or superellipse"),
+    "a": _pos("L or m"), "b": _pos("L or m"), "radius": _pos("L or m"),
+    "n": _Key("float", default=4.0, lo=2.0, doc="superellipse exponent"),
+    "center": _Key("vec2", default=(0.0, 0.0), unit="L or m"),
+    "rotation_rad": _Key("float", default=0.0, unit="rad, counter-clockwise"),
+}
+
+GUIDANCE_KEYS = {
+    "ke": _pos(required=True, doc="GVF convergence gain"),
+    "kd": _pos(required=True, doc="heading gain"),
+    "gvf_law": _Key("enum", default=GvfLaw.CORRECT, enum=GvfLaw),
+    "sensing_range": _Key("float", default=math.inf, lo=0.0, lo_open=True, unit="L or m"),
+    "lg_guard": _Key("float", default=0.1, lo=0.0, doc="ignore a constraint while |Lg h^i| < this"),
+    "neighbour_rate": _Key("enum", default=NeighbourRate.KNOWN, enum=NeighbourRate),
+    "verlet_skin": _Key("float", default=None, lo=0.0, unit="L or m",
+                        doc="neighbour-list reuse margin; default 0.25 x sensing range"),
+}
+
+SPEED_KEYS = {
+    "linspace": _Key("vec2", required=True, doc="[lo, hi] speeds over all robots in group order"),
+    "shuffle_seed": _Key("int", default=None, lo=0),
+    "boost_last": _Key("int", default=0, lo=0, doc="add `boost` to the last this many after shuffling"),
+    "boost": _Key("float", default=0.0),
+}
+
+GROUP_KEYS = {
+    "name": _Key("str", required=True),
+    "count": _Key("int", required=True, lo=1, hi=1_000_000),
+    "direction": _Key("str", default="clockwise", doc="clockwise or counter_clockwise"),
+    "r": _pos("L or m", required=True, doc="safety radius"),
+    "d": _Key("float", required=True, lo=0.0, hi=1.0, doc="adaptive-radius exponent"),
+    "gamma": _pos(required=True, doc="class-K gain in gamma h^3"),
+    "omega_max_rad_s": _pos("rad/s", default=math.inf, doc="turn-rate limit"),
+    "speeds": _Key("floats", default=None, lo=0.0, lo_open=True, unit="L/T or m/s"),
+    "avoid": _Key("table", default=None, doc="{group = 'overtake' | 'static' | 'ignore'}"),
+    "init": _Key("table", required=True),
+}
+
+INIT_KEYS = {
+    "kind": _Key("enum", required=True, enum=InitKind),
+    "positions": _Key("vec2s", default=None),
+    "headings_rad": _Key("floats", default=None, unit="rad"),
+    "level": _Key("float", default=0.0, lo=-0.99, doc="phi level for level_set"),
+    "phase_rad": _Key("float", default=0.0, unit="rad"),
+    "ship_position": _Key("vec2", default=None),
+    "ship_heading_rad": _Key("float", default=None),
+    "ship_speed": _pos("L/T or m/s"),
+    "clearance_r": _Key("float", default=2.0, lo=0.0, lo_open=True,
+                        doc="launch when farther than this many r from every launched robot"),
+    "level_min": _Key("float", default=None, lo=-0.99, doc="band: lowest phi level"),
+    "level_max": _Key("float", default=None, lo=-0.99, doc="band: highest phi level"),
+    "seed": _Key("int", default=0, lo=0, doc="band: placement seed"),
+    "require_safe_set": _Key("bool", default=True,
+                             doc="also wait until h >= 0 with every launched robot, both ways"),
+}
+
+
+# --------------------------------------------------------------------------- model
+
+
+@dataclass(frozen=True)
+class PathSpec:
+    kind: str
+    a: float | None
+    b: float | None
+    radius: float | None
+    n: float
+    center: tuple[float, float]
+    rotation_rad: float
+
+    def build(self) -> Path:
+        if self.kind == "circle":
+            return Circle(self.radius, center=self.center)
+        if self.kind == "ellipse":
+            return Ellipse(self.a, self.b, center=self.center, rotation=self.rotation_rad)
+        return Superellipse(self.a, self.b, self.n, center=self.center, rotation=self.rotation_rad)
+
+
+@dataclass(frozen=True)
+class GuidanceSpec:
+    ke: float
+    kd: float
+    gvf_law: GvfLaw
+    sensing_range: float
+    lg_guard: float
+    neighbour_rate: NeighbourRate
+    verlet_skin: float
+
+
+@dataclass(frozen=True)
+class InitSpec:
+    kind: InitKind
+    positions: tuple[tuple[float, float], ...] | None = None
+    headings_rad: tuple[float, ...] | None = None
+    level: float = 0.0
+    phase_rad: float = 0.0
+    ship_position: tuple[float, float] | None = None
+    ship_heading_rad: float | None = None
+    ship_speed: float | None = None
+    clearance_r: float = 2.0
+    require_safe_set: bool = True
+    level_min: float | None = None
+    level_max: float | None = None
+    seed: int = 0
+
+
+@dataclass(frozen=True)
+class GroupSpec:
+    name: str
+    count: int
+    direction: Direction
+    r: float
+    d: float
+    gamma: float
+    omega_max_rad_s: float
+    speeds: tuple[float, ...]
+    avoid: dict[str, Relation]
+    init: InitSpec
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A whole scenario; ``source`` is the file it came from (for messages)."""
+
+    name: str
+    description: str
+    duration_s: float
+    dt_s: float
+    log_every: int
+    settle_s: float
+    final_window_s: float
+    backend: Backend
+    mode: Mode
+    constraint_log: ConstraintLog
+    max_path_error: float | None
+    max_orbit_error: float | None
+    path: PathSpec
+    guidance: GuidanceSpec
+    groups: tuple[GroupSpec, ...]
+    source: str = "<memory>"
+
+    @property
+    def n(self) -> int:
+        return sum(g.count for g in self.groups)
+
+    def with_gvf_law(self, law: GvfLaw) -> "Scenario":
+        return replace(self, guidance=replace(self.guidance, gvf_law=law))
+
+    def with_duration(self, duration_s: float) -> "Scenario":
+        if not duration_s > 0:
+            raise ScenarioError(f"{self.source}: duration override must be > 0, got {duration_s!r}")
+        return replace(self, duration_s=float(duration_s), settle_s=min(self.settle_s, duration_s))
+
+
+TOP_KEYS = {"scenario", "path", "guidance", "speeds", "group"}
+
+
+def load(path: str | FsPath) -> Scenario:
+    """Read and validate a scenario TOML file."""
+    file = str(path)
+    try:
+        text = FsPath(path).read_bytes()
+    except OSError as exc:
+        raise ScenarioError(f"{file}: cannot read scenario file: {exc.strerror or exc}") from None
+    try:
+        data = tomllib.loads(text.decode("utf-8"))
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(f"{file}: not UTF-8 text ({exc.reason} at byte {exc.start})") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{file}: not valid TOML: {exc}") from None
+    return parse(data, file)
+
+
+def parse(data: dict, file: str = "<memory>") -> Scenario:
+    """Validate an already parsed TOML document (see :func:`load`)."""
+    unknown = sorted(set(data) - TOP_KEYS)
+    if unknown:
+        raise ScenarioError(f"{file}: [{unknown[0]}] unknown section; expected one of "
+                            f"{', '.join(sorted(TOP_KEYS))}")
+    for sec in ("scenario", "path", "guidance", "group"):
+        if sec not in data:
+            raise ScenarioError(f"{file}: [{sec}] missing section")
+    s = _Section(file, "scenario", data["scenario"], SCENARIO_KEYS)
+    vals = {k: s.get(k) for k in SCENARIO_KEYS}
+    if vals["dt_s"] > vals["duration_s"]:
+        s.fail("dt_s", f"must not exceed duration_s ({vals['duration_s']:g} s)")
+    if vals["settle_s"] is None:
+        vals["settle_s"] = 0.5 * vals["duration_s"]
+    elif vals["settle_s"] > vals["duration_s"]:
+        s.fail("settle_s", f"must not exceed duration_s ({vals['duration_s']:g} s)")
+
+    path = _parse_path(file, data["path"])
+    guidance = _parse_guidance(file, data["guidance"])
+    groups_raw = data["group"]
+    if not isinstance(groups_raw, list) or not groups_raw:
+        raise ScenarioError(f"{file}: [group] must be an array of tables ([[group]]), at least one")
+    speeds_all = None
+    total = 0
+    for g in groups_raw:
+        if isinstance(g, dict) and isinstance(g.get("count"), int):
+            total += g["count"]
+    if "speeds" in data:
+        sp = _Section(file, "speeds", data["speeds"], SPEED_KEYS)
+        lo, hi = sp.get("linspace")
+        if not (0 < lo <= hi):
+            sp.fail("linspace", f"expected 0 < lo <= hi, got [{lo:g}, {hi:g}]")
+        speeds_all = np.linspace(lo, hi, total)
+        seed = sp.get("shuffle_seed")
+        if seed is not None:
+            # legacy RandomState keeps the seed's published shuffles reproducible
+            np.random.RandomState(seed).shuffle(speeds_all)
+        k = sp.get("boost_last")
+        if k > total:
+            sp.fail("boost_last", f"exceeds the number of robots ({total})")
+        if k:
+            speeds_all[total - k:] += sp.get("boost")
+        if np.any(speeds_all <= 0):
+            sp.fail("boost", "makes a speed <= 0")
+    groups = []
+    offset = 0
+    names = [g.get("name") if isinstance(g, dict) else None for g in groups_raw]
+    for gi, g in enumerate(groups_raw):
+        groups.append(_parse_group(file, f"group[{gi}]", g, names, speeds_all, offset, path))
+        offset += groups[-1].count
+    if len(set(names)) != len(names):
+        raise ScenarioError(f"{file}: [group] names must be unique, got {names}")
+    return Scenario(path=path, guidance=guidance, groups=tuple(groups), source=file, **vals)
+
+
+def _parse_path(file: str, table) -> PathSpec:
+    s = _Section(file, "path", table, PATH_KEYS)
+    kind = s.get("kind")
+    need = {"circle": ("radius",), "ellipse": ("a", "b"), "superellipse": ("a", "b")}
+    if kind not in need:
+        s.fail("kind", f"expected one of 'circle', 'ellipse', 'superellipse', got {kind!r}")
+    vals = {k: s.get(k) for k in PATH_KEYS}
+    for k in need[kind]:
+        if vals[k] is None:
+            s.fail(k, f"missing; a {kind} needs {' and '.join(need[kind])}")
+    for k in ("a", "b", "radius", "n"):
+        if k in table and k not in need[kind] and not (k == "n" and kind == "superellipse"):
+            s.fail(k, f"does not apply to a {kind}")
+    return PathSpec(**vals)
+
+
+def _parse_guidance(file: str, table) -> GuidanceSpec:
+    s = _Section(file, "guidance", table, GUIDANCE_KEYS)
+    vals = {k: s.get(k) for k in GUIDANCE_KEYS}
+    if vals["verlet_skin"] is None:
+        vals["verlet_skin"] = 0.25 * vals["sensing_range"] if math.isfinite(vals["sensing_range"]) else 0.0
+    return GuidanceSpec(**vals)
+
+
+def _parse_group(file, where, table, names, speeds_all, offset, path_spec) -> GroupSpec:
+    s = _Section(file, where, table, GROUP_KEYS)
+    vals = {k: s.get(k) for k in GROUP_KEYS}
+    try:
+        direction = Direction.parse(vals["direction"])
+    except ValueError as exc:
+        s.fail("direction", str(exc))
+    count = vals["count"]
+    if vals["speeds"] is not None:
+        speeds = vals["speeds"]
+        if len(speeds) != count:
+            s.fail("speeds", f"has {len(speeds)} values for count = {count}")
+    elif speeds_all is not None:
+        speeds = tuple(float(x) for x in speeds_all[offset:offset + count])
+    else:
+        s.fail("speeds", "missing; give speeds here or a [speeds] section")
+    avoid: dict[str, Relation] = {n: Relation.OVERTAKE for n in names}
+    for other, rel in (vals["avoid"] or {}).items():
+        if other not in names:
+            s.fail(f"avoid.{other}", f"no group named {other!r}; groups are {names}")
+        try:
+            avoid[other] = Relation(rel)
+        except ValueError:
+            s.fail(f"avoid.{other}", f"expected one of 'overtake', 'static', 'ignore', got {rel!r}")
+    init = _parse_init(file, f"{where}.init", vals["init"], count)
+    return GroupSpec(name=vals["name"], count=count, direction=direction, r=vals["r"], d=vals["d"],
+                     gamma=vals["gamma"], omega_max_rad_s=vals["omega_max_rad_s"], speeds=speeds,
+                     avoid=avoid, init=init)
+
+
+def _parse_init(file, where, table, count) -> InitSpec:
+    s = _Section(file, where, table, INIT_KEYS)
+    vals = {k: s.get(k) for k in INIT_KEYS}
+    kind = vals["kind"]
+    allowed = {
+        InitKind.EXPLICIT: {"kind", "positions", "headings_rad"},
+        InitKind.LEVEL_SET: {"kind", "level", "phase_rad"},
+        InitKind.MOTHER_SHIP: {"kind", "ship_position", "ship_heading_rad", "ship_speed", "clearance_r",
+                               "require_safe_set"},
+        InitKind.BAND: {"kind", "level_min", "level_max", "seed", "clearance_r"},
+    }[kind]
+    for k in table:
+        if k not in allowed:
+            s.fail(k, f"does not apply to init kind {kind.value!r} (allowed: {', '.join(sorted(allowed))})")
+    if kind is InitKind.EXPLICIT:
+        for k in ("positions", "headings_rad"):
+            if vals[k] is None:
+                s.fail(k, "missing for init kind 'explicit'")
+            if len(vals[k]) != count:
+                s.fail(k, f"has {len(vals[k])} entries for count = {count}")
+    if kind is InitKind.BAND:
+        for k in ("level_min", "level_max"):
+            if vals[k] is None:
+                s.fail(k, "missing for init kind 'band'")
+        if vals["level_min"] > vals["level_max"]:
+            s.fail("level_min", f"must not exceed level_max ({vals['level_max']:g})")
+    if kind is InitKind.MOTHER_SHIP:
+        for k in ("ship_position", "ship_heading_rad", "ship_speed"):
+            if vals[k] is None:
+                s.fail(k, "missing for init kind 'mother_ship'")
+    return InitSpec(**vals)

@@ -1,0 +1,277 @@
+"""Per-robot parameters and the guidance decision shared by every runner mode.
+
+:class:`SwarmSpec` turns a scenario into flat (N,) arrays; :class:`GuidanceCore`
+takes the states a robot knows (true states in batch, received ones elsewhere) and
+returns the swarm law's turn rates. Neither does I/O or reads a clock.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from guidance import GvfLaw, NeighbourRate, Relation
+from guidance.gvf import omega_ref as gvf_omega_ref
+from guidance.c3bf import barrier
+from guidance.neighbours import VerletPairs
+from guidance.paths import Path
+from guidance.swarm import SwarmStep, swarm_law
+from shoal.errors import ScenarioError
+from shoal.scenario import InitKind, Scenario
+
+_REL_CODE = {Relation.OVERTAKE: 0, Relation.STATIC: 1, Relation.IGNORE: 2, Relation.OBSTACLE: 3}
+
+
+@dataclass(frozen=True)
+class SwarmSpec:
+    """Flat per-robot arrays, robot ids 0..N-1 in group order."""
+
+    group_names: tuple[str, ...]
+    group: np.ndarray  # (N,) int index into group_names
+    sigma: np.ndarray  # (N,) +1 clockwise, -1 counter-clockwise
+    r: np.ndarray
+    d: np.ndarray
+    gamma: np.ndarray
+    omega_max: np.ndarray
+    speed: np.ndarray
+    relation: np.ndarray  # (G, G) int: how group a treats group b (0 overtake, 1 static, 2 ignore)
+
+    @property
+    def n(self) -> int:
+        return len(self.group)
+
+    @classmethod
+    def from_scenario(cls, sc: Scenario) -> "SwarmSpec":
+        names = tuple(g.name for g in sc.groups)
+        rep = lambda f: np.concatenate([np.full(g.count, float(f(g))) for g in sc.groups])  # noqa: E731
+        rel = np.array([[_REL_CODE[g.avoid[o]] for o in names] for g in sc.groups], dtype=np.int8)
+        return cls(
+            group_names=names,
+            group=np.concatenate([np.full(g.count, k) for k, g in enumerate(sc.groups)]),
+            sigma=rep(lambda g: int(g.direction)),
+            r=rep(lambda g: g.r), d=rep(lambda g: g.d), gamma=rep(lambda g: g.gamma),
+            omega_max=rep(lambda g: g.omega_max_rad_s),
+            speed=np.concatenate([np.asarray(g.speeds, dtype=float) for g in sc.groups]),
+            relation=rel,
+        )
+
+
+@dataclass(frozen=True)
+class Decision:
+    """One guidance tick for the whole fleet: (N,) arrays plus the pairs considered."""
+
+    omega: np.ndarray
+    omega_ref: np.ndarray
+    u_safe: np.ndarray
+    n_active: np.ndarray
+    pair_i: np.ndarray
+    pair_j: np.ndarray
+    step: SwarmStep | None
+
+
+class GuidanceCore:
+    """GVF + C3BF swarm law for a fleet, with a reusable neighbour list."""
+
+    def __init__(self, spec: SwarmSpec, path: Path, ke: float, kd: float, law: GvfLaw,
+                 sensing_range: float, lg_guard: float, neighbour_rate: NeighbourRate,
+                 verlet_skin: float) -> None:
+        self.spec, self.path = spec, path
+        self.ke, self.kd, self.law = ke, kd, law
+        self.lg_guard = lg_guard
+        self.neighbour_rate = neighbour_rate
+        self.neighbours = VerletPairs(sensing_range, verlet_skin)
+        self._any_static = bool(np.any(spec.relation == 1))
+        self._any_ignore = bool(np.any(spec.relation == 2))
+        self._any_obstacle = bool(np.any(spec.relation == 3))
+
+    @classmethod
+    def from_scenario(cls, sc: Scenario, spec: SwarmSpec | None = None) -> "GuidanceCore":
+        g = sc.guidance
+        return cls(spec or SwarmSpec.from_scenario(sc), sc.path.build(), g.ke, g.kd, g.gvf_law,
+                   g.sensing_range, g.lg_guard, g.neighbour_rate, g.verlet_skin)
+
+    def decide(self, pos: np.ndarray, vel: np.ndarray, heading: np.ndarray, speed: np.ndarray,
+               active: np.ndarray, omega_last: np.ndarray) -> Decision:
+        """Turn rates for the active robots (inactive ones get 0).
+
+        pos, vel : (N, 2) positions and ground velocities; heading, speed : (N,) course
+        (rad) and ground speed; active : (N,) bool; omega_last : (N,) last applied rates.
+        """
+        sp = self.spec
+        n = sp.n
+        w_ref = np.zeros(n)
+        members = np.flatnonzero(active)
+        if members.size == 0:
+            z = np.zeros(n)
+            e = np.empty(0, dtype=np.int64)
+            return Decision(z, z, z, np.zeros(n, dtype=np.int64), e, e, None)
+        w_ref[members] = gvf_omega_ref(self.path, pos[members], heading[members], speed[members],
+                                       self.ke, self.kd, sp.sigma[members], self.law)
+        pi, pj = self.neighbours.pairs(pos, members)
+        static = obstacle = None
+        if self._any_static or self._any_ignore or self._any_obstacle:
+            rel = sp.relation[sp.group[pi], sp.group[pj]]
+            if self._any_ignore:
+                keep = rel != 2
+                pi, pj, rel = pi[keep], pj[keep], rel[keep]
+            static = rel == 1
+            obstacle = rel == 3
+        known = np.full(n, self.neighbour_rate is NeighbourRate.KNOWN)
+        step = swarm_law(pos, vel, w_ref, pi, pj, omega_last=omega_last, omega_known=known,
+                         omega_max=sp.omega_max, r=sp.r, d=sp.d, gamma=sp.gamma, sigma=sp.sigma,
+                         lg_guard=self.lg_guard, static_pair=static, unknown_rate_pair=obstacle)
+        omega = np.where(active, step.omega, 0.0)
+        return Decision(omega, w_ref, np.where(active, step.u_safe, 0.0), step.n_active, pi, pj, step)
+
+
+@dataclass
+class MotherShip:
+    """A ship moving in a straight line that releases its robots one at a time.
+
+    A robot leaves once the ship is more than ``clearance_r`` x r from every launched
+    robot (DESIGN: 2 r, the seed's caption says 2.5 r), in id order, at most one per tick.
+    """
+
+    members: np.ndarray  # robot ids carried, in launch order
+    start: np.ndarray  # (2,)
+    heading_rad: float
+    speed: float
+    clearance: np.ndarray  # (M,) clearance distance per member
+    require_safe_set: bool = True
+    next_index: int = 0
+
+    def position(self, t_s: float) -> np.ndarray:
+        return self.start + self.speed * t_s * np.array([np.cos(self.heading_rad), np.sin(self.heading_rad)])
+
+    def waiting(self) -> np.ndarray:
+        return self.members[self.next_index:]
+
+    def try_launch(self, t_s: float, pos: np.ndarray, vel: np.ndarray, active: np.ndarray,
+                   spec: "SwarmSpec") -> int | None:
+        """Launch the next robot if clear; returns its id or None.
+
+        Clear means farther than the clearance from every launched robot and, with
+        ``require_safe_set``, starting inside every pair's safe set: h >= 0 both ways
+        (the seed's theorem assumes q_ij(0) in C_ij; a robot released behind a slower
+        one and closing on it starts outside and can be unable to turn away in time).
+        """
+        if self.next_index >= len(self.members):
+            return None
+        ship = self.position(t_s)
+        rid = int(self.members[self.next_index])
+        flying = np.flatnonzero(active)
+        if flying.size:
+            dist = np.hypot(*(pos[flying] - ship).T)
+            if dist.min() <= self.clearance[self.next_index]:
+                return None
+            if self.require_safe_set:
+                v_k = spec.speed[rid] * np.array([np.cos(self.heading_rad), np.sin(self.heading_rad)])
+                h_kj = barrier(ship, v_k, pos[flying], vel[flying], spec.r[rid], spec.d[rid])
+                h_jk = barrier(pos[flying], vel[flying], ship, v_k, spec.r[flying], spec.d[flying])
+                if min(h_kj.min(), h_jk.min()) < 0.0:
+                    return None
+        self.next_index += 1
+        return rid
+
+
+def initial_states(sc: Scenario, spec: SwarmSpec, path: Path):
+    """Initial positions (N, 2), headings (N,), active mask (N,) and mother ships."""
+    n = spec.n
+    pos = np.zeros((n, 2))
+    heading = np.zeros(n)
+    active = np.ones(n, dtype=bool)
+    ships: list[MotherShip] = []
+    placed = np.zeros(n, dtype=bool)  # robots already placed, for band deployment checks
+    off = 0
+    for g in sc.groups:
+        ids = np.arange(off, off + g.count)
+        init = g.init
+        if init.kind is InitKind.EXPLICIT:
+            pos[ids] = np.asarray(init.positions)
+            heading[ids] = np.asarray(init.headings_rad)
+        elif init.kind is InitKind.LEVEL_SET:
+            pos[ids], heading[ids] = level_set_start(path, g.count, init.level, init.phase_rad,
+                                                     int(g.direction))
+        elif init.kind is InitKind.BAND:
+            band_start(path, spec, ids, init, pos, heading, placed)
+        else:
+            active[ids] = False
+            start = np.asarray(init.ship_position, dtype=float)
+            pos[ids] = start
+            heading[ids] = init.ship_heading_rad
+            ships.append(MotherShip(ids, start, float(init.ship_heading_rad), float(init.ship_speed),
+                                    np.full(g.count, init.clearance_r * g.r),
+                                    require_safe_set=init.require_safe_set))
+        placed[ids] = True
+        off += g.count
+    return pos, heading, active, ships
+
+
+def band_start(path: Path, spec: SwarmSpec, ids: np.ndarray, init, pos: np.ndarray,
+               heading: np.ndarray, placed: np.ndarray, max_tries: int = 20000) -> None:
+    """Place robots ``ids`` at random in the band level_min <= phi <= level_max, heading
+    along their orbit, accepting a spot only if it is farther than clearance_r x r from
+    every placed robot and every pair the swarm law will constrain starts in its safe set
+    (h >= 0 both ways, with v_j = 0 towards static obstacles). Writes into pos/heading."""
+    from guidance.gvf import rot_e
+
+    rng = np.random.default_rng(init.seed)
+    sigma = spec.sigma
+    for rid in ids:
+        for _ in range(max_tries):
+            lvl = rng.uniform(init.level_min, init.level_max)
+            ang = rng.uniform(0.0, 2 * np.pi)
+            p = path.point_at(np.array([ang]), lvl)[0]
+            tan = sigma[rid] * rot_e(path.grad(p))
+            hd = float(np.arctan2(tan[1], tan[0]))
+            others = np.flatnonzero(placed)
+            if others.size == 0 or _clear(p, hd, rid, others, pos, heading, spec, init.clearance_r):
+                pos[rid], heading[rid] = p, hd
+                placed[rid] = True
+                break
+        else:
+            raise ScenarioError(f"band deployment: no safe spot for robot {rid} after {max_tries} "
+                                f"tries; widen the band or lower clearance_r")
+
+
+def _clear(p, hd, k, others, pos, heading, spec: SwarmSpec, clearance_r: float) -> bool:
+    dist = np.hypot(*(pos[others] - p).T)
+    if dist.min() <= clearance_r * max(spec.r[k], spec.r[others].max()):
+        return False
+    v_k = spec.speed[k] * np.array([np.cos(hd), np.sin(hd)])
+    v_o = spec.speed[others, None] * np.stack((np.cos(heading[others]), np.sin(heading[others])), -1)
+    rel_ko = spec.relation[spec.group[k], spec.group[others]]
+    rel_ok = spec.relation[spec.group[others], spec.group[k]]
+    # k considers the others (a non-cooperating obstacle is checked as static here)
+    rel_ko = np.where(rel_ko == 3, 1, rel_ko)
+    rel_ok = np.where(rel_ok == 3, 1, rel_ok)
+    m = rel_ko != 2
+    if m.any():
+        vo = np.where((rel_ko[m] == 1)[:, None], 0.0, v_o[m])
+        if barrier(p, v_k, pos[others[m]], vo, spec.r[k], spec.d[k]).min() < 0:
+            return False
+    m = rel_ok != 2
+    if m.any():
+        vk = np.where((rel_ok[m] == 1)[:, None], 0.0, v_k)
+        o = others[m]
+        if barrier(pos[o], v_o[m], p, vk, spec.r[o], spec.d[o]).min() < 0:
+            return False
+    return True
+
+
+def level_set_start(path: Path, count: int, level: float, phase_rad: float, sigma: int):
+    """``count`` points evenly spaced by arc length on phi = level, heading along the orbit."""
+    from guidance.gvf import rot_e  # local: only needed at set-up
+
+    if not hasattr(path, "point_at"):
+        raise ScenarioError("level_set initialisation needs a path with point_at (ellipse or circle)")
+    fine = np.linspace(0.0, 2 * np.pi, 4097)
+    pts = path.point_at(fine, level)
+    seg = np.hypot(*np.diff(pts, axis=0).T)
+    s = np.concatenate(([0.0], np.cumsum(seg)))
+    targets = np.arange(count) / count * s[-1]
+    ang = np.interp(targets, s, fine) + phase_rad
+    p = path.point_at(ang, level)
+    tangent = sigma * rot_e(path.grad(p))
+    return p, np.arctan2(tangent[:, 1], tangent[:, 0])

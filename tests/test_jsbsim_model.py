@@ -1,0 +1,259 @@
+"""The shoal_uav JSBSim model, its flight controller and JsbsimFleet, on real JSBSim.
+
+The bounds below are the ones stated in aircraft/models/README.md ("Measured
+behaviour"): measured values with a margin.
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+from aircraft.flight_controller import FlightMode
+from fdm.base import CommandKind, Fleet
+from fdm.jsbsim_fleet import JsbsimFleet, Turbulence, bare_step_throughput, make_trimmed_fdm
+
+G = 9.80665
+RATE_HZ = 120.0
+DT = 1.0 / RATE_HZ
+
+# bounds (README, "Measured behaviour")
+RISE_10_90_MAX_S = 0.6
+OVERSHOOT_MAX_DEG = 1.5
+STEADY_ERR_MAX_DEG = 0.2  # |bank - 30| from 5 s after the step on
+TURN_RATE_REL_ERR_MAX = 0.05
+ALT_DEV_MAX_M = 5.0
+SPEED_DEV_MAX_M_S = 1.0
+
+
+def _fleet(airspeed=22.0, **kw):
+    return JsbsimFleet(47.0, 8.0, [[0.0, 0.0]], 0.0, airspeed, 100.0, fdm_rate_hz=RATE_HZ, **kw)
+
+
+def fly_bank_step(airspeed_m_s, bank_deg=30.0, level_s=2.0, turn_s=20.0, back_s=12.0):
+    """Level, then a bank step held ``turn_s``, then back to level; every FDM step logged."""
+    rows = []
+    with _fleet(airspeed_m_s) as fleet:
+        for duration, bank in ((level_s, 0.0), (turn_s, bank_deg), (back_s, 0.0)):
+            fleet.command([math.radians(bank)])
+            for _ in range(int(round(duration * RATE_HZ))):
+                fleet.step(DT)
+                s = fleet.state()
+                rows.append(
+                    (
+                        fleet.sim_time_s,
+                        math.degrees(s.bank_rad[0]),
+                        s.alt_m[0],
+                        s.airspeed_m_s[0],
+                        s.turn_rate_rad_s[0],
+                        s.ground_speed_m_s[0],
+                        s.course_rad[0],
+                    )
+                )
+    a = np.array(rows)
+    t, bank, alt, vt, turn_rate, gs, course = a.T
+    in_turn = (t > level_s) & (t <= level_s + turn_s + 1e-9)
+    tt = t[in_turn] - level_s
+    bb = bank[in_turn]
+    t10 = tt[np.argmax(bb >= 0.1 * bank_deg)]
+    t90 = tt[np.argmax(bb >= 0.9 * bank_deg)]
+    steady = in_turn & (t > level_s + 5.0)
+    late = in_turn & (t > level_s + turn_s - 10.0)
+    outside_1deg = np.abs(bb - bank_deg) > 1.0
+    settle = tt[np.nonzero(outside_1deg)[0][-1]] if outside_1deg.any() else 0.0
+    return {
+        "rise_10_90_s": t90 - t10,
+        "overshoot_deg": bb.max() - bank_deg,
+        "settle_1deg_s": settle,
+        "steady_err_deg": np.abs(bank[steady] - bank_deg).max(),
+        "turn_rate_meas": turn_rate[late].mean(),
+        "turn_rate_pred_meas_bank": (-G * np.tan(np.radians(bank[late])) / gs[late]).mean(),
+        "turn_rate_pred_cmd_bank": (-G * math.tan(math.radians(bank_deg)) / gs[late]).mean(),
+        "alt_dev_m": np.abs(alt - 100.0).max(),
+        "speed_dev_m_s": np.abs(vt - airspeed_m_s).max(),
+        "final_bank_deg": bank[-1],
+        "course_change_rad": np.unwrap(course)[-1] - course[0],
+    }
+
+
+# ------------------------------------------------------------------ the model
+
+
+@pytest.mark.parametrize("airspeed", [16.0, 22.0, 28.0])
+def test_model_trims_across_its_speed_range(airspeed):
+    fdm = make_trimmed_fdm(47.0, 8.0, 100.0, 0.0, airspeed, fdm_rate_hz=RATE_HZ)
+    vt = fdm["velocities/vt-fps"] * 0.3048
+    assert vt == pytest.approx(airspeed, abs=0.05)
+    assert abs(fdm["attitude/phi-deg"]) < 0.5
+    assert abs(fdm["aero/beta-deg"]) < 0.5
+    assert -3.0 < fdm["aero/alpha-deg"] < 6.0
+    assert 0.02 < fdm["fcs/throttle-cmd-norm"] < 0.6
+    assert abs(fdm["fcs/pitch-trim-cmd-norm"]) < 0.3
+    assert 2000.0 < fdm["propulsion/engine/propeller-rpm"] < 9000.0
+    # trimmed means unaccelerated: a second of free flight keeps speed, height and wings level
+    for _ in range(int(RATE_HZ)):
+        fdm.run()
+    assert fdm["velocities/vt-fps"] * 0.3048 == pytest.approx(airspeed, abs=0.1)
+    assert fdm["position/h-sl-ft"] * 0.3048 == pytest.approx(100.0, abs=0.5)
+    assert abs(fdm["attitude/phi-deg"]) < 1.0
+
+
+def test_trim_below_stall_fails_loudly():
+    with pytest.raises(RuntimeError, match="trim failed"):
+        make_trimmed_fdm(47.0, 8.0, 100.0, 0.0, 6.0, fdm_rate_hz=RATE_HZ)
+
+
+# ---------------------------------------------------------- the flight controller
+
+
+@pytest.fixture(scope="module")
+def bank_step_22():
+    return fly_bank_step(22.0)
+
+
+def test_bank_step_is_tracked(bank_step_22):
+    m = bank_step_22
+    assert m["rise_10_90_s"] < RISE_10_90_MAX_S
+    assert m["overshoot_deg"] < OVERSHOOT_MAX_DEG
+    assert m["steady_err_deg"] < STEADY_ERR_MAX_DEG
+    assert abs(m["final_bank_deg"]) < 1.0
+
+
+def test_steady_30_deg_turn_rate_matches_coordinated_turn(bank_step_22):
+    m = bank_step_22
+    assert m["turn_rate_meas"] < 0.0  # right wing down turns clockwise
+    assert m["turn_rate_meas"] == pytest.approx(m["turn_rate_pred_meas_bank"], rel=TURN_RATE_REL_ERR_MAX)
+    assert m["turn_rate_meas"] == pytest.approx(m["turn_rate_pred_cmd_bank"], rel=TURN_RATE_REL_ERR_MAX)
+    assert m["course_change_rad"] < -3.0  # most of a clockwise circle in 20 s
+
+
+def test_altitude_and_airspeed_held_through_turn_and_back(bank_step_22):
+    m = bank_step_22
+    assert m["alt_dev_m"] < ALT_DEV_MAX_M
+    assert m["speed_dev_m_s"] < SPEED_DEV_MAX_M_S
+
+
+@pytest.mark.parametrize("airspeed", [16.0, 28.0])
+def test_bank_step_at_the_ends_of_the_speed_range(airspeed):
+    m = fly_bank_step(airspeed, turn_s=12.0, back_s=6.0)
+    assert m["rise_10_90_s"] < RISE_10_90_MAX_S
+    assert m["overshoot_deg"] < OVERSHOOT_MAX_DEG
+    assert m["steady_err_deg"] < STEADY_ERR_MAX_DEG
+    assert m["turn_rate_meas"] == pytest.approx(m["turn_rate_pred_cmd_bank"], rel=TURN_RATE_REL_ERR_MAX)
+    assert m["alt_dev_m"] < ALT_DEV_MAX_M
+    assert m["speed_dev_m_s"] < SPEED_DEV_MAX_M_S
+
+
+def test_left_bank_turns_counter_clockwise():
+    with _fleet() as fleet:
+        fleet.command([math.radians(-30.0)])
+        for _ in range(40):
+            fleet.step(0.1)
+        s = fleet.state()
+    assert s.bank_rad[0] == pytest.approx(math.radians(-30.0), abs=math.radians(1.0))
+    assert s.turn_rate_rad_s[0] == pytest.approx(G * math.tan(math.radians(30.0)) / s.ground_speed_m_s[0], rel=0.05)
+
+
+def test_bank_limit_and_modes():
+    with _fleet(bank_limit_rad=math.radians(25.0)) as fleet:
+        fleet.command([math.radians(60.0)])
+        for _ in range(40):
+            fleet.step(0.1)
+        assert math.degrees(fleet.state().bank_rad[0]) == pytest.approx(25.0, abs=1.0)
+        fleet.set_mode(FlightMode.WINGS_LEVEL)
+        for _ in range(40):
+            fleet.step(0.1)
+        assert abs(math.degrees(fleet.state().bank_rad[0])) < 1.0
+        fleet.controllers[0].loiter_bank_rad = math.radians(-15.0)
+        fleet.set_mode(FlightMode.LOITER)
+        for _ in range(40):
+            fleet.step(0.1)
+        s = fleet.state()
+        assert math.degrees(s.bank_rad[0]) == pytest.approx(-15.0, abs=1.0)
+        assert s.turn_rate_rad_s[0] > 0.0
+
+
+# ------------------------------------------------------------------ the fleet
+
+
+def test_fleet_protocol_frames_and_initial_state():
+    pos = np.array([[0.0, 0.0], [300.0, -200.0], [-150.0, 400.0]])
+    course = np.array([0.0, math.pi / 2, -2.5])
+    with JsbsimFleet(47.0, 8.0, pos, course, [18.0, 22.0, 26.0], 120.0, origin_h_m=400.0) as fleet:
+        assert isinstance(fleet, Fleet)
+        assert fleet.command_kind is CommandKind.BANK_ANGLE
+        assert fleet.n == 3
+        s = fleet.state()
+        np.testing.assert_allclose(s.pos_m, pos, atol=0.01)
+        np.testing.assert_allclose(s.course_rad, course, atol=1e-3)
+        np.testing.assert_allclose(s.ground_speed_m_s, [18.0, 22.0, 26.0], atol=0.01)
+        np.testing.assert_allclose(s.airspeed_m_s, [18.0, 22.0, 26.0], atol=0.01)
+        np.testing.assert_allclose(s.alt_m, 120.0, atol=0.01)
+        np.testing.assert_allclose(s.turn_rate_rad_s, 0.0, atol=2e-3)
+        fleet.command(np.zeros(3))
+        fleet.step(2.0)
+        s2 = fleet.state()
+        assert fleet.sim_time_s == pytest.approx(2.0)
+        # straight and level: displacement along the course at the ground speed
+        d = s2.pos_m - s.pos_m
+        np.testing.assert_allclose(np.arctan2(d[:, 1], d[:, 0]), course, atol=5e-3)
+        np.testing.assert_allclose(np.hypot(d[:, 0], d[:, 1]), 2.0 * np.array([18.0, 22.0, 26.0]), rtol=5e-3)
+        np.testing.assert_allclose(s2.vel_m_s, d / 2.0, rtol=5e-3, atol=0.05)
+        with pytest.raises(ValueError):
+            fleet.command(np.zeros(2))
+
+
+def test_step_rounds_to_whole_fdm_steps():
+    with _fleet() as fleet:
+        fleet.step(0.1)
+        assert fleet.sim_time_s == pytest.approx(12 * DT)
+        fleet.step(0.02)  # 2.4 FDM steps -> 2
+        assert fleet.sim_time_s == pytest.approx(14 * DT)
+        with pytest.raises(ValueError):
+            fleet.step(0.001)
+
+
+def test_constant_wind_crab_and_ground_speed():
+    wind = (5.0, -3.0, 0.0)
+    with _fleet(wind_enu_m_s=wind) as fleet:
+        s = fleet.state()
+        # trimmed with the heading crabbed: course over ground as asked, air speed as asked
+        assert s.course_rad[0] == pytest.approx(0.0, abs=1e-3)
+        assert s.airspeed_m_s[0] == pytest.approx(22.0, abs=0.01)
+        fleet.command([0.0])
+        fleet.step(5.0)
+        s = fleet.state()
+        assert s.course_rad[0] == pytest.approx(0.0, abs=0.02)
+        assert s.airspeed_m_s[0] == pytest.approx(22.0, abs=0.3)
+        # air speed 22 along a heading crabbed 3/22 rad into the wind, plus the wind
+        assert s.ground_speed_m_s[0] == pytest.approx(math.sqrt(22.0**2 - 3.0**2) + 5.0, abs=0.3)
+
+
+def test_turbulence_is_seeded_and_flyable():
+    def run(seed):
+        with _fleet(turbulence=Turbulence(windspeed_20ft_m_s=6.0, severity=3, seed=seed)) as fleet:
+            fleet.command([math.radians(20.0)])
+            alts, speeds = [], []
+            for _ in range(100):
+                fleet.step(0.1)
+                s = fleet.state()
+                alts.append(s.alt_m[0])
+                speeds.append(s.airspeed_m_s[0])
+            return np.array(alts), np.array(speeds), s.pos_m.copy()
+
+    a1, v1, p1 = run(5)
+    a2, v2, p2 = run(5)
+    a3, v3, p3 = run(6)
+    np.testing.assert_array_equal(p1, p2)
+    assert not np.array_equal(p1, p3)
+    assert np.std(v1) > 0.05  # the air is actually moving
+    assert np.abs(a1 - 100.0).max() < 10.0
+    assert np.abs(v1 - 22.0).max() < 4.0
+
+
+def test_stepping_cost_is_visible():
+    with _fleet() as fleet:
+        fleet.step(1.0)
+        assert fleet.aircraft_fdm_steps == 120
+        assert fleet.throughput_aircraft_steps_per_s > 1000.0
+    assert bare_step_throughput(n_aircraft=1, seconds=1.0) > 1000.0
