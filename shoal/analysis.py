@@ -138,6 +138,15 @@ def summarize(out_dir: str | Path, sc: Scenario) -> dict:
         "settle_s": sc.settle_s,
         "parameters": _parameters(sc),
     }
+    # robots engaged in no C3BF constraint during the final window ("free")
+    free = (grid["n_constraints"][final].max(axis=0) == 0) & active[-1]
+    res["n_free_at_end"] = int(free.sum())
+    res["final_max_abs_path_error_free"] = float(e[final][:, free].max()) if free.any() else 0.0
+    res["final_max_abs_orbit_error_free"] = float(orbit_err[final][:, free].max()) if free.any() else 0.0
+    if sc.max_path_error_free is not None:
+        res["path_error_free_within_band"] = bool(res["final_max_abs_path_error_free"] <= sc.max_path_error_free)
+    if sc.max_orbit_error_free is not None:
+        res["orbit_error_free_within_band"] = bool(res["final_max_abs_orbit_error_free"] <= sc.max_orbit_error_free)
     if sc.max_path_error is not None:
         res["max_path_error_band"] = sc.max_path_error
         res["path_error_within_band"] = bool(res["final_max_abs_path_error"] <= sc.max_path_error)

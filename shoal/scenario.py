@@ -178,6 +178,10 @@ SCENARIO_KEYS = {
                            doc="documented band |phi| after settling (correct GVF law)"),
     "max_orbit_error": _Key("float", default=None, lo=0.0,
                             doc="documented band around each robot's own lone orbit"),
+    "max_path_error_free": _Key("float", default=None, lo=0.0,
+                                doc="band |phi| at the end for robots not overtaking then"),
+    "max_orbit_error_free": _Key("float", default=None, lo=0.0,
+                                 doc="lone-orbit band at the end for robots not overtaking then"),
 }
 
 PATH_KEYS = {
@@ -317,6 +321,8 @@ class Scenario:
     constraint_log: ConstraintLog
     max_path_error: float | None
     max_orbit_error: float | None
+    max_path_error_free: float | None
+    max_orbit_error_free: float | None
     path: PathSpec
     guidance: GuidanceSpec
     groups: tuple[GroupSpec, ...]

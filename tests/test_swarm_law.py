@@ -1,0 +1,119 @@
+"""Overtaking rule and swarm law: hand cases, invariants and the mirrored rule."""
+
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from guidance.c3bf import pair_terms
+from guidance.swarm import combine, pair_constraints, swarm_law
+
+M = np.diag([-1.0, 1.0])  # mirror x -> -x
+
+
+def _random_swarm(seed, n=6):
+    rng = np.random.default_rng(seed)
+    pos = rng.uniform(-6, 6, size=(n, 2))
+    heading = rng.uniform(-np.pi, np.pi, n)
+    speed = rng.uniform(0.5, 8.0, n)
+    vel = speed[:, None] * np.stack((np.cos(heading), np.sin(heading)), -1)
+    w_ref = rng.uniform(-1, 1, n)
+    w_last = rng.uniform(-1, 1, n)
+    i, j = np.nonzero(~np.eye(n, dtype=bool))
+    return pos, vel, w_ref, w_last, i, j
+
+
+def _law(pos, vel, w_ref, w_last, i, j, sigma, known=True, guard=0.1, wmax=np.inf):
+    n = len(pos)
+    ones = np.ones(n)
+    return swarm_law(pos, vel, w_ref, i, j, omega_last=w_last, omega_known=np.full(n, known),
+                     omega_max=wmax * ones, r=0.6 * ones, d=0.6 * ones, gamma=ones,
+                     sigma=sigma * ones, lg_guard=guard)
+
+
+@settings(max_examples=150, deadline=None)
+@given(st.integers(0, 10_000), st.booleans())
+def test_mirrored_swarm_mirrors_its_decisions(seed, known):
+    """Reflecting the world (x -> -x) and the orbit direction gives the mirrored decision:
+    the same N_i and active constraints, u_safe and omega negated."""
+    pos, vel, w_ref, w_last, i, j = _random_swarm(seed)
+    a = _law(pos, vel, w_ref, w_last, i, j, +1, known)
+    b = _law(pos @ M, vel @ M, -w_ref, -w_last, i, j, -1, known)
+    assert np.array_equal(a.constraints.in_ni, b.constraints.in_ni)
+    assert np.array_equal(a.constraints.active, b.constraints.active)
+    assert np.allclose(b.u_safe, -a.u_safe, rtol=1e-9, atol=1e-12)
+    assert np.allclose(b.omega, -a.omega, rtol=1e-9, atol=1e-12)
+
+
+@settings(max_examples=150, deadline=None)
+@given(st.integers(0, 10_000), st.sampled_from([1, -1]))
+def test_overtaking_is_always_on_the_outside(seed, sigma):
+    """Every active constraint pushes towards sigma (clockwise orbit: u_safe >= 0), and the
+    applied correction satisfies every active constraint of the robot: Psi + Lg h^i u_safe >= 0."""
+    pos, vel, w_ref, w_last, i, j = _random_swarm(seed)
+    out = _law(pos, vel, w_ref, w_last, i, j, sigma)
+    c = out.constraints
+    assert np.all(sigma * out.u_safe >= 0)
+    assert np.all(sigma * c.u_ij[c.active] > 0)
+    act = np.flatnonzero(c.active)
+    # the max over j satisfies each constraint: Psi_ij + Lg h^i (u_safe^i) >= 0
+    margin = c.psi[act] + c.terms.lg_i[act] * out.u_safe[i[act]]
+    assert np.all(margin >= -1e-9 * np.maximum(1.0, np.abs(c.psi[act])))
+
+
+def test_single_constraint_solves_the_qp_exactly():
+    """One active pair: u_safe = -Psi / Lg h^i and the corrected Psi is zero."""
+    p_i, p_j = np.array([0.0, 0.0]), np.array([3.0, -0.3])
+    v_i, v_j = np.array([4.0, 0.0]), np.array([1.0, 0.0])
+    c = pair_constraints(p_i[None], v_i[None], np.array([0.0]), p_j[None], v_j[None],
+                         np.array([0.0]), np.array([True]), np.array([1.0]), 0.6, 0.6, 1.0,
+                         np.array([1.0]), 0.1)
+    assert bool(c.in_ni[0]) and bool(c.active[0])
+    assert c.u_ij[0] == pytest.approx(-c.psi[0] / c.terms.lg_i[0])
+    t = c.terms
+    assert t.lf[0] + t.lg_i[0] * c.u_ij[0] + t.lg_j[0] * 0.0 + t.h[0] ** 3 == pytest.approx(0.0, abs=1e-9)
+
+
+def test_worst_case_neighbour_rate_is_never_less_conservative():
+    pos, vel, w_ref, w_last, i, j = _random_swarm(7, n=8)
+    known = _law(pos, vel, w_ref, w_last, i, j, 1, known=True, wmax=1.5)
+    worst = _law(pos, vel, w_ref, np.zeros(8), i, j, 1, known=False, wmax=1.5)
+    # with |omega_j| <= omega_max, replacing Lg h^j omega_j by -|Lg h^j| omega_max lowers Psi
+    assert np.all(worst.constraints.psi <= known.constraints.psi + 1e-12)
+    assert np.all(worst.u_safe >= known.u_safe - 1e-12)
+
+
+def test_guard_ignores_near_singular_constraints():
+    pos, vel, w_ref, w_last, i, j = _random_swarm(11, n=8)
+    tight = _law(pos, vel, w_ref, w_last, i, j, 1, guard=0.0)
+    loose = _law(pos, vel, w_ref, w_last, i, j, 1, guard=1e9)
+    assert not loose.constraints.active.any() and np.all(loose.u_safe == 0)
+    assert np.array_equal(loose.constraints.guarded, tight.constraints.in_ni & (tight.constraints.psi < 0))
+
+
+def test_static_obstacle_has_no_lg_j_and_no_rate():
+    pos = np.array([[0.0, 0.0], [3.0, 0.1]])
+    vel = np.array([[3.0, 0.0], [-3.0, 0.0]])
+    i, j = np.array([0, 1]), np.array([1, 0])
+    ones = np.ones(2)
+    out = swarm_law(pos, vel, np.zeros(2), i, j, omega_last=np.array([5.0, 5.0]),
+                    omega_known=np.array([True, True]), omega_max=ones, r=0.6 * ones,
+                    d=0.6 * ones, gamma=ones, sigma=ones, lg_guard=0.1,
+                    static_pair=np.array([True, False]))
+    t0 = pair_terms(pos[0], vel[0], pos[1], np.zeros(2), 0.6, 0.6)
+    assert out.constraints.terms.lg_j[0] == 0.0
+    assert out.constraints.terms.h[0] == pytest.approx(t0.h)
+
+
+def test_turn_rate_is_limited():
+    pos, vel, w_ref, w_last, i, j = _random_swarm(3, n=8)
+    out = _law(pos, vel, 10 * w_ref, w_last, i, j, 1, wmax=0.5)
+    assert np.all(np.abs(out.omega) <= 0.5)
+
+
+def test_combine_takes_the_largest_push_per_robot():
+    class C:  # minimal stand-in for Constraints: only fields combine() reads
+        active = np.array([True, True, True, False])
+        u_ij = np.array([0.2, 0.7, -0.4, 9.0])
+    pair_i = np.array([0, 0, 1, 1])
+    u = combine(3, pair_i, C, np.array([1.0, -1.0, 1.0]))
+    assert u.tolist() == [0.7, -0.4, 0.0]
