@@ -54,7 +54,7 @@ class PairTerms:
         ``omega_j_term`` is the already multiplied Lg h^j omega_j (so that a worst case
         such as -|Lg h^j| omega_max can be passed directly).
         """
-        return self.lf + self.lg_i * omega_i + omega_j_term + gamma * self.h**3
+        return self.lf + self.lg_i * omega_i + omega_j_term + gamma * (self.h * self.h * self.h)
 
 
 def pair_terms(p_i: np.ndarray, v_i: np.ndarray, p_j: np.ndarray, v_j: np.ndarray,
