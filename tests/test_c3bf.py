@@ -2,8 +2,8 @@
 
 Along p_dot_k = s_k (cos th_k, sin th_k), th_dot_k = omega_k the barrier's derivative is
 dh/dt = Lf h + Lg h^i omega_i + Lg h^j omega_j. We integrate both robots exactly
-(arc flow) for +/- eps and compare (h(+eps) - h(-eps)) / (2 eps) with the analytic value:
-relative error <= 1e-6 (issue #2).
+(arc flow) for +/- eps, +/- 2 eps and compare the central difference (fourth-order
+stencil) with the analytic value: relative error <= 1e-6 (issue #2).
 """
 
 import numpy as np
@@ -38,9 +38,11 @@ def test_h_dot_matches_central_difference(x, y, th_i, s_i, w_i, dist_over_r, bea
     # stay clear of the two places where h is not differentiable: |v| = 0 and q = 0
     assume(np.linalg.norm(v_j - v_i) > 0.05 * max(s_i, s_j))
     assume(t.q > 0.05 * t.dist)
-    eps = 1e-5 / max(s_i, s_j, abs(w_i), abs(w_j), 1.0)
-    fd = (_h_along(eps, p_i, th_i, s_i, w_i, p_j, th_j, s_j, w_j, r, d)
-          - _h_along(-eps, p_i, th_i, s_i, w_i, p_j, th_j, s_j, w_j, r, d)) / (2 * eps)
+    # step: a small fraction of the smallest length scale (q) travelled at the fastest
+    # relative speed; fourth-order central stencil, truncation ~ (1e-3)^4
+    eps = 1e-3 * min(float(t.q), 1.0) / max(s_i + s_j, abs(w_i) + abs(w_j), 1.0)
+    h = lambda tau: _h_along(tau, p_i, th_i, s_i, w_i, p_j, th_j, s_j, w_j, r, d)  # noqa: E731
+    fd = (-h(2 * eps) + 8 * h(eps) - 8 * h(-eps) + h(-2 * eps)) / (12 * eps)
     analytic = t.lf + t.lg_i * w_i + t.lg_j * w_j
     scale = abs(t.lf) + abs(t.lg_i * w_i) + abs(t.lg_j * w_j)
     assert abs(analytic - fd) <= 1e-6 * scale + 1e-9
