@@ -1,0 +1,168 @@
+"""Neighbour-state messages: wire round trip, rejection of bad payloads, the table,
+and real Zenoh sessions on loopback (explicit endpoints, multicast scouting off)."""
+
+import math
+import socket
+import struct
+import threading
+import time
+
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from comms.neighbour_msg import SIZE, NeighbourState, WireError, from_wire, to_wire
+from comms.neighbour_table import NeighbourTable
+
+f32 = lambda lo, hi: st.floats(float(np.float32(lo)), float(np.float32(hi)), width=32)  # noqa: E731
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.integers(0, 65535), st.integers(0, 65535), st.integers(0, 2**32 - 1), st.floats(0, 1e6),
+       f32(-1e5, 1e5), f32(-1e5, 1e5), f32(-1e3, 1e4), f32(-3.14, 3.14), f32(0, 150),
+       f32(-5, 5), f32(0, 150), st.booleans())
+def test_round_trip(aid, group, seq, t, x, y, z, course, gs, w, tas, known):
+    s = NeighbourState(aid, group, seq, t, x, y, z, course, gs, w, tas, known)
+    data = to_wire(s)
+    assert len(data) == SIZE == 48
+    assert from_wire(data) == s
+
+
+def _good():
+    return to_wire(NeighbourState(3, 0, 10, 1.5, 10.0, -20.0, 100.0, 0.5, 22.0, 0.1, 22.0))
+
+
+@pytest.mark.parametrize("mutate, reason", [
+    (lambda b: b[:-1], "length"),
+    (lambda b: b + b"\x00", "length"),
+    (lambda b: b"XX" + b[2:], "magic"),
+    (lambda b: b[:2] + bytes([9]) + b[3:], "version"),
+    (lambda b: b[:3] + bytes([0x80]) + b[4:], "flags"),
+    (lambda b: b[:20] + struct.pack("<f", math.nan) + b[24:], "non_finite"),
+    (lambda b: b[:36] + struct.pack("<f", -3.0) + b[40:], "implausible"),
+    (lambda b: b[:40] + struct.pack("<f", 99.0) + b[44:], "implausible"),
+])
+def test_bad_payloads_are_rejected_with_a_reason(mutate, reason):
+    with pytest.raises(WireError) as err:
+        from_wire(mutate(_good()))
+    assert err.value.reason == reason
+
+
+def test_table_drops_and_counts_bad_input_and_keeps_the_newest():
+    t = NeighbourTable(own_id=1)
+    rng = np.random.default_rng(0)
+    for _ in range(200):
+        t.feed(rng.bytes(int(rng.integers(0, 100))), 0.0)
+    assert sum(t.dropped.values()) == 200 and t.known_ids() == []
+    s = lambda seq, x: NeighbourState(2, 0, seq, float(seq), x, 0.0, 0.0, 0.0, 10.0, 0.0, 10.0)  # noqa: E731
+    assert t.feed(to_wire(s(5, 1.0)), 0.0)
+    assert not t.feed(to_wire(s(4, 2.0)), 0.0)  # older: out of order
+    assert t.get(2).x_m == 1.0 and t.dropped["out_of_order"] == 1
+    assert t.feed(to_wire(s(2**32 - 1, 3.0)), 0.0) is False  # far behind, not a wrap
+    assert not t.feed(to_wire(NeighbourState(1, 0, 9, 0, 0, 0, 0, 0, 1, 0, 1)), 0.0)  # own echo
+    snap = t.snapshot(now_s=7.0)
+    assert snap.ids.tolist() == [2] and snap.age_s[0] == pytest.approx(2.0)
+    assert np.allclose(snap.vel_m_s[0], [10.0, 0.0])
+    assert t.snapshot(now_s=7.0, max_age_s=1.0).ids.size == 0
+    t.mark_lost(2)
+    assert t.known_ids() == [] and t.lost == {2}
+
+
+# --------------------------------------------------------------------------- Zenoh
+
+from comms.zenoh_link import NeighbourLink, ZenohConfig  # noqa: E402
+
+
+def _port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _wait(cond, timeout=5.0):
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if cond():
+            return True
+        time.sleep(0.01)
+    return cond()
+
+
+def _state(aid, x, y, seq=1):
+    return NeighbourState(aid, 0, seq, 0.1 * seq, x, y, 100.0, 0.0, 20.0, 0.0, 20.0)
+
+
+def test_two_companions_exchange_states_and_notice_a_lost_neighbour():
+    port = _port()
+    lost = threading.Event()
+    ta, tb = NeighbourTable(1), NeighbourTable(2)
+    a = NeighbourLink(ZenohConfig(prefix="shoal/t1", listen=(f"tcp/127.0.0.1:{port}",), lease_ms=500), 1, ta)
+    b = NeighbourLink(ZenohConfig(prefix="shoal/t1", connect=(f"tcp/127.0.0.1:{port}",), lease_ms=500), 2, tb,
+                      on_lost=lambda aid: lost.set())
+    try:
+        seq = iter(range(1, 10_000))
+        assert _wait(lambda: (a.publish(_state(1, 5.0, 6.0, next(seq))), tb.get(1) is not None)[1])
+        assert _wait(lambda: (b.publish(_state(2, 7.0, 8.0, next(seq))), ta.get(2) is not None)[1])
+        assert tb.get(1).x_m == 5.0 and ta.get(2).y_m == 8.0
+        t0 = time.monotonic()
+        a.close()  # aircraft 1 disappears (clean close: token undeclared)
+        assert lost.wait(3.0), "neighbour loss noticed through liveliness"
+        assert time.monotonic() - t0 < 3.0
+        assert 1 in tb.lost and tb.get(1) is None
+    finally:
+        a.close()
+        b.close()
+
+
+def test_prefixes_keep_two_swarms_apart_and_garbage_is_counted():
+    port = _port()
+    t_other, t_same = NeighbourTable(8), NeighbourTable(9)
+    src = NeighbourLink(ZenohConfig(prefix="shoal/red", listen=(f"tcp/127.0.0.1:{port}",)), 1, NeighbourTable(1))
+    other = NeighbourLink(ZenohConfig(prefix="shoal/blue", connect=(f"tcp/127.0.0.1:{port}",)), 8, t_other)
+    same = NeighbourLink(ZenohConfig(prefix="shoal/red", connect=(f"tcp/127.0.0.1:{port}",)), 9, t_same)
+    try:
+        seq = iter(range(1, 10_000))
+        assert _wait(lambda: (src.publish(_state(1, 0.0, 0.0, next(seq))), t_same.get(1) is not None)[1])
+        # raw garbage on the same key space is dropped and counted by the receiver
+        pub = src._session.declare_publisher("shoal/red/state/1")
+        assert _wait(lambda: (pub.put(b"\x00garbage"), t_same.dropped["length"] > 0)[1])
+        pub.undeclare()
+        assert t_other.known_ids() == [] and other.received == 0
+    finally:
+        for link in (src, other, same):
+            link.close()
+
+
+def test_spatially_keyed_exchange_reaches_only_nearby_cells():
+    port = _port()
+    cfg = lambda **k: ZenohConfig(prefix="shoal/cells", **k)  # noqa: E731
+    tabs = {i: NeighbourTable(i) for i in (1, 2, 3)}
+    pos = {1: (10.0, 10.0), 2: (60.0, 10.0), 3: (500.0, 500.0)}  # cell 50 m: 1 and 2 adjacent, 3 far
+    links = {1: NeighbourLink(cfg(listen=(f"tcp/127.0.0.1:{port}",)), 1, tabs[1], cell_m=50.0)}
+    for i in (2, 3):
+        links[i] = NeighbourLink(cfg(connect=(f"tcp/127.0.0.1:{port}",)), i, tabs[i], cell_m=50.0)
+    try:
+        seq = iter(range(1, 10_000))
+
+        def round_():
+            k = next(seq)
+            for i, link in links.items():
+                link.publish(_state(i, *pos[i], k))
+            return tabs[1].get(2) is not None and tabs[2].get(1) is not None
+
+        assert _wait(round_)
+        for _ in range(20):
+            round_()
+        time.sleep(0.2)
+        assert tabs[1].get(3) is None and tabs[2].get(3) is None
+        assert tabs[3].known_ids() == [] and links[3].received == 0
+    finally:
+        for link in links.values():
+            link.close()
+
+
+def test_config_validation():
+    with pytest.raises(ValueError, match="mode"):
+        ZenohConfig(mode="mesh")
+    with pytest.raises(ValueError, match="prefix"):
+        ZenohConfig(prefix="shoal/*")
