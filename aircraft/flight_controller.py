@@ -1,7 +1,9 @@
 """A simulated fixed-wing flight controller running on a JSBSim instance.
 
 One :class:`FlightController` sits on one ``jsbsim.FGFDMExec`` and is called
-once per FDM step, before ``FGFDMExec.run()``.  It plays the part of an
+once per controller period, before ``FGFDMExec.run()``: every FDM step, or every
+k-th one when the autopilot runs slower than the physics (``JsbsimFleet``'s
+``controller_rate_hz``; ``update(dt_s)`` then gets the whole period).  It plays the part of an
 autopilot such as ArduPlane's attitude and speed/height controllers:
 
 * **roll**: bank-angle error -> roll-rate demand (limited) -> aileron through
@@ -219,9 +221,28 @@ class FlightController:
         return lim if b > lim else -lim if b < -lim else b
 
     # ------------------------------------------------------------------- step
-    def update(self, dt_s: float) -> None:
-        """Read the sensors, run every loop once, write the four servo commands."""
-        g = self.gains
+    @property
+    def gains(self) -> ControllerGains:
+        return self._gains
+
+    @gains.setter
+    def gains(self, gains: ControllerGains) -> None:
+        self._gains = gains
+        # the hot loop reads its gains from one tuple, unpacked into locals
+        self._k = tuple(getattr(gains, f) for f in _GAIN_ORDER)
+
+    def update(self, dt_s: float, _sin=math.sin, _cos=math.cos) -> None:
+        """Read the sensors, run every loop once, write the four servo commands.
+
+        ``dt_s`` is the time since the previous call (the controller's own period,
+        which may be a whole multiple of the FDM step).
+        """
+        (k_roll_p, pmax, k_roll_rate_p, k_roll_ff, k_roll_i, roll_i_max,
+         k_yaw_p, k_lat_p, k_lat_i, yaw_i_max,
+         k_alt_p, cmax, k_climb_p, k_climb_i, pitch_i_max, pitch_max, pitch_min,
+         k_pitch_p, qmax, k_pitch_rate_p, k_pitch_rate_i, ele_i_max,
+         k_speed_p, k_speed_i, thr_min, thr_max,
+         scaling_speed, scaler_min, scaler_max) = self._k
         phi = self._phi()
         theta = self._theta()
         p = self._p()
@@ -233,25 +254,34 @@ class FlightController:
         hdot = -self._vdown_fps() * FT_TO_M
 
         v_safe = v if v > 3.0 else 3.0
-        scaler = g.scaling_speed_m_s / v_safe
-        if scaler < g.scaler_min:
-            scaler = g.scaler_min
-        elif scaler > g.scaler_max:
-            scaler = g.scaler_max
+        scaler = scaling_speed / v_safe
+        if scaler < scaler_min:
+            scaler = scaler_min
+        elif scaler > scaler_max:
+            scaler = scaler_max
 
-        sin_phi = math.sin(phi)
-        cos_phi = math.cos(phi)
+        sin_phi = _sin(phi)
+        cos_phi = _cos(phi)
         cos_phi_safe = cos_phi if cos_phi > 0.2 else 0.2
-        sin_theta = math.sin(theta)
-        cos_theta = math.cos(theta)
+        sin_theta = _sin(theta)
+        cos_theta = _cos(theta)
         # heading rate of a coordinated level turn at this bank, clockwise positive
         psi_dot = G_M_S2 * sin_phi / (cos_phi_safe * v_safe)
 
         # ---- roll: bank angle -> roll rate (+ the body roll rate of a steady turn) -> aileron
-        phi_c = self.bank_demand_rad()
-        e_phi = phi_c - phi
-        p_c = g.roll_angle_p_1_s * e_phi
-        pmax = g.roll_rate_max_rad_s
+        mode = self.mode
+        if mode is FlightMode.GUIDED:
+            phi_c = self.bank_cmd_rad
+        elif mode is FlightMode.LOITER:
+            phi_c = self.loiter_bank_rad
+        else:
+            phi_c = 0.0
+        lim = self.bank_limit_rad
+        if phi_c > lim:
+            phi_c = lim
+        elif phi_c < -lim:
+            phi_c = -lim
+        p_c = k_roll_p * (phi_c - phi)
         if p_c > pmax:
             p_c = pmax
         elif p_c < -pmax:
@@ -259,59 +289,83 @@ class FlightController:
         p_c -= psi_dot * sin_theta
         e_p = p_c - p
         # integrating the rate error (not the bank error) keeps the roll-in from winding it up
-        i_roll = self._i_roll + g.roll_rate_i_norm_per_rad * e_p * dt_s * scaler
-        lim = g.roll_i_max_norm
-        self._i_roll = i_roll = lim if i_roll > lim else -lim if i_roll < -lim else i_roll
-        ail = scaler * (g.roll_rate_ff_norm_per_rad_s * p_c + g.roll_rate_p_norm_per_rad_s * e_p) + i_roll
-        self._set_ail(_clip(ail, -1.0, 1.0))
+        i_roll = self._i_roll + k_roll_i * e_p * dt_s * scaler
+        if i_roll > roll_i_max:
+            i_roll = roll_i_max
+        elif i_roll < -roll_i_max:
+            i_roll = -roll_i_max
+        self._i_roll = i_roll
+        ail = scaler * (k_roll_ff * p_c + k_roll_rate_p * e_p) + i_roll
+        self._set_ail(1.0 if ail > 1.0 else -1.0 if ail < -1.0 else ail)
 
         # ---- turn coordination: yaw damper about the coordinated-turn yaw rate + lateral-acceleration PI
         r_turn = psi_dot * cos_phi * cos_theta
         # a positive rudder yaws the nose left, which in the steady state pushes
         # the side force (and Ny) negative: drive Ny to zero
-        i_yaw = self._i_yaw + g.lat_accel_i_norm_per_g_s * ny * dt_s
-        lim = g.yaw_i_max_norm
-        self._i_yaw = i_yaw = lim if i_yaw > lim else -lim if i_yaw < -lim else i_yaw
-        rud = scaler * (g.yaw_rate_p_norm_per_rad_s * (r - r_turn) + g.lat_accel_p_norm_per_g * ny) + i_yaw
-        self._set_rud(_clip(rud, -1.0, 1.0))
+        i_yaw = self._i_yaw + k_lat_i * ny * dt_s
+        if i_yaw > yaw_i_max:
+            i_yaw = yaw_i_max
+        elif i_yaw < -yaw_i_max:
+            i_yaw = -yaw_i_max
+        self._i_yaw = i_yaw
+        rud = scaler * (k_yaw_p * (r - r_turn) + k_lat_p * ny) + i_yaw
+        self._set_rud(1.0 if rud > 1.0 else -1.0 if rud < -1.0 else rud)
 
         # ---- height: altitude -> climb rate -> pitch angle
-        hdot_c = g.alt_p_1_s * (self.altitude_sp_m - h)
-        cmax = g.climb_rate_max_m_s
+        hdot_c = k_alt_p * (self.altitude_sp_m - h)
         if hdot_c > cmax:
             hdot_c = cmax
         elif hdot_c < -cmax:
             hdot_c = -cmax
         e_hdot = hdot_c - hdot
-        i_climb = self._i_climb + g.climb_i_rad_per_m * e_hdot * dt_s
-        lim = g.pitch_i_max_rad
-        self._i_climb = i_climb = lim if i_climb > lim else -lim if i_climb < -lim else i_climb
-        theta_c = self._theta_base + g.climb_p_rad_per_m_s * e_hdot + i_climb
-        if theta_c > g.pitch_max_rad:
-            theta_c = g.pitch_max_rad
-        elif theta_c < g.pitch_min_rad:
-            theta_c = g.pitch_min_rad
+        i_climb = self._i_climb + k_climb_i * e_hdot * dt_s
+        if i_climb > pitch_i_max:
+            i_climb = pitch_i_max
+        elif i_climb < -pitch_i_max:
+            i_climb = -pitch_i_max
+        self._i_climb = i_climb
+        theta_c = self._theta_base + k_climb_p * e_hdot + i_climb
+        if theta_c > pitch_max:
+            theta_c = pitch_max
+        elif theta_c < pitch_min:
+            theta_c = pitch_min
 
         # ---- pitch: angle -> rate (+ the pitch rate of a level banked turn) -> elevator
         q_turn = psi_dot * sin_phi * cos_theta
-        q_c = g.pitch_angle_p_1_s * (theta_c - theta)
-        qmax = g.pitch_rate_max_rad_s
+        q_c = k_pitch_p * (theta_c - theta)
         if q_c > qmax:
             q_c = qmax
         elif q_c < -qmax:
             q_c = -qmax
         e_q = q_c + q_turn - q
         # elevator is trailing-edge-down positive: a nose-up demand needs a negative command
-        i_ele = self._i_ele - g.pitch_rate_i_norm_per_rad * e_q * dt_s * scaler
-        lim = g.elevator_i_max_norm
-        self._i_ele = i_ele = lim if i_ele > lim else -lim if i_ele < -lim else i_ele
-        ele = i_ele - scaler * g.pitch_rate_p_norm_per_rad_s * e_q
-        self._set_ele(_clip(ele, -1.0, 1.0))
+        i_ele = self._i_ele - k_pitch_rate_i * e_q * dt_s * scaler
+        if i_ele > ele_i_max:
+            i_ele = ele_i_max
+        elif i_ele < -ele_i_max:
+            i_ele = -ele_i_max
+        self._i_ele = i_ele
+        ele = i_ele - scaler * k_pitch_rate_p * e_q
+        self._set_ele(1.0 if ele > 1.0 else -1.0 if ele < -1.0 else ele)
 
         # ---- airspeed: throttle PI about the trimmed throttle
         e_v = self.airspeed_sp_m_s - v
-        thr_unsat = self._thr_trim + g.speed_p_norm_per_m_s * e_v + self._i_speed
+        thr_unsat = self._thr_trim + k_speed_p * e_v + self._i_speed
         # conditional integration: do not wind up against the throttle stops
-        if not ((thr_unsat >= g.throttle_max_norm and e_v > 0.0) or (thr_unsat <= g.throttle_min_norm and e_v < 0.0)):
-            self._i_speed += g.speed_i_norm_per_m * e_v * dt_s
-        self._set_thr(_clip(thr_unsat, g.throttle_min_norm, g.throttle_max_norm))
+        if not ((thr_unsat >= thr_max and e_v > 0.0) or (thr_unsat <= thr_min and e_v < 0.0)):
+            self._i_speed += k_speed_i * e_v * dt_s
+        self._set_thr(thr_min if thr_unsat < thr_min else thr_max if thr_unsat > thr_max else thr_unsat)
+
+
+# the order in which FlightController.update unpacks its gains
+_GAIN_ORDER = (
+    "roll_angle_p_1_s", "roll_rate_max_rad_s", "roll_rate_p_norm_per_rad_s",
+    "roll_rate_ff_norm_per_rad_s", "roll_rate_i_norm_per_rad", "roll_i_max_norm",
+    "yaw_rate_p_norm_per_rad_s", "lat_accel_p_norm_per_g", "lat_accel_i_norm_per_g_s", "yaw_i_max_norm",
+    "alt_p_1_s", "climb_rate_max_m_s", "climb_p_rad_per_m_s", "climb_i_rad_per_m", "pitch_i_max_rad",
+    "pitch_max_rad", "pitch_min_rad",
+    "pitch_angle_p_1_s", "pitch_rate_max_rad_s", "pitch_rate_p_norm_per_rad_s",
+    "pitch_rate_i_norm_per_rad", "elevator_i_max_norm",
+    "speed_p_norm_per_m_s", "speed_i_norm_per_m", "throttle_min_norm", "throttle_max_norm",
+    "scaling_speed_m_s", "scaler_min", "scaler_max",
+)

@@ -14,9 +14,15 @@ the course is measured from JSBSim's ground-velocity vector
 (``velocities/v-north-fps``, ``v-east-fps``), never from ``psi``.
 
 Step.  ``step(dt_s)`` runs ``round(dt_s * fdm_rate_hz)`` FDM steps on every
-aircraft, calling the flight controller before each one.  The time actually
-simulated is that whole number of FDM steps; :attr:`JsbsimFleet.sim_time_s`
-keeps the total.
+flying aircraft, calling the flight controller before every
+``fdm_rate_hz / controller_rate_hz``-th one (default: before each; the servo
+commands are held in between, as on an autopilot whose loop is slower than the
+physics).  The time actually simulated is that whole number of FDM steps;
+:attr:`JsbsimFleet.sim_time_s` keeps the total.
+
+Parked aircraft (e.g. on a mother ship) have no JSBSim instance: they are
+reported where :meth:`JsbsimFleet.park` put them and are created, trimmed and
+started by :meth:`JsbsimFleet.launch`.
 """
 
 from __future__ import annotations
@@ -177,6 +183,15 @@ class JsbsimFleet:
     turbulence : :class:`Turbulence` or None.
     origin_h_m : height of the origin above mean sea level; the terrain is put there.
     gains : :class:`ControllerGains` shared by every aircraft.
+    controller_rate_hz : rate of the flight controller (autopilot loops); the FDM
+        rate divided by it must be a whole number. Default: every FDM step. Between
+        two controller updates the servo commands are held, as on an autopilot
+        whose main loop is slower than the physics.
+    parked : optional (N,) bool. A parked aircraft (e.g. waiting on a mother
+        ship) has no JSBSim instance: it is reported at the position and course
+        given to :meth:`park` (initially ``pos_m``, ``course_rad``), wings level at
+        its airspeed setpoint, and is not stepped. :meth:`launch` creates and trims
+        its JSBSim instance there.
     """
 
     command_kind = CommandKind.BANK_ANGLE
@@ -195,6 +210,8 @@ class JsbsimFleet:
         turbulence: Turbulence | None = None,
         origin_h_m: float = 0.0,
         gains: ControllerGains | None = None,
+        controller_rate_hz: float | None = None,
+        parked=None,
     ) -> None:
         pos = np.atleast_2d(np.asarray(pos_m, dtype=float))
         if pos.ndim != 2 or pos.shape[1] != 2:
@@ -205,69 +222,48 @@ class JsbsimFleet:
         course = np.broadcast_to(np.asarray(course_rad, dtype=float), (n,)).copy()
         airspeed = np.broadcast_to(np.asarray(airspeed_m_s, dtype=float), (n,)).copy()
         alt = np.broadcast_to(np.asarray(alt_m, dtype=float), (n,)).copy()
-        if fdm_rate_hz <= 0:
+        if not fdm_rate_hz > 0:
             raise ValueError("fdm_rate_hz must be positive")
+        ctrl_rate = float(fdm_rate_hz if controller_rate_hz is None else controller_rate_hz)
+        ratio = fdm_rate_hz / ctrl_rate if ctrl_rate > 0 else 0.0
+        if not (ratio >= 1.0 and abs(ratio - round(ratio)) < 1e-9):
+            raise ValueError(f"fdm_rate_hz ({fdm_rate_hz:g}) must be a whole multiple of "
+                             f"controller_rate_hz ({ctrl_rate:g})")
+        parked_mask = (np.zeros(n, dtype=bool) if parked is None
+                       else np.broadcast_to(np.asarray(parked, dtype=bool), (n,)).copy())
 
         self._n = n
         self.origin = GeoOrigin(float(origin_lat_deg), float(origin_lon_deg), float(origin_h_m))
         self.fdm_rate_hz = float(fdm_rate_hz)
         self.fdm_dt_s = 1.0 / self.fdm_rate_hz
+        self.controller_rate_hz = ctrl_rate
+        self._ctrl_every = int(round(ratio))
+        self._ctrl_phase = 0  # FDM steps since the last controller update (fleet-wide clock)
         self.bank_limit_rad = float(bank_limit_rad)
         self.wind_enu_m_s = tuple(float(w) for w in (wind_enu_m_s if wind_enu_m_s is not None else (0.0, 0.0, 0.0)))
         self.turbulence = turbulence
+        self.gains = gains
         self.sim_time_s = 0.0
         self.wall_time_in_step_s = 0.0
         self.aircraft_fdm_steps = 0
+        self.launches = 0
 
-        lat, lon, h_sl = enu_to_geodetic(pos[:, 0], pos[:, 1], alt, self.origin)
-        self._fdms = []
-        self._controllers: list[FlightController] = []
+        self._airspeed_sp = airspeed
+        self._alt_sp = alt
+        self._park_pos = pos.copy()
+        self._park_course = course.copy()
+        self._bank_cmd = np.zeros(n)
+        self._fdms: list = [None] * n
+        self._controllers: list = [None] * n
+        self._reader_of: list = [None] * n
+        self._flying = ~parked_mask
         try:
-            for i in range(n):
-                fdm = make_trimmed_fdm(
-                    float(lat[i]),
-                    float(lon[i]),
-                    float(h_sl[i]),
-                    float(course[i]),
-                    float(airspeed[i]),
-                    fdm_rate_hz=self.fdm_rate_hz,
-                    wind_enu_m_s=self.wind_enu_m_s,
-                    terrain_m=self.origin.h_m,
-                )
-                if turbulence is not None:
-                    _apply_turbulence(fdm, turbulence, turbulence.seed + i)
-                ctrl = FlightController(
-                    fdm,
-                    airspeed_m_s=float(airspeed[i]),
-                    altitude_m=float(h_sl[i]),
-                    bank_limit_rad=self.bank_limit_rad,
-                    gains=gains,
-                )
-                self._fdms.append(fdm)
-                self._controllers.append(ctrl)
+            for i in np.flatnonzero(self._flying):
+                self._start(int(i), pos[i], float(course[i]))
         except Exception:
             self.close()
             raise
-
-        # cached state readers, one tuple per aircraft
-        self._readers = []
-        for fdm in self._fdms:
-            node = fdm.get_property_manager().get_node
-            self._readers.append(
-                tuple(
-                    node(p).get_double_value
-                    for p in (
-                        "position/lat-geod-deg",
-                        "position/long-gc-deg",
-                        "position/h-sl-ft",
-                        "velocities/v-north-fps",
-                        "velocities/v-east-fps",
-                        "velocities/vt-fps",
-                        "attitude/phi-rad",
-                    )
-                )
-            )
-        self._runs = [fdm.run for fdm in self._fdms]
+        self._rebuild()
         self._snapshot = self._read()
         self._turn_rate = self._initial_turn_rate()
 
@@ -277,49 +273,122 @@ class JsbsimFleet:
         return self._n
 
     @property
-    def controllers(self) -> list[FlightController]:
-        """The per-aircraft flight controllers (modes, setpoints, gains)."""
+    def controllers(self) -> list:
+        """The per-aircraft flight controllers (modes, setpoints, gains); None while parked."""
         return self._controllers
 
     @property
     def fdms(self) -> list:
-        """The per-aircraft ``FGFDMExec`` instances (read-only use, please)."""
+        """The per-aircraft ``FGFDMExec`` instances (read-only use, please); None while parked."""
         return self._fdms
 
+    @property
+    def turn_rate_rad_s(self) -> np.ndarray:
+        """(N,) course rate over the last step, counter-clockwise positive (0 while parked)."""
+        return self._turn_rate.copy()
+
+    @property
+    def flying(self) -> np.ndarray:
+        """(N,) bool: aircraft with a JSBSim instance (not parked)."""
+        return self._flying.copy()
+
     def command(self, values) -> None:
-        """Bank-angle commands, (N,) radians, right wing down positive."""
+        """Bank-angle commands, (N,) radians, right wing down positive.
+
+        Commands to parked aircraft are kept and apply from their launch on."""
         v = np.asarray(values, dtype=float).reshape(-1)
         if v.shape[0] != self._n:
             raise ValueError(f"expected {self._n} bank commands, got {v.shape[0]}")
-        for ctrl, b in zip(self._controllers, v.tolist()):
-            ctrl.bank_cmd_rad = b
+        self._bank_cmd = v.copy()
+        for i, ctrl in self._flying_ctrls:
+            ctrl.bank_cmd_rad = float(v[i])
 
     def set_mode(self, mode: FlightMode, index=None) -> None:
-        """Set the flight mode of every aircraft, or of aircraft ``index`` (int or iterable)."""
-        idx = range(self._n) if index is None else ([index] if isinstance(index, int) else index)
+        """Set the flight mode of every flying aircraft, or of aircraft ``index`` (int or iterable)."""
+        idx = np.flatnonzero(self._flying) if index is None else ([index] if isinstance(index, int) else index)
         for i in idx:
+            if self._controllers[i] is None:
+                raise ValueError(f"aircraft {i} is parked; launch it first")
             self._controllers[i].set_mode(mode)
+
+    def park(self, index, pos_m, course_rad) -> None:
+        """Put aircraft ``index`` (int array) on the ground/ship at ENU ``pos_m`` ((2,) or
+        (K, 2)) with course ``course_rad``: their JSBSim instances (if any) are dropped and
+        they are no longer stepped until :meth:`launch`."""
+        idx = np.atleast_1d(np.asarray(index, dtype=np.int64))
+        if idx.size == 0:
+            return
+        self._park_pos[idx] = pos_m
+        self._park_course[idx] = course_rad
+        was_flying = self._flying[idx]
+        if was_flying.any():
+            for i in idx[was_flying]:
+                self._fdms[i] = self._controllers[i] = self._reader_of[i] = None
+            self._flying[idx] = False
+            self._rebuild()
+            self._snapshot = self._read()
+        else:  # only the parked entries change
+            self._fill_parked(self._snapshot, idx)
+        self._turn_rate[idx] = 0.0
+
+    def launch(self, index) -> None:
+        """Create, trim and start aircraft ``index`` (int array) at their parked position and
+        course, level at their altitude and airspeed setpoints, flying their last bank command."""
+        idx = np.atleast_1d(np.asarray(index, dtype=np.int64))
+        todo = [int(i) for i in idx if not self._flying[i]]
+        if not todo:
+            return
+        for i in todo:
+            self._start(i, self._park_pos[i], float(self._park_course[i]))
+            self._controllers[i].bank_cmd_rad = float(self._bank_cmd[i])
+            self._flying[i] = True
+            self.launches += 1
+        self._rebuild()
+        self._snapshot = self._read()
+        self._turn_rate[todo] = 0.0
 
     def step(self, dt_s: float) -> None:
         n_sub = int(round(dt_s * self.fdm_rate_hz))
         if n_sub < 1:
             raise ValueError(f"dt_s={dt_s} is shorter than one FDM step ({self.fdm_dt_s} s)")
         prev_course = self._snapshot[3]
-        dt_fdm = self.fdm_dt_s
-        rng = range(n_sub)
+        every = self._ctrl_every
+        dt_ctrl = every * self.fdm_dt_s
+        phase = self._ctrl_phase
         t0 = time.perf_counter()
-        for ctrl, run in zip(self._controllers, self._runs):
-            update = ctrl.update
-            for _ in rng:
-                update(dt_fdm)
-                run()
+        if phase == 0 and n_sub % every == 0:
+            # the usual case: whole controller periods; the inner loop is unrolled for 3
+            blocks = range(n_sub // every)
+            if every == 3:
+                for update, run in self._loops:
+                    for _ in blocks:
+                        update(dt_ctrl)
+                        run()
+                        run()
+                        run()
+            else:
+                per = range(every)
+                for update, run in self._loops:
+                    for _ in blocks:
+                        update(dt_ctrl)
+                        for _ in per:
+                            run()
+        else:
+            # which of the n_sub FDM steps start with a controller update (same for every aircraft)
+            sched = [(phase + s) % every == 0 for s in range(n_sub)]
+            for update, run in self._loops:
+                for upd in sched:
+                    if upd:
+                        update(dt_ctrl)
+                    run()
         self.wall_time_in_step_s += time.perf_counter() - t0
-        self.aircraft_fdm_steps += n_sub * self._n
-        stepped_s = n_sub * dt_fdm
+        self._ctrl_phase = (phase + n_sub) % every
+        self.aircraft_fdm_steps += n_sub * len(self._loops)
+        stepped_s = n_sub * self.fdm_dt_s
         self.sim_time_s += stepped_s
         self._snapshot = self._read()
         dcourse = np.mod(self._snapshot[3] - prev_course + np.pi, 2.0 * np.pi) - np.pi
-        self._turn_rate = dcourse / stepped_s
+        self._turn_rate = np.where(self._flying, dcourse / stepped_s, 0.0)
 
     def state(self) -> FleetState:
         lat, lon, h_sl, course, gs, vt, phi = self._snapshot
@@ -337,10 +406,16 @@ class JsbsimFleet:
         )
 
     def close(self) -> None:
-        self._controllers = []
-        self._runs = []
-        self._readers = []
-        self._fdms = []
+        """Drop every JSBSim instance (each ``FGFDMExec`` is freed with its last reference)."""
+        n = getattr(self, "_n", 0)
+        self._loops = []
+        self._flying_ctrls = []
+        self._flying_idx = np.empty(0, dtype=np.int64)
+        self._reader_of = [None] * n
+        self._controllers = [None] * n
+        self._fdms = [None] * n
+        if hasattr(self, "_flying"):
+            self._flying[:] = False
 
     def __enter__(self) -> "JsbsimFleet":
         return self
@@ -349,14 +424,85 @@ class JsbsimFleet:
         self.close()
 
     # ------------------------------------------------------------- internals
+    def _start(self, i: int, pos_m, course_rad: float) -> None:
+        """Create, trim and hook up the JSBSim instance and controller of aircraft ``i``."""
+        lat, lon, h_sl = enu_to_geodetic(float(pos_m[0]), float(pos_m[1]), float(self._alt_sp[i]), self.origin)
+        fdm = make_trimmed_fdm(
+            float(lat),
+            float(lon),
+            float(h_sl),
+            course_rad,
+            float(self._airspeed_sp[i]),
+            fdm_rate_hz=self.fdm_rate_hz,
+            wind_enu_m_s=self.wind_enu_m_s,
+            terrain_m=self.origin.h_m,
+        )
+        if self.turbulence is not None:
+            _apply_turbulence(fdm, self.turbulence, self.turbulence.seed + i)
+        ctrl = FlightController(
+            fdm,
+            airspeed_m_s=float(self._airspeed_sp[i]),
+            altitude_m=float(h_sl),
+            bank_limit_rad=self.bank_limit_rad,
+            gains=self.gains,
+        )
+        node = fdm.get_property_manager().get_node
+        self._reader_of[i] = tuple(
+            node(p).get_double_value
+            for p in (
+                "position/lat-geod-deg",
+                "position/long-gc-deg",
+                "position/h-sl-ft",
+                "velocities/v-north-fps",
+                "velocities/v-east-fps",
+                "velocities/vt-fps",
+                "attitude/phi-rad",
+            )
+        )
+        self._fdms[i] = fdm
+        self._controllers[i] = ctrl
+
+    def _rebuild(self) -> None:
+        """Cache the per-aircraft bound methods of the flying aircraft, in id order."""
+        self._flying_idx = np.flatnonzero(self._flying)
+        self._flying_ctrls = [(int(i), self._controllers[i]) for i in self._flying_idx]
+        self._loops = [(self._controllers[i].update, self._fdms[i].run) for i in self._flying_idx]
+        self._readers = [self._reader_of[i] for i in self._flying_idx]
+
     def _read(self):
-        raw = np.array([[f() for f in rd] for rd in self._readers], dtype=float)
-        lat, lon = raw[:, 0], raw[:, 1]
-        h_sl = raw[:, 2] * FT_TO_M
-        vn, ve = raw[:, 3] * FT_TO_M, raw[:, 4] * FT_TO_M
-        course = np.arctan2(vn, ve)
-        gs = np.hypot(vn, ve)
-        return lat, lon, h_sl, course, gs, raw[:, 5] * FT_TO_M, raw[:, 6]
+        n = self._n
+        lat = np.empty(n)
+        lon = np.empty(n)
+        h_sl = np.empty(n)
+        course = np.empty(n)
+        gs = np.empty(n)
+        vt = np.empty(n)
+        phi = np.empty(n)
+        fly = self._flying_idx
+        if fly.size:
+            raw = np.array([[f() for f in rd] for rd in self._readers], dtype=float)
+            lat[fly], lon[fly] = raw[:, 0], raw[:, 1]
+            h_sl[fly] = raw[:, 2] * FT_TO_M
+            vn, ve = raw[:, 3] * FT_TO_M, raw[:, 4] * FT_TO_M
+            course[fly] = np.arctan2(vn, ve)
+            gs[fly] = np.hypot(vn, ve)
+            vt[fly] = raw[:, 5] * FT_TO_M
+            phi[fly] = raw[:, 6]
+        snap = (lat, lon, h_sl, course, gs, vt, phi)
+        parked = np.flatnonzero(~self._flying)
+        if parked.size:
+            self._fill_parked(snap, parked)
+        return snap
+
+    def _fill_parked(self, snap, idx: np.ndarray) -> None:
+        """Write parked aircraft ``idx`` into a snapshot: at the park position and course,
+        at their altitude, wings level, moving at their airspeed setpoint."""
+        lat, lon, h_sl, course, gs, vt, phi = snap
+        pp = self._park_pos[idx]
+        lat[idx], lon[idx], h_sl[idx] = enu_to_geodetic(pp[:, 0], pp[:, 1], self._alt_sp[idx], self.origin)
+        course[idx] = self._park_course[idx]
+        gs[idx] = vt[idx] = self._airspeed_sp[idx]
+        phi[idx] = 0.0
 
     def _initial_turn_rate(self) -> np.ndarray:
         # before any step: the coordinated-turn rate at the current bank, -g tan(phi) / V

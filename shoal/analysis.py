@@ -153,10 +153,40 @@ def summarize(out_dir: str | Path, sc: Scenario) -> dict:
     if sc.max_orbit_error is not None:
         res["max_orbit_error_band"] = sc.max_orbit_error
         res["orbit_error_within_band"] = bool(res["final_max_abs_orbit_error"] <= sc.max_orbit_error)
+    if "bank" in grid.cols:
+        res.update(fixed_wing_metrics(grid, sc, spec, active))
     cons_path = out / "constraints.parquet"
     if cons_path.exists():
         res.update(_constraint_metrics(read_table(cons_path), spec))
     return res
+
+
+def fixed_wing_metrics(grid: Grid, sc: Scenario, spec: SwarmSpec, active: np.ndarray) -> dict:
+    """Bank, altitude and airspeed figures of a JSBSim run, over active aircraft, from the log.
+
+    ``bank_within_limit`` compares the flown bank with the limit plus 1 deg: the autopilot
+    clips the command to the limit, and the roll loop overshoots a step by under 1 deg
+    (aircraft/models/README.md); ``bank_cmd_within_limit`` checks the commands exactly.
+    """
+    ac = sc.aircraft
+    lim = ac.bank_limit_rad if ac is not None else float("nan")
+    cmd_lim = ac.bank_cmd_limit_rad if ac is not None else float("nan")
+    bank = np.where(active, np.abs(grid["bank"]), 0.0)
+    cmd = np.where(active, np.abs(grid["bank_cmd"]), 0.0)
+    alt_err = np.where(active, np.abs(grid["z"] - (ac.altitude_m if ac is not None else 0.0)), 0.0)
+    v_err = np.where(active, np.abs(grid["airspeed"] - spec.speed[None, :]), 0.0)
+    return {
+        "max_abs_bank_rad": float(bank.max()),
+        "max_abs_bank_deg": float(np.degrees(bank.max())),
+        "bank_limit_deg": float(np.degrees(lim)),
+        "bank_within_limit": bool(bank.max() <= lim + np.radians(1.0)),
+        "max_abs_bank_cmd_deg": float(np.degrees(cmd.max())),
+        "bank_cmd_within_limit": bool(cmd.max() <= cmd_lim + 1e-9),
+        "bank_cmd_limit_deg": float(np.degrees(cmd_lim)),
+        "bank_saturated_fraction": float(np.mean(cmd[active] >= cmd_lim - 1e-6)) if active.any() else 0.0,
+        "max_abs_altitude_error_m": float(alt_err.max()),
+        "max_abs_airspeed_error_m_s": float(v_err.max()),
+    }
 
 
 def _constraint_metrics(c: dict, spec: SwarmSpec) -> dict:

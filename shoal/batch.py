@@ -46,7 +46,7 @@ def run(sc: Scenario, out_dir: str | Path | None, *, progress: ProgressFn | None
     spec = SwarmSpec.from_scenario(sc)
     core = GuidanceCore.from_scenario(sc, spec)
     pos0, heading0, active, ships = initial_states(sc, spec, core.path)
-    fleet = make_fleet(sc, spec, pos0, heading0)
+    fleet = make_fleet(sc, spec, pos0, heading0, parked=~active)
     out = Path(out_dir) if out_dir is not None else None
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
@@ -55,6 +55,7 @@ def run(sc: Scenario, out_dir: str | Path | None, *, progress: ProgressFn | None
     ids = np.arange(spec.n, dtype=np.int32)
     omega_last = np.zeros(spec.n)
     traj = cons = None
+    fdm_wall = None
     wall0 = time.perf_counter()
     last_report = wall0
     try:
@@ -74,6 +75,7 @@ def run(sc: Scenario, out_dir: str | Path | None, *, progress: ProgressFn | None
                     rid = ship.try_launch(t, st.pos_m, st.vel_m_s, active, spec)
                     if rid is not None:
                         active[rid] = True
+                        fleet.launch(np.array([rid]))
             st = fleet.fleet.state()
             vel = st.vel_m_s
             dec = core.decide(st.pos_m, vel, st.course_rad, st.ground_speed_m_s, active, omega_last)
@@ -84,7 +86,7 @@ def run(sc: Scenario, out_dir: str | Path | None, *, progress: ProgressFn | None
             if k == n_ticks:
                 break
             fleet.fleet.step(sc.dt_s)
-            omega_last = dec.omega
+            omega_last = fleet.applied_turn_rate(dec.omega)
             if progress is not None:
                 now = time.perf_counter()
                 if now - last_report >= progress_every_s:
@@ -94,6 +96,7 @@ def run(sc: Scenario, out_dir: str | Path | None, *, progress: ProgressFn | None
         for w in (traj, cons):
             if w is not None:
                 w.close()
+        fdm_wall = getattr(fleet.fleet, "wall_time_in_step_s", None)  # JSBSim: time inside step()
         fleet.close()
     wall = time.perf_counter() - wall0
     summary = {
@@ -103,6 +106,8 @@ def run(sc: Scenario, out_dir: str | Path | None, *, progress: ProgressFn | None
         "agent_steps_per_s": spec.n * n_ticks / wall if wall > 0 else float("inf"),
         "neighbour_list_builds": core.neighbours.builds,
     }
+    if fdm_wall is not None:
+        summary["fdm_step_wall_s"] = fdm_wall
     if out is not None:
         summary.update(analysis.summarize(out, sc))
         if write_summary:

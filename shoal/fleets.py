@@ -11,6 +11,7 @@ import numpy as np
 
 from fdm.base import Fleet, FleetState
 from fdm.unicycle import UnicycleFleet
+from guidance.fixedwing import bank_for_turn_rate
 from shoal.errors import ShoalError
 from shoal.scenario import Backend, Scenario
 from shoal.swarm import SwarmSpec
@@ -31,6 +32,13 @@ class UnicycleAdapter:
     def place(self, ids: np.ndarray, pos: np.ndarray, heading_rad: float) -> None:
         self.fleet.place(ids, pos, heading_rad)
 
+    def launch(self, ids: np.ndarray) -> None:
+        """A unicycle riding a ship is already where place() put it: nothing to do."""
+
+    def applied_turn_rate(self, omega: np.ndarray) -> np.ndarray:
+        """The turn rates the robots flew over the last step: exactly the commanded ones."""
+        return omega
+
     def extra_columns(self, state: FleetState, command: np.ndarray) -> dict[str, np.ndarray]:
         return {}
 
@@ -38,11 +46,101 @@ class UnicycleAdapter:
         self.fleet.close()
 
 
-def make_fleet(sc: Scenario, spec: SwarmSpec, pos0: np.ndarray, heading0: np.ndarray):
-    """An adapter around the scenario's backend, with robots at pos0 (N, 2), heading0 (N,)."""
+class JsbsimAdapter:
+    """JSBSim fixed-wing aircraft at constant airspeed and altitude, turned by bank angle.
+
+    The swarm law's turn rate omega (course rate over the ground, rad/s, counter-clockwise)
+    becomes a bank command through the coordinated turn (guidance.fixedwing):
+    bank = atan(-V_a psi_dot / g), clipped to the bank limit, with V_a the aircraft's
+    airspeed setpoint. In still air the heading rate psi_dot is omega. With a constant
+    wind w (known to the guidance, as an autopilot's wind estimate is) the course rate of
+    a turn at heading rate psi_dot is psi_dot V_a (V_a + w . a) / V_g^2 (a the unit air
+    velocity, V_g the ground speed), so psi_dot = omega V_g^2 / (V_a (V_a + w . a)).
+
+    Aircraft waiting on a mother ship have no JSBSim instance: :meth:`place` parks them at
+    the ship, :meth:`launch` creates and trims them there, flying the ship's heading.
+    """
+
+    fixed_wing = True
+
+    def __init__(self, fleet, airspeed_m_s: np.ndarray, bank_limit_rad: float,
+                 wind_enu_m_s=(0.0, 0.0, 0.0), source: str = "<memory>") -> None:
+        self.fleet = fleet
+        self.airspeed_m_s = np.asarray(airspeed_m_s, dtype=float)
+        self.bank_limit_rad = float(bank_limit_rad)
+        self.wind_h_m_s = np.asarray(wind_enu_m_s[:2], dtype=float)
+        self._windy = bool(np.any(self.wind_h_m_s != 0.0))
+        self.source = source
+
+    def heading_rate_for(self, omega: np.ndarray, state: FleetState) -> np.ndarray:
+        """Heading rate (rad/s, counter-clockwise) that gives course rate ``omega`` (N,)."""
+        if not self._windy:
+            return omega
+        va = self.airspeed_m_s
+        air = state.vel_m_s - self.wind_h_m_s  # air velocity, ENU
+        a_hat = air / np.maximum(np.hypot(air[:, 0], air[:, 1]), 1e-6)[:, None]
+        denom = va * (va + a_hat @ self.wind_h_m_s)
+        return omega * state.ground_speed_m_s**2 / np.maximum(denom, 1e-6)
+
+    def command_turn_rate(self, omega: np.ndarray, state: FleetState) -> np.ndarray:
+        """Command bank angles for course rates ``omega`` (N,); returns the bank commands (rad)."""
+        bank = bank_for_turn_rate(self.heading_rate_for(omega, state), self.airspeed_m_s,
+                                  self.bank_limit_rad)
+        self.fleet.command(bank)
+        return bank
+
+    def applied_turn_rate(self, omega: np.ndarray) -> np.ndarray:
+        """The course rates the aircraft flew over the last step, measured from their ground
+        velocity (the roll response makes them lag the commanded ``omega``); these are what
+        neighbours use as omega_j."""
+        return self.fleet.turn_rate_rad_s
+
+    def place(self, ids: np.ndarray, pos: np.ndarray, heading_rad: float) -> None:
+        self.fleet.park(ids, pos, heading_rad)
+
+    def launch(self, ids: np.ndarray) -> None:
+        try:
+            self.fleet.launch(ids)
+        except (RuntimeError, ValueError) as exc:
+            raise ShoalError(f"{self.source}: JSBSim could not launch aircraft {list(np.atleast_1d(ids))}: "
+                             f"{exc}") from None
+
+    def extra_columns(self, state: FleetState, command: np.ndarray) -> dict[str, np.ndarray]:
+        return {"z": state.alt_m, "airspeed": state.airspeed_m_s, "bank": state.bank_rad,
+                "bank_cmd": np.asarray(command, dtype=float), "lat": state.lat_deg,
+                "lon": state.lon_deg}
+
+    def close(self) -> None:
+        self.fleet.close()
+
+
+def make_fleet(sc: Scenario, spec: SwarmSpec, pos0: np.ndarray, heading0: np.ndarray,
+               parked: np.ndarray | None = None):
+    """An adapter around the scenario's backend, with robots at pos0 (N, 2), heading0 (N,).
+
+    ``parked`` (N,) bool marks aircraft that wait on a mother ship (JSBSim: not created
+    until launched)."""
     if sc.backend is Backend.UNICYCLE:
         return UnicycleAdapter(UnicycleFleet(pos0, heading0, spec.speed))
+    if sc.backend is Backend.JSBSIM:
+        from fdm.jsbsim_fleet import JsbsimFleet, Turbulence  # jsbsim is imported only when used
+
+        ac = sc.aircraft
+        if ac is None:
+            raise ShoalError(f"{sc.source}: backend 'jsbsim' needs the [aircraft] options "
+                             f"(scenario.parse supplies the defaults)")
+        turb = (None if ac.turbulence is None else
+                Turbulence(ac.turbulence.windspeed_20ft_m_s, ac.turbulence.severity, ac.turbulence.seed))
+        try:
+            fleet = JsbsimFleet(ac.origin_lat_deg, ac.origin_lon_deg, pos0, heading0, spec.speed,
+                                ac.altitude_m, bank_limit_rad=ac.bank_limit_rad,
+                                fdm_rate_hz=ac.fdm_rate_hz, wind_enu_m_s=ac.wind_enu_m_s,
+                                turbulence=turb, origin_h_m=ac.origin_h_m,
+                                controller_rate_hz=ac.controller_rate_hz, parked=parked)
+        except (RuntimeError, ValueError) as exc:
+            raise ShoalError(f"{sc.source}: JSBSim could not start the fleet: {exc}") from None
+        return JsbsimAdapter(fleet, spec.speed, ac.bank_cmd_limit_rad, ac.wind_enu_m_s, sc.source)
     raise ShoalError(f"{sc.source}: backend {sc.backend.value!r} is not available in this build")
 
 
-__all__ = ["Fleet", "UnicycleAdapter", "make_fleet"]
+__all__ = ["Fleet", "JsbsimAdapter", "UnicycleAdapter", "make_fleet"]

@@ -327,6 +327,7 @@ class Scenario:
     guidance: GuidanceSpec
     groups: tuple[GroupSpec, ...]
     source: str = "<memory>"
+    aircraft: AircraftSpec | None = None  # fixed-wing options, backend 'jsbsim' only
 
     @property
     def n(self) -> int:
@@ -341,7 +342,7 @@ class Scenario:
         return replace(self, duration_s=float(duration_s), settle_s=min(self.settle_s, duration_s))
 
 
-TOP_KEYS = {"scenario", "path", "guidance", "speeds", "group"}
+TOP_KEYS = {"scenario", "path", "guidance", "speeds", "group", "aircraft"}
 
 
 def load(path: str | FsPath) -> Scenario:
@@ -413,7 +414,9 @@ def parse(data: dict, file: str = "<memory>") -> Scenario:
         offset += groups[-1].count
     if len(set(names)) != len(names):
         raise ScenarioError(f"{file}: [group] names must be unique, got {names}")
-    return Scenario(path=path, guidance=guidance, groups=tuple(groups), source=file, **vals)
+    aircraft = _parse_aircraft(file, data.get("aircraft"), vals["backend"], vals["dt_s"], tuple(groups))
+    return Scenario(path=path, guidance=guidance, groups=tuple(groups), source=file, aircraft=aircraft,
+                    **vals)
 
 
 def _parse_path(file: str, table) -> PathSpec:
@@ -501,3 +504,143 @@ def _parse_init(file, where, table, count) -> InitSpec:
             if vals[k] is None:
                 s.fail(k, "missing for init kind 'mother_ship'")
     return InitSpec(**vals)
+
+
+# --------------------------------------------------------------------------- [aircraft]
+# The fixed-wing (JSBSim) options. Each aircraft flies its group's speed as its
+# constant true airspeed (the "speeds" of the group), at one common altitude, turned
+# only by bank angle; the guidance rate is 1 / dt_s.
+
+# shoal_uav's trimmable airspeeds, 1 g (aircraft/models/README.md, "Trim")
+AIRFRAME_AIRSPEED_MIN_M_S = 9.5
+AIRFRAME_AIRSPEED_MAX_M_S = 40.0
+
+TURBULENCE_KEYS = {
+    "windspeed_20ft_m_s": _Key("float", default=5.0, lo=0.0, hi=40.0, unit="m/s",
+                               doc="MIL-F-8785C wind speed 20 ft above ground (sets the intensity)"),
+    "severity": _Key("int", default=3, lo=0, hi=7, doc="JSBSim probability-of-exceedance index; 0 = off"),
+    "seed": _Key("int", default=1, lo=0, doc="random seed; aircraft i uses seed + i"),
+}
+
+AIRCRAFT_KEYS = {
+    "altitude_m": _pos("m", default=100.0, doc="common altitude above the origin"),
+    "bank_limit_deg": _Key("float", default=None, lo=0.0, lo_open=True, hi=70.0, unit="deg",
+                           doc="bank limit (give this or bank_limit_rad; default 45 deg)"),
+    "bank_limit_rad": _Key("float", default=None, lo=0.0, lo_open=True, hi=math.radians(70.0),
+                           unit="rad", doc="bank limit (give this or bank_limit_deg)"),
+    "bank_cmd_margin_deg": _Key("float", default=2.0, lo=0.0, hi=20.0, unit="deg",
+                                doc="guidance commands at most bank_limit - this, so that the roll "
+                                    "loop's overshoot stays inside the limit"),
+    "fdm_rate_hz": _Key("float", default=120.0, lo=10.0, hi=2000.0, unit="Hz", doc="JSBSim rate"),
+    "controller_rate_hz": _Key("float", default=40.0, lo=1.0, hi=2000.0, unit="Hz",
+                               doc="autopilot loop rate; fdm_rate_hz must be a whole multiple"),
+    "wind_enu_m_s": _Key("floats", default=(0.0, 0.0, 0.0), unit="m/s",
+                         doc="constant wind [east, north, up] (the direction it blows towards)"),
+    "turbulence": _Key("table", default=None, doc="[aircraft.turbulence]: MIL-spec turbulence"),
+    "origin_lat_deg": _Key("float", default=47.0, lo=-89.0, hi=89.0, unit="deg",
+                           doc="geodetic latitude of the ENU origin"),
+    "origin_lon_deg": _Key("float", default=8.0, lo=-180.0, hi=180.0, unit="deg"),
+    "origin_h_m": _Key("float", default=0.0, lo=-400.0, hi=8000.0, unit="m",
+                       doc="height of the origin (and the terrain) above mean sea level"),
+    "r_margin_m": _Key("float", default=0.0, lo=0.0, unit="m",
+                       doc="the C3BF uses r + r_margin_m; safety is judged against r"),
+    "group_r_margin_m": _Key("table", default=None, unit="m",
+                             doc="{group = margin}: a group's own r_margin_m (e.g. one that treats "
+                                 "moving aircraft as static obstacles needs more)"),
+}
+
+
+@dataclass(frozen=True)
+class TurbulenceSpec:
+    windspeed_20ft_m_s: float
+    severity: int
+    seed: int
+
+
+@dataclass(frozen=True)
+class AircraftSpec:
+    """Fixed-wing options (backend 'jsbsim'); SI units and radians."""
+
+    altitude_m: float = 100.0
+    bank_limit_rad: float = math.radians(45.0)  # never to be exceeded (judged from the log)
+    bank_cmd_limit_rad: float = math.radians(43.0)  # what the guidance may command
+    fdm_rate_hz: float = 120.0
+    controller_rate_hz: float = 40.0
+    wind_enu_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    turbulence: TurbulenceSpec | None = None
+    origin_lat_deg: float = 47.0
+    origin_lon_deg: float = 8.0
+    origin_h_m: float = 0.0
+    r_margin_m: float = 0.0
+    group_r_margin_m: tuple[tuple[str, float], ...] = ()  # (group name, margin) overrides
+
+    def margin_for(self, group: str) -> float:
+        """The C3BF radius margin of ``group`` (m)."""
+        return dict(self.group_r_margin_m).get(group, self.r_margin_m)
+
+
+def _whole(x: float) -> bool:
+    return abs(x - round(x)) < 1e-6 and round(x) >= 1
+
+
+def _parse_aircraft(file: str, table, backend: Backend, dt_s: float,
+                    groups: tuple[GroupSpec, ...]) -> AircraftSpec | None:
+    if backend is not Backend.JSBSIM:
+        if table is not None:
+            raise ScenarioError(f"{file}: [aircraft] applies only to backend = 'jsbsim' "
+                                f"(this scenario's backend is {backend.value!r})")
+        return None
+    s = _Section(file, "aircraft", {} if table is None else table, AIRCRAFT_KEYS)
+    vals = {k: s.get(k) for k in AIRCRAFT_KEYS}
+    deg, rad = vals.pop("bank_limit_deg"), vals.pop("bank_limit_rad")
+    if deg is not None and rad is not None:
+        s.fail("bank_limit_rad", "give bank_limit_deg or bank_limit_rad, not both")
+    bank_limit_rad = math.radians(deg) if deg is not None else rad if rad is not None else math.radians(45.0)
+    bank_cmd_limit_rad = bank_limit_rad - math.radians(vals.pop("bank_cmd_margin_deg"))
+    if bank_cmd_limit_rad < math.radians(5.0):
+        s.fail("bank_cmd_margin_deg", f"leaves a bank command limit of {math.degrees(bank_cmd_limit_rad):.3g} "
+                                      f"deg; at least 5 deg are needed to turn")
+    fdm_hz, ctrl_hz = vals["fdm_rate_hz"], vals["controller_rate_hz"]
+    if not _whole(fdm_hz / ctrl_hz):
+        s.fail("controller_rate_hz", f"fdm_rate_hz ({fdm_hz:g} Hz) must be a whole multiple of it, "
+                                     f"got {ctrl_hz:g} Hz")
+    if not _whole(dt_s * fdm_hz):
+        s.fail("fdm_rate_hz", f"the guidance step dt_s = {dt_s:g} s must be a whole number of FDM "
+                              f"steps (1 / {fdm_hz:g} Hz)")
+    wind = vals["wind_enu_m_s"]
+    if len(wind) != 3:
+        s.fail("wind_enu_m_s", f"expected [east, north, up] (3 numbers), got {len(wind)}")
+    v_min = min(min(g.speeds) for g in groups)
+    if math.hypot(wind[0], wind[1]) >= v_min:
+        s.fail("wind_enu_m_s", f"horizontal wind {math.hypot(wind[0], wind[1]):.3g} m/s is not below the "
+                               f"slowest airspeed ({v_min:g} m/s): that aircraft could not fly every course")
+    # the 1 g stall speed rises by 1 / sqrt(cos(bank)) in a level turn
+    v_stall = AIRFRAME_AIRSPEED_MIN_M_S / math.sqrt(math.cos(bank_limit_rad))
+    for gi, g in enumerate(groups):
+        lo, hi = min(g.speeds), max(g.speeds)
+        if hi > AIRFRAME_AIRSPEED_MAX_M_S or lo < v_stall:
+            raise ScenarioError(
+                f"{file}: [group[{gi}].speeds] airspeeds {lo:g}..{hi:g} m/s outside what shoal_uav "
+                f"flies at this bank limit: {v_stall:.3g} m/s (stall in a {math.degrees(bank_limit_rad):g} "
+                f"deg turn) to {AIRFRAME_AIRSPEED_MAX_M_S:g} m/s")
+    names = [g.name for g in groups]
+    margins = []
+    for name, m in (vals["group_r_margin_m"] or {}).items():
+        if name not in names:
+            s.fail(f"group_r_margin_m.{name}", f"no group named {name!r}; groups are {names}")
+        if isinstance(m, bool) or not isinstance(m, (int, float)) or not (0.0 <= m < math.inf):
+            s.fail(f"group_r_margin_m.{name}", f"expected a number >= 0 (m), got {m!r}")
+        margins.append((name, float(m)))
+    turb = None
+    if vals["turbulence"] is not None:
+        ts = _Section(file, "aircraft.turbulence", vals["turbulence"], TURBULENCE_KEYS)
+        turb = TurbulenceSpec(**{k: ts.get(k) for k in TURBULENCE_KEYS})
+        if turb.severity == 0:
+            turb = None
+    return AircraftSpec(altitude_m=vals["altitude_m"], bank_limit_rad=bank_limit_rad,
+                        bank_cmd_limit_rad=bank_cmd_limit_rad,
+                        fdm_rate_hz=fdm_hz, controller_rate_hz=ctrl_hz,
+                        wind_enu_m_s=(float(wind[0]), float(wind[1]), float(wind[2])),
+                        turbulence=turb, origin_lat_deg=vals["origin_lat_deg"],
+                        origin_lon_deg=vals["origin_lon_deg"], origin_h_m=vals["origin_h_m"],
+                        r_margin_m=vals["r_margin_m"], group_r_margin_m=tuple(margins))

@@ -14,6 +14,7 @@ import numpy as np
 from guidance import GvfLaw, NeighbourRate, Relation
 from guidance.gvf import omega_ref as gvf_omega_ref
 from guidance.c3bf import barrier
+from guidance.fixedwing import max_turn_rate
 from guidance.neighbours import VerletPairs
 from guidance.paths import Path
 from guidance.swarm import SwarmStep, swarm_law
@@ -36,24 +37,36 @@ class SwarmSpec:
     omega_max: np.ndarray
     speed: np.ndarray
     relation: np.ndarray  # (G, G) int: how group a treats group b (0 overtake, 1 static, 2 ignore)
+    r_cbf: np.ndarray | None = None  # (N,) radius the C3BF uses when not r (fixed wing: r + margin)
 
     @property
     def n(self) -> int:
         return len(self.group)
+
+    @property
+    def c3bf_r(self) -> np.ndarray:
+        """(N,) the radius the C3BF works with; safety is still judged against ``r``."""
+        return self.r if self.r_cbf is None else self.r_cbf
 
     @classmethod
     def from_scenario(cls, sc: Scenario) -> "SwarmSpec":
         names = tuple(g.name for g in sc.groups)
         rep = lambda f: np.concatenate([np.full(g.count, float(f(g))) for g in sc.groups])  # noqa: E731
         rel = np.array([[_REL_CODE[g.avoid[o]] for o in names] for g in sc.groups], dtype=np.int8)
+        speed = np.concatenate([np.asarray(g.speeds, dtype=float) for g in sc.groups])
+        omega_max = rep(lambda g: g.omega_max_rad_s)
+        r_cbf = None
+        if sc.aircraft is not None:
+            # fixed wing: the turn rate the bank command limit allows at each airspeed, g tan(bank) / V,
+            # and the C3BF radius widened by the margin for the roll response (docs/fixed_wing.md)
+            omega_max = np.minimum(omega_max, max_turn_rate(sc.aircraft.bank_cmd_limit_rad, speed))
+            r_cbf = rep(lambda g: g.r + sc.aircraft.margin_for(g.name))
         return cls(
             group_names=names,
             group=np.concatenate([np.full(g.count, k) for k, g in enumerate(sc.groups)]),
             sigma=rep(lambda g: int(g.direction)),
             r=rep(lambda g: g.r), d=rep(lambda g: g.d), gamma=rep(lambda g: g.gamma),
-            omega_max=rep(lambda g: g.omega_max_rad_s),
-            speed=np.concatenate([np.asarray(g.speeds, dtype=float) for g in sc.groups]),
-            relation=rel,
+            omega_max=omega_max, speed=speed, relation=rel, r_cbf=r_cbf,
         )
 
 
@@ -119,7 +132,7 @@ class GuidanceCore:
             obstacle = rel == 3
         known = np.full(n, self.neighbour_rate is NeighbourRate.KNOWN)
         step = swarm_law(pos, vel, w_ref, pi, pj, omega_last=omega_last, omega_known=known,
-                         omega_max=sp.omega_max, r=sp.r, d=sp.d, gamma=sp.gamma, sigma=sp.sigma,
+                         omega_max=sp.omega_max, r=sp.c3bf_r, d=sp.d, gamma=sp.gamma, sigma=sp.sigma,
                          lg_guard=self.lg_guard, static_pair=static, unknown_rate_pair=obstacle)
         omega = np.where(active, step.omega, 0.0)
         return Decision(omega, w_ref, np.where(active, step.u_safe, 0.0), step.n_active, pi, pj, step)
@@ -167,8 +180,8 @@ class MotherShip:
                 return None
             if self.require_safe_set:
                 v_k = spec.speed[rid] * np.array([np.cos(self.heading_rad), np.sin(self.heading_rad)])
-                h_kj = barrier(ship, v_k, pos[flying], vel[flying], spec.r[rid], spec.d[rid])
-                h_jk = barrier(pos[flying], vel[flying], ship, v_k, spec.r[flying], spec.d[flying])
+                h_kj = barrier(ship, v_k, pos[flying], vel[flying], spec.c3bf_r[rid], spec.d[rid])
+                h_jk = barrier(pos[flying], vel[flying], ship, v_k, spec.c3bf_r[flying], spec.d[flying])
                 if min(h_kj.min(), h_jk.min()) < 0.0:
                     return None
         self.next_index += 1
@@ -249,13 +262,13 @@ def _clear(p, hd, k, others, pos, heading, spec: SwarmSpec, clearance_r: float) 
     m = rel_ko != 2
     if m.any():
         vo = np.where((rel_ko[m] == 1)[:, None], 0.0, v_o[m])
-        if barrier(p, v_k, pos[others[m]], vo, spec.r[k], spec.d[k]).min() < 0:
+        if barrier(p, v_k, pos[others[m]], vo, spec.c3bf_r[k], spec.d[k]).min() < 0:
             return False
     m = rel_ok != 2
     if m.any():
         vk = np.where((rel_ok[m] == 1)[:, None], 0.0, v_k)
         o = others[m]
-        if barrier(pos[o], v_o[m], p, vk, spec.r[o], spec.d[o]).min() < 0:
+        if barrier(pos[o], v_o[m], p, vk, spec.c3bf_r[o], spec.d[o]).min() < 0:
             return False
     return True
 

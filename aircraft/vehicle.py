@@ -1,0 +1,983 @@
+"""A simulated aircraft as a MAVLink vehicle: JSBSim + flight controller + an ArduPlane-like endpoint.
+
+One :class:`Vehicle` owns one aircraft of a :class:`fdm.jsbsim_fleet.JsbsimFleet`
+(its own one-aircraft fleet, or index ``i`` of a shared one) and one UDP port
+(:class:`comms.mavlink_link.UdpLink`).  To a ground station or a companion it looks
+like ArduPlane (the ArduPlane specifics are in :mod:`comms.ardupilot`):
+
+* HEARTBEAT at 1 Hz: MAV_TYPE_FIXED_WING, MAV_AUTOPILOT_ARDUPILOTMEGA, ``custom_mode`` an
+  ArduPlane mode number, ``base_mode`` as ArduPlane computes it (custom mode enabled,
+  armed flag), ``system_status`` STANDBY / ACTIVE / CRITICAL (fallback active);
+* SYS_STATUS, ATTITUDE, GLOBAL_POSITION_INT, LOCAL_POSITION_NED, VFR_HUD, GPS_RAW_INT at
+  configurable rates, changed by MAV_CMD_SET_MESSAGE_INTERVAL or REQUEST_DATA_STREAM;
+* COMMAND_LONG / COMMAND_INT always answered by a COMMAND_ACK (UNSUPPORTED for a command
+  it does not know, DENIED for bad parameters, FAILED when it cannot do it), SET_MODE
+  answered like ArduPilot does (a COMMAND_ACK for "command" 11);
+* modes: GUIDED (bank from SET_ATTITUDE_TARGET), LOITER / CIRCLE (constant-bank circle),
+  FBWA / FBWB / CRUISE (wings level), all holding height and airspeed;
+* in GUIDED, SET_ATTITUDE_TARGET's roll (read from ``q`` the way ArduPlane reads it)
+  becomes the bank command; pitch, yaw and thrust stay with the vehicle's own height and
+  speed loops. MAV_CMD_DO_CHANGE_SPEED changes the airspeed setpoint;
+* when no attitude target has arrived for ``guided_timeout_s`` (3 s, like ArduPlane)
+  while in GUIDED, it falls back to ``fallback_mode`` (LOITER, or wings level reported
+  as FBWB), says so in a STATUSTEXT and in the next HEARTBEAT (sent at once);
+* PARAM_REQUEST_LIST / PARAM_REQUEST_READ / PARAM_SET on the flight controller's
+  parameters (:data:`CONTROLLER_GAIN_PARAMS` and a few ArduPlane-named ones);
+* bad input (garbage, truncated frames, bad CRCs, messages for another system) is
+  dropped and counted (:attr:`Vehicle.link_counters`, :attr:`Vehicle.counters`).
+
+Time.  The vehicle never reads a clock in :meth:`Vehicle.step`: ``step(dt_s)`` handles
+every datagram already waiting (non-blocking), checks the guided timeout, advances the
+aircraft by ``dt_s`` of simulated time and sends the telemetry that is due, all on
+the simulated clock.  A caller can so run vehicle and companion in lockstep, faster
+than real time.  :meth:`Vehicle.serve_realtime` is the loop that paces ``step`` to the
+wall clock (the only place that sleeps); :class:`RealtimeThread` runs it in a
+background thread for tests.
+
+Run one from the shell::
+
+    python -m aircraft.vehicle --sysid 1 --port 14550
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import logging
+import math
+import select
+import sys
+import threading
+import time
+from dataclasses import dataclass
+from typing import Callable
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+from aircraft.flight_controller import ControllerGains, FlightMode
+from comms import ardupilot as ap
+from comms.ardupilot import PlaneMode
+from comms.errors import CommsError
+from comms.frames import (
+    course_enu_to_ned,
+    course_ned_to_enu,
+    enu_to_ned,
+    euler_from_quat,
+    ned_to_enu,
+    wrap_2pi,
+    wrap_pi,
+)
+from comms.mavlink_link import LinkCounters, UdpLink
+from comms.mavlink_messages import (
+    Attitude,
+    AutopilotVersion,
+    CommandAck,
+    CommandInt,
+    CommandLong,
+    GlobalPositionInt,
+    GpsRawInt,
+    Heartbeat,
+    LocalPositionNed,
+    MessageInterval,
+    ParamRequestList,
+    ParamRequestRead,
+    ParamSet,
+    ParamValue,
+    Received,
+    RequestDataStream,
+    SetAttitudeTarget,
+    SetMode,
+    StatusText,
+    SysStatus,
+    VfrHud,
+)
+
+log = logging.getLogger(__name__)
+
+FT_TO_M = 0.3048
+M = mavlink2
+
+#: messages the vehicle streams, and their default rates (Hz); HEARTBEAT is 1 Hz like ArduPilot
+DEFAULT_STREAM_RATES_HZ: tuple[tuple[int, float], ...] = (
+    (M.MAVLINK_MSG_ID_HEARTBEAT, 1.0),
+    (M.MAVLINK_MSG_ID_SYS_STATUS, 1.0),
+    (M.MAVLINK_MSG_ID_ATTITUDE, 10.0),
+    (M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, 5.0),
+    (M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 5.0),
+    (M.MAVLINK_MSG_ID_VFR_HUD, 4.0),
+    (M.MAVLINK_MSG_ID_GPS_RAW_INT, 2.0),
+)
+STREAMABLE = frozenset(m for m, _ in DEFAULT_STREAM_RATES_HZ)
+MAX_STREAM_RATE_HZ = 100.0
+
+_SENSORS = (M.MAV_SYS_STATUS_SENSOR_3D_GYRO | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL | M.MAV_SYS_STATUS_SENSOR_3D_MAG
+            | M.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE | M.MAV_SYS_STATUS_SENSOR_DIFFERENTIAL_PRESSURE
+            | M.MAV_SYS_STATUS_SENSOR_GPS | M.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL
+            | M.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION | M.MAV_SYS_STATUS_SENSOR_YAW_POSITION
+            | M.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL | M.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
+            | M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS | M.MAV_SYS_STATUS_AHRS)
+
+_CAPABILITIES = (M.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | M.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+                 | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT | M.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
+                 | M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST)
+
+#: FlightController gain -> parameter name (at most 16 characters; units as the field's name says)
+CONTROLLER_GAIN_PARAMS: dict[str, str] = {
+    "roll_angle_p_1_s": "SH_RLL_ANG_P",
+    "roll_rate_max_rad_s": "SH_RLL_RATE_MAX",
+    "roll_rate_p_norm_per_rad_s": "SH_RLL_RATE_P",
+    "roll_rate_ff_norm_per_rad_s": "SH_RLL_RATE_FF",
+    "roll_rate_i_norm_per_rad": "SH_RLL_RATE_I",
+    "roll_i_max_norm": "SH_RLL_IMAX",
+    "yaw_rate_p_norm_per_rad_s": "SH_YAW_RATE_P",
+    "lat_accel_p_norm_per_g": "SH_YAW_ACC_P",
+    "lat_accel_i_norm_per_g_s": "SH_YAW_ACC_I",
+    "yaw_i_max_norm": "SH_YAW_IMAX",
+    "alt_p_1_s": "SH_ALT_P",
+    "climb_rate_max_m_s": "SH_CLMB_MAX",
+    "climb_p_rad_per_m_s": "SH_CLMB_P",
+    "climb_i_rad_per_m": "SH_CLMB_I",
+    "pitch_i_max_rad": "SH_CLMB_IMAX",
+    "pitch_max_rad": "SH_PTCH_MAX",
+    "pitch_min_rad": "SH_PTCH_MIN",
+    "pitch_angle_p_1_s": "SH_PTCH_ANG_P",
+    "pitch_rate_max_rad_s": "SH_PTCH_RATE_MAX",
+    "pitch_rate_p_norm_per_rad_s": "SH_PTCH_RATE_P",
+    "pitch_rate_i_norm_per_rad": "SH_PTCH_RATE_I",
+    "elevator_i_max_norm": "SH_ELEV_IMAX",
+    "speed_p_norm_per_m_s": "SH_SPD_P",
+    "speed_i_norm_per_m": "SH_SPD_I",
+    "throttle_min_norm": "SH_THR_MIN",
+    "throttle_max_norm": "SH_THR_MAX",
+    "scaling_speed_m_s": "SH_SCALING_SPD",
+    "scaler_min": "SH_SCALER_MIN",
+    "scaler_max": "SH_SCALER_MAX",
+}
+
+
+class VehicleError(CommsError):
+    """A vehicle cannot be configured or started as asked."""
+
+
+@dataclass(frozen=True)
+class VehicleConfig:
+    """One simulated MAVLink vehicle.
+
+    Parameters
+    ----------
+    sysid : MAVLink system id (1..255); the component id is 1 (autopilot).
+    host, port : UDP address the vehicle binds (port 0 = any free port).
+    gcs : fixed addresses that always get the telemetry (like SITL's ``--out``); anyone
+        who sends the vehicle a valid MAVLink frame gets it too.
+    origin_lat_deg, origin_lon_deg, origin_h_m : geodetic origin of the local ENU frame
+        (also the vehicle's "home": ``relative_alt`` is height above it).
+    pos_enu_m : initial position, ENU metres (x east, y north).
+    course_rad : initial course, counter-clockwise from east.
+    alt_m : altitude held, metres above the origin.
+    airspeed_m_s : true-airspeed setpoint; ``airspeed_min_m_s``/``max`` bound DO_CHANGE_SPEED.
+    bank_limit_rad : bank limit (the ArduPlane ROLL_LIMIT_DEG parameter).
+    loiter_bank_rad : bank flown in LOITER / CIRCLE, positive = clockwise.
+    fdm_rate_hz, controller_rate_hz : JSBSim and autopilot rates.
+    guided_timeout_s : attitude-target silence in GUIDED before the fallback.
+    fallback_mode : LOITER or WINGS_LEVEL.
+    start_mode : ArduPlane mode at start (one of :data:`comms.ardupilot.SIMULATED_MODES`).
+    start_armed : the simulation starts in the air, so armed by default; a disarmed
+        vehicle's motor is off (throttle held at zero).
+    stream_rates_hz : ``(message id, Hz)`` of the streamed messages (0 = off).
+    realtime_step_s : step of :meth:`Vehicle.serve_realtime` (whole FDM steps).
+    wind_enu_m_s : constant wind (east, north, up).
+    """
+
+    sysid: int = 1
+    host: str = "127.0.0.1"
+    port: int = 14550
+    gcs: tuple[tuple[str, int], ...] = ()
+    origin_lat_deg: float = 47.0
+    origin_lon_deg: float = 8.0
+    origin_h_m: float = 0.0
+    pos_enu_m: tuple[float, float] = (0.0, 0.0)
+    course_rad: float = 0.0
+    alt_m: float = 100.0
+    airspeed_m_s: float = 22.0
+    airspeed_min_m_s: float = 16.0
+    airspeed_max_m_s: float = 28.0
+    bank_limit_rad: float = math.radians(45.0)
+    loiter_bank_rad: float = math.radians(20.0)
+    fdm_rate_hz: float = 120.0
+    controller_rate_hz: float | None = None
+    guided_timeout_s: float = ap.GUIDED_ATTITUDE_TIMEOUT_S
+    fallback_mode: FlightMode = FlightMode.LOITER
+    start_mode: PlaneMode = PlaneMode.FLY_BY_WIRE_B
+    start_armed: bool = True
+    stream_rates_hz: tuple[tuple[int, float], ...] = DEFAULT_STREAM_RATES_HZ
+    realtime_step_s: float = 1.0 / 60.0
+    wind_enu_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+    def __post_init__(self) -> None:
+        def bad(name: str, why: str):
+            raise VehicleError(f"VehicleConfig.{name}: {why} (got {getattr(self, name)!r})")
+
+        if not 1 <= int(self.sysid) <= 255:
+            bad("sysid", "must be 1..255")
+        if not 0 <= int(self.port) <= 65535:
+            bad("port", "must be 0..65535")
+        for name in ("origin_lat_deg", "origin_lon_deg", "origin_h_m", "course_rad", "alt_m",
+                     "airspeed_m_s", "bank_limit_rad", "loiter_bank_rad", "guided_timeout_s"):
+            if not math.isfinite(float(getattr(self, name))):
+                bad(name, "must be finite")
+        if not 0.0 < self.airspeed_min_m_s <= self.airspeed_m_s <= self.airspeed_max_m_s:
+            bad("airspeed_m_s", "need 0 < airspeed_min_m_s <= airspeed_m_s <= airspeed_max_m_s")
+        if not math.radians(5.0) <= self.bank_limit_rad <= math.radians(75.0):
+            bad("bank_limit_rad", "must be within 5..75 degrees")
+        if abs(self.loiter_bank_rad) > self.bank_limit_rad:
+            bad("loiter_bank_rad", "must not exceed bank_limit_rad")
+        if not self.guided_timeout_s > 0.0:
+            bad("guided_timeout_s", "must be positive")
+        if self.fallback_mode not in (FlightMode.LOITER, FlightMode.WINGS_LEVEL):
+            bad("fallback_mode", "must be FlightMode.LOITER or FlightMode.WINGS_LEVEL")
+        if PlaneMode(self.start_mode) not in ap.SIMULATED_MODES:
+            bad("start_mode", f"must be one of {[m.name for m in ap.SIMULATED_MODES]}")
+        for msg_id, hz in self.stream_rates_hz:
+            if msg_id not in STREAMABLE:
+                bad("stream_rates_hz", f"message id {msg_id} is not streamed by the vehicle")
+            if not 0.0 <= hz <= MAX_STREAM_RATE_HZ:
+                bad("stream_rates_hz", f"rate of message {msg_id} must be 0..{MAX_STREAM_RATE_HZ} Hz")
+        n = self.realtime_step_s * self.fdm_rate_hz
+        if not (n >= 1.0 - 1e-9 and abs(n - round(n)) < 1e-6):
+            bad("realtime_step_s", f"must be a whole number of FDM steps (1/{self.fdm_rate_hz:g} s)")
+
+
+@dataclass
+class VehicleCounters:
+    """What the vehicle did with the messages that reached it (the link counts the bytes).
+
+    ``wrong_target``: addressed to another system or component, dropped.
+    ``commands_rejected``: answered with a result other than ACCEPTED.
+    ``attitude_targets_ignored``: not in GUIDED, or no roll in the type mask (ArduPlane
+    ignores those too); ``attitude_targets_malformed``: a zero or non-finite quaternion.
+    ``handler_errors``: a message whose handling raised (a bug; the vehicle flies on).
+    """
+
+    messages_rx: int = 0
+    wrong_target: int = 0
+    gcs_heartbeats_rx: int = 0
+    commands_rx: int = 0
+    commands_accepted: int = 0
+    commands_rejected: int = 0
+    attitude_targets_rx: int = 0
+    attitude_targets_applied: int = 0
+    attitude_targets_ignored: int = 0
+    attitude_targets_malformed: int = 0
+    param_values_sent: int = 0
+    param_sets_applied: int = 0
+    param_sets_rejected: int = 0
+    param_unknown: int = 0
+    mode_changes: int = 0
+    fallbacks: int = 0
+    statustexts_sent: int = 0
+    handler_errors: int = 0
+
+    def snapshot(self) -> "VehicleCounters":
+        return dataclasses.replace(self)
+
+
+#: messages a vehicle acts on that carry target_system / target_component
+_TARGETED = (SetAttitudeTarget, CommandLong, CommandInt, ParamRequestList, ParamRequestRead, ParamSet,
+             RequestDataStream)
+
+
+@dataclass
+class _Param:
+    name: str
+    get: Callable[[], float]
+    set: Callable[[float], str | None] | None  # returns an error text, or None when applied
+    param_type: int = M.MAV_PARAM_TYPE_REAL32
+
+
+def _finite(*xs: float) -> bool:
+    return all(math.isfinite(x) for x in xs)
+
+
+def _as_int(x: float) -> int | None:
+    """``x`` as an int if it is a finite whole number, else None."""
+    if not math.isfinite(x) or x != math.floor(x):
+        return None
+    return int(x)
+
+
+class Vehicle:
+    """A simulated ArduPlane-like MAVLink vehicle (see the module docstring).
+
+    Parameters
+    ----------
+    config : :class:`VehicleConfig`.
+    fleet : a :class:`fdm.jsbsim_fleet.JsbsimFleet` to fly aircraft ``index`` of. When
+        None (the default) the vehicle makes its own one-aircraft fleet from ``config``
+        and :meth:`step` steps it; with a shared fleet the caller steps the fleet and
+        calls :meth:`service` before and :meth:`publish` after.
+    """
+
+    def __init__(self, config: VehicleConfig, fleet=None, index: int = 0) -> None:
+        self.config = config
+        self.counters = VehicleCounters()
+        self._owns_fleet = fleet is None
+        if fleet is None:
+            from fdm.jsbsim_fleet import JsbsimFleet  # JSBSim only where it is needed
+
+            fleet = JsbsimFleet(
+                config.origin_lat_deg, config.origin_lon_deg, [list(config.pos_enu_m)], config.course_rad,
+                config.airspeed_m_s, config.alt_m, bank_limit_rad=config.bank_limit_rad,
+                fdm_rate_hz=config.fdm_rate_hz, wind_enu_m_s=config.wind_enu_m_s,
+                origin_h_m=config.origin_h_m, controller_rate_hz=config.controller_rate_hz)
+        self.fleet = fleet
+        self.index = int(index)
+        try:
+            self._ctrl = fleet.controllers[self.index]
+            if self._ctrl is None:
+                raise VehicleError(f"aircraft {self.index} of the fleet is parked; launch it first")
+            self._ctrl.loiter_bank_rad = float(config.loiter_bank_rad)
+            self._user_gains: ControllerGains = self._ctrl.gains
+            self._attach_jsbsim(fleet.fdms[self.index])
+            self.link = UdpLink((config.host, int(config.port)), src_system=int(config.sysid),
+                                src_component=ap.AUTOPILOT_COMPONENT, remotes=tuple(config.gcs))
+        except Exception:
+            if self._owns_fleet:
+                fleet.close()
+            raise
+        self.sysid = int(config.sysid)
+        self.compid = ap.AUTOPILOT_COMPONENT
+        self.airspeed_min_m_s = float(config.airspeed_min_m_s)
+        self.airspeed_max_m_s = float(config.airspeed_max_m_s)
+        self.guided_timeout_s = float(config.guided_timeout_s)
+        self.fallback_mode = FlightMode(config.fallback_mode)
+        self._airspeed_default = float(config.airspeed_m_s)
+
+        self._intervals: dict[int, float | None] = {}
+        self._next_due: dict[int, float] = {}
+        self._default_interval: dict[int, float | None] = {}
+        for msg_id, hz in config.stream_rates_hz:
+            iv = None if hz <= 0.0 else 1.0 / hz
+            self._default_interval[msg_id] = iv
+            self._intervals[msg_id] = iv
+            self._next_due[msg_id] = 0.0
+
+        self.plane_mode = PlaneMode.INITIALISING
+        self.armed = False
+        self.failsafe = False
+        self._guided_since_s = 0.0
+        self._last_target_s: float | None = None
+        self._load_frac = 0.0
+        self.realtime_overruns = 0
+        #: optional hook ``f(bank_rad, now_s)`` called when an attitude target is applied
+        #: (the MAVLink-in-the-loop runner measures command latency with it)
+        self.on_attitude_target = None
+        self._closed = False
+        self._params = self._build_params()
+        self._param_index = {p.name: i for i, p in enumerate(self._params)}
+        self._set_armed(bool(config.start_armed), announce=False)
+        self._enter_mode(PlaneMode(config.start_mode), failsafe=False, announce=False)
+
+    # ------------------------------------------------------------------ clock
+    @property
+    def time_s(self) -> float:
+        """Simulated time since the vehicle started (its ``time_boot``)."""
+        return float(self.fleet.sim_time_s)
+
+    @property
+    def address(self) -> tuple[str, int]:
+        """The UDP ``(host, port)`` the vehicle listens on."""
+        return self.link.address
+
+    @property
+    def link_counters(self) -> LinkCounters:
+        return self.link.counters
+
+    @property
+    def flight_mode(self) -> FlightMode:
+        return self._ctrl.mode
+
+    @property
+    def bank_command_rad(self) -> float:
+        return float(self._ctrl.bank_cmd_rad)
+
+    # ------------------------------------------------------------------- step
+    def step(self, dt_s: float) -> None:
+        """Handle waiting datagrams, check timeouts, fly ``dt_s`` of simulated time, send due telemetry.
+
+        Only for a vehicle that owns its fleet (the default)."""
+        if not self._owns_fleet:
+            raise VehicleError("this vehicle flies a shared fleet: call service(), step the fleet, then publish()")
+        self.service(self.time_s)
+        self.fleet.step(dt_s)
+        self.publish(self.time_s)
+
+    def service(self, now_s: float) -> None:
+        """Handle every datagram waiting on the socket (non-blocking) and check the guided timeout."""
+        for r in self.link.poll():
+            self.counters.messages_rx += 1
+            try:
+                self._handle(r, now_s)
+            except Exception:  # a bug must not take the aircraft down: count it and fly on
+                self.counters.handler_errors += 1
+                log.exception("vehicle %d: error handling %r", self.sysid, r.msg)
+        self._check_guided_timeout(now_s)
+
+    def publish(self, now_s: float) -> None:
+        """Send every streamed message that is due at ``now_s``."""
+        eps = 1e-9
+        for msg_id, iv in self._intervals.items():
+            if iv is None:
+                continue
+            due = self._next_due[msg_id]
+            if now_s + eps >= due:
+                self._send_message(msg_id, now_s)
+                due += iv
+                self._next_due[msg_id] = due if due > now_s + eps else now_s + iv
+
+    # -------------------------------------------------------------- realtime
+    def serve_realtime(self, stop: threading.Event | None = None, duration_s: float | None = None) -> None:
+        """Run :meth:`step` paced to the wall clock until ``stop`` is set or ``duration_s`` has passed.
+
+        Between steps it waits on the socket, so commands are answered without waiting
+        for the next step. If the simulation falls more than 1 s behind the wall clock it
+        stops catching up and carries on from now (``realtime_overruns`` counts it).
+        """
+        step_s = self.config.realtime_step_s
+        t_start = t_wall0 = time.monotonic()
+        t_sim0 = self.time_s
+        busy = 0.0
+        while not (stop is not None and stop.is_set()):
+            now_wall = time.monotonic()
+            if duration_s is not None and now_wall - t_start >= duration_s:
+                break
+            behind = (now_wall - t_wall0) - (self.time_s - t_sim0)
+            if behind > 1.0:
+                self.realtime_overruns += 1
+                t_wall0 = now_wall - (self.time_s - t_sim0)
+                behind = 0.0
+            if behind >= step_s:
+                t_busy = time.monotonic()
+                self.step(step_s)
+                busy += time.monotonic() - t_busy
+                elapsed = time.monotonic() - t_start
+                self._load_frac = min(1.0, busy / elapsed) if elapsed > 0 else 0.0
+                continue
+            try:
+                ready, _, _ = select.select([self.link], [], [], step_s - behind)
+            except (OSError, ValueError):  # socket closed under us
+                break
+            if ready:
+                self.service(self.time_s)
+
+    # --------------------------------------------------------------- lifetime
+    def close(self) -> None:
+        """Close the socket and (if owned) the fleet."""
+        if self._closed:
+            return
+        self._closed = True
+        self.link.close()
+        if self._owns_fleet:
+            self.fleet.close()
+
+    def __enter__(self) -> "Vehicle":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    # ---------------------------------------------------------- mode / arming
+    def _enter_mode(self, mode: PlaneMode, failsafe: bool, announce: bool = True) -> None:
+        fm = ap.SIMULATED_MODES[mode]
+        changed = mode != self.plane_mode
+        self.plane_mode = mode
+        self.failsafe = failsafe
+        if fm is FlightMode.GUIDED and (changed or self._ctrl.mode is not FlightMode.GUIDED):
+            self._guided_since_s = self.time_s
+            self._last_target_s = None
+            self._ctrl.set_bank_command(0.0)  # wings level until the first attitude target
+        self.fleet.set_mode(fm, self.index)
+        if changed and announce:  # a change after the start: counted, and told at once
+            self.counters.mode_changes += 1
+            self._send_message(M.MAVLINK_MSG_ID_HEARTBEAT, self.time_s)
+
+    def _set_armed(self, armed: bool, announce: bool = True) -> None:
+        self.armed = armed
+        g = self._user_gains
+        self._ctrl.gains = g if armed else dataclasses.replace(g, throttle_min_norm=0.0, throttle_max_norm=0.0)
+        if announce:
+            self._statustext(M.MAV_SEVERITY_INFO, "Armed" if armed else "Disarmed: motor off")
+            self._send_message(M.MAVLINK_MSG_ID_HEARTBEAT, self.time_s)
+
+    def _check_guided_timeout(self, now_s: float) -> None:
+        if self.plane_mode is not PlaneMode.GUIDED:
+            return
+        last = self._guided_since_s if self._last_target_s is None else max(self._last_target_s, self._guided_since_s)
+        if now_s - last > self.guided_timeout_s:
+            fb = ap.REPORTED_MODE[self.fallback_mode]
+            self.counters.fallbacks += 1
+            self._statustext(M.MAV_SEVERITY_WARNING,
+                             f"Guided attitude timeout {self.guided_timeout_s:.1f}s: {fb.name}")
+            self._enter_mode(fb, failsafe=True)
+
+    # ---------------------------------------------------------------- receive
+    def _addressed_to_me(self, system: int, component: int | None) -> bool:
+        if system not in (0, self.sysid):
+            return False
+        return component is None or component in (0, self.compid)
+
+    def _handle(self, r: Received, now_s: float) -> None:
+        m = r.msg
+        if isinstance(m, Heartbeat):
+            if m.autopilot == M.MAV_AUTOPILOT_INVALID:
+                self.counters.gcs_heartbeats_rx += 1
+            return
+        if isinstance(m, SetMode):
+            if not self._addressed_to_me(m.target_system, None):
+                self.counters.wrong_target += 1
+                return
+            self.counters.commands_rx += 1
+            result, why = self._do_set_mode(float(m.base_mode), float(m.custom_mode))
+            self._ack(ap.SET_MODE_ACK_COMMAND, result, why, r)
+            return
+        if not isinstance(m, _TARGETED):
+            return  # telemetry of other systems, ACKs ...: nothing for a vehicle to do
+        if not self._addressed_to_me(m.target_system, m.target_component):
+            self.counters.wrong_target += 1
+            return
+        if isinstance(m, SetAttitudeTarget):
+            self._handle_attitude_target(m, now_s)
+        elif isinstance(m, CommandLong):
+            self.counters.commands_rx += 1
+            result, why = self._command(m.command, tuple(float(p) for p in m.params), r)
+            self._ack(m.command, result, why, r)
+        elif isinstance(m, CommandInt):
+            self.counters.commands_rx += 1
+            p = tuple(float(v) for v in m.params) + (float(m.x), float(m.y), float(m.z))
+            result, why = self._command(m.command, p, r)
+            self._ack(m.command, result, why, r)
+        elif isinstance(m, ParamRequestList):
+            for i in range(len(self._params)):
+                self._send_param(i, r.address)
+        elif isinstance(m, ParamRequestRead):
+            i = m.param_index if m.param_index >= 0 else self._param_index.get(m.param_id)
+            if i is None or not 0 <= i < len(self._params):
+                self.counters.param_unknown += 1
+                self._statustext(M.MAV_SEVERITY_WARNING, f"Unknown parameter {m.param_id or m.param_index}")
+            else:
+                self._send_param(i, r.address)
+        elif isinstance(m, ParamSet):
+            self._handle_param_set(m)
+        elif isinstance(m, RequestDataStream):
+            self._handle_data_stream(m)
+
+    def _handle_attitude_target(self, m: SetAttitudeTarget, now_s: float) -> None:
+        c = self.counters
+        c.attitude_targets_rx += 1
+        if self.plane_mode is not PlaneMode.GUIDED:
+            c.attitude_targets_ignored += 1  # ArduPlane acts on it in GUIDED only
+            return
+        if not ap.attitude_target_fields(m.type_mask).roll:
+            c.attitude_targets_ignored += 1
+            return
+        try:
+            roll, _, _ = euler_from_quat(m.q)
+        except ValueError:
+            c.attitude_targets_malformed += 1
+            return
+        self._ctrl.set_bank_command(roll)
+        self._last_target_s = now_s
+        c.attitude_targets_applied += 1
+        if self.on_attitude_target is not None:
+            self.on_attitude_target(roll, now_s)
+
+    # --------------------------------------------------------------- commands
+    def _ack(self, command: int, result: int, why: str | None, r: Received) -> None:
+        if result == M.MAV_RESULT_ACCEPTED:
+            self.counters.commands_accepted += 1
+        else:
+            self.counters.commands_rejected += 1
+            if why:
+                self._statustext(M.MAV_SEVERITY_WARNING, why)
+        self.link.send(CommandAck(command, result, r.src_system, r.src_component), r.address)
+
+    def _command(self, command: int, p: tuple[float, ...], r: Received) -> tuple[int, str | None]:
+        """Carry out one MAV_CMD; returns (MAV_RESULT, reason for a refusal)."""
+        if command == M.MAV_CMD_DO_SET_MODE:
+            return self._do_set_mode(p[0], p[1])
+        if command == M.MAV_CMD_COMPONENT_ARM_DISARM:
+            return self._do_arm(p[0], p[1])
+        if command == M.MAV_CMD_DO_CHANGE_SPEED:
+            return self._do_change_speed(p[0], p[1])
+        if command == M.MAV_CMD_SET_MESSAGE_INTERVAL:
+            return self._do_set_interval(p[0], p[1])
+        if command == M.MAV_CMD_GET_MESSAGE_INTERVAL:
+            msg_id = _as_int(p[0])
+            if msg_id is None:
+                return M.MAV_RESULT_DENIED, f"GET_MESSAGE_INTERVAL: bad message id {p[0]}"
+            iv = self._intervals.get(msg_id, 0.0) if msg_id in STREAMABLE else 0.0
+            self.link.send(MessageInterval(msg_id, iv), r.address)
+            return M.MAV_RESULT_ACCEPTED, None
+        if command == M.MAV_CMD_REQUEST_MESSAGE:
+            msg_id = _as_int(p[0])
+            if msg_id in STREAMABLE or msg_id == M.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
+                self._send_message(msg_id, self.time_s, address=r.address)
+                return M.MAV_RESULT_ACCEPTED, None
+            return M.MAV_RESULT_DENIED, f"REQUEST_MESSAGE: cannot send message {p[0]}"
+        if command == M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
+            if p[0] != 1.0:
+                return M.MAV_RESULT_DENIED, "REQUEST_AUTOPILOT_CAPABILITIES: param1 must be 1"
+            self._send_message(M.MAVLINK_MSG_ID_AUTOPILOT_VERSION, self.time_s, address=r.address)
+            return M.MAV_RESULT_ACCEPTED, None
+        return M.MAV_RESULT_UNSUPPORTED, f"Unsupported command {command}"
+
+    def _do_set_mode(self, base_mode: float, custom_mode: float) -> tuple[int, str | None]:
+        base = _as_int(base_mode)
+        num = _as_int(custom_mode)
+        if base is None or num is None:
+            return M.MAV_RESULT_DENIED, "Set mode: non-integer mode"
+        if not base & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+            return M.MAV_RESULT_DENIED, "Set mode: custom mode flag not set"
+        mode = ap.plane_mode_of(num)
+        if mode is None:
+            return M.MAV_RESULT_DENIED, f"Set mode: unknown mode {num}"
+        if mode not in ap.SIMULATED_MODES:
+            return M.MAV_RESULT_FAILED, f"Set mode: {mode.name} not simulated"
+        self._enter_mode(mode, failsafe=False)
+        return M.MAV_RESULT_ACCEPTED, None
+
+    def _do_arm(self, p1: float, p2: float) -> tuple[int, str | None]:
+        force = p2 == ap.FORCE_ARM_DISARM_MAGIC
+        if p1 == 1.0:
+            if not self.armed:
+                self._set_armed(True)
+            return M.MAV_RESULT_ACCEPTED, None
+        if p1 == 0.0:
+            if not self.armed:
+                return M.MAV_RESULT_ACCEPTED, None
+            if not force:  # the simulated aircraft is always flying
+                return M.MAV_RESULT_FAILED, "Disarm refused: flying (force: 21196)"
+            self._set_armed(False)
+            return M.MAV_RESULT_ACCEPTED, None
+        return M.MAV_RESULT_DENIED, f"Arm/disarm: param1 must be 0 or 1, got {p1}"
+
+    def _do_change_speed(self, speed_type: float, speed: float) -> tuple[int, str | None]:
+        kind = _as_int(speed_type)
+        if kind != M.SPEED_TYPE_AIRSPEED:
+            return M.MAV_RESULT_DENIED, f"Change speed: only airspeed (type 0), got {speed_type}"
+        if speed == -1.0:  # "no change"
+            return M.MAV_RESULT_ACCEPTED, None
+        if speed == -2.0:  # "return to default"
+            speed = self._airspeed_default
+        if not (math.isfinite(speed) and self.airspeed_min_m_s <= speed <= self.airspeed_max_m_s):
+            return M.MAV_RESULT_DENIED, (f"Change speed: {speed} outside "
+                                         f"{self.airspeed_min_m_s:g}..{self.airspeed_max_m_s:g} m/s")
+        self._ctrl.airspeed_sp_m_s = float(speed)
+        return M.MAV_RESULT_ACCEPTED, None
+
+    def _do_set_interval(self, msg_id_f: float, interval_us: float) -> tuple[int, str | None]:
+        msg_id = _as_int(msg_id_f)
+        if msg_id not in STREAMABLE:
+            return M.MAV_RESULT_DENIED, f"Message interval: message {msg_id_f} not streamed"
+        if not math.isfinite(interval_us):
+            return M.MAV_RESULT_DENIED, "Message interval: non-finite interval"
+        if interval_us == -1.0:
+            self._set_interval(msg_id, None)
+        elif interval_us == 0.0:
+            self._set_interval(msg_id, self._default_interval.get(msg_id))
+        elif interval_us > 0.0:
+            self._set_interval(msg_id, max(interval_us * 1e-6, 1.0 / MAX_STREAM_RATE_HZ))
+        else:
+            return M.MAV_RESULT_DENIED, f"Message interval: bad interval {interval_us} us"
+        return M.MAV_RESULT_ACCEPTED, None
+
+    def _set_interval(self, msg_id: int, interval_s: float | None) -> None:
+        self._intervals[msg_id] = interval_s
+        self._next_due[msg_id] = self.time_s  # first one at the next publish
+
+    def _handle_data_stream(self, m: RequestDataStream) -> None:
+        group = ap.DATA_STREAM_GROUPS.get(m.stream_id)
+        if group is None:
+            return  # a stream of messages this vehicle does not have
+        iv = 1.0 / min(float(m.rate_hz), MAX_STREAM_RATE_HZ) if (m.start and m.rate_hz > 0) else None
+        for msg_id in group:
+            self._set_interval(msg_id, iv)
+
+    # ------------------------------------------------------------- parameters
+    def _build_params(self) -> list[_Param]:
+        ctrl = self._ctrl
+        deg = math.degrees
+
+        def set_roll_limit(v: float):
+            if not 5.0 <= v <= 75.0:
+                return "must be 5..75 deg"
+            ctrl.bank_limit_rad = math.radians(v)
+            return None
+
+        def set_cruise(v: float):
+            if not self.airspeed_min_m_s <= v <= self.airspeed_max_m_s:
+                return f"must be {self.airspeed_min_m_s:g}..{self.airspeed_max_m_s:g} m/s"
+            ctrl.airspeed_sp_m_s = v
+            return None
+
+        def set_min(v: float):
+            if not 0.0 < v <= min(ctrl.airspeed_sp_m_s, self.airspeed_max_m_s):
+                return "must be > 0 and <= AIRSPEED_CRUISE"
+            self.airspeed_min_m_s = v
+            return None
+
+        def set_max(v: float):
+            if not v >= max(ctrl.airspeed_sp_m_s, self.airspeed_min_m_s):
+                return "must be >= AIRSPEED_CRUISE"
+            self.airspeed_max_m_s = v
+            return None
+
+        def set_timeout(v: float):
+            if not 0.1 <= v <= 60.0:
+                return "must be 0.1..60 s"
+            self.guided_timeout_s = v
+            return None
+
+        def set_loiter(v: float):
+            if abs(math.radians(v)) > ctrl.bank_limit_rad:
+                return "must not exceed ROLL_LIMIT_DEG"
+            ctrl.loiter_bank_rad = math.radians(v)
+            return None
+
+        def set_alt(v: float):
+            ctrl.altitude_sp_m = v
+            return None
+
+        def set_fs_mode(v: float):
+            mode = ap.plane_mode_of(int(v)) if v == int(v) else None
+            fm = ap.SIMULATED_MODES.get(mode) if mode is not None else None
+            if fm not in (FlightMode.LOITER, FlightMode.WINGS_LEVEL):
+                return "must be 12 (LOITER) or 6 (FBWB)"
+            self.fallback_mode = fm
+            return None
+
+        params = [
+            _Param(ap.SYSID_THISMAV.name, lambda: float(self.sysid), None, M.MAV_PARAM_TYPE_INT16),
+            _Param(ap.ROLL_LIMIT.name, lambda: deg(ctrl.bank_limit_rad), set_roll_limit),
+            _Param(ap.AIRSPEED_CRUISE.name, lambda: ctrl.airspeed_sp_m_s, set_cruise),
+            _Param(ap.AIRSPEED_MIN.name, lambda: self.airspeed_min_m_s, set_min),
+            _Param(ap.AIRSPEED_MAX.name, lambda: self.airspeed_max_m_s, set_max),
+            _Param("SH_GUIDED_TMO", lambda: self.guided_timeout_s, set_timeout),
+            _Param("SH_FS_MODE", lambda: float(ap.REPORTED_MODE[self.fallback_mode]), set_fs_mode,
+                   M.MAV_PARAM_TYPE_INT8),
+            _Param("SH_LOIT_BANK_DEG", lambda: deg(ctrl.loiter_bank_rad), set_loiter),
+            _Param("SH_ALT_MSL_M", lambda: ctrl.altitude_sp_m, set_alt),
+        ]
+        for fname, pname in CONTROLLER_GAIN_PARAMS.items():
+            params.append(_Param(pname, (lambda f=fname: float(getattr(self._user_gains, f))),
+                                 (lambda v, f=fname: self._set_gain(f, v))))
+        return params
+
+    def _set_gain(self, field_name: str, value: float) -> str | None:
+        self._user_gains = dataclasses.replace(self._user_gains, **{field_name: value})
+        self._set_armed(self.armed, announce=False)  # re-applies the gains (with the disarm override)
+        return None
+
+    def param_value(self, name: str) -> float:
+        """Current value of parameter ``name`` (as PARAM_VALUE would report it)."""
+        return float(self._params[self._param_index[name]].get())
+
+    @property
+    def param_names(self) -> tuple[str, ...]:
+        return tuple(p.name for p in self._params)
+
+    def _send_param(self, i: int, address=None) -> None:
+        p = self._params[i]
+        self.link.send(ParamValue(p.name, float(p.get()), p.param_type, len(self._params), i), address)
+        self.counters.param_values_sent += 1
+
+    def _handle_param_set(self, m: ParamSet) -> None:
+        i = self._param_index.get(m.param_id)
+        if i is None:
+            self.counters.param_unknown += 1
+            self._statustext(M.MAV_SEVERITY_WARNING, f"Unknown parameter {m.param_id}")
+            return
+        p = self._params[i]
+        if p.set is None:
+            err = "read-only"
+        elif not math.isfinite(m.value):
+            err = "not finite"
+        else:
+            err = p.set(float(m.value))
+        if err is None:
+            self.counters.param_sets_applied += 1
+        else:
+            self.counters.param_sets_rejected += 1
+            self._statustext(M.MAV_SEVERITY_WARNING, f"{p.name} {err}")
+        self._send_param(i)  # the value now in force, to everyone (as ArduPilot does)
+
+    # -------------------------------------------------------------- telemetry
+    def _attach_jsbsim(self, fdm) -> None:
+        node = fdm.get_property_manager().get_node
+        self._rd_theta = node("attitude/theta-rad").get_double_value
+        self._rd_psi = node("attitude/psi-rad").get_double_value
+        self._rd_p = node("velocities/p-rad_sec").get_double_value
+        self._rd_q = node("velocities/q-rad_sec").get_double_value
+        self._rd_r = node("velocities/r-rad_sec").get_double_value
+        # JSBSim's ground velocity is NED already: it goes on the wire as it is
+        self._rd_vel_ned_fps = tuple(node(f"velocities/v-{a}-fps").get_double_value
+                                     for a in ("north", "east", "down"))
+        self._rd_throttle = node("fcs/throttle-cmd-norm").get_double_value
+
+    def _statustext(self, severity: int, text: str) -> None:
+        self.counters.statustexts_sent += 1
+        self.link.send(StatusText(severity, text))
+
+    def _send_message(self, msg_id: int, now_s: float, address=None) -> None:
+        msg = self._build(msg_id, now_s)
+        if msg is not None:
+            self.link.send(msg, address)
+
+    def _build(self, msg_id: int, now_s: float):
+        if msg_id == M.MAVLINK_MSG_ID_HEARTBEAT:
+            status = (M.MAV_STATE_CRITICAL if self.failsafe else
+                      M.MAV_STATE_ACTIVE if self.armed else M.MAV_STATE_STANDBY)
+            return Heartbeat(ap.MAV_TYPE, ap.MAV_AUTOPILOT, ap.base_mode_for(self.plane_mode, self.armed),
+                             int(self.plane_mode), status)
+        if msg_id == M.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
+            return AutopilotVersion(_CAPABILITIES, flight_sw_version=(0 << 24) | (1 << 16) | (0 << 8)
+                                    | M.FIRMWARE_VERSION_TYPE_DEV, uid=self.sysid)
+        if msg_id == M.MAVLINK_MSG_ID_SYS_STATUS:
+            lc = self.link.counters
+            dropped = lc.frames_dropped
+            total = dropped + lc.frames_rx
+            return SysStatus(_SENSORS, _SENSORS, _SENSORS, load_frac=self._load_frac,
+                             drop_rate_comm_frac=dropped / total if total else 0.0, errors_comm=dropped)
+        st = self.fleet.state()
+        i = self.index
+        x, y = (float(v) for v in st.pos_m[i])
+        up = float(st.alt_m[i])
+        course = float(st.course_rad[i])
+        gs = float(st.ground_speed_m_s[i])
+        vel_ned = tuple(r() * FT_TO_M for r in self._rd_vel_ned_fps)
+        climb_m_s = float(ned_to_enu(vel_ned)[2])
+        psi = float(wrap_2pi(self._rd_psi()))  # JSBSim psi is already the NED heading
+        alt_msl = up + self.config.origin_h_m
+        if msg_id == M.MAVLINK_MSG_ID_ATTITUDE:
+            return Attitude(now_s, float(st.bank_rad[i]), self._rd_theta(), float(wrap_pi(psi)),
+                            self._rd_p(), self._rd_q(), self._rd_r())
+        if msg_id == M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
+            return GlobalPositionInt(now_s, float(st.lat_deg[i]), float(st.lon_deg[i]), alt_msl, up, vel_ned, psi)
+        if msg_id == M.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
+            return LocalPositionNed(now_s, tuple(float(v) for v in enu_to_ned((x, y, up))), vel_ned)
+        if msg_id == M.MAVLINK_MSG_ID_VFR_HUD:
+            return VfrHud(float(st.airspeed_m_s[i]), gs, psi, self._rd_throttle(), alt_msl, climb_m_s)
+        if msg_id == M.MAVLINK_MSG_ID_GPS_RAW_INT:
+            return GpsRawInt(now_s, M.GPS_FIX_TYPE_3D_FIX, float(st.lat_deg[i]), float(st.lon_deg[i]), alt_msl,
+                             hdop=0.8, vdop=1.2, ground_speed_m_s=gs,
+                             course_ned_rad=float(course_enu_to_ned(course)), satellites_visible=14)
+        return None
+
+
+class RealtimeThread:
+    """Runs :meth:`Vehicle.serve_realtime` in a background thread; a context manager.
+
+    On exit the loop is stopped, the thread joined, and the vehicle closed (unless
+    ``close_vehicle`` is False). An exception raised in the loop is re-raised on exit.
+    """
+
+    def __init__(self, vehicle: Vehicle, close_vehicle: bool = True) -> None:
+        self.vehicle = vehicle
+        self._close = close_vehicle
+        self._stop = threading.Event()
+        self._error: BaseException | None = None
+        self._thread = threading.Thread(target=self._run, name=f"vehicle-{vehicle.sysid}", daemon=True)
+
+    def _run(self) -> None:
+        try:
+            self.vehicle.serve_realtime(stop=self._stop)
+        except BaseException as exc:  # handed to the owner on exit
+            self._error = exc
+
+    def __enter__(self) -> "RealtimeThread":
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._stop.set()
+        self._thread.join(timeout=10.0)
+        if self._close:
+            self.vehicle.close()
+        if self._error is not None:
+            raise self._error
+
+
+# -------------------------------------------------------------------------- CLI
+def main(config: VehicleConfig, duration_s: float | None = None, stop: threading.Event | None = None) -> int:
+    """Run one vehicle in real time until ``duration_s`` passes, ``stop`` is set or Ctrl-C."""
+    with Vehicle(config) as v:
+        host, port = v.address
+        sys.stderr.write(f"shoal vehicle: sysid {v.sysid} on udp {host}:{port}, mode {v.plane_mode.name}, "
+                         f"{'armed' if v.armed else 'disarmed'}\n")
+        try:
+            v.serve_realtime(stop=stop, duration_s=duration_s)
+        except KeyboardInterrupt:
+            pass
+        lc = v.link_counters
+        sys.stderr.write(f"shoal vehicle: stopped at t={v.time_s:.1f} s; frames ok {lc.frames_rx}, "
+                         f"dropped {lc.frames_dropped}, wrong target {v.counters.wrong_target}\n")
+    return 0
+
+
+def _address(text: str) -> tuple[str, int]:
+    host, sep, port = text.rpartition(":")
+    if not sep or not port.isdigit():
+        raise argparse.ArgumentTypeError(f"expected HOST:PORT, got {text!r}")
+    return host or "127.0.0.1", int(port)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m aircraft.vehicle",
+                                description="One simulated fixed-wing aircraft behind an ArduPlane-like MAVLink endpoint.")
+    d = VehicleConfig()
+    p.add_argument("--sysid", type=int, default=d.sysid, help="MAVLink system id (default %(default)s)")
+    p.add_argument("--host", default=d.host, help="address to bind (default %(default)s)")
+    p.add_argument("--port", type=int, default=d.port, help="UDP port to bind (default %(default)s)")
+    p.add_argument("--gcs", type=_address, action="append", default=[], metavar="HOST:PORT",
+                   help="always send telemetry here too (repeatable), e.g. a QGroundControl on :14550")
+    p.add_argument("--lat", type=float, default=d.origin_lat_deg, help="origin latitude, deg")
+    p.add_argument("--lon", type=float, default=d.origin_lon_deg, help="origin longitude, deg")
+    p.add_argument("--x", type=float, default=0.0, help="start east of the origin, m")
+    p.add_argument("--y", type=float, default=0.0, help="start north of the origin, m")
+    p.add_argument("--course-deg", type=float, default=90.0,
+                   help="start course, deg clockwise from north (default %(default)s = east)")
+    p.add_argument("--alt", type=float, default=d.alt_m, help="altitude above the origin, m")
+    p.add_argument("--airspeed", type=float, default=d.airspeed_m_s, help="airspeed, m/s")
+    p.add_argument("--start-mode", default=d.start_mode.name, help="ArduPlane mode at start (GUIDED, LOITER, FBWB ...)")
+    p.add_argument("--fallback", choices=["loiter", "wings_level"], default="loiter",
+                   help="what to do when GUIDED attitude targets stop")
+    p.add_argument("--guided-timeout", type=float, default=d.guided_timeout_s, help="seconds (default %(default)s)")
+    p.add_argument("--disarmed", action="store_true", help="start disarmed (motor off)")
+    p.add_argument("--duration", type=float, default=None, help="stop after this many seconds")
+    return p
+
+
+def config_from_args(a: argparse.Namespace) -> VehicleConfig:
+    return VehicleConfig(
+        sysid=a.sysid, host=a.host, port=a.port, gcs=tuple(a.gcs), origin_lat_deg=a.lat, origin_lon_deg=a.lon,
+        pos_enu_m=(a.x, a.y), course_rad=float(course_ned_to_enu(math.radians(a.course_deg))), alt_m=a.alt,
+        airspeed_m_s=a.airspeed, start_mode=PlaneMode.parse(a.start_mode),
+        fallback_mode=FlightMode.LOITER if a.fallback == "loiter" else FlightMode.WINGS_LEVEL,
+        guided_timeout_s=a.guided_timeout, start_armed=not a.disarmed)
+
+
+def cli(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    a = parser.parse_args(argv)
+    try:
+        config = config_from_args(a)
+    except (ValueError, CommsError) as exc:
+        parser.error(str(exc))
+    try:
+        return main(config, duration_s=a.duration)
+    except CommsError as exc:
+        sys.stderr.write(f"shoal vehicle: {exc}\n")
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(cli())

@@ -1,0 +1,247 @@
+"""Everything ArduPlane-specific that shoal relies on, in one place.
+
+Both sides use this module: the simulated vehicle (:mod:`aircraft.vehicle`)
+imitates these behaviours, and the companion (:mod:`aircraft.companion`) relies on
+them, so that the companion drives a real ArduPlane in GUIDED mode with exactly the
+messages it sends to a simulated one.  Generic MAVLink (message ids, MAV_CMD and
+MAV_RESULT numbers) comes from pymavlink's generated ``common``/``ardupilotmega``
+definitions and is not repeated here.
+
+Sources (public ArduPilot code and the MAVLink definitions):
+
+* mode numbers: ``ArduPlane/mode.h`` (``Mode::Number``), the same as the
+  ``PLANE_MODE`` enum of ``message_definitions/v1.0/ardupilotmega.xml``;
+* ``base_mode`` bits: ``GCS_MAVLINK_Plane::base_mode()`` in ``ArduPlane/GCS_Mavlink.cpp``;
+* SET_ATTITUDE_TARGET: ``handle_set_attitude_target`` in ``ArduPlane/GCS_Mavlink.cpp``
+  (ArduPlane inverts the type mask and reads the three "body rate ignore" bits as
+  "use this Euler angle of ``q``" -- see :func:`attitude_target_fields`);
+* the 3 s guided attitude timeout: ``Plane::calc_nav_roll`` (``ArduPlane/Attitude.cpp``)
+  and ``ModeGuided::update`` (``ArduPlane/mode_guided.cpp``) use an external roll for
+  3000 ms after the last SET_ATTITUDE_TARGET, then fall back to navigating (loitering
+  about) the guided waypoint, *without* a mode change;
+* the SET_MODE answer: ``GCS_MAVLINK::handle_set_mode`` (``libraries/GCS_MAVLink/GCS_Common.cpp``)
+  sends a COMMAND_ACK whose ``command`` is the SET_MODE message id, 11;
+* stream groups of REQUEST_DATA_STREAM: the ``STREAM_*_msgs`` tables of ``GCS_Common.cpp``;
+* force arm/disarm magic 21196: MAV_CMD_COMPONENT_ARM_DISARM, param2, in ``common.xml``;
+  a GCS disarm while flying is refused unless forced: ``AP_Arming_Plane::disarm``
+  (``ArduPlane/AP_Arming_Plane.cpp``);
+* parameter names: ``ArduPlane/Parameters.cpp`` and the ArduPlane parameter list; the
+  4.4+ names first, then the older ones (``ROLL_LIMIT_DEG`` was ``LIM_ROLL_CD``,
+  ``AIRSPEED_CRUISE`` was ``TRIM_ARSPD_CM``, ``AIRSPEED_MIN``/``MAX`` were ``ARSPD_FBW_MIN``/``MAX``).
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+from aircraft.flight_controller import FlightMode
+from comms.frames import quat_from_euler
+from comms.mavlink_messages import SetAttitudeTarget
+
+# ---------------------------------------------------------------------------- identity
+MAV_TYPE = mavlink2.MAV_TYPE_FIXED_WING
+MAV_AUTOPILOT = mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA
+AUTOPILOT_COMPONENT = mavlink2.MAV_COMP_ID_AUTOPILOT1  # 1
+#: ArduPlane's default SYSID_MYGCS: the system id whose HEARTBEATs count for the GCS failsafe
+GCS_SYSID_DEFAULT = 255
+
+
+class PlaneMode(enum.IntEnum):
+    """ArduPlane flight modes, numbered as HEARTBEAT ``custom_mode`` carries them."""
+
+    MANUAL = 0
+    CIRCLE = 1
+    STABILIZE = 2
+    TRAINING = 3
+    ACRO = 4
+    FLY_BY_WIRE_A = 5
+    FLY_BY_WIRE_B = 6
+    CRUISE = 7
+    AUTOTUNE = 8
+    AUTO = 10
+    RTL = 11
+    LOITER = 12
+    TAKEOFF = 13
+    AVOID_ADSB = 14
+    GUIDED = 15
+    INITIALISING = 16
+    QSTABILIZE = 17
+    QHOVER = 18
+    QLOITER = 19
+    QLAND = 20
+    QRTL = 21
+    QAUTOTUNE = 22
+    QACRO = 23
+    THERMAL = 24
+    LOITER_ALT_QLAND = 25
+    AUTOLAND = 26
+
+    @classmethod
+    def parse(cls, text: str) -> "PlaneMode":
+        """``"guided"``, ``"FBWB"``, ``"15"`` -> :class:`PlaneMode`; raises ``ValueError``."""
+        t = text.strip().upper().replace("-", "_")
+        aliases = {"FBWA": "FLY_BY_WIRE_A", "FBWB": "FLY_BY_WIRE_B", "INITIALIZING": "INITIALISING"}
+        t = aliases.get(t, t)
+        if t.isdigit() and int(t) in cls._value2member_map_:
+            return cls(int(t))
+        try:
+            return cls[t]
+        except KeyError:
+            raise ValueError(f"unknown ArduPlane mode {text!r}; expected one of "
+                             f"{[m.name for m in cls]} or their numbers") from None
+
+
+#: the ArduPlane modes the simulated vehicle flies, and the FlightMode each one is
+#: (no pilot, so FBWA/FBWB/CRUISE with centred sticks are wings level holding height
+#: and speed; CIRCLE and LOITER a constant-bank circle)
+SIMULATED_MODES: dict[PlaneMode, FlightMode] = {
+    PlaneMode.GUIDED: FlightMode.GUIDED,
+    PlaneMode.LOITER: FlightMode.LOITER,
+    PlaneMode.CIRCLE: FlightMode.LOITER,
+    PlaneMode.FLY_BY_WIRE_A: FlightMode.WINGS_LEVEL,
+    PlaneMode.FLY_BY_WIRE_B: FlightMode.WINGS_LEVEL,
+    PlaneMode.CRUISE: FlightMode.WINGS_LEVEL,
+}
+
+#: the ArduPlane mode reported for a FlightMode the vehicle entered by itself (fallback)
+REPORTED_MODE: dict[FlightMode, PlaneMode] = {
+    FlightMode.GUIDED: PlaneMode.GUIDED,
+    FlightMode.LOITER: PlaneMode.LOITER,
+    FlightMode.WINGS_LEVEL: PlaneMode.FLY_BY_WIRE_B,
+}
+
+_MANUAL_INPUT_MODES = {PlaneMode.MANUAL, PlaneMode.TRAINING, PlaneMode.ACRO, PlaneMode.QACRO}
+_STABILIZE_MODES = {PlaneMode.STABILIZE, PlaneMode.FLY_BY_WIRE_A, PlaneMode.AUTOTUNE, PlaneMode.FLY_BY_WIRE_B,
+                    PlaneMode.QSTABILIZE, PlaneMode.QHOVER, PlaneMode.QLOITER, PlaneMode.QLAND,
+                    PlaneMode.CRUISE, PlaneMode.QAUTOTUNE}
+_GUIDED_MODES = {PlaneMode.AUTO, PlaneMode.RTL, PlaneMode.LOITER, PlaneMode.AVOID_ADSB, PlaneMode.GUIDED,
+                 PlaneMode.CIRCLE, PlaneMode.TAKEOFF, PlaneMode.QRTL}
+
+
+def base_mode_for(mode: PlaneMode, armed: bool) -> int:
+    """HEARTBEAT ``base_mode`` as ArduPlane computes it for ``mode``."""
+    if mode in _MANUAL_INPUT_MODES:
+        bits = mavlink2.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
+    elif mode in _STABILIZE_MODES:
+        bits = mavlink2.MAV_MODE_FLAG_STABILIZE_ENABLED
+    elif mode in _GUIDED_MODES:
+        bits = mavlink2.MAV_MODE_FLAG_GUIDED_ENABLED | mavlink2.MAV_MODE_FLAG_STABILIZE_ENABLED
+    else:
+        bits = 0
+    if mode not in (PlaneMode.MANUAL, PlaneMode.INITIALISING):
+        bits |= mavlink2.MAV_MODE_FLAG_STABILIZE_ENABLED
+    if armed:
+        bits |= mavlink2.MAV_MODE_FLAG_SAFETY_ARMED
+    return bits | mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+
+
+def plane_mode_of(custom_mode: int) -> PlaneMode | None:
+    """HEARTBEAT ``custom_mode`` -> :class:`PlaneMode`, None for a number ArduPlane does not use."""
+    try:
+        return PlaneMode(int(custom_mode))
+    except ValueError:
+        return None
+
+
+# ------------------------------------------------------------------ attitude target
+#: SET_ATTITUDE_TARGET type mask for "roll from q, nothing else" *as ArduPlane reads it*:
+#: bits 1, 2 (pitch/yaw "rate ignore": ArduPlane takes them as "ignore this angle"),
+#: 6 (throttle ignore) and 7 (attitude ignore) set, bit 0 clear.  A generic MAVLink
+#: autopilot would read the same mask as "body roll rate only".
+ATTITUDE_TARGET_ROLL_ONLY = 0b11000110
+
+#: ArduPlane flies an external roll for this long after the last SET_ATTITUDE_TARGET
+GUIDED_ATTITUDE_TIMEOUT_S = 3.0
+
+#: streaming rates a companion should use (ArduPlane docs: 10-25 Hz for attitude targets)
+ATTITUDE_TARGET_RATE_MIN_HZ = 10.0
+ATTITUDE_TARGET_RATE_MAX_HZ = 25.0
+
+
+@dataclass(frozen=True)
+class AttitudeTargetUse:
+    """Which parts of a SET_ATTITUDE_TARGET ArduPlane acts on."""
+
+    roll: bool
+    pitch: bool
+    yaw: bool
+    throttle: bool
+
+
+def attitude_target_fields(type_mask: int) -> AttitudeTargetUse:
+    """ArduPlane's reading of a SET_ATTITUDE_TARGET ``type_mask``.
+
+    ArduPlane inverts the mask; the "attitude" bit (7) and the three rate bits (0-2)
+    then select Euler angles of ``q``: roll if bit 0 is used, or all three if bit 7 is
+    used and no rate bit is; throttle if bit 6 is used.  Body rates are never flown.
+    """
+    inv = (~int(type_mask)) & 0xFF
+    att = inv & 0b10000111
+    all_angles = att == 0b10000000
+    return AttitudeTargetUse(
+        roll=bool(att & 0b00000001) or all_angles,
+        pitch=bool(att & 0b00000010) or all_angles,
+        yaw=bool(att & 0b00000100) or all_angles,
+        throttle=bool(inv & 0b01000000),
+    )
+
+
+def roll_only_attitude_target(bank_rad: float, time_boot_s: float, target_system: int,
+                              target_component: int = AUTOPILOT_COMPONENT) -> SetAttitudeTarget:
+    """The SET_ATTITUDE_TARGET a companion streams for a bank command (right wing down positive).
+
+    ``q`` carries the roll alone (pitch and yaw zero; ArduPlane ignores them with
+    :data:`ATTITUDE_TARGET_ROLL_ONLY`), body rates and thrust are zero.
+    """
+    return SetAttitudeTarget(
+        time_boot_s=time_boot_s, target_system=target_system, target_component=target_component,
+        type_mask=ATTITUDE_TARGET_ROLL_ONLY, q=quat_from_euler(float(bank_rad), 0.0, 0.0))
+
+
+# ------------------------------------------------------------------------ commands
+#: MAV_CMD_COMPONENT_ARM_DISARM param2 that forces arming/disarming past the checks
+FORCE_ARM_DISARM_MAGIC = 21196
+#: COMMAND_ACK.command ArduPilot uses to answer a SET_MODE message (its message id)
+SET_MODE_ACK_COMMAND = mavlink2.MAVLINK_MSG_ID_SET_MODE
+
+#: REQUEST_DATA_STREAM groups (ArduPilot's STREAM_*_msgs), restricted to the messages shoal sends
+DATA_STREAM_GROUPS: dict[int, tuple[int, ...]] = {
+    mavlink2.MAV_DATA_STREAM_EXTENDED_STATUS: (mavlink2.MAVLINK_MSG_ID_SYS_STATUS, mavlink2.MAVLINK_MSG_ID_GPS_RAW_INT),
+    mavlink2.MAV_DATA_STREAM_POSITION: (mavlink2.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
+                                        mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED),
+    mavlink2.MAV_DATA_STREAM_EXTRA1: (mavlink2.MAVLINK_MSG_ID_ATTITUDE,),
+    mavlink2.MAV_DATA_STREAM_EXTRA2: (mavlink2.MAVLINK_MSG_ID_VFR_HUD,),
+}
+DATA_STREAM_GROUPS[mavlink2.MAV_DATA_STREAM_ALL] = tuple(
+    m for group in list(DATA_STREAM_GROUPS.values()) for m in group)
+
+
+# ---------------------------------------------------------------------- parameters
+@dataclass(frozen=True)
+class ParamName:
+    """An ArduPlane parameter under its names, newest first, each with the factor
+    that turns its value into SI (radians, m/s)."""
+
+    names: tuple[tuple[str, float], ...]
+
+    @property
+    def name(self) -> str:
+        """The current (ArduPlane 4.4+) name."""
+        return self.names[0][0]
+
+    def to_si(self, name: str, value: float) -> float:
+        for n, k in self.names:
+            if n == name:
+                return value * k
+        raise KeyError(name)
+
+
+SYSID_THISMAV = ParamName((("SYSID_THISMAV", 1.0),))
+ROLL_LIMIT = ParamName((("ROLL_LIMIT_DEG", math.radians(1.0)), ("LIM_ROLL_CD", math.radians(0.01))))
+AIRSPEED_CRUISE = ParamName((("AIRSPEED_CRUISE", 1.0), ("TRIM_ARSPD_CM", 0.01)))
+AIRSPEED_MIN = ParamName((("AIRSPEED_MIN", 1.0), ("ARSPD_FBW_MIN", 1.0)))
+AIRSPEED_MAX = ParamName((("AIRSPEED_MAX", 1.0), ("ARSPD_FBW_MAX", 1.0)))

@@ -1,0 +1,51 @@
+"""Write docs/scenarios.md from the scenario schema, so the reference never drifts.
+
+    python -m shoal.schema_doc > docs/scenarios.md
+
+tests/test_scenario_files.py checks the committed file equals this output.
+"""
+
+from __future__ import annotations
+
+import sys
+
+from shoal import scenario as s
+
+SECTIONS = [
+    ("[scenario]", "SCENARIO_KEYS", "run length, step, logging, documented bands"),
+    ("[path]", "PATH_KEYS", "the closed convex path (phi = 0)"),
+    ("[guidance]", "GUIDANCE_KEYS", "GVF gains and law, sensing, neighbour model"),
+    ("[speeds]", "SPEED_KEYS", "optional generator of every robot's speed, in group order"),
+    ("[[group]]", "GROUP_KEYS", "one table per group of robots"),
+    ("[group.init]", "INIT_KEYS", "how a group starts: explicit, level_set, band or mother_ship"),
+    ("[aircraft]", "AIRCRAFT_KEYS", "fixed-wing (JSBSim) runs only"),
+    ("[aircraft.turbulence]", "TURBULENCE_KEYS", "fixed-wing turbulence"),
+]
+
+
+def render() -> str:
+    out = ["# Scenario file reference", "",
+           "Generated from `shoal/scenario.py` by `python -m shoal.schema_doc`; do not edit by hand.",
+           "A key not listed here is an error; so is a value of the wrong type or out of range.",
+           "Lengths are in the path's unit (the seed's L, or metres for fixed-wing runs).", ""]
+    for title, name, what in SECTIONS:
+        keys = getattr(s, name, None)
+        if keys is None:
+            continue
+        out += [f"## {title}", "", what, "", "| key | expected | default | meaning |", "|---|---|---|---|"]
+        for key, spec in keys.items():
+            default = "required" if spec.required else ("-" if spec.default is None else _fmt(spec.default))
+            doc = spec.doc.replace("|", "\\|")
+            out.append(f"| `{key}` | {spec.expected()} | {default} | {doc} |")
+        out.append("")
+    return "\n".join(out)
+
+
+def _fmt(v) -> str:
+    if hasattr(v, "value"):
+        return f"`{v.value!r}`"
+    return f"`{v!r}`"
+
+
+if __name__ == "__main__":
+    sys.stdout.write(render())
