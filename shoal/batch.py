@@ -21,6 +21,7 @@ import numpy as np
 from guidance.swarm import assumption_margin, stage_indicator
 from shoal import analysis
 from shoal.log import CONSTRAINT_SCHEMA, TableWriter, trajectory_schema
+from shoal.errors import ShoalError
 from shoal.fleets import make_fleet
 from shoal.scenario import ConstraintLog, Scenario
 from shoal.swarm import Decision, GuidanceCore, SwarmSpec, initial_states
@@ -38,18 +39,32 @@ class RunResult:
 
 
 def run(sc: Scenario, out_dir: str | Path | None, *, progress: ProgressFn | None = None,
-        progress_every_s: float = 1.0, write_summary: bool = True) -> RunResult:
+        progress_every_s: float = 1.0, write_summary: bool = True,
+        mavlink=None) -> RunResult:
     """Run a scenario in batch mode; write logs and summary to ``out_dir`` (None: no files).
 
+    ``mavlink``: a :class:`shoal.mavlink_loop.MavlinkOptions` to fly every aircraft
+    through its own MAVLink endpoint (JSBSim backend only).
     Returns the summary (metrics computed from the written log when there is one).
     """
     spec = SwarmSpec.from_scenario(sc)
     core = GuidanceCore.from_scenario(sc, spec)
     pos0, heading0, active, ships = initial_states(sc, spec, core.path)
-    fleet = make_fleet(sc, spec, pos0, heading0, parked=~active)
     out = Path(out_dir) if out_dir is not None else None
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
+    fleet = make_fleet(sc, spec, pos0, heading0, parked=~active)
+    if mavlink is not None:
+        if not fleet.fixed_wing:
+            fleet.close()
+            raise ShoalError(f"{sc.source}: MAVLink in the loop needs backend = 'jsbsim'")
+        from shoal.mavlink_loop import MavlinkAdapter
+
+        try:
+            fleet = MavlinkAdapter(fleet, sc, out, mavlink)
+        except Exception:
+            fleet.close()
+            raise
     n_ticks = int(round(sc.duration_s / sc.dt_s))
     group_name = np.asarray(spec.group_names, dtype=object)[spec.group]
     ids = np.arange(spec.n, dtype=np.int32)
@@ -60,7 +75,7 @@ def run(sc: Scenario, out_dir: str | Path | None, *, progress: ProgressFn | None
     last_report = wall0
     try:
         if out is not None:
-            traj = TableWriter(out / "trajectory.parquet", trajectory_schema(fleet.fixed_wing))
+            traj = TableWriter(out / "trajectory.parquet", trajectory_schema(fleet.fixed_wing, mavlink is not None))
             if sc.constraint_log is not ConstraintLog.NONE:
                 cons = TableWriter(out / "constraints.parquet", CONSTRAINT_SCHEMA)
         for k in range(n_ticks + 1):
@@ -70,13 +85,13 @@ def run(sc: Scenario, out_dir: str | Path | None, *, progress: ProgressFn | None
                     waiting = ship.waiting()
                     if waiting.size:
                         fleet.place(waiting, ship.position(t), ship.heading_rad)
-                st = fleet.fleet.state()
+                st = fleet.state()
                 for ship in ships:
                     rid = ship.try_launch(t, st.pos_m, st.vel_m_s, active, spec)
                     if rid is not None:
                         active[rid] = True
                         fleet.launch(np.array([rid]))
-            st = fleet.fleet.state()
+            st = fleet.state()
             vel = st.vel_m_s
             dec = core.decide(st.pos_m, vel, st.course_rad, st.ground_speed_m_s, active, omega_last)
             cmd = fleet.command_turn_rate(dec.omega, st)
@@ -85,7 +100,7 @@ def run(sc: Scenario, out_dir: str | Path | None, *, progress: ProgressFn | None
                           fleet.extra_columns(st, cmd))
             if k == n_ticks:
                 break
-            fleet.fleet.step(sc.dt_s)
+            fleet.step(sc.dt_s)
             omega_last = fleet.applied_turn_rate(dec.omega)
             if progress is not None:
                 now = time.perf_counter()
@@ -97,6 +112,7 @@ def run(sc: Scenario, out_dir: str | Path | None, *, progress: ProgressFn | None
             if w is not None:
                 w.close()
         fdm_wall = getattr(fleet.fleet, "wall_time_in_step_s", None)  # JSBSim: time inside step()
+        link = fleet.counters() if hasattr(fleet, "counters") else None
         fleet.close()
     wall = time.perf_counter() - wall0
     summary = {
@@ -108,6 +124,9 @@ def run(sc: Scenario, out_dir: str | Path | None, *, progress: ProgressFn | None
     }
     if fdm_wall is not None:
         summary["fdm_step_wall_s"] = fdm_wall
+    summary["mavlink_in_the_loop"] = mavlink is not None
+    if link is not None:
+        summary["mavlink"] = link
     if out is not None:
         summary.update(analysis.summarize(out, sc))
         if write_summary:

@@ -26,13 +26,16 @@ def _progress(t_s: float, duration_s: float, wall_s: float) -> None:
     sys.stderr.flush()
 
 
-def main_run(sc: Scenario, out_dir: Path, *, plots: bool = False, quiet: bool = False) -> dict:
-    """Run a loaded scenario, write its outputs, return the summary."""
+def main_run(sc: Scenario, out_dir: Path, *, plots: bool = False, quiet: bool = False,
+             mavlink=None) -> dict:
+    """Run a loaded scenario, write its outputs, return the summary.
+
+    ``mavlink``: :class:`shoal.mavlink_loop.MavlinkOptions` for MAVLink in the loop."""
     from shoal import batch
 
     if sc.mode is not Mode.BATCH:  # pragma: no cover - only batch exists today
         raise ShoalError(f"mode {sc.mode.value!r} is not available in this build")
-    res = batch.run(sc, out_dir, progress=None if quiet else _progress)
+    res = batch.run(sc, out_dir, progress=None if quiet else _progress, mavlink=mavlink)
     if not quiet:
         sys.stderr.write("\n")
     if plots:
@@ -70,6 +73,10 @@ def build_parser() -> argparse.ArgumentParser:
                         "published = along m_d, as in the seed's simulations)")
     r.add_argument("--duration", type=float, default=None, help="override duration_s (s)")
     r.add_argument("--plots", action="store_true", help="also write trajectories.png and panels.png")
+    r.add_argument("--mavlink", action="store_true",
+                   help="fly every aircraft through its own MAVLink endpoint (JSBSim scenarios)")
+    r.add_argument("--tlog", action="store_true",
+                   help="with --mavlink: record each aircraft's link as DIR/tlogs/aircraft_NNN.tlog")
     r.add_argument("--quiet", action="store_true", help="no progress line")
     c = sub.add_parser("check", help="validate a scenario file")
     c.add_argument("scenario", type=Path)
@@ -92,7 +99,12 @@ def main(argv: list[str] | None = None) -> int:
             sc = sc.with_gvf_law(GvfLaw(args.gvf_law))
         if args.duration is not None:
             sc = sc.with_duration(args.duration)
-        summary = main_run(sc, args.out, plots=args.plots, quiet=args.quiet)
+        mav = None
+        if args.mavlink or args.tlog:
+            from shoal.mavlink_loop import MavlinkOptions
+
+            mav = MavlinkOptions(tlog=args.tlog)
+        summary = main_run(sc, args.out, plots=args.plots, quiet=args.quiet, mavlink=mav)
     except ShoalError as exc:
         print(f"shoal: error: {exc}", file=sys.stderr)
         return 2

@@ -29,6 +29,12 @@ class UnicycleAdapter:
         self.fleet.command(omega)
         return omega
 
+    def state(self) -> FleetState:
+        return self.fleet.state()
+
+    def step(self, dt_s: float) -> None:
+        self.fleet.step(dt_s)
+
     def place(self, ids: np.ndarray, pos: np.ndarray, heading_rad: float) -> None:
         self.fleet.place(ids, pos, heading_rad)
 
@@ -82,10 +88,14 @@ class JsbsimAdapter:
         denom = va * (va + a_hat @ self.wind_h_m_s)
         return omega * state.ground_speed_m_s**2 / np.maximum(denom, 1e-6)
 
+    def bank_for(self, omega: np.ndarray, state: FleetState) -> np.ndarray:
+        """Bank commands (rad, limited) that fly course rates ``omega`` (N,)."""
+        return bank_for_turn_rate(self.heading_rate_for(omega, state), self.airspeed_m_s,
+                                  self.bank_limit_rad)
+
     def command_turn_rate(self, omega: np.ndarray, state: FleetState) -> np.ndarray:
         """Command bank angles for course rates ``omega`` (N,); returns the bank commands (rad)."""
-        bank = bank_for_turn_rate(self.heading_rate_for(omega, state), self.airspeed_m_s,
-                                  self.bank_limit_rad)
+        bank = self.bank_for(omega, state)
         self.fleet.command(bank)
         return bank
 
@@ -94,6 +104,12 @@ class JsbsimAdapter:
         velocity (the roll response makes them lag the commanded ``omega``); these are what
         neighbours use as omega_j."""
         return self.fleet.turn_rate_rad_s
+
+    def state(self) -> FleetState:
+        return self.fleet.state()
+
+    def step(self, dt_s: float) -> None:
+        self.fleet.step(dt_s)
 
     def place(self, ids: np.ndarray, pos: np.ndarray, heading_rad: float) -> None:
         self.fleet.park(ids, pos, heading_rad)

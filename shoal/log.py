@@ -6,7 +6,8 @@ that fails part-way keeps everything logged up to the failure.
 
 trajectory.parquet columns (DESIGN contract): t, id, group, x, y, heading, speed,
 omega, omega_ref, u_safe, path_error, active, plus n_constraints (active C3BF
-constraints of the robot); JSBSim runs add z, airspeed, bank, bank_cmd, lat, lon.
+constraints of the robot); JSBSim runs add z, airspeed, bank, bank_cmd, lat, lon; MAVLink-in-the-loop runs add
+cmd_latency_s (wall-clock, guidance decision to autopilot receipt) and cmd_age_s.
 
 constraints.parquet: one row per logged directed pair (i considers j) with
 t, i, j, psi, h, lg_i, lg_j, dist, in_ni, active, guarded, stage (v_hat_j . E v_hat_i),
@@ -40,11 +41,14 @@ CONSTRAINT_SCHEMA = pa.schema([
 ])
 
 
-def trajectory_schema(fixed_wing: bool) -> pa.Schema:
+MAVLINK_FIELDS = [("cmd_latency_s", pa.float64()), ("cmd_age_s", pa.float64())]
+
+
+def trajectory_schema(fixed_wing: bool, mavlink: bool = False) -> pa.Schema:
     schema = TRAJECTORY_SCHEMA
-    if fixed_wing:
-        for name, typ in FIXED_WING_FIELDS:
-            schema = schema.append(pa.field(name, typ))
+    extra = (FIXED_WING_FIELDS if fixed_wing else []) + (MAVLINK_FIELDS if mavlink else [])
+    for name, typ in extra:
+        schema = schema.append(pa.field(name, typ))
     return schema
 
 

@@ -1,0 +1,254 @@
+"""MAVLink in the loop for batch runs: guidance reaches every aircraft only over MAVLink.
+
+Each aircraft of the JSBSim fleet gets a simulated autopilot endpoint
+(:class:`aircraft.vehicle.Vehicle`, its own UDP port on 127.0.0.1 and system id
+``id + 1``) and a companion (:class:`aircraft.companion.Companion`) that follows its
+telemetry and streams SET_ATTITUDE_TARGET roll-only. Guidance decides from what the
+companions heard (GLOBAL_POSITION_INT, ATTITUDE, VFR_HUD), not from JSBSim's memory.
+
+One tick, in simulated time (lockstep: nothing blocks, nothing sleeps):
+
+  1. companions read the telemetry the vehicles sent at the end of the last tick;
+  2. guidance decides; each companion is given its bank command;
+  3. companions advance their clocks and send what is due (the attitude target);
+  4. vehicles read their sockets and apply the targets (the latency is measured here);
+  5. the fleet steps; 6. vehicles send their telemetry.
+
+Command latency is logged per aircraft: ``cmd_latency_s`` is the wall-clock time from
+the guidance decision to the autopilot applying it (the MAVLink path's own cost:
+encode, UDP on loopback, decode), and ``cmd_age_s`` the simulated age of the command
+the autopilot holds (0 when a target goes out every tick).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from fdm.base import FleetState
+from shoal.errors import ShoalError
+
+#: fixed epoch of .tlog timestamps (2026-01-01T00:00:00Z) + simulated time: deterministic logs
+TLOG_EPOCH_S = 1767225600.0
+
+
+@dataclass(frozen=True)
+class MavlinkOptions:
+    """MAVLink-in-the-loop settings.
+
+    command_rate_hz : SET_ATTITUDE_TARGET rate (10..25 Hz; ArduPlane needs >= ~1/3 Hz).
+    telemetry_hz : GLOBAL_POSITION_INT and ATTITUDE rate asked of each vehicle
+        (default: the guidance rate).
+    tlog : write one .tlog per aircraft (companion side) into ``DIR/tlogs/``.
+    handshake_rounds : bound on the zero-time exchanges that set GUIDED at start/launch.
+    """
+
+    command_rate_hz: float = 20.0
+    telemetry_hz: float | None = None
+    tlog: bool = False
+    handshake_rounds: int = 50
+
+    def __post_init__(self) -> None:
+        if not 10.0 <= self.command_rate_hz <= 25.0:
+            raise ShoalError(f"MAVLink command rate must be 10..25 Hz, got {self.command_rate_hz}")
+
+
+class MavlinkAdapter:
+    """Wraps a :class:`shoal.fleets.JsbsimAdapter`; the runner drives it the same way."""
+
+    fixed_wing = True
+
+    def __init__(self, inner, sc, out_dir: Path | None, options: MavlinkOptions) -> None:
+        from comms import ardupilot as ap
+        from pymavlink.dialects.v20 import ardupilotmega as M
+
+        self.inner = inner
+        self.fleet = inner.fleet
+        self.sc = sc
+        self.options = options
+        self._ap = ap
+        n = self.fleet.n
+        self._t = 0.0
+        tel = options.telemetry_hz or min(50.0, 1.0 / sc.dt_s)
+        self._telemetry = ((M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, tel), (M.MAVLINK_MSG_ID_ATTITUDE, tel),
+                           (M.MAVLINK_MSG_ID_VFR_HUD, min(tel, 10.0)), (M.MAVLINK_MSG_ID_HEARTBEAT, 1.0))
+        self.vehicles: dict[int, object] = {}
+        self.companions: dict[int, object] = {}
+        self.tlogs: dict[int, object] = {}
+        self._tlog_dir = None
+        if options.tlog:
+            if out_dir is None:
+                raise ShoalError("a .tlog needs an output directory")
+            self._tlog_dir = Path(out_dir) / "tlogs"
+            self._tlog_dir.mkdir(parents=True, exist_ok=True)
+        self.latency_s = np.full(n, np.nan)
+        self._decided_wall = np.full(n, np.nan)
+        self._decided_sim = np.full(n, np.nan)
+        self.cmd_age_s = np.full(n, np.nan)
+        self.latencies: list[float] = []
+        self._last_bank = np.zeros(n)
+        try:
+            for i in np.flatnonzero(self.fleet.flying):
+                self._attach(int(i))
+        except Exception:
+            self.close()
+            raise
+
+    # ----------------------------------------------------------------- set-up
+    def _attach(self, i: int) -> None:
+        from aircraft.companion import Companion, CompanionConfig
+        from aircraft.vehicle import Vehicle, VehicleConfig
+        from comms.tlog import TlogWriter
+
+        ap = self._ap
+        ac = self.sc.aircraft
+        sysid = i + 1
+        if sysid > 255:
+            raise ShoalError(f"MAVLink system ids run to 255: aircraft {i} has none")
+        airspeed = float(self.inner.airspeed_m_s[i])
+        vcfg = VehicleConfig(sysid=sysid, port=0, origin_lat_deg=ac.origin_lat_deg,
+                             origin_lon_deg=ac.origin_lon_deg, origin_h_m=ac.origin_h_m,
+                             alt_m=ac.altitude_m, airspeed_m_s=airspeed,
+                             airspeed_min_m_s=min(airspeed, 10.0), airspeed_max_m_s=max(airspeed, 35.0),
+                             bank_limit_rad=ac.bank_limit_rad, fdm_rate_hz=ac.fdm_rate_hz,
+                             stream_rates_hz=self._telemetry,
+                             loiter_bank_rad=min(math.radians(20.0), ac.bank_limit_rad))
+        v = Vehicle(vcfg, fleet=self.fleet, index=i)
+        v.on_attitude_target = lambda bank, now_s, i=i: self._applied(i, now_s)
+        self.vehicles[i] = v
+        rec = None
+        if self._tlog_dir is not None:
+            rec = TlogWriter(self._tlog_dir / f"aircraft_{i:03d}.tlog",
+                             lambda: int((TLOG_EPOCH_S + self._t) * 1e6))
+            self.tlogs[i] = rec
+        c = Companion(CompanionConfig(vehicle=v.address, target_system=sysid,
+                                      origin_lat_deg=ac.origin_lat_deg, origin_lon_deg=ac.origin_lon_deg,
+                                      origin_h_m=ac.origin_h_m, command_rate_hz=self.options.command_rate_hz,
+                                      telemetry_hz=self._telemetry[:3]), recorder=rec)
+        self.companions[i] = c
+        # zero-time handshake: heartbeat both ways, GUIDED, stream on
+        for _ in range(self.options.handshake_rounds):
+            c.step(0.0)
+            v.service(self._t)
+            v.publish(self._t)
+            c.pump()
+            if c.view.heard:
+                break
+        pending = c.set_mode(ap.PlaneMode.GUIDED)
+        for _ in range(self.options.handshake_rounds):
+            v.service(self._t)
+            v.publish(self._t)
+            c.step(0.0)
+            if pending.done and c.view.position_time_s is not None:
+                break
+        if not pending.accepted:
+            raise ShoalError(f"aircraft {i}: the autopilot did not accept GUIDED over MAVLink")
+        c.set_bank(0.0)
+        c.start_streaming()
+
+    def _applied(self, i: int, now_s: float) -> None:
+        lat = time.perf_counter() - self._decided_wall[i]
+        self.latency_s[i] = lat
+        self.cmd_age_s[i] = now_s - self._decided_sim[i]
+        self.latencies.append(lat)
+
+    # ---------------------------------------------------------- runner hooks
+    def state(self) -> FleetState:
+        """Fleet state as the companions heard it (parked aircraft: the fleet's own)."""
+        truth = self.fleet.state()
+        pos = truth.pos_m.copy()
+        course = truth.course_rad.copy()
+        gs = truth.ground_speed_m_s.copy()
+        alt = None if truth.alt_m is None else truth.alt_m.copy()
+        tas = None if truth.airspeed_m_s is None else truth.airspeed_m_s.copy()
+        bank = None if truth.bank_rad is None else truth.bank_rad.copy()
+        lat = None if truth.lat_deg is None else truth.lat_deg.copy()
+        lon = None if truth.lon_deg is None else truth.lon_deg.copy()
+        for i, c in self.companions.items():
+            c.pump()
+            v = c.view
+            if v.position_time_s is None:
+                continue  # nothing heard yet: keep the launch state
+            pos[i] = v.pos_enu_m[:2]
+            ve, vn = v.vel_enu_m_s[:2]
+            gs[i] = math.hypot(ve, vn)
+            if gs[i] > 0.1:
+                course[i] = math.atan2(vn, ve)
+            if alt is not None:
+                alt[i] = v.pos_enu_m[2]
+            if tas is not None and math.isfinite(v.airspeed_m_s):
+                tas[i] = v.airspeed_m_s
+            if bank is not None and math.isfinite(v.bank_rad):
+                bank[i] = v.bank_rad
+            if lat is not None:
+                lat[i], lon[i] = v.lat_deg, v.lon_deg
+        return FleetState(pos_m=pos, course_rad=course, ground_speed_m_s=gs,
+                          turn_rate_rad_s=truth.turn_rate_rad_s, alt_m=alt, airspeed_m_s=tas,
+                          bank_rad=bank, lat_deg=lat, lon_deg=lon)
+
+    def command_turn_rate(self, omega: np.ndarray, state: FleetState) -> np.ndarray:
+        bank = self.inner.bank_for(omega, state)
+        now = time.perf_counter()
+        for i, c in self.companions.items():
+            c.set_bank(float(bank[i]))
+            self._decided_wall[i] = now
+            self._decided_sim[i] = self._t
+        self._last_bank = bank
+        return bank
+
+    def step(self, dt_s: float) -> None:
+        for c in self.companions.values():
+            c.step(self._t - c.time_s)  # bring the companion's clock to now; sends what is due
+        for v in self.vehicles.values():
+            v.service(self._t)
+        self.fleet.step(dt_s)
+        self._t += dt_s
+        for v in self.vehicles.values():
+            v.publish(self._t)
+
+    def applied_turn_rate(self, omega: np.ndarray) -> np.ndarray:
+        return self.inner.applied_turn_rate(omega)
+
+    def place(self, ids, pos, heading_rad) -> None:
+        self.inner.place(ids, pos, heading_rad)
+
+    def launch(self, ids) -> None:
+        self.inner.launch(ids)
+        for i in np.atleast_1d(ids):
+            self._attach(int(i))
+
+    def extra_columns(self, state: FleetState, command: np.ndarray) -> dict[str, np.ndarray]:
+        cols = self.inner.extra_columns(state, command)
+        cols["cmd_latency_s"] = self.latency_s.copy()
+        cols["cmd_age_s"] = self.cmd_age_s.copy()
+        return cols
+
+    def counters(self) -> dict:
+        """Link health, summed over the fleet (for summary.json)."""
+        out = {"vehicles": len(self.vehicles)}
+        drops = sum(v.link_counters.frames_dropped for v in self.vehicles.values())
+        out["vehicle_frames_dropped"] = int(drops)
+        out["attitude_targets_applied"] = int(sum(v.counters.attitude_targets_applied for v in self.vehicles.values()))
+        out["fallbacks"] = int(sum(1 for v in self.vehicles.values() if v.failsafe))
+        if self.latencies:
+            lat = np.asarray(self.latencies)
+            out["cmd_latency_median_s"] = float(np.median(lat))
+            out["cmd_latency_p99_s"] = float(np.percentile(lat, 99))
+            out["cmd_latency_max_s"] = float(lat.max())
+        if self.tlogs:
+            out["tlogs"] = {int(i): str(t.path) for i, t in self.tlogs.items()}
+        return out
+
+    def close(self) -> None:
+        for c in self.companions.values():
+            c.close()
+        for v in self.vehicles.values():
+            v.close()
+        for t in self.tlogs.values():
+            t.close()
+        self.companions, self.vehicles = {}, {}
+        self.inner.close()
