@@ -99,3 +99,11 @@ def test_speed_generator_reproduces_the_published_draw():
     assert len(sp) == 50 and sorted(sp)[:47] == pytest.approx(sorted(sp)[:47])
     assert max(sp) == pytest.approx(21.0) or max(sp) > 16.0  # three boosted by +10
     assert sum(s > 11.0 + 1e-9 for s in sp) == 3
+
+
+def test_reference_doc_matches_the_schema():
+    """docs/scenarios.md is generated from the schema (python -m shoal.schema_doc)."""
+    from shoal.schema_doc import render
+
+    assert Path("docs/scenarios.md").read_text() == render(), \
+        "regenerate: python -m shoal.schema_doc > docs/scenarios.md"
