@@ -46,7 +46,7 @@ from comms import ardupilot as ap
 from comms.ardupilot import PlaneMode
 from comms.errors import CommsError
 from comms.frames import ned_to_enu, wrap_2pi
-from comms.mavlink_link import LinkCounters, UdpLink
+from comms.mavlink_link import LinkCounters, UdpLink, parse_host_port
 from comms.mavlink_messages import (
     Attitude,
     CommandAck,
@@ -499,21 +499,14 @@ def main(config: CompanionConfig, bank_rad: float, duration_s: float, mode: Plan
     return 0
 
 
-def _address(text: str) -> tuple[str, int]:
-    host, sep, port = text.rpartition(":")
-    if not sep or not port.isdigit():
-        raise argparse.ArgumentTypeError(f"expected HOST:PORT, got {text!r}")
-    return host or "127.0.0.1", int(port)
-
-
 def build_parser() -> argparse.ArgumentParser:
     d = CompanionConfig()
     p = argparse.ArgumentParser(prog="python -m aircraft.companion",
                                 description="MAVLink companion: follow one vehicle, set GUIDED, stream a bank command.")
     g = p.add_mutually_exclusive_group()
-    g.add_argument("--vehicle", type=_address, default=d.vehicle, metavar="HOST:PORT",
+    g.add_argument("--vehicle", type=parse_host_port, default=d.vehicle, metavar="HOST:PORT",
                    help="the autopilot's UDP port to send to (default 127.0.0.1:14550)")
-    g.add_argument("--listen", type=_address, default=None, metavar="HOST:PORT",
+    g.add_argument("--listen", type=parse_host_port, default=None, metavar="HOST:PORT",
                    help="instead, bind here and wait for the autopilot to send (e.g. SITL --out)")
     p.add_argument("--sysid", type=int, default=d.target_system, help="autopilot system id (0 = first heard)")
     p.add_argument("--lat", type=float, default=d.origin_lat_deg, help="ENU origin latitude, deg")

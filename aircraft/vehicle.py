@@ -67,7 +67,7 @@ from comms.frames import (
     wrap_2pi,
     wrap_pi,
 )
-from comms.mavlink_link import LinkCounters, UdpLink
+from comms.mavlink_link import LinkCounters, UdpLink, parse_host_port
 from comms.mavlink_messages import (
     Attitude,
     AutopilotVersion,
@@ -923,13 +923,6 @@ def main(config: VehicleConfig, duration_s: float | None = None, stop: threading
     return 0
 
 
-def _address(text: str) -> tuple[str, int]:
-    host, sep, port = text.rpartition(":")
-    if not sep or not port.isdigit():
-        raise argparse.ArgumentTypeError(f"expected HOST:PORT, got {text!r}")
-    return host or "127.0.0.1", int(port)
-
-
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m aircraft.vehicle",
                                 description="One simulated fixed-wing aircraft behind an ArduPlane-like MAVLink endpoint.")
@@ -937,7 +930,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--sysid", type=int, default=d.sysid, help="MAVLink system id (default %(default)s)")
     p.add_argument("--host", default=d.host, help="address to bind (default %(default)s)")
     p.add_argument("--port", type=int, default=d.port, help="UDP port to bind (default %(default)s)")
-    p.add_argument("--gcs", type=_address, action="append", default=[], metavar="HOST:PORT",
+    p.add_argument("--gcs", type=parse_host_port, action="append", default=[], metavar="HOST:PORT",
                    help="always send telemetry here too (repeatable), e.g. a QGroundControl on :14550")
     p.add_argument("--lat", type=float, default=d.origin_lat_deg, help="origin latitude, deg")
     p.add_argument("--lon", type=float, default=d.origin_lon_deg, help="origin longitude, deg")

@@ -299,3 +299,13 @@ class UdpLink:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def parse_host_port(text: str) -> tuple[str, int]:
+    """``HOST:PORT`` (HOST optional, default 127.0.0.1) for command lines."""
+    import argparse
+
+    host, sep, port = text.rpartition(":")
+    if not sep or not port.isdigit():
+        raise argparse.ArgumentTypeError(f"expected HOST:PORT, got {text!r}")
+    return host or "127.0.0.1", int(port)

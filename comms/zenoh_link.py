@@ -11,7 +11,11 @@ see each other)::
 Cells are ``cell_m`` on a side (at least the sensing range), with integer indices
 floor(x / cell_m), floor(y / cell_m); negative indices are written as e.g. ``m3``.
 Sessions default to peer mode with multicast scouting off and explicit endpoints
-(``tcp/127.0.0.1:PORT`` on one host, any reachable address across hosts).
+(``tcp/127.0.0.1:PORT`` on one host, any reachable address across hosts). A peer does
+not relay between two other peers: a star of peers around one listener delivers only
+to the listener. Put a router in the middle (one session with ``mode = "router"``, or
+``zenohd``) with the companions as clients or peers, or give every peer a listen
+endpoint and the others' endpoints to connect to.
 """
 
 from __future__ import annotations
