@@ -8,6 +8,7 @@
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -101,7 +102,8 @@ def _panels(out: Path, sc: Scenario, grid: Grid, cons) -> Path:
     if d.shape[1] <= 60:
         ax.plot(ts, d, lw=0.6)
     else:
-        with np.errstate(all="ignore"):
+        with warnings.catch_warnings():  # ticks before two robots fly are all-NaN: left blank
+            warnings.simplefilter("ignore", RuntimeWarning)
             ax.plot(ts, np.nanmin(d, axis=1), color="tab:blue", lw=0.8, label="closest pair")
             ax.fill_between(ts, np.nanmin(d, axis=1), np.nanpercentile(d, 5, axis=1), alpha=0.3,
                             label="closest 5% of pairs")
