@@ -1,0 +1,192 @@
+"""A lockstep simulated clock over Zenoh: time advances only when every participant is done.
+
+The coordinator publishes ``{prefix}/clock/tick`` (tick number and simulated time), each
+participant does its step and publishes ``{prefix}/clock/done/{name}`` with the same tick;
+the coordinator publishes the next tick only when all live participants have answered.
+Participants hold liveliness tokens ``{prefix}/clock/alive/{name}``: one that dies is
+reported lost (within the Zenoh lease) instead of hanging the swarm, and the coordinator
+carries on without it.
+
+Payloads: tick = ``<Qd`` (tick, t_s), done = ``<Q`` (tick); anything else is dropped
+and counted. Nothing here sleeps on a fixed time: waits are on events with timeouts.
+"""
+
+from __future__ import annotations
+
+import struct
+import threading
+from collections import Counter
+from dataclasses import dataclass, field
+
+from comms.zenoh_link import ZenohConfig
+
+_TICK = struct.Struct("<Qd")
+_DONE = struct.Struct("<Q")
+
+#: tick number the coordinator publishes when the run is over (participants then stop)
+STOP_TICK = 2**64 - 1
+
+
+class LockstepError(RuntimeError):
+    """The clock cannot go on (e.g. no participant answered in time)."""
+
+
+@dataclass
+class TickResult:
+    """What one :meth:`LockstepCoordinator.advance` saw."""
+
+    tick: int
+    done: set[str] = field(default_factory=set)
+    lost: set[str] = field(default_factory=set)  # lost (liveliness) before answering
+    late: set[str] = field(default_factory=set)  # alive but not done within the timeout
+
+
+class LockstepCoordinator:
+    """Drives the clock for a known set of participant names."""
+
+    def __init__(self, config: ZenohConfig, participants: set[str] | list[str]) -> None:
+        import zenoh
+
+        self.prefix = config.prefix
+        self.expected = set(participants)
+        self.alive: set[str] = set()
+        self.lost: set[str] = set()
+        self.dropped: Counter[str] = Counter()
+        self._cv = threading.Condition()
+        self._done: dict[str, int] = {}
+        self._session = zenoh.open(config.to_zenoh())
+        try:
+            self._pub = self._session.declare_publisher(f"{self.prefix}/clock/tick")
+            self._sub = self._session.declare_subscriber(f"{self.prefix}/clock/done/*", self._on_done)
+            self._live = self._session.liveliness().declare_subscriber(
+                f"{self.prefix}/clock/alive/*", self._on_alive, history=True)
+        except Exception:
+            self._session.close()
+            raise
+
+    def _on_done(self, sample) -> None:
+        name = str(sample.key_expr).rsplit("/", 1)[-1]
+        data = sample.payload.to_bytes()
+        if name not in self.expected or len(data) != _DONE.size:
+            self.dropped["bad_done"] += 1
+            return
+        (tick,) = _DONE.unpack(data)
+        with self._cv:
+            self._done[name] = max(tick, self._done.get(name, -1))
+            self._cv.notify_all()
+
+    def _on_alive(self, sample) -> None:
+        name = str(sample.key_expr).rsplit("/", 1)[-1]
+        if name not in self.expected:
+            return
+        with self._cv:
+            if str(sample.kind).endswith("DELETE"):
+                self.alive.discard(name)
+                self.lost.add(name)
+            else:
+                self.alive.add(name)
+            self._cv.notify_all()
+
+    def wait_for_participants(self, timeout_s: float) -> set[str]:
+        """Block until every expected participant is alive; returns the missing ones."""
+        with self._cv:
+            self._cv.wait_for(lambda: self.expected <= self.alive, timeout=timeout_s)
+            return self.expected - self.alive
+
+    def advance(self, tick: int, t_s: float, timeout_s: float = 10.0) -> TickResult:
+        """Publish ``tick`` and wait until every live participant reports it done."""
+        self._pub.put(_TICK.pack(tick, t_s))
+
+        def finished() -> bool:
+            waiting = (self.expected - self.lost) - {n for n, k in self._done.items() if k >= tick}
+            return not waiting
+
+        with self._cv:
+            self._cv.wait_for(finished, timeout=timeout_s)
+            done = {n for n, k in self._done.items() if k >= tick}
+            res = TickResult(tick, done=done, lost=(self.lost & self.expected) - done,
+                             late=(self.expected - self.lost) - done)
+        if not res.done and res.late:
+            raise LockstepError(f"tick {tick}: no participant answered within {timeout_s:g} s "
+                                f"(waiting for {sorted(res.late)})")
+        return res
+
+    def stop(self) -> None:
+        """Tell every participant the run is over (no answer expected)."""
+        self._pub.put(_TICK.pack(STOP_TICK, float("nan")))
+
+    def close(self) -> None:
+        if self._session is not None:
+            try:
+                self._live.undeclare()
+                self._sub.undeclare()
+                self._pub.undeclare()
+            finally:
+                self._session.close()
+                self._session = None
+
+    def __enter__(self) -> "LockstepCoordinator":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+class LockstepParticipant:
+    """One process (or aircraft host) that steps when the coordinator says so."""
+
+    def __init__(self, config: ZenohConfig, name: str) -> None:
+        import zenoh
+
+        if not name or "/" in name or any(c in name for c in "*$#?"):
+            raise ValueError(f"participant name {name!r} must be one plain key chunk")
+        self.name = name
+        self.prefix = config.prefix
+        self.dropped: Counter[str] = Counter()
+        self._cv = threading.Condition()
+        self._latest: tuple[int, float] | None = None
+        self._session = zenoh.open(config.to_zenoh())
+        try:
+            self._token = self._session.liveliness().declare_token(f"{self.prefix}/clock/alive/{name}")
+            self._pub = self._session.declare_publisher(f"{self.prefix}/clock/done/{name}")
+            self._sub = self._session.declare_subscriber(f"{self.prefix}/clock/tick", self._on_tick)
+        except Exception:
+            self._session.close()
+            raise
+
+    def _on_tick(self, sample) -> None:
+        data = sample.payload.to_bytes()
+        if len(data) != _TICK.size:
+            self.dropped["bad_tick"] += 1
+            return
+        tick, t_s = _TICK.unpack(data)
+        with self._cv:
+            if self._latest is None or tick > self._latest[0]:
+                self._latest = (tick, t_s)
+                self._cv.notify_all()
+
+    def wait_tick(self, after: int, timeout_s: float) -> tuple[int, float] | None:
+        """The first tick number greater than ``after`` (with its time), or None on timeout."""
+        with self._cv:
+            ok = self._cv.wait_for(lambda: self._latest is not None and self._latest[0] > after,
+                                   timeout=timeout_s)
+            return self._latest if ok else None
+
+    def done(self, tick: int) -> None:
+        self._pub.put(_DONE.pack(tick))
+
+    def close(self) -> None:
+        if self._session is not None:
+            try:
+                self._sub.undeclare()
+                self._pub.undeclare()
+                self._token.undeclare()
+            finally:
+                self._session.close()
+                self._session = None
+
+    def __enter__(self) -> "LockstepParticipant":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
