@@ -166,3 +166,53 @@ def test_config_validation():
         ZenohConfig(mode="mesh")
     with pytest.raises(ValueError, match="prefix"):
         ZenohConfig(prefix="shoal/*")
+
+
+_CHILD = r"""
+import sys, time
+from comms.neighbour_msg import NeighbourState
+from comms.neighbour_table import NeighbourTable
+from comms.zenoh_link import NeighbourLink, ZenohConfig
+cfg = ZenohConfig(prefix="shoal/kill", mode="client", connect=(sys.argv[1],), lease_ms=1000)
+link = NeighbourLink(cfg, 7, NeighbourTable(7))
+seq = 0
+while True:  # publish until killed
+    seq += 1
+    link.publish(NeighbourState(7, 0, seq, 0.1 * seq, 1.0, 2.0, 100.0, 0.0, 20.0, 0.0, 20.0))
+    print("up", flush=True) if seq == 1 else None
+    time.sleep(0.05)
+"""
+
+
+def test_a_killed_aircraft_process_is_noticed_within_the_lease(tmp_path):
+    """SIGKILL gives the process no chance to undeclare its token: the router notices the
+    dead session by its lease and the neighbour's table forgets it."""
+    import os
+    import signal
+    import subprocess
+    import sys
+
+    port = _port()
+    lost = threading.Event()
+    table = NeighbourTable(1)
+    hub = NeighbourLink(ZenohConfig(prefix="shoal/kill", mode="router", listen=(f"tcp/127.0.0.1:{port}",),
+                                    lease_ms=1000), 1, table, on_lost=lambda aid: lost.set())
+    env = dict(os.environ, PYTHONPATH=os.getcwd())
+    child = subprocess.Popen([sys.executable, "-c", _CHILD, f"tcp/127.0.0.1:{port}"], env=env,
+                             stdout=subprocess.PIPE, text=True)
+    try:
+        assert child.stdout.readline().strip() == "up"
+        assert _wait(lambda: table.get(7) is not None, timeout=10.0)
+        t0 = time.monotonic()
+        child.send_signal(signal.SIGKILL)
+        child.wait(timeout=5)
+        assert lost.wait(6.0), "the killed aircraft is reported lost"
+        took = time.monotonic() - t0
+        # the kernel resets the dead process's TCP link, so this is usually well under the
+        # 1 s lease; a silent host (no reset) is bounded by the lease instead
+        assert took < 2.0, took
+        assert table.get(7) is None and 7 in table.lost
+    finally:
+        if child.poll() is None:
+            child.kill()
+        hub.close()
