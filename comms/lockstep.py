@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import struct
 import threading
+import time
 from collections import Counter
 from dataclasses import dataclass, field
 
@@ -93,16 +94,28 @@ class LockstepCoordinator:
             self._cv.wait_for(lambda: self.expected <= self.alive, timeout=timeout_s)
             return self.expected - self.alive
 
-    def advance(self, tick: int, t_s: float, timeout_s: float = 10.0) -> TickResult:
-        """Publish ``tick`` and wait until every live participant reports it done."""
-        self._pub.put(_TICK.pack(tick, t_s))
+    def advance(self, tick: int, t_s: float, timeout_s: float = 10.0,
+                resend_s: float = 0.5) -> TickResult:
+        """Publish ``tick`` and wait until every live participant reports it done.
+
+        The tick is published again every ``resend_s`` while someone is still waiting
+        (participants ignore a tick they have seen), so one lost sample cannot stall
+        the clock."""
+        payload = _TICK.pack(tick, t_s)
+        self._pub.put(payload)
 
         def finished() -> bool:
             waiting = (self.expected - self.lost) - {n for n, k in self._done.items() if k >= tick}
             return not waiting
 
+        deadline = time.monotonic() + timeout_s
         with self._cv:
-            self._cv.wait_for(finished, timeout=timeout_s)
+            while not finished():
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    break
+                if not self._cv.wait_for(finished, timeout=min(resend_s, left)):
+                    self._pub.put(payload)
             done = {n for n, k in self._done.items() if k >= tick}
             res = TickResult(tick, done=done, lost=(self.lost & self.expected) - done,
                              late=(self.expected - self.lost) - done)
@@ -147,9 +160,10 @@ class LockstepParticipant:
         self._latest: tuple[int, float] | None = None
         self._session = zenoh.open(config.to_zenoh())
         try:
-            self._token = self._session.liveliness().declare_token(f"{self.prefix}/clock/alive/{name}")
-            self._pub = self._session.declare_publisher(f"{self.prefix}/clock/done/{name}")
+            # subscribe before announcing ourselves, so no tick can slip past
             self._sub = self._session.declare_subscriber(f"{self.prefix}/clock/tick", self._on_tick)
+            self._pub = self._session.declare_publisher(f"{self.prefix}/clock/done/{name}")
+            self._token = self._session.liveliness().declare_token(f"{self.prefix}/clock/alive/{name}")
         except Exception:
             self._session.close()
             raise

@@ -9,7 +9,7 @@ deterministic.
 from __future__ import annotations
 
 import threading
-from collections import Counter
+from collections import Counter, deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -42,6 +42,7 @@ class NeighbourTable:
         self.own_id = own_id
         self._lock = threading.Lock()
         self._states: dict[int, NeighbourState] = {}
+        self._hist: dict[int, deque] = {}  # the last few states per aircraft (lockstep reads)
         self._recv_s: dict[int, float] = {}
         self._lost: set[int] = set()
         self.dropped: Counter[str] = Counter()
@@ -67,6 +68,7 @@ class NeighbourTable:
                 self.dropped["out_of_order"] += 1
                 return False
             self._states[s.aircraft_id] = s
+            self._hist.setdefault(s.aircraft_id, deque(maxlen=4)).append(s)
             self._recv_s[s.aircraft_id] = recv_s
             self._lost.discard(s.aircraft_id)
             self.accepted += 1
@@ -77,6 +79,7 @@ class NeighbourTable:
         with self._lock:
             self._lost.add(aircraft_id)
             self._states.pop(aircraft_id, None)
+            self._hist.pop(aircraft_id, None)
             self._recv_s.pop(aircraft_id, None)
 
     @property
@@ -92,10 +95,23 @@ class NeighbourTable:
         with self._lock:
             return self._states.get(aircraft_id)
 
-    def snapshot(self, now_s: float, max_age_s: float = float("inf")) -> Snapshot:
-        """Every neighbour whose state is at most ``max_age_s`` old at ``now_s``."""
+    def snapshot(self, now_s: float, max_age_s: float = float("inf"),
+                 at_seq: int | None = None) -> Snapshot:
+        """Every neighbour whose state is at most ``max_age_s`` old at ``now_s``.
+
+        ``at_seq``: take each neighbour's state with that sequence number, or its newest
+        older one (lockstep runs read tick k's states even when tick k + 1's arrive).
+        """
         with self._lock:
-            states = [s for s in self._states.values() if now_s - s.t_s <= max_age_s]
+            if at_seq is None:
+                pool = list(self._states.values())
+            else:
+                pool = []
+                for h in self._hist.values():
+                    older = [x for x in h if not _newer(x.seq, at_seq)]
+                    if older:
+                        pool.append(older[-1])
+            states = [s for s in pool if now_s - s.t_s <= max_age_s]
         states.sort(key=lambda s: s.aircraft_id)
         m = len(states)
         course = np.array([s.course_rad for s in states], dtype=float)

@@ -27,14 +27,19 @@ def _progress(t_s: float, duration_s: float, wall_s: float) -> None:
 
 
 def main_run(sc: Scenario, out_dir: Path, *, plots: bool = False, quiet: bool = False,
-             mavlink=None) -> dict:
+             mavlink=None, hosts: int = 2) -> dict:
     """Run a loaded scenario, write its outputs, return the summary.
 
     ``mavlink``: :class:`shoal.mavlink_loop.MavlinkOptions` for MAVLink in the loop."""
     from shoal import batch
 
-    if sc.mode is not Mode.BATCH:  # pragma: no cover - only batch exists today
-        raise ShoalError(f"mode {sc.mode.value!r} is not available in this build")
+    if sc.mode is Mode.SITL:
+        from shoal.sitl import run_sitl
+
+        summary = run_sitl(sc, out_dir, hosts=hosts, progress=None if quiet else _progress)
+        if not quiet:
+            sys.stderr.write("\n")
+        return summary
     res = batch.run(sc, out_dir, progress=None if quiet else _progress, mavlink=mavlink)
     if not quiet:
         sys.stderr.write("\n")
@@ -78,6 +83,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--tlog", action="store_true",
                    help="with --mavlink: record each aircraft's link as DIR/tlogs/aircraft_NNN.tlog")
     r.add_argument("--quiet", action="store_true", help="no progress line")
+    r.add_argument("--hosts", type=int, default=2,
+                   help="--mode sitl: number of host processes the aircraft are spread over")
     c = sub.add_parser("check", help="validate a scenario file")
     c.add_argument("scenario", type=Path)
     return p
@@ -104,7 +111,8 @@ def main(argv: list[str] | None = None) -> int:
             from shoal.mavlink_loop import MavlinkOptions
 
             mav = MavlinkOptions(tlog=args.tlog)
-        summary = main_run(sc, args.out, plots=args.plots, quiet=args.quiet, mavlink=mav)
+        summary = main_run(sc, args.out, plots=args.plots, quiet=args.quiet, mavlink=mav,
+                           hosts=args.hosts)
     except ShoalError as exc:
         print(f"shoal: error: {exc}", file=sys.stderr)
         return 2

@@ -28,6 +28,7 @@ class Backend(enum.Enum):
 
 class Mode(enum.Enum):
     BATCH = "batch"
+    SITL = "sitl"
 
 
 class InitKind(enum.Enum):

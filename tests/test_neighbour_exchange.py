@@ -216,3 +216,13 @@ def test_a_killed_aircraft_process_is_noticed_within_the_lease(tmp_path):
         if child.poll() is None:
             child.kill()
         hub.close()
+
+
+def test_snapshot_at_a_sequence_number_ignores_newer_states():
+    t = NeighbourTable(own_id=0)
+    for seq in (1, 2, 3):
+        t.put(NeighbourState(5, 0, seq, 0.1 * seq, float(seq), 0.0, 0.0, 0.0, 10.0, 0.0, 10.0), 0.0)
+    assert t.snapshot(1.0).pos_m[0, 0] == 3.0
+    assert t.snapshot(1.0, at_seq=2).pos_m[0, 0] == 2.0
+    assert t.snapshot(1.0, at_seq=9).pos_m[0, 0] == 3.0
+    assert t.snapshot(1.0, at_seq=0).ids.size == 0

@@ -1,0 +1,92 @@
+"""SITL: separate host processes, MAVLink inside each aircraft, Zenoh between them, a
+lockstep clock. Judged from the merged log."""
+
+import os
+import signal
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+
+from shoal import batch, cli, scenario
+from shoal.analysis import load_grid
+from shoal.errors import ShoalError
+from shoal.sitl import run_sitl
+
+DURATION_S = 20.0
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    sc = scenario.load("scenarios/fw_counter_rotating.toml").with_duration(DURATION_S)
+    a, b, d = (tmp_path_factory.mktemp(x) for x in ("sitl_a", "sitl_b", "batch"))
+    sa = run_sitl(sc, a, hosts=2)
+    sb = run_sitl(sc, b, hosts=3)
+    batch.run(sc, d)
+    return sc, (a, sa), (b, sb), d
+
+
+def test_lockstep_runs_are_identical(runs):
+    sc, (a, sa), (b, sb), _ = runs
+    ga, gb = load_grid(a / "trajectory.parquet"), load_grid(b / "trajectory.parquet")
+    # same scenario, 2 hosts or 3: the same flight to the last bit
+    for col in ("x", "y", "heading", "omega", "bank", "bank_cmd"):
+        assert np.array_equal(ga[col], gb[col]), col
+    assert sa["lost_hosts"] == [] and sb["lost_hosts"] == []
+
+
+def test_sitl_flight_is_safe_and_matches_batch(runs):
+    sc, (a, sa), _, d = runs
+    g, gd = load_grid(a / "trajectory.parquet"), load_grid(d / "trajectory.parquet")
+    r = sc.groups[0].r
+    x, y = g["x"], g["y"]
+    for k in range(len(g.t)):
+        dd = np.hypot(x[k][:, None] - x[k][None, :], y[k][:, None] - y[k][None, :])
+        np.fill_diagonal(dd, np.inf)
+        assert dd.min() > r
+    assert np.abs(g["bank"]).max() <= sc.aircraft.bank_limit_rad
+    # batch and SITL differ only by what crosses the wires: MAVLink telemetry (1e-7 deg,
+    # cm/s) and f32 neighbour states; measured 0.11 m after 5 s, 1.0 m after 10 s, 3.0 m
+    # after 20 s (the swarm law amplifies small differences through the overtakes)
+    diff = np.hypot(g["x"] - gd["x"], g["y"] - gd["y"])
+    assert diff[g.t <= 5.0].max() < 0.5
+    assert diff.max() < 6.0
+    assert sa["separation_violations"] == 0
+
+
+def test_a_killed_host_is_reported_and_the_rest_fly_on(tmp_path):
+    sc = scenario.load("scenarios/fw_counter_rotating.toml").with_duration(10.0)
+    killed = {}
+
+    def kill_at_tick_40(k, procs):
+        if k == 40 and not killed:
+            os.kill(procs[1].pid, signal.SIGKILL)
+            killed["tick"] = k
+
+    s = run_sitl(sc, tmp_path, hosts=3, on_tick=kill_at_tick_40, tick_timeout_s=20.0)
+    assert killed and s["lost_hosts"] == ["host1"]
+    t = pq.read_table(tmp_path / "trajectory.parquet")
+    ids, ts = t.column("id").to_numpy(), t.column("t").to_numpy()
+    n_ticks = int(round(10.0 / sc.dt_s)) + 1
+    host1 = set(np.array_split(np.arange(sc.n), 3)[1].tolist())
+    for aid in range(sc.n):
+        rows = int(np.sum(ids == aid))
+        if aid in host1:
+            assert 35 <= rows <= 41  # logged up to its death, nothing it finished is lost
+        else:
+            assert rows == n_ticks  # everyone else flew the whole run
+    assert ts.max() == pytest.approx(10.0)
+
+
+def test_sitl_refuses_what_it_cannot_fly(tmp_path):
+    with pytest.raises(ShoalError, match="backend = 'jsbsim'"):
+        run_sitl(scenario.load("scenarios/pair_overtaking.toml"), tmp_path)
+    with pytest.raises(ShoalError, match="mother-ship"):
+        run_sitl(scenario.load("scenarios/fw_mother_ship.toml"), tmp_path)
+
+
+def test_cli_mode_sitl(tmp_path, capsys):
+    rc = cli.main(["run", "scenarios/fw_counter_rotating.toml", "--out", str(tmp_path), "--mode", "sitl",
+                   "--hosts", "2", "--duration", "3", "--quiet"])
+    assert rc == 0 and (tmp_path / "trajectory.parquet").exists()
+    assert "min_separation" in capsys.readouterr().out
