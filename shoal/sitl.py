@@ -57,10 +57,15 @@ def _check(sc: Scenario) -> None:
 
 
 def run_sitl(sc: Scenario, out_dir: str | Path, *, hosts: int = 2, tick_timeout_s: float = 30.0,
-             progress=None, on_tick=None) -> dict:
+             progress=None, on_tick=None, router_endpoint: str | None = None,
+             host_prefixes: list[list[str]] | None = None) -> dict:
     """Run ``sc`` as K host processes in lockstep; returns the summary (also written).
 
     ``on_tick(k, processes)`` is called before each tick (tests use it to kill a host).
+    ``router_endpoint``: where the launcher's Zenoh router listens (default a free port
+    on 127.0.0.1); give an address the other machines reach to spread the hosts.
+    ``host_prefixes``: per host, a command prefix to start it with (e.g. ``["ip",
+    "netns", "exec", "ns_b"]`` or an ``ssh`` line); hosts then connect to the router.
     A host that dies is reported in ``summary['lost_hosts']``; the others fly on and
     every tick any host finished stays in the merged log.
     """
@@ -73,9 +78,8 @@ def run_sitl(sc: Scenario, out_dir: str | Path, *, hosts: int = 2, tick_timeout_
     out.mkdir(parents=True, exist_ok=True)
     n = sc.n
     hosts = max(1, min(int(hosts), n))
-    port = _free_port()
     prefix = f"shoal/sitl{os.getpid()}"
-    router = f"tcp/127.0.0.1:{port}"
+    router = router_endpoint or f"tcp/127.0.0.1:{_free_port()}"
     names = [f"host{h}" for h in range(hosts)]
     groups = np.array_split(np.arange(n), hosts)
     n_ticks = int(round(sc.duration_s / sc.dt_s))
@@ -89,7 +93,8 @@ def run_sitl(sc: Scenario, out_dir: str | Path, *, hosts: int = 2, tick_timeout_
                 spec = {"scenario": str(Path(sc.source).resolve()), "duration_s": sc.duration_s,
                         "gvf_law": sc.guidance.gvf_law.value, "ids": ids.tolist(), "name": names[h],
                         "router": router, "prefix": prefix, "out": str(out / f"host_{names[h]}.arrows")}
-                procs.append(subprocess.Popen([sys.executable, "-m", "shoal.sitl", json.dumps(spec)],
+                pre = list(host_prefixes[h]) if host_prefixes and h < len(host_prefixes) else []
+                procs.append(subprocess.Popen(pre + [sys.executable, "-m", "shoal.sitl", json.dumps(spec)],
                                               env=dict(os.environ, PYTHONPATH=os.getcwd())))
             missing = coord.wait_for_participants(120.0)
             if missing:

@@ -108,3 +108,31 @@ def test_a_swarm_split_across_two_hosts_exchanges_states(two_hosts):
     # and the two hosts really are apart: host b cannot reach host a's loopback
     r = _run(["ip", "netns", "exec", b, "ip", "-4", "addr", "show"])
     assert "198.18.77.2" in r.stdout and "198.18.77.1" not in r.stdout
+
+
+SITL_SCRIPT = r"""
+import json, sys
+from shoal import scenario
+from shoal.sitl import run_sitl
+ns_b, out = sys.argv[1], sys.argv[2]
+sc = scenario.load("scenarios/fw_counter_rotating.toml").with_duration(5.0)
+s = run_sitl(sc, out, hosts=2, router_endpoint="tcp/198.18.77.1:7448",
+             host_prefixes=[[], ["ip", "netns", "exec", ns_b]])
+print(json.dumps({k: s.get(k) for k in ("lost_hosts", "separation_violations", "min_separation", "n")}))
+"""
+
+
+def test_a_sitl_swarm_flies_split_across_two_hosts(two_hosts, tmp_path):
+    """The launcher, its router and host 0 run on host a; host 1 runs on host b and
+    reaches the router over the veth link: one swarm, two hosts, one lockstep clock."""
+    a, b = two_hosts
+    env = dict(os.environ, PYTHONPATH=os.getcwd())
+    r = subprocess.run(["ip", "netns", "exec", a, sys.executable, "-c", SITL_SCRIPT, b, str(tmp_path)],
+                       env=env, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-3000:]
+    s = json.loads(r.stdout.strip().splitlines()[-1])
+    assert s["lost_hosts"] == [] and s["separation_violations"] == 0 and s["n"] == 50
+    import pyarrow.parquet as pq
+
+    t = pq.read_table(tmp_path / "trajectory.parquet")
+    assert sorted(set(t.column("id").to_pylist())) == list(range(50))
