@@ -269,18 +269,7 @@ class FlightController:
         psi_dot = G_M_S2 * sin_phi / (cos_phi_safe * v_safe)
 
         # ---- roll: bank angle -> roll rate (+ the body roll rate of a steady turn) -> aileron
-        mode = self.mode
-        if mode is FlightMode.GUIDED:
-            phi_c = self.bank_cmd_rad
-        elif mode is FlightMode.LOITER:
-            phi_c = self.loiter_bank_rad
-        else:
-            phi_c = 0.0
-        lim = self.bank_limit_rad
-        if phi_c > lim:
-            phi_c = lim
-        elif phi_c < -lim:
-            phi_c = -lim
+        phi_c = self.bank_demand_rad()
         p_c = k_roll_p * (phi_c - phi)
         if p_c > pmax:
             p_c = pmax

@@ -57,20 +57,44 @@ class MavlinkOptions:
             raise ShoalError(f"MAVLink command rate must be 10..25 Hz, got {self.command_rate_hz}")
 
 
+def attach_guided(c, v, now_s: float, rounds: int = 50, who: str = "aircraft") -> None:
+    """Zero-time handshake between a companion and its (stepped) vehicle: heartbeats
+    both ways, GUIDED accepted, first telemetry in, attitude stream on. Bounded by
+    ``rounds`` exchanges; raises ShoalError if the autopilot refuses GUIDED."""
+    from comms import ardupilot as ap
+
+    for _ in range(rounds):
+        c.step(0.0)
+        v.service(now_s)
+        v.publish(now_s)
+        c.pump()
+        if c.view.heard:
+            break
+    pending = c.set_mode(ap.PlaneMode.GUIDED)
+    for _ in range(rounds):
+        v.service(now_s)
+        v.publish(now_s)
+        c.step(0.0)
+        if pending.done and c.view.position_time_s is not None:
+            break
+    if not pending.accepted:
+        raise ShoalError(f"{who}: the autopilot did not accept GUIDED over MAVLink")
+    c.set_bank(0.0)
+    c.start_streaming()
+
+
 class MavlinkAdapter:
     """Wraps a :class:`shoal.fleets.JsbsimAdapter`; the runner drives it the same way."""
 
     fixed_wing = True
 
     def __init__(self, inner, sc, out_dir: Path | None, options: MavlinkOptions) -> None:
-        from comms import ardupilot as ap
         from pymavlink.dialects.v20 import ardupilotmega as M
 
         self.inner = inner
         self.fleet = inner.fleet
         self.sc = sc
         self.options = options
-        self._ap = ap
         n = self.fleet.n
         self._t = 0.0
         tel = options.telemetry_hz or min(50.0, 1.0 / sc.dt_s)
@@ -104,7 +128,6 @@ class MavlinkAdapter:
         from aircraft.vehicle import Vehicle, VehicleConfig
         from comms.tlog import TlogWriter
 
-        ap = self._ap
         ac = self.sc.aircraft
         sysid = i + 1
         if sysid > 255:
@@ -130,25 +153,7 @@ class MavlinkAdapter:
                                       origin_h_m=ac.origin_h_m, command_rate_hz=self.options.command_rate_hz,
                                       telemetry_hz=self._telemetry[:3]), recorder=rec)
         self.companions[i] = c
-        # zero-time handshake: heartbeat both ways, GUIDED, stream on
-        for _ in range(self.options.handshake_rounds):
-            c.step(0.0)
-            v.service(self._t)
-            v.publish(self._t)
-            c.pump()
-            if c.view.heard:
-                break
-        pending = c.set_mode(ap.PlaneMode.GUIDED)
-        for _ in range(self.options.handshake_rounds):
-            v.service(self._t)
-            v.publish(self._t)
-            c.step(0.0)
-            if pending.done and c.view.position_time_s is not None:
-                break
-        if not pending.accepted:
-            raise ShoalError(f"aircraft {i}: the autopilot did not accept GUIDED over MAVLink")
-        c.set_bank(0.0)
-        c.start_streaming()
+        attach_guided(c, v, self._t, self.options.handshake_rounds, f"aircraft {i}")
 
     def _applied(self, i: int, now_s: float) -> None:
         lat = time.perf_counter() - self._decided_wall[i]

@@ -205,7 +205,6 @@ def host_main(spec: dict) -> int:
     """One SITL host: fly ``spec['ids']`` on the lockstep clock until told to stop."""
     from aircraft.companion import Companion, CompanionConfig
     from aircraft.vehicle import Vehicle, VehicleConfig
-    from comms import ardupilot as ap
     from comms.lockstep import STOP_TICK, LockstepParticipant
     from comms.neighbour_msg import NeighbourState
     from comms.neighbour_table import NeighbourTable
@@ -214,6 +213,7 @@ def host_main(spec: dict) -> int:
     from guidance import GvfLaw
     from shoal import scenario
     from shoal.fleets import JsbsimAdapter
+    from shoal.mavlink_loop import attach_guided
     from shoal.log import trajectory_schema
     from shoal.swarm import GuidanceCore, SwarmSpec, initial_states
 
@@ -256,23 +256,7 @@ def host_main(spec: dict) -> int:
                                           origin_h_m=ac.origin_h_m, telemetry_hz=rates[:3]))
             vehicles.append(v)
             comps.append(c)
-            for _ in range(50):
-                c.step(0.0)
-                v.service(0.0)
-                v.publish(0.0)
-                c.pump()
-                if c.view.heard:
-                    break
-            pending = c.set_mode(ap.PlaneMode.GUIDED)
-            for _ in range(50):
-                v.service(0.0)
-                v.publish(0.0)
-                c.step(0.0)
-                if pending.done and c.view.position_time_s is not None:
-                    break
-            if not pending.accepted:
-                raise ShoalError(f"aircraft {aid}: GUIDED refused")
-            c.start_streaming()
+            attach_guided(c, v, 0.0, 50, f"aircraft {aid}")
             tables.append(NeighbourTable(int(aid)))
             links.append(NeighbourLink(client, int(aid), tables[-1]))
         writer = _StreamLog(spec["out"], trajectory_schema(True))
