@@ -89,7 +89,9 @@ def test_a_dead_participant_is_reported_and_the_clock_goes_on():
                 if "b" in res.lost and lost_at is None:
                     lost_at = k
                 assert "a" in res.done
-            assert lost_at is not None and lost_at > 20
+            # b finished tick 20 and died: it is reported lost at tick 20 (if its death is seen
+            # before its last answer) or 21, never later than the lease allows
+            assert lost_at is not None and 20 <= lost_at <= 30
             assert "b" in coord.lost
             coord.stop()
         finally:
