@@ -27,7 +27,7 @@ def _progress(t_s: float, duration_s: float, wall_s: float) -> None:
 
 
 def main_run(sc: Scenario, out_dir: Path, *, plots: bool = False, quiet: bool = False,
-             mavlink=None, hosts: int = 2) -> dict:
+             mavlink=None, hosts: int = 2, realtime: bool = False) -> dict:
     """Run a loaded scenario, write its outputs, return the summary.
 
     ``mavlink``: :class:`shoal.mavlink_loop.MavlinkOptions` for MAVLink in the loop."""
@@ -36,7 +36,8 @@ def main_run(sc: Scenario, out_dir: Path, *, plots: bool = False, quiet: bool = 
     if sc.mode is Mode.SITL:
         from shoal.sitl import run_sitl
 
-        summary = run_sitl(sc, out_dir, hosts=hosts, progress=None if quiet else _progress)
+        summary = run_sitl(sc, out_dir, hosts=hosts, progress=None if quiet else _progress,
+                           realtime=realtime)
         if not quiet:
             sys.stderr.write("\n")
         return summary
@@ -85,6 +86,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--quiet", action="store_true", help="no progress line")
     r.add_argument("--hosts", type=int, default=2,
                    help="--mode sitl: number of host processes the aircraft are spread over")
+    r.add_argument("--realtime", action="store_true",
+                   help="--mode sitl: pace the lockstep clock by the wall clock")
     c = sub.add_parser("check", help="validate a scenario file")
     c.add_argument("scenario", type=Path)
     return p
@@ -112,7 +115,7 @@ def main(argv: list[str] | None = None) -> int:
 
             mav = MavlinkOptions(tlog=args.tlog)
         summary = main_run(sc, args.out, plots=args.plots, quiet=args.quiet, mavlink=mav,
-                           hosts=args.hosts)
+                           hosts=args.hosts, realtime=args.realtime)
     except ShoalError as exc:
         print(f"shoal: error: {exc}", file=sys.stderr)
         return 2

@@ -58,12 +58,15 @@ def _check(sc: Scenario) -> None:
 
 def run_sitl(sc: Scenario, out_dir: str | Path, *, hosts: int = 2, tick_timeout_s: float = 30.0,
              progress=None, on_tick=None, router_endpoint: str | None = None,
-             host_prefixes: list[list[str]] | None = None) -> dict:
+             host_prefixes: list[list[str]] | None = None, realtime: bool = False) -> dict:
     """Run ``sc`` as K host processes in lockstep; returns the summary (also written).
 
     ``on_tick(k, processes)`` is called before each tick (tests use it to kill a host).
     ``router_endpoint``: where the launcher's Zenoh router listens (default a free port
     on 127.0.0.1); give an address the other machines reach to spread the hosts.
+    ``realtime``: pace the ticks by the wall clock (tick k is released no earlier than
+    k dt after the start; the barrier still holds, so a slow host slows the swarm down
+    rather than being skipped). Default: lockstep as fast as the machine allows.
     ``host_prefixes``: per host, a command prefix to start it with (e.g. ``["ip",
     "netns", "exec", "ns_b"]`` or an ``ssh`` line); hosts then connect to the router.
     A host that dies is reported in ``summary['lost_hosts']``; the others fly on and
@@ -100,7 +103,12 @@ def run_sitl(sc: Scenario, out_dir: str | Path, *, hosts: int = 2, tick_timeout_
             if missing:
                 raise ShoalError(f"SITL hosts did not come up: {sorted(missing)}")
             last_report = time.perf_counter()
+            t_start = time.perf_counter()
             for k in range(n_ticks + 1):
+                if realtime:
+                    wait = t_start + k * sc.dt_s - time.perf_counter()
+                    if wait > 0:
+                        time.sleep(wait)  # the shell paces real time; nothing below it sleeps
                 if on_tick is not None:
                     on_tick(k, procs)
                 for p, name in zip(procs, names):
@@ -138,6 +146,7 @@ def run_sitl(sc: Scenario, out_dir: str | Path, *, hosts: int = 2, tick_timeout_
     with TableWriter(out / "trajectory.parquet", trajectory_schema(True)) as w:
         w.append({k: v[order] for k, v in cols.items()})
     summary = {"scenario": sc.name, "source": sc.source, "mode": "sitl", "backend": sc.backend.value,
+               "clock": "realtime" if realtime else "lockstep",
                "n": n, "hosts": hosts, "ticks": n_ticks, "wall_time_s": wall,
                "real_time_factor": sc.duration_s / wall, "lost_hosts": sorted(lost_hosts)}
     summary["rows"] = int(len(cols["t"]))

@@ -90,3 +90,21 @@ def test_cli_mode_sitl(tmp_path, capsys):
                    "--hosts", "2", "--duration", "3", "--quiet"])
     assert rc == 0 and (tmp_path / "trajectory.parquet").exists()
     assert "min_separation" in capsys.readouterr().out
+
+
+def test_realtime_clock_paces_the_flight(tmp_path):
+    import time
+
+    sc = scenario.load("scenarios/fw_counter_rotating.toml").with_duration(3.0)
+    seen = {}
+
+    def stamp(k, procs):
+        seen.setdefault("first", time.perf_counter())
+        seen["last"], seen["k"] = time.perf_counter(), k
+
+    s = run_sitl(sc, tmp_path, hosts=2, realtime=True, on_tick=stamp)
+    assert s["clock"] == "realtime" and s["lost_hosts"] == []
+    # tick k is released no earlier than k dt after tick 0: 30 ticks span >= 3 s of wall time
+    assert seen["k"] == 30
+    assert seen["last"] - seen["first"] >= 3.0 - 1e-3
+    assert s["separation_violations"] == 0
