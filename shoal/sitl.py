@@ -292,6 +292,7 @@ def host_main(spec: dict) -> int:
 
         st = own_states()
         publish(0, 0.0, st)
+        late_ticks = 0
         last = -1
         dt = sc.dt_s
         while True:
@@ -300,13 +301,22 @@ def host_main(spec: dict) -> int:
                 break
             k, t_s = got
             last = k
-            # lockstep: every neighbour's state of tick k must be in before deciding
+            # lockstep: every neighbour's state of tick k must be in before deciding. A
+            # sample published before a subscriber's declaration reached the publisher is
+            # not delivered, so while anyone waits our own tick-k states go out again
+            # (receivers drop the duplicates)
             deadline = time.monotonic() + 20.0
+            resend = time.monotonic() + 0.1
             while time.monotonic() < deadline:
                 if all(all(o in tab.lost or ((s := tab.get(o)) is not None and s.seq >= k) for o in oth)
                        for tab, oth in zip(tables, others)):
                     break
+                if time.monotonic() > resend:
+                    publish(k, t_s, st)
+                    resend = time.monotonic() + 0.1
                 time.sleep(0.0005)
+            else:
+                late_ticks += 1
             omega = np.zeros(len(ids))
             u_safe = np.zeros(len(ids))
             w_ref = np.zeros(len(ids))
@@ -357,6 +367,9 @@ def host_main(spec: dict) -> int:
             st = own_states()
             publish(k + 1, t_s + dt, st)
             part.done(k)
+        if late_ticks:
+            sys.stderr.write(f"shoal sitl {spec['name']}: {late_ticks} ticks decided without every "
+                             f"neighbour's state (waited 20 s)\n")
         return 0
     finally:
         if writer is not None:
