@@ -57,6 +57,40 @@ class MavlinkOptions:
             raise ShoalError(f"MAVLink command rate must be 10..25 Hz, got {self.command_rate_hz}")
 
 
+def telemetry_rates(tel: float) -> tuple[tuple[int, float], ...]:
+    """(message id, Hz) a vehicle streams for guidance: position and attitude at ``tel``
+    Hz, VFR_HUD at up to 10 Hz, HEARTBEAT at 1 Hz."""
+    from pymavlink.dialects.v20 import ardupilotmega as M
+
+    return ((M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, tel), (M.MAVLINK_MSG_ID_ATTITUDE, tel),
+            (M.MAVLINK_MSG_ID_VFR_HUD, min(tel, 10.0)), (M.MAVLINK_MSG_ID_HEARTBEAT, 1.0))
+
+
+def vehicle_config(ac, sysid: int, airspeed_m_s: float, rates):
+    """The simulated autopilot of one aircraft of a scenario's ``[aircraft]`` section."""
+    from aircraft.vehicle import VehicleConfig
+
+    return VehicleConfig(sysid=sysid, port=0, origin_lat_deg=ac.origin_lat_deg,
+                         origin_lon_deg=ac.origin_lon_deg, origin_h_m=ac.origin_h_m,
+                         alt_m=ac.altitude_m, airspeed_m_s=airspeed_m_s,
+                         airspeed_min_m_s=min(airspeed_m_s, 10.0), airspeed_max_m_s=max(airspeed_m_s, 35.0),
+                         bank_limit_rad=ac.bank_limit_rad, fdm_rate_hz=ac.fdm_rate_hz,
+                         stream_rates_hz=rates, loiter_bank_rad=min(math.radians(20.0), ac.bank_limit_rad))
+
+
+def companion_config(ac, vehicle_address, sysid: int, rates, command_rate_hz: float = 20.0):
+    """The companion of that aircraft: ENU about the scenario's origin, telemetry ``rates``."""
+    from aircraft.companion import CompanionConfig
+
+    return CompanionConfig(vehicle=vehicle_address, target_system=sysid,
+                           origin_lat_deg=ac.origin_lat_deg, origin_lon_deg=ac.origin_lon_deg,
+                           origin_h_m=ac.origin_h_m, command_rate_hz=command_rate_hz,
+                           telemetry_hz=tuple(r for r in rates if r[0] != _HEARTBEAT_ID))
+
+
+_HEARTBEAT_ID = 0  # MAVLINK_MSG_ID_HEARTBEAT
+
+
 def attach_guided(c, v, now_s: float, rounds: int = 50, who: str = "aircraft") -> None:
     """Zero-time handshake between a companion and its (stepped) vehicle: heartbeats
     both ways, GUIDED accepted, first telemetry in, attitude stream on. Bounded by
@@ -89,17 +123,13 @@ class MavlinkAdapter:
     fixed_wing = True
 
     def __init__(self, inner, sc, out_dir: Path | None, options: MavlinkOptions) -> None:
-        from pymavlink.dialects.v20 import ardupilotmega as M
-
         self.inner = inner
         self.fleet = inner.fleet
         self.sc = sc
         self.options = options
         n = self.fleet.n
         self._t = 0.0
-        tel = options.telemetry_hz or min(50.0, 1.0 / sc.dt_s)
-        self._telemetry = ((M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, tel), (M.MAVLINK_MSG_ID_ATTITUDE, tel),
-                           (M.MAVLINK_MSG_ID_VFR_HUD, min(tel, 10.0)), (M.MAVLINK_MSG_ID_HEARTBEAT, 1.0))
+        self._telemetry = telemetry_rates(options.telemetry_hz or min(50.0, 1.0 / sc.dt_s))
         self.vehicles: dict[int, object] = {}
         self.companions: dict[int, object] = {}
         self.tlogs: dict[int, object] = {}
@@ -124,8 +154,8 @@ class MavlinkAdapter:
 
     # ----------------------------------------------------------------- set-up
     def _attach(self, i: int) -> None:
-        from aircraft.companion import Companion, CompanionConfig
-        from aircraft.vehicle import Vehicle, VehicleConfig
+        from aircraft.companion import Companion
+        from aircraft.vehicle import Vehicle
         from comms.tlog import TlogWriter
 
         ac = self.sc.aircraft
@@ -133,14 +163,7 @@ class MavlinkAdapter:
         if sysid > 255:
             raise ShoalError(f"MAVLink system ids run to 255: aircraft {i} has none")
         airspeed = float(self.inner.airspeed_m_s[i])
-        vcfg = VehicleConfig(sysid=sysid, port=0, origin_lat_deg=ac.origin_lat_deg,
-                             origin_lon_deg=ac.origin_lon_deg, origin_h_m=ac.origin_h_m,
-                             alt_m=ac.altitude_m, airspeed_m_s=airspeed,
-                             airspeed_min_m_s=min(airspeed, 10.0), airspeed_max_m_s=max(airspeed, 35.0),
-                             bank_limit_rad=ac.bank_limit_rad, fdm_rate_hz=ac.fdm_rate_hz,
-                             stream_rates_hz=self._telemetry,
-                             loiter_bank_rad=min(math.radians(20.0), ac.bank_limit_rad))
-        v = Vehicle(vcfg, fleet=self.fleet, index=i)
+        v = Vehicle(vehicle_config(ac, sysid, airspeed, self._telemetry), fleet=self.fleet, index=i)
         v.on_attitude_target = lambda bank, now_s, i=i: self._applied(i, now_s)
         self.vehicles[i] = v
         rec = None
@@ -148,10 +171,8 @@ class MavlinkAdapter:
             rec = TlogWriter(self._tlog_dir / f"aircraft_{i:03d}.tlog",
                              lambda: int((TLOG_EPOCH_S + self._t) * 1e6))
             self.tlogs[i] = rec
-        c = Companion(CompanionConfig(vehicle=v.address, target_system=sysid,
-                                      origin_lat_deg=ac.origin_lat_deg, origin_lon_deg=ac.origin_lon_deg,
-                                      origin_h_m=ac.origin_h_m, command_rate_hz=self.options.command_rate_hz,
-                                      telemetry_hz=self._telemetry[:3]), recorder=rec)
+        c = Companion(companion_config(ac, v.address, sysid, self._telemetry, self.options.command_rate_hz),
+                      recorder=rec)
         self.companions[i] = c
         attach_guided(c, v, self._t, self.options.handshake_rounds, f"aircraft {i}")
 

@@ -212,8 +212,8 @@ def read_stream_log(path: str | Path) -> dict[str, np.ndarray] | None:
 
 def host_main(spec: dict) -> int:
     """One SITL host: fly ``spec['ids']`` on the lockstep clock until told to stop."""
-    from aircraft.companion import Companion, CompanionConfig
-    from aircraft.vehicle import Vehicle, VehicleConfig
+    from aircraft.companion import Companion
+    from aircraft.vehicle import Vehicle
     from comms.lockstep import STOP_TICK, LockstepParticipant
     from comms.neighbour_msg import NeighbourState
     from comms.neighbour_table import NeighbourTable
@@ -222,7 +222,7 @@ def host_main(spec: dict) -> int:
     from guidance import GvfLaw
     from shoal import scenario
     from shoal.fleets import JsbsimAdapter
-    from shoal.mavlink_loop import attach_guided
+    from shoal.mavlink_loop import attach_guided, companion_config, telemetry_rates, vehicle_config
     from shoal.log import trajectory_schema
     from shoal.swarm import GuidanceCore, SwarmSpec, initial_states
 
@@ -242,27 +242,13 @@ def host_main(spec: dict) -> int:
     adapter = JsbsimAdapter(fleet, sspec.speed[ids], ac.bank_cmd_limit_rad, ac.wind_enu_m_s, sc.source)
     client = ZenohConfig(prefix=spec["prefix"], mode="client", connect=(spec["router"],))
     vehicles, comps, links, tables = [], [], [], []
-    tel = min(50.0, 1.0 / sc.dt_s)
-    from pymavlink.dialects.v20 import ardupilotmega as M
-
-    rates = ((M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, tel), (M.MAVLINK_MSG_ID_ATTITUDE, tel),
-             (M.MAVLINK_MSG_ID_VFR_HUD, min(tel, 10.0)), (M.MAVLINK_MSG_ID_HEARTBEAT, 1.0))
+    rates = telemetry_rates(min(50.0, 1.0 / sc.dt_s))
     writer = None
     part = None
     try:
         for local, aid in enumerate(ids):
-            v = Vehicle(VehicleConfig(sysid=int(aid) + 1, port=0, origin_lat_deg=ac.origin_lat_deg,
-                                      origin_lon_deg=ac.origin_lon_deg, origin_h_m=ac.origin_h_m,
-                                      alt_m=ac.altitude_m, airspeed_m_s=float(sspec.speed[aid]),
-                                      airspeed_min_m_s=min(float(sspec.speed[aid]), 10.0),
-                                      airspeed_max_m_s=max(float(sspec.speed[aid]), 35.0),
-                                      bank_limit_rad=ac.bank_limit_rad, fdm_rate_hz=ac.fdm_rate_hz,
-                                      stream_rates_hz=rates,
-                                      loiter_bank_rad=min(math.radians(20.0), ac.bank_limit_rad)),
-                        fleet=fleet, index=local)
-            c = Companion(CompanionConfig(vehicle=v.address, target_system=int(aid) + 1,
-                                          origin_lat_deg=ac.origin_lat_deg, origin_lon_deg=ac.origin_lon_deg,
-                                          origin_h_m=ac.origin_h_m, telemetry_hz=rates[:3]))
+            v = Vehicle(vehicle_config(ac, int(aid) + 1, float(sspec.speed[aid]), rates), fleet=fleet, index=local)
+            c = Companion(companion_config(ac, v.address, int(aid) + 1, rates))
             vehicles.append(v)
             comps.append(c)
             attach_guided(c, v, 0.0, 50, f"aircraft {aid}")
