@@ -136,6 +136,30 @@ def swarm_law(pos: np.ndarray, vel: np.ndarray, omega_ref: np.ndarray,
     return SwarmStep(omega=omega, u_safe=u_safe, n_active=n_active, constraints=c)
 
 
+def swarm_law_pairs(pos: np.ndarray, vel: np.ndarray, omega_ref: np.ndarray, pair_i: np.ndarray,
+                    pj_pos: np.ndarray, pj_vel: np.ndarray, pj_omega: np.ndarray,
+                    pj_known: np.ndarray, pj_omega_max: np.ndarray, r_pair: np.ndarray, *,
+                    omega_max: np.ndarray, d: np.ndarray, gamma: np.ndarray, sigma: np.ndarray,
+                    lg_guard: float) -> SwarmStep:
+    """The swarm law from each robot's own view of its neighbours (received, maybe stale).
+
+    Same law as :func:`swarm_law`, but neighbour j's state is given per pair (P, 2) /
+    (P,), as robot i holds it, and so is the C3BF radius ``r_pair`` (widened for stale
+    states, guidance.stale). Static obstacles: pass v_j = 0, omega_j = 0, known True.
+    """
+    n = len(pos)
+    px = pj_pos[:, 0] - pos[:, 0][pair_i]
+    py = pj_pos[:, 1] - pos[:, 1][pair_i]
+    t = terms_xy(px, py, vel[:, 0][pair_i], vel[:, 1][pair_i], pj_vel[:, 0], pj_vel[:, 1],
+                 r_pair, _gather(d, pair_i))
+    c = _rule(t, omega_ref[pair_i], pj_omega, pj_known, pj_omega_max, _gather(gamma, pair_i),
+              _gather(sigma, pair_i), lg_guard)
+    u_safe = combine(n, pair_i, c, sigma)
+    omega = np.clip(omega_ref + u_safe, -omega_max, omega_max)
+    n_active = np.bincount(pair_i[c.active], minlength=n)
+    return SwarmStep(omega=omega, u_safe=u_safe, n_active=n_active, constraints=c)
+
+
 def assumption_margin(p_i: np.ndarray, p_j: np.ndarray, v_i: np.ndarray) -> np.ndarray:
     """p_hat_ij . E v_hat_i, the seed's Assumption 1 quantity (> 0 assumed while overtaking)."""
     p = p_j - p_i

@@ -65,6 +65,17 @@ def run(sc: Scenario, out_dir: str | Path | None, *, progress: ProgressFn | None
         except Exception:
             fleet.close()
             raise
+    exchange = None
+    if sc.exchange:
+        if sc.faults is not None and sc.faults.mavlink_cuts and mavlink is None:
+            fleet.close()
+            raise ShoalError(f"{sc.source}: [faults.mavlink_cut] cuts the companion-autopilot MAVLink "
+                             f"link: run with MAVLink in the loop (--mavlink) or in SITL")
+        from shoal.exchange import Exchange
+
+        exchange = Exchange(sc.faults, sc.stale, spec.n, np.arange(spec.n), sc.dt_s)
+    if mavlink is not None and sc.faults is not None and sc.faults.mavlink_cuts:
+        fleet.schedule_cuts(sc.faults.mavlink_cuts)
     n_ticks = int(round(sc.duration_s / sc.dt_s))
     group_name = np.asarray(spec.group_names, dtype=object)[spec.group]
     ids = np.arange(spec.n, dtype=np.int32)
@@ -75,7 +86,8 @@ def run(sc: Scenario, out_dir: str | Path | None, *, progress: ProgressFn | None
     last_report = wall0
     try:
         if out is not None:
-            traj = TableWriter(out / "trajectory.parquet", trajectory_schema(fleet.fixed_wing, mavlink is not None))
+            traj = TableWriter(out / "trajectory.parquet",
+                               trajectory_schema(fleet.fixed_wing, mavlink is not None, exchange is not None))
             if sc.constraint_log is not ConstraintLog.NONE:
                 cons = TableWriter(out / "constraints.parquet", CONSTRAINT_SCHEMA)
         for k in range(n_ticks + 1):
@@ -93,11 +105,25 @@ def run(sc: Scenario, out_dir: str | Path | None, *, progress: ProgressFn | None
                         fleet.launch(np.array([rid]))
             st = fleet.state()
             vel = st.vel_m_s
-            dec = core.decide(st.pos_m, vel, st.course_rad, st.ground_speed_m_s, active, omega_last)
+            if exchange is None:
+                dec = core.decide(st.pos_m, vel, st.course_rad, st.ground_speed_m_s, active, omega_last)
+            else:
+                coop = getattr(fleet, "cooperating", None)
+                coop = np.ones(spec.n, bool) if coop is None else coop()
+                states = np.column_stack((st.pos_m[:, 0], st.pos_m[:, 1], st.course_rad, st.ground_speed_m_s,
+                                          omega_last, np.ones(spec.n), coop.astype(float)))
+                exchange.publish(k, t, states, active)
+                exchange.deliver(t)
+                pairs = exchange.pairs(t, st.pos_m, active, spec.omega_max, spec.c3bf_r,
+                                       sc.guidance.sensing_range)
+                dec = core.decide_pairs(st.pos_m, vel, st.course_rad, st.ground_speed_m_s, active, pairs)
             cmd = fleet.command_turn_rate(dec.omega, st)
             if traj is not None and k % sc.log_every == 0:
-                _log_tick(traj, cons, sc, core, t, ids, group_name, st, vel, dec, active,
-                          fleet.extra_columns(st, cmd))
+                extra = fleet.extra_columns(st, cmd)
+                if exchange is not None:
+                    extra["nbr_age_max"] = exchange.max_age(t)
+                    extra["nbr_lost"] = np.bincount(pairs.i[pairs.lost], minlength=spec.n).astype(np.int32)
+                _log_tick(traj, cons, sc, core, t, ids, group_name, st, vel, dec, active, extra)
             if k == n_ticks:
                 break
             fleet.step(sc.dt_s)
@@ -125,6 +151,8 @@ def run(sc: Scenario, out_dir: str | Path | None, *, progress: ProgressFn | None
     if fdm_wall is not None:
         summary["fdm_step_wall_s"] = fdm_wall
     summary["mavlink_in_the_loop"] = mavlink is not None
+    if exchange is not None:
+        summary["exchange"] = exchange.channel.counters.as_dict()
     if link is not None:
         summary["mavlink"] = link
     if out is not None:

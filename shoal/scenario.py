@@ -18,6 +18,9 @@ import numpy as np
 
 from guidance import Direction, GvfLaw, NeighbourRate, Relation
 from guidance.paths import Circle, Ellipse, Path, Superellipse
+from guidance.stale import LOST_RULES, PREDICTIONS, StaleSpec
+from comms import faults as fm
+from comms.faults import FaultSpec
 from shoal.errors import ScenarioError
 
 
@@ -64,7 +67,9 @@ class _Key:
             return "one of " + ", ".join(repr(e.value) for e in self.enum)
         text = {"float": "a number", "int": "an integer", "str": "a string", "bool": "true or false",
                 "vec2": "a list of two numbers", "floats": "a list of numbers",
-                "table": "a table", "vec2s": "a list of [x, y] pairs"}[self.kind]
+                "table": "a table", "vec2s": "a list of [x, y] pairs",
+                "ints": "a list of integers", "pairs": "a list of [sender, receiver] id pairs",
+                "tables": "a table or an array of tables", "list": "a list"}[self.kind]
         if self.lo is not None or self.hi is not None:
             lo = "-inf" if self.lo is None else f"{self.lo:g}"
             hi = "inf" if self.hi is None else f"{self.hi:g}"
@@ -147,6 +152,24 @@ class _Section:
         elif k == "table":
             if not isinstance(value, dict):
                 bad()
+        elif k == "tables":
+            if isinstance(value, dict):
+                value = [value]
+            if not (isinstance(value, list) and all(isinstance(v, dict) for v in value)):
+                bad()
+        elif k == "ints":
+            if not (isinstance(value, list) and value and all(
+                    isinstance(x, int) and not isinstance(x, bool) for x in value)):
+                bad()
+            value = tuple(int(x) for x in value)
+            for x in value:
+                self._range(key, spec, x, bad)
+        elif k == "pairs":
+            if not (isinstance(value, list) and value and all(
+                    isinstance(v, list) and len(v) == 2 and all(
+                        isinstance(x, int) and not isinstance(x, bool) and x >= 0 for x in v) for v in value)):
+                bad()
+            value = tuple((int(v[0]), int(v[1])) for v in value)
         return value
 
     @staticmethod
@@ -329,6 +352,13 @@ class Scenario:
     groups: tuple[GroupSpec, ...]
     source: str = "<memory>"
     aircraft: AircraftSpec | None = None  # fixed-wing options, backend 'jsbsim' only
+    faults: FaultSpec | None = None  # [faults]: comms faults on the neighbour exchange
+    stale: StaleSpec | None = None  # [stale]: guidance on stale neighbour states
+
+    @property
+    def exchange(self) -> bool:
+        """Neighbour states go through the modelled exchange ([faults] or [stale] given)."""
+        return self.faults is not None or self.stale is not None
 
     @property
     def n(self) -> int:
@@ -343,7 +373,7 @@ class Scenario:
         return replace(self, duration_s=float(duration_s), settle_s=min(self.settle_s, duration_s))
 
 
-TOP_KEYS = {"scenario", "path", "guidance", "speeds", "group", "aircraft"}
+TOP_KEYS = {"scenario", "path", "guidance", "speeds", "group", "aircraft", "faults", "stale"}
 
 
 def load(path: str | FsPath) -> Scenario:
@@ -416,8 +446,10 @@ def parse(data: dict, file: str = "<memory>") -> Scenario:
     if len(set(names)) != len(names):
         raise ScenarioError(f"{file}: [group] names must be unique, got {names}")
     aircraft = _parse_aircraft(file, data.get("aircraft"), vals["backend"], vals["dt_s"], tuple(groups))
+    faults = _parse_faults(file, data["faults"], tuple(groups)) if "faults" in data else None
+    stale = _parse_stale(file, data["stale"]) if "stale" in data else None
     return Scenario(path=path, guidance=guidance, groups=tuple(groups), source=file, aircraft=aircraft,
-                    **vals)
+                    faults=faults, stale=stale, **vals)
 
 
 def _parse_path(file: str, table) -> PathSpec:
@@ -645,3 +677,177 @@ def _parse_aircraft(file: str, table, backend: Backend, dt_s: float,
                         turbulence=turb, origin_lat_deg=vals["origin_lat_deg"],
                         origin_lon_deg=vals["origin_lon_deg"], origin_h_m=vals["origin_h_m"],
                         r_margin_m=vals["r_margin_m"], group_r_margin_m=tuple(margins))
+
+
+# --------------------------------------------------------------------------- faults
+
+SCOPE_KEYS = {
+    "senders": _Key("ints", default=None, lo=0, doc="aircraft ids whose messages this rule hits (default all)"),
+    "receivers": _Key("ints", default=None, lo=0, doc="aircraft ids receiving (default all)"),
+    "pairs": _Key("pairs", default=None, doc="only these [sender, receiver] links"),
+    "from_s": _Key("float", default=0.0, lo=0.0, unit="s", doc="window start (message send time)"),
+    "until_s": _Key("float", default=math.inf, lo=0.0, unit="s", doc="window end"),
+}
+
+FAULT_KEYS = {
+    "seed": _Key("int", default=0, lo=0, doc="seed of every fault decision (the sweep's seed key)"),
+    "loss": _Key("tables", default=None, doc="independent loss: p, plus scope keys"),
+    "burst_loss": _Key("tables", default=None,
+                       doc="Gilbert-Elliott loss: p_enter, p_exit, loss_good, loss_bad, plus scope keys"),
+    "delay": _Key("tables", default=None,
+                  doc="delay_s, jitter_s, distribution ('uniform' or 'normal'), reorder, plus scope keys"),
+    "rate_limit": _Key("tables", default=None, doc="hz, plus scope keys"),
+    "partition": _Key("tables", default=None,
+                      doc="groups (names) or sides (lists of ids) that hear nothing from each other; from_s, until_s"),
+    "silent": _Key("tables", default=None, doc="aircraft (ids) that publish nothing; from_s, until_s"),
+    "mavlink_cut": _Key("tables", default=None,
+                        doc="aircraft (ids) whose companion-autopilot link is cut at at_s (until until_s); "
+                            "MAVLink in the loop only"),
+}
+
+LOSS_KEYS = {"p": _Key("float", required=True, lo=0.0, hi=1.0, doc="loss probability per message")} | SCOPE_KEYS
+BURST_KEYS = {
+    "p_enter": _Key("float", required=True, lo=0.0, hi=1.0, doc="P(good -> bad) per message"),
+    "p_exit": _Key("float", required=True, lo=0.0, lo_open=True, hi=1.0,
+                   doc="P(bad -> good) per message; mean burst 1 / p_exit"),
+    "loss_good": _Key("float", default=0.0, lo=0.0, hi=1.0),
+    "loss_bad": _Key("float", default=1.0, lo=0.0, hi=1.0),
+} | SCOPE_KEYS
+DELAY_KEYS = {
+    "delay_s": _Key("float", default=0.0, lo=0.0, hi=60.0, unit="s", doc="fixed delay"),
+    "jitter_s": _Key("float", default=0.0, lo=0.0, hi=60.0, unit="s",
+                     doc="uniform: + U(0, jitter); normal: + |N(0, jitter)| clipped at 3 jitter"),
+    "distribution": _Key("str", default="uniform", doc="'uniform' or 'normal'"),
+    "reorder": _Key("bool", default=True, doc="false: FIFO per link"),
+} | SCOPE_KEYS
+RATE_KEYS = {"hz": _pos("Hz", required=True, doc="at most this many messages per second per link")} | SCOPE_KEYS
+PARTITION_KEYS = {
+    "groups": _Key("list", default=None, doc="group names, each group one side"),
+    "sides": _Key("list", default=None, doc="lists of aircraft ids, each list one side"),
+    "from_s": SCOPE_KEYS["from_s"], "until_s": SCOPE_KEYS["until_s"],
+}
+SILENT_KEYS = {"aircraft": _Key("ints", required=True, lo=0),
+               "from_s": SCOPE_KEYS["from_s"], "until_s": SCOPE_KEYS["until_s"]}
+CUT_KEYS = {"aircraft": _Key("ints", required=True, lo=0),
+            "at_s": _Key("float", required=True, lo=0.0, unit="s"),
+            "until_s": SCOPE_KEYS["until_s"]}
+
+STALE_KEYS = {
+    "enabled": _Key("bool", default=True,
+                    doc="false: fly on the last received states as if current (the naive baseline)"),
+    "predict": _Key("str", default="constant_turn", doc="constant_turn, constant_course or none"),
+    "rate_trust_s": _Key("float", default=0.5, lo=0.0, unit="s",
+                         doc="an older neighbour turn rate is replaced by the worst case"),
+    "margin": _Key("bool", default=True, doc="widen r by the prediction's error bound"),
+    "margin_cap_r": _Key("float", default=2.0, lo=0.0, doc="the widening is at most this many r"),
+    "lost_after_s": _pos("s", default=1.0, doc="a neighbour silent this long is lost"),
+    "lost": _Key("str", default="obstacle",
+                 doc="obstacle: keep a lost neighbour as a non-cooperating obstacle; forget: drop it"),
+    "forget_after_s": _pos("s", default=10.0, doc="a neighbour silent this long is dropped"),
+}
+
+
+def _parse_stale(file: str, table) -> StaleSpec:
+    s = _Section(file, "stale", table, STALE_KEYS)
+    vals = {k: s.get(k) for k in STALE_KEYS}
+    if vals["predict"] not in PREDICTIONS:
+        s.fail("predict", f"expected one of {', '.join(PREDICTIONS)}, got {vals['predict']!r}")
+    if vals["lost"] not in LOST_RULES:
+        s.fail("lost", f"expected one of {', '.join(LOST_RULES)}, got {vals['lost']!r}")
+    if vals["forget_after_s"] < vals["lost_after_s"]:
+        s.fail("forget_after_s", f"must not be below lost_after_s ({vals['lost_after_s']:g} s)")
+    return StaleSpec(**vals)
+
+
+def _parse_faults(file: str, table, groups: tuple[GroupSpec, ...]) -> FaultSpec:
+    s = _Section(file, "faults", table, FAULT_KEYS)
+    n = sum(g.count for g in groups)
+    names = {g.name: g for g in groups}
+    rules: list = []
+    cuts: list = []
+
+    def ids_ok(sec: _Section, key: str, ids) -> None:
+        if ids is not None and max(ids) >= n:
+            sec.fail(key, f"aircraft id {max(ids)} does not exist (ids run 0..{n - 1})")
+
+    def window(sec: _Section, lo_key: str) -> tuple[float, float]:
+        lo, hi = sec.get(lo_key), sec.get("until_s")
+        if hi <= lo:
+            sec.fail("until_s", f"must be after {lo_key} ({lo:g} s), got {hi:g}")
+        return lo, hi
+
+    def scope(sec: _Section) -> fm.Scope:
+        for key in ("senders", "receivers"):
+            ids_ok(sec, key, sec.get(key))
+        pairs = sec.get("pairs")
+        if pairs is not None:
+            for a, b in pairs:
+                if a >= n or b >= n:
+                    sec.fail("pairs", f"[{a}, {b}] names an aircraft that does not exist (ids 0..{n - 1})")
+        lo, hi = window(sec, "from_s")
+        return fm.Scope(senders=sec.get("senders"), receivers=sec.get("receivers"), pairs=pairs,
+                        from_s=lo, until_s=hi)
+
+    for kind in ("silent", "partition", "rate_limit", "loss", "burst_loss", "delay", "mavlink_cut"):
+        entries = s.get(kind)
+        for k, entry in enumerate(entries or ()):
+            where = f"faults.{kind}" + (f"[{k}]" if len(entries) > 1 else "")
+            if kind == "loss":
+                sec = _Section(file, where, entry, LOSS_KEYS)
+                rules.append(fm.Loss(p=sec.get("p"), scope=scope(sec)))
+            elif kind == "burst_loss":
+                sec = _Section(file, where, entry, BURST_KEYS)
+                rules.append(fm.BurstLoss(p_enter=sec.get("p_enter"), p_exit=sec.get("p_exit"),
+                                          loss_good=sec.get("loss_good"), loss_bad=sec.get("loss_bad"),
+                                          scope=scope(sec)))
+            elif kind == "delay":
+                sec = _Section(file, where, entry, DELAY_KEYS)
+                dist = sec.get("distribution")
+                if dist not in ("uniform", "normal"):
+                    sec.fail("distribution", f"expected 'uniform' or 'normal', got {dist!r}")
+                rules.append(fm.Delay(delay_s=sec.get("delay_s"), jitter_s=sec.get("jitter_s"),
+                                      distribution=dist, reorder=sec.get("reorder"), scope=scope(sec)))
+            elif kind == "rate_limit":
+                sec = _Section(file, where, entry, RATE_KEYS)
+                rules.append(fm.RateLimit(hz=sec.get("hz"), scope=scope(sec)))
+            elif kind == "partition":
+                sec = _Section(file, where, entry, PARTITION_KEYS)
+                lo, hi = window(sec, "from_s")
+                gr, sides = entry.get("groups"), entry.get("sides")
+                if (gr is None) == (sides is None):
+                    sec.fail(None, "give either groups (group names) or sides (lists of aircraft ids)")
+                if gr is not None:
+                    if not (isinstance(gr, list) and len(gr) >= 2 and all(isinstance(g, str) for g in gr)):
+                        sec.fail("groups", f"expected a list of at least two group names, got {gr!r}")
+                    for g in gr:
+                        if g not in names:
+                            sec.fail("groups", f"no group named {g!r}; groups are {sorted(names)}")
+                    offs = {}
+                    off = 0
+                    for g in groups:
+                        offs[g.name] = tuple(range(off, off + g.count))
+                        off += g.count
+                    side_ids = tuple(offs[g] for g in gr)
+                else:
+                    if not (isinstance(sides, list) and len(sides) >= 2 and all(
+                            isinstance(x, list) and x and all(isinstance(i, int) and not isinstance(i, bool)
+                                                              for i in x) for x in sides)):
+                        sec.fail("sides", f"expected a list of at least two lists of aircraft ids, got {sides!r}")
+                    side_ids = tuple(tuple(int(i) for i in x) for x in sides)
+                    flat = [i for x in side_ids for i in x]
+                    if len(set(flat)) != len(flat):
+                        sec.fail("sides", "an aircraft is on two sides")
+                    if min(flat) < 0 or max(flat) >= n:
+                        sec.fail("sides", f"aircraft ids run 0..{n - 1}")
+                rules.append(fm.Partition(sides=side_ids, from_s=lo, until_s=hi))
+            elif kind == "silent":
+                sec = _Section(file, where, entry, SILENT_KEYS)
+                ids_ok(sec, "aircraft", sec.get("aircraft"))
+                lo, hi = window(sec, "from_s")
+                rules.append(fm.Silent(aircraft=sec.get("aircraft"), from_s=lo, until_s=hi))
+            else:
+                sec = _Section(file, where, entry, CUT_KEYS)
+                ids_ok(sec, "aircraft", sec.get("aircraft"))
+                lo, hi = window(sec, "at_s")
+                cuts.append(fm.MavlinkCut(aircraft=sec.get("aircraft"), at_s=lo, until_s=hi))
+    return FaultSpec(seed=s.get("seed"), rules=tuple(rules), mavlink_cuts=tuple(cuts))

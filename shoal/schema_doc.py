@@ -20,6 +20,18 @@ SECTIONS = [
     ("[group.init]", "INIT_KEYS", "how a group starts: explicit, level_set, band or mother_ship"),
     ("[aircraft]", "AIRCRAFT_KEYS", "fixed-wing (JSBSim) runs only"),
     ("[aircraft.turbulence]", "TURBULENCE_KEYS", "fixed-wing turbulence"),
+    ("[faults]", "FAULT_KEYS", "comms faults on the neighbour-state exchange (docs/dropout.md); "
+     "each fault is a table or an array of tables"),
+    ("scope keys", "SCOPE_KEYS", "which links and when: allowed in loss, burst_loss, delay and rate_limit"),
+    ("[faults.loss]", "LOSS_KEYS", "independent loss"),
+    ("[faults.burst_loss]", "BURST_KEYS", "Gilbert-Elliott bursty loss, one chain per link"),
+    ("[faults.delay]", "DELAY_KEYS", "delay and jitter; several delay rules add up"),
+    ("[faults.rate_limit]", "RATE_KEYS", "at most hz messages per second per link"),
+    ("[faults.partition]", "PARTITION_KEYS", "no message between sides"),
+    ("[faults.silent]", "SILENT_KEYS", "aircraft that publish nothing"),
+    ("[faults.mavlink_cut]", "CUT_KEYS", "companion-autopilot link cut (MAVLink in the loop)"),
+    ("[stale]", "STALE_KEYS", "guidance on stale neighbour states (docs/dropout.md); "
+     "giving [faults] or [stale] routes neighbour states through the modelled exchange"),
 ]
 
 

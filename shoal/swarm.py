@@ -17,7 +17,7 @@ from guidance.c3bf import barrier
 from guidance.fixedwing import max_turn_rate
 from guidance.neighbours import VerletPairs
 from guidance.paths import Path
-from guidance.swarm import SwarmStep, swarm_law
+from guidance.swarm import SwarmStep, swarm_law, swarm_law_pairs
 from shoal.errors import ScenarioError
 from shoal.scenario import InitKind, Scenario
 
@@ -134,6 +134,48 @@ class GuidanceCore:
         step = swarm_law(pos, vel, w_ref, pi, pj, omega_last=omega_last, omega_known=known,
                          omega_max=sp.omega_max, r=sp.c3bf_r, d=sp.d, gamma=sp.gamma, sigma=sp.sigma,
                          lg_guard=self.lg_guard, static_pair=static, unknown_rate_pair=obstacle)
+        omega = np.where(active, step.omega, 0.0)
+        return Decision(omega, w_ref, np.where(active, step.u_safe, 0.0), step.n_active, pi, pj, step)
+
+
+    def decide_pairs(self, pos: np.ndarray, vel: np.ndarray, heading: np.ndarray, speed: np.ndarray,
+                     active: np.ndarray, pairs) -> Decision:
+        """Turn rates from each robot's own view of its neighbours (a
+        :class:`shoal.exchange.PairSet`: received states, predicted, with per-pair radius).
+
+        pos, vel, heading, speed : (N,) the robots' own states (only the active ones'
+        own states are used; neighbours come from ``pairs``).
+        """
+        sp = self.spec
+        n = sp.n
+        w_ref = np.zeros(n)
+        members = np.flatnonzero(active)
+        if members.size == 0:
+            z = np.zeros(n)
+            e = np.empty(0, dtype=np.int64)
+            return Decision(z, z, z, np.zeros(n, dtype=np.int64), e, e, None)
+        w_ref[members] = gvf_omega_ref(self.path, pos[members], heading[members], speed[members],
+                                       self.ke, self.kd, sp.sigma[members], self.law)
+        pi, pj = pairs.i, pairs.j
+        pj_pos, pj_vel, pj_w, known, r_pair = pairs.pos, pairs.vel, pairs.omega, pairs.known, pairs.r
+        if self.neighbour_rate is not NeighbourRate.KNOWN:
+            known = np.zeros_like(known)
+        if self._any_static or self._any_ignore or self._any_obstacle:
+            rel = sp.relation[sp.group[pi], sp.group[pj]]
+            keep = rel != 2
+            if not keep.all():
+                pi, pj, rel = pi[keep], pj[keep], rel[keep]
+                pj_pos, pj_vel, pj_w, known, r_pair = (pj_pos[keep], pj_vel[keep], pj_w[keep],
+                                                       known[keep], r_pair[keep])
+            static = rel == 1
+            if static.any():
+                pj_vel = np.where(static[:, None], 0.0, pj_vel)
+                pj_w = np.where(static, 0.0, pj_w)
+                known = known | static
+            known = known & (rel != 3)
+        step = swarm_law_pairs(pos, vel, w_ref, pi, pj_pos, pj_vel, pj_w, known, sp.omega_max[pj], r_pair,
+                               omega_max=sp.omega_max, d=sp.d, gamma=sp.gamma, sigma=sp.sigma,
+                               lg_guard=self.lg_guard)
         omega = np.where(active, step.omega, 0.0)
         return Decision(omega, w_ref, np.where(active, step.u_safe, 0.0), step.n_active, pi, pj, step)
 
