@@ -3,6 +3,8 @@
     shoal run SCENARIO.toml --out DIR [--mode batch] [--gvf-law correct|published]
               [--duration S] [--plots] [--quiet]
     shoal check SCENARIO.toml        validate a scenario file and print what it holds
+    shoal sweep SWEEP.toml --out DIR [--jobs N] [--duration S] [--seeds N] [--keep-logs]
+                [--report-only] [--quiet]   a parameter grid x seeds in parallel (shoal.sweep)
 
 Argument parsing is kept apart from :func:`main_run`, which tests call directly.
 """
@@ -90,11 +92,62 @@ def build_parser() -> argparse.ArgumentParser:
                    help="--mode sitl: pace the lockstep clock by the wall clock")
     c = sub.add_parser("check", help="validate a scenario file")
     c.add_argument("scenario", type=Path)
+    w = sub.add_parser("sweep", help="run a grid of scenario parameters x seeds in parallel; "
+                       "results.csv and report.md")
+    w.add_argument("sweep", type=Path, help="sweep TOML file (see README, 'Sweeps')")
+    w.add_argument("--out", type=Path, required=True,
+                   help="output directory: results.csv, report.md, plots, runs/ (resumed if present)")
+    w.add_argument("--jobs", type=int, default=None, help="worker processes (default: os.cpu_count())")
+    w.add_argument("--duration", type=float, default=None, help="override every run's duration_s (s)")
+    w.add_argument("--seeds", type=int, default=None, help="override the number of seeds (0..N-1)")
+    w.add_argument("--keep-logs", action="store_true",
+                   help="keep each run's trajectory.parquet and constraints.parquet in runs/<run_id>/")
+    w.add_argument("--report-only", action="store_true",
+                   help="run nothing; rewrite report.md and the plots from results.csv")
+    w.add_argument("--quiet", action="store_true", help="no progress lines")
     return p
+
+
+def main_sweep(args: argparse.Namespace) -> int:
+    """``shoal sweep``: run (or resume) a sweep, then write its report."""
+    from shoal.report import write_report
+    from shoal.sweep import load_sweep, run_sweep
+
+    if args.jobs is not None and args.jobs < 1:
+        print(f"shoal: error: --jobs must be >= 1, got {args.jobs}", file=sys.stderr)
+        return 2
+    try:
+        sw = load_sweep(args.sweep, seeds=args.seeds, duration_s=args.duration)
+        failed = 0
+        if not args.report_only:
+            res = run_sweep(sw, args.out, jobs=args.jobs, keep_logs=args.keep_logs,
+                            progress=None if args.quiet else _sweep_progress)
+            failed = res.errors
+            print(f"{sw.name}: {res.total} runs: {res.skipped} already done, {res.ok} ok, "
+                  f"{res.errors} failed in {res.wall_time_s:.1f} s -> {res.results}")
+        elif not (Path(args.out) / "results.csv").exists():
+            print(f"shoal: error: {args.out}/results.csv: not found (nothing to report)", file=sys.stderr)
+            return 2
+        print(f"{sw.name}: wrote {write_report(sw, args.out)}")
+    except ShoalError as exc:
+        print(f"shoal: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"\nshoal: interrupted; finished runs are in {args.out}/results.csv, "
+              f"the same command resumes", file=sys.stderr)
+        return 130
+    return 1 if failed else 0
+
+
+def _sweep_progress(line: str) -> None:
+    sys.stderr.write(line + "\n")
+    sys.stderr.flush()
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    if args.cmd == "sweep":
+        return main_sweep(args)
     try:
         sc = load(args.scenario)
         if args.cmd == "check":
