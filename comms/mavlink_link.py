@@ -73,6 +73,7 @@ class LinkCounters:
     datagrams_tx: int = 0
     bytes_tx: int = 0
     send_errors: int = 0
+    datagrams_cut: int = 0  # sent or arrived while the link was cut (fault injection)
 
     @property
     def frames_dropped(self) -> int:
@@ -187,6 +188,9 @@ class UdpLink:
         if not 1 <= src_system <= 255 or not 0 <= src_component <= 255:
             raise CommsError(f"MAVLink ids out of range: system {src_system}, component {src_component}")
         self.counters = LinkCounters()
+        #: fault injection: while True nothing is sent and everything received is discarded
+        #: (counted in ``datagrams_cut``), as if the radio or serial line were unplugged
+        self.cut = False
         self._parser = FrameParser(self.counters)
         self._mav = mavlink2.MAVLink(None, srcSystem=src_system, srcComponent=src_component)
         self._remotes = tuple((str(h), int(p)) for h, p in remotes)
@@ -239,6 +243,9 @@ class UdpLink:
                 if exc.errno in (errno.ECONNREFUSED, errno.ECONNRESET, errno.EHOSTUNREACH, errno.ENETUNREACH):
                     continue
                 raise
+            if self.cut:
+                self.counters.datagrams_cut += 1
+                continue
             msgs = self._parser.parse_datagram(data)
             if msgs and self._learn:
                 self._learned.pop(addr, None)
@@ -276,6 +283,9 @@ class UdpLink:
 
     def send_bytes(self, data: bytes, address: tuple[str, int]) -> None:
         """Send raw bytes (counted; a send error is counted, not raised)."""
+        if self.cut:
+            self.counters.datagrams_cut += 1
+            return
         try:
             self._sock.sendto(data, address)
         except OSError:

@@ -123,6 +123,7 @@ def run(sc: Scenario, out_dir: str | Path | None, *, progress: ProgressFn | None
                 if exchange is not None:
                     extra["nbr_age_max"] = exchange.max_age(t)
                     extra["nbr_lost"] = np.bincount(pairs.i[pairs.lost], minlength=spec.n).astype(np.int32)
+                    extra["cooperating"] = coop.copy()
                 _log_tick(traj, cons, sc, core, t, ids, group_name, st, vel, dec, active, extra)
             if k == n_ticks:
                 break

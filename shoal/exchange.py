@@ -99,8 +99,14 @@ class Exchange:
                        vel=np.stack((v.vx[k], v.vy[k]), -1), omega=v.omega[k],
                        known=v.known[k] & ~v.lost[k], r=v.r[k], age=age[k], lost=v.lost[k])
 
+    @property
+    def forget_after_s(self) -> float:
+        s = self.stale
+        return s.lost_after_s if (s.enabled and s.lost == "forget") else s.forget_after_s
+
     def max_age(self, t_s: float) -> np.ndarray:
-        """(R,) the oldest held sample's age per receiver over senders heard (0 if none)."""
+        """(R,) the oldest held (not forgotten) sample's age per receiver (0 if none)."""
         a = np.where(np.isfinite(self.held_t), t_s - self.held_t, 0.0)
+        a[a > self.forget_after_s] = 0.0
         a[np.arange(len(self.receivers)), self.receivers] = 0.0
         return a.max(axis=1) if a.size else np.zeros(len(self.receivers))

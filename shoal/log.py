@@ -9,7 +9,8 @@ omega, omega_ref, u_safe, path_error, active, plus n_constraints (active C3BF
 constraints of the robot); JSBSim runs add z, airspeed, bank, bank_cmd, lat, lon; MAVLink-in-the-loop runs add
 cmd_latency_s (wall-clock, guidance decision to autopilot receipt) and cmd_age_s; runs
 through the modelled neighbour exchange ([faults] / [stale]) add nbr_age_max (age of the
-oldest neighbour state the aircraft holds, s) and nbr_lost (neighbours it holds as lost).
+oldest neighbour state the aircraft holds, s), nbr_lost (neighbours it holds as lost) and
+cooperating (false once the aircraft's autopilot has fallen back from GUIDED).
 
 constraints.parquet: one row per logged directed pair (i considers j) with
 t, i, j, psi, h, lg_i, lg_j, dist, in_ni, active, guarded, stage (v_hat_j . E v_hat_i),
@@ -46,7 +47,7 @@ CONSTRAINT_SCHEMA = pa.schema([
 MAVLINK_FIELDS = [("cmd_latency_s", pa.float64()), ("cmd_age_s", pa.float64())]
 
 
-EXCHANGE_FIELDS = [("nbr_age_max", pa.float64()), ("nbr_lost", pa.int32())]
+EXCHANGE_FIELDS = [("nbr_age_max", pa.float64()), ("nbr_lost", pa.int32()), ("cooperating", pa.bool_())]
 
 
 def trajectory_schema(fixed_wing: bool, mavlink: bool = False, exchange: bool = False) -> pa.Schema:

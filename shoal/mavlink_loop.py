@@ -145,6 +145,8 @@ class MavlinkAdapter:
         self.cmd_age_s = np.full(n, np.nan)
         self.latencies: list[float] = []
         self._last_bank = np.zeros(n)
+        self._cuts: tuple = ()
+        self.cut_now = np.zeros(n, dtype=bool)
         try:
             for i in np.flatnonzero(self.fleet.flying):
                 self._attach(int(i))
@@ -182,6 +184,31 @@ class MavlinkAdapter:
         self.cmd_age_s[i] = now_s - self._decided_sim[i]
         self.latencies.append(lat)
 
+    # ---------------------------------------------------------- link faults
+    def schedule_cuts(self, cuts) -> None:
+        """Cut companion-autopilot links at the times of ``cuts`` (comms.faults.MavlinkCut)."""
+        self._cuts = tuple(cuts)
+        self._apply_cuts()
+
+    def _apply_cuts(self) -> None:
+        if not self._cuts:
+            return
+        want = np.zeros(self.fleet.n, dtype=bool)
+        for c in self._cuts:
+            if c.at_s <= self._t + 1e-9 < c.until_s:
+                want[list(c.aircraft)] = True
+        self.cut_now = want
+        for i, comp in self.companions.items():
+            comp.link.cut = bool(want[i])
+
+    def cooperating(self) -> np.ndarray:
+        """(N,) False for an aircraft whose autopilot has left GUIDED (its failsafe):
+        it no longer follows the swarm law, and says so in its own position broadcast."""
+        out = np.ones(self.fleet.n, dtype=bool)
+        for i, v in self.vehicles.items():
+            out[i] = not v.failsafe
+        return out
+
     # ---------------------------------------------------------- runner hooks
     def state(self) -> FleetState:
         """Fleet state as the companions heard it (parked aircraft: the fleet's own)."""
@@ -197,6 +224,10 @@ class MavlinkAdapter:
         for i, c in self.companions.items():
             c.pump()
             v = c.view
+            if self.cut_now[i]:
+                # the companion hears nothing: what the neighbours get is the autopilot's own
+                # position broadcast (ADS-B / Remote ID class, not over the cut link): the truth
+                continue
             if v.position_time_s is None:
                 continue  # nothing heard yet: keep the launch state
             pos[i] = v.pos_enu_m[:2]
@@ -233,6 +264,7 @@ class MavlinkAdapter:
             v.service(self._t)
         self.fleet.step(dt_s)
         self._t += dt_s
+        self._apply_cuts()
         for v in self.vehicles.values():
             v.publish(self._t)
 
@@ -260,6 +292,7 @@ class MavlinkAdapter:
         out["vehicle_frames_dropped"] = int(drops)
         out["attitude_targets_applied"] = int(sum(v.counters.attitude_targets_applied for v in self.vehicles.values()))
         out["fallbacks"] = int(sum(1 for v in self.vehicles.values() if v.failsafe))
+        out["datagrams_cut"] = int(sum(c.link.counters.datagrams_cut for c in self.companions.values()))
         if self.latencies:
             lat = np.asarray(self.latencies)
             out["cmd_latency_median_s"] = float(np.median(lat))
