@@ -223,6 +223,9 @@ GUIDANCE_KEYS = {
     "sensing_range": _Key("float", default=math.inf, lo=0.0, lo_open=True, unit="L or m"),
     "lg_guard": _Key("float", default=0.1, lo=0.0, doc="ignore a constraint while |Lg h^i| < this"),
     "neighbour_rate": _Key("enum", default=NeighbourRate.KNOWN, enum=NeighbourRate),
+    "max_outward_deg": _Key("float", default=180.0, lo=0.0, lo_open=True, hi=180.0, unit="deg",
+                            doc="U-turn guard: no outward C3BF push on a robot already heading more "
+                                "than this far outward from the field direction (180: the seed's law)"),
     "verlet_skin": _Key("float", default=None, lo=0.0, unit="L or m",
                         doc="neighbour-list reuse margin; default 0.25 x sensing range"),
 }
@@ -296,6 +299,7 @@ class GuidanceSpec:
     lg_guard: float
     neighbour_rate: NeighbourRate
     verlet_skin: float
+    max_outward_deg: float = 180.0
 
 
 @dataclass(frozen=True)

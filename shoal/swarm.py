@@ -17,7 +17,8 @@ from guidance.c3bf import barrier
 from guidance.fixedwing import max_turn_rate
 from guidance.neighbours import VerletPairs
 from guidance.paths import Path
-from guidance.swarm import SwarmStep, swarm_law, swarm_law_pairs
+from guidance.gvf import field as gvf_field
+from guidance.swarm import SwarmStep, outward_guard, swarm_law, swarm_law_pairs
 from shoal.errors import ScenarioError
 from shoal.scenario import InitKind, Scenario
 
@@ -88,8 +89,9 @@ class GuidanceCore:
 
     def __init__(self, spec: SwarmSpec, path: Path, ke: float, kd: float, law: GvfLaw,
                  sensing_range: float, lg_guard: float, neighbour_rate: NeighbourRate,
-                 verlet_skin: float) -> None:
+                 verlet_skin: float, max_outward_deg: float = 180.0) -> None:
         self.spec, self.path = spec, path
+        self.max_outward_rad = float(np.radians(max_outward_deg))
         self.ke, self.kd, self.law = ke, kd, law
         self.lg_guard = lg_guard
         self.neighbour_rate = neighbour_rate
@@ -102,7 +104,7 @@ class GuidanceCore:
     def from_scenario(cls, sc: Scenario, spec: SwarmSpec | None = None) -> "GuidanceCore":
         g = sc.guidance
         return cls(spec or SwarmSpec.from_scenario(sc), sc.path.build(), g.ke, g.kd, g.gvf_law,
-                   g.sensing_range, g.lg_guard, g.neighbour_rate, g.verlet_skin)
+                   g.sensing_range, g.lg_guard, g.neighbour_rate, g.verlet_skin, g.max_outward_deg)
 
     def decide(self, pos: np.ndarray, vel: np.ndarray, heading: np.ndarray, speed: np.ndarray,
                active: np.ndarray, omega_last: np.ndarray) -> Decision:
@@ -134,8 +136,22 @@ class GuidanceCore:
         step = swarm_law(pos, vel, w_ref, pi, pj, omega_last=omega_last, omega_known=known,
                          omega_max=sp.omega_max, r=sp.c3bf_r, d=sp.d, gamma=sp.gamma, sigma=sp.sigma,
                          lg_guard=self.lg_guard, static_pair=static, unknown_rate_pair=obstacle)
-        omega = np.where(active, step.omega, 0.0)
-        return Decision(omega, w_ref, np.where(active, step.u_safe, 0.0), step.n_active, pi, pj, step)
+        return self._finish(pos, heading, active, members, w_ref, step, pi, pj)
+
+    def _finish(self, pos, heading, active, members, w_ref, step: SwarmStep, pi, pj) -> Decision:
+        sp = self.spec
+        u_safe = step.u_safe
+        omega = step.omega
+        if self.max_outward_rad < np.pi and members.size:
+            md = np.zeros((sp.n, 2))
+            md[members] = gvf_field(self.path, pos[members], self.ke, sp.sigma[members])[0]
+            md[~active] = 1.0
+            guarded = outward_guard(u_safe, heading, md, sp.sigma, self.max_outward_rad)
+            if not np.array_equal(guarded, u_safe):
+                u_safe = guarded
+                omega = np.clip(w_ref + u_safe, -sp.omega_max, sp.omega_max)
+        omega = np.where(active, omega, 0.0)
+        return Decision(omega, w_ref, np.where(active, u_safe, 0.0), step.n_active, pi, pj, step)
 
 
     def decide_pairs(self, pos: np.ndarray, vel: np.ndarray, heading: np.ndarray, speed: np.ndarray,
@@ -176,8 +192,7 @@ class GuidanceCore:
         step = swarm_law_pairs(pos, vel, w_ref, pi, pj_pos, pj_vel, pj_w, known, sp.omega_max[pj], r_pair,
                                omega_max=sp.omega_max, d=sp.d, gamma=sp.gamma, sigma=sp.sigma,
                                lg_guard=self.lg_guard)
-        omega = np.where(active, step.omega, 0.0)
-        return Decision(omega, w_ref, np.where(active, step.u_safe, 0.0), step.n_active, pi, pj, step)
+        return self._finish(pos, heading, active, members, w_ref, step, pi, pj)
 
 
 @dataclass
