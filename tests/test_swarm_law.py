@@ -117,3 +117,17 @@ def test_combine_takes_the_largest_push_per_robot():
     pair_i = np.array([0, 0, 1, 1])
     u = combine(3, pair_i, C, np.array([1.0, -1.0, 1.0]))
     assert u.tolist() == [0.7, -0.4, 0.0]
+
+
+def test_outward_guard_drops_only_the_outward_push_of_robots_heading_far_outward():
+    from guidance.swarm import outward_guard
+
+    field_dir = np.array([[1.0, 0.0]] * 4)  # m_d points east for all
+    sigma = np.array([1.0, 1.0, -1.0, 1.0])  # clockwise: outward is counter-clockwise
+    heading = np.radians([100.0, 60.0, -100.0, 100.0])
+    u = np.array([0.5, 0.5, -0.5, -0.5])
+    g = outward_guard(u, heading, field_dir, sigma, np.radians(90.0))
+    # 0: 100 deg outward, pushed further out -> dropped; 1: 60 deg, kept;
+    # 2: counter-clockwise orbit mirrored -> dropped; 3: push inwards -> kept
+    assert np.array_equal(g, [0.0, 0.5, 0.0, -0.5])
+    assert np.array_equal(outward_guard(u, heading, field_dir, sigma, np.pi), u)
