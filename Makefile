@@ -18,7 +18,18 @@ $(STAMP): pyproject.toml
 demo: $(STAMP)
 	$(VENV)/bin/shoal run scenarios/mother_ship.toml --out runs/mother_ship --plots
 
-test: $(STAMP)
+# nftables for tests/test_wire_faults_netns.py (real packet loss between network namespaces):
+# installed when missing and running as root; never fails the build (the test then skips, saying why)
+NFT_STAMP := $(VENV)/.nftables
+$(NFT_STAMP): | $(STAMP)
+	@if command -v nft >/dev/null 2>&1; then :; \
+	elif [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then \
+	  (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq nftables) \
+	    || echo "nftables could not be installed: the wire-fault test will skip"; \
+	else echo "nftables missing (not root or no apt-get): the wire-fault test will skip"; fi
+	@touch $@
+
+test: $(STAMP) $(NFT_STAMP)
 	$(PY) -m pytest -q
 
 bench: $(STAMP)
