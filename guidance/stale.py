@@ -34,6 +34,10 @@ class StaleSpec:
         naive baseline the dropout report compares against).
     predict : one of PREDICTIONS. rate_trust_s : older turn rates are not trusted.
     margin : widen the radius by the prediction's error bound, at most margin_cap_r x r.
+        The bound is taken at the link's *age envelope*: the age, or the envelope's last
+        value less margin_decay x the time since, whichever is larger (so the radius does
+        not jump up and down with every lost message: a radius that jumps makes h jump,
+        which the C3BF cannot anticipate; with roll dynamics that chattered and collided).
     lost_after_s : a neighbour silent this long is *lost*; rule ``obstacle`` keeps it as
         a non-cooperating obstacle (worst-case turn rate, straight prediction, margin
         capped) until forget_after_s, ``forget`` drops it at once.
@@ -44,6 +48,7 @@ class StaleSpec:
     rate_trust_s: float = 0.5
     margin: bool = True
     margin_cap_r: float = 2.0
+    margin_decay: float = 0.05
     lost_after_s: float = 1.0
     lost: str = "obstacle"
     forget_after_s: float = 10.0
@@ -101,12 +106,13 @@ class PairView:
 
 
 def apply(spec: StaleSpec, x, y, course, speed, omega, omega_known, age, omega_max_j,
-          r_i, own_x, own_y) -> PairView:
+          r_i, own_x, own_y, margin_age=None) -> PairView:
     """Turn received neighbour states (per pair) into what the swarm law should use.
 
     omega_known : j flagged its rate as the applied one (and j cooperates).
     r_i : the receiver's C3BF radius per pair; own_x/own_y : receiver positions (to keep
-    the widened radius below the predicted distance).
+    the widened radius below the predicted distance). margin_age : the age the margin is
+    computed at (>= age; default the age itself), e.g. the link's age envelope.
     """
     age = np.maximum(np.asarray(age, dtype=float), 0.0)
     if not spec.enabled:
@@ -126,6 +132,8 @@ def apply(spec: StaleSpec, x, y, course, speed, omega, omega_known, age, omega_m
         px, py, pc = predict(x, y, course, speed, omega, age, turning)
         assumed = np.where(turning, omega, 0.0)
         err_age = age
+    if margin_age is not None:
+        err_age = np.maximum(err_age, margin_age)
     r = np.broadcast_to(r_i, age.shape).astype(float)
     if spec.margin:
         if spec.predict == "none":

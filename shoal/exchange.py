@@ -58,6 +58,8 @@ class Exchange:
         R = len(self.receivers)
         self.held = np.zeros((R, n, N_FIELDS))
         self.held_t = np.full((R, n), -np.inf)
+        self.env_age = np.zeros((R, n))  # per-link age envelope (guidance.stale margin)
+        self.env_t = np.zeros((R, n))
 
     def publish(self, k: int, t_s: float, states: np.ndarray, publishing: np.ndarray) -> None:
         """Tick-k states (N, N_FIELDS) of every aircraft; those ``publishing`` send them."""
@@ -89,9 +91,13 @@ class Exchange:
         ri, j = np.nonzero(heard)
         h = self.held[ri, j]
         age = t_s - self.held_t[ri, j]
+        # age envelope: rises with the age at once, decays at margin_decay (s per s)
+        env = np.maximum(age, self.env_age[ri, j] - self.stale.margin_decay * (t_s - self.env_t[ri, j]))
+        self.env_age[ri, j] = env
+        self.env_t[ri, j] = t_s
         known = (h[:, KNOWN] > 0.5) & (h[:, COOP] > 0.5)
         v = st.apply(self.stale, h[:, X], h[:, Y], h[:, COURSE], h[:, SPEED], h[:, OMEGA], known, age,
-                     omega_max[j], r_cbf[ri], own_pos[ri, 0], own_pos[ri, 1])
+                     omega_max[j], r_cbf[ri], own_pos[ri, 0], own_pos[ri, 1], margin_age=env)
         keep = v.keep & (np.hypot(v.x - own_pos[ri, 0], v.y - own_pos[ri, 1]) < sensing_range)
         # a lost neighbour or one that does not cooperate: its turn rate is never trusted
         k = np.flatnonzero(keep)
