@@ -34,10 +34,13 @@ class StaleSpec:
         naive baseline the dropout report compares against).
     predict : one of PREDICTIONS. rate_trust_s : older turn rates are not trusted.
     margin : widen the radius by the prediction's error bound, at most margin_cap_r x r.
-        The bound is taken at the link's *age envelope*: the age, or the envelope's last
-        value less margin_decay x the time since, whichever is larger (so the radius does
-        not jump up and down with every lost message: a radius that jumps makes h jump,
-        which the C3BF cannot anticipate; with roll dynamics that chattered and collided).
+        The bound is taken at the link's *persistent* age: a floor that follows the age
+        down at once but rises at most margin_rise s per s. A fixed delay or a silent
+        neighbour gets its full margin within a second or two; independent loss, whose
+        ages drop back to 0 at every delivered message, gets almost none. Why: a radius
+        that flickers with each lost message makes h jump near the cone's edge, where
+        Lf h grows as 1/q; on the fixed wing (roll lag) that chattered and collided
+        (docs/dropout.md). Transient drops are covered by the prediction alone.
     lost_after_s : a neighbour silent this long is *lost*; rule ``obstacle`` keeps it as
         a non-cooperating obstacle (worst-case turn rate, straight prediction, margin
         capped) until forget_after_s, ``forget`` drops it at once.
@@ -48,7 +51,7 @@ class StaleSpec:
     rate_trust_s: float = 0.5
     margin: bool = True
     margin_cap_r: float = 2.0
-    margin_decay: float = 0.05
+    margin_rise: float = 0.5
     lost_after_s: float = 1.0
     lost: str = "obstacle"
     forget_after_s: float = 10.0
@@ -112,7 +115,7 @@ def apply(spec: StaleSpec, x, y, course, speed, omega, omega_known, age, omega_m
     omega_known : j flagged its rate as the applied one (and j cooperates).
     r_i : the receiver's C3BF radius per pair; own_x/own_y : receiver positions (to keep
     the widened radius below the predicted distance). margin_age : the age the margin is
-    computed at (>= age; default the age itself), e.g. the link's age envelope.
+    computed at instead of the age (default the age itself), e.g. the link's persistent age.
     """
     age = np.maximum(np.asarray(age, dtype=float), 0.0)
     if not spec.enabled:
@@ -133,7 +136,7 @@ def apply(spec: StaleSpec, x, y, course, speed, omega, omega_known, age, omega_m
         assumed = np.where(turning, omega, 0.0)
         err_age = age
     if margin_age is not None:
-        err_age = np.maximum(err_age, margin_age)
+        err_age = np.asarray(margin_age, dtype=float)
     r = np.broadcast_to(r_i, age.shape).astype(float)
     if spec.margin:
         if spec.predict == "none":

@@ -58,7 +58,7 @@ class Exchange:
         R = len(self.receivers)
         self.held = np.zeros((R, n, N_FIELDS))
         self.held_t = np.full((R, n), -np.inf)
-        self.env_age = np.zeros((R, n))  # per-link age envelope (guidance.stale margin)
+        self.env_age = np.zeros((R, n))  # per-link persistent age (guidance.stale margin)
         self.env_t = np.zeros((R, n))
 
     def publish(self, k: int, t_s: float, states: np.ndarray, publishing: np.ndarray) -> None:
@@ -91,8 +91,8 @@ class Exchange:
         ri, j = np.nonzero(heard)
         h = self.held[ri, j]
         age = t_s - self.held_t[ri, j]
-        # age envelope: rises with the age at once, decays at margin_decay (s per s)
-        env = np.maximum(age, self.env_age[ri, j] - self.stale.margin_decay * (t_s - self.env_t[ri, j]))
+        # persistent age: follows the age down at once, rises at most margin_rise (s per s)
+        env = np.minimum(age, self.env_age[ri, j] + self.stale.margin_rise * (t_s - self.env_t[ri, j]))
         self.env_age[ri, j] = env
         self.env_t[ri, j] = t_s
         known = (h[:, KNOWN] > 0.5) & (h[:, COOP] > 0.5)

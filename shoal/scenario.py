@@ -744,8 +744,9 @@ STALE_KEYS = {
                          doc="an older neighbour turn rate is replaced by the worst case"),
     "margin": _Key("bool", default=True, doc="widen r by the prediction's error bound"),
     "margin_cap_r": _Key("float", default=2.0, lo=0.0, doc="the widening is at most this many r"),
-    "margin_decay": _Key("float", default=0.05, lo=0.0, unit="s/s",
-                         doc="the margin's age envelope decays this fast (no jumps with each lost message)"),
+    "margin_rise": _Key("float", default=0.5, lo=0.0, unit="s/s",
+                        doc="the margin uses a persistent age that rises at most this fast "
+                            "(a fixed delay gets its margin, independent loss almost none)"),
     "lost_after_s": _pos("s", default=1.0, doc="a neighbour silent this long is lost"),
     "lost": _Key("str", default="obstacle",
                  doc="obstacle: keep a lost neighbour as a non-cooperating obstacle; forget: drop it"),

@@ -105,3 +105,18 @@ def test_lost_neighbour_rules():
 def test_disabled_measures_fly_on_the_raw_state():
     v = _apply(st.StaleSpec(enabled=False), 3.0)
     assert v.x[0] == 0.0 and v.y[0] == 0.0 and v.r[0] == 12.0 and v.known[0] and not v.lost[0]
+
+
+def test_margin_is_taken_at_the_given_margin_age():
+    spec = st.StaleSpec(margin_cap_r=5.0)
+    one = lambda v: np.array([float(v)])  # noqa: E731
+    args = (one(0.0), one(0.0), one(np.pi / 2), one(20.0), one(0.3), np.array([True]))
+    fresh = st.apply(spec, *args, one(0.1), one(0.6), one(12.0), one(0.0), one(-100.0))
+    held = st.apply(spec, *args, one(0.1), one(0.6), one(12.0), one(0.0), one(-100.0), margin_age=one(0.6))
+    later = st.apply(spec, *args, one(0.6), one(0.6), one(12.0), one(0.0), one(-100.0))
+    assert fresh.r[0] < held.r[0]
+    # the margin held at the envelope equals the margin of a state that old (straight, rate not trusted
+    # there, so compare the bound directly); the prediction itself still uses the true age
+    bound = st.prediction_error_bound(np.array([20.0]), np.array([0.3]), np.array([0.6]), np.array([0.6]))[0]
+    assert abs(held.r[0] - (12.0 + bound)) < 1e-12
+    assert held.y[0] == fresh.y[0] and later.y[0] != fresh.y[0]
