@@ -33,6 +33,11 @@ class StaleSpec:
     enabled : False flies on the last received states as if they were current (the
         naive baseline the dropout report compares against).
     predict : one of PREDICTIONS. rate_trust_s : older turn rates are not trusted.
+    rate_change_max : when finite (rad/s^2; an airframe whose turn rate is limited by
+        its roll response), a neighbour's rate is instead known to lie within
+        rate_change_max x age of its last value: the C3BF takes the worst case over that
+        band (growing continuously with the age) rather than switching to the full
+        worst case at rate_trust_s.
     margin : widen the radius by the prediction's error bound, at most margin_cap_r x r.
         The bound is taken at the link's *persistent* age: a floor that follows the age
         down at once but rises at most margin_rise s per s. A fixed delay or a silent
@@ -49,6 +54,7 @@ class StaleSpec:
     enabled: bool = True
     predict: str = "constant_turn"
     rate_trust_s: float = 0.5
+    rate_change_max: float = float("inf")
     margin: bool = True
     margin_cap_r: float = 2.0
     margin_rise: float = 0.5
@@ -106,6 +112,7 @@ class PairView:
     r: np.ndarray
     lost: np.ndarray
     keep: np.ndarray  # pairs to use at all (False: forgotten)
+    spread: np.ndarray | None = None  # (P,) where known: omega_j within omega +/- spread
 
 
 def apply(spec: StaleSpec, x, y, course, speed, omega, omega_known, age, omega_max_j,
@@ -125,7 +132,12 @@ def apply(spec: StaleSpec, x, y, course, speed, omega, omega_known, age, omega_m
                         lost=np.zeros(age.shape, bool), keep=keep)
     lost = age > spec.lost_after_s
     keep = ~lost if spec.lost == "forget" else age <= spec.forget_after_s
-    trusted = omega_known & (age <= spec.rate_trust_s) & ~lost
+    spread = None
+    if np.isfinite(spec.rate_change_max):
+        trusted = omega_known & ~lost
+        spread = spec.rate_change_max * age
+    else:
+        trusted = omega_known & (age <= spec.rate_trust_s) & ~lost
     if spec.predict == "none":
         px, py, pc = x, y, course
         assumed = np.where(trusted, omega, 0.0)
@@ -148,4 +160,4 @@ def apply(spec: StaleSpec, x, y, course, speed, omega, omega_known, age, omega_m
         dist = np.hypot(px - own_x, py - own_y)
         r = np.maximum(r, np.minimum(r + m, 0.98 * dist))
     return PairView(x=px, y=py, vx=speed * np.cos(pc), vy=speed * np.sin(pc), omega=omega,
-                    known=trusted, r=r, lost=lost, keep=keep)
+                    known=trusted, r=r, lost=lost, keep=keep, spread=spread)

@@ -56,8 +56,16 @@ def pair_constraints(p_i: np.ndarray, v_i: np.ndarray, omega_ref_i: np.ndarray,
 
 
 def _rule(t: PairTerms, omega_ref_i, omega_j, omega_j_known, omega_max_j, gamma, sigma_i,
-          lg_guard) -> Constraints:
-    lgj_w = np.where(omega_j_known, t.lg_j * omega_j, -np.abs(t.lg_j) * omega_max_j)
+          lg_guard, omega_j_spread=None) -> Constraints:
+    if omega_j_spread is None:
+        lgj_w = np.where(omega_j_known, t.lg_j * omega_j, -np.abs(t.lg_j) * omega_max_j)
+    else:
+        # omega_j known to lie in [omega_j - spread, omega_j + spread] within +/- omega_max_j:
+        # the worst case of Lg h^j omega_j over that band (its lower end when Lg h^j > 0)
+        lo = np.maximum(omega_j - omega_j_spread, -omega_max_j)
+        hi = np.minimum(omega_j + omega_j_spread, omega_max_j)
+        band = np.where(t.lg_j > 0, t.lg_j * lo, t.lg_j * hi)
+        lgj_w = np.where(omega_j_known, band, -np.abs(t.lg_j) * omega_max_j)
     psi = t.psi(omega_ref_i, lgj_w, gamma)
     s_lg = sigma_i * t.lg_i
     in_ni = s_lg > 0.0
@@ -140,7 +148,7 @@ def swarm_law_pairs(pos: np.ndarray, vel: np.ndarray, omega_ref: np.ndarray, pai
                     pj_pos: np.ndarray, pj_vel: np.ndarray, pj_omega: np.ndarray,
                     pj_known: np.ndarray, pj_omega_max: np.ndarray, r_pair: np.ndarray, *,
                     omega_max: np.ndarray, d: np.ndarray, gamma: np.ndarray, sigma: np.ndarray,
-                    lg_guard: float) -> SwarmStep:
+                    lg_guard: float, pj_spread: np.ndarray | None = None) -> SwarmStep:
     """The swarm law from each robot's own view of its neighbours (received, maybe stale).
 
     Same law as :func:`swarm_law`, but neighbour j's state is given per pair (P, 2) /
@@ -153,7 +161,7 @@ def swarm_law_pairs(pos: np.ndarray, vel: np.ndarray, omega_ref: np.ndarray, pai
     t = terms_xy(px, py, vel[:, 0][pair_i], vel[:, 1][pair_i], pj_vel[:, 0], pj_vel[:, 1],
                  r_pair, _gather(d, pair_i))
     c = _rule(t, omega_ref[pair_i], pj_omega, pj_known, pj_omega_max, _gather(gamma, pair_i),
-              _gather(sigma, pair_i), lg_guard)
+              _gather(sigma, pair_i), lg_guard, pj_spread)
     u_safe = combine(n, pair_i, c, sigma)
     omega = np.clip(omega_ref + u_safe, -omega_max, omega_max)
     n_active = np.bincount(pair_i[c.active], minlength=n)

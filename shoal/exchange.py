@@ -39,6 +39,7 @@ class PairSet:
     r: np.ndarray
     age: np.ndarray
     lost: np.ndarray
+    spread: np.ndarray | None = None  # omega_j known within +/- spread (guidance.stale)
 
 
 class Exchange:
@@ -103,7 +104,8 @@ class Exchange:
         k = np.flatnonzero(keep)
         return PairSet(i=self.receivers[ri[k]], j=j[k], pos=np.stack((v.x[k], v.y[k]), -1),
                        vel=np.stack((v.vx[k], v.vy[k]), -1), omega=v.omega[k],
-                       known=v.known[k] & ~v.lost[k], r=v.r[k], age=age[k], lost=v.lost[k])
+                       known=v.known[k] & ~v.lost[k], r=v.r[k], age=age[k], lost=v.lost[k],
+                       spread=None if v.spread is None else v.spread[k])
 
     @property
     def forget_after_s(self) -> float:

@@ -742,6 +742,9 @@ STALE_KEYS = {
     "predict": _Key("str", default="constant_turn", doc="constant_turn, constant_course or none"),
     "rate_trust_s": _Key("float", default=0.5, lo=0.0, unit="s",
                          doc="an older neighbour turn rate is replaced by the worst case"),
+    "rate_change_max": _Key("float", default=math.inf, lo=0.0, lo_open=True, unit="rad/s^2",
+                            doc="finite: a neighbour's turn rate is within this x age of its last "
+                                "value (roll-limited airframes); replaces rate_trust_s"),
     "margin": _Key("bool", default=True, doc="widen r by the prediction's error bound"),
     "margin_cap_r": _Key("float", default=2.0, lo=0.0, doc="the widening is at most this many r"),
     "margin_rise": _Key("float", default=0.5, lo=0.0, unit="s/s",

@@ -174,6 +174,7 @@ class GuidanceCore:
                                        self.ke, self.kd, sp.sigma[members], self.law)
         pi, pj = pairs.i, pairs.j
         pj_pos, pj_vel, pj_w, known, r_pair = pairs.pos, pairs.vel, pairs.omega, pairs.known, pairs.r
+        spread = getattr(pairs, "spread", None)
         if self.neighbour_rate is not NeighbourRate.KNOWN:
             known = np.zeros_like(known)
         if self._any_static or self._any_ignore or self._any_obstacle:
@@ -183,6 +184,7 @@ class GuidanceCore:
                 pi, pj, rel = pi[keep], pj[keep], rel[keep]
                 pj_pos, pj_vel, pj_w, known, r_pair = (pj_pos[keep], pj_vel[keep], pj_w[keep],
                                                        known[keep], r_pair[keep])
+                spread = None if spread is None else spread[keep]
             static = rel == 1
             if static.any():
                 pj_vel = np.where(static[:, None], 0.0, pj_vel)
@@ -191,7 +193,7 @@ class GuidanceCore:
             known = known & (rel != 3)
         step = swarm_law_pairs(pos, vel, w_ref, pi, pj_pos, pj_vel, pj_w, known, sp.omega_max[pj], r_pair,
                                omega_max=sp.omega_max, d=sp.d, gamma=sp.gamma, sigma=sp.sigma,
-                               lg_guard=self.lg_guard)
+                               lg_guard=self.lg_guard, pj_spread=spread)
         return self._finish(pos, heading, active, members, w_ref, step, pi, pj)
 
 

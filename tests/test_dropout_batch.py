@@ -3,7 +3,7 @@
 * the modelled exchange without faults flies exactly the perfect-comms run;
 * loss and delay reach the guidance as configured (the receivers' held samples, and
   the logged age of the oldest neighbour state);
-* on the fixed-wing mother ship with 250 ms delay the stale-information measures are
+* on the fixed-wing mother ship with 500 ms delay the stale-information measures are
   what keeps the aircraft apart: separation recomputed from trajectory.parquet.
 """
 
@@ -124,18 +124,18 @@ def fw_delay(tmp_path_factory):
     out = tmp_path_factory.mktemp("fw_delay")
     runs = {}
     for name, stale in (("on", {}), ("off", {"enabled": False})):
-        sc = build("fw_mother_ship.toml", 120.0, faults={"seed": 1, "delay": {"delay_s": 0.25}}, stale=stale)
+        sc = build("fw_mother_ship.toml", 120.0, faults={"seed": 1, "delay": {"delay_s": 0.5}}, stale=stale)
         batch.run(sc, out / name)
         runs[name] = separation(out / name, 12.0)
     return runs
 
 
-def test_fixed_wing_with_250ms_delay_is_kept_safe_by_the_measures(fw_delay):
+def test_fixed_wing_with_500ms_delay_is_kept_safe_by_the_measures(fw_delay):
     min_on, viol_on = fw_delay["on"]
     assert viol_on == 0 and min_on > 12.0
 
 
-def test_fixed_wing_with_250ms_delay_collides_without_the_measures(fw_delay):
+def test_fixed_wing_with_500ms_delay_collides_without_the_measures(fw_delay):
     """The same run flying on the raw delayed states: the measures are what makes it safe."""
     min_off, viol_off = fw_delay["off"]
     assert viol_off > 0 and min_off < 12.0
