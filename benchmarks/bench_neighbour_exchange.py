@@ -8,8 +8,8 @@ of wall time. All-to-all: every companion subscribes to every state. Spatially k
 Reported per design: deliveries/s (states accepted into tables), deliveries per
 published message, and publish-to-table latency (median, p99).
 
-This measures the transport alone, in one process (the SITL launcher that would run
-these companions as separate processes is not built yet). Run on demand:
+This measures the transport alone, in one process; ``benchmarks/bench_sitl.py``
+measures the same inside lockstep SITL (separate host processes). Run on demand:
 ``.venv/bin/python benchmarks/bench_neighbour_exchange.py [--seconds 5]``.
 """
 

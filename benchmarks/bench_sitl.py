@@ -1,9 +1,25 @@
-"""Lockstep SITL cost for 10, 25 and 50 aircraft: real-time factor, CPU and memory per
-aircraft (all host processes), in the same run as direct batch flight of the same swarm.
+"""Lockstep SITL cost for 10, 25 and 50 aircraft, all-to-all versus spatially keyed
+neighbour exchange: real-time factor, CPU and memory per aircraft, neighbour-message
+latency and deliveries per second, beside direct batch flight of the same swarm.
 
 Scenario: the fw-mother-ship parameters with every aircraft flying from t = 0 (the
 swarm of ``benchmarks/bench_jsbsim.py``), written to a temporary TOML so that the host
 processes can load it.
+
+What is measured (from ``summary.json['sitl']``, which the hosts fill):
+
+* x real time: simulated seconds per wall second from tick 0 to the last tick (set-up,
+  i.e. spawning the hosts, trimming JSBSim and the Zenoh handshakes, is reported apart);
+* CPU: user + system seconds of every host process (``getrusage`` in each host) plus the
+  launcher's (router, lockstep coordinator, mother ships), per aircraft per simulated
+  second; memory: each host's peak RSS divided by its aircraft;
+* latency: every neighbour state carries the sender's ``time.time_ns()`` at publish as a
+  Zenoh attachment; the receiving link histograms delivery-callback time minus that
+  (log bins, 1 % wide); median and p99 over every delivery of the run (all on one
+  machine, so one clock);
+* deliveries: states handed to companions by their subscriptions, per wall second of
+  the whole run and per published state (all-to-all: N - 1).
+
 Run on demand: ``.venv/bin/python benchmarks/bench_sitl.py [--duration 20] [--hosts 2]``.
 """
 
@@ -11,7 +27,6 @@ from __future__ import annotations
 
 import argparse
 import resource
-import sys
 import tempfile
 import time
 from pathlib import Path
@@ -68,9 +83,12 @@ def main() -> None:
     ap.add_argument("--sizes", type=int, nargs="+", default=[10, 25, 50])
     ap.add_argument("--duration", type=float, default=20.0)
     ap.add_argument("--hosts", type=int, default=2)
+    ap.add_argument("--exchanges", nargs="+", default=["all", "spatial"])
+    ap.add_argument("-v", "--verbose", action="store_true", help="also print where the hosts spent their time")
     args = ap.parse_args()
-    print(f"{'N':>4} {'batch x RT':>10} {'SITL x RT':>10} {'CPU s per aircraft per sim s':>29} "
-          f"{'max host RSS MB':>16}")
+    print(f"{'N':>4} {'exchange':>8} {'batch xRT':>9} {'SITL xRT':>8} {'setup s':>7} "
+          f"{'CPU s/ac/sim s':>14} {'RSS MB/ac':>9} {'deliv/s':>8} {'per msg':>7} "
+          f"{'lat med ms':>10} {'p99 ms':>7} {'fetches':>7} {'late':>4}", flush=True)
     for n in args.sizes:
         with tempfile.TemporaryDirectory() as tmp:
             p = Path(tmp) / "s.toml"
@@ -79,14 +97,20 @@ def main() -> None:
             t0 = time.perf_counter()
             batch.run(sc, Path(tmp) / "batch")
             rt_batch = args.duration / (time.perf_counter() - t0)
-            before = resource.getrusage(resource.RUSAGE_CHILDREN)
-            t0 = time.perf_counter()
-            run_sitl(sc, Path(tmp) / "sitl", hosts=args.hosts)
-            wall = time.perf_counter() - t0
-            after = resource.getrusage(resource.RUSAGE_CHILDREN)
-            cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
-            print(f"{n:4d} {rt_batch:10.1f} {args.duration / wall:10.2f} {cpu / n / args.duration:29.4f} "
-                  f"{after.ru_maxrss / 1024:16.0f}", flush=True)
+            for ex in args.exchanges:
+                me0 = resource.getrusage(resource.RUSAGE_SELF)
+                s = run_sitl(sc, Path(tmp) / f"sitl_{ex}", hosts=args.hosts, exchange=ex)
+                me1 = resource.getrusage(resource.RUSAGE_SELF)
+                st = s["sitl"]
+                cpu = sum(h["cpu_s"] for h in st["hosts"]) + (me1.ru_utime - me0.ru_utime) + (
+                    me1.ru_stime - me0.ru_stime)
+                rss = max(h["max_rss_mb"] / max(h["aircraft"], 1) for h in st["hosts"])
+                print(f"{n:4d} {ex:>8} {rt_batch:9.1f} {s['flight_real_time_factor']:8.2f} {s['setup_s']:7.1f} "
+                      f"{cpu / n / args.duration:14.4f} {rss:9.1f} {st['deliveries_per_s']:8.0f} "
+                      f"{st['deliveries_per_message']:7.1f} {st['latency_median_ms']:10.2f} "
+                      f"{st['latency_p99_ms']:7.1f} {st['fetch_requests']:7d} {st['late_ticks']:4d}", flush=True)
+                if args.verbose:
+                    print("     time in (s):", [h["time_in"] for h in st["hosts"]], flush=True)
 
 
 if __name__ == "__main__":

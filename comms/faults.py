@@ -258,11 +258,13 @@ class Channel:
         return m
 
     def publish(self, k: int, t_s: float, publishing: np.ndarray) -> None:
-        """Offer the tick-k samples of the senders where ``publishing`` (N,) is True."""
+        """Offer the tick-k samples of the senders where ``publishing`` is True: (N,) for
+        every receiver alike, or (R, N) per link (e.g. what each SITL companion received)."""
         spec = self.spec
         c = self.counters
         R, n = self.held.shape
-        offered = np.broadcast_to(np.asarray(publishing, dtype=bool)[None, :], (R, n)) & ~self.self_link
+        pub = np.asarray(publishing, dtype=bool)
+        offered = (np.broadcast_to(pub[None, :], (R, n)) if pub.ndim == 1 else pub) & ~self.self_link
         alive = offered.copy()
         delay = np.zeros((R, n))
         fifo = False

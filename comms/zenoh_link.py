@@ -7,6 +7,18 @@ see each other)::
     {prefix}/cell/{cx}/{cy}/{id}     spatially keyed: a companion publishes in its own
                                      grid cell and subscribes to the 3 x 3 cells around it
     {prefix}/alive/{id}              liveliness token of each companion
+    {prefix}/hist/{id}               queryable of each companion: its last few published
+                                     states (``?seq=K`` for one of them), so a receiver
+                                     that missed a sample fetches it instead of hoping for
+                                     a resend
+
+Declaration order (subscribers, queryable, then the liveliness token) makes a seen
+token mean "this companion's subscriptions are declared": a lockstep host waits for
+every peer's token (:meth:`NeighbourLink.wait_for_peers`) before it reports ready.
+Every state goes out with an 8-byte attachment, the sender's wall clock at publish
+(``<q`` ns since the epoch, ``time.time_ns``); receivers histogram publish-to-delivery
+latency from it (meaningful across machines only with synchronised clocks). The
+48-byte payload is unchanged, so receivers that ignore attachments are unaffected.
 
 Cells are ``cell_m`` on a side (at least the sensing range), with integer indices
 floor(x / cell_m), floor(y / cell_m); negative indices are written as e.g. ``m3``.
@@ -22,12 +34,42 @@ from __future__ import annotations
 
 import json
 import math
+import struct
+import threading
 import time
-from dataclasses import dataclass, field
+from collections import deque
+from dataclasses import dataclass
 from typing import Callable
 
-from comms.neighbour_msg import NeighbourState, to_wire
+from comms.neighbour_msg import NeighbourState, from_wire, to_wire
 from comms.neighbour_table import NeighbourTable
+
+_WALL = struct.Struct("<q")
+POLL_QUEUE = 16384  # samples a deliver="poll" subscription holds until poll() drains it
+
+#: latency histogram: bin b holds delays in [10^(b/BINS_PER_DECADE - 6), next) s
+LAT_BINS_PER_DECADE = 100
+LAT_BINS = 8 * LAT_BINS_PER_DECADE  # 1 us .. 100 s
+
+
+def latency_bin(delay_s: float) -> int:
+    if not delay_s > 1e-6:
+        return 0
+    return min(LAT_BINS - 1, int((math.log10(delay_s) + 6.0) * LAT_BINS_PER_DECADE))
+
+
+def latency_quantile(hist, q: float) -> float:
+    """The ``q`` quantile (0..1) of a latency histogram, in seconds (bin centre, log scale)."""
+    total = sum(hist)
+    if total == 0:
+        return math.nan
+    target = q * total
+    acc = 0
+    for b, c in enumerate(hist):
+        acc += c
+        if acc >= target and c:
+            return 10.0 ** ((b + 0.5) / LAT_BINS_PER_DECADE - 6.0)
+    return 10.0 ** ((LAT_BINS - 0.5) / LAT_BINS_PER_DECADE - 6.0)
 
 
 @dataclass(frozen=True)
@@ -87,10 +129,18 @@ class Keys:
     def all_alive(self) -> str:
         return f"{self.prefix}/alive/*"
 
+    def hist(self, aid: int) -> str:
+        return f"{self.prefix}/hist/{aid}"
+
     @staticmethod
     def id_of(key: str) -> int | None:
         tail = key.rsplit("/", 1)[-1]
         return int(tail) if tail.isdigit() else None
+
+
+def cell_of(x_m: float, y_m: float, cell_m: float) -> tuple[int, int]:
+    """Grid cell of a position (floor(x / cell_m), floor(y / cell_m))."""
+    return (math.floor(x_m / cell_m), math.floor(y_m / cell_m))
 
 
 class NeighbourLink:
@@ -102,42 +152,86 @@ class NeighbourLink:
     table : where received neighbour states go;
     cell_m : None for all-to-all exchange, else the spatial cell size (m);
     clock : receive-time source for the table (simulated clock in lockstep runs).
+    history : how many of its own published states the queryable keeps.
+    initial_cell : spatially keyed: the cell (from the first position) to subscribe to
+        at once, so the subscriptions exist before the token says we are here.
+    deliver : ``"callback"`` (default: Zenoh's threads feed the table as samples come)
+        or ``"poll"`` (samples wait in Zenoh's queue until :meth:`poll` is called: no
+        Python code runs on Zenoh's threads, so a process with many links does not
+        fight over the interpreter lock; latency then counts until the poll).
     """
 
     def __init__(self, config: ZenohConfig, aircraft_id: int, table: NeighbourTable,
                  cell_m: float | None = None, clock: Callable[[], float] = time.monotonic,
-                 on_lost: Callable[[int], None] | None = None) -> None:
+                 on_lost: Callable[[int], None] | None = None, history: int = 8,
+                 initial_cell: tuple[int, int] | None = None, deliver: str = "callback") -> None:
         import zenoh
 
         if cell_m is not None and not (cell_m > 0 and math.isfinite(cell_m)):
             raise ValueError(f"cell_m must be a finite length > 0, got {cell_m!r}")
+        if deliver not in ("callback", "poll"):
+            raise ValueError(f"deliver must be 'callback' or 'poll', got {deliver!r}")
+        self._poll = deliver == "poll"
         self.config, self.aircraft_id, self.table = config, aircraft_id, table
         self.keys = Keys(config.prefix)
         self.cell_m = cell_m
         self._clock = clock
         self._on_lost = on_lost
-        self.received = 0
+        self.received = 0  # samples delivered by the subscriptions (echoes excluded)
+        self.fetched = 0  # states received as query replies
+        self.fetch_requests = 0
+        self.latency_hist = [0] * LAT_BINS  # publish-to-delivery wall-clock delays
+        self._sent: deque[tuple[int, bytes]] = deque(maxlen=max(1, int(history)))
+        self._sent_lock = threading.Lock()
+        self._alive_cv = threading.Condition()
+        self.alive_ids: set[int] = set()
+        self._subs: dict[str, object] = {}
+        self._cell: tuple[int, int] | None = None
+        self._pub_key: str | None = None
+        self._pub = None
+        self._token = self._alive_sub = self._queryable = None
         self._session = zenoh.open(config.to_zenoh())
         try:
-            self._token = self._session.liveliness().declare_token(self.keys.alive(aircraft_id))
+            if cell_m is None:
+                self._subs[self.keys.all_states()] = self._subscribe(self.keys.all_states())
+            elif initial_cell is not None:
+                self._move_to(tuple(initial_cell))
+            self._queryable = self._session.declare_queryable(self.keys.hist(aircraft_id), self._on_query)
             self._alive_sub = self._session.liveliness().declare_subscriber(
                 self.keys.all_alive(), self._on_alive, history=True)
-            self._subs: dict[str, object] = {}
-            self._cell: tuple[int, int] | None = None
-            self._pub_key: str | None = None
-            self._pub = None
-            if cell_m is None:
-                self._subs[self.keys.all_states()] = self._session.declare_subscriber(
-                    self.keys.all_states(), self._on_sample)
+            # last: a peer that sees this token knows our subscriptions are declared
+            self._token = self._session.liveliness().declare_token(self.keys.alive(aircraft_id))
         except Exception:
             self._session.close()
             raise
 
     # -- receive ---------------------------------------------------------------
+    def _subscribe(self, key: str):
+        if self._poll:
+            import zenoh
+
+            # a FIFO queue, drained by poll(); it holds far more than one lockstep tick
+            return self._session.declare_subscriber(key, zenoh.handlers.FifoChannel(POLL_QUEUE))
+        return self._session.declare_subscriber(key, self._on_sample)
+
+    def poll(self) -> int:
+        """``deliver="poll"``: feed the table every sample waiting; returns how many."""
+        got = 0
+        for sub in list(self._subs.values()):
+            while (sample := sub.try_recv()) is not None:
+                self._on_sample(sample)
+                got += 1
+        return got
+
     def _on_sample(self, sample) -> None:
         if Keys.id_of(str(sample.key_expr)) == self.aircraft_id:
             return  # our own publication echoed back
         self.received += 1
+        att = sample.attachment
+        if att is not None:
+            raw = att.to_bytes()
+            if len(raw) == _WALL.size:
+                self.latency_hist[latency_bin((time.time_ns() - _WALL.unpack(raw)[0]) * 1e-9)] += 1
         self.table.feed(sample.payload.to_bytes(), self._clock())
 
     def _on_alive(self, sample) -> None:
@@ -145,17 +239,72 @@ class NeighbourLink:
         if aid is None or aid == self.aircraft_id:
             return
         if str(sample.kind).endswith("DELETE"):
+            with self._alive_cv:
+                self.alive_ids.discard(aid)
             self.table.mark_lost(aid)
             if self._on_lost is not None:
                 self._on_lost(aid)
+        else:
+            with self._alive_cv:
+                self.alive_ids.add(aid)
+                self._alive_cv.notify_all()
+
+    def wait_for_peers(self, ids, timeout_s: float) -> set[int]:
+        """Block until the tokens of every aircraft in ``ids`` are seen (their
+        subscriptions are then declared); returns the ones still missing."""
+        want = set(ids) - {self.aircraft_id}
+        with self._alive_cv:
+            self._alive_cv.wait_for(lambda: want <= self.alive_ids, timeout=timeout_s)
+            return want - self.alive_ids
+
+    # -- fetch on request --------------------------------------------------------
+    def _on_query(self, query) -> None:
+        params = str(query.parameters)
+        want = None
+        for part in params.split(";"):
+            k, _, v = part.partition("=")
+            if k == "seq" and v.isdigit():
+                want = int(v) & 0xFFFFFFFF
+        with self._sent_lock:
+            held = list(self._sent)
+        for seq, data in held:
+            if want is None or seq == want:
+                query.reply(self.keys.hist(self.aircraft_id), data)
+
+    def fetch(self, aircraft_id: int, seq: int | None = None, timeout_s: float = 5.0) -> None:
+        """Ask aircraft ``aircraft_id``'s queryable for its state ``seq`` (all it holds if
+        None); replies go into the table as they come (non-blocking)."""
+        sel = self.keys.hist(aircraft_id) + ("" if seq is None else f"?seq={int(seq) & 0xFFFFFFFF}")
+        self.fetch_requests += 1
+
+        def on_reply(reply) -> None:
+            ok = reply.ok
+            if ok is None:
+                return
+            data = ok.payload.to_bytes()
+            self.fetched += 1
+            self.table.feed(data, self._clock())
+
+        self._session.get(sel, on_reply, timeout=timeout_s)
 
     # -- send ------------------------------------------------------------------
-    def publish(self, state: NeighbourState) -> None:
-        """Publish this aircraft's state (in its current cell when spatially keyed)."""
+    def cell_of(self, x_m: float, y_m: float) -> tuple[int, int]:
+        return cell_of(x_m, y_m, self.cell_m)
+
+    def publish(self, state: NeighbourState) -> bytes:
+        """Publish this aircraft's state (in its current cell when spatially keyed) and
+        keep it for the queryable; returns the wire bytes.
+
+        The cell is computed from the position as it goes on the wire (f32), so a
+        receiver computing it from the decoded message finds the same cell."""
+        data = to_wire(state)
+        with self._sent_lock:
+            self._sent.append((state.seq & 0xFFFFFFFF, data))
         if self.cell_m is None:
             key = self.keys.state(self.aircraft_id)
         else:
-            cell = (math.floor(state.x_m / self.cell_m), math.floor(state.y_m / self.cell_m))
+            wire = from_wire(data)
+            cell = self.cell_of(wire.x_m, wire.y_m)
             if cell != self._cell:
                 self._move_to(cell)
             key = self.keys.cell(*cell, self.aircraft_id)
@@ -164,15 +313,20 @@ class NeighbourLink:
                 self._pub.undeclare()
             self._pub = self._session.declare_publisher(key)
             self._pub_key = key
-        self._pub.put(to_wire(state))
+        self._pub.put(data, attachment=_WALL.pack(time.time_ns()))
+        return data
 
     def _move_to(self, cell: tuple[int, int]) -> None:
         want = {self.keys.cell_sub(cell[0] + dx, cell[1] + dy) for dx in (-1, 0, 1) for dy in (-1, 0, 1)}
         for key in list(self._subs):
             if key not in want:
-                self._subs.pop(key).undeclare()
+                sub = self._subs.pop(key)
+                if self._poll:  # what it already holds still counts
+                    while (sample := sub.try_recv()) is not None:
+                        self._on_sample(sample)
+                sub.undeclare()
         for key in want - set(self._subs):
-            self._subs[key] = self._session.declare_subscriber(key, self._on_sample)
+            self._subs[key] = self._subscribe(key)
         self._cell = cell
 
     def close(self) -> None:
@@ -183,8 +337,9 @@ class NeighbourLink:
                 s.undeclare()
             if self._pub is not None:
                 self._pub.undeclare()
-            self._alive_sub.undeclare()
-            self._token.undeclare()
+            for d in (self._queryable, self._alive_sub, self._token):
+                if d is not None:
+                    d.undeclare()
         finally:
             self._session.close()
             self._session = None

@@ -5,22 +5,39 @@ Process layout (``shoal run SCENARIO --mode sitl [--hosts K]``):
 
 * the launcher (this module's :func:`run_sitl`) opens a Zenoh router with the lockstep
   coordinator, spawns K host processes (``python -m shoal.sitl HOSTSPEC``: spawned,
-  never forked), drives the clock, watches the hosts and merges their logs;
-* a host process flies a subset of the aircraft. Each of its aircraft keeps its own
-  MAVLink endpoint (a :class:`aircraft.vehicle.Vehicle` on its own UDP port), its own
-  companion (:class:`aircraft.companion.Companion`, following telemetry, streaming
-  bank targets) and its own Zenoh identity (:class:`comms.zenoh_link.NeighbourLink`,
-  all-to-all neighbour states). Guidance for an aircraft uses only its own telemetry
-  and the neighbour states in its table.
+  never forked), drives the clock, runs the mother ships, watches the hosts and merges
+  their logs;
+* a host process flies a subset of the aircraft. Each aircraft has its own JSBSim
+  fleet (one aircraft: nothing it computes depends on which host it is on), its own
+  MAVLink endpoint (a :class:`aircraft.vehicle.Vehicle` on its own UDP port, from its
+  launch on), its own companion (:class:`aircraft.companion.Companion`, following
+  telemetry, streaming bank targets) and its own Zenoh identity
+  (:class:`comms.zenoh_link.NeighbourLink`). Guidance for an aircraft uses only its own
+  telemetry and the neighbour states of the current tick in its table
+  (:func:`decide_companion`).
 
-Lockstep: at tick k every companion first waits until its table holds every
-neighbour's state of tick k (sequence number k), then decides; the host reports the
-tick done once its aircraft have stepped and published tick k + 1. So the same scenario
-gives the same trajectories on every run.
+Lockstep, deterministic by construction:
 
-Limits of this first version (documented in README): all-to-all exchange only; no
-mother-ship launches (initial states must be explicit, level_set or band); every
-aircraft's neighbour set is every other aircraft within the sensing range.
+1. start: every host declares its links (subscriptions, queryables, then liveliness
+   tokens), waits until each link has seen every other aircraft's token (so every
+   subscription exists), publishes its tick-0 states and only then announces itself
+   ready with those states; the coordinator sends tick 0 when every host is ready;
+2. tick k: the tick message carries the launches of tick k (the launcher runs the
+   mother ships on the states the hosts reported) and the roster of tick k: which
+   aircraft have a tick-k state (all-to-all), or in which cell each one is (spatially
+   keyed). Each companion waits for exactly the tick-k states of the roster's aircraft
+   it must hear (all others, or those in its 3 x 3 cells); a state not delivered by the
+   subscription within ``FETCH_AFTER_S`` (``FETCH_AFTER_MOVE_S`` when sender or receiver
+   just changed cells, i.e. declared a new publisher or subscriptions) is fetched from
+   the sender's queryable (``session.get``), so a sample lost to a not-yet-routed
+   declaration costs time, not determinism. The decision takes those states sorted by
+   id: arrival order and timing play no part;
+3. the host steps its aircraft, publishes their tick-(k + 1) states and reports the
+   tick done with those states (the launcher's input for tick k + 1).
+
+Hence: two runs give identical logs, and any split of the swarm over hosts gives the
+same trajectories bit for bit (tests/test_sitl.py). A host that dies is reported
+(``lost_hosts``) and dropped from the roster; the others fly on.
 """
 
 from __future__ import annotations
@@ -29,16 +46,35 @@ import json
 import math
 import os
 import socket
+import struct
 import subprocess
 import sys
+import threading
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from comms.zenoh_link import ZenohConfig
 from shoal.errors import ShoalError
-from shoal.scenario import Backend, InitKind, Scenario
+from shoal.scenario import Backend, Scenario
+
+#: a companion fetches a tick-k state it has not been delivered after this long (s)
+FETCH_AFTER_S = 0.2
+#: and asks again this often while it is still missing (s)
+REFETCH_S = 0.5
+#: spatially keyed: a state whose sender or receiver changed cells at this tick rides on
+#: a publisher / subscriptions declared just now, which Zenoh may not have routed yet:
+#: fetched after this long instead
+FETCH_AFTER_MOVE_S = 0.02
+
+EXCHANGES = ("all", "spatial")
+
+#: how a host's links hand samples over: "poll" (the host's loop drains Zenoh's queues:
+#: no Python on Zenoh's threads, no interpreter-lock contention with 25+ links in one
+#: process) or "callback"
+DELIVER = os.environ.get("SHOAL_SITL_DELIVER", "poll")
 
 
 def _free_port() -> int:
@@ -50,15 +86,157 @@ def _free_port() -> int:
 def _check(sc: Scenario) -> None:
     if sc.backend is not Backend.JSBSIM:
         raise ShoalError(f"{sc.source}: --mode sitl needs backend = 'jsbsim'")
-    for g in sc.groups:
-        if g.init.kind is InitKind.MOTHER_SHIP:
-            raise ShoalError(f"{sc.source}: group {g.name!r}: mother-ship launches are not "
-                             f"supported in SITL yet (use batch mode)")
 
 
-def run_sitl(sc: Scenario, out_dir: str | Path, *, hosts: int = 2, tick_timeout_s: float = 30.0,
+# ---------------------------------------------------------------------- tick body
+
+# the body of a tick message (after comms.lockstep's <Qd header), little-endian:
+#   u8 version (1), u8 flags (bit 0: spatially keyed), u16 n_launch, u16 n_roster,
+#   n_launch x u16 aircraft launched at this tick,
+#   n_roster x (i16 cx, i16 cy): per aircraft id 0..n-1, its cell at this tick
+#   (0, 0 when all-to-all), or (ABSENT, ABSENT) when it has no state of this tick
+_BODY = struct.Struct("<BBHH")
+_BODY_VERSION = 1
+ABSENT = -32768
+
+
+@dataclass(frozen=True)
+class TickPlan:
+    """What the launcher tells every host at tick k."""
+
+    launches: tuple[int, ...]
+    present: np.ndarray  # (n,) bool: has a tick-k state
+    cells: np.ndarray  # (n, 2) int: cell at tick k (spatial), 0 otherwise
+    spatial: bool
+
+    def expected(self, aid: int) -> list[int]:
+        """The aircraft whose tick-k state companion ``aid`` must have before deciding."""
+        ids = np.flatnonzero(self.present)
+        if self.spatial:
+            c = self.cells[aid]
+            near = np.all(np.abs(self.cells[ids] - c) <= 1, axis=1)
+            ids = ids[near]
+        return [int(j) for j in ids if j != aid]
+
+
+def encode_plan(plan: TickPlan) -> bytes:
+    n = len(plan.present)
+    cells = np.where(plan.present[:, None], plan.cells, ABSENT).astype("<i2")
+    return (_BODY.pack(_BODY_VERSION, 1 if plan.spatial else 0, len(plan.launches), n)
+            + np.asarray(plan.launches, dtype="<u2").tobytes() + cells.tobytes())
+
+
+def decode_plan(data: bytes, n: int) -> TickPlan:
+    version, flags, n_launch, n_roster = _BODY.unpack_from(data)
+    if version != _BODY_VERSION or n_roster != n:
+        raise ShoalError(f"tick body version {version} / roster {n_roster}: expected "
+                         f"{_BODY_VERSION} / {n}")
+    off = _BODY.size
+    launches = tuple(int(x) for x in np.frombuffer(data, "<u2", n_launch, off))
+    off += 2 * n_launch
+    cells = np.frombuffer(data, "<i2", 2 * n, off).reshape(n, 2).astype(np.int64)
+    present = cells[:, 0] != ABSENT
+    return TickPlan(launches, present, np.where(present[:, None], cells, 0), bool(flags & 1))
+
+
+def _decode_states(report: bytes) -> list:
+    from comms.neighbour_msg import SIZE, WireError, from_wire
+
+    out = []
+    for off in range(0, len(report) - SIZE + 1, SIZE):
+        try:
+            out.append(from_wire(report[off:off + SIZE]))
+        except WireError:
+            pass
+    return out
+
+
+# ---------------------------------------------------------------------- decision
+
+@dataclass(frozen=True)
+class OwnState:
+    """What a companion knows of its own aircraft at tick k (its telemetry; ENU, SI)."""
+
+    x: float
+    y: float
+    z: float
+    course: float
+    speed: float  # ground speed
+    airspeed: float
+    bank: float
+    lat: float
+    lon: float
+    omega_last: float  # course rate flown over the last step
+    parked: bool = False
+
+
+@dataclass(frozen=True)
+class CompanionDecision:
+    omega: float
+    omega_ref: float
+    u_safe: float
+    n_constraints: int
+
+
+def decide_companion(core, aid: int, own: OwnState, neighbours, launched_now=()) -> CompanionDecision:
+    """One companion's guidance decision at tick k, from its own state and the
+    neighbour states it holds.
+
+    ``neighbours``: the neighbour states (:class:`comms.neighbour_msg.NeighbourState`)
+    the companion holds for tick k, in any order (they are taken sorted by id); parked
+    ones are not neighbours unless launched at this tick (``launched_now``). ``core``:
+    the scenario's :class:`shoal.swarm.GuidanceCore`, used read-only.
+
+    The law is ``GuidanceCore.decide_pairs`` (the batch runner's law from each robot's
+    own view of its neighbours: GVF, C3BF over the pairs (aid, j) with j within the
+    sensing range, group relations, U-turn guard) with aid the only active robot, so
+    everything is computed on arrays whose shape and contents depend only on the
+    arguments: never on which host the aircraft is on, on the process's other aircraft,
+    or on arrival order or timing. A comms-fault model can sit between the neighbour
+    table and this function by filtering or altering ``neighbours``.
+    """
+    from shoal.exchange import PairSet
+
+    if own.parked:
+        return CompanionDecision(0.0, 0.0, 0.0, 0)
+    sp = core.spec
+    n = sp.n
+    launched = set(launched_now)
+    nb = sorted((s for s in neighbours if s.aircraft_id != aid and 0 <= s.aircraft_id < n
+                 and (not s.parked or s.aircraft_id in launched)), key=lambda s: s.aircraft_id)
+    jid = np.array([s.aircraft_id for s in nb], dtype=np.int64)
+    pj = np.array([(s.x_m, s.y_m) for s in nb], dtype=float).reshape(-1, 2)
+    crs = np.array([s.course_rad for s in nb], dtype=float)
+    spd = np.array([s.ground_speed_m_s for s in nb], dtype=float)
+    wj = np.array([s.omega_rad_s for s in nb], dtype=float)
+    rng = core.neighbours.radius
+    if math.isfinite(rng) and jid.size:
+        dx, dy = pj[:, 0] - own.x, pj[:, 1] - own.y
+        keep = dx * dx + dy * dy <= rng * rng
+        jid, pj, crs, spd, wj = jid[keep], pj[keep], crs[keep], spd[keep], wj[keep]
+    m = jid.size
+    vj = (spd[:, None] * np.stack((np.cos(crs), np.sin(crs)), -1)).reshape(m, 2)
+    pairs = PairSet(i=np.full(m, aid, dtype=np.int64), j=jid, pos=pj, vel=vj, omega=wj,
+                    known=np.ones(m, dtype=bool), r=np.full(m, sp.c3bf_r[aid]), age=np.zeros(m),
+                    lost=np.zeros(m, dtype=bool))
+    pos = np.zeros((n, 2))
+    heading = np.zeros(n)
+    speed = np.ones(n)
+    active = np.zeros(n, dtype=bool)
+    pos[aid] = (own.x, own.y)
+    heading[aid], speed[aid], active[aid] = own.course, own.speed, True
+    vel = speed[:, None] * np.stack((np.cos(heading), np.sin(heading)), -1)
+    dec = core.decide_pairs(pos, vel, heading, speed, active, pairs)
+    return CompanionDecision(float(dec.omega[aid]), float(dec.omega_ref[aid]), float(dec.u_safe[aid]),
+                             int(dec.n_active[aid]))
+
+
+# ---------------------------------------------------------------------- launcher
+
+def run_sitl(sc: Scenario, out_dir: str | Path, *, hosts: int = 2, tick_timeout_s: float = 60.0,
              progress=None, on_tick=None, router_endpoint: str | None = None,
-             host_prefixes: list[list[str]] | None = None, realtime: bool = False) -> dict:
+             host_prefixes: list[list[str]] | None = None, realtime: bool = False,
+             exchange: str = "all", cell_m: float | None = None) -> dict:
     """Run ``sc`` as K host processes in lockstep; returns the summary (also written).
 
     ``on_tick(k, processes)`` is called before each tick (tests use it to kill a host).
@@ -69,42 +247,89 @@ def run_sitl(sc: Scenario, out_dir: str | Path, *, hosts: int = 2, tick_timeout_
     rather than being skipped). Default: lockstep as fast as the machine allows.
     ``host_prefixes``: per host, a command prefix to start it with (e.g. ``["ip",
     "netns", "exec", "ns_b"]`` or an ``ssh`` line); hosts then connect to the router.
+    ``exchange``: ``"all"`` (every companion subscribes to every state) or
+    ``"spatial"`` (cells of ``cell_m``, default the sensing range; each companion
+    subscribes to its 3 x 3 cells and waits only for the aircraft in them).
     A host that dies is reported in ``summary['lost_hosts']``; the others fly on and
     every tick any host finished stays in the merged log.
     """
     from comms.lockstep import LockstepCoordinator
     from shoal import analysis
     from shoal.log import TableWriter, trajectory_schema
+    from shoal.swarm import SwarmSpec, initial_states
 
     _check(sc)
+    if exchange not in EXCHANGES:
+        raise ShoalError(f"SITL exchange must be one of {EXCHANGES}, got {exchange!r}")
+    spatial = exchange == "spatial"
+    if spatial:
+        cell_m = float(cell_m if cell_m is not None else sc.guidance.sensing_range)
+        if not (math.isfinite(cell_m) and cell_m >= sc.guidance.sensing_range):
+            raise ShoalError(f"spatially keyed exchange needs a finite cell >= the sensing range "
+                             f"({sc.guidance.sensing_range:g} m), got {cell_m:g}")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    n = sc.n
+    spec = SwarmSpec.from_scenario(sc)
+    n = spec.n
+    _, _, active, ships = initial_states(sc, spec, sc.path.build())
     hosts = max(1, min(int(hosts), n))
-    prefix = f"shoal/sitl{os.getpid()}"
+    prefix = f"shoal/sitl{os.getpid()}_{int(time.time() * 1000) % 1_000_000}"
     router = router_endpoint or f"tcp/127.0.0.1:{_free_port()}"
     names = [f"host{h}" for h in range(hosts)]
     groups = np.array_split(np.arange(n), hosts)
     n_ticks = int(round(sc.duration_s / sc.dt_s))
     procs: list[subprocess.Popen] = []
     lost_hosts: set[str] = set()
+    launches: list[tuple[float, int]] = []
+    pos = np.zeros((n, 2))
+    vel = np.zeros((n, 2))
     wall0 = time.perf_counter()
     hub_cfg = ZenohConfig(prefix=prefix, mode="router", listen=(router,))
-    with LockstepCoordinator(hub_cfg, names) as coord:
+    for nm in names:  # a stale file from an earlier run must not be merged
+        for suffix in (".arrows", ".stats.json"):
+            (out / f"host_{nm}{suffix}").unlink(missing_ok=True)
+    with LockstepCoordinator(hub_cfg, names, require_ready=True) as coord:
         try:
             for h, ids in enumerate(groups):
-                spec = {"scenario": str(Path(sc.source).resolve()), "duration_s": sc.duration_s,
-                        "gvf_law": sc.guidance.gvf_law.value, "ids": ids.tolist(), "name": names[h],
-                        "router": router, "prefix": prefix, "out": str(out / f"host_{names[h]}.arrows")}
+                hspec = {"scenario": str(Path(sc.source).resolve()), "duration_s": sc.duration_s,
+                         "gvf_law": sc.guidance.gvf_law.value, "ids": ids.tolist(), "name": names[h],
+                         "router": router, "prefix": prefix, "out": str(out / f"host_{names[h]}.arrows"),
+                         "stats": str(out / f"host_{names[h]}.stats.json"), "exchange": exchange,
+                         "cell_m": cell_m, "wait_s": 0.8 * tick_timeout_s}
                 pre = list(host_prefixes[h]) if host_prefixes and h < len(host_prefixes) else []
-                procs.append(subprocess.Popen(pre + [sys.executable, "-m", "shoal.sitl", json.dumps(spec)],
+                procs.append(subprocess.Popen(pre + [sys.executable, "-m", "shoal.sitl", json.dumps(hspec)],
                                               env=dict(os.environ, PYTHONPATH=os.getcwd())))
-            missing = coord.wait_for_participants(120.0)
-            if missing:
-                raise ShoalError(f"SITL hosts did not come up: {sorted(missing)}")
+            up_by = time.monotonic() + 300.0
+            while missing := coord.wait_for_participants(0.5):
+                dead = [nm for p, nm in zip(procs, names) if p.poll() is not None]
+                if dead or time.monotonic() > up_by:
+                    raise ShoalError(f"SITL hosts did not come up: {sorted(missing)}"
+                                     + (f" ({', '.join(dead)} exited)" if dead else ""))
+            reports = dict(coord.ready)
             last_report = time.perf_counter()
             t_start = time.perf_counter()
+            setup_s = t_start - wall0
             for k in range(n_ticks + 1):
+                t_s = k * sc.dt_s
+                # tick-k states, as the hosts reported them (what their neighbours receive)
+                present = np.zeros(n, dtype=bool)
+                for rep in reports.values():
+                    for s in _decode_states(rep):
+                        if 0 <= s.aircraft_id < n and s.seq == k:
+                            present[s.aircraft_id] = True
+                            pos[s.aircraft_id] = (s.x_m, s.y_m)
+                            vel[s.aircraft_id] = s.ground_speed_m_s * np.array(
+                                (math.cos(s.course_rad), math.sin(s.course_rad)))
+                now_launched = []
+                for ship in ships:
+                    rid = ship.try_launch(t_s, pos, vel, active, spec)
+                    if rid is not None:
+                        active[rid] = True
+                        now_launched.append(rid)
+                        launches.append((t_s, rid))
+                cells = (np.floor(pos / cell_m).astype(np.int64) if spatial
+                         else np.zeros((n, 2), dtype=np.int64))
+                plan = TickPlan(tuple(now_launched), present, cells, spatial)
                 if realtime:
                     wait = t_start + k * sc.dt_s - time.perf_counter()
                     if wait > 0:
@@ -114,17 +339,19 @@ def run_sitl(sc: Scenario, out_dir: str | Path, *, hosts: int = 2, tick_timeout_
                 for p, name in zip(procs, names):
                     if p.poll() not in (None, 0) and name not in lost_hosts:
                         lost_hosts.add(name)
-                res = coord.advance(k, k * sc.dt_s, timeout_s=tick_timeout_s)
+                res = coord.advance(k, t_s, timeout_s=tick_timeout_s, body=encode_plan(plan))
                 lost_hosts |= res.lost
                 if res.late:
                     raise ShoalError(f"tick {k}: hosts {sorted(res.late)} did not answer in "
                                      f"{tick_timeout_s:g} s")
                 if len(lost_hosts) == hosts:
                     raise ShoalError("every SITL host is gone")
+                reports = res.reports
                 now = time.perf_counter()
                 if progress is not None and now - last_report > 1.0:
                     progress(k * sc.dt_s, sc.duration_s, now - wall0)
                     last_report = now
+            t_end = time.perf_counter()
             coord.stop()
             for p in procs:
                 try:
@@ -148,8 +375,12 @@ def run_sitl(sc: Scenario, out_dir: str | Path, *, hosts: int = 2, tick_timeout_
     summary = {"scenario": sc.name, "source": sc.source, "mode": "sitl", "backend": sc.backend.value,
                "clock": "realtime" if realtime else "lockstep",
                "n": n, "hosts": hosts, "ticks": n_ticks, "wall_time_s": wall,
-               "real_time_factor": sc.duration_s / wall, "lost_hosts": sorted(lost_hosts)}
+               "real_time_factor": sc.duration_s / wall, "setup_s": setup_s,
+               "flight_real_time_factor": sc.duration_s / max(t_end - t_start, 1e-9),
+               "lost_hosts": sorted(lost_hosts),
+               "launches": [[t, rid] for t, rid in launches]}
     summary["rows"] = int(len(cols["t"]))
+    summary["sitl"] = _merge_stats([out / f"host_{nm}.stats.json" for nm in names], wall, exchange, cell_m)
     if not lost_hosts:
         summary.update(analysis.summarize(out, sc))
     else:
@@ -157,6 +388,37 @@ def run_sitl(sc: Scenario, out_dir: str | Path, *, hosts: int = 2, tick_timeout_
                          f"their aircraft's log ends where they died\n")
     (out / "summary.json").write_text(json.dumps(summary, indent=2, default=str))
     return summary
+
+
+def _merge_stats(paths, wall_s: float, exchange: str, cell_m) -> dict:
+    """The hosts' link counters and latency histograms, summed."""
+    from comms.zenoh_link import LAT_BINS, latency_quantile
+
+    tot = {"exchange": exchange, "cell_m": cell_m, "hosts_reporting": 0, "deliveries": 0,
+           "fetch_requests": 0, "fetched_states": 0, "late_ticks": 0, "stale_telemetry": 0,
+           "published": 0, "dropped": {}}
+    hist = [0] * LAT_BINS
+    tot["hosts"] = []
+    for p in paths:
+        try:
+            st = json.loads(Path(p).read_text())
+        except (OSError, ValueError):
+            continue
+        tot["hosts_reporting"] += 1
+        tot["hosts"].append({k: st.get(k) for k in ("aircraft", "cpu_s", "max_rss_mb", "time_in")})
+        for k in ("deliveries", "fetch_requests", "fetched_states", "late_ticks", "stale_telemetry",
+                  "published"):
+            tot[k] += int(st.get(k, 0))
+        for k, v in st.get("dropped", {}).items():
+            tot["dropped"][k] = tot["dropped"].get(k, 0) + int(v)
+        for b, c in st.get("latency_hist", {}).items():
+            hist[int(b)] += int(c)
+    tot["deliveries_per_s"] = tot["deliveries"] / wall_s if wall_s > 0 else math.nan
+    tot["deliveries_per_message"] = tot["deliveries"] / tot["published"] if tot["published"] else math.nan
+    tot["latency_samples"] = int(sum(hist))
+    tot["latency_median_ms"] = 1e3 * latency_quantile(hist, 0.5)
+    tot["latency_p99_ms"] = 1e3 * latency_quantile(hist, 0.99)
+    return tot
 
 
 # ---------------------------------------------------------------------- host logs
@@ -210,161 +472,336 @@ def read_stream_log(path: str | Path) -> dict[str, np.ndarray] | None:
 
 # ---------------------------------------------------------------------- host process
 
+class _Signal(threading.Condition):
+    """A condition that counts notifications, so a waiter misses none."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.count = 0
+
+    def notify_all(self) -> None:
+        self.count += 1
+        super().notify_all()
+
+
+class _Aircraft:
+    """One aircraft of a host: its one-aircraft JSBSim fleet, MAVLink vehicle and
+    companion (from launch on), Zenoh link and table, and its own guidance core."""
+
+    def __init__(self, aid: int, sc: Scenario, sspec, pos0, head0, parked: bool, ship, client: ZenohConfig,
+                 cell_m: float | None, signal: _Signal) -> None:
+        from comms.neighbour_table import NeighbourTable
+        from comms.zenoh_link import NeighbourLink, cell_of
+        from fdm.jsbsim_fleet import JsbsimFleet, Turbulence
+        from shoal.fleets import JsbsimAdapter
+        from shoal.mavlink_loop import telemetry_rates
+        from shoal.swarm import GuidanceCore
+
+        ac = sc.aircraft
+        self.aid, self.sc, self.ac = aid, sc, ac
+        self.group = int(sspec.group[aid])
+        self.speed_sp = float(sspec.speed[aid])
+        self.ship = ship
+        self.parked = parked
+        turb = None
+        if ac.turbulence is not None:  # the seed batch gives aircraft i: seed + i
+            turb = Turbulence(ac.turbulence.windspeed_20ft_m_s, ac.turbulence.severity,
+                              ac.turbulence.seed + aid)
+        self.fleet = JsbsimFleet(ac.origin_lat_deg, ac.origin_lon_deg, np.asarray(pos0, float).reshape(1, 2),
+                                 [float(head0)], [self.speed_sp], ac.altitude_m,
+                                 bank_limit_rad=ac.bank_limit_rad, fdm_rate_hz=ac.fdm_rate_hz,
+                                 wind_enu_m_s=ac.wind_enu_m_s, turbulence=turb, origin_h_m=ac.origin_h_m,
+                                 controller_rate_hz=ac.controller_rate_hz, parked=[parked])
+        self.adapter = JsbsimAdapter(self.fleet, np.array([self.speed_sp]), ac.bank_cmd_limit_rad,
+                                     ac.wind_enu_m_s, sc.source)
+        self.core = GuidanceCore.from_scenario(sc, sspec)  # read only (decide_companion)
+        self.rates = telemetry_rates(min(50.0, 1.0 / sc.dt_s))
+        self.fresh_every_tick = 1.0 / sc.dt_s <= 50.0 + 1e-9  # telemetry at least once per tick
+        self.table = NeighbourTable(aid, notify=signal)
+        cell0 = None if cell_m is None else cell_of(float(np.float32(pos0[0])), float(np.float32(pos0[1])), cell_m)
+        self.link = NeighbourLink(client, aid, self.table, cell_m=cell_m, initial_cell=cell0,
+                                  deliver=DELIVER)
+        self.vehicle = self.companion = None
+        self.omega_last = 0.0
+        self.stale_telemetry = 0
+        self._gpi = 0
+        self._fresh = False
+        if not parked:
+            self._attach(0.0)
+
+    def _attach(self, t_s: float) -> None:
+        from aircraft.companion import Companion
+        from aircraft.vehicle import Vehicle
+        from shoal.mavlink_loop import attach_guided, companion_config, vehicle_config
+
+        sysid = self.aid + 1
+        if sysid > 255:
+            raise ShoalError(f"MAVLink system ids run to 255: aircraft {self.aid} has none")
+        self.vehicle = Vehicle(vehicle_config(self.ac, sysid, self.speed_sp, self.rates), fleet=self.fleet, index=0)
+        self.companion = Companion(companion_config(self.ac, self.vehicle.address, sysid, self.rates))
+        attach_guided(self.companion, self.vehicle, t_s, 50, f"aircraft {self.aid}")
+        self._gpi = self.companion.counters.rx_by_type.get("GlobalPositionInt", 0)
+        self._fresh = True  # the handshake just brought the launch state in
+
+    def launch(self, t_s: float) -> None:
+        """Leave the ship at tick time ``t_s``: JSBSim instance trimmed at the ship, MAVLink up."""
+        try:
+            self.fleet.launch([0])
+        except (RuntimeError, ValueError) as exc:
+            raise ShoalError(f"JSBSim could not launch aircraft {self.aid}: {exc}") from None
+        self.parked = False
+        self._attach(t_s)
+
+    def own_state(self) -> OwnState:
+        if self.parked:
+            st = self.fleet.state()
+            return OwnState(float(st.pos_m[0, 0]), float(st.pos_m[0, 1]), float(st.alt_m[0]),
+                            float(st.course_rad[0]), float(st.ground_speed_m_s[0]), float(st.airspeed_m_s[0]),
+                            float(st.bank_rad[0]), float(st.lat_deg[0]), float(st.lon_deg[0]), 0.0, True)
+        c = self.companion
+        c.pump()
+        if self.fresh_every_tick and not self._fresh:
+            # the vehicle sent this tick's telemetry over loopback UDP: make sure it is in
+            deadline = time.monotonic() + 2.0
+            while c.counters.rx_by_type.get("GlobalPositionInt", 0) == self._gpi:
+                if time.monotonic() > deadline:
+                    self.stale_telemetry += 1
+                    break
+                time.sleep(0.0002)
+                c.pump()
+        self._gpi = c.counters.rx_by_type.get("GlobalPositionInt", 0)
+        self._fresh = False
+        v = c.view
+        ve, vn = v.vel_enu_m_s[:2]
+        return OwnState(v.pos_enu_m[0], v.pos_enu_m[1], v.pos_enu_m[2], math.atan2(vn, ve), math.hypot(ve, vn),
+                        v.airspeed_m_s, v.bank_rad, v.lat_deg, v.lon_deg, self.omega_last, False)
+
+    def publish(self, seq: int, t_s: float, own: OwnState) -> bytes:
+        from comms.neighbour_msg import NeighbourState
+
+        tas = own.airspeed if math.isfinite(own.airspeed) else own.speed
+        return self.link.publish(NeighbourState(self.aid, self.group, seq, t_s, own.x, own.y, own.z, own.course,
+                                                own.speed, self.omega_last, tas, parked=own.parked))
+
+    def bank_for(self, omega: float, own: OwnState) -> float:
+        from fdm.base import FleetState
+
+        if own.parked:
+            return 0.0
+        fs = FleetState(pos_m=np.array([[own.x, own.y]]), course_rad=np.array([own.course]),
+                        ground_speed_m_s=np.array([own.speed]), turn_rate_rad_s=np.array([own.omega_last]),
+                        airspeed_m_s=np.array([own.airspeed]))
+        return float(self.adapter.bank_for(np.array([omega]), fs)[0])
+
+    def step(self, t_s: float, dt_s: float, bank: float) -> None:
+        """Send the bank target, fly one tick, read the aircraft's telemetry of t + dt."""
+        if self.parked:
+            self.fleet.step(dt_s)  # keeps the fleet's clock with the swarm's
+            self.fleet.park([0], self.ship.position(t_s + dt_s), self.ship.heading_rad)
+            self.omega_last = 0.0
+            return
+        c, v = self.companion, self.vehicle
+        c.set_bank(bank)
+        c.step(t_s - c.time_s)
+        v.service(t_s)
+        self.fleet.step(dt_s)
+        v.publish(t_s + dt_s)
+        self.omega_last = float(self.fleet.turn_rate_rad_s[0])
+
+    def close(self) -> None:
+        for obj in (self.companion, self.vehicle, self.link):
+            if obj is not None:
+                obj.close()
+        self.fleet.close()
+
+
+def _wait_for_states(k: int, want: list, signal: _Signal, wait_s: float,
+                     moved: set[int] = frozenset(), links=()) -> tuple[bool, int]:
+    """Block until every (aircraft, expected ids) pair has tick k's states (or the ids
+    are lost); fetch the missing ones from their senders' queryables after
+    FETCH_AFTER_S (FETCH_AFTER_MOVE_S for pairs with an aircraft in ``moved``), again
+    every REFETCH_S. ``links`` (deliver="poll"): drained on every look. Returns
+    (complete, fetch requests made)."""
+    t0 = time.monotonic()
+    deadline = t0 + wait_s
+    fetches = 0
+    due: dict[tuple[int, int], float] = {}  # (receiver, sender) -> when to fetch
+
+    def when(a, j) -> float:
+        key = (a.aid, j)
+        if key not in due:
+            fast = a.aid in moved or j in moved
+            due[key] = t0 + (FETCH_AFTER_MOVE_S if fast else FETCH_AFTER_S)
+        return due[key]
+
+    pending = list(want)
+    while True:
+        seen = signal.count
+        for link in links:
+            link.poll()
+        pending = [(a, miss) for a, ids in pending if (miss := a.table.missing(k, ids))]
+        if not pending:
+            return True, fetches
+        now = time.monotonic()
+        if now >= deadline:
+            return False, fetches
+        soonest = deadline
+        for a, miss in pending:
+            for j in miss:
+                t = when(a, j)
+                if now >= t:
+                    a.link.fetch(j, k)
+                    fetches += 1
+                    t = due[(a.aid, j)] = now + REFETCH_S
+                soonest = min(soonest, t)
+        if links:
+            time.sleep(0.0003)  # samples wait in Zenoh's queues; look again shortly
+            continue
+        with signal:
+            signal.wait_for(lambda: signal.count != seen, timeout=min(0.05, max(1e-3, soonest - now)))
+
+
 def host_main(spec: dict) -> int:
     """One SITL host: fly ``spec['ids']`` on the lockstep clock until told to stop."""
-    from aircraft.companion import Companion
-    from aircraft.vehicle import Vehicle
     from comms.lockstep import STOP_TICK, LockstepParticipant
-    from comms.neighbour_msg import NeighbourState
-    from comms.neighbour_table import NeighbourTable
-    from comms.zenoh_link import NeighbourLink
-    from fdm.jsbsim_fleet import JsbsimFleet
     from guidance import GvfLaw
     from shoal import scenario
-    from shoal.fleets import JsbsimAdapter
-    from shoal.mavlink_loop import attach_guided, companion_config, telemetry_rates, vehicle_config
     from shoal.log import trajectory_schema
-    from shoal.swarm import GuidanceCore, SwarmSpec, initial_states
+    from shoal.swarm import SwarmSpec, initial_states
 
     sc = scenario.load(spec["scenario"]).with_gvf_law(GvfLaw(spec["gvf_law"]))
     sc = sc.with_duration(spec["duration_s"])
     _check(sc)
-    ids = np.asarray(spec["ids"], dtype=int)
+    ids = [int(a) for a in spec["ids"]]
     sspec = SwarmSpec.from_scenario(sc)
-    core = GuidanceCore.from_scenario(sc, sspec)
-    pos0, head0, _, _ = initial_states(sc, sspec, core.path)
-    ac = sc.aircraft
     n = sspec.n
-    fleet = JsbsimFleet(ac.origin_lat_deg, ac.origin_lon_deg, pos0[ids], head0[ids], sspec.speed[ids],
-                        ac.altitude_m, bank_limit_rad=ac.bank_limit_rad, fdm_rate_hz=ac.fdm_rate_hz,
-                        wind_enu_m_s=ac.wind_enu_m_s, origin_h_m=ac.origin_h_m,
-                        controller_rate_hz=ac.controller_rate_hz)
-    adapter = JsbsimAdapter(fleet, sspec.speed[ids], ac.bank_cmd_limit_rad, ac.wind_enu_m_s, sc.source)
+    pos0, head0, active0, ships = initial_states(sc, sspec, sc.path.build())
+    ship_of = {int(m): ship for ship in ships for m in ship.members}
+    for ship in ships:  # aircraft on a ship start at the ship's position of t = 0
+        pos0[ship.members] = ship.position(0.0)
     client = ZenohConfig(prefix=spec["prefix"], mode="client", connect=(spec["router"],))
-    vehicles, comps, links, tables = [], [], [], []
-    rates = telemetry_rates(min(50.0, 1.0 / sc.dt_s))
-    writer = None
-    part = None
+    cell_m = spec.get("cell_m") if spec.get("exchange") == "spatial" else None
+    wait_s = float(spec.get("wait_s", 48.0))
+    signal = _Signal()
+    acs: list[_Aircraft] = []
+    writer = part = None
+    late_ticks = fetches = published = 0
+    prof = dict.fromkeys(("wait_s", "decide_s", "log_s", "step_s", "publish_s"), 0.0)
+    group_name = np.asarray(sspec.group_names, dtype=object)[sspec.group]
     try:
-        for local, aid in enumerate(ids):
-            v = Vehicle(vehicle_config(ac, int(aid) + 1, float(sspec.speed[aid]), rates), fleet=fleet, index=local)
-            c = Companion(companion_config(ac, v.address, int(aid) + 1, rates))
-            vehicles.append(v)
-            comps.append(c)
-            attach_guided(c, v, 0.0, 50, f"aircraft {aid}")
-            tables.append(NeighbourTable(int(aid)))
-            links.append(NeighbourLink(client, int(aid), tables[-1]))
+        for aid in ids:
+            acs.append(_Aircraft(aid, sc, sspec, pos0[aid], head0[aid], not bool(active0[aid]), ship_of.get(aid),
+                                 client, cell_m, signal))
         writer = _StreamLog(spec["out"], trajectory_schema(True))
+        # ready = every peer's token seen by every link: their subscriptions are declared
+        everyone = set(range(n))
+        deadline = time.monotonic() + 240.0
+        for a in acs:
+            missing = a.link.wait_for_peers(everyone, max(0.0, deadline - time.monotonic()))
+            if missing:
+                raise ShoalError(f"{spec['name']}: aircraft {a.aid} never saw aircraft {sorted(missing)[:10]}")
+        own = [a.own_state() for a in acs]
+        report = b"".join(a.publish(0, 0.0, o) for a, o in zip(acs, own))
+        published += len(acs)
         part = LockstepParticipant(client, spec["name"])
-        others = [set(range(n)) - {int(a)} for a in ids]
-        omega_own = np.zeros(len(ids))
-        group_name = np.asarray(sspec.group_names, dtype=object)[sspec.group]
-
-        def own_states():
-            out = []
-            for c in comps:
-                c.pump()
-                v = c.view
-                ve, vn = v.vel_enu_m_s[:2]
-                out.append((v.pos_enu_m[0], v.pos_enu_m[1], v.pos_enu_m[2], math.atan2(vn, ve),
-                            math.hypot(ve, vn), v.airspeed_m_s, v.bank_rad, v.lat_deg, v.lon_deg))
-            return np.array(out, dtype=float)
-
-        def publish(seq: int, t_s: float, st: np.ndarray) -> None:
-            for j, (link, aid) in enumerate(zip(links, ids)):
-                x, y, z, crs, gs, tas = st[j, :6]
-                link.publish(NeighbourState(int(aid), int(sspec.group[aid]), seq, t_s, x, y, z, crs, gs,
-                                            float(omega_own[j]), tas if math.isfinite(tas) else gs))
-
-        st = own_states()
-        publish(0, 0.0, st)
-        late_ticks = 0
-        last = -1
+        got = part.announce_ready(report, timeout_s=600.0)
         dt = sc.dt_s
-        while True:
-            got = part.wait_tick(last, timeout_s=600.0)
-            if got is None or got[0] == STOP_TICK:
-                break
-            k, t_s = got
-            last = k
-            # lockstep: every neighbour's state of tick k must be in before deciding. A
-            # sample published before a subscriber's declaration reached the publisher is
-            # not delivered, so while anyone waits our own tick-k states go out again
-            # (receivers drop the duplicates)
-            deadline = time.monotonic() + 20.0
-            resend = time.monotonic() + 0.1
-            while time.monotonic() < deadline:
-                if all(all(o in tab.lost or ((s := tab.get(o)) is not None and s.seq >= k) for o in oth)
-                       for tab, oth in zip(tables, others)):
-                    break
-                if time.monotonic() > resend:
-                    publish(k, t_s, st)
-                    resend = time.monotonic() + 0.1
-                time.sleep(0.0005)
-            else:
-                late_ticks += 1
-            omega = np.zeros(len(ids))
-            u_safe = np.zeros(len(ids))
-            w_ref = np.zeros(len(ids))
-            n_con = np.zeros(len(ids), dtype=np.int32)
-            for j, (aid, tab) in enumerate(zip(ids, tables)):
-                pos = np.zeros((n, 2))
-                crs = np.zeros(n)
-                spd = np.ones(n)
-                wl = np.zeros(n)
-                act = np.zeros(n, dtype=bool)
-                snap = tab.snapshot(now_s=t_s, at_seq=k)
-                pos[snap.ids] = snap.pos_m
-                crs[snap.ids] = np.arctan2(snap.vel_m_s[:, 1], snap.vel_m_s[:, 0])
-                spd[snap.ids] = np.hypot(snap.vel_m_s[:, 0], snap.vel_m_s[:, 1])
-                wl[snap.ids] = snap.omega_rad_s
-                act[snap.ids] = True
-                pos[aid] = st[j, :2]
-                crs[aid], spd[aid] = st[j, 3], st[j, 4]
-                wl[aid] = omega_own[j]
-                act[aid] = True
-                vel = spd[:, None] * np.stack((np.cos(crs), np.sin(crs)), -1)
-                dec = core.decide(pos, vel, crs, spd, act, wl)
-                omega[j], u_safe[j], w_ref[j] = dec.omega[aid], dec.u_safe[aid], dec.omega_ref[aid]
-                n_con[j] = dec.n_active[aid]
-            from fdm.base import FleetState
-
-            fs = FleetState(pos_m=st[:, :2], course_rad=st[:, 3], ground_speed_m_s=st[:, 4],
-                            turn_rate_rad_s=omega_own, airspeed_m_s=st[:, 5])
-            bank = adapter.bank_for(omega, fs)
-            writer.append({"t": np.full(len(ids), t_s), "id": ids.astype(np.int32),
-                           "group": group_name[ids], "x": st[:, 0], "y": st[:, 1], "heading": st[:, 3],
-                           "speed": st[:, 4], "omega": omega, "omega_ref": w_ref, "u_safe": u_safe,
-                           "path_error": core.path.phi(st[:, :2]), "active": np.ones(len(ids), bool),
-                           "n_constraints": n_con, "z": st[:, 2], "airspeed": st[:, 5], "bank": st[:, 6],
-                           "bank_cmd": bank, "lat": st[:, 7], "lon": st[:, 8]})
-            if k == int(round(sc.duration_s / dt)):
+        last_tick = int(round(sc.duration_s / dt))
+        prev_plan = None
+        while got is not None and got.tick != STOP_TICK:
+            k, t_s = got.tick, got.t_s
+            plan = decode_plan(got.body, n)
+            for j, a in enumerate(acs):
+                if a.aid in plan.launches:
+                    a.launch(t_s)
+                    own[j] = a.own_state()  # the trimmed aircraft at the ship, as its telemetry says
+            t0 = time.perf_counter()
+            want = [(a, plan.expected(a.aid)) for a in acs if not a.parked]
+            moved = set()
+            if plan.spatial and prev_plan is not None:
+                moved = set(np.flatnonzero(np.any(plan.cells != prev_plan.cells, axis=1)).tolist())
+            prev_plan = plan
+            complete, nf = _wait_for_states(k, want, signal, wait_s, moved,
+                                            [a.link for a in acs] if DELIVER == "poll" else ())
+            t1 = time.perf_counter()
+            prof["wait_s"] += t1 - t0
+            fetches += nf
+            late_ticks += 0 if complete else 1
+            rows = []
+            for a, o in zip(acs, own):
+                nb = a.table.states_at(k, plan.expected(a.aid)) if not a.parked else []
+                d = decide_companion(a.core, a.aid, o, nb, plan.launches)
+                rows.append((o, d, a.bank_for(d.omega, o)))
+            t2 = time.perf_counter()
+            prof["decide_s"] += t2 - t1
+            m = len(acs)
+            col = lambda f: np.array([f(r) for r in rows], dtype=float)  # noqa: E731
+            writer.append({"t": np.full(m, t_s), "id": np.array(ids, dtype=np.int32),
+                           "group": group_name[ids], "x": col(lambda r: r[0].x), "y": col(lambda r: r[0].y),
+                           "heading": col(lambda r: r[0].course), "speed": col(lambda r: r[0].speed),
+                           "omega": col(lambda r: r[1].omega), "omega_ref": col(lambda r: r[1].omega_ref),
+                           "u_safe": col(lambda r: r[1].u_safe),
+                           "path_error": np.array([float(a.core.path.phi(np.array([[o.x, o.y]]))[0])
+                                                   for a, o in zip(acs, own)]),
+                           "active": np.array([not r[0].parked for r in rows]),
+                           "n_constraints": np.array([r[1].n_constraints for r in rows], dtype=np.int32),
+                           "z": col(lambda r: r[0].z), "airspeed": col(lambda r: r[0].airspeed),
+                           "bank": col(lambda r: r[0].bank), "bank_cmd": col(lambda r: r[2]),
+                           "lat": col(lambda r: r[0].lat), "lon": col(lambda r: r[0].lon)})
+            t3 = time.perf_counter()
+            prof["log_s"] += t3 - t2
+            if k >= last_tick:
                 part.done(k)
-                continue
-            for c, b in zip(comps, bank):
-                c.set_bank(float(b))
-                c.step(t_s - c.time_s)
-            for v in vehicles:
-                v.service(t_s)
-            fleet.step(dt)
-            for v in vehicles:
-                v.publish(t_s + dt)
-            omega_own = fleet.turn_rate_rad_s.copy()
-            st = own_states()
-            publish(k + 1, t_s + dt, st)
-            part.done(k)
+            else:
+                for a, r in zip(acs, rows):
+                    a.step(t_s, dt, r[2])
+                own = [a.own_state() for a in acs]
+                t4 = time.perf_counter()
+                prof["step_s"] += t4 - t3
+                report = b"".join(a.publish(k + 1, t_s + dt, o) for a, o in zip(acs, own))
+                prof["publish_s"] += time.perf_counter() - t4
+                published += len(acs)
+                part.done(k, report)
+            got = part.wait(k, timeout_s=600.0)
         if late_ticks:
             sys.stderr.write(f"shoal sitl {spec['name']}: {late_ticks} ticks decided without every "
-                             f"neighbour's state (waited 20 s)\n")
+                             f"neighbour's state (waited {wait_s:g} s)\n")
         return 0
     finally:
+        if spec.get("stats"):
+            _write_stats(spec["stats"], acs, late_ticks, fetches, published, prof)
         if writer is not None:
             writer.close()
-        for obj in comps + vehicles + links:
-            obj.close()
+        for a in acs:
+            a.close()
         if part is not None:
             part.close()
-        fleet.close()
+
+
+def _write_stats(path: str, acs, late_ticks: int, fetches: int, published: int, prof: dict) -> None:
+    import resource
+
+    from comms.zenoh_link import LAT_BINS
+
+    hist = [0] * LAT_BINS
+    dropped: dict[str, int] = {}
+    for a in acs:
+        for b, c in enumerate(a.link.latency_hist):
+            hist[b] += c
+        for k, v in a.table.dropped.items():
+            dropped[k] = dropped.get(k, 0) + int(v)
+    st = {"deliveries": sum(a.link.received for a in acs), "fetch_requests": fetches,
+          "fetched_states": sum(a.link.fetched for a in acs), "late_ticks": late_ticks,
+          "stale_telemetry": sum(a.stale_telemetry for a in acs), "published": published,
+          "dropped": dropped, "latency_hist": {str(b): c for b, c in enumerate(hist) if c},
+          "aircraft": len(acs), "max_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0}
+    ru = resource.getrusage(resource.RUSAGE_SELF)
+    st["cpu_s"] = ru.ru_utime + ru.ru_stime
+    st["time_in"] = {k: round(v, 3) for k, v in prof.items()}
+    try:
+        Path(path).write_text(json.dumps(st))
+    except OSError:
+        pass
 
 
 if __name__ == "__main__":

@@ -106,3 +106,27 @@ def test_a_dead_participant_is_reported_and_the_clock_goes_on():
 def test_names_are_checked():
     with pytest.raises(ValueError, match="plain key chunk"):
         LockstepParticipant(ZenohConfig(prefix="shoal/x"), "a/b")
+
+
+def test_ready_reports_gate_tick_0_and_ticks_and_dones_carry_bodies():
+    hub, spoke = _configs("shoal/ls3")
+    with LockstepCoordinator(hub, ["a"], require_ready=True) as coord:
+        with LockstepParticipant(spoke, "a") as p:
+            # alive is not enough: the coordinator waits for the ready report
+            assert coord.wait_for_participants(1.0) == {"a"}
+            got = {}
+            t = threading.Thread(target=lambda: got.setdefault("first", p.announce_ready(b"hello", 10.0)))
+            t.start()
+            assert coord.wait_for_participants(10.0) == set()
+            assert coord.ready["a"] == b"hello"
+            res_box = {}
+            c = threading.Thread(target=lambda: res_box.setdefault(
+                "r", coord.advance(0, 0.0, timeout_s=10.0, body=b"plan-0")))
+            c.start()
+            t.join(timeout=10)
+            assert got["first"] == (0, 0.0, b"plan-0")
+            p.done(0, b"report-0")
+            c.join(timeout=10)
+            assert res_box["r"].reports == {"a": b"report-0"} and res_box["r"].done == {"a"}
+            coord.stop()
+            assert p.wait(0, 5.0).tick == STOP_TICK

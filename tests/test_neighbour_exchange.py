@@ -226,3 +226,54 @@ def test_snapshot_at_a_sequence_number_ignores_newer_states():
     assert t.snapshot(1.0, at_seq=2).pos_m[0, 0] == 2.0
     assert t.snapshot(1.0, at_seq=9).pos_m[0, 0] == 3.0
     assert t.snapshot(1.0, at_seq=0).ids.size == 0
+
+
+def test_parked_flag_round_trips_and_flying_messages_are_unchanged():
+    from comms.neighbour_msg import FLAG_PARKED
+
+    flying = NeighbourState(3, 0, 10, 1.5, 10.0, -20.0, 100.0, 0.5, 22.0, 0.1, 22.0)
+    assert to_wire(flying) == _good()  # the v1 bytes of a flying aircraft did not change
+    parked = NeighbourState(3, 0, 10, 1.5, 10.0, -20.0, 100.0, 0.5, 22.0, 0.0, 22.0, parked=True)
+    data = to_wire(parked)
+    assert data[3] & FLAG_PARKED and from_wire(data) == parked
+
+
+def test_lockstep_reads_take_exactly_one_sequence_number_whatever_the_arrival_order():
+    t = NeighbourTable(own_id=0, history=8)
+    s = lambda aid, seq: NeighbourState(aid, 0, seq, 0.1 * seq, float(seq), float(aid), 0.0, 0.0, 10.0, 0.0,
+                                        10.0)  # noqa: E731
+    t.put(s(1, 5), 0.0)
+    t.put(s(2, 6), 0.0)
+    assert t.missing(5, [1, 2, 3]) == [2, 3]
+    assert not t.put(s(2, 5), 0.0)  # late (6 already in), kept for lockstep reads
+    assert t.get(2).seq == 6 and t.dropped["out_of_order"] == 1
+    assert t.missing(5, [1, 2]) == [] and [x.aircraft_id for x in t.states_at(5, [2, 1])] == [1, 2]
+    assert t.state_at(2, 5).x_m == 5.0 and t.state_at(2, 6).x_m == 6.0
+    assert not t.put(s(2, 5), 0.0) and t.dropped["duplicate"] == 1
+    t.mark_lost(3)
+    assert t.missing(5, [1, 2, 3]) == []  # a lost neighbour is not waited for
+
+
+def test_a_state_published_before_the_subscriber_existed_is_fetched_from_the_queryable():
+    """The lockstep gap this closes: a sample sent before a subscription is routed is
+    never delivered; the receiver asks the sender's queryable for it by sequence number."""
+    port = _port()
+    ta, tb = NeighbourTable(1), NeighbourTable(2)
+    a = NeighbourLink(ZenohConfig(prefix="shoal/q1", mode="router", listen=(f"tcp/127.0.0.1:{port}",)), 1, ta)
+    try:
+        for seq in (1, 2, 3):
+            a.publish(_state(1, 10.0 * seq, 0.0, seq))  # nobody is listening yet
+        b = NeighbourLink(ZenohConfig(prefix="shoal/q1", mode="client", connect=(f"tcp/127.0.0.1:{port}",)), 2,
+                          tb)
+        try:
+            assert b.wait_for_peers({1, 2}, 10.0) == set()
+            assert tb.state_at(1, 2) is None
+            assert _wait(lambda: (b.fetch(1, 2), tb.state_at(1, 2) is not None)[1], timeout=10.0)
+            assert tb.state_at(1, 2).x_m == 20.0 and b.fetched >= 1
+            assert tb.state_at(1, 1) is None and tb.state_at(1, 3) is None  # only what was asked
+            # and the live exchange carries the wall-clock attachment for latency
+            assert _wait(lambda: (a.publish(_state(1, 0.0, 0.0, 4)), sum(b.latency_hist) > 0)[1])
+        finally:
+            b.close()
+    finally:
+        a.close()
