@@ -86,6 +86,9 @@ def _free_port() -> int:
 def _check(sc: Scenario) -> None:
     if sc.backend is not Backend.JSBSIM:
         raise ShoalError(f"{sc.source}: --mode sitl needs backend = 'jsbsim'")
+    if sc.faults is not None and sc.faults.mavlink_cuts:
+        raise ShoalError(f"{sc.source}: [faults.mavlink_cut] is applied with MAVLink in the loop in batch "
+                         f"runs (--mavlink); SITL does not apply it yet")
 
 
 # ---------------------------------------------------------------------- tick body
@@ -219,6 +222,16 @@ def decide_companion(core, aid: int, own: OwnState, neighbours, launched_now=())
     pairs = PairSet(i=np.full(m, aid, dtype=np.int64), j=jid, pos=pj, vel=vj, omega=wj,
                     known=np.ones(m, dtype=bool), r=np.full(m, sp.c3bf_r[aid]), age=np.zeros(m),
                     lost=np.zeros(m, dtype=bool))
+    return decide_from_pairs(core, aid, own, pairs)
+
+
+def decide_from_pairs(core, aid: int, own: OwnState, pairs) -> CompanionDecision:
+    """The decision of :func:`decide_companion` from an already built
+    :class:`shoal.exchange.PairSet` whose pairs all have i = aid (the comms-fault path:
+    the pairs come from :class:`shoal.exchange.Exchange`, as in a batch run)."""
+    if own.parked:
+        return CompanionDecision(0.0, 0.0, 0.0, 0)
+    n = core.spec.n
     pos = np.zeros((n, 2))
     heading = np.zeros(n)
     speed = np.ones(n)
@@ -370,7 +383,7 @@ def run_sitl(sc: Scenario, out_dir: str | Path, *, hosts: int = 2, tick_timeout_
         raise ShoalError("no SITL host wrote a log")
     cols = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
     order = np.lexsort((cols["id"], cols["t"]))
-    with TableWriter(out / "trajectory.parquet", trajectory_schema(True)) as w:
+    with TableWriter(out / "trajectory.parquet", trajectory_schema(True, exchange=sc.exchange)) as w:
         w.append({k: v[order] for k, v in cols.items()})
     summary = {"scenario": sc.name, "source": sc.source, "mode": "sitl", "backend": sc.backend.value,
                "clock": "realtime" if realtime else "lockstep",
@@ -692,7 +705,12 @@ def host_main(spec: dict) -> int:
         for aid in ids:
             acs.append(_Aircraft(aid, sc, sspec, pos0[aid], head0[aid], not bool(active0[aid]), ship_of.get(aid),
                                  client, cell_m, signal))
-        writer = _StreamLog(spec["out"], trajectory_schema(True))
+        writer = _StreamLog(spec["out"], trajectory_schema(True, exchange=sc.exchange))
+        exch = None
+        if sc.exchange:  # comms faults / stale-state measures: the batch runner's Exchange
+            from shoal.exchange import Exchange
+
+            exch = Exchange(sc.faults, sc.stale, n, np.asarray(ids), sc.dt_s)
         # ready = every peer's token seen by every link: their subscriptions are declared
         everyone = set(range(n))
         deadline = time.monotonic() + 240.0
@@ -728,10 +746,17 @@ def host_main(spec: dict) -> int:
             fetches += nf
             late_ticks += 0 if complete else 1
             rows = []
-            for a, o in zip(acs, own):
-                nb = a.table.states_at(k, plan.expected(a.aid)) if not a.parked else []
-                d = decide_companion(a.core, a.aid, o, nb, plan.launches)
-                rows.append((o, d, a.bank_for(d.omega, o)))
+            if exch is None:
+                for a, o in zip(acs, own):
+                    nb = a.table.states_at(k, plan.expected(a.aid)) if not a.parked else []
+                    d = decide_companion(a.core, a.aid, o, nb, plan.launches)
+                    rows.append((o, d, a.bank_for(d.omega, o)))
+            else:
+                pairs = _exchange_pairs(exch, acs, own, plan, k, t_s, sspec, sc)
+                for a, o in zip(acs, own):
+                    sel = pairs.i == a.aid
+                    d = decide_from_pairs(a.core, a.aid, o, _subset(pairs, sel))
+                    rows.append((o, d, a.bank_for(d.omega, o)))
             t2 = time.perf_counter()
             prof["decide_s"] += t2 - t1
             m = len(acs)
@@ -747,7 +772,12 @@ def host_main(spec: dict) -> int:
                            "n_constraints": np.array([r[1].n_constraints for r in rows], dtype=np.int32),
                            "z": col(lambda r: r[0].z), "airspeed": col(lambda r: r[0].airspeed),
                            "bank": col(lambda r: r[0].bank), "bank_cmd": col(lambda r: r[2]),
-                           "lat": col(lambda r: r[0].lat), "lon": col(lambda r: r[0].lon)})
+                           "lat": col(lambda r: r[0].lat), "lon": col(lambda r: r[0].lon)}
+                          | ({} if exch is None else {
+                              "nbr_age_max": exch.max_age(t_s),
+                              "nbr_lost": np.array([int(np.sum(pairs.lost[pairs.i == a.aid])) for a in acs],
+                                                   dtype=np.int32),
+                              "cooperating": np.ones(m, dtype=bool)}))
             t3 = time.perf_counter()
             prof["log_s"] += t3 - t2
             if k >= last_tick:
@@ -776,6 +806,45 @@ def host_main(spec: dict) -> int:
             a.close()
         if part is not None:
             part.close()
+
+
+def _exchange_pairs(exch, acs, own, plan, k: int, t_s: float, sspec, sc):
+    """Feed the tick-k states this host's companions received (and its own) to the
+    fault channel, exactly as the batch runner feeds the true states: the channel's
+    decisions depend only on (seed, link, tick), so the same messages are dropped and
+    delayed as in a batch run of the scenario."""
+    from shoal import exchange as ex
+
+    n = sspec.n
+    states = np.zeros((n, ex.N_FIELDS))
+    offered = np.zeros((len(acs), n), dtype=bool)
+    launched = set(plan.launches)
+    for r, (a, o) in enumerate(zip(acs, own)):
+        if not a.parked:
+            for s in a.table.states_at(k, plan.expected(a.aid)):
+                j = s.aircraft_id
+                if 0 <= j < n and j != a.aid and (not s.parked or j in launched):
+                    states[j] = (s.x_m, s.y_m, s.course_rad, s.ground_speed_m_s, s.omega_rad_s, 1.0, 1.0)
+                    offered[r, j] = True
+    for a, o in zip(acs, own):
+        states[a.aid] = (o.x, o.y, o.course, o.speed, o.omega_last, 1.0, 1.0)
+    for r, a in enumerate(acs):  # the host's own aircraft hear each other directly
+        for b in acs:
+            if b.aid != a.aid and not a.parked and (not b.parked or b.aid in launched):
+                offered[r, b.aid] = True
+    exch.publish(k, t_s, states, offered)
+    exch.deliver(t_s)
+    own_pos = np.array([(o.x, o.y) for o in own]).reshape(-1, 2)
+    active = np.array([not a.parked for a in acs])
+    return exch.pairs(t_s, own_pos, active, sspec.omega_max, sspec.c3bf_r[np.asarray([a.aid for a in acs])],
+                      sc.guidance.sensing_range)
+
+
+def _subset(pairs, sel):
+    from dataclasses import fields, replace
+
+    return replace(pairs, **{f.name: (None if getattr(pairs, f.name) is None else getattr(pairs, f.name)[sel])
+                             for f in fields(pairs)})
 
 
 def _write_stats(path: str, acs, late_ticks: int, fetches: int, published: int, prof: dict) -> None:
