@@ -1,47 +1,56 @@
-"""A simulated fixed-wing flight controller running on a JSBSim instance.
+"""The simulated fixed-wing flight controller of the shoal_uav, and its Python face.
 
-One :class:`FlightController` sits on one ``jsbsim.FGFDMExec`` and is called
-once per controller period, before ``FGFDMExec.run()``: every FDM step, or every
-k-th one when the autopilot runs slower than the physics (``JsbsimFleet``'s
-``controller_rate_hz``; ``update(dt_s)`` then gets the whole period).  It plays the part of an
-autopilot such as ArduPlane's attitude and speed/height controllers:
+The autopilot itself runs inside JSBSim: it is the ``<system>``
+``aircraft/models/aircraft/shoal_uav/Systems/shoal_autopilot.xml``, part of the
+``shoal_uav`` model, executed in C++ by every ``FGFDMExec.run()``.  It plays the part
+of an autopilot such as ArduPlane's attitude and speed/height controllers:
 
 * **roll**: bank-angle error -> roll-rate demand (limited) -> aileron through
   a rate P + feed-forward term and an integrator on the roll-rate error;
-  the bank command is limited to ``bank_limit_rad``;
+  the bank demand is limited to ``bank_limit_rad``;
 * **pitch / altitude**: altitude error -> climb-rate demand (limited) ->
   pitch-angle demand (PI on the climb-rate error) -> pitch-rate demand, plus
   the pitch rate a level banked turn needs -> elevator (P on pitch rate and an
   integrator);
 * **airspeed**: throttle from a PI on true-airspeed error around the trimmed
-  throttle;
+  throttle (the integrator frozen against a throttle stop);
 * **turn coordination**: a yaw damper on ``r`` minus the body yaw rate of a
   coordinated turn, plus a PI driving the body-y specific force (the "ball",
   ``accelerations/Ny``) to zero, both on the rudder, as ArduPlane's yaw
-  controller does with its lateral accelerometer.
+  controller does with its lateral accelerometer;
+* **modes**: GUIDED flies the bank command, LOITER a constant bank, WINGS_LEVEL
+  zero bank; height and speed are held in every mode.
 
 The rate loops are scaled with ``scaling_speed_m_s / airspeed`` (clipped), the
 way ArduPlane scales its rate controllers, so the gains hold across the speed
-range.
+range.  The loops run on every ``every``-th FDM frame (the autopilot's own rate,
+``JsbsimFleet``'s ``controller_rate_hz``), holding the servo commands in between;
+a two-component clock in the same system picks the frames.  Sensors are perfect:
+the loops read JSBSim's true states (attitude, body rates, true airspeed, lateral
+specific force, altitude, vertical speed) as they were at the end of the previous
+frame, i.e. what a loop called before ``run()`` would read: the system latches
+attitude, rates, height and vertical speed at the end of the frame before the loops
+run (airspeed and ``Ny`` come from FGAuxiliary, which runs after the FCS, so they
+are that old anyway), and sets the throttle position together with the command.
+The arithmetic is the former Python loop's, operation for operation, so trajectories
+are bit-identical to it (``tests/test_jsbsim_model.py``).
 
-Sensors are perfect: the controller reads JSBSim's true states (attitude,
-body rates, true airspeed, lateral specific force, altitude, vertical speed).
-
-Property access.  The JSBSim Python API does offer node handles:
-``FGFDMExec.get_property_manager().get_node(path)`` returns an
-``FGPropertyNode`` whose ``get_double_value`` / ``set_double_value`` skip the
-name lookup.  Every node is looked up once, in ``__init__``, and the bound
-methods are kept; nothing is looked up by name in :meth:`update`.
+:class:`FlightController` is what Python sees of it: modes, setpoints, limits and
+gains are attributes whose setters write the system's ``ap/...`` properties (through
+node handles looked up once, in ``__init__``) only when the value changes, and whose
+getters read them back.  Nothing runs in Python per FDM step.  Every field of
+:class:`ControllerGains` is the property ``ap/gain/<field>`` (same name, same unit),
+so the gains stay settable at run time (``aircraft/vehicle.py`` exposes them as
+MAVLink parameters).
 
 Sign conventions (JSBSim's): bank and roll rate right-wing-down positive;
 positive aileron rolls right, positive elevator is trailing-edge down
 (nose down), positive rudder is trailing-edge left (nose left).
-
-Time is an argument (``dt_s``); the controller never reads a clock.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import enum
 import math
 from dataclasses import dataclass
@@ -65,6 +74,10 @@ class FlightMode(enum.Enum):
     LOITER = "loiter"
 
 
+#: the value of the system's ``ap/mode`` property for each mode
+MODE_CODE = {FlightMode.GUIDED: 0.0, FlightMode.WINGS_LEVEL: 1.0, FlightMode.LOITER: 2.0}
+
+
 @dataclass(frozen=True)
 class ControllerGains:
     """Autopilot gains; units in the names.
@@ -75,7 +88,9 @@ class ControllerGains:
     integrates a rate (rad/s) into rad, ``climb_i`` a climb rate into metres.
     Rate-loop terms are multiplied by the airspeed scaler
     ``scaling_speed_m_s / V`` (clipped to ``[scaler_min, scaler_max]``).
-    Tuned on shoal_uav between 16 and 28 m/s at 120 Hz.
+    Tuned on shoal_uav between 16 and 28 m/s at 120 Hz.  Each field is the JSBSim
+    property ``ap/gain/<field>`` of the autopilot system, whose XML defaults are
+    these.
     """
 
     # roll
@@ -115,27 +130,87 @@ class ControllerGains:
     scaler_max: float = 2.0
 
 
-def _clip(x: float, lo: float, hi: float) -> float:
-    return lo if x < lo else hi if x > hi else x
+GAIN_FIELDS: tuple[str, ...] = tuple(f.name for f in dataclasses.fields(ControllerGains))
+
+
+def gain_property(field_name: str) -> str:
+    """The JSBSim property holding gain ``field_name`` of :class:`ControllerGains`."""
+    return f"ap/gain/{field_name}"
+
+
+#: the autopilot system's interface properties (other than the gains)
+AP_ENGAGED = "ap/engaged"
+AP_EVERY = "ap/every"
+AP_PHASE = "ap/phase"
+AP_RUN = "ap/run"
+AP_DT = "ap/dt-s"
+AP_MODE = "ap/mode"
+AP_BANK_CMD = "ap/bank-cmd-rad"
+AP_LOITER_BANK = "ap/loiter-bank-rad"
+AP_BANK_LIMIT = "ap/bank-limit-rad"
+AP_AIRSPEED_SP = "ap/airspeed-sp-mps"
+AP_ALTITUDE_SP = "ap/altitude-sp-m"
+AP_THETA_TRIM = "ap/theta-trim-rad"
+AP_THROTTLE_TRIM = "ap/throttle-trim-norm"
+AP_INTEGRATORS = ("ap/roll/i", "ap/yaw/i", "ap/alt/i", "ap/pitch/i", "ap/speed/i")
+AP_BANK_DEMAND = "ap/roll/bank-demand-rad"
+#: (latched copy the loops read, JSBSim source) of each sampled sensor
+AP_SENSORS = (("ap/sensor/phi-rad", "attitude/phi-rad"), ("ap/sensor/theta-rad", "attitude/theta-rad"),
+              ("ap/sensor/p-rad_sec", "velocities/p-rad_sec"), ("ap/sensor/q-rad_sec", "velocities/q-rad_sec"),
+              ("ap/sensor/r-rad_sec", "velocities/r-rad_sec"), ("ap/sensor/h-sl-ft", "position/h-sl-ft"),
+              ("ap/sensor/v-down-fps", "velocities/v-down-fps"))
+
+
+class _Prop:
+    """A float attribute stored in one JSBSim property of the controller's FDM."""
+
+    def __init__(self, path: str, doc: str, cached: bool = True) -> None:
+        self.path = path
+        self.cached = cached  # False: always written (a fleet may write it directly too)
+        self.__doc__ = doc
+
+    def __set_name__(self, owner, name) -> None:
+        self.name = name
+
+    def __get__(self, obj, objtype=None):
+        if obj is None:
+            return self
+        return obj._get[self.path]()
+
+    def __set__(self, obj, value) -> None:
+        if self.cached:
+            obj._write(self.path, float(value))
+        else:
+            obj._set[self.path](float(value))
 
 
 class FlightController:
-    """Bank / altitude / airspeed autopilot on one JSBSim instance.
+    """The autopilot of one JSBSim instance: setpoints, mode, limits and gains.
 
     Parameters
     ----------
-    fdm : jsbsim.FGFDMExec, already loaded (and normally trimmed).
+    fdm : jsbsim.FGFDMExec with the ``shoal_uav`` model loaded (and normally trimmed).
     airspeed_m_s : true-airspeed setpoint.
     altitude_m : altitude setpoint, height above mean sea level (JSBSim's
         ``position/h-sl-ft``).
-    bank_limit_rad : the bank command is clipped to +-this.
+    bank_limit_rad : the bank demand is clipped to +-this.
     gains : :class:`ControllerGains`.
     loiter_bank_rad : bank flown in :attr:`FlightMode.LOITER`.
+    every : the loops run on every ``every``-th FDM step (FDM rate / autopilot rate);
+        their period is ``every`` FDM steps.
+    phase : FDM steps since the loops last ran (0: they run in the next step), so that
+        aircraft started at different times can share one schedule.
 
-    Call :meth:`capture_trim` after a JSBSim trim (the constructor does it
-    once), so that the integrators start from the trimmed surface and
-    throttle positions.
+    The constructor captures the trim (:meth:`capture_trim`) and engages the
+    autopilot: from the next ``FGFDMExec.run()`` on it flies the aircraft.
     """
+
+    bank_cmd_rad = _Prop(AP_BANK_CMD, "bank command used in GUIDED, right wing down positive (rad)",
+                         cached=False)
+    loiter_bank_rad = _Prop(AP_LOITER_BANK, "bank flown in LOITER, positive = clockwise (rad)")
+    bank_limit_rad = _Prop(AP_BANK_LIMIT, "the bank demand is limited to +-this (rad)")
+    airspeed_sp_m_s = _Prop(AP_AIRSPEED_SP, "true-airspeed setpoint (m/s)")
+    altitude_sp_m = _Prop(AP_ALTITUDE_SP, "altitude setpoint above mean sea level (m)")
 
     def __init__(
         self,
@@ -145,72 +220,108 @@ class FlightController:
         bank_limit_rad: float = math.radians(45.0),
         gains: ControllerGains | None = None,
         loiter_bank_rad: float = math.radians(20.0),
+        every: int = 1,
+        phase: int = 0,
     ) -> None:
         if not 0.0 < bank_limit_rad < math.radians(80.0):
             raise ValueError(f"bank limit {bank_limit_rad} rad outside (0, 80 deg)")
-        self.gains = gains if gains is not None else ControllerGains()
-        self.airspeed_sp_m_s = float(airspeed_m_s)
-        self.altitude_sp_m = float(altitude_m)
-        self.bank_limit_rad = float(bank_limit_rad)
-        self.loiter_bank_rad = float(loiter_bank_rad)
-        self.mode = FlightMode.GUIDED
-        self.bank_cmd_rad = 0.0
-
+        every = int(every)
+        if every < 1 or not 0 <= int(phase) < every:
+            raise ValueError(f"need every >= 1 and 0 <= phase < every, got {every}, {phase}")
         node = fdm.get_property_manager().get_node
-
-        def getter(path):
+        if node(AP_ENGAGED) is None:
+            raise RuntimeError("this JSBSim model has no shoal_autopilot system (property ap/engaged)")
+        paths = (AP_ENGAGED, AP_EVERY, AP_PHASE, AP_RUN, AP_DT, AP_MODE, AP_BANK_CMD, AP_LOITER_BANK,
+                 AP_BANK_LIMIT, AP_AIRSPEED_SP, AP_ALTITUDE_SP, AP_THETA_TRIM, AP_THROTTLE_TRIM,
+                 AP_BANK_DEMAND, *AP_INTEGRATORS, *(gain_property(f) for f in GAIN_FIELDS),
+                 *(p for pair in AP_SENSORS for p in pair), "fcs/aileron-cmd-norm", "fcs/rudder-cmd-norm",
+                 "fcs/elevator-cmd-norm", "fcs/throttle-cmd-norm")
+        self._get, self._set = {}, {}
+        for path in paths:
             n = node(path)
             if n is None:
                 raise KeyError(f"JSBSim property {path!r} not found")
-            return n.get_double_value
-
-        def setter(path):
-            n = node(path, True)
-            return n.set_double_value
-
-        # sensors
-        self._phi = getter("attitude/phi-rad")
-        self._theta = getter("attitude/theta-rad")
-        self._p = getter("velocities/p-rad_sec")
-        self._q = getter("velocities/q-rad_sec")
-        self._r = getter("velocities/r-rad_sec")
-        self._ny = getter("accelerations/Ny")
-        self._vt_fps = getter("velocities/vt-fps")
-        self._h_ft = getter("position/h-sl-ft")
-        self._vdown_fps = getter("velocities/v-down-fps")
-        # actuators (and read-back of the values the trim left there)
-        self._get_ail = getter("fcs/aileron-cmd-norm")
-        self._get_ele = getter("fcs/elevator-cmd-norm")
-        self._get_rud = getter("fcs/rudder-cmd-norm")
-        self._get_thr = getter("fcs/throttle-cmd-norm")
-        self._set_ail = setter("fcs/aileron-cmd-norm")
-        self._set_ele = setter("fcs/elevator-cmd-norm")
-        self._set_rud = setter("fcs/rudder-cmd-norm")
-        self._set_thr = setter("fcs/throttle-cmd-norm")
-
+            self._get[path] = n.get_double_value
+            self._set[path] = n.set_double_value
+        self._cache: dict[str, float] = {}  # last value written per property
+        self.every = every
+        self._write(AP_EVERY, float(every))
+        self._write(AP_DT, every * float(fdm.get_delta_t()))
+        self._mode = FlightMode.GUIDED
+        self._write(AP_MODE, MODE_CODE[self._mode])
+        self._gains = None
+        self.gains = gains if gains is not None else ControllerGains()
+        self.airspeed_sp_m_s = airspeed_m_s
+        self.altitude_sp_m = altitude_m
+        self.bank_limit_rad = bank_limit_rad
+        self.loiter_bank_rad = loiter_bank_rad
+        self.bank_cmd_rad = 0.0
         self.capture_trim()
+        self.engage(phase)
 
     # ------------------------------------------------------------------ setup
+    def _write(self, path: str, value: float) -> None:
+        if self._cache.get(path) != value:
+            self._set[path](value)
+            self._cache[path] = value
+
     def capture_trim(self) -> None:
         """Start the integrators from the current (trimmed) commands and attitude."""
-        self._i_roll = self._get_ail()
-        self._i_yaw = self._get_rud()
-        self._i_ele = self._get_ele()
-        self._thr_trim = self._get_thr()
-        self._i_speed = 0.0
-        self._theta_base = self._theta()
-        self._i_climb = 0.0
+        g = self._get
+        for path, value in (("ap/roll/i", g["fcs/aileron-cmd-norm"]()), ("ap/yaw/i", g["fcs/rudder-cmd-norm"]()),
+                            ("ap/pitch/i", g["fcs/elevator-cmd-norm"]()), ("ap/alt/i", 0.0),
+                            ("ap/speed/i", 0.0), (AP_THROTTLE_TRIM, g["fcs/throttle-cmd-norm"]()),
+                            (AP_THETA_TRIM, g["attitude/theta-rad"]())):
+            self._set[path](value)  # integrator states are owned by the loops: always written
+            self._cache.pop(path, None)
+
+    def engage(self, phase: int = 0) -> None:
+        """Let the loops fly the aircraft from the next FDM step on (``phase``: see the class).
+
+        The sensors are latched now (the system latches them itself at the end of every
+        frame that precedes a run of the loops)."""
+        for latched, source in AP_SENSORS:
+            self._set[latched](self._get[source]())
+        self._set[AP_PHASE](float(phase))
+        self._set[AP_RUN](1.0 if phase == 0 else 0.0)
+        self._set[AP_ENGAGED](1.0)
+        self._cache[AP_ENGAGED] = 1.0
+
+    def disengage(self) -> None:
+        """Stop the loops; the servo commands keep their last values."""
+        self._set[AP_ENGAGED](0.0)
+        self._set[AP_RUN](0.0)
+        self._cache[AP_ENGAGED] = 0.0
+
+    @property
+    def engaged(self) -> bool:
+        return self._get[AP_ENGAGED]() != 0.0
+
+    # ------------------------------------------------------------ setpoints
+    @property
+    def mode(self) -> FlightMode:
+        return self._mode
+
+    @mode.setter
+    def mode(self, mode: FlightMode) -> None:
+        self._mode = FlightMode(mode)
+        self._write(AP_MODE, MODE_CODE[self._mode])
 
     def set_mode(self, mode: FlightMode) -> None:
-        self.mode = FlightMode(mode)
+        self.mode = mode
 
     def set_bank_command(self, bank_rad: float) -> None:
-        """Bank command used in GUIDED, right wing down positive (clipped to the limit)."""
-        self.bank_cmd_rad = float(bank_rad)
+        """Bank command used in GUIDED, right wing down positive (limited by the autopilot)."""
+        self.bank_cmd_rad = bank_rad
+
+    @property
+    def bank_setter(self):
+        """The raw setter of the GUIDED bank command (for a fleet writing N of them a tick)."""
+        return self._set[AP_BANK_CMD]
 
     def bank_demand_rad(self) -> float:
         """The bank the roll loop is tracking now (after mode logic and limit)."""
-        mode = self.mode
+        mode = self._mode
         if mode is FlightMode.GUIDED:
             b = self.bank_cmd_rad
         elif mode is FlightMode.LOITER:
@@ -220,141 +331,18 @@ class FlightController:
         lim = self.bank_limit_rad
         return lim if b > lim else -lim if b < -lim else b
 
-    # ------------------------------------------------------------------- step
     @property
     def gains(self) -> ControllerGains:
         return self._gains
 
     @gains.setter
     def gains(self, gains: ControllerGains) -> None:
+        if not isinstance(gains, ControllerGains):
+            raise TypeError(f"expected ControllerGains, got {type(gains).__name__}")
+        for f in GAIN_FIELDS:
+            self._write(gain_property(f), float(getattr(gains, f)))
         self._gains = gains
-        # the hot loop reads its gains from one tuple, unpacked into locals
-        self._k = tuple(getattr(gains, f) for f in _GAIN_ORDER)
 
-    def update(self, dt_s: float, _sin=math.sin, _cos=math.cos) -> None:
-        """Read the sensors, run every loop once, write the four servo commands.
-
-        ``dt_s`` is the time since the previous call (the controller's own period,
-        which may be a whole multiple of the FDM step).
-        """
-        (k_roll_p, pmax, k_roll_rate_p, k_roll_ff, k_roll_i, roll_i_max,
-         k_yaw_p, k_lat_p, k_lat_i, yaw_i_max,
-         k_alt_p, cmax, k_climb_p, k_climb_i, pitch_i_max, pitch_max, pitch_min,
-         k_pitch_p, qmax, k_pitch_rate_p, k_pitch_rate_i, ele_i_max,
-         k_speed_p, k_speed_i, thr_min, thr_max,
-         scaling_speed, scaler_min, scaler_max) = self._k
-        phi = self._phi()
-        theta = self._theta()
-        p = self._p()
-        q = self._q()
-        r = self._r()
-        ny = self._ny()
-        v = self._vt_fps() * FT_TO_M
-        h = self._h_ft() * FT_TO_M
-        hdot = -self._vdown_fps() * FT_TO_M
-
-        v_safe = v if v > 3.0 else 3.0
-        scaler = scaling_speed / v_safe
-        if scaler < scaler_min:
-            scaler = scaler_min
-        elif scaler > scaler_max:
-            scaler = scaler_max
-
-        sin_phi = _sin(phi)
-        cos_phi = _cos(phi)
-        cos_phi_safe = cos_phi if cos_phi > 0.2 else 0.2
-        sin_theta = _sin(theta)
-        cos_theta = _cos(theta)
-        # heading rate of a coordinated level turn at this bank, clockwise positive
-        psi_dot = G_M_S2 * sin_phi / (cos_phi_safe * v_safe)
-
-        # ---- roll: bank angle -> roll rate (+ the body roll rate of a steady turn) -> aileron
-        phi_c = self.bank_demand_rad()
-        p_c = k_roll_p * (phi_c - phi)
-        if p_c > pmax:
-            p_c = pmax
-        elif p_c < -pmax:
-            p_c = -pmax
-        p_c -= psi_dot * sin_theta
-        e_p = p_c - p
-        # integrating the rate error (not the bank error) keeps the roll-in from winding it up
-        i_roll = self._i_roll + k_roll_i * e_p * dt_s * scaler
-        if i_roll > roll_i_max:
-            i_roll = roll_i_max
-        elif i_roll < -roll_i_max:
-            i_roll = -roll_i_max
-        self._i_roll = i_roll
-        ail = scaler * (k_roll_ff * p_c + k_roll_rate_p * e_p) + i_roll
-        self._set_ail(1.0 if ail > 1.0 else -1.0 if ail < -1.0 else ail)
-
-        # ---- turn coordination: yaw damper about the coordinated-turn yaw rate + lateral-acceleration PI
-        r_turn = psi_dot * cos_phi * cos_theta
-        # a positive rudder yaws the nose left, which in the steady state pushes
-        # the side force (and Ny) negative: drive Ny to zero
-        i_yaw = self._i_yaw + k_lat_i * ny * dt_s
-        if i_yaw > yaw_i_max:
-            i_yaw = yaw_i_max
-        elif i_yaw < -yaw_i_max:
-            i_yaw = -yaw_i_max
-        self._i_yaw = i_yaw
-        rud = scaler * (k_yaw_p * (r - r_turn) + k_lat_p * ny) + i_yaw
-        self._set_rud(1.0 if rud > 1.0 else -1.0 if rud < -1.0 else rud)
-
-        # ---- height: altitude -> climb rate -> pitch angle
-        hdot_c = k_alt_p * (self.altitude_sp_m - h)
-        if hdot_c > cmax:
-            hdot_c = cmax
-        elif hdot_c < -cmax:
-            hdot_c = -cmax
-        e_hdot = hdot_c - hdot
-        i_climb = self._i_climb + k_climb_i * e_hdot * dt_s
-        if i_climb > pitch_i_max:
-            i_climb = pitch_i_max
-        elif i_climb < -pitch_i_max:
-            i_climb = -pitch_i_max
-        self._i_climb = i_climb
-        theta_c = self._theta_base + k_climb_p * e_hdot + i_climb
-        if theta_c > pitch_max:
-            theta_c = pitch_max
-        elif theta_c < pitch_min:
-            theta_c = pitch_min
-
-        # ---- pitch: angle -> rate (+ the pitch rate of a level banked turn) -> elevator
-        q_turn = psi_dot * sin_phi * cos_theta
-        q_c = k_pitch_p * (theta_c - theta)
-        if q_c > qmax:
-            q_c = qmax
-        elif q_c < -qmax:
-            q_c = -qmax
-        e_q = q_c + q_turn - q
-        # elevator is trailing-edge-down positive: a nose-up demand needs a negative command
-        i_ele = self._i_ele - k_pitch_rate_i * e_q * dt_s * scaler
-        if i_ele > ele_i_max:
-            i_ele = ele_i_max
-        elif i_ele < -ele_i_max:
-            i_ele = -ele_i_max
-        self._i_ele = i_ele
-        ele = i_ele - scaler * k_pitch_rate_p * e_q
-        self._set_ele(1.0 if ele > 1.0 else -1.0 if ele < -1.0 else ele)
-
-        # ---- airspeed: throttle PI about the trimmed throttle
-        e_v = self.airspeed_sp_m_s - v
-        thr_unsat = self._thr_trim + k_speed_p * e_v + self._i_speed
-        # conditional integration: do not wind up against the throttle stops
-        if not ((thr_unsat >= thr_max and e_v > 0.0) or (thr_unsat <= thr_min and e_v < 0.0)):
-            self._i_speed += k_speed_i * e_v * dt_s
-        self._set_thr(thr_min if thr_unsat < thr_min else thr_max if thr_unsat > thr_max else thr_unsat)
-
-
-# the order in which FlightController.update unpacks its gains
-_GAIN_ORDER = (
-    "roll_angle_p_1_s", "roll_rate_max_rad_s", "roll_rate_p_norm_per_rad_s",
-    "roll_rate_ff_norm_per_rad_s", "roll_rate_i_norm_per_rad", "roll_i_max_norm",
-    "yaw_rate_p_norm_per_rad_s", "lat_accel_p_norm_per_g", "lat_accel_i_norm_per_g_s", "yaw_i_max_norm",
-    "alt_p_1_s", "climb_rate_max_m_s", "climb_p_rad_per_m_s", "climb_i_rad_per_m", "pitch_i_max_rad",
-    "pitch_max_rad", "pitch_min_rad",
-    "pitch_angle_p_1_s", "pitch_rate_max_rad_s", "pitch_rate_p_norm_per_rad_s",
-    "pitch_rate_i_norm_per_rad", "elevator_i_max_norm",
-    "speed_p_norm_per_m_s", "speed_i_norm_per_m", "throttle_min_norm", "throttle_max_norm",
-    "scaling_speed_m_s", "scaler_min", "scaler_max",
-)
+    def gains_in_jsbsim(self) -> ControllerGains:
+        """The gains as the JSBSim properties hold them now."""
+        return ControllerGains(**{f: self._get[gain_property(f)]() for f in GAIN_FIELDS})

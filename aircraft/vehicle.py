@@ -121,7 +121,9 @@ _CAPABILITIES = (M.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | M.MAV_PROTOCOL_CAPABILITY_
                  | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT | M.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
                  | M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST)
 
-#: FlightController gain -> parameter name (at most 16 characters; units as the field's name says)
+#: FlightController gain -> parameter name (at most 16 characters; units as the field's name says).
+#: Setting one replaces the controller's gains, which writes the changed JSBSim property
+#: ``ap/gain/<field>`` of the autopilot system (aircraft/flight_controller.py).
 CONTROLLER_GAIN_PARAMS: dict[str, str] = {
     "roll_angle_p_1_s": "SH_RLL_ANG_P",
     "roll_rate_max_rad_s": "SH_RLL_RATE_MAX",

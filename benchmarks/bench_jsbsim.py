@@ -9,20 +9,32 @@ For N = 10, 50 and 100 shoal_uav aircraft the same run measures
   over the wall time of the stepping loop (fleet set-up and trim, and the metrics
   computed afterwards, are not timed; writing the log is).
   The same runner with the constraint log off (trajectory.parquet only) is reported too.
-* **bare JSBSim**: the same N aircraft trimmed at the same initial states, stepped with
-  ``FGFDMExec.run()`` alone at the same FDM rate for the same simulated time, in the
-  same chunks (one guidance step of FDM steps per aircraft in turn): no autopilot, no
-  property reads, no guidance, no log. This is the floor any runner built on JSBSim's
-  Python binding pays.
+* **bare JSBSim**: the same N aircraft of the very same model files (``shoal_uav`` with
+  its autopilot ``<system>``, which runs inside ``FGFDMExec.run()``), trimmed at the same
+  initial states, the autopilot engaged at the same rate (every 3rd FDM step) with its
+  setpoints fixed (wings level, the start altitude, each aircraft's own airspeed), then
+  stepped with ``FGFDMExec.run()`` alone at the same FDM rate for the same simulated
+  time, in the same chunks (one guidance step of FDM steps per aircraft in turn): no
+  property reads or writes, no guidance, no log. This is the floor any runner built on
+  this model and JSBSim's Python binding pays.
+* **bare JSBSim without the autopilot**: the same, on a copy of the model files with the
+  ``<system file="shoal_autopilot"/>`` line removed (the airframe alone), so that the
+  autopilot's own cost is visible and nobody mistakes the first baseline for the bare
+  airframe.
 
 The figure is the ratio runner RTF / bare RTF (target >= 0.8), and whether 100
 aircraft run faster than real time. The runner's time is also split into the part
-inside ``JsbsimFleet.step`` (JSBSim + autopilot) and the rest (guidance, state
-reads, commands, log). Runs alternate (bare, runner) ``--repeats`` times and the best
-of each is kept, so that a busy second core disturbs the ratio as little as possible.
+inside ``JsbsimFleet.step`` (JSBSim with its autopilot) and the rest (guidance, state
+reads, commands, log). Runs alternate (bare, bare without autopilot, runner, runner
+with the trajectory log only) ``--repeats`` times and the best of each is kept, so
+that a busy second core disturbs the ratio as little as possible.
+
+Real-time factors are simulated time over the process's CPU time (``time.process_time``,
+all threads): on a shared machine that is what one idle core would give, where wall-clock
+figures swing with the other users' load. The wall-clock ratio is printed beside it.
 
 Run on demand (not a test): ``.venv/bin/python benchmarks/bench_jsbsim.py [--quick]
-[--sizes 10 50 100] [--duration 60] [--json out.json]``. One core is used.
+[--sizes 10 50 100] [--duration 60] [--repeats 3] [--json out.json]``. One core is used.
 """
 
 from __future__ import annotations
@@ -30,6 +42,7 @@ from __future__ import annotations
 import argparse
 import json
 import platform
+import shutil
 import tempfile
 import time
 from dataclasses import replace
@@ -37,7 +50,7 @@ from pathlib import Path
 
 import numpy as np
 
-from fdm.jsbsim_fleet import make_trimmed_fdm
+from fdm.jsbsim_fleet import MODEL_NAME, MODEL_ROOT_DIR, engage_fixed_autopilot, make_trimmed_fdm
 from fdm.geo import GeoOrigin, enu_to_geodetic
 from shoal import batch, scenario
 from shoal.swarm import GuidanceCore, SwarmSpec, initial_states
@@ -61,60 +74,106 @@ def bench_scenario(n: int, duration_s: float) -> scenario.Scenario:
     return scenario.parse(doc, f"<bench jsbsim-{n}>")
 
 
-def bare_rtf(sc: scenario.Scenario) -> float:
-    """Real-time factor of bare ``run()`` stepping of the scenario's aircraft."""
+AUTOPILOT_SYSTEM_LINE = '<system file="shoal_autopilot"/>'
+
+
+def model_without_autopilot(tmp: Path) -> str:
+    """A copy of the model files under ``tmp`` with the autopilot system left out; its root dir."""
+    root = tmp / "models"
+    shutil.copytree(MODEL_ROOT_DIR, root)
+    xml = root / "aircraft" / MODEL_NAME / f"{MODEL_NAME}.xml"
+    text = xml.read_text()
+    if text.count(AUTOPILOT_SYSTEM_LINE) != 1:
+        raise RuntimeError(f"{xml}: expected one {AUTOPILOT_SYSTEM_LINE!r}")
+    xml.write_text(text.replace(AUTOPILOT_SYSTEM_LINE, ""))
+    return str(root)
+
+
+def bare_rtf(sc: scenario.Scenario, root_dir: str | None = None) -> dict:
+    """Real-time factors (``cpu``: over this process's CPU time, ``wall``: over wall-clock
+    time) of bare ``run()`` stepping of the scenario's aircraft.
+
+    ``root_dir`` None: the shipped model, its autopilot engaged at the scenario's rate with
+    fixed setpoints; otherwise a model directory without the autopilot system."""
     spec = SwarmSpec.from_scenario(sc)
     core = GuidanceCore.from_scenario(sc, spec)
     pos, heading, _, _ = initial_states(sc, spec, core.path)
     ac = sc.aircraft
     origin = GeoOrigin(ac.origin_lat_deg, ac.origin_lon_deg, ac.origin_h_m)
     lat, lon, h = enu_to_geodetic(pos[:, 0], pos[:, 1], np.full(spec.n, ac.altitude_m), origin)
-    fdms = [make_trimmed_fdm(float(lat[i]), float(lon[i]), float(h[i]), float(heading[i]),
-                             float(spec.speed[i]), fdm_rate_hz=ac.fdm_rate_hz, terrain_m=ac.origin_h_m)
-            for i in range(spec.n)]
+    every = int(round(ac.fdm_rate_hz / ac.controller_rate_hz))
+    fdms = []
+    for i in range(spec.n):
+        f = make_trimmed_fdm(float(lat[i]), float(lon[i]), float(h[i]), float(heading[i]),
+                             float(spec.speed[i]), fdm_rate_hz=ac.fdm_rate_hz, terrain_m=ac.origin_h_m,
+                             root_dir=MODEL_ROOT_DIR if root_dir is None else root_dir)
+        if root_dir is None:
+            engage_fixed_autopilot(f, float(spec.speed[i]), bank_rad=0.0, every=every)
+        fdms.append(f)
     runs = [f.run for f in fdms]
     n_sub = int(round(sc.dt_s * ac.fdm_rate_hz))
     n_ticks = int(round(sc.duration_s / sc.dt_s))
     sub = range(n_sub)
-    t0 = time.perf_counter()
+    c0, t0 = time.process_time(), time.perf_counter()
     for _ in range(n_ticks):
         for run in runs:
             for _ in sub:
                 run()
-    wall = time.perf_counter() - t0
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     del runs, fdms
-    return n_ticks * sc.dt_s / wall
+    return {"cpu": n_ticks * sc.dt_s / cpu, "wall": n_ticks * sc.dt_s / wall}
 
 
 def runner_rtf(sc: scenario.Scenario) -> dict:
+    """``shoal.batch.run`` with both logs (or as ``sc`` says); real-time factors over the
+    process's CPU time and over wall-clock time of the stepping loop."""
+    marks = []  # (simulated s, process CPU s) after every tick
+
+    def progress(t_sim, _duration, _wall):
+        marks.append((t_sim, time.process_time()))
+
     with tempfile.TemporaryDirectory(prefix="bench_jsbsim_") as tmp:
-        res = batch.run(sc, Path(tmp), write_summary=False)
+        res = batch.run(sc, Path(tmp), write_summary=False, progress=progress, progress_every_s=0.0)
     s = res.summary
-    return {"rtf": s["real_time_factor"], "wall_s": s["wall_time_s"],
+    # the CPU clock runs from the end of the first tick to the end of the last one
+    (t_a, c_a), (t_b, c_b) = marks[0], marks[-1]
+    return {"cpu": (t_b - t_a) / (c_b - c_a), "wall": s["real_time_factor"], "wall_s": s["wall_time_s"],
             "fdm_step_wall_s": s.get("fdm_step_wall_s", float("nan")),
             "min_separation_m": s["min_separation"], "violations": s["separation_violations"]}
 
 
-def measure(n: int, duration_s: float, repeats: int) -> dict:
+def measure(n: int, duration_s: float, repeats: int, no_ap_root: str) -> dict:
     sc = bench_scenario(n, duration_s)
     lean = replace(sc, constraint_log=scenario.ConstraintLog.NONE)
-    bare, runs, leans = [], [], []
+    bare, bare_no_ap, runs, leans = [], [], [], []
     for _ in range(repeats):
         bare.append(bare_rtf(sc))
+        bare_no_ap.append(bare_rtf(sc, no_ap_root))
         runs.append(runner_rtf(sc))
         leans.append(runner_rtf(lean))
-    best = max(runs, key=lambda r: r["rtf"])
-    best_lean = max(leans, key=lambda r: r["rtf"])
-    b = max(bare)
-    return {"n": n, "duration_s": duration_s, "bare_rtf": b, "runner_rtf": best["rtf"],
-            "ratio": best["rtf"] / b, "runner_wall_s": best["wall_s"],
-            "runner_traj_log_only_rtf": best_lean["rtf"], "ratio_traj_log_only": best_lean["rtf"] / b,
-            "fdm_share": best["fdm_step_wall_s"] / best["wall_s"],
-            "bare_us_per_aircraft_step": 1e6 / (b * n * sc.aircraft.fdm_rate_hz),
-            "runner_us_per_aircraft_step": 1e6 / (best["rtf"] * n * sc.aircraft.fdm_rate_hz),
-            "all_bare_rtf": bare, "all_runner_rtf": [r["rtf"] for r in runs],
-            "all_runner_traj_log_only_rtf": [r["rtf"] for r in leans],
-            "min_separation_m": best["min_separation_m"], "violations": best["violations"]}
+    rate = sc.aircraft.fdm_rate_hz
+
+    def best(rows, key):
+        return max(r[key] for r in rows)
+
+    b, b0 = best(bare, "cpu"), best(bare_no_ap, "cpu")
+    r, rl = best(runs, "cpu"), best(leans, "cpu")
+    top = max(runs, key=lambda x: x["wall"])
+    return {"n": n, "duration_s": duration_s, "clock": "process CPU time",
+            "bare_rtf": b, "runner_rtf": r, "ratio": r / b,
+            "runner_traj_log_only_rtf": rl, "ratio_traj_log_only": rl / b,
+            "bare_without_autopilot_rtf": b0,
+            "bare_us_per_aircraft_step": 1e6 / (b * n * rate),
+            "runner_us_per_aircraft_step": 1e6 / (r * n * rate),
+            "bare_without_autopilot_us_per_aircraft_step": 1e6 / (b0 * n * rate),
+            "wall_bare_rtf": best(bare, "wall"), "wall_runner_rtf": top["wall"],
+            "wall_ratio": top["wall"] / best(bare, "wall"),
+            "wall_bare_without_autopilot_rtf": best(bare_no_ap, "wall"),
+            "fdm_share": top["fdm_step_wall_s"] / top["wall_s"],
+            "all_bare": bare, "all_bare_without_autopilot": bare_no_ap,
+            "all_runner": [{k: x[k] for k in ("cpu", "wall")} for x in runs],
+            "all_runner_traj_log_only": [{k: x[k] for k in ("cpu", "wall")} for x in leans],
+            "min_separation_m": top["min_separation_m"], "violations": top["violations"]}
 
 
 def main() -> None:
@@ -129,20 +188,34 @@ def main() -> None:
     rows = []
     print(f"# bench_jsbsim: {duration:g} s simulated per run, best of {repeats}; FDM 120 Hz, "
           f"autopilot 40 Hz, guidance 10 Hz; {platform.processor() or platform.machine()}")
-    print("| aircraft | bare JSBSim RTF | runner RTF | ratio | runner RTF, trajectory log only | ratio "
-          "| us/aircraft-step bare / runner | runner time in JSBSim+autopilot |")
-    print("| --- | --- | --- | --- | --- | --- | --- | --- |")
-    for n in args.sizes:
-        r = measure(n, duration, repeats)
-        rows.append(r)
-        print(f"| {n} | {r['bare_rtf']:.1f} | {r['runner_rtf']:.1f} | {r['ratio']:.2f} | "
-              f"{r['runner_traj_log_only_rtf']:.1f} | {r['ratio_traj_log_only']:.2f} | "
-              f"{r['bare_us_per_aircraft_step']:.2f} / {r['runner_us_per_aircraft_step']:.2f} | "
-              f"{100 * r['fdm_share']:.0f} % |", flush=True)
+    print("# bare JSBSim = FGFDMExec.run() alone on the same shoal_uav model files, INCLUDING its "
+          "autopilot <system> (run inside JSBSim at 40 Hz, setpoints fixed: wings level, start "
+          "altitude, own airspeed); no property reads/writes, guidance or log. 'bare, no autopilot' = "
+          "the same with the autopilot system removed from a copy of the model (airframe only).")
+    print("# RTF = simulated time / this process's CPU time (what one idle core gives; the machine "
+          "may be shared); the last column repeats the ratio over wall-clock time.")
+    print("| aircraft | bare JSBSim RTF (model incl. autopilot) | runner RTF | ratio "
+          "| runner RTF, trajectory log only | ratio | bare RTF, no autopilot "
+          "| us/aircraft-step bare / runner / bare no autopilot | runner wall time in JSBSim "
+          "| wall-clock: bare / runner RTF, ratio |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+    with tempfile.TemporaryDirectory(prefix="bench_jsbsim_model_") as tmp:
+        no_ap_root = model_without_autopilot(Path(tmp))
+        for n in args.sizes:
+            r = measure(n, duration, repeats, no_ap_root)
+            rows.append(r)
+            print(f"| {n} | {r['bare_rtf']:.1f} | {r['runner_rtf']:.1f} | {r['ratio']:.2f} | "
+                  f"{r['runner_traj_log_only_rtf']:.1f} | {r['ratio_traj_log_only']:.2f} | "
+                  f"{r['bare_without_autopilot_rtf']:.1f} | "
+                  f"{r['bare_us_per_aircraft_step']:.2f} / {r['runner_us_per_aircraft_step']:.2f} / "
+                  f"{r['bare_without_autopilot_us_per_aircraft_step']:.2f} | "
+                  f"{100 * r['fdm_share']:.0f} % | "
+                  f"{r['wall_bare_rtf']:.1f} / {r['wall_runner_rtf']:.1f}, {r['wall_ratio']:.2f} |", flush=True)
     big = [r for r in rows if r["n"] >= 100]
     verdict = {
         "ratio_target_0_8_met": all(r["ratio"] >= 0.8 for r in rows),
-        "faster_than_real_time_at_100": bool(big and all(r["runner_rtf"] > 1.0 for r in big)),
+        "ratio_target_0_8_met_wall_clock": all(r["wall_ratio"] >= 0.8 for r in rows),
+        "faster_than_real_time_at_100": bool(big and all(r["wall_runner_rtf"] > 1.0 for r in big)),
     }
     print(json.dumps(verdict))
     if args.json is not None:

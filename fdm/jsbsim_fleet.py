@@ -1,9 +1,10 @@
 """A fleet of JSBSim fixed-wing aircraft behind the :class:`fdm.base.Fleet` protocol.
 
 One ``jsbsim.FGFDMExec`` per aircraft, each flying the project's
-``shoal_uav`` model (``aircraft/models``) under an
-:class:`aircraft.flight_controller.FlightController` that tracks the bank
-command and holds altitude and airspeed.
+``shoal_uav`` model (``aircraft/models``), whose autopilot system
+(``Systems/shoal_autopilot.xml``) tracks the bank command and holds altitude and
+airspeed inside JSBSim; an :class:`aircraft.flight_controller.FlightController`
+per aircraft is its Python face (setpoints, mode, gains as properties).
 
 Frames.  The fleet talks ENU (x east, y north, metres; course counter-clockwise
 from east, radians).  JSBSim talks geodetic position and a heading ``psi``
@@ -13,12 +14,14 @@ geodetic<->ENU pair); the heading convention is converted in exactly one place,
 the course is measured from JSBSim's ground-velocity vector
 (``velocities/v-north-fps``, ``v-east-fps``), never from ``psi``.
 
-Step.  ``step(dt_s)`` runs ``round(dt_s * fdm_rate_hz)`` FDM steps on every
-flying aircraft, calling the flight controller before every
-``fdm_rate_hz / controller_rate_hz``-th one (default: before each; the servo
-commands are held in between, as on an autopilot whose loop is slower than the
-physics).  The time actually simulated is that whole number of FDM steps;
-:attr:`JsbsimFleet.sim_time_s` keeps the total.
+Step.  ``step(dt_s)`` runs ``round(dt_s * fdm_rate_hz)`` FDM steps
+(``FGFDMExec.run()``) on every flying aircraft and nothing else: the autopilot
+loops run inside ``run()`` on every ``fdm_rate_hz / controller_rate_hz``-th FDM
+step (default: each; the servo commands are held in between, as on an autopilot
+whose loop is slower than the physics), on one schedule for the whole fleet.  The
+bank commands are written once per :meth:`JsbsimFleet.command`, the outputs read
+once after the last FDM step.  The time actually simulated is that whole number
+of FDM steps; :attr:`JsbsimFleet.sim_time_s` keeps the total.
 
 Parked aircraft (e.g. on a mother ship) have no JSBSim instance: they are
 reported where :meth:`JsbsimFleet.park` put them and are created, trimmed and
@@ -182,11 +185,12 @@ class JsbsimFleet:
     wind_enu_m_s : constant wind (east, north, up), m/s.
     turbulence : :class:`Turbulence` or None.
     origin_h_m : height of the origin above mean sea level; the terrain is put there.
-    gains : :class:`ControllerGains` shared by every aircraft.
-    controller_rate_hz : rate of the flight controller (autopilot loops); the FDM
-        rate divided by it must be a whole number. Default: every FDM step. Between
-        two controller updates the servo commands are held, as on an autopilot
-        whose main loop is slower than the physics.
+    gains : :class:`ControllerGains` shared by every aircraft (each aircraft's
+        controller can be given its own later).
+    controller_rate_hz : rate of the autopilot loops; the FDM rate divided by it
+        must be a whole number. Default: every FDM step. Between two runs of the
+        loops the servo commands are held, as on an autopilot whose main loop is
+        slower than the physics.
     parked : optional (N,) bool. A parked aircraft (e.g. waiting on a mother
         ship) has no JSBSim instance: it is reported at the position and course
         given to :meth:`park` (initially ``pos_m``, ``course_rad``), wings level at
@@ -256,6 +260,7 @@ class JsbsimFleet:
         self._fdms: list = [None] * n
         self._controllers: list = [None] * n
         self._reader_of: list = [None] * n
+        self._runs: list = []
         self._flying = ~parked_mask
         try:
             for i in np.flatnonzero(self._flying):
@@ -300,8 +305,9 @@ class JsbsimFleet:
         if v.shape[0] != self._n:
             raise ValueError(f"expected {self._n} bank commands, got {v.shape[0]}")
         self._bank_cmd = v.copy()
-        for i, ctrl in self._flying_ctrls:
-            ctrl.bank_cmd_rad = float(v[i])
+        # one property write per flying aircraft (node handles held since the launch)
+        for set_bank, b in zip(self._bank_setters, v[self._flying_idx].tolist()):
+            set_bank(b)
 
     def set_mode(self, mode: FlightMode, index=None) -> None:
         """Set the flight mode of every flying aircraft, or of aircraft ``index`` (int or iterable)."""
@@ -352,38 +358,15 @@ class JsbsimFleet:
         if n_sub < 1:
             raise ValueError(f"dt_s={dt_s} is shorter than one FDM step ({self.fdm_dt_s} s)")
         prev_course = self._snapshot[3]
-        every = self._ctrl_every
-        dt_ctrl = every * self.fdm_dt_s
-        phase = self._ctrl_phase
+        sub = range(n_sub)
         t0 = time.perf_counter()
-        if phase == 0 and n_sub % every == 0:
-            # the usual case: whole controller periods; the inner loop is unrolled for 3
-            blocks = range(n_sub // every)
-            if every == 3:
-                for update, run in self._loops:
-                    for _ in blocks:
-                        update(dt_ctrl)
-                        run()
-                        run()
-                        run()
-            else:
-                per = range(every)
-                for update, run in self._loops:
-                    for _ in blocks:
-                        update(dt_ctrl)
-                        for _ in per:
-                            run()
-        else:
-            # which of the n_sub FDM steps start with a controller update (same for every aircraft)
-            sched = [(phase + s) % every == 0 for s in range(n_sub)]
-            for update, run in self._loops:
-                for upd in sched:
-                    if upd:
-                        update(dt_ctrl)
-                    run()
+        # JSBSim only: the autopilot runs inside run() on its own schedule
+        for run in self._runs:
+            for _ in sub:
+                run()
         self.wall_time_in_step_s += time.perf_counter() - t0
-        self._ctrl_phase = (phase + n_sub) % every
-        self.aircraft_fdm_steps += n_sub * len(self._loops)
+        self._ctrl_phase = (self._ctrl_phase + n_sub) % self._ctrl_every
+        self.aircraft_fdm_steps += n_sub * len(self._runs)
         stepped_s = n_sub * self.fdm_dt_s
         self.sim_time_s += stepped_s
         self._snapshot = self._read()
@@ -408,8 +391,9 @@ class JsbsimFleet:
     def close(self) -> None:
         """Drop every JSBSim instance (each ``FGFDMExec`` is freed with its last reference)."""
         n = getattr(self, "_n", 0)
-        self._loops = []
-        self._flying_ctrls = []
+        self._runs = []
+        self._bank_setters = []
+        self._getters = []
         self._flying_idx = np.empty(0, dtype=np.int64)
         self._reader_of = [None] * n
         self._controllers = [None] * n
@@ -439,12 +423,15 @@ class JsbsimFleet:
         )
         if self.turbulence is not None:
             _apply_turbulence(fdm, self.turbulence, self.turbulence.seed + i)
+        # engages the autopilot system on the fleet's schedule
         ctrl = FlightController(
             fdm,
             airspeed_m_s=float(self._airspeed_sp[i]),
             altitude_m=float(h_sl),
             bank_limit_rad=self.bank_limit_rad,
             gains=self.gains,
+            every=self._ctrl_every,
+            phase=self._ctrl_phase,
         )
         node = fdm.get_property_manager().get_node
         self._reader_of[i] = tuple(
@@ -465,9 +452,9 @@ class JsbsimFleet:
     def _rebuild(self) -> None:
         """Cache the per-aircraft bound methods of the flying aircraft, in id order."""
         self._flying_idx = np.flatnonzero(self._flying)
-        self._flying_ctrls = [(int(i), self._controllers[i]) for i in self._flying_idx]
-        self._loops = [(self._controllers[i].update, self._fdms[i].run) for i in self._flying_idx]
-        self._readers = [self._reader_of[i] for i in self._flying_idx]
+        self._runs = [self._fdms[i].run for i in self._flying_idx]
+        self._bank_setters = [self._controllers[i].bank_setter for i in self._flying_idx]
+        self._getters = [g for i in self._flying_idx for g in self._reader_of[i]]
 
     def _read(self):
         n = self._n
@@ -480,7 +467,7 @@ class JsbsimFleet:
         phi = np.empty(n)
         fly = self._flying_idx
         if fly.size:
-            raw = np.array([[f() for f in rd] for rd in self._readers], dtype=float)
+            raw = np.array([g() for g in self._getters], dtype=float).reshape(fly.size, 7)
             lat[fly], lon[fly] = raw[:, 0], raw[:, 1]
             h_sl[fly] = raw[:, 2] * FT_TO_M
             vn, ve = raw[:, 3] * FT_TO_M, raw[:, 4] * FT_TO_M
@@ -517,16 +504,32 @@ class JsbsimFleet:
         return self.aircraft_fdm_steps / self.wall_time_in_step_s
 
 
-def bare_step_throughput(n_aircraft: int = 10, seconds: float = 5.0, fdm_rate_hz: float = 120.0) -> float:
+def engage_fixed_autopilot(fdm, airspeed_m_s: float, bank_rad: float = 0.0, every: int = 1,
+                           gains: ControllerGains | None = None) -> None:
+    """Engage the model's autopilot system on a trimmed ``fdm`` with fixed setpoints
+    (bank ``bank_rad``, the current altitude, ``airspeed_m_s``), its loops every
+    ``every``-th FDM step, and let go of the Python side: afterwards ``run()`` alone flies
+    the aircraft, as in :meth:`JsbsimFleet.step`."""
+    ctrl = FlightController(fdm, airspeed_m_s, fdm["position/h-sl-ft"] * FT_TO_M, gains=gains, every=every)
+    ctrl.bank_cmd_rad = bank_rad
+
+
+def bare_step_throughput(n_aircraft: int = 10, seconds: float = 5.0, fdm_rate_hz: float = 120.0,
+                         autopilot_every: int | None = 1) -> float:
     """Aircraft-FDM-steps per second of bare JSBSim: the same trimmed model, ``run()`` only.
 
-    No flight controller, no property reads: the floor any runner built on
-    JSBSim pays.  Set-up (loading and trimming) is not timed.
+    The model's autopilot system runs inside ``run()`` with fixed setpoints (level at
+    22 m/s) every ``autopilot_every``-th step (None: left disengaged). No property
+    reads or writes, no Python per step: the floor any runner built on this model and
+    JSBSim's Python binding pays.  Set-up (loading and trimming) is not timed.
     """
     fdms = [
         make_trimmed_fdm(47.0, 8.0, 100.0, 0.0, 22.0, fdm_rate_hz=fdm_rate_hz)
         for _ in range(n_aircraft)
     ]
+    if autopilot_every is not None:
+        for f in fdms:
+            engage_fixed_autopilot(f, 22.0, every=autopilot_every)
     runs = [f.run for f in fdms]
     n_steps = int(round(seconds * fdm_rate_hz))
     rng = range(n_steps)
@@ -539,7 +542,7 @@ def bare_step_throughput(n_aircraft: int = 10, seconds: float = 5.0, fdm_rate_hz
 
 
 def controlled_step_throughput(n_aircraft: int = 10, seconds: float = 5.0, fdm_rate_hz: float = 120.0) -> float:
-    """Aircraft-FDM-steps per second of :class:`JsbsimFleet` (controller every FDM step)."""
+    """Aircraft-FDM-steps per second of :class:`JsbsimFleet` (autopilot every FDM step)."""
     pos = np.stack((np.arange(n_aircraft) * 100.0, np.zeros(n_aircraft)), axis=-1)
     with JsbsimFleet(47.0, 8.0, pos, 0.0, 22.0, 100.0, fdm_rate_hz=fdm_rate_hz) as fleet:
         fleet.command(np.full(n_aircraft, math.radians(20.0)))

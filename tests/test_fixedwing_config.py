@@ -221,6 +221,21 @@ def test_autopilot_at_40_hz_tracks_a_bank_step_like_at_120_hz():
     assert r40 == pytest.approx(r120, abs=0.03) and o40 == pytest.approx(o120, abs=0.3)
 
 
+def test_launched_aircraft_join_the_fleets_autopilot_schedule():
+    """The autopilot runs inside each JSBSim instance on its own clock; an aircraft
+    launched in the middle of an autopilot period starts on the fleet's phase."""
+    pos = np.array([[0.0, 0.0], [500.0, 0.0]])
+    with JsbsimFleet(47.0, 8.0, pos, 0.0, 22.0, 100.0, controller_rate_hz=40.0,
+                     parked=[False, True]) as fleet:
+        fleet.step(1 / 120)  # one FDM step into the 3-step period
+        fleet.launch([1])
+        phases = []
+        for _ in range(4):
+            fleet.step(1 / 120)
+            phases.append([f["ap/phase"] for f in fleet.fdms])
+        assert phases == [[2.0, 2.0], [0.0, 0.0], [1.0, 1.0], [2.0, 2.0]]
+
+
 def test_unflyable_launch_is_a_shoal_error():
     class Broken:
         def launch(self, ids):

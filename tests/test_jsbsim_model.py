@@ -4,12 +4,13 @@ The bounds below are the ones stated in aircraft/models/README.md ("Measured
 behaviour"): measured values with a margin.
 """
 
+import dataclasses
 import math
 
 import numpy as np
 import pytest
 
-from aircraft.flight_controller import FlightMode
+from aircraft.flight_controller import GAIN_FIELDS, ControllerGains, FlightController, FlightMode, gain_property
 from fdm.base import CommandKind, Fleet
 from fdm.jsbsim_fleet import JsbsimFleet, Turbulence, bare_step_throughput, make_trimmed_fdm
 
@@ -171,6 +172,128 @@ def test_bank_limit_and_modes():
         s = fleet.state()
         assert math.degrees(s.bank_rad[0]) == pytest.approx(-15.0, abs=1.0)
         assert s.turn_rate_rad_s[0] > 0.0
+
+
+def test_autopilot_system_defaults_are_the_controller_gains():
+    """The autopilot <system>'s XML defaults (used by anyone loading the model without
+    shoal's Python) are ControllerGains' defaults, one property per field."""
+    fdm = make_trimmed_fdm(47.0, 8.0, 100.0, 0.0, 22.0, fdm_rate_hz=RATE_HZ)
+    defaults = ControllerGains()
+    for f in GAIN_FIELDS:
+        assert fdm[gain_property(f)] == pytest.approx(getattr(defaults, f), abs=1e-12), f
+
+
+def test_autopilot_is_off_through_the_trim_and_engaged_by_the_controller():
+    fdm = make_trimmed_fdm(47.0, 8.0, 100.0, 0.0, 22.0, fdm_rate_hz=RATE_HZ)
+    assert fdm["ap/engaged"] == 0.0
+    fdm["ap/bank-cmd-rad"] = math.radians(30.0)  # ignored while disengaged
+    ail = fdm["fcs/aileron-cmd-norm"]
+    for _ in range(60):
+        fdm.run()
+    assert fdm["fcs/aileron-cmd-norm"] == ail and abs(fdm["attitude/phi-deg"]) < 1.0
+    ctrl = FlightController(fdm, 22.0, fdm["position/h-sl-ft"] * 0.3048, every=3)
+    assert ctrl.engaged and fdm["ap/every"] == 3 and fdm["ap/dt-s"] == pytest.approx(3 * DT)
+    assert ctrl.bank_cmd_rad == 0.0  # the controller starts wings level
+    ctrl.set_bank_command(math.radians(30.0))
+    for _ in range(int(3 * RATE_HZ)):
+        fdm.run()
+    assert fdm["attitude/phi-deg"] == pytest.approx(30.0, abs=1.0)
+    ctrl.disengage()
+    ail = fdm["fcs/aileron-cmd-norm"]
+    fdm.run()
+    assert fdm["fcs/aileron-cmd-norm"] == ail  # servo commands held
+
+
+class _ReferenceLaw:
+    """The autopilot's law in plain Python, run between ``run()`` calls on a model whose
+    own autopilot system stays disengaged: what the XML system must reproduce exactly
+    (same operations in the same order, sensors read before the frame)."""
+
+    def __init__(self, fdm, airspeed, bank_limit, gains=ControllerGains()):
+        self.f, self.k, self.v_sp, self.lim = fdm, gains, airspeed, bank_limit
+        self.alt_sp = fdm["position/h-sl-ft"] * 0.3048
+        self.i_roll, self.i_yaw = fdm["fcs/aileron-cmd-norm"], fdm["fcs/rudder-cmd-norm"]
+        self.i_ele, self.thr_trim = fdm["fcs/elevator-cmd-norm"], fdm["fcs/throttle-cmd-norm"]
+        self.theta_trim, self.i_climb, self.i_speed = fdm["attitude/theta-rad"], 0.0, 0.0
+        self.bank = 0.0
+
+    def update(self, dt):
+        f, k = self.f, self.k
+        clip = lambda x, lo, hi: lo if x < lo else hi if x > hi else x  # noqa: E731
+        phi, theta = f["attitude/phi-rad"], f["attitude/theta-rad"]
+        p, q, r, ny = f["velocities/p-rad_sec"], f["velocities/q-rad_sec"], f["velocities/r-rad_sec"], f["accelerations/Ny"]
+        v = f["velocities/vt-fps"] * 0.3048
+        v_safe = max(v, 3.0)
+        scaler = clip(k.scaling_speed_m_s / v_safe, k.scaler_min, k.scaler_max)
+        psi_dot = G * math.sin(phi) / (max(math.cos(phi), 0.2) * v_safe)
+        p_c = clip(k.roll_angle_p_1_s * (clip(self.bank, -self.lim, self.lim) - phi),
+                   -k.roll_rate_max_rad_s, k.roll_rate_max_rad_s) - psi_dot * math.sin(theta)
+        self.i_roll = clip(self.i_roll + k.roll_rate_i_norm_per_rad * (p_c - p) * dt * scaler,
+                           -k.roll_i_max_norm, k.roll_i_max_norm)
+        f["fcs/aileron-cmd-norm"] = clip(scaler * (k.roll_rate_ff_norm_per_rad_s * p_c
+                                                   + k.roll_rate_p_norm_per_rad_s * (p_c - p)) + self.i_roll, -1, 1)
+        self.i_yaw = clip(self.i_yaw + k.lat_accel_i_norm_per_g_s * ny * dt, -k.yaw_i_max_norm, k.yaw_i_max_norm)
+        r_turn = psi_dot * math.cos(phi) * math.cos(theta)
+        f["fcs/rudder-cmd-norm"] = clip(scaler * (k.yaw_rate_p_norm_per_rad_s * (r - r_turn)
+                                                  + k.lat_accel_p_norm_per_g * ny) + self.i_yaw, -1, 1)
+        e_hdot = clip(k.alt_p_1_s * (self.alt_sp - f["position/h-sl-ft"] * 0.3048),
+                      -k.climb_rate_max_m_s, k.climb_rate_max_m_s) + f["velocities/v-down-fps"] * 0.3048
+        self.i_climb = clip(self.i_climb + k.climb_i_rad_per_m * e_hdot * dt, -k.pitch_i_max_rad, k.pitch_i_max_rad)
+        theta_c = clip(self.theta_trim + k.climb_p_rad_per_m_s * e_hdot + self.i_climb, k.pitch_min_rad, k.pitch_max_rad)
+        e_q = (clip(k.pitch_angle_p_1_s * (theta_c - theta), -k.pitch_rate_max_rad_s, k.pitch_rate_max_rad_s)
+               + psi_dot * math.sin(phi) * math.cos(theta) - q)
+        self.i_ele = clip(self.i_ele - k.pitch_rate_i_norm_per_rad * e_q * dt * scaler,
+                          -k.elevator_i_max_norm, k.elevator_i_max_norm)
+        f["fcs/elevator-cmd-norm"] = clip(self.i_ele - scaler * k.pitch_rate_p_norm_per_rad_s * e_q, -1, 1)
+        e_v = self.v_sp - v
+        thr = self.thr_trim + k.speed_p_norm_per_m_s * e_v + self.i_speed
+        if not ((thr >= k.throttle_max_norm and e_v > 0) or (thr <= k.throttle_min_norm and e_v < 0)):
+            self.i_speed += k.speed_i_norm_per_m * e_v * dt
+        f["fcs/throttle-cmd-norm"] = clip(thr, k.throttle_min_norm, k.throttle_max_norm)
+
+
+@pytest.mark.parametrize("every", [3, 1])
+def test_autopilot_system_flies_exactly_the_reference_law(every):
+    lim = math.radians(45.0)
+    xml = make_trimmed_fdm(47.0, 8.0, 100.0, 0.4, 20.0, fdm_rate_hz=RATE_HZ)
+    ctrl = FlightController(xml, 20.0, xml["position/h-sl-ft"] * 0.3048, bank_limit_rad=lim, every=every)
+    ref_fdm = make_trimmed_fdm(47.0, 8.0, 100.0, 0.4, 20.0, fdm_rate_hz=RATE_HZ)
+    ref = _ReferenceLaw(ref_fdm, 20.0, lim)
+    k = 0
+    for bank_deg in (25.0, -60.0, 5.0):  # -60 is beyond the limit
+        ctrl.bank_cmd_rad = ref.bank = math.radians(bank_deg)
+        for _ in range(240):
+            if k % every == 0:
+                ref.update(every * DT)
+            ref_fdm.run()
+            xml.run()
+            k += 1
+        for prop in ("attitude/phi-rad", "attitude/theta-rad", "position/lat-geod-deg", "position/h-sl-ft",
+                     "velocities/vt-fps", "fcs/aileron-cmd-norm", "fcs/throttle-cmd-norm"):
+            assert xml[prop] == ref_fdm[prop], prop  # bit for bit
+    assert abs(xml["attitude/phi-deg"] - 5.0) < 1.0
+
+
+def test_gains_are_jsbsim_properties_settable_at_run_time():
+    with _fleet() as fleet:
+        ctrl, fdm = fleet.controllers[0], fleet.fdms[0]
+        slow = dataclasses.replace(ctrl.gains, roll_rate_max_rad_s=0.2)
+        ctrl.gains = slow
+        assert fdm[gain_property("roll_rate_max_rad_s")] == 0.2
+        assert ctrl.gains_in_jsbsim() == slow
+        fleet.command([math.radians(30.0)])
+        fleet.step(1.0)
+        # the roll-rate demand is limited to 0.2 rad/s (11.5 deg/s): about 11 deg after 1 s
+        assert 6.0 < math.degrees(fleet.state().bank_rad[0]) < 14.0
+        ctrl.gains = ControllerGains()
+        fleet.step(1.0)
+        assert math.degrees(fleet.state().bank_rad[0]) == pytest.approx(30.0, abs=1.0)
+        # setpoints and limits are properties too, read back from JSBSim
+        ctrl.airspeed_sp_m_s = 20.0
+        ctrl.altitude_sp_m = 110.0
+        ctrl.bank_limit_rad = math.radians(35.0)
+        assert fdm["ap/airspeed-sp-mps"] == 20.0 and fdm["ap/altitude-sp-m"] == 110.0
+        assert ctrl.bank_limit_rad == pytest.approx(math.radians(35.0))
 
 
 # ------------------------------------------------------------------ the fleet

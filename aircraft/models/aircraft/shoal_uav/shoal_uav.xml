@@ -176,6 +176,14 @@
   </propulsion>
 
   <!--
+    The autopilot (bank, altitude and airspeed hold, turn coordination, modes) runs
+    inside JSBSim: Systems/shoal_autopilot.xml, loaded before the servo channels
+    below so that its commands reach the servos in the same frame. It stays off
+    (ap/engaged = 0) until aircraft/flight_controller.py engages it after the trim.
+  -->
+  <system file="shoal_autopilot"/>
+
+  <!--
     Servos: command (norm, -1..1) + trim -> first-order lag (hobby servo,
     about 30 rad/s bandwidth) with a rate limit -> surface angle.
     Rate limit 6 norm/s = 120 deg/s of aileron (20 deg per norm), close to a
