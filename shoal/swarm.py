@@ -106,6 +106,16 @@ class GuidanceCore:
         return cls(spec or SwarmSpec.from_scenario(sc), sc.path.build(), g.ke, g.kd, g.gvf_law,
                    g.sensing_range, g.lg_guard, g.neighbour_rate, g.verlet_skin, g.max_outward_deg)
 
+    def _reference(self, pos, heading, speed, active):
+        """(active ids, (N,) GVF turn rates; 0 for inactive) or (ids, None) if none is active."""
+        members = np.flatnonzero(active)
+        if members.size == 0:
+            return members, None
+        w_ref = np.zeros(self.spec.n)
+        w_ref[members] = gvf_omega_ref(self.path, pos[members], heading[members], speed[members],
+                                       self.ke, self.kd, self.spec.sigma[members], self.law)
+        return members, w_ref
+
     def decide(self, pos: np.ndarray, vel: np.ndarray, heading: np.ndarray, speed: np.ndarray,
                active: np.ndarray, omega_last: np.ndarray) -> Decision:
         """Turn rates for the active robots (inactive ones get 0).
@@ -114,15 +124,9 @@ class GuidanceCore:
         (rad) and ground speed; active : (N,) bool; omega_last : (N,) last applied rates.
         """
         sp = self.spec
-        n = sp.n
-        w_ref = np.zeros(n)
-        members = np.flatnonzero(active)
-        if members.size == 0:
-            z = np.zeros(n)
-            e = np.empty(0, dtype=np.int64)
-            return Decision(z, z, z, np.zeros(n, dtype=np.int64), e, e, None)
-        w_ref[members] = gvf_omega_ref(self.path, pos[members], heading[members], speed[members],
-                                       self.ke, self.kd, sp.sigma[members], self.law)
+        members, w_ref = self._reference(pos, heading, speed, active)
+        if w_ref is None:
+            return _idle(sp.n)
         pi, pj = self.neighbours.pairs(pos, members)
         static = obstacle = None
         if self._any_static or self._any_ignore or self._any_obstacle:
@@ -132,7 +136,7 @@ class GuidanceCore:
                 pi, pj, rel = pi[keep], pj[keep], rel[keep]
             static = rel == 1
             obstacle = rel == 3
-        known = np.full(n, self.neighbour_rate is NeighbourRate.KNOWN)
+        known = np.full(sp.n, self.neighbour_rate is NeighbourRate.KNOWN)
         step = swarm_law(pos, vel, w_ref, pi, pj, omega_last=omega_last, omega_known=known,
                          omega_max=sp.omega_max, r=sp.c3bf_r, d=sp.d, gamma=sp.gamma, sigma=sp.sigma,
                          lg_guard=self.lg_guard, static_pair=static, unknown_rate_pair=obstacle)
@@ -163,15 +167,9 @@ class GuidanceCore:
         own states are used; neighbours come from ``pairs``).
         """
         sp = self.spec
-        n = sp.n
-        w_ref = np.zeros(n)
-        members = np.flatnonzero(active)
-        if members.size == 0:
-            z = np.zeros(n)
-            e = np.empty(0, dtype=np.int64)
-            return Decision(z, z, z, np.zeros(n, dtype=np.int64), e, e, None)
-        w_ref[members] = gvf_omega_ref(self.path, pos[members], heading[members], speed[members],
-                                       self.ke, self.kd, sp.sigma[members], self.law)
+        members, w_ref = self._reference(pos, heading, speed, active)
+        if w_ref is None:
+            return _idle(sp.n)
         pi, pj = pairs.i, pairs.j
         pj_pos, pj_vel, pj_w, known, r_pair = pairs.pos, pairs.vel, pairs.omega, pairs.known, pairs.r
         spread = getattr(pairs, "spread", None)
@@ -195,6 +193,12 @@ class GuidanceCore:
                                omega_max=sp.omega_max, d=sp.d, gamma=sp.gamma, sigma=sp.sigma,
                                lg_guard=self.lg_guard, pj_spread=spread)
         return self._finish(pos, heading, active, members, w_ref, step, pi, pj)
+
+
+def _idle(n: int) -> Decision:
+    z = np.zeros(n)
+    e = np.empty(0, dtype=np.int64)
+    return Decision(z, z, z, np.zeros(n, dtype=np.int64), e, e, None)
 
 
 @dataclass
