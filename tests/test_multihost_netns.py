@@ -8,12 +8,11 @@ test creates and deletes (198.18.77.0/24, the benchmarking range of RFC 2544).
 
 import json
 import os
-import shutil
 import subprocess
 import sys
-import uuid
 
 import pytest
+from netns_support import run as _run, veth_namespaces
 
 HOST_SCRIPT = r"""
 import json, sys, time
@@ -50,40 +49,9 @@ for link in links.values():
 """
 
 
-def _run(cmd):
-    return subprocess.run(cmd, capture_output=True, text=True)
-
-
 @pytest.fixture
 def two_hosts():
-    if shutil.which("ip") is None:
-        pytest.skip("iproute2 ('ip') is not installed: cannot create network namespaces")
-    tag = uuid.uuid4().hex[:6]
-    ns = [f"shoal_{tag}_a", f"shoal_{tag}_b"]
-    probe = _run(["ip", "netns", "add", ns[0]])
-    if probe.returncode != 0:
-        pytest.skip(f"network namespaces not allowed here: {probe.stderr.strip()}")
-    try:
-        steps = [
-            ["ip", "netns", "add", ns[1]],
-            ["ip", "link", "add", f"v{tag}a", "type", "veth", "peer", "name", f"v{tag}b"],
-            ["ip", "link", "set", f"v{tag}a", "netns", ns[0]],
-            ["ip", "link", "set", f"v{tag}b", "netns", ns[1]],
-            ["ip", "-n", ns[0], "addr", "add", "198.18.77.1/24", "dev", f"v{tag}a"],
-            ["ip", "-n", ns[1], "addr", "add", "198.18.77.2/24", "dev", f"v{tag}b"],
-            ["ip", "-n", ns[0], "link", "set", f"v{tag}a", "up"],
-            ["ip", "-n", ns[1], "link", "set", f"v{tag}b", "up"],
-            ["ip", "-n", ns[0], "link", "set", "lo", "up"],
-            ["ip", "-n", ns[1], "link", "set", "lo", "up"],
-        ]
-        for cmd in steps:
-            r = _run(cmd)
-            if r.returncode != 0:
-                pytest.skip(f"cannot build the two-host network ({' '.join(cmd)}): {r.stderr.strip()}")
-        yield ns
-    finally:
-        for n in ns:
-            _run(["ip", "netns", "del", n])
+    yield from veth_namespaces("shoal", "v", "198.18.77.1", "198.18.77.2")
 
 
 def test_a_swarm_split_across_two_hosts_exchanges_states(two_hosts):

@@ -28,15 +28,14 @@ import json
 import math
 import os
 import queue
-import shutil
 import subprocess
 import sys
 import tempfile
 import threading
-import uuid
 
 import numpy as np
 import pytest
+from netns_support import run as _run, veth_namespaces
 
 from comms import faults as fm
 from comms import netem
@@ -81,42 +80,12 @@ link.close()
 """
 
 
-def _run(cmd, **kw):
-    return subprocess.run(cmd, capture_output=True, text=True, **kw)
-
-
 @pytest.fixture(scope="module")
 def netns_pair():
     if os.name != "posix" or not hasattr(os, "geteuid") or os.geteuid() != 0:
         pytest.skip("needs root to create network namespaces and nftables rules")
-    if shutil.which("ip") is None:
-        pytest.skip("iproute2 ('ip') is not installed: cannot create network namespaces")
-    tag = uuid.uuid4().hex[:6]
-    ns = [f"shoalwf_{tag}_a", f"shoalwf_{tag}_b"]
-    probe = _run(["ip", "netns", "add", ns[0]])
-    if probe.returncode != 0:
-        pytest.skip(f"network namespaces not allowed here: {probe.stderr.strip()}")
-    try:
-        steps = [
-            ["ip", "netns", "add", ns[1]],
-            ["ip", "link", "add", f"wf{tag}a", "type", "veth", "peer", "name", f"wf{tag}b"],
-            ["ip", "link", "set", f"wf{tag}a", "netns", ns[0]],
-            ["ip", "link", "set", f"wf{tag}b", "netns", ns[1]],
-            ["ip", "-n", ns[0], "addr", "add", f"{A_ADDR}/24", "dev", f"wf{tag}a"],
-            ["ip", "-n", ns[1], "addr", "add", f"{B_ADDR}/24", "dev", f"wf{tag}b"],
-            ["ip", "-n", ns[0], "link", "set", f"wf{tag}a", "up"],
-            ["ip", "-n", ns[1], "link", "set", f"wf{tag}b", "up"],
-            ["ip", "-n", ns[0], "link", "set", "lo", "up"],
-            ["ip", "-n", ns[1], "link", "set", "lo", "up"],
-        ]
-        for cmd in steps:
-            r = _run(cmd)
-            if r.returncode != 0:
-                pytest.skip(f"cannot build the two-namespace network ({' '.join(cmd)}): {r.stderr.strip()}")
-        yield ns
-    finally:
-        for n in ns:
-            _run(["ip", "netns", "del", n])  # deletes the veth pair and any nftables table in it
+    # deleting a namespace deletes its veth end and any nftables table in it
+    yield from veth_namespaces("shoalwf", "wf", A_ADDR, B_ADDR)
 
 
 class Host:
