@@ -268,10 +268,11 @@ class Channel:
         alive = offered.copy()
         delay = np.zeros((R, n))
         fifo = False
+        senders = np.arange(n)
         for idx, rule in enumerate(spec.rules):
             if isinstance(rule, Silent):
                 if rule.from_s <= t_s < rule.until_s:
-                    hit = alive & np.isin(np.arange(n), rule.aircraft)[None, :]
+                    hit = alive & np.isin(senders, rule.aircraft)[None, :]
                     c.dropped_silent += int(hit.sum())
                     alive &= ~hit
             elif isinstance(rule, Partition):
@@ -298,15 +299,15 @@ class Channel:
             elif isinstance(rule, Loss):
                 if rule.scope.active(t_s) and rule.p > 0:
                     m = alive & self._mask(idx, rule.scope)
-                    hit = m & (uniform(spec.seed, idx, 0, self.receivers, np.arange(n), k) < rule.p)
+                    hit = m & (uniform(spec.seed, idx, 0, self.receivers, senders, k) < rule.p)
                     c.dropped_loss += int(hit.sum())
                     alive &= ~hit
             elif isinstance(rule, BurstLoss):
                 if rule.scope.active(t_s):
                     bad = self._burst_bad.setdefault(idx, np.zeros((R, n), dtype=bool))
                     m = alive & self._mask(idx, rule.scope)
-                    u_step = uniform(spec.seed, idx, 1, self.receivers, np.arange(n), k)
-                    u_loss = uniform(spec.seed, idx, 2, self.receivers, np.arange(n), k)
+                    u_step = uniform(spec.seed, idx, 1, self.receivers, senders, k)
+                    u_loss = uniform(spec.seed, idx, 2, self.receivers, senders, k)
                     new_bad = np.where(bad, u_step >= rule.p_exit, u_step < rule.p_enter)
                     bad[m] = new_bad[m]
                     p = np.where(bad, rule.loss_bad, rule.loss_good)
@@ -316,11 +317,11 @@ class Channel:
             elif isinstance(rule, Delay):
                 if rule.scope.active(t_s):
                     m = self._mask(idx, rule.scope)
-                    u = uniform(spec.seed, idx, 3, self.receivers, np.arange(n), k)
+                    u = uniform(spec.seed, idx, 3, self.receivers, senders, k)
                     if rule.distribution == "uniform":
                         jit = rule.jitter_s * u
                     else:
-                        u2 = uniform(spec.seed, idx, 4, self.receivers, np.arange(n), k)
+                        u2 = uniform(spec.seed, idx, 4, self.receivers, senders, k)
                         z = np.sqrt(-2.0 * np.log(np.maximum(1.0 - u, 1e-300))) * np.cos(2 * np.pi * u2)
                         jit = rule.jitter_s * np.minimum(np.abs(z), 3.0)
                     delay += np.where(m, rule.delay_s + jit, 0.0)

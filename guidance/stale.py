@@ -140,22 +140,17 @@ def apply(spec: StaleSpec, x, y, course, speed, omega, omega_known, age, omega_m
         trusted = omega_known & (age <= spec.rate_trust_s) & ~lost
     if spec.predict == "none":
         px, py, pc = x, y, course
-        assumed = np.where(trusted, omega, 0.0)
-        err_age = age
     else:
         turning = trusted if spec.predict == "constant_turn" else np.zeros(age.shape, bool)
         px, py, pc = predict(x, y, course, speed, omega, age, turning)
-        assumed = np.where(turning, omega, 0.0)
-        err_age = age
-    if margin_age is not None:
-        err_age = np.asarray(margin_age, dtype=float)
+    err_age = age if margin_age is None else np.asarray(margin_age, dtype=float)
     r = np.broadcast_to(r_i, age.shape).astype(float)
     if spec.margin:
         if spec.predict == "none":
             # no prediction: the state can be off by the whole path flown since
             m = speed * err_age
         else:
-            m = prediction_error_bound(speed, assumed, omega_max_j, err_age)
+            m = prediction_error_bound(speed, np.where(turning, omega, 0.0), omega_max_j, err_age)
         m = np.minimum(m, spec.margin_cap_r * r)
         dist = np.hypot(px - own_x, py - own_y)
         r = np.maximum(r, np.minimum(r + m, 0.98 * dist))
