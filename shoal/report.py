@@ -210,10 +210,7 @@ def _plots(sweep: Sweep, cells: list[Cell], out: Path) -> list[Path]:
     a2.set_ylabel("pair-ticks closer than r, mean per run")
     a1.set_title(f"{sweep.name}: separation violations")
     legend(a1)
-    fig.tight_layout()
-    files.append(out / "violations.png")
-    fig.savefig(files[-1], dpi=110)
-    plt.close(fig)
+    files.append(_save(plt, fig, out / "violations.png"))
     # min separation
     fig, ax = plt.subplots(figsize=(7.5, 4.5))
     if one_r:
@@ -228,10 +225,7 @@ def _plots(sweep: Sweep, cells: list[Cell], out: Path) -> list[Path]:
         ax.set_ylabel(f"min separation / r (smallest over {n_seeds} seed{'s' * (n_seeds > 1)})")
     ax.set_title(f"{sweep.name}: closest approach")
     legend(ax)
-    fig.tight_layout()
-    files.append(out / "min_separation.png")
-    fig.savefig(files[-1], dpi=110)
-    plt.close(fig)
+    files.append(_save(plt, fig, out / "min_separation.png"))
     # path error and effort
     fig, (a1, a2, a3) = plt.subplots(3, 1, figsize=(7.5, 9), sharex=True)
     draw(a1, lambda c: _mean(c.path_error))
@@ -243,8 +237,12 @@ def _plots(sweep: Sweep, cells: list[Cell], out: Path) -> list[Path]:
     a3.set_ylabel("mean |u_safe| (rad/s)\nmean over seeds")
     a1.set_title(f"{sweep.name}: path error and avoidance effort")
     legend(a1)
-    fig.tight_layout()
-    files.append(out / "effort.png")
-    fig.savefig(files[-1], dpi=110)
-    plt.close(fig)
+    files.append(_save(plt, fig, out / "effort.png"))
     return files
+
+
+def _save(plt, fig, path: Path) -> Path:
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

@@ -216,6 +216,13 @@ def _fail(file: str, where: str, msg: str):
     raise SweepError(f"{file}: [{where}] {msg}")
 
 
+def _only(file: str, where: str, table: dict, allowed, what: str = "key") -> None:
+    """Fail on the first key of ``table`` not in ``allowed``, naming it (``where`` + key)."""
+    unknown = sorted(set(table) - set(allowed))
+    if unknown:
+        _fail(file, f"{where}{unknown[0]}", f"unknown {what}; expected one of {', '.join(sorted(allowed))}")
+
+
 def load_sweep(path: str | Path, *, seeds: int | None = None, duration_s: float | None = None,
                validate: bool = True) -> Sweep:
     """Read a sweep file, expand its runs, and check every key against the scenario.
@@ -233,15 +240,11 @@ def load_sweep(path: str | Path, *, seeds: int | None = None, duration_s: float 
         raise SweepError(f"{file}: not UTF-8 text ({exc.reason} at byte {exc.start})") from None
     except tomllib.TOMLDecodeError as exc:
         raise SweepError(f"{file}: not valid TOML: {exc}") from None
-    unknown = sorted(set(doc) - TOP_KEYS)
-    if unknown:
-        _fail(file, unknown[0], f"unknown section; expected one of {', '.join(sorted(TOP_KEYS))}")
+    _only(file, "", doc, TOP_KEYS, "section")
     sw = doc.get("sweep")
     if not isinstance(sw, dict):
         _fail(file, "sweep", "missing section (it names the scenario: scenario = \"...\")")
-    unknown = sorted(set(sw) - SWEEP_KEYS)
-    if unknown:
-        _fail(file, f"sweep.{unknown[0]}", f"unknown key; expected one of {', '.join(sorted(SWEEP_KEYS))}")
+    _only(file, "sweep.", sw, SWEEP_KEYS)
 
     # base scenario
     scen = sw.get("scenario")
@@ -334,9 +337,7 @@ def load_sweep(path: str | Path, *, seeds: int | None = None, duration_s: float 
     rep = doc.get("report", {})
     if not isinstance(rep, dict):
         _fail(file, "report", "must be a table")
-    unknown = sorted(set(rep) - REPORT_KEYS)
-    if unknown:
-        _fail(file, f"report.{unknown[0]}", f"unknown key; expected one of {', '.join(sorted(REPORT_KEYS))}")
+    _only(file, "report.", rep, REPORT_KEYS)
     x = rep.get("x")
     if x is not None and x not in dict(grid):
         _fail(file, "report.x", f"{x!r} is not a grid key; grid keys are {[k for k, _ in grid]}")
