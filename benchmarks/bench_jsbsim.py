@@ -6,8 +6,9 @@ For N = 10, 50 and 100 shoal_uav aircraft the same run measures
   parameters, every aircraft flying from t = 0: random start in a band around the
   ellipse, every pair in its safe set), writing trajectory.parquet and
   constraints.parquet as ``shoal run`` does. Its real-time factor is simulated time
-  over the wall time of the stepping loop (fleet set-up and trim, and the metrics
-  computed afterwards, are not timed; writing the log is).
+  over the time from the end of the first tick to the closed log files: fleet set-up
+  and trim, the first tick (where the compiled guidance kernels are loaded from their
+  cache) and the metrics are not timed; every later tick and writing the whole log are.
   The same runner with the constraint log off (trajectory.parquet only) is reported too.
 * **bare JSBSim**: the same N aircraft of the very same model files (``shoal_uav`` with
   its autopilot ``<system>``, which runs inside ``FGFDMExec.run()``), trimmed at the same
@@ -52,7 +53,7 @@ import numpy as np
 
 from fdm.jsbsim_fleet import MODEL_NAME, MODEL_ROOT_DIR, engage_fixed_autopilot, make_trimmed_fdm
 from fdm.geo import GeoOrigin, enu_to_geodetic
-from shoal import batch, scenario
+from shoal import analysis, batch, scenario
 from shoal.swarm import GuidanceCore, SwarmSpec, initial_states
 
 
@@ -133,11 +134,14 @@ def runner_rtf(sc: scenario.Scenario) -> dict:
         marks.append((t_sim, time.process_time()))
 
     with tempfile.TemporaryDirectory(prefix="bench_jsbsim_") as tmp:
-        res = batch.run(sc, Path(tmp), write_summary=False, progress=progress, progress_every_s=0.0)
-    s = res.summary
-    # the CPU clock runs from the end of the first tick to the end of the last one
-    (t_a, c_a), (t_b, c_b) = marks[0], marks[-1]
-    return {"cpu": (t_b - t_a) / (c_b - c_a), "wall": s["real_time_factor"], "wall_s": s["wall_time_s"],
+        res = batch.run(sc, Path(tmp), write_summary=False, progress=progress, progress_every_s=0.0,
+                        metrics=False)
+        c_end = time.process_time()  # the log files are closed
+        s = res.summary
+        s.update(analysis.summarize(Path(tmp), sc))
+    # the CPU clock runs from the end of the first tick to the closed log files
+    t_a, c_a = marks[0]
+    return {"cpu": (sc.duration_s - t_a) / (c_end - c_a), "wall": s["real_time_factor"], "wall_s": s["wall_time_s"],
             "fdm_step_wall_s": s.get("fdm_step_wall_s", float("nan")),
             "min_separation_m": s["min_separation"], "violations": s["separation_violations"]}
 

@@ -30,6 +30,8 @@ class FleetState:
     airspeed_m_s : (N,) true airspeed, or None.
     bank_rad : (N,) bank angle, right wing down positive, or None.
     lat_deg, lon_deg : (N,) geodetic position, or None.
+    vel : (N, 2) horizontal ground velocity when the backend measures it directly
+        (read it as :attr:`vel_m_s`), else None.
     """
 
     pos_m: np.ndarray
@@ -41,10 +43,13 @@ class FleetState:
     bank_rad: np.ndarray | None = None
     lat_deg: np.ndarray | None = None
     lon_deg: np.ndarray | None = None
+    vel: np.ndarray | None = None
 
     @property
     def vel_m_s(self) -> np.ndarray:
         """(N, 2) horizontal ground velocity, ENU."""
+        if self.vel is not None:
+            return self.vel
         return self.ground_speed_m_s[:, None] * np.stack(
             (np.cos(self.course_rad), np.sin(self.course_rad)), axis=-1
         )

@@ -23,6 +23,7 @@ function accepts scalars or numpy arrays (broadcast together).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -43,7 +44,7 @@ class GeoOrigin:
         if not -89.0 <= self.lat_deg <= 89.0:
             raise ValueError(f"origin latitude {self.lat_deg} outside +-89 deg")
 
-    @property
+    @cached_property
     def metres_per_rad(self) -> tuple[float, float]:
         """(east, north) metres per radian of longitude / latitude at the origin."""
         lat0 = np.radians(self.lat_deg)

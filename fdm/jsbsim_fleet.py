@@ -301,12 +301,13 @@ class JsbsimFleet:
         """Bank-angle commands, (N,) radians, right wing down positive.
 
         Commands to parked aircraft are kept and apply from their launch on."""
-        v = np.asarray(values, dtype=float).reshape(-1)
+        v = np.array(values, dtype=float).reshape(-1)
         if v.shape[0] != self._n:
             raise ValueError(f"expected {self._n} bank commands, got {v.shape[0]}")
-        self._bank_cmd = v.copy()
+        self._bank_cmd = v
         # one property write per flying aircraft (node handles held since the launch)
-        for set_bank, b in zip(self._bank_setters, v[self._flying_idx].tolist()):
+        for set_bank, b in zip(self._bank_setters, (v if len(self._bank_setters) == self._n
+                                                    else v[self._flying_idx]).tolist()):
             set_bank(b)
 
     def set_mode(self, mode: FlightMode, index=None) -> None:
@@ -333,8 +334,11 @@ class JsbsimFleet:
             self._flying[idx] = False
             self._rebuild()
             self._snapshot = self._read()
-        else:  # only the parked entries change
-            self._fill_parked(self._snapshot, idx)
+        else:  # only the parked entries change (in a copy: states handed out are views)
+            block = np.array(self._snapshot)
+            self._fill_parked(block, idx)
+            self._snapshot = _frozen_rows(block)
+        self._turn_rate = self._turn_rate.copy()
         self._turn_rate[idx] = 0.0
 
     def launch(self, index) -> None:
@@ -351,6 +355,7 @@ class JsbsimFleet:
             self.launches += 1
         self._rebuild()
         self._snapshot = self._read()
+        self._turn_rate = self._turn_rate.copy()
         self._turn_rate[todo] = 0.0
 
     def step(self, dt_s: float) -> None:
@@ -374,19 +379,20 @@ class JsbsimFleet:
         self._turn_rate = np.where(self._flying, dcourse / stepped_s, 0.0)
 
     def state(self) -> FleetState:
-        lat, lon, h_sl, course, gs, vt, phi = self._snapshot
+        """The state after the last step. Its arrays are read-only views of the fleet's
+        snapshot (each step makes a new one), so holding a state costs no copy."""
+        lat, lon, h_sl, course, gs, vt, phi, ve, vn = self._snapshot
         e, nrt, up = geodetic_to_enu(lat, lon, h_sl, self.origin)
-        return FleetState(
-            pos_m=np.stack((e, nrt), axis=-1),
-            course_rad=course.copy(),
-            ground_speed_m_s=gs.copy(),
-            turn_rate_rad_s=self._turn_rate.copy(),
-            alt_m=up,
-            airspeed_m_s=vt.copy(),
-            bank_rad=phi.copy(),
-            lat_deg=lat.copy(),
-            lon_deg=lon.copy(),
-        )
+        pos = np.empty((self._n, 2))
+        pos[:, 0] = e
+        pos[:, 1] = nrt
+        vel = np.empty((self._n, 2))
+        vel[:, 0] = ve
+        vel[:, 1] = vn
+        turn = self._turn_rate.view()
+        turn.flags.writeable = False
+        return FleetState(pos_m=pos, course_rad=course, ground_speed_m_s=gs, turn_rate_rad_s=turn, alt_m=up,
+                          airspeed_m_s=vt, bank_rad=phi, lat_deg=lat, lon_deg=lon, vel=vel)
 
     def close(self) -> None:
         """Drop every JSBSim instance (each ``FGFDMExec`` is freed with its last reference)."""
@@ -452,48 +458,43 @@ class JsbsimFleet:
     def _rebuild(self) -> None:
         """Cache the per-aircraft bound methods of the flying aircraft, in id order."""
         self._flying_idx = np.flatnonzero(self._flying)
+        self._parked_idx = np.flatnonzero(~self._flying)
         self._runs = [self._fdms[i].run for i in self._flying_idx]
         self._bank_setters = [self._controllers[i].bank_setter for i in self._flying_idx]
         self._getters = [g for i in self._flying_idx for g in self._reader_of[i]]
 
     def _read(self):
         n = self._n
-        lat = np.empty(n)
-        lon = np.empty(n)
-        h_sl = np.empty(n)
-        course = np.empty(n)
-        gs = np.empty(n)
-        vt = np.empty(n)
-        phi = np.empty(n)
         fly = self._flying_idx
+        # rows: lat, lon, h_sl, course, gs, vt, phi, v_east, v_north
+        out = np.empty((9, n))
         if fly.size:
-            raw = np.array([g() for g in self._getters], dtype=float).reshape(fly.size, 7)
-            lat[fly], lon[fly] = raw[:, 0], raw[:, 1]
-            h_sl[fly] = raw[:, 2] * FT_TO_M
-            vn, ve = raw[:, 3] * FT_TO_M, raw[:, 4] * FT_TO_M
-            course[fly] = np.arctan2(vn, ve)
-            gs[fly] = np.hypot(vn, ve)
-            vt[fly] = raw[:, 5] * FT_TO_M
-            phi[fly] = raw[:, 6]
-        snap = (lat, lon, h_sl, course, gs, vt, phi)
-        parked = np.flatnonzero(~self._flying)
-        if parked.size:
-            self._fill_parked(snap, parked)
-        return snap
+            # the getters' order: lat, lon, h, v_north, v_east, vt, phi
+            raw = np.array([g() for g in self._getters], dtype=float).reshape(fly.size, 7).T
+            raw[2:6] *= FT_TO_M  # h, v_north, v_east, vt: ft -> m
+            vn, ve = raw[3], raw[4]
+            out[_RAW_ROWS, fly] = raw[_SNAP_FROM_RAW]
+            out[3, fly] = np.arctan2(vn, ve)
+            out[4, fly] = np.hypot(vn, ve)
+        if fly.size < n:
+            self._fill_parked(out, self._parked_idx)
+        return _frozen_rows(out)
 
     def _fill_parked(self, snap, idx: np.ndarray) -> None:
-        """Write parked aircraft ``idx`` into a snapshot: at the park position and course,
-        at their altitude, wings level, moving at their airspeed setpoint."""
-        lat, lon, h_sl, course, gs, vt, phi = snap
+        """Write parked aircraft ``idx`` into a snapshot block: at the park position and
+        course, at their altitude, wings level, moving at their airspeed setpoint."""
+        lat, lon, h_sl, course, gs, vt, phi, ve, vn = snap
         pp = self._park_pos[idx]
         lat[idx], lon[idx], h_sl[idx] = enu_to_geodetic(pp[:, 0], pp[:, 1], self._alt_sp[idx], self.origin)
         course[idx] = self._park_course[idx]
         gs[idx] = vt[idx] = self._airspeed_sp[idx]
         phi[idx] = 0.0
+        ve[idx] = gs[idx] * np.cos(course[idx])
+        vn[idx] = gs[idx] * np.sin(course[idx])
 
     def _initial_turn_rate(self) -> np.ndarray:
         # before any step: the coordinated-turn rate at the current bank, -g tan(phi) / V
-        _, _, _, _, gs, _, phi = self._snapshot
+        gs, phi = self._snapshot[4], self._snapshot[6]
         return -9.80665 * np.tan(phi) / np.maximum(gs, 1.0)
 
     @property
@@ -502,6 +503,18 @@ class JsbsimFleet:
         if self.wall_time_in_step_s <= 0.0:
             return float("nan")
         return self.aircraft_fdm_steps / self.wall_time_in_step_s
+
+
+# snapshot rows filled straight from the raw reads (lat, lon, h, vt, phi, v_east, v_north) and
+# the raw rows they come from
+_RAW_ROWS = np.array([0, 1, 2, 5, 6, 7, 8])[:, None]
+_SNAP_FROM_RAW = [0, 1, 2, 5, 6, 4, 3]
+
+
+def _frozen_rows(block: np.ndarray) -> tuple:
+    """The rows of a snapshot block as read-only views (states hand them out uncopied)."""
+    block.flags.writeable = False
+    return tuple(block)
 
 
 def engage_fixed_autopilot(fdm, airspeed_m_s: float, bank_rad: float = 0.0, every: int = 1,

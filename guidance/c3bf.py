@@ -26,11 +26,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from guidance import kernels
 
-_EPS = 1e-12
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class PairTerms:
     """C3BF terms of pairs (i overtakes j), each of shape (...,).
 
@@ -77,33 +77,7 @@ def terms_xy(px: np.ndarray, py: np.ndarray, vix: np.ndarray, viy: np.ndarray,
              vjx: np.ndarray, vjy: np.ndarray, r, d) -> PairTerms:
     """:func:`pair_terms` on separate components: relative position p = p_j - p_i
     (px, py) and the two velocities. Same broadcasting; the hot path of the swarm law."""
-    r = np.asarray(r, dtype=float)
-    d = np.asarray(d, dtype=float)
-    vx = vjx - vix
-    vy = vjy - viy
-    dist2 = px * px + py * py
-    dist = np.sqrt(dist2)
-    vnorm = np.sqrt(vx * vx + vy * vy)
-    pv = px * vx + py * vy
-    ratio = dist / r
-    if d.ndim == 0:
-        ratio_dm1 = ratio ** (float(d) - 1.0)
-    else:
-        ratio_dm1 = ratio ** (d - 1.0)
-    rho = r * ratio_dm1 * ratio  # r (|p|/r)^d
-    q2 = dist2 - rho * rho
-    inside = q2 <= 0.0
-    q = np.sqrt(np.maximum(q2, 0.0))
-    h = pv + vnorm * q
-    rho_dot = d * ratio_dm1 * pv / np.maximum(dist, _EPS)
-    lf = vnorm * vnorm + vnorm * (pv - rho * rho_dot) / np.maximum(q, _EPS)
-    scale = q / np.maximum(vnorm, _EPS)
-    scale = np.where(vnorm > _EPS, scale, 0.0)
-    cx = px + vx * scale
-    cy = py + vy * scale
-    # E v = (v_y, -v_x)
-    lg_i = cx * viy - cy * vix
-    lg_j = cy * vjx - cx * vjy
+    rho, q, h, lf, lg_i, lg_j, dist, inside = kernels.c3bf_terms(px, py, vix, viy, vjx, vjy, r, d)
     return PairTerms(rho=rho, q=q, h=h, lf=lf, lg_i=lg_i, lg_j=lg_j, dist=dist, inside=inside)
 
 

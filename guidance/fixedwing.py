@@ -22,7 +22,7 @@ def bank_for_turn_rate(omega_rad_s: np.ndarray, airspeed_m_s: np.ndarray,
     """
     bank = np.arctan(-np.asarray(airspeed_m_s) * np.asarray(omega_rad_s) / G0_M_S2)
     lim = np.asarray(bank_limit_rad, dtype=float)
-    return np.clip(bank, -lim, lim)
+    return np.minimum(np.maximum(bank, -lim), lim)
 
 
 def turn_rate_for_bank(bank_rad: np.ndarray, airspeed_m_s: np.ndarray) -> np.ndarray:

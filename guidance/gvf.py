@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from guidance import kernels
 from guidance.paths import Path
 from guidance.types import GvfLaw
 
@@ -40,6 +41,20 @@ def unit(heading_rad: np.ndarray) -> np.ndarray:
     return np.stack((np.cos(h), np.sin(h)), axis=-1)
 
 
+def path_terms(path: Path, p: np.ndarray) -> tuple:
+    """(e, n_x, n_y, H_xx, H_xy, H_yx, H_yy) of the path at positions p (..., 2): the path
+    error, its normal and its Hessian as separate components (scalars broadcast).
+
+    Uses ``path.terms(p)`` when the path has it (one frame change for all three, the
+    guidance hot path), else ``phi``, ``grad`` and ``hess``."""
+    terms = getattr(path, "terms", None)
+    if terms is not None:
+        return terms(p)
+    n = path.grad(p)
+    h = path.hess(p)
+    return path.phi(p), n[..., 0], n[..., 1], h[..., 0, 0], h[..., 0, 1], h[..., 1, 0], h[..., 1, 1]
+
+
 def field(path: Path, p: np.ndarray, ke: float | np.ndarray, direction: float | np.ndarray = 1
           ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Field vector m_d at positions p (..., 2).
@@ -47,26 +62,22 @@ def field(path: Path, p: np.ndarray, ke: float | np.ndarray, direction: float | 
     Returns (m_d (..., 2), e (...,), n (..., 2)). ``ke`` and ``direction`` broadcast
     over the leading axes.
     """
-    n = path.grad(p)
-    e = path.phi(p)
-    sigma = np.asarray(direction, dtype=float)[..., None]
-    k = np.asarray(ke, dtype=float)[..., None]
-    m_d = sigma * rot_e(n) - k * e[..., None] * n
+    m_d, e, n, _ = _field(path, p, ke, direction, 0.0, 0.0)
     return m_d, e, n
 
 
 def field_rate(path: Path, p: np.ndarray, p_dot: np.ndarray, ke, direction=1) -> np.ndarray:
     """Time derivative of m_d(p(t)) along p_dot (..., 2) -> (..., 2)."""
-    m_d, e, n = field(path, p, ke, direction)
-    return _field_rate(path, p, p_dot, e, n, ke, direction)
+    p_dot = np.asarray(p_dot, dtype=float)
+    return _field(path, p, ke, direction, p_dot[..., 0], p_dot[..., 1])[3]
 
 
-def _field_rate(path, p, p_dot, e, n, ke, direction):
-    hp = np.einsum("...ij,...j->...i", path.hess(p), p_dot)
-    sigma = np.asarray(direction, dtype=float)[..., None]
-    k = np.asarray(ke, dtype=float)[..., None]
-    n_dot_pdot = np.sum(n * p_dot, axis=-1, keepdims=True)
-    return sigma * rot_e(hp) - k * e[..., None] * hp - k * n_dot_pdot * n
+def _field(path, p, ke, direction, pdx, pdy):
+    """(m_d, e, n, m_d_dot along (pdx, pdy)), vectors as (..., 2)."""
+    t = path_terms(path, p)
+    mdx, mdy, ddx, ddy = kernels.gvf_field(*t, direction, ke, pdx, pdy)
+    vec = lambda x, y: np.stack(np.broadcast_arrays(x, y), axis=-1)  # noqa: E731
+    return vec(mdx, mdy), np.broadcast_to(t[0], np.shape(mdx)), vec(t[1], t[2]), vec(ddx, ddy)
 
 
 def omega_ref(path: Path, p: np.ndarray, heading: np.ndarray, speed: np.ndarray,
@@ -88,17 +99,26 @@ def omega_ref(path: Path, p: np.ndarray, heading: np.ndarray, speed: np.ndarray,
     Returns
     -------
     (...,) omega_ref.
+
+    Computed by one compiled kernel (guidance.kernels): this runs for the whole fleet
+    every guidance tick.
     """
-    m_d, e, n = field(path, p, ke, direction)
-    m = unit(heading)
-    if law is GvfLaw.CORRECT:
-        p_dot = np.asarray(speed, dtype=float)[..., None] * m
-    elif law is GvfLaw.PUBLISHED:
-        p_dot = m_d
-    else:  # pragma: no cover - enum exhausted
+    if law is not GvfLaw.CORRECT and law is not GvfLaw.PUBLISHED:  # pragma: no cover - enum exhausted
         raise ValueError(f"unknown GVF law {law!r}")
-    md_dot = _field_rate(path, p, p_dot, e, n, ke, direction)
-    norm2 = np.sum(m_d * m_d, axis=-1)
-    norm2 = np.maximum(norm2, 1e-300)
-    m_d_hat = m_d / np.sqrt(norm2)[..., None]
-    return cross(m_d, md_dot) / norm2 + np.asarray(kd, dtype=float) * cross(m, m_d_hat)
+    return kernels.gvf_omega(*path_terms(path, p), direction, ke, kd, heading, speed, law is GvfLaw.PUBLISHED)
+
+
+def omega_ref_fleet(path: Path, pos: np.ndarray, heading: np.ndarray, speed: np.ndarray, ke: float,
+                    kd: float, sigma: np.ndarray, law: GvfLaw = GvfLaw.CORRECT) -> np.ndarray:
+    """:func:`omega_ref` for a fleet: pos (N, 2), heading, speed, sigma (N,), scalar gains.
+
+    The guidance tick's call: on an ellipse (or circle) one compiled pass does the path
+    terms and the turn rate together; other paths go through :func:`omega_ref`."""
+    consts = getattr(path, "kernel_consts", None)
+    if consts is None:
+        return omega_ref(path, pos, heading, speed, ke, kd, sigma, law)
+    out = np.empty(len(pos))
+    kernels.gvf_omega_ellipse(np.ascontiguousarray(pos, dtype=float), np.ascontiguousarray(heading, dtype=float),
+                              np.ascontiguousarray(speed, dtype=float), np.ascontiguousarray(sigma, dtype=float),
+                              float(ke), float(kd), law is GvfLaw.PUBLISHED, consts, out)
+    return out

@@ -1,16 +1,19 @@
 """Pairs of robots within a sensing range, without an all-pairs search.
 
-A uniform cell list (cell side = range) bins the positions; each robot is compared
-only with the robots in its own and the eight surrounding cells. Everything is
-vectorised: sorting, run-length lookup and pair expansion use numpy primitives,
-so cost grows with N times the local density, not with N^2.
+Up to ``_BRUTE_FORCE_MAX`` robots a compiled all-pairs check (guidance.kernels) is
+the cheapest. Above, a uniform cell list (cell side = range) bins the positions;
+each robot is compared only with the robots in its own and the eight surrounding
+cells. The cell list is vectorised: sorting, run-length lookup and pair expansion
+use numpy primitives, so cost grows with N times the local density, not with N^2.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-_BRUTE_FORCE_MAX = 48  # below this many robots an all-pairs check is cheaper
+from guidance import kernels
+
+_BRUTE_FORCE_MAX = 200  # up to this many robots the compiled all-pairs check is cheaper
 
 
 def pairs_within(pos: np.ndarray, radius: float, members: np.ndarray | None = None
@@ -37,15 +40,9 @@ def pairs_within(pos: np.ndarray, radius: float, members: np.ndarray | None = No
         return empty, empty
     if not radius > 0:
         raise ValueError(f"sensing radius must be > 0, got {radius!r}")
-    sub = pos[idx]
     if m <= _BRUTE_FORCE_MAX or not np.isfinite(radius):
-        a, b = np.nonzero(~np.eye(m, dtype=bool))
-        if np.isfinite(radius):
-            dd = sub[b] - sub[a]
-            keep = dd[:, 0] ** 2 + dd[:, 1] ** 2 <= radius * radius
-            a, b = a[keep], b[keep]
-        return idx[a], idx[b]
-    a, b = _cell_pairs(sub, float(radius))
+        return kernels.pairs_all(np.ascontiguousarray(pos), idx, float(radius) ** 2)
+    a, b = _cell_pairs(pos[idx], float(radius))
     return idx[a], idx[b]
 
 
@@ -124,14 +121,10 @@ class VerletPairs:
             or not np.array_equal(mem, self._members)
         )
         if not stale:
-            disp = pos[mem] - self._ref[mem]
-            stale = float(np.max(disp[:, 0] ** 2 + disp[:, 1] ** 2, initial=0.0)) > (self.skin / 2) ** 2
+            stale = kernels.max_displacement2(pos, self._ref, mem) > (self.skin / 2) ** 2
         if stale:
             self._ci, self._cj = pairs_within(pos, self.radius + self.skin, mem)
             self._ref = pos.copy()
             self._members = mem.copy()
             self.builds += 1
-        dx = pos[:, 0][self._cj] - pos[:, 0][self._ci]
-        dy = pos[:, 1][self._cj] - pos[:, 1][self._ci]
-        keep = dx * dx + dy * dy <= self.radius * self.radius
-        return self._ci[keep], self._cj[keep]
+        return kernels.pairs_closer(pos, self._ci, self._cj, self.radius * self.radius)

@@ -13,9 +13,12 @@ The GVF needs phi to be C^2 and regular (n != 0) near the path.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import Callable, Protocol, runtime_checkable
 
 import numpy as np
+
+from guidance import kernels
 
 
 @runtime_checkable
@@ -78,6 +81,21 @@ class Ellipse(_Framed):
         object.__setattr__(self, "center", (float(center[0]), float(center[1])))
         object.__setattr__(self, "rotation", float(rotation))
         _Framed.__post_init__(self)
+
+    def terms(self, p: np.ndarray) -> tuple:
+        """(phi, grad_x, grad_y, H_xx, H_xy, H_yx, H_yy) at p (..., 2) in one frame change
+        (see :func:`guidance.gvf.path_terms`); the Hessian entries are constants."""
+        p = np.asarray(p, dtype=float)
+        k = self.kernel_consts.tolist()
+        e, gx, gy = kernels.ellipse_terms(p[..., 0], p[..., 1], *k[:8])
+        return e, gx, gy, *k[8:]
+
+    @cached_property
+    def kernel_consts(self) -> np.ndarray:
+        """(cx, cy, R00, R01, R10, R11, 1/a^2, 1/b^2, H_xx, H_xy, H_yx, H_yy): the frame and
+        the constant Hessian, as guidance.kernels takes them."""
+        h = self._hess_world(np.diag([2.0 / self.a**2, 2.0 / self.b**2]))
+        return np.array([*self.center, *self._rot.ravel(), 1.0 / self.a**2, 1.0 / self.b**2, *h.ravel()])
 
     def phi(self, p: np.ndarray) -> np.ndarray:
         q = self._local(p)

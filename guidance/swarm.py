@@ -19,11 +19,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from guidance import kernels
 from guidance.c3bf import PairTerms, pair_terms, terms_xy
 from guidance.gvf import rot_e
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class Constraints:
     """Per-pair results, each (P,): the terms, Psi, u_safe^ij and the rule's flags.
 
@@ -57,23 +58,10 @@ def pair_constraints(p_i: np.ndarray, v_i: np.ndarray, omega_ref_i: np.ndarray,
 
 def _rule(t: PairTerms, omega_ref_i, omega_j, omega_j_known, omega_max_j, gamma, sigma_i,
           lg_guard, omega_j_spread=None) -> Constraints:
-    if omega_j_spread is None:
-        lgj_w = np.where(omega_j_known, t.lg_j * omega_j, -np.abs(t.lg_j) * omega_max_j)
-    else:
-        # omega_j known to lie in [omega_j - spread, omega_j + spread] within +/- omega_max_j:
-        # the worst case of Lg h^j omega_j over that band (its lower end when Lg h^j > 0)
-        lo = np.maximum(omega_j - omega_j_spread, -omega_max_j)
-        hi = np.minimum(omega_j + omega_j_spread, omega_max_j)
-        band = np.where(t.lg_j > 0, t.lg_j * lo, t.lg_j * hi)
-        lgj_w = np.where(omega_j_known, band, -np.abs(t.lg_j) * omega_max_j)
-    psi = t.psi(omega_ref_i, lgj_w, gamma)
-    s_lg = sigma_i * t.lg_i
-    in_ni = s_lg > 0.0
-    want = in_ni & (psi < 0.0)
-    guarded = want & (s_lg < lg_guard)
-    active = want & ~guarded
-    u_ij = np.zeros_like(psi)
-    np.divide(-psi, t.lg_i, out=u_ij, where=active)
+    spread = np.nan if omega_j_spread is None else omega_j_spread
+    psi, u_ij, in_ni, active, guarded = kernels.overtaking_rule(
+        t.lf, t.lg_i, t.lg_j, t.h, omega_ref_i, omega_j, omega_j_known, spread, omega_max_j, gamma, sigma_i,
+        lg_guard)
     return Constraints(terms=t, psi=psi, u_ij=u_ij, in_ni=in_ni, active=active, guarded=guarded)
 
 
@@ -87,7 +75,7 @@ def combine(n: int, pair_i: np.ndarray, c: Constraints, sigma: np.ndarray) -> np
     return np.asarray(sigma, dtype=float) * best
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class SwarmStep:
     """Result of the swarm law for N robots: (N,) omega, u_safe and active-constraint count,
     plus the per-pair :class:`Constraints` for diagnostics."""
@@ -120,26 +108,37 @@ def swarm_law(pos: np.ndarray, vel: np.ndarray, omega_ref: np.ndarray,
         (a non-cooperating obstacle: worst case -|Lg h^j| omega_max_j).
     """
     n = len(pos)
-    vjx = vel[:, 0][pair_j]
-    vjy = vel[:, 1][pair_j]
-    wj = omega_last[pair_j]
-    known = omega_known[pair_j]
-    if static_pair is not None and static_pair.any():
-        moving = ~static_pair
-        vjx = vjx * moving
-        vjy = vjy * moving
-        wj = wj * moving
-        known = known | static_pair
-    if unknown_rate_pair is not None and unknown_rate_pair.any():
-        known = known & ~unknown_rate_pair
-    px = pos[:, 0][pair_j] - pos[:, 0][pair_i]
-    py = pos[:, 1][pair_j] - pos[:, 1][pair_i]
-    t = terms_xy(px, py, vel[:, 0][pair_i], vel[:, 1][pair_i], vjx, vjy,
-                 _gather(r, pair_i), _gather(d, pair_i))
-    c = _rule(t, omega_ref[pair_i], wj, known, _gather(omega_max, pair_j), _gather(gamma, pair_i),
-              _gather(sigma, pair_i), lg_guard)
+    p = len(pair_i)
+    terms = np.empty((9, p))
+    flags = np.empty((4, p), dtype=bool)
+    u_safe, omega = np.empty(n), np.empty(n)
+    n_active = np.empty(n, dtype=np.int64)
+    f8 = lambda x: np.ascontiguousarray(x, dtype=float)  # noqa: E731
+    kernels.swarm_pairs(f8(pos), f8(vel), f8(omega_ref), np.asarray(pair_i, dtype=np.int64),
+                        np.asarray(pair_j, dtype=np.int64), f8(omega_last), np.asarray(omega_known, dtype=bool),
+                        _NONE if static_pair is None else np.asarray(static_pair, dtype=bool),
+                        _NONE if unknown_rate_pair is None else np.asarray(unknown_rate_pair, dtype=bool),
+                        _per_robot(omega_max, n), _per_robot(r, n), _per_robot(d, n), _per_robot(gamma, n),
+                        _per_robot(sigma, n), float(lg_guard), terms, flags, u_safe, omega, n_active)
+    t = PairTerms(rho=terms[0], q=terms[1], h=terms[2], lf=terms[3], lg_i=terms[4], lg_j=terms[5],
+                  dist=terms[6], inside=flags[0])
+    c = Constraints(terms=t, psi=terms[7], u_ij=terms[8], in_ni=flags[1], active=flags[2], guarded=flags[3])
+    return SwarmStep(omega=omega, u_safe=u_safe, n_active=n_active, constraints=c)
+
+
+_NONE = np.zeros(0, dtype=bool)
+
+
+def _per_robot(x, n: int) -> np.ndarray:
+    """(n,) float64 contiguous from a scalar or an (n,) array."""
+    x = np.asarray(x, dtype=float)
+    return np.full(n, float(x)) if x.ndim == 0 else np.ascontiguousarray(x)
+
+
+def _step(n, pair_i, c: Constraints, omega_ref, omega_max, sigma) -> SwarmStep:
+    """u_safe^i from the constraints, omega_i = omega_ref_i + u_safe^i within +/- omega_max_i."""
     u_safe = combine(n, pair_i, c, sigma)
-    omega = np.clip(omega_ref + u_safe, -omega_max, omega_max)
+    omega = np.minimum(np.maximum(omega_ref + u_safe, -omega_max), omega_max)
     n_active = np.bincount(pair_i[c.active], minlength=n)
     return SwarmStep(omega=omega, u_safe=u_safe, n_active=n_active, constraints=c)
 
@@ -162,10 +161,7 @@ def swarm_law_pairs(pos: np.ndarray, vel: np.ndarray, omega_ref: np.ndarray, pai
                  r_pair, _gather(d, pair_i))
     c = _rule(t, omega_ref[pair_i], pj_omega, pj_known, pj_omega_max, _gather(gamma, pair_i),
               _gather(sigma, pair_i), lg_guard, pj_spread)
-    u_safe = combine(n, pair_i, c, sigma)
-    omega = np.clip(omega_ref + u_safe, -omega_max, omega_max)
-    n_active = np.bincount(pair_i[c.active], minlength=n)
-    return SwarmStep(omega=omega, u_safe=u_safe, n_active=n_active, constraints=c)
+    return _step(n, pair_i, c, omega_ref, omega_max, sigma)
 
 
 def outward_guard(u_safe: np.ndarray, heading: np.ndarray, field_dir: np.ndarray, sigma: np.ndarray,

@@ -18,6 +18,7 @@ from typing import Callable
 
 import numpy as np
 
+from guidance.gvf import unit
 from guidance.swarm import assumption_margin, stage_indicator
 from shoal import analysis
 from shoal.log import CONSTRAINT_SCHEMA, TableWriter, trajectory_schema
@@ -40,12 +41,13 @@ class RunResult:
 
 def run(sc: Scenario, out_dir: str | Path | None, *, progress: ProgressFn | None = None,
         progress_every_s: float = 1.0, write_summary: bool = True,
-        mavlink=None) -> RunResult:
+        mavlink=None, metrics: bool = True) -> RunResult:
     """Run a scenario in batch mode; write logs and summary to ``out_dir`` (None: no files).
 
     ``mavlink``: a :class:`shoal.mavlink_loop.MavlinkOptions` to fly every aircraft
     through its own MAVLink endpoint (JSBSim backend only).
-    Returns the summary (metrics computed from the written log when there is one).
+    Returns the summary (metrics computed from the written log when there is one and
+    ``metrics`` is true).
     """
     spec = SwarmSpec.from_scenario(sc)
     core = GuidanceCore.from_scenario(sc, spec)
@@ -86,10 +88,12 @@ def run(sc: Scenario, out_dir: str | Path | None, *, progress: ProgressFn | None
     last_report = wall0
     try:
         if out is not None:
+            path = core.path
             traj = TableWriter(out / "trajectory.parquet",
-                               trajectory_schema(fleet.fixed_wing, mavlink is not None, exchange is not None))
+                               trajectory_schema(fleet.fixed_wing, mavlink is not None, exchange is not None),
+                               derive={"path_error": lambda c: path.phi(np.column_stack((c["x"], c["y"])))})
             if sc.constraint_log is not ConstraintLog.NONE:
-                cons = TableWriter(out / "constraints.parquet", CONSTRAINT_SCHEMA)
+                cons = TableWriter(out / "constraints.parquet", CONSTRAINT_SCHEMA, derive=_CONSTRAINT_DERIVED)
         for k in range(n_ticks + 1):
             t = k * sc.dt_s
             if ships:
@@ -124,7 +128,7 @@ def run(sc: Scenario, out_dir: str | Path | None, *, progress: ProgressFn | None
                     extra["nbr_age_max"] = exchange.max_age(t)
                     extra["nbr_lost"] = np.bincount(pairs.i[pairs.lost], minlength=spec.n).astype(np.int32)
                     extra["cooperating"] = coop.copy()
-                _log_tick(traj, cons, sc, core, t, ids, group_name, st, vel, dec, active, extra)
+                _log_tick(traj, cons, sc, t, ids, group_name, st, dec, active, extra)
             if k == n_ticks:
                 break
             fleet.step(sc.dt_s)
@@ -156,7 +160,7 @@ def run(sc: Scenario, out_dir: str | Path | None, *, progress: ProgressFn | None
         summary["exchange"] = exchange.channel.counters.as_dict()
     if link is not None:
         summary["mavlink"] = link
-    if out is not None:
+    if out is not None and metrics:
         summary.update(analysis.summarize(out, sc))
         if write_summary:
             (out / "summary.json").write_text(json.dumps(summary, indent=2, default=_json_default))
@@ -171,16 +175,16 @@ def _json_default(x):
     return str(x)
 
 
-def _log_tick(traj: TableWriter, cons: TableWriter | None, sc: Scenario, core: GuidanceCore,
-              t: float, ids, group_name, st, vel, dec: Decision, active, extra: dict) -> None:
-    n = len(ids)
-    traj.append(extra | {
-        "t": np.full(n, t), "id": ids, "group": group_name,
+def _log_tick(traj: TableWriter, cons: TableWriter | None, sc: Scenario,
+              t: float, ids, group_name, st, dec: Decision, active, extra: dict) -> None:
+    # the path error is derived from x and y when the log is flushed (TableWriter derive)
+    extra.update({
+        "t": t, "id": ids, "group": group_name,
         "x": st.pos_m[:, 0], "y": st.pos_m[:, 1], "heading": st.course_rad,
         "speed": st.ground_speed_m_s, "omega": dec.omega, "omega_ref": dec.omega_ref,
-        "u_safe": dec.u_safe, "path_error": core.path.phi(st.pos_m), "active": active.copy(),
-        "n_constraints": dec.n_active.astype(np.int32),
+        "u_safe": dec.u_safe, "active": active.copy(), "n_constraints": dec.n_active,
     })
+    traj.append(extra)
     if cons is None or dec.step is None:
         return
     c = dec.step.constraints
@@ -191,9 +195,16 @@ def _log_tick(traj: TableWriter, cons: TableWriter | None, sc: Scenario, core: G
         return
     i, j = dec.pair_i[idx], dec.pair_j[idx]
     cons.append({
-        "t": np.full(idx.size, t), "i": i.astype(np.int32), "j": j.astype(np.int32),
+        "t": t, "i": i.astype(np.int32), "j": j.astype(np.int32),
         "psi": c.psi[idx], "h": c.terms.h[idx], "lg_i": c.terms.lg_i[idx], "lg_j": c.terms.lg_j[idx],
         "dist": c.terms.dist[idx], "in_ni": c.in_ni[idx], "active": c.active[idx],
-        "guarded": c.guarded[idx], "stage": stage_indicator(vel[i], vel[j]),
-        "assumption": assumption_margin(st.pos_m[i], st.pos_m[j], vel[i]),
+        "guarded": c.guarded[idx], "_course_i": st.course_rad[i], "_course_j": st.course_rad[j],
+        "_pos_i": st.pos_m[i], "_pos_j": st.pos_m[j],
     })
+
+
+# stage and assumption from the ground velocities' directions (the course) at flush time
+_CONSTRAINT_DERIVED = {
+    "stage": lambda c: stage_indicator(unit(c["_course_i"]), unit(c["_course_j"])),
+    "assumption": lambda c: assumption_margin(c["_pos_i"], c["_pos_j"], unit(c["_course_i"])),
+}

@@ -60,22 +60,33 @@ def trajectory_schema(fixed_wing: bool, mavlink: bool = False, exchange: bool = 
 
 
 class TableWriter:
-    """Append column dicts of equal-length arrays; flushed to Parquet in row groups."""
+    """Append column dicts of equal-length arrays; flushed to Parquet in row groups.
 
-    def __init__(self, path: str | Path, schema: pa.Schema, flush_rows: int = 200_000) -> None:
+    A column given as a scalar (a tick's time, say) stands for that value on every row
+    of its append. ``derive`` maps column names to functions of the flushed columns
+    (a dict of arrays) that compute them at flush time, over many rows at once, rather
+    than on every append (the trajectory's path error from x and y, for instance).
+    Appended keys outside the schema are buffered for ``derive`` and not written."""
+
+    def __init__(self, path: str | Path, schema: pa.Schema, flush_rows: int = 200_000,
+                 derive: dict | None = None) -> None:
         self.path = Path(path)
         self.schema = schema
         self.flush_rows = int(flush_rows)
+        self.derive = dict(derive or {})
+        unknown = set(self.derive) - set(schema.names)
+        if unknown:
+            raise ValueError(f"{self.path.name}: derived columns {sorted(unknown)} are not in the schema")
         self.rows = 0
-        self._buf: list[dict[str, np.ndarray]] = []
+        self._buf: list[tuple[int, dict]] = []
         self._buffered = 0
         self._writer = pq.ParquetWriter(self.path, schema, compression="zstd")
 
-    def append(self, columns: dict[str, np.ndarray]) -> None:
-        n = len(next(iter(columns.values())))
+    def append(self, columns: dict) -> None:
+        n = next(len(v) for v in columns.values() if np.ndim(v))
         if n == 0:
             return
-        self._buf.append(columns)
+        self._buf.append((n, columns))
         self._buffered += n
         if self._buffered >= self.flush_rows:
             self.flush()
@@ -84,14 +95,16 @@ class TableWriter:
         if not self._buf or self._writer is None:
             return
         cols = {}
-        for f in self.schema:
-            parts = [b[f.name] for b in self._buf]
-            if pa.types.is_string(f.type):
-                cols[f.name] = pa.array(np.concatenate([np.asarray(p, dtype=object) for p in parts]),
-                                        type=f.type)
-            else:
-                cols[f.name] = pa.array(np.concatenate(parts), type=f.type)
-        self._writer.write_table(pa.table(cols, schema=self.schema))
+        strings = {f.name for f in self.schema if pa.types.is_string(f.type)}
+        for name in self._buf[0][1]:
+            parts = [v if np.ndim(v := b[name]) else np.full(n, v) for n, b in self._buf]
+            if name in strings:
+                parts = [np.asarray(p, dtype=object) for p in parts]
+            cols[name] = np.concatenate(parts)
+        for name, fn in self.derive.items():
+            cols[name] = fn(cols)
+        self._writer.write_table(pa.table({f.name: pa.array(cols[f.name], type=f.type) for f in self.schema},
+                                          schema=self.schema))
         self.rows += self._buffered
         self._buf, self._buffered = [], 0
 

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from guidance import GvfLaw, NeighbourRate, Relation
-from guidance.gvf import omega_ref as gvf_omega_ref
+from guidance.gvf import omega_ref_fleet as gvf_omega_ref
 from guidance.c3bf import barrier
 from guidance.fixedwing import max_turn_rate
 from guidance.neighbours import VerletPairs
@@ -71,7 +71,7 @@ class SwarmSpec:
         )
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class Decision:
     """One guidance tick for the whole fleet: (N,) arrays plus the pairs considered."""
 
@@ -99,6 +99,8 @@ class GuidanceCore:
         self._any_static = bool(np.any(spec.relation == 1))
         self._any_ignore = bool(np.any(spec.relation == 2))
         self._any_obstacle = bool(np.any(spec.relation == 3))
+        self._all = np.arange(spec.n)
+        self._known = np.full(spec.n, neighbour_rate is NeighbourRate.KNOWN)
 
     @classmethod
     def from_scenario(cls, sc: Scenario, spec: SwarmSpec | None = None) -> "GuidanceCore":
@@ -108,6 +110,9 @@ class GuidanceCore:
 
     def _reference(self, pos, heading, speed, active):
         """(active ids, (N,) GVF turn rates; 0 for inactive) or (ids, None) if none is active."""
+        if active.all():  # the usual case: no gathers
+            return self._all, gvf_omega_ref(self.path, pos, heading, speed, self.ke, self.kd,
+                                            self.spec.sigma, self.law)
         members = np.flatnonzero(active)
         if members.size == 0:
             return members, None
@@ -136,8 +141,7 @@ class GuidanceCore:
                 pi, pj, rel = pi[keep], pj[keep], rel[keep]
             static = rel == 1
             obstacle = rel == 3
-        known = np.full(sp.n, self.neighbour_rate is NeighbourRate.KNOWN)
-        step = swarm_law(pos, vel, w_ref, pi, pj, omega_last=omega_last, omega_known=known,
+        step = swarm_law(pos, vel, w_ref, pi, pj, omega_last=omega_last, omega_known=self._known,
                          omega_max=sp.omega_max, r=sp.c3bf_r, d=sp.d, gamma=sp.gamma, sigma=sp.sigma,
                          lg_guard=self.lg_guard, static_pair=static, unknown_rate_pair=obstacle)
         return self._finish(pos, heading, active, members, w_ref, step, pi, pj)
@@ -154,8 +158,10 @@ class GuidanceCore:
             if not np.array_equal(guarded, u_safe):
                 u_safe = guarded
                 omega = np.clip(w_ref + u_safe, -sp.omega_max, sp.omega_max)
-        omega = np.where(active, omega, 0.0)
-        return Decision(omega, w_ref, np.where(active, u_safe, 0.0), step.n_active, pi, pj, step)
+        if members.size < sp.n:
+            omega = np.where(active, omega, 0.0)
+            u_safe = np.where(active, u_safe, 0.0)
+        return Decision(omega, w_ref, u_safe, step.n_active, pi, pj, step)
 
 
     def decide_pairs(self, pos: np.ndarray, vel: np.ndarray, heading: np.ndarray, speed: np.ndarray,

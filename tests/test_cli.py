@@ -93,7 +93,7 @@ def _small_flush_writer():
     from shoal.log import TableWriter
 
     class Small(TableWriter):
-        def __init__(self, path, schema, flush_rows=200_000):
-            super().__init__(path, schema, flush_rows=100)
+        def __init__(self, path, schema, flush_rows=200_000, derive=None):
+            super().__init__(path, schema, flush_rows=100, derive=derive)
 
     return Small

@@ -99,3 +99,25 @@ def test_vectorised_over_leading_axes():
     w = omega_ref(ELL, p, h, s, 0.3, 2.0, sig)
     assert w.shape == (4, 5)
     assert w[2, 3] == pytest.approx(omega_ref(ELL, p[2, 3], h[2, 3], s[2, 3], 0.3, 2.0, sig[2, 3]))
+
+
+def test_fleet_turn_rate_matches_the_broadcasting_law():
+    """omega_ref_fleet (one compiled pass on an ellipse, the guidance tick's call) gives
+    omega_ref's turn rates, for both GVF laws, both orbit directions, and on a path
+    without the ellipse kernel (which takes omega_ref's route)."""
+    from guidance.gvf import omega_ref_fleet
+    from guidance.paths import Superellipse
+    from guidance.types import GvfLaw
+
+    rng = np.random.default_rng(11)
+    p = rng.uniform(-700.0, 700.0, size=(40, 2))
+    heading = rng.uniform(-np.pi, np.pi, 40)
+    speed = rng.uniform(14.0, 26.0, 40)
+    sigma = rng.choice([-1.0, 1.0], 40)
+    paths = (ELL, Ellipse(450.0, 280.0, center=(25.0, -40.0), rotation=-np.pi / 4),
+             Superellipse(400.0, 300.0, 4.0, rotation=0.3))
+    for path in paths:
+        for law in (GvfLaw.CORRECT, GvfLaw.PUBLISHED):
+            want = omega_ref(path, p, heading, speed, 0.8, 1.3, sigma, law)
+            got = omega_ref_fleet(path, p, heading, speed, 0.8, 1.3, sigma, law)
+            np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-15)

@@ -1,7 +1,7 @@
 """Neighbour search equals the all-pairs answer; the Verlet list stays exact."""
 
 import numpy as np
-from hypothesis import given, settings, strategies as st
+from hypothesis import example, given, settings, strategies as st
 
 from guidance.neighbours import VerletPairs, pairs_within
 
@@ -18,6 +18,8 @@ def _brute(pos, radius, members=None):
 
 @settings(max_examples=40, deadline=None)
 @given(st.integers(2, 300), st.floats(0.2, 5.0), st.integers(0, 1000), st.floats(1.0, 40.0))
+@example(12, 2.0, 1, 10.0)  # the compiled all-pairs search
+@example(260, 2.0, 1, 20.0)  # the cell list (above _BRUTE_FORCE_MAX)
 def test_cell_list_matches_all_pairs(n, radius, seed, extent):
     pos = np.random.default_rng(seed).uniform(-extent, extent, size=(n, 2))
     i, j = pairs_within(pos, radius)

@@ -79,3 +79,24 @@ def test_superellipse_is_convex(n, a, b, rot):
     eig = np.linalg.eigvalsh(hess)
     # tolerance relative to the Hessian's size (values reach ~1e8 for thin, high-n shapes)
     assert eig.min() >= -1e-12 * np.abs(hess).max()
+
+
+def test_ellipse_terms_match_phi_grad_hess():
+    """The one-frame-change ``terms`` hot path gives what phi, grad and hess give."""
+    from guidance.gvf import path_terms
+
+    rng = np.random.default_rng(7)
+    pts = rng.uniform(-900.0, 900.0, size=(50, 2))
+    for path in (Ellipse(450.0, 280.0, center=(30.0, -20.0), rotation=-np.pi / 4), Circle(300.0, (5.0, 7.0))):
+        e, nx, ny, hxx, hxy, hyx, hyy = path.terms(pts)
+        h = path.hess(pts)
+        np.testing.assert_allclose(e, path.phi(pts), rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(np.stack((nx, ny), -1), path.grad(pts), rtol=1e-12, atol=1e-15)
+        np.testing.assert_allclose(np.broadcast_to([[hxx, hxy], [hyx, hyy]], h.shape), h, rtol=1e-12, atol=1e-18)
+
+        class Generic:  # the same path without ``terms``: path_terms falls back to phi/grad/hess
+            phi, grad, hess = path.phi, path.grad, path.hess
+
+        for a, b in zip(path_terms(Generic(), pts), path.terms(pts)):
+            np.testing.assert_allclose(np.broadcast_to(a, e.shape), np.broadcast_to(b, e.shape),
+                                       rtol=1e-12, atol=1e-15)

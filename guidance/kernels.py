@@ -1,0 +1,284 @@
+"""The swarm law's per-robot and per-pair arithmetic, compiled (numba generalized ufuncs).
+
+These are the only implementation of the GVF field and turn rate, the C3BF terms and
+the overtaking rule: :mod:`guidance.gvf`, :mod:`guidance.c3bf` and
+:mod:`guidance.swarm` call them and document the formulas. Each kernel is an
+element-wise generalized ufunc, so its arguments broadcast like numpy's, and one call
+does in a single pass what took some forty numpy operations (and as many
+temporaries); for a fleet of ten that is the difference between guidance costing
+about as much as JSBSim's stepping and a fraction of it (benchmarks/bench_jsbsim.py).
+
+Compiled once and cached next to this file (``cache=True``): the first import on a
+machine takes a few seconds, later ones load the cache.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import guvectorize, njit
+
+_EPS = 1e-12
+_F8 = "float64"
+
+
+@njit(cache=True, inline="always")
+def _md(e, nx, ny, sigma, k):
+    """m_d = sigma E n - k e n (E n = (n_y, -n_x))."""
+    ke = k * e
+    return sigma * ny - ke * nx, -sigma * nx - ke * ny
+
+
+@njit(cache=True, inline="always")
+def _md_dot(e, nx, ny, hxx, hxy, hyx, hyy, sigma, k, pdx, pdy):
+    """m_d_dot = (sigma E - k e I) H p_dot - k (n . p_dot) n."""
+    hpx = hxx * pdx + hxy * pdy
+    hpy = hyx * pdx + hyy * pdy
+    ke = k * e
+    kn = k * (nx * pdx + ny * pdy)
+    return sigma * hpy - ke * hpx - kn * nx, -sigma * hpx - ke * hpy - kn * ny
+
+
+@guvectorize([f"void({', '.join([_F8] * 11)}, {', '.join([_F8 + '[:]'] * 4)})"],
+             "(),(),(),(),(),(),(),(),(),(),()->(),(),(),()", nopython=True, cache=True)
+def gvf_field(e, nx, ny, hxx, hxy, hyx, hyy, sigma, k, pdx, pdy, mdx, mdy, ddx, ddy):
+    """m_d and its rate along p_dot = (pdx, pdy), from the path's terms."""
+    mdx[0], mdy[0] = _md(e, nx, ny, sigma, k)
+    ddx[0], ddy[0] = _md_dot(e, nx, ny, hxx, hxy, hyx, hyy, sigma, k, pdx, pdy)
+
+
+@njit(cache=True, inline="always")
+def _omega(e, nx, ny, hxx, hxy, hyx, hyy, sigma, k, kd, heading, speed, published):
+    """omega_ref = (m_d x m_d_dot) / |m_d|^2 + k_d (m x m_d / |m_d|), m = (cos, sin) heading;
+    p_dot is speed * m, or m_d itself when ``published`` (the seed's simulator)."""
+    mdx, mdy = _md(e, nx, ny, sigma, k)
+    c = math.cos(heading)
+    s = math.sin(heading)
+    if published:
+        pdx, pdy = mdx, mdy
+    else:
+        pdx, pdy = speed * c, speed * s
+    ddx, ddy = _md_dot(e, nx, ny, hxx, hxy, hyx, hyy, sigma, k, pdx, pdy)
+    norm2 = max(mdx * mdx + mdy * mdy, 1e-300)
+    return (mdx * ddy - mdy * ddx) / norm2 + kd * (c * mdy - s * mdx) / math.sqrt(norm2)
+
+
+@guvectorize([f"void({', '.join([_F8] * 12)}, boolean, {_F8}[:])"],
+             "(),(),(),(),(),(),(),(),(),(),(),(),()->()", nopython=True, cache=True)
+def gvf_omega(e, nx, ny, hxx, hxy, hyx, hyy, sigma, k, kd, heading, speed, published, out):
+    """:func:`_omega` element-wise (broadcasting), from the path's terms."""
+    out[0] = _omega(e, nx, ny, hxx, hxy, hyx, hyy, sigma, k, kd, heading, speed, published)
+
+
+@njit(cache=True, inline="always")
+def _terms(px, py, vix, viy, vjx, vjy, r, d):
+    """(rho, q, h, Lf h, Lg h^i, Lg h^j, |p|, inside) of a pair from p = p_j - p_i and the
+    two velocities (guidance.c3bf)."""
+    vx = vjx - vix
+    vy = vjy - viy
+    dist2 = px * px + py * py
+    dn = math.sqrt(dist2)
+    vnorm = math.sqrt(vx * vx + vy * vy)
+    pv = px * vx + py * vy
+    ratio = dn / r
+    ratio_dm1 = ratio ** (d - 1.0)
+    rh = r * ratio_dm1 * ratio  # r (|p|/r)^d
+    q2 = dist2 - rh * rh
+    qq = math.sqrt(max(q2, 0.0))
+    rho_dot = d * ratio_dm1 * pv / max(dn, _EPS)
+    lf = vnorm * vnorm + vnorm * (pv - rh * rho_dot) / max(qq, _EPS)
+    scale = qq / max(vnorm, _EPS) if vnorm > _EPS else 0.0
+    cx = px + vx * scale
+    cy = py + vy * scale
+    # Lg h^i = c . E v_i, Lg h^j = -c . E v_j with E v = (v_y, -v_x)
+    return rh, qq, pv + vnorm * qq, lf, cx * viy - cy * vix, cy * vjx - cx * vjy, dn, q2 <= 0.0
+
+
+@njit(cache=True, inline="always")
+def _rule(lf, lg_i, lg_j, h, omega_ref_i, omega_j, known, spread, omega_max_j, gamma, sigma_i, lg_guard):
+    """(Psi, u_safe^ij, in N_i, active, guarded) of a pair (guidance.swarm).
+
+    The Lg h^j omega_j term: with the rate known, Lg h^j omega_j, or with ``spread``
+    (not NaN) its worst case over [omega_j - spread, omega_j + spread] within
+    +/- omega_max_j; unknown, the worst case -|Lg h^j| omega_max_j."""
+    if not known:
+        lgj_w = -abs(lg_j) * omega_max_j
+    elif math.isnan(spread):
+        lgj_w = lg_j * omega_j
+    elif lg_j > 0.0:
+        lgj_w = lg_j * max(omega_j - spread, -omega_max_j)
+    else:
+        lgj_w = lg_j * min(omega_j + spread, omega_max_j)
+    psi = lf + lg_i * omega_ref_i + lgj_w + gamma * (h * h * h)
+    s_lg = sigma_i * lg_i
+    in_ni = s_lg > 0.0
+    want = in_ni and psi < 0.0
+    guarded = want and s_lg < lg_guard
+    active = want and not guarded
+    return psi, (-psi / lg_i if active else 0.0), in_ni, active, guarded
+
+
+@guvectorize([f"void({', '.join([_F8] * 8)}, {', '.join([_F8 + '[:]'] * 7)}, boolean[:])"],
+             "(),(),(),(),(),(),(),()->(),(),(),(),(),(),(),()", nopython=True, cache=True)
+def c3bf_terms(px, py, vix, viy, vjx, vjy, r, d, rho, q, h, lf, lg_i, lg_j, dist, inside):
+    """:func:`_terms` element-wise (broadcasting)."""
+    rho[0], q[0], h[0], lf[0], lg_i[0], lg_j[0], dist[0], inside[0] = _terms(px, py, vix, viy, vjx, vjy, r, d)
+
+
+@guvectorize([f"void({', '.join([_F8] * 5)}, {_F8}, boolean, {', '.join([_F8] * 5)}, "
+              f"{_F8}[:], {_F8}[:], boolean[:], boolean[:], boolean[:])"],
+             "(),(),(),(),(),(),(),(),(),(),(),()->(),(),(),(),()", nopython=True, cache=True)
+def overtaking_rule(lf, lg_i, lg_j, h, omega_ref_i, omega_j, known, spread, omega_max_j, gamma, sigma_i,
+                    lg_guard, psi, u_ij, in_ni, active, guarded):
+    """:func:`_rule` element-wise (broadcasting)."""
+    psi[0], u_ij[0], in_ni[0], active[0], guarded[0] = _rule(
+        lf, lg_i, lg_j, h, omega_ref_i, omega_j, known, spread, omega_max_j, gamma, sigma_i, lg_guard)
+
+
+@njit(cache=True)
+def swarm_pairs(pos, vel, omega_ref, pair_i, pair_j, omega_last, omega_known, static_pair, unknown_pair,
+                omega_max, r, d, gamma, sigma, lg_guard, terms, flags, u_safe, omega, n_active):
+    """The swarm law from true states in one pass over the pairs (guidance.swarm.swarm_law).
+
+    Per pair k (i = pair_i[k] considers j = pair_j[k]): a static j (static_pair[k]) has
+    v_j = 0 and a known rate 0; an unknown_pair j's rate is never trusted. Writes
+    terms[:, k] = (rho, q, h, Lf h, Lg h^i, Lg h^j, |p|, Psi, u_safe^ij) and
+    flags[:, k] = (inside, in N_i, active, guarded); then per robot u_safe = sigma_i
+    max_j (sigma_i u_safe^ij) over active pairs, omega = omega_ref + u_safe within
+    +/- omega_max, and the active-constraint count. ``static_pair`` / ``unknown_pair``
+    may be empty (none)."""
+    n = pos.shape[0]
+    for a in range(n):
+        u_safe[a] = 0.0
+        n_active[a] = 0
+    has_static = static_pair.shape[0] > 0
+    has_unknown = unknown_pair.shape[0] > 0
+    for k in range(pair_i.shape[0]):
+        i = pair_i[k]
+        j = pair_j[k]
+        vjx = vel[j, 0]
+        vjy = vel[j, 1]
+        wj = omega_last[j]
+        known = omega_known[j]
+        if has_static and static_pair[k]:
+            vjx = 0.0
+            vjy = 0.0
+            wj = 0.0
+            known = True
+        if has_unknown and unknown_pair[k]:
+            known = False
+        rh, qq, h, lf, lg_i, lg_j, dn, inside = _terms(pos[j, 0] - pos[i, 0], pos[j, 1] - pos[i, 1],
+                                                      vel[i, 0], vel[i, 1], vjx, vjy, r[i], d[i])
+        psi, u_ij, in_ni, active, guarded = _rule(lf, lg_i, lg_j, h, omega_ref[i], wj, known, math.nan,
+                                                  omega_max[j], gamma[i], sigma[i], lg_guard)
+        terms[0, k] = rh
+        terms[1, k] = qq
+        terms[2, k] = h
+        terms[3, k] = lf
+        terms[4, k] = lg_i
+        terms[5, k] = lg_j
+        terms[6, k] = dn
+        terms[7, k] = psi
+        terms[8, k] = u_ij
+        flags[0, k] = inside
+        flags[1, k] = in_ni
+        flags[2, k] = active
+        flags[3, k] = guarded
+        if active:
+            n_active[i] += 1
+            su = sigma[i] * u_ij
+            if su > u_safe[i]:  # u_safe holds max_j sigma_i u_safe^ij (>= 0) for now
+                u_safe[i] = su
+    for a in range(n):
+        u_safe[a] *= sigma[a]
+        omega[a] = min(max(omega_ref[a] + u_safe[a], -omega_max[a]), omega_max[a])
+
+
+@njit(cache=True, inline="always")
+def _ellipse(px, py, cx, cy, r00, r01, r10, r11, ia2, ib2):
+    """phi and grad phi of the ellipse (x'/a)^2 + (y'/b)^2 - 1 at (px, py), with
+    (x', y') = (p - c) R, R = [[r00, r01], [r10, r11]], ia2 = 1/a^2, ib2 = 1/b^2."""
+    dx = px - cx
+    dy = py - cy
+    qx = dx * r00 + dy * r10
+    qy = dx * r01 + dy * r11
+    lx = 2.0 * ia2 * qx
+    ly = 2.0 * ib2 * qy
+    # grad = R grad'
+    return qx * qx * ia2 + qy * qy * ib2 - 1.0, r00 * lx + r01 * ly, r10 * lx + r11 * ly
+
+
+@guvectorize([f"void({', '.join([_F8] * 10)}, {_F8}[:], {_F8}[:], {_F8}[:])"],
+             "(),(),(),(),(),(),(),(),(),()->(),(),()", nopython=True, cache=True)
+def ellipse_terms(px, py, cx, cy, r00, r01, r10, r11, ia2, ib2, e, gx, gy):
+    """:func:`_ellipse` element-wise (broadcasting)."""
+    e[0], gx[0], gy[0] = _ellipse(px, py, cx, cy, r00, r01, r10, r11, ia2, ib2)
+
+
+@njit(cache=True)
+def gvf_omega_ellipse(pos, heading, speed, sigma, k, kd, published, c, out):
+    """:func:`gvf_omega` for a fleet on an ellipse, in one pass: pos (N, 2), heading,
+    speed, sigma (N,); gains k, kd scalars; c = (cx, cy, r00, r01, r10, r11, 1/a^2, 1/b^2,
+    H_xx, H_xy, H_yx, H_yy), the ellipse's frame and its constant Hessian."""
+    for a in range(pos.shape[0]):
+        e, nx, ny = _ellipse(pos[a, 0], pos[a, 1], c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7])
+        out[a] = _omega(e, nx, ny, c[8], c[9], c[10], c[11], sigma[a], k, kd, heading[a], speed[a], published)
+
+
+@njit(cache=True)
+def max_displacement2(pos, ref, members):
+    """max over ``members`` of |pos - ref|^2 (0 for none)."""
+    best = 0.0
+    for a in range(members.shape[0]):
+        m = members[a]
+        dx = pos[m, 0] - ref[m, 0]
+        dy = pos[m, 1] - ref[m, 1]
+        d2 = dx * dx + dy * dy
+        if d2 > best:
+            best = d2
+    return best
+
+
+@njit(cache=True)
+def pairs_closer(pos, ci, cj, radius2):
+    """The pairs (ci[k], cj[k]) with |pos_j - pos_i|^2 <= radius2, in their order."""
+    keep = np.empty(ci.shape[0], dtype=np.bool_)
+    count = 0
+    for k in range(ci.shape[0]):
+        dx = pos[cj[k], 0] - pos[ci[k], 0]
+        dy = pos[cj[k], 1] - pos[ci[k], 1]
+        keep[k] = dx * dx + dy * dy <= radius2
+        count += keep[k]
+    oi = np.empty(count, dtype=ci.dtype)
+    oj = np.empty(count, dtype=cj.dtype)
+    w = 0
+    for k in range(ci.shape[0]):
+        if keep[k]:
+            oi[w] = ci[k]
+            oj[w] = cj[k]
+            w += 1
+    return oi, oj
+
+
+@njit(cache=True)
+def pairs_all(pos, idx, radius2):
+    """Directed pairs (idx[a], idx[b]), a != b, with |pos_b - pos_a|^2 <= radius2 (inf: all),
+    a-major: the all-pairs search for small fleets."""
+    m = idx.shape[0]
+    oi = np.empty(m * (m - 1), dtype=np.int64)
+    oj = np.empty(m * (m - 1), dtype=np.int64)
+    w = 0
+    for a in range(m):
+        ia = idx[a]
+        for b in range(m):
+            if a == b:
+                continue
+            ib = idx[b]
+            dx = pos[ib, 0] - pos[ia, 0]
+            dy = pos[ib, 1] - pos[ia, 1]
+            if dx * dx + dy * dy <= radius2:
+                oi[w] = ia
+                oj[w] = ib
+                w += 1
+    return oi[:w], oj[:w]
