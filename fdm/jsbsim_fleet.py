@@ -376,7 +376,8 @@ class JsbsimFleet:
         self.sim_time_s += stepped_s
         self._snapshot = self._read()
         dcourse = np.mod(self._snapshot[3] - prev_course + np.pi, 2.0 * np.pi) - np.pi
-        self._turn_rate = np.where(self._flying, dcourse / stepped_s, 0.0)
+        rate = dcourse / stepped_s
+        self._turn_rate = rate if len(self._runs) == self._n else np.where(self._flying, rate, 0.0)
 
     def state(self) -> FleetState:
         """The state after the last step. Its arrays are read-only views of the fleet's

@@ -106,6 +106,7 @@ class VerletPairs:
         self.builds = 0
         self._ref: np.ndarray | None = None
         self._members: np.ndarray | None = None
+        self._members_src: np.ndarray | None = None
         self._ci = self._cj = np.empty(0, dtype=np.int64)
 
     def pairs(self, pos: np.ndarray, members: np.ndarray | None = None
@@ -118,7 +119,8 @@ class VerletPairs:
         stale = (
             self._ref is None
             or self._ref.shape != pos.shape
-            or not np.array_equal(mem, self._members)
+            # the same read-only array as last time cannot have changed
+            or not ((mem is self._members_src and not mem.flags.writeable) or np.array_equal(mem, self._members))
         )
         if not stale:
             stale = kernels.max_displacement2(pos, self._ref, mem) > (self.skin / 2) ** 2
@@ -126,5 +128,6 @@ class VerletPairs:
             self._ci, self._cj = pairs_within(pos, self.radius + self.skin, mem)
             self._ref = pos.copy()
             self._members = mem.copy()
+            self._members_src = mem
             self.builds += 1
         return kernels.pairs_closer(pos, self._ci, self._cj, self.radius * self.radius)

@@ -80,7 +80,10 @@ class TableWriter:
         self.rows = 0
         self._buf: list[tuple[int, dict]] = []
         self._buffered = 0
-        self._writer = pq.ParquetWriter(self.path, schema, compression="zstd")
+        # dictionary encoding only where values repeat (names, ids, counts): on float columns
+        # it finds nothing to share and costs most of the write
+        repeating = [f.name for f in schema if pa.types.is_string(f.type) or pa.types.is_integer(f.type)]
+        self._writer = pq.ParquetWriter(self.path, schema, compression="zstd", use_dictionary=repeating)
 
     def append(self, columns: dict) -> None:
         n = next(len(v) for v in columns.values() if np.ndim(v))
@@ -96,8 +99,12 @@ class TableWriter:
             return
         cols = {}
         strings = {f.name for f in self.schema if pa.types.is_string(f.type)}
-        for name in self._buf[0][1]:
-            parts = [v if np.ndim(v := b[name]) else np.full(n, v) for n, b in self._buf]
+        counts = np.array([n for n, _ in self._buf])
+        for name, first in self._buf[0][1].items():
+            parts = [b[name] for _, b in self._buf]
+            if np.ndim(first) == 0:  # a column given as one value per append
+                cols[name] = np.repeat(np.array(parts, dtype=object if name in strings else None), counts)
+                continue
             if name in strings:
                 parts = [np.asarray(p, dtype=object) for p in parts]
             cols[name] = np.concatenate(parts)

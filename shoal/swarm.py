@@ -100,6 +100,7 @@ class GuidanceCore:
         self._any_ignore = bool(np.any(spec.relation == 2))
         self._any_obstacle = bool(np.any(spec.relation == 3))
         self._all = np.arange(spec.n)
+        self._all.flags.writeable = False
         self._known = np.full(spec.n, neighbour_rate is NeighbourRate.KNOWN)
 
     @classmethod
