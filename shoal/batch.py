@@ -120,7 +120,8 @@ def run(sc: Scenario, out_dir: str | Path | None, *, progress: ProgressFn | None
                 exchange.deliver(t)
                 pairs = exchange.pairs(t, st.pos_m, active, spec.omega_max, spec.c3bf_r,
                                        sc.guidance.sensing_range)
-                dec = core.decide_pairs(st.pos_m, vel, st.course_rad, st.ground_speed_m_s, active, pairs)
+                dec = core.decide_pairs(st.pos_m, vel, st.course_rad, st.ground_speed_m_s, active, pairs,
+                                        omega_own=omega_last)
             cmd = fleet.command_turn_rate(dec.omega, st)
             if traj is not None and k % sc.log_every == 0:
                 extra = fleet.extra_columns(st, cmd)

@@ -228,6 +228,9 @@ GUIDANCE_KEYS = {
                                 "than this far outward from the field direction (180: the seed's law)"),
     "verlet_skin": _Key("float", default=None, lo=0.0, unit="L or m",
                         doc="neighbour-list reuse margin; default 0.25 x sensing range"),
+    "lead_s": _Key("float", default=0.0, lo=0.0, hi=5.0, unit="s or T",
+                   doc="the C3BF acts on the pair's states predicted this far ahead along each robot's "
+                       "measured turn (compensates the roll response's delay; 0: the seed's law)"),
 }
 
 SPEED_KEYS = {
@@ -300,6 +303,7 @@ class GuidanceSpec:
     neighbour_rate: NeighbourRate
     verlet_skin: float
     max_outward_deg: float = 180.0
+    lead_s: float = 0.0
 
 
 @dataclass(frozen=True)

@@ -239,7 +239,9 @@ def decide_from_pairs(core, aid: int, own: OwnState, pairs) -> CompanionDecision
     pos[aid] = (own.x, own.y)
     heading[aid], speed[aid], active[aid] = own.course, own.speed, True
     vel = speed[:, None] * np.stack((np.cos(heading), np.sin(heading)), -1)
-    dec = core.decide_pairs(pos, vel, heading, speed, active, pairs)
+    omega_own = np.zeros(n)
+    omega_own[aid] = own.omega_last
+    dec = core.decide_pairs(pos, vel, heading, speed, active, pairs, omega_own=omega_own)
     return CompanionDecision(float(dec.omega[aid]), float(dec.omega_ref[aid]), float(dec.u_safe[aid]),
                              int(dec.n_active[aid]))
 

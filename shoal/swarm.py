@@ -16,6 +16,7 @@ from guidance.gvf import omega_ref_fleet as gvf_omega_ref
 from guidance.c3bf import barrier
 from guidance.fixedwing import max_turn_rate
 from guidance.neighbours import VerletPairs
+from guidance.stale import predict as stale_predict
 from guidance.paths import Path
 from guidance.gvf import field as gvf_field
 from guidance.swarm import SwarmStep, outward_guard, swarm_law, swarm_law_pairs
@@ -89,9 +90,10 @@ class GuidanceCore:
 
     def __init__(self, spec: SwarmSpec, path: Path, ke: float, kd: float, law: GvfLaw,
                  sensing_range: float, lg_guard: float, neighbour_rate: NeighbourRate,
-                 verlet_skin: float, max_outward_deg: float = 180.0) -> None:
+                 verlet_skin: float, max_outward_deg: float = 180.0, lead_s: float = 0.0) -> None:
         self.spec, self.path = spec, path
         self.max_outward_rad = float(np.radians(max_outward_deg))
+        self.lead_s = float(lead_s)
         self.ke, self.kd, self.law = ke, kd, law
         self.lg_guard = lg_guard
         self.neighbour_rate = neighbour_rate
@@ -107,7 +109,7 @@ class GuidanceCore:
     def from_scenario(cls, sc: Scenario, spec: SwarmSpec | None = None) -> "GuidanceCore":
         g = sc.guidance
         return cls(spec or SwarmSpec.from_scenario(sc), sc.path.build(), g.ke, g.kd, g.gvf_law,
-                   g.sensing_range, g.lg_guard, g.neighbour_rate, g.verlet_skin, g.max_outward_deg)
+                   g.sensing_range, g.lg_guard, g.neighbour_rate, g.verlet_skin, g.max_outward_deg, g.lead_s)
 
     def _reference(self, pos, heading, speed, active):
         """(active ids, (N,) GVF turn rates; 0 for inactive) or (ids, None) if none is active."""
@@ -142,10 +144,19 @@ class GuidanceCore:
                 pi, pj, rel = pi[keep], pj[keep], rel[keep]
             static = rel == 1
             obstacle = rel == 3
-        step = swarm_law(pos, vel, w_ref, pi, pj, omega_last=omega_last, omega_known=self._known,
+        pos_c, vel_c = self._lead(pos, heading, speed, omega_last, vel)
+        step = swarm_law(pos_c, vel_c, w_ref, pi, pj, omega_last=omega_last, omega_known=self._known,
                          omega_max=sp.omega_max, r=sp.c3bf_r, d=sp.d, gamma=sp.gamma, sigma=sp.sigma,
                          lg_guard=self.lg_guard, static_pair=static, unknown_rate_pair=obstacle)
         return self._finish(pos, heading, active, members, w_ref, step, pi, pj)
+
+    def _lead(self, pos, heading, speed, omega, vel):
+        """Positions and velocities ``lead_s`` ahead along each robot's turn at ``omega``
+        (exact arcs), where the C3BF looks; (pos, vel) themselves when lead_s = 0."""
+        if self.lead_s <= 0.0:
+            return pos, vel
+        x, y, c = stale_predict(pos[:, 0], pos[:, 1], heading, speed, omega, self.lead_s, True)
+        return np.column_stack((x, y)), speed[:, None] * np.column_stack((np.cos(c), np.sin(c)))
 
     def _finish(self, pos, heading, active, members, w_ref, step: SwarmStep, pi, pj) -> Decision:
         sp = self.spec
@@ -166,12 +177,13 @@ class GuidanceCore:
 
 
     def decide_pairs(self, pos: np.ndarray, vel: np.ndarray, heading: np.ndarray, speed: np.ndarray,
-                     active: np.ndarray, pairs) -> Decision:
+                     active: np.ndarray, pairs, omega_own: np.ndarray | None = None) -> Decision:
         """Turn rates from each robot's own view of its neighbours (a
         :class:`shoal.exchange.PairSet`: received states, predicted, with per-pair radius).
 
         pos, vel, heading, speed : (N,) the robots' own states (only the active ones'
-        own states are used; neighbours come from ``pairs``).
+        own states are used; neighbours come from ``pairs``). omega_own : (N,) the robots'
+        own measured turn rates, needed when ``lead_s`` > 0 (None: 0).
         """
         sp = self.spec
         members, w_ref = self._reference(pos, heading, speed, active)
@@ -196,6 +208,10 @@ class GuidanceCore:
                 pj_w = np.where(static, 0.0, pj_w)
                 known = known | static
             known = known & (rel != 3)
+        if self.lead_s > 0.0:
+            pos, vel = self._lead(pos, heading, speed, np.zeros(sp.n) if omega_own is None else omega_own, vel)
+            pj_pos, pj_vel = self._lead(pj_pos, np.arctan2(pj_vel[:, 1], pj_vel[:, 0]), np.hypot(pj_vel[:, 0], pj_vel[:, 1]),
+                                        np.where(known, pj_w, 0.0), pj_vel)
         step = swarm_law_pairs(pos, vel, w_ref, pi, pj_pos, pj_vel, pj_w, known, sp.omega_max[pj], r_pair,
                                omega_max=sp.omega_max, d=sp.d, gamma=sp.gamma, sigma=sp.sigma,
                                lg_guard=self.lg_guard, pj_spread=spread)
