@@ -123,8 +123,13 @@ def test_fault_sections_are_validated():
 def fw_delay(tmp_path_factory):
     out = tmp_path_factory.mktemp("fw_delay")
     runs = {}
-    for name, stale in (("on", {}), ("off", {"enabled": False})):
-        sc = build("fw_mother_ship.toml", 120.0, faults={"seed": 1, "delay": {"delay_s": 0.5}}, stale=stale)
+    # "off": the naive law, neither the stale measures nor the C3BF's lead (guidance.lead_s)
+    for name, stale, lead in (("on", {}, None), ("off", {"enabled": False}, 0.0)):
+        guidance = dict(raw("fw_mother_ship.toml")["guidance"])
+        if lead is not None:
+            guidance["lead_s"] = lead
+        sc = build("fw_mother_ship.toml", 120.0, faults={"seed": 1, "delay": {"delay_s": 0.5}}, stale=stale,
+                   guidance=guidance)
         batch.run(sc, out / name)
         runs[name] = separation(out / name, 12.0)
     return runs
@@ -136,6 +141,7 @@ def test_fixed_wing_with_500ms_delay_is_kept_safe_by_the_measures(fw_delay):
 
 
 def test_fixed_wing_with_500ms_delay_collides_without_the_measures(fw_delay):
-    """The same run flying on the raw delayed states: the measures are what makes it safe."""
+    """The same run flying the seed's law on the raw delayed states (no stale measures, no
+    lead): it collides, so the measures are what makes it safe."""
     min_off, viol_off = fw_delay["off"]
     assert viol_off > 0 and min_off < 12.0
