@@ -172,19 +172,9 @@ def swarm_pairs(pos, vel, omega_ref, pair_i, pair_j, omega_last, omega_known, st
                                                       vel[i, 0], vel[i, 1], vjx, vjy, r[i], d[i])
         psi, u_ij, in_ni, active, guarded = _rule(lf, lg_i, lg_j, h, omega_ref[i], wj, known, math.nan,
                                                   omega_max[j], gamma[i], sigma[i], lg_guard)
-        terms[0, k] = rh
-        terms[1, k] = qq
-        terms[2, k] = h
-        terms[3, k] = lf
-        terms[4, k] = lg_i
-        terms[5, k] = lg_j
-        terms[6, k] = dn
-        terms[7, k] = psi
-        terms[8, k] = u_ij
-        flags[0, k] = inside
-        flags[1, k] = in_ni
-        flags[2, k] = active
-        flags[3, k] = guarded
+        terms[0, k], terms[1, k], terms[2, k], terms[3, k], terms[4, k] = rh, qq, h, lf, lg_i
+        terms[5, k], terms[6, k], terms[7, k], terms[8, k] = lg_j, dn, psi, u_ij
+        flags[0, k], flags[1, k], flags[2, k], flags[3, k] = inside, in_ni, active, guarded
         if active:
             n_active[i] += 1
             su = sigma[i] * u_ij

@@ -131,3 +131,32 @@ def test_outward_guard_drops_only_the_outward_push_of_robots_heading_far_outward
     # 2: counter-clockwise orbit mirrored -> dropped; 3: push inwards -> kept
     assert np.array_equal(g, [0.0, 0.5, 0.0, -0.5])
     assert np.array_equal(outward_guard(u, heading, field_dir, sigma, np.pi), u)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(0, 10_000))
+def test_fused_swarm_law_is_the_per_pair_rule_combined(seed):
+    """swarm_law's one compiled pass over the pairs gives what the per-pair rule
+    (pair_constraints on gathered states) and combine give: per pair and per robot,
+    with static obstacles, distrusted rates, mixed orbit directions and a binding limit."""
+    pos, vel, w_ref, w_last, i, j = _random_swarm(seed, n=8)
+    rng = np.random.default_rng(seed + 1)
+    n = len(pos)
+    sigma = rng.choice([-1.0, 1.0], n)
+    known = rng.random(n) < 0.7
+    static = rng.random(len(i)) < 0.2
+    unknown = rng.random(len(i)) < 0.2
+    wmax, r, d, gamma = rng.uniform(0.5, 3.0, n), rng.uniform(0.3, 0.9, n), rng.uniform(0.3, 1.0, n), rng.uniform(0.5, 2.0, n)
+    got = swarm_law(pos, vel, w_ref, i, j, omega_last=w_last, omega_known=known, omega_max=wmax, r=r, d=d,
+                    gamma=gamma, sigma=sigma, lg_guard=0.1, static_pair=static, unknown_rate_pair=unknown)
+    vj = np.where(static[:, None], 0.0, vel[j])
+    c = pair_constraints(pos[i], vel[i], w_ref[i], pos[j], vj, np.where(static, 0.0, w_last[j]),
+                         (known[j] | static) & ~unknown, wmax[j], r[i], d[i], gamma[i], sigma[i], 0.1)
+    for name in ("psi", "u_ij", "in_ni", "active", "guarded"):
+        np.testing.assert_array_equal(getattr(got.constraints, name), getattr(c, name), err_msg=name)
+    for name in ("rho", "q", "h", "lf", "lg_i", "lg_j", "dist", "inside"):
+        np.testing.assert_array_equal(getattr(got.constraints.terms, name), getattr(c.terms, name), err_msg=name)
+    u = combine(n, i, c, sigma)
+    np.testing.assert_array_equal(got.u_safe, u)
+    np.testing.assert_array_equal(got.omega, np.clip(w_ref + u, -wmax, wmax))
+    np.testing.assert_array_equal(got.n_active, np.bincount(i[c.active], minlength=n))
