@@ -191,12 +191,12 @@ def _log_tick(traj: TableWriter, cons: TableWriter | None, sc: Scenario,
     c = dec.step.constraints
     neg = c.psi < 0
     sel = neg & c.in_ni if sc.constraint_log is ConstraintLog.OVERTAKING else neg
-    idx = np.flatnonzero(sel)
+    idx = sel.nonzero()[0]
     if idx.size == 0:
         return
     i, j = dec.pair_i[idx], dec.pair_j[idx]
     cons.append({
-        "t": t, "i": i.astype(np.int32), "j": j.astype(np.int32),
+        "t": t, "i": i, "j": j,  # int32 in the file (cast when flushed)
         "psi": c.psi[idx], "h": c.terms.h[idx], "lg_i": c.terms.lg_i[idx], "lg_j": c.terms.lg_j[idx],
         "dist": c.terms.dist[idx], "in_ni": c.in_ni[idx], "active": c.active[idx],
         "guarded": c.guarded[idx], "_course_i": st.course_rad[i], "_course_j": st.course_rad[j],

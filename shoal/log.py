@@ -86,7 +86,7 @@ class TableWriter:
         self._writer = pq.ParquetWriter(self.path, schema, compression="zstd", use_dictionary=repeating)
 
     def append(self, columns: dict) -> None:
-        n = next(len(v) for v in columns.values() if np.ndim(v))
+        n = _rows(columns)
         if n == 0:
             return
         self._buf.append((n, columns))
@@ -128,6 +128,17 @@ class TableWriter:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def _rows(columns: dict) -> int:
+    """The row count of an append: the length of its first array column."""
+    for v in columns.values():
+        if type(v) is np.ndarray:  # the usual case, without np.ndim's dispatch
+            if v.ndim:
+                return v.shape[0]
+        elif np.ndim(v):
+            return len(v)
+    raise ValueError(f"an append needs at least one array column, got {sorted(columns)}")
 
 
 def read_table(path: str | Path) -> dict[str, np.ndarray]:
