@@ -1,12 +1,16 @@
-"""The swarm law's per-robot and per-pair arithmetic, compiled (numba generalized ufuncs).
+"""The swarm law's per-robot and per-pair arithmetic, compiled with numba.
 
 These are the only implementation of the GVF field and turn rate, the C3BF terms and
-the overtaking rule: :mod:`guidance.gvf`, :mod:`guidance.c3bf` and
-:mod:`guidance.swarm` call them and document the formulas. Each kernel is an
-element-wise generalized ufunc, so its arguments broadcast like numpy's, and one call
-does in a single pass what took some forty numpy operations (and as many
-temporaries); for a fleet of ten that is the difference between guidance costing
-about as much as JSBSim's stepping and a fraction of it (benchmarks/bench_jsbsim.py).
+the overtaking rule: :mod:`guidance.gvf`, :mod:`guidance.c3bf`, :mod:`guidance.swarm`
+and :mod:`guidance.neighbours` call them and document the formulas. The maths is
+written once, as scalar functions inlined into two kinds of driver: element-wise
+generalized ufuncs (``gvf_field``, ``gvf_omega``, ``c3bf_terms``, ``overtaking_rule``,
+``ellipse_terms``), whose arguments broadcast like numpy's, and loops over a whole
+fleet or pair list for the guidance tick (``swarm_pairs``, ``gvf_omega_ellipse``, the
+neighbour filters). One call does in a single pass what took some forty numpy
+operations and as many temporaries; for a fleet of ten that is the difference between
+guidance costing about as much as JSBSim's stepping and a fraction of it
+(benchmarks/bench_jsbsim.py).
 
 Compiled once and cached next to this file (``cache=True``): the first import on a
 machine takes a few seconds, later ones load the cache.

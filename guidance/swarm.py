@@ -135,14 +135,6 @@ def _per_robot(x, n: int) -> np.ndarray:
     return np.full(n, float(x)) if x.ndim == 0 else np.ascontiguousarray(x)
 
 
-def _step(n, pair_i, c: Constraints, omega_ref, omega_max, sigma) -> SwarmStep:
-    """u_safe^i from the constraints, omega_i = omega_ref_i + u_safe^i within +/- omega_max_i."""
-    u_safe = combine(n, pair_i, c, sigma)
-    omega = np.minimum(np.maximum(omega_ref + u_safe, -omega_max), omega_max)
-    n_active = np.bincount(pair_i[c.active], minlength=n)
-    return SwarmStep(omega=omega, u_safe=u_safe, n_active=n_active, constraints=c)
-
-
 def swarm_law_pairs(pos: np.ndarray, vel: np.ndarray, omega_ref: np.ndarray, pair_i: np.ndarray,
                     pj_pos: np.ndarray, pj_vel: np.ndarray, pj_omega: np.ndarray,
                     pj_known: np.ndarray, pj_omega_max: np.ndarray, r_pair: np.ndarray, *,
@@ -161,7 +153,10 @@ def swarm_law_pairs(pos: np.ndarray, vel: np.ndarray, omega_ref: np.ndarray, pai
                  r_pair, _gather(d, pair_i))
     c = _rule(t, omega_ref[pair_i], pj_omega, pj_known, pj_omega_max, _gather(gamma, pair_i),
               _gather(sigma, pair_i), lg_guard, pj_spread)
-    return _step(n, pair_i, c, omega_ref, omega_max, sigma)
+    u_safe = combine(n, pair_i, c, sigma)
+    omega = np.minimum(np.maximum(omega_ref + u_safe, -omega_max), omega_max)
+    n_active = np.bincount(pair_i[c.active], minlength=n)
+    return SwarmStep(omega=omega, u_safe=u_safe, n_active=n_active, constraints=c)
 
 
 def outward_guard(u_safe: np.ndarray, heading: np.ndarray, field_dir: np.ndarray, sigma: np.ndarray,

@@ -152,7 +152,13 @@ class GuidanceCore:
 
     def _lead(self, pos, heading, speed, omega, vel):
         """Positions and velocities ``lead_s`` ahead along each robot's turn at ``omega``
-        (exact arcs), where the C3BF looks; (pos, vel) themselves when lead_s = 0."""
+        (exact arcs), where the C3BF looks; (pos, vel) themselves when lead_s = 0.
+
+        In :meth:`decide` one prediction per robot serves as its own and as every
+        neighbour's view of it, so a neighbour whose rate the law otherwise distrusts
+        (``neighbour_rate = "worst_case"``, ``obstacle`` relations) is still flown along its
+        measured turn; :meth:`decide_pairs` flies such neighbours straight. No shipped
+        scenario combines a lead with distrusted rates."""
         if self.lead_s <= 0.0:
             return pos, vel
         x, y, c = stale_predict(pos[:, 0], pos[:, 1], heading, speed, omega, self.lead_s, True)

@@ -160,3 +160,17 @@ def test_fused_swarm_law_is_the_per_pair_rule_combined(seed):
     np.testing.assert_array_equal(got.u_safe, u)
     np.testing.assert_array_equal(got.omega, np.clip(w_ref + u, -wmax, wmax))
     np.testing.assert_array_equal(got.n_active, np.bincount(i[c.active], minlength=n))
+
+
+def test_rule_psi_is_the_c3bf_psi():
+    """The overtaking rule's Psi (compiled, guidance.kernels) is PairTerms.psi, the Psi
+    that tests/test_c3bf.py checks against dh/dt + gamma h^3: with a known rate the
+    Lg h^j omega_j term, unknown the worst case -|Lg h^j| omega_max_j."""
+    pos, vel, w_ref, w_last, i, j = _random_swarm(5, n=7)
+    wmax, gamma = 2.5, 0.7
+    t = pair_terms(pos[i], vel[i], pos[j], vel[j], 0.6, 0.6)
+    for known in (True, False):
+        c = pair_constraints(pos[i], vel[i], w_ref[i], pos[j], vel[j], w_last[j], np.full(len(i), known),
+                             np.full(len(i), wmax), 0.6, 0.6, gamma, 1.0, 0.1)
+        lgj_w = t.lg_j * w_last[j] if known else -np.abs(t.lg_j) * wmax
+        np.testing.assert_allclose(c.psi, t.psi(w_ref[i], lgj_w, gamma), rtol=1e-12, atol=1e-12)
