@@ -18,14 +18,20 @@ curved earth.
 
 Angles in degrees on the geodetic side, metres on the ENU side; every
 function accepts scalars or numpy arrays (broadcast together).
+
+The geodetic -> ENU map is written once, as the compiled scalar :func:`east_north`,
+which :func:`geodetic_to_enu` broadcasts and the JSBSim fleet's per-tick read
+(:mod:`fdm.kernels`) calls inline.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import cached_property
 
 import numpy as np
+from numba import guvectorize, njit
 
 WGS84_A_M = 6378137.0  # semi-major axis
 WGS84_F = 1.0 / 298.257223563  # flattening
@@ -55,12 +61,27 @@ class GeoOrigin:
         return float(n_radius * np.cos(lat0)), float(m_radius)
 
 
+@njit(cache=True, inline="always")
+def east_north(lat_deg, lon_deg, lat0_deg, lon0_deg, k_east, k_north):
+    """(east, north) metres of (lat, lon) about (lat0, lon0), with ``k_east``, ``k_north``
+    the origin's :attr:`GeoOrigin.metres_per_rad`; the longitude difference is wrapped
+    into [-180, 180) so that the map is continuous across the antimeridian."""
+    dlon = (lon_deg - lon0_deg + 180.0) % 360.0 - 180.0
+    return math.radians(dlon) * k_east, math.radians(lat_deg - lat0_deg) * k_north
+
+
+@guvectorize(["void(float64, float64, float64, float64, float64, float64, float64[:], float64[:])"],
+             "(),(),(),(),(),()->(),()", nopython=True, cache=True)
+def _east_north_ufunc(lat_deg, lon_deg, lat0_deg, lon0_deg, k_east, k_north, east, north):
+    east[0], north[0] = east_north(lat_deg, lon_deg, lat0_deg, lon0_deg, k_east, k_north)
+
+
 def geodetic_to_enu(lat_deg, lon_deg, h_m, origin: GeoOrigin):
     """(lat, lon, h) -> (east, north, up) in metres about ``origin``."""
     k_east, k_north = origin.metres_per_rad
-    dlon = np.radians((np.asarray(lon_deg, dtype=float) - origin.lon_deg + 180.0) % 360.0 - 180.0)
-    dlat = np.radians(np.asarray(lat_deg, dtype=float) - origin.lat_deg)
-    return dlon * k_east, dlat * k_north, np.asarray(h_m, dtype=float) - origin.h_m
+    east, north = _east_north_ufunc(np.asarray(lat_deg, dtype=float), np.asarray(lon_deg, dtype=float),
+                                    origin.lat_deg, origin.lon_deg, k_east, k_north)
+    return east, north, np.asarray(h_m, dtype=float) - origin.h_m
 
 
 def enu_to_geodetic(east_m, north_m, up_m, origin: GeoOrigin):

@@ -38,8 +38,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from aircraft.flight_controller import ControllerGains, FlightController, FlightMode
+from fdm import kernels
 from fdm.base import CommandKind, FleetState
-from fdm.geo import GeoOrigin, enu_to_geodetic, geodetic_to_enu
+from fdm.geo import GeoOrigin, enu_to_geodetic
+from fdm.kernels import COURSE, GS, H_SL, LAT, LON, PHI, TURN, VT
 
 import jsbsim
 
@@ -268,9 +270,11 @@ class JsbsimFleet:
         except Exception:
             self.close()
             raise
+        k_east, k_north = self.origin.metres_per_rad
+        self._origin_row = np.array([self.origin.lat_deg, self.origin.lon_deg, self.origin.h_m, k_east, k_north])
         self._rebuild()
-        self._snapshot = self._read()
-        self._turn_rate = self._initial_turn_rate()
+        # before any step: the coordinated-turn rate at the current bank, -g tan(phi) / V
+        self._read(initial_turn=True)
 
     # ---------------------------------------------------------------- protocol
     @property
@@ -290,7 +294,7 @@ class JsbsimFleet:
     @property
     def turn_rate_rad_s(self) -> np.ndarray:
         """(N,) course rate over the last step, counter-clockwise positive (0 while parked)."""
-        return self._turn_rate.copy()
+        return self._block[TURN].copy()
 
     @property
     def flying(self) -> np.ndarray:
@@ -333,13 +337,8 @@ class JsbsimFleet:
                 self._fdms[i] = self._controllers[i] = self._reader_of[i] = None
             self._flying[idx] = False
             self._rebuild()
-            self._snapshot = self._read()
-        else:  # only the parked entries change (in a copy: states handed out are views)
-            block = np.array(self._snapshot)
-            self._fill_parked(block, idx)
-            self._snapshot = _frozen_rows(block)
-        self._turn_rate = self._turn_rate.copy()
-        self._turn_rate[idx] = 0.0
+        # the flying aircraft keep their turn rates (the read is of the same FDM state)
+        self._read(keep_turn=self._block[TURN])
 
     def launch(self, index) -> None:
         """Create, trim and start aircraft ``index`` (int array) at their parked position and
@@ -354,15 +353,15 @@ class JsbsimFleet:
             self._flying[i] = True
             self.launches += 1
         self._rebuild()
-        self._snapshot = self._read()
-        self._turn_rate = self._turn_rate.copy()
-        self._turn_rate[todo] = 0.0
+        turn = self._block[TURN].copy()
+        turn[todo] = 0.0
+        self._read(keep_turn=turn)
 
     def step(self, dt_s: float) -> None:
         n_sub = int(round(dt_s * self.fdm_rate_hz))
         if n_sub < 1:
             raise ValueError(f"dt_s={dt_s} is shorter than one FDM step ({self.fdm_dt_s} s)")
-        prev_course = self._snapshot[3]
+        prev_course = self._block[COURSE]
         sub = range(n_sub)
         t0 = time.perf_counter()
         # JSBSim only: the autopilot runs inside run() on its own schedule
@@ -374,26 +373,12 @@ class JsbsimFleet:
         self.aircraft_fdm_steps += n_sub * len(self._runs)
         stepped_s = n_sub * self.fdm_dt_s
         self.sim_time_s += stepped_s
-        self._snapshot = self._read()
-        dcourse = np.mod(self._snapshot[3] - prev_course + np.pi, 2.0 * np.pi) - np.pi
-        rate = dcourse / stepped_s
-        self._turn_rate = rate if len(self._runs) == self._n else np.where(self._flying, rate, 0.0)
+        self._read(prev_course=prev_course, dt_s=stepped_s)
 
     def state(self) -> FleetState:
-        """The state after the last step. Its arrays are read-only views of the fleet's
-        snapshot (each step makes a new one), so holding a state costs no copy."""
-        lat, lon, h_sl, course, gs, vt, phi, ve, vn = self._snapshot
-        e, nrt, up = geodetic_to_enu(lat, lon, h_sl, self.origin)
-        pos = np.empty((self._n, 2))
-        pos[:, 0] = e
-        pos[:, 1] = nrt
-        vel = np.empty((self._n, 2))
-        vel[:, 0] = ve
-        vel[:, 1] = vn
-        turn = self._turn_rate.view()
-        turn.flags.writeable = False
-        return FleetState(pos_m=pos, course_rad=course, ground_speed_m_s=gs, turn_rate_rad_s=turn, alt_m=up,
-                          airspeed_m_s=vt, bank_rad=phi, lat_deg=lat, lon_deg=lon, vel=vel)
+        """The state after the last step. Its arrays are read-only (each step makes new
+        ones), so the same state is handed out until the next step, at no copy."""
+        return self._state
 
     def close(self) -> None:
         """Drop every JSBSim instance (each ``FGFDMExec`` is freed with its last reference)."""
@@ -441,18 +426,7 @@ class JsbsimFleet:
             phase=self._ctrl_phase,
         )
         node = fdm.get_property_manager().get_node
-        self._reader_of[i] = tuple(
-            node(p).get_double_value
-            for p in (
-                "position/lat-geod-deg",
-                "position/long-gc-deg",
-                "position/h-sl-ft",
-                "velocities/v-north-fps",
-                "velocities/v-east-fps",
-                "velocities/vt-fps",
-                "attitude/phi-rad",
-            )
-        )
+        self._reader_of[i] = tuple(node(p).get_double_value for p in kernels.READ_PROPERTIES)
         self._fdms[i] = fdm
         self._controllers[i] = ctrl
 
@@ -464,39 +438,53 @@ class JsbsimFleet:
         self._bank_setters = [self._controllers[i].bank_setter for i in self._flying_idx]
         self._getters = [g for i in self._flying_idx for g in self._reader_of[i]]
 
-    def _read(self):
+    def _read(self, prev_course=None, dt_s: float = 0.0, keep_turn=None, initial_turn: bool = False) -> None:
+        """Read the flying aircraft's properties into a new state (block, position, velocity).
+
+        The turn rates: with ``prev_course`` the course change over ``dt_s``; else
+        ``keep_turn`` (N,); else, ``initial_turn``, the coordinated-turn rate at the
+        current bank, -g tan(phi) / V (the parked aircraft's are 0 in every case)."""
         n = self._n
         fly = self._flying_idx
-        # rows: lat, lon, h_sl, course, gs, vt, phi, v_east, v_north
-        out = np.empty((9, n))
-        if fly.size:
-            # the getters' order: lat, lon, h, v_north, v_east, vt, phi
-            raw = np.array([g() for g in self._getters], dtype=float).reshape(fly.size, 7).T
-            raw[2:6] *= FT_TO_M  # h, v_north, v_east, vt: ft -> m
-            vn, ve = raw[3], raw[4]
-            out[_RAW_ROWS, fly] = raw[_SNAP_FROM_RAW]
-            out[3, fly] = np.arctan2(vn, ve)
-            out[4, fly] = np.hypot(vn, ve)
+        block = np.empty((kernels.BLOCK_ROWS, n))
+        pos = np.empty((n, 2))
+        vel = np.empty((n, 2))
         if fly.size < n:
-            self._fill_parked(out, self._parked_idx)
-        return _frozen_rows(out)
+            self._fill_parked(block, vel, self._parked_idx)
+        raw = np.array([g() for g in self._getters], dtype=float)
+        kernels.fleet_read(raw, fly, self._origin_row, block, pos, vel)
+        # numpy's arctangent, not libm's (fdm.kernels says why)
+        if fly.size == n:
+            np.arctan2(vel[:, 1], vel[:, 0], out=block[COURSE])
+        elif fly.size:
+            block[COURSE, fly] = np.arctan2(vel[fly, 1], vel[fly, 0])
+        if prev_course is not None:
+            kernels.turn_rates(block, fly, prev_course, dt_s)
+        elif keep_turn is not None:
+            block[TURN] = keep_turn
+            block[TURN, self._parked_idx] = 0.0
+        else:
+            block[TURN] = -9.80665 * np.tan(block[PHI]) / np.maximum(block[GS], 1.0) if initial_turn else 0.0
+            block[TURN, self._parked_idx] = 0.0
+        for a in (block, pos, vel):
+            a.flags.writeable = False
+        self._block = block
+        self._state = FleetState(pos_m=pos, course_rad=block[COURSE], ground_speed_m_s=block[GS],
+                                 turn_rate_rad_s=block[TURN], alt_m=block[kernels.UP], airspeed_m_s=block[VT],
+                                 bank_rad=block[PHI], lat_deg=block[LAT], lon_deg=block[LON], vel=vel)
 
-    def _fill_parked(self, snap, idx: np.ndarray) -> None:
-        """Write parked aircraft ``idx`` into a snapshot block: at the park position and
-        course, at their altitude, wings level, moving at their airspeed setpoint."""
-        lat, lon, h_sl, course, gs, vt, phi, ve, vn = snap
+    def _fill_parked(self, block, vel, idx: np.ndarray) -> None:
+        """Write parked aircraft ``idx`` into a state block and velocity array: at the park
+        position and course, at their altitude, wings level, moving at their airspeed setpoint."""
         pp = self._park_pos[idx]
-        lat[idx], lon[idx], h_sl[idx] = enu_to_geodetic(pp[:, 0], pp[:, 1], self._alt_sp[idx], self.origin)
-        course[idx] = self._park_course[idx]
-        gs[idx] = vt[idx] = self._airspeed_sp[idx]
-        phi[idx] = 0.0
-        ve[idx] = gs[idx] * np.cos(course[idx])
-        vn[idx] = gs[idx] * np.sin(course[idx])
-
-    def _initial_turn_rate(self) -> np.ndarray:
-        # before any step: the coordinated-turn rate at the current bank, -g tan(phi) / V
-        gs, phi = self._snapshot[4], self._snapshot[6]
-        return -9.80665 * np.tan(phi) / np.maximum(gs, 1.0)
+        block[LAT, idx], block[LON, idx], block[H_SL, idx] = enu_to_geodetic(pp[:, 0], pp[:, 1], self._alt_sp[idx],
+                                                                             self.origin)
+        course = self._park_course[idx]
+        block[COURSE, idx] = course
+        block[GS, idx] = block[VT, idx] = self._airspeed_sp[idx]
+        block[PHI, idx] = 0.0
+        vel[idx, 0] = self._airspeed_sp[idx] * np.cos(course)
+        vel[idx, 1] = self._airspeed_sp[idx] * np.sin(course)
 
     @property
     def throughput_aircraft_steps_per_s(self) -> float:
@@ -504,18 +492,6 @@ class JsbsimFleet:
         if self.wall_time_in_step_s <= 0.0:
             return float("nan")
         return self.aircraft_fdm_steps / self.wall_time_in_step_s
-
-
-# snapshot rows filled straight from the raw reads (lat, lon, h, vt, phi, v_east, v_north) and
-# the raw rows they come from
-_RAW_ROWS = np.array([0, 1, 2, 5, 6, 7, 8])[:, None]
-_SNAP_FROM_RAW = [0, 1, 2, 5, 6, 4, 3]
-
-
-def _frozen_rows(block: np.ndarray) -> tuple:
-    """The rows of a snapshot block as read-only views (states hand them out uncopied)."""
-    block.flags.writeable = False
-    return tuple(block)
 
 
 def engage_fixed_autopilot(fdm, airspeed_m_s: float, bank_rad: float = 0.0, every: int = 1,

@@ -276,3 +276,37 @@ def pairs_all(pos, idx, radius2):
                 oj[w] = ib
                 w += 1
     return oi[:w], oj[:w]
+
+
+@njit(cache=True)
+def decide_all(pos, heading, speed, pos_c, vel_c, omega_last, omega_known, members, ref, ci, cj, half_skin2,
+               radius2, sigma, k, kd, published, c, omega_max, r, d, gamma, lg_guard):
+    """One guidance tick of a fleet whose robots are all active, on an ellipse, every pair
+    overtaking (shoal.swarm.GuidanceCore.decide's usual case), in one call: the Verlet
+    check, the GVF turn rates (:func:`gvf_omega_ellipse`, at the true states pos, heading,
+    speed), the pairs within range (:func:`pairs_closer` of the candidates ci, cj built
+    at positions ``ref``) and the swarm law (:func:`swarm_pairs`, at the states pos_c,
+    vel_c the C3BF looks at).
+
+    Returns (fresh, omega_ref, pair_i, pair_j, terms, flags, u_safe, omega, n_active);
+    ``fresh`` is False, and nothing else computed, when some robot has moved more than
+    the half skin since ``ref``: the candidates must be rebuilt first.
+    """
+    n = pos.shape[0]
+    if max_displacement2(pos, ref, members) > half_skin2:
+        e = np.empty(0, dtype=np.int64)
+        return (False, np.empty(0), e, e, np.empty((9, 0)), np.empty((4, 0), dtype=np.bool_), np.empty(0),
+                np.empty(0), e)
+    omega_ref = np.empty(n)
+    gvf_omega_ellipse(pos, heading, speed, sigma, k, kd, published, c, omega_ref)
+    pi, pj = pairs_closer(pos, ci, cj, radius2)
+    p = pi.shape[0]
+    terms = np.empty((9, p))
+    flags = np.empty((4, p), dtype=np.bool_)
+    u_safe = np.empty(n)
+    omega = np.empty(n)
+    n_active = np.empty(n, dtype=np.int64)
+    none = np.empty(0, dtype=np.bool_)
+    swarm_pairs(pos_c, vel_c, omega_ref, pi, pj, omega_last, omega_known, none, none, omega_max, r, d, gamma,
+                sigma, lg_guard, terms, flags, u_safe, omega, n_active)
+    return True, omega_ref, pi, pj, terms, flags, u_safe, omega, n_active

@@ -120,6 +120,14 @@ def swarm_law(pos: np.ndarray, vel: np.ndarray, omega_ref: np.ndarray,
                         _NONE if unknown_rate_pair is None else np.asarray(unknown_rate_pair, dtype=bool),
                         _per_robot(omega_max, n), _per_robot(r, n), _per_robot(d, n), _per_robot(gamma, n),
                         _per_robot(sigma, n), float(lg_guard), terms, flags, u_safe, omega, n_active)
+    return step_from_blocks(terms, flags, u_safe, omega, n_active)
+
+
+def step_from_blocks(terms: np.ndarray, flags: np.ndarray, u_safe: np.ndarray, omega: np.ndarray,
+                     n_active: np.ndarray) -> SwarmStep:
+    """A :class:`SwarmStep` around the blocks :func:`guidance.kernels.swarm_pairs` fills:
+    terms (9, P) rows rho, q, h, Lf h, Lg h^i, Lg h^j, |p|, Psi, u_safe^ij; flags (4, P)
+    rows inside, in N_i, active, guarded (views, no copies)."""
     t = PairTerms(rho=terms[0], q=terms[1], h=terms[2], lf=terms[3], lg_i=terms[4], lg_j=terms[5],
                   dist=terms[6], inside=flags[0])
     c = Constraints(terms=t, psi=terms[7], u_ij=terms[8], in_ni=flags[1], active=flags[2], guarded=flags[3])

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from guidance import GvfLaw, NeighbourRate, Relation
+from guidance import GvfLaw, NeighbourRate, Relation, kernels
 from guidance.gvf import omega_ref_fleet as gvf_omega_ref
 from guidance.c3bf import barrier
 from guidance.fixedwing import max_turn_rate
@@ -19,7 +19,7 @@ from guidance.neighbours import VerletPairs
 from guidance.stale import predict as stale_predict
 from guidance.paths import Path
 from guidance.gvf import field as gvf_field
-from guidance.swarm import SwarmStep, outward_guard, swarm_law, swarm_law_pairs
+from guidance.swarm import SwarmStep, outward_guard, step_from_blocks, swarm_law, swarm_law_pairs
 from shoal.errors import ScenarioError
 from shoal.scenario import InitKind, Scenario
 
@@ -104,6 +104,15 @@ class GuidanceCore:
         self._all = np.arange(spec.n)
         self._all.flags.writeable = False
         self._known = np.full(spec.n, neighbour_rate is NeighbourRate.KNOWN)
+        # the usual tick in one compiled call (kernels.decide_all): an ellipse (or circle), a
+        # finite sensing range, every pair overtaking; each robot's constants as float64 arrays
+        self._ellipse = getattr(path, "kernel_consts", None)
+        self.fused = (self._ellipse is not None and np.isfinite(sensing_range)
+                      and not (self._any_static or self._any_ignore or self._any_obstacle))
+        f8 = lambda x: np.ascontiguousarray(x, dtype=float)  # noqa: E731
+        self._per_robot = tuple(f8(x) for x in (spec.sigma, spec.omega_max, spec.c3bf_r, spec.d, spec.gamma))
+        self._gains = (float(ke), float(kd), law is GvfLaw.PUBLISHED)
+        self._lg_guard = float(lg_guard)
 
     @classmethod
     def from_scenario(cls, sc: Scenario, spec: SwarmSpec | None = None) -> "GuidanceCore":
@@ -132,6 +141,8 @@ class GuidanceCore:
         (rad) and ground speed; active : (N,) bool; omega_last : (N,) last applied rates.
         """
         sp = self.spec
+        if self.fused and active.all():
+            return self._decide_fused(pos, vel, heading, speed, active, omega_last)
         members, w_ref = self._reference(pos, heading, speed, active)
         if w_ref is None:
             return _idle(sp.n)
@@ -149,6 +160,28 @@ class GuidanceCore:
                          omega_max=sp.omega_max, r=sp.c3bf_r, d=sp.d, gamma=sp.gamma, sigma=sp.sigma,
                          lg_guard=self.lg_guard, static_pair=static, unknown_rate_pair=obstacle)
         return self._finish(pos, heading, active, members, w_ref, step, pi, pj)
+
+    def _decide_fused(self, pos, vel, heading, speed, active, omega_last) -> Decision:
+        """:meth:`decide` with every robot active, on an ellipse, every pair overtaking, in one
+        compiled call (the same arithmetic in the same order: bit-identical results)."""
+        nb, mem = self.neighbours, self._all
+        f8 = lambda x: np.ascontiguousarray(x, dtype=float)  # noqa: E731
+        pos, heading, speed, omega_last = f8(pos), f8(heading), f8(speed), f8(omega_last)
+        pos_c, vel_c = self._lead(pos, heading, speed, omega_last, f8(vel))
+        if not nb.built_for(pos, mem):
+            nb.build(pos, mem)
+        sigma, omega_max, r, d, gamma = self._per_robot
+        for _ in range(2):
+            ref, ci, cj = nb.candidates
+            fresh, w_ref, pi, pj, terms, flags, u_safe, omega, n_active = kernels.decide_all(
+                pos, heading, speed, f8(pos_c), f8(vel_c), omega_last, self._known, mem, ref, ci, cj,
+                nb.half_skin2, nb.radius * nb.radius, sigma, *self._gains, self._ellipse, omega_max, r, d,
+                gamma, self._lg_guard)
+            if fresh:
+                break
+            nb.build(pos, mem)
+        step = step_from_blocks(terms, flags, u_safe, omega, n_active)
+        return self._finish(pos, heading, active, mem, w_ref, step, pi, pj)
 
     def _lead(self, pos, heading, speed, omega, vel):
         """Positions and velocities ``lead_s`` ahead along each robot's turn at ``omega``

@@ -326,6 +326,48 @@ def test_fleet_protocol_frames_and_initial_state():
             fleet.command(np.zeros(2))
 
 
+def test_fleet_state_is_the_properties_read_and_converted():
+    """The compiled per-tick read (fdm.kernels) gives what the JSBSim properties say,
+    converted by fdm.geo and numpy: bit for bit, for flying and parked aircraft, and the
+    turn rate is the wrapped course change over the step."""
+    from fdm.geo import geodetic_to_enu
+
+    pos = np.array([[0.0, 0.0], [300.0, -200.0], [-150.0, 400.0]])
+    with JsbsimFleet(47.0, 8.0, pos, [0.0, 3.1, -2.5], [18.0, 22.0, 26.0], 120.0, origin_h_m=400.0,
+                     parked=[False, False, True]) as fleet:
+        fleet.park([2], [-150.0, 400.0], 2.0)
+        fleet.command(np.radians([-40.0, -35.0, 0.0]))  # aircraft 1 turns across the +-pi course wrap
+        wrapped = False
+        for _ in range(12):
+            before = fleet.state()
+            fleet.step(0.5)
+            s = fleet.state()
+            assert s is fleet.state()  # one state per step, handed out uncopied
+            for f, i in ((fleet.fdms[0], 0), (fleet.fdms[1], 1)):
+                lat, lon = f["position/lat-geod-deg"], f["position/long-gc-deg"]
+                h = f["position/h-sl-ft"] * 0.3048
+                vn, ve = f["velocities/v-north-fps"] * 0.3048, f["velocities/v-east-fps"] * 0.3048
+                e, n, u = geodetic_to_enu(np.array([lat]), np.array([lon]), np.array([h]), fleet.origin)
+                assert (s.pos_m[i, 0], s.pos_m[i, 1], s.alt_m[i]) == (e[0], n[0], u[0])
+                assert (s.lat_deg[i], s.lon_deg[i]) == (lat, lon)
+                assert (s.vel_m_s[i, 0], s.vel_m_s[i, 1]) == (ve, vn)
+                assert s.ground_speed_m_s[i] == np.hypot(vn, ve)
+                assert s.airspeed_m_s[i] == f["velocities/vt-fps"] * 0.3048
+                assert s.bank_rad[i] == f["attitude/phi-rad"]
+            course = np.arctan2(s.vel_m_s[:2, 1], s.vel_m_s[:2, 0])
+            np.testing.assert_array_equal(s.course_rad[:2], course)
+            dc = np.mod(course - before.course_rad[:2] + np.pi, 2 * np.pi) - np.pi
+            np.testing.assert_array_equal(s.turn_rate_rad_s[:2], dc / 0.5)
+            wrapped |= bool(before.course_rad[1] > 2.5 and s.course_rad[1] < -2.5)
+            # the parked one rides where it was put
+            np.testing.assert_allclose(s.pos_m[2], [-150.0, 400.0], atol=1e-6)
+            assert s.course_rad[2] == 2.0 and s.turn_rate_rad_s[2] == 0.0 and s.bank_rad[2] == 0.0
+            np.testing.assert_allclose(s.vel_m_s[2], 26.0 * np.array([np.cos(2.0), np.sin(2.0)]))
+            for a in (s.pos_m, s.vel_m_s, s.course_rad, s.turn_rate_rad_s):
+                assert not a.flags.writeable
+        assert wrapped and np.all(fleet.state().turn_rate_rad_s[:2] > 0.2)
+
+
 def test_step_rounds_to_whole_fdm_steps():
     with _fleet() as fleet:
         fleet.step(0.1)

@@ -1,0 +1,72 @@
+"""GuidanceCore's compiled tick (kernels.decide_all) against its general path."""
+
+import numpy as np
+import pytest
+
+from shoal import scenario
+from shoal.swarm import GuidanceCore, SwarmSpec, initial_states
+
+
+def _scenario(lead_s: float) -> scenario.Scenario:
+    doc = {
+        "scenario": {"name": "fused-vs-general", "duration_s": 60.0, "dt_s": 0.1},
+        "path": {"kind": "ellipse", "a": 450.0, "b": 280.0, "rotation_rad": -0.7},
+        "guidance": {"ke": 1.0, "kd": 1.0, "sensing_range": 120.0, "verlet_skin": 20.0, "lg_guard": 5.0,
+                     "lead_s": lead_s},
+        "speeds": {"linspace": [14.0, 26.0], "shuffle_seed": 7},
+        "group": [{"name": "cw", "count": 18, "r": 12.0, "d": 0.6, "gamma": 7e-5, "omega_max_rad_s": 0.45,
+                   "init": {"kind": "band", "level_min": -0.3, "level_max": 0.4, "seed": 3, "clearance_r": 2.0}},
+                  {"name": "ccw", "count": 12, "r": 12.0, "d": 0.6, "gamma": 7e-5, "omega_max_rad_s": 0.45,
+                   "direction": "counter_clockwise",
+                   "init": {"kind": "band", "level_min": 0.9, "level_max": 1.6, "seed": 4, "clearance_r": 2.0}}],
+    }
+    return scenario.parse(doc, "<test fused>")
+
+
+@pytest.mark.parametrize("lead_s", [0.0, 0.3])
+def test_fused_tick_is_the_general_decide_bit_for_bit(lead_s):
+    """Over 300 ticks of a counter-rotating swarm flown with the decided turn rates (so the
+    neighbour list is rebuilt many times), the one-call tick returns exactly what the
+    general path (Verlet pairs, GVF, swarm law, as separate calls) returns."""
+    sc = _scenario(lead_s)
+    spec = SwarmSpec.from_scenario(sc)
+    fused, general = GuidanceCore.from_scenario(sc, spec), GuidanceCore.from_scenario(sc, spec)
+    assert fused.fused
+    general.fused = False
+    pos, heading, active, _ = initial_states(sc, spec, fused.path)
+    speed = spec.speed
+    omega_last = np.zeros(spec.n)
+    active_pairs = 0
+    for _ in range(300):
+        vel = speed[:, None] * np.column_stack((np.cos(heading), np.sin(heading)))
+        a = fused.decide(pos, vel, heading, speed, active, omega_last)
+        b = general.decide(pos, vel, heading, speed, active, omega_last)
+        for name in ("omega", "omega_ref", "u_safe", "n_active", "pair_i", "pair_j"):
+            np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+        ca, cb = a.step.constraints, b.step.constraints
+        for name in ("psi", "u_ij", "in_ni", "active", "guarded"):
+            np.testing.assert_array_equal(getattr(ca, name), getattr(cb, name), err_msg=name)
+        for name in ("rho", "q", "h", "lf", "lg_i", "lg_j", "dist", "inside"):
+            np.testing.assert_array_equal(getattr(ca.terms, name), getattr(cb.terms, name), err_msg=name)
+        active_pairs += int(a.n_active.sum())
+        # unicycles along exact arcs
+        w = np.where(np.abs(a.omega) < 1e-12, 1e-12, a.omega)
+        nh = heading + a.omega * sc.dt_s
+        pos = pos + (speed / w)[:, None] * np.column_stack((np.sin(nh) - np.sin(heading),
+                                                           np.cos(heading) - np.cos(nh)))
+        heading, omega_last = nh, a.omega
+    assert fused.neighbours.builds == general.neighbours.builds > 5
+    assert active_pairs > 0  # the C3BF acted: the comparison covered active constraints
+
+
+def test_fused_tick_is_not_used_for_a_partly_active_fleet():
+    """Inactive robots (on a ship) take the general path, which gives them omega = 0."""
+    sc = _scenario(0.0)
+    spec = SwarmSpec.from_scenario(sc)
+    core = GuidanceCore.from_scenario(sc, spec)
+    pos, heading, active, _ = initial_states(sc, spec, core.path)
+    active[:4] = False
+    vel = spec.speed[:, None] * np.column_stack((np.cos(heading), np.sin(heading)))
+    d = core.decide(pos, vel, heading, spec.speed, active, np.zeros(spec.n))
+    assert np.all(d.omega[:4] == 0.0) and np.all(d.omega_ref[:4] == 0.0)
+    assert not np.isin(d.pair_i, np.arange(4)).any() and not np.isin(d.pair_j, np.arange(4)).any()
