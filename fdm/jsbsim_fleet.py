@@ -259,6 +259,7 @@ class JsbsimFleet:
         self._park_pos = pos.copy()
         self._park_course = course.copy()
         self._bank_cmd = np.zeros(n)
+        self._parked_cols = np.zeros((11, n))  # the parked aircraft's state (fdm.kernels.fleet_read)
         self._fdms: list = [None] * n
         self._controllers: list = [None] * n
         self._reader_of: list = [None] * n
@@ -272,6 +273,7 @@ class JsbsimFleet:
             raise
         k_east, k_north = self.origin.metres_per_rad
         self._origin_row = np.array([self.origin.lat_deg, self.origin.lon_deg, self.origin.h_m, k_east, k_north])
+        self._fill_parked(np.flatnonzero(parked_mask))
         self._rebuild()
         # before any step: the coordinated-turn rate at the current bank, -g tan(phi) / V
         self._read(initial_turn=True)
@@ -331,6 +333,7 @@ class JsbsimFleet:
             return
         self._park_pos[idx] = pos_m
         self._park_course[idx] = course_rad
+        self._fill_parked(idx)
         was_flying = self._flying[idx]
         if was_flying.any():
             for i in idx[was_flying]:
@@ -446,13 +449,8 @@ class JsbsimFleet:
         current bank, -g tan(phi) / V (the parked aircraft's are 0 in every case)."""
         n = self._n
         fly = self._flying_idx
-        block = np.empty((kernels.BLOCK_ROWS, n))
-        pos = np.empty((n, 2))
-        vel = np.empty((n, 2))
-        if fly.size < n:
-            self._fill_parked(block, vel, self._parked_idx)
         raw = np.array([g() for g in self._getters], dtype=float)
-        kernels.fleet_read(raw, fly, self._origin_row, block, pos, vel)
+        block, pos, vel = kernels.fleet_read(raw, fly, self._origin_row, self._parked_cols)
         # numpy's arctangent, not libm's (fdm.kernels says why)
         if fly.size == n:
             np.arctan2(vel[:, 1], vel[:, 0], out=block[COURSE])
@@ -473,18 +471,20 @@ class JsbsimFleet:
                                  turn_rate_rad_s=block[TURN], alt_m=block[kernels.UP], airspeed_m_s=block[VT],
                                  bank_rad=block[PHI], lat_deg=block[LAT], lon_deg=block[LON], vel=vel)
 
-    def _fill_parked(self, block, vel, idx: np.ndarray) -> None:
-        """Write parked aircraft ``idx`` into a state block and velocity array: at the park
-        position and course, at their altitude, wings level, moving at their airspeed setpoint."""
+    def _fill_parked(self, idx: np.ndarray) -> None:
+        """Write parked aircraft ``idx`` into the parked columns the read starts from (fdm.kernels):
+        at the park position and course, at their altitude, wings level, moving at their
+        airspeed setpoint."""
+        cols = self._parked_cols
         pp = self._park_pos[idx]
-        block[LAT, idx], block[LON, idx], block[H_SL, idx] = enu_to_geodetic(pp[:, 0], pp[:, 1], self._alt_sp[idx],
-                                                                             self.origin)
+        cols[LAT, idx], cols[LON, idx], cols[H_SL, idx] = enu_to_geodetic(pp[:, 0], pp[:, 1], self._alt_sp[idx],
+                                                                          self.origin)
         course = self._park_course[idx]
-        block[COURSE, idx] = course
-        block[GS, idx] = block[VT, idx] = self._airspeed_sp[idx]
-        block[PHI, idx] = 0.0
-        vel[idx, 0] = self._airspeed_sp[idx] * np.cos(course)
-        vel[idx, 1] = self._airspeed_sp[idx] * np.sin(course)
+        cols[COURSE, idx] = course
+        cols[GS, idx] = cols[VT, idx] = self._airspeed_sp[idx]
+        cols[PHI, idx] = 0.0
+        cols[9, idx] = self._airspeed_sp[idx] * np.cos(course)
+        cols[10, idx] = self._airspeed_sp[idx] * np.sin(course)
 
     @property
     def throughput_aircraft_steps_per_s(self) -> float:

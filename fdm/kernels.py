@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 from numba import njit
 
 from fdm.geo import east_north
@@ -41,16 +42,27 @@ BLOCK_ROWS = 9
 
 
 @njit(cache=True)
-def fleet_read(raw, flying, origin, block, pos, vel):
-    """Fill the state block from one tick's property reads, all but the course and turn rate.
+def fleet_read(raw, flying, origin, parked):
+    """A new state block, position and velocity from one tick's property reads: all but
+    the course (COURSE row) and the turn rate (TURN row).
 
     raw : (7 M,) the ``READ_PROPERTIES`` of the M flying aircraft, aircraft-major.
-    flying : (M,) their ids. origin : (lat0, lon0, h0, k_east, k_north) (fdm.geo).
-    block : (9, N) rows ``LAT ... TURN``, filled in the flying aircraft's columns (LAT,
-        LON, H_SL, GS, VT, PHI); the parked aircraft's are filled already.
-    pos : (N, 2) out: every aircraft's ENU position (east, north); its UP row is filled too.
-    vel : (N, 2) ground velocity (east, north): out for the flying aircraft.
+    flying : (M,) their ids, ascending. origin : (lat0, lon0, h0, k_east, k_north) (fdm.geo).
+    parked : (11, N) the parked aircraft's columns (rows LAT ... PHI of the block, then
+        the ground velocity east, north); only read when M < N.
+    Returns block (9, N) rows ``LAT ... TURN``, pos (N, 2) ENU position (east, north)
+    and vel (N, 2) ground velocity (east, north); UP is filled for every aircraft.
     """
+    n = parked.shape[1]
+    block = np.empty((BLOCK_ROWS, n))
+    pos = np.empty((n, 2))
+    vel = np.empty((n, 2))
+    if flying.shape[0] < n:
+        for a in range(n):
+            for row in range(PHI + 1):
+                block[row, a] = parked[row, a]
+            vel[a, 0] = parked[9, a]
+            vel[a, 1] = parked[10, a]
     lat0, lon0, h0, k_east, k_north = origin[0], origin[1], origin[2], origin[3], origin[4]
     for m in range(flying.shape[0]):
         a = flying[m]
@@ -65,9 +77,10 @@ def fleet_read(raw, flying, origin, block, pos, vel):
         block[PHI, a] = raw[b + 6]
         vel[a, 0] = ve
         vel[a, 1] = vn
-    for a in range(block.shape[1]):
+    for a in range(n):
         pos[a, 0], pos[a, 1] = east_north(block[LAT, a], block[LON, a], lat0, lon0, k_east, k_north)
         block[UP, a] = block[H_SL, a] - h0
+    return block, pos, vel
 
 
 @njit(cache=True)

@@ -103,11 +103,15 @@ class VerletPairs:
             raise ValueError(f"Verlet skin must be >= 0, got {skin!r}")
         self.radius = float(radius)
         self.skin = float(skin) if np.isfinite(radius) else 0.0
+        self.radius2 = self.radius * self.radius
+        self.half_skin2 = (self.skin / 2) ** 2  # a robot may move this far (squared) before a rebuild
         self.builds = 0
-        self._ref: np.ndarray | None = None
+        # the last build: positions (N, 2), candidate pairs within radius + skin (a compiled
+        # check may filter them itself: guidance.kernels.decide_all)
+        self.ref: np.ndarray | None = None
         self._members: np.ndarray | None = None
         self._members_src: np.ndarray | None = None
-        self._ci = self._cj = np.empty(0, dtype=np.int64)
+        self.ci = self.cj = np.empty(0, dtype=np.int64)
 
     def pairs(self, pos: np.ndarray, members: np.ndarray | None = None
               ) -> tuple[np.ndarray, np.ndarray]:
@@ -116,31 +120,21 @@ class VerletPairs:
         mem = np.arange(len(pos)) if members is None else np.asarray(members, dtype=np.int64)
         if not np.isfinite(self.radius):
             return pairs_within(pos, self.radius, mem)
-        if not self.built_for(pos, mem) or kernels.max_displacement2(pos, self._ref, mem) > self.half_skin2:
+        if not self.built_for(pos, mem) or kernels.max_displacement2(pos, self.ref, mem) > self.half_skin2:
             self.build(pos, mem)
-        return kernels.pairs_closer(pos, self._ci, self._cj, self.radius * self.radius)
-
-    @property
-    def half_skin2(self) -> float:
-        """(skin / 2)^2: a robot may move this far (squared) before the list is stale."""
-        return (self.skin / 2) ** 2
+        return kernels.pairs_closer(pos, self.ci, self.cj, self.radius2)
 
     def built_for(self, pos: np.ndarray, mem: np.ndarray) -> bool:
         """Whether the current list was built for these members (its positions may be stale)."""
-        return (self._ref is not None and self._ref.shape == pos.shape
+        return (self.ref is not None and self.ref.shape == pos.shape
                 # the same read-only array as last time cannot have changed
                 and ((mem is self._members_src and not mem.flags.writeable) or np.array_equal(mem, self._members)))
 
     def build(self, pos: np.ndarray, mem: np.ndarray) -> None:
         """Build the list now: the pairs among ``mem`` within radius + skin at ``pos``."""
-        self._ci, self._cj = pairs_within(pos, self.radius + self.skin, mem)
-        self._ref = np.array(pos, dtype=float)
+        self.ci, self.cj = pairs_within(pos, self.radius + self.skin, mem)
+        self.ref = np.array(pos, dtype=float)
         self._members = mem.copy()
         self._members_src = mem
         self.builds += 1
 
-    @property
-    def candidates(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(positions at the last build (N, 2), candidate pairs i, j) for a compiled check
-        that filters the candidates itself (guidance.kernels.decide_all)."""
-        return self._ref, self._ci, self._cj

@@ -21,7 +21,8 @@ import numpy as np
 from guidance.gvf import unit
 from guidance.swarm import assumption_margin, stage_indicator
 from shoal import analysis
-from shoal.log import CONSTRAINT_SCHEMA, TableWriter, trajectory_schema
+from shoal.log import (CONSTRAINT_FLAGS, CONSTRAINT_FLOATS, CONSTRAINT_SCHEMA, TableWriter, constraint_rows,
+                       trajectory_schema)
 from shoal.errors import ShoalError
 from shoal.fleets import make_fleet
 from shoal.scenario import ConstraintLog, Scenario
@@ -91,7 +92,8 @@ def run(sc: Scenario, out_dir: str | Path | None, *, progress: ProgressFn | None
             path = core.path
             traj = TableWriter(out / "trajectory.parquet",
                                trajectory_schema(fleet.fixed_wing, mavlink is not None, exchange is not None),
-                               derive={"path_error": lambda c: path.phi(np.column_stack((c["x"], c["y"])))})
+                               derive={"x": lambda c: c["_pos"][:, 0], "y": lambda c: c["_pos"][:, 1],
+                                       "path_error": lambda c: path.phi(c["_pos"])})
             if sc.constraint_log is not ConstraintLog.NONE:
                 cons = TableWriter(out / "constraints.parquet", CONSTRAINT_SCHEMA, derive=_CONSTRAINT_DERIVED)
         for k in range(n_ticks + 1):
@@ -178,10 +180,9 @@ def _json_default(x):
 
 def _log_tick(traj: TableWriter, cons: TableWriter | None, sc: Scenario,
               t: float, ids, group_name, st, dec: Decision, active, extra: dict) -> None:
-    # the path error is derived from x and y when the log is flushed (TableWriter derive)
+    # x, y and the path error are derived from the positions when the log is flushed (TableWriter derive)
     extra.update({
-        "t": t, "id": ids, "group": group_name,
-        "x": st.pos_m[:, 0], "y": st.pos_m[:, 1], "heading": st.course_rad,
+        "t": t, "id": ids, "group": group_name, "_pos": st.pos_m, "heading": st.course_rad,
         "speed": st.ground_speed_m_s, "omega": dec.omega, "omega_ref": dec.omega_ref,
         "u_safe": dec.u_safe, "active": active.copy(), "n_constraints": dec.n_active,
     })
@@ -189,23 +190,25 @@ def _log_tick(traj: TableWriter, cons: TableWriter | None, sc: Scenario,
     if cons is None or dec.step is None:
         return
     c = dec.step.constraints
-    neg = c.psi < 0
-    sel = neg & c.in_ni if sc.constraint_log is ConstraintLog.OVERTAKING else neg
-    idx = sel.nonzero()[0]
-    if idx.size == 0:
-        return
-    i, j = dec.pair_i[idx], dec.pair_j[idx]
-    cons.append({
-        "t": t, "i": i, "j": j,  # int32 in the file (cast when flushed)
-        "psi": c.psi[idx], "h": c.terms.h[idx], "lg_i": c.terms.lg_i[idx], "lg_j": c.terms.lg_j[idx],
-        "dist": c.terms.dist[idx], "in_ni": c.in_ni[idx], "active": c.active[idx],
-        "guarded": c.guarded[idx], "_course_i": st.course_rad[i], "_course_j": st.course_rad[j],
-        "_pos_i": st.pos_m[i], "_pos_j": st.pos_m[j],
-    })
+    f, b, ij = constraint_rows(dec.pair_i, dec.pair_j, c.psi, c.terms.h, c.terms.lg_i, c.terms.lg_j, c.terms.dist,
+                               c.in_ni, c.active, c.guarded, st.course_rad, st.pos_m,
+                               sc.constraint_log is ConstraintLog.OVERTAKING)
+    if f.shape[0]:
+        cons.append({"t": t, "_f": f, "_b": b, "_ij": ij})
 
 
-# stage and assumption from the ground velocities' directions (the course) at flush time
-_CONSTRAINT_DERIVED = {
-    "stage": lambda c: stage_indicator(unit(c["_course_i"]), unit(c["_course_j"])),
-    "assumption": lambda c: assumption_margin(c["_pos_i"], c["_pos_j"], unit(c["_course_i"])),
-}
+def _constraint_derived() -> dict:
+    """constraints.parquet's columns from the blocks constraint_rows gives; stage and
+    assumption from the ground velocities' directions (the course), at flush time."""
+    col = {name: k for k, name in enumerate(CONSTRAINT_FLOATS)}
+    derive = {name: (lambda c, k=col[name]: c["_f"][:, k]) for name in ("psi", "h", "lg_i", "lg_j", "dist")}
+    derive.update({name: (lambda c, k=k: c["_b"][:, k]) for k, name in enumerate(CONSTRAINT_FLAGS)})
+    derive["i"] = lambda c: c["_ij"][:, 0]
+    derive["j"] = lambda c: c["_ij"][:, 1]
+    f = lambda c, name: c["_f"][:, col[name]]  # noqa: E731
+    derive["stage"] = lambda c: stage_indicator(unit(f(c, "course_i")), unit(f(c, "course_j")))
+    derive["assumption"] = lambda c: assumption_margin(c["_f"][:, 7:9], c["_f"][:, 9:11], unit(f(c, "course_i")))
+    return derive
+
+
+_CONSTRAINT_DERIVED = _constraint_derived()

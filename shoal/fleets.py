@@ -11,7 +11,7 @@ import numpy as np
 
 from fdm.base import Fleet, FleetState
 from fdm.unicycle import UnicycleFleet
-from guidance.fixedwing import bank_for_turn_rate
+from guidance.fixedwing import G0_M_S2, bank_for_turn_rate
 from shoal.errors import ShoalError
 from shoal.scenario import Backend, Scenario
 from shoal.swarm import SwarmSpec
@@ -76,6 +76,7 @@ class JsbsimAdapter:
         self.bank_limit_rad = float(bank_limit_rad)
         self.wind_h_m_s = np.asarray(wind_enu_m_s[:2], dtype=float)
         self._windy = bool(np.any(self.wind_h_m_s != 0.0))
+        self._neg_va = -self.airspeed_m_s
         self.source = source
 
     def heading_rate_for(self, omega: np.ndarray, state: FleetState) -> np.ndarray:
@@ -90,8 +91,16 @@ class JsbsimAdapter:
 
     def bank_for(self, omega: np.ndarray, state: FleetState) -> np.ndarray:
         """Bank commands (rad, limited) that fly course rates ``omega`` (N,)."""
-        return bank_for_turn_rate(self.heading_rate_for(omega, state), self.airspeed_m_s,
-                                  self.bank_limit_rad)
+        if self._windy or type(omega) is not np.ndarray or omega.shape != self._neg_va.shape:
+            return bank_for_turn_rate(self.heading_rate_for(omega, state), self.airspeed_m_s,
+                                      self.bank_limit_rad)
+        # still air, the guidance tick's call: bank_for_turn_rate's arithmetic, in the order it
+        # does it, in one buffer (tests/test_fixedwing_config.py holds the two equal)
+        bank = self._neg_va * omega
+        bank /= G0_M_S2
+        np.arctan(bank, out=bank)
+        np.maximum(bank, -self.bank_limit_rad, out=bank)
+        return np.minimum(bank, self.bank_limit_rad, out=bank)
 
     def command_turn_rate(self, omega: np.ndarray, state: FleetState) -> np.ndarray:
         """Command bank angles for course rates ``omega`` (N,); returns the bank commands (rad)."""
@@ -102,8 +111,8 @@ class JsbsimAdapter:
     def applied_turn_rate(self, omega: np.ndarray) -> np.ndarray:
         """The course rates the aircraft flew over the last step, measured from their ground
         velocity (the roll response makes them lag the commanded ``omega``); these are what
-        neighbours use as omega_j."""
-        return self.fleet.turn_rate_rad_s
+        neighbours use as omega_j. Read-only (the fleet's state, uncopied)."""
+        return self.fleet.state().turn_rate_rad_s
 
     def state(self) -> FleetState:
         return self.fleet.state()

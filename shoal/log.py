@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
+from numba import njit
 
 TRAJECTORY_SCHEMA = pa.schema([
     ("t", pa.float64()), ("id", pa.int32()), ("group", pa.string()),
@@ -42,6 +43,42 @@ CONSTRAINT_SCHEMA = pa.schema([
     ("in_ni", pa.bool_()), ("active", pa.bool_()), ("guarded", pa.bool_()),
     ("stage", pa.float64()), ("assumption", pa.float64()),
 ])
+
+
+# one tick's logged pairs as constraint_rows returns them: float block columns, bool block columns
+CONSTRAINT_FLOATS = ("psi", "h", "lg_i", "lg_j", "dist", "course_i", "course_j", "xi", "yi", "xj", "yj")
+CONSTRAINT_FLAGS = ("in_ni", "active", "guarded")
+
+
+@njit(cache=True)
+def constraint_rows(pair_i, pair_j, psi, h, lg_i, lg_j, dist, in_ni, active, guarded, course, pos,
+                    overtaking_only):
+    """One tick's constraints.parquet rows in one pass: the pairs with Psi < 0 (and, with
+    ``overtaking_only``, j in N_i), as a float block (K, 11) with the columns
+    ``CONSTRAINT_FLOATS`` (the two courses and positions for the stage and assumption
+    columns, derived when the log is flushed), a bool block (K, 3) ``CONSTRAINT_FLAGS``
+    and (K, 2) int32 (i, j)."""
+    count = 0
+    for k in range(psi.shape[0]):
+        if psi[k] < 0.0 and (in_ni[k] or not overtaking_only):
+            count += 1
+    f = np.empty((count, 11))
+    b = np.empty((count, 3), dtype=np.bool_)
+    ij = np.empty((count, 2), dtype=np.int32)
+    w = 0
+    for k in range(psi.shape[0]):
+        if not (psi[k] < 0.0 and (in_ni[k] or not overtaking_only)):
+            continue
+        i = pair_i[k]
+        j = pair_j[k]
+        f[w, 0], f[w, 1], f[w, 2], f[w, 3], f[w, 4] = psi[k], h[k], lg_i[k], lg_j[k], dist[k]
+        f[w, 5], f[w, 6] = course[i], course[j]
+        f[w, 7], f[w, 8], f[w, 9], f[w, 10] = pos[i, 0], pos[i, 1], pos[j, 0], pos[j, 1]
+        b[w, 0], b[w, 1], b[w, 2] = in_ni[k], active[k], guarded[k]
+        ij[w, 0] = i
+        ij[w, 1] = j
+        w += 1
+    return f, b, ij
 
 
 MAVLINK_FIELDS = [("cmd_latency_s", pa.float64()), ("cmd_age_s", pa.float64())]

@@ -165,18 +165,15 @@ class GuidanceCore:
         """:meth:`decide` with every robot active, on an ellipse, every pair overtaking, in one
         compiled call (the same arithmetic in the same order: bit-identical results)."""
         nb, mem = self.neighbours, self._all
-        f8 = lambda x: np.ascontiguousarray(x, dtype=float)  # noqa: E731
-        pos, heading, speed, omega_last = f8(pos), f8(heading), f8(speed), f8(omega_last)
-        pos_c, vel_c = self._lead(pos, heading, speed, omega_last, f8(vel))
+        pos_c, vel_c = self._lead(pos, heading, speed, omega_last, vel)
         if not nb.built_for(pos, mem):
             nb.build(pos, mem)
         sigma, omega_max, r, d, gamma = self._per_robot
         for _ in range(2):
-            ref, ci, cj = nb.candidates
             fresh, w_ref, pi, pj, terms, flags, u_safe, omega, n_active = kernels.decide_all(
-                pos, heading, speed, f8(pos_c), f8(vel_c), omega_last, self._known, mem, ref, ci, cj,
-                nb.half_skin2, nb.radius * nb.radius, sigma, *self._gains, self._ellipse, omega_max, r, d,
-                gamma, self._lg_guard)
+                pos, heading, speed, pos_c, vel_c, omega_last, self._known, mem, nb.ref, nb.ci, nb.cj,
+                nb.half_skin2, nb.radius2, sigma, *self._gains, self._ellipse, omega_max, r, d, gamma,
+                self._lg_guard)
             if fresh:
                 break
             nb.build(pos, mem)

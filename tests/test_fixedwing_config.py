@@ -159,6 +159,20 @@ def test_adapter_converts_turn_rate_to_bank_in_still_air():
     assert bank[2] == pytest.approx(-math.radians(43.0))  # clipped to the command limit
 
 
+def test_adapter_in_place_bank_is_bank_for_turn_rate_bit_for_bit():
+    """The still-air tick path (one buffer, in place) is bank_for_turn_rate exactly, and
+    leaves the turn rates it is given alone."""
+    rng = np.random.default_rng(5)
+    va = rng.uniform(12.0, 28.0, 200)
+    ad = JsbsimAdapter(_Recorder(), va, math.radians(38.0))
+    omega = rng.uniform(-1.5, 1.5, 200)
+    keep = omega.copy()
+    bank = ad.bank_for(omega, _state(va[:, None] * [[1.0, 0.0]]))
+    np.testing.assert_array_equal(bank, bank_for_turn_rate(omega, va, math.radians(38.0)))
+    np.testing.assert_array_equal(omega, keep)
+    assert np.abs(bank).max() == math.radians(38.0)  # some were clipped
+
+
 def test_adapter_wind_correction_gives_the_commanded_course_rate():
     """With a wind the course rate of a coordinated turn differs from the heading rate;
     the adapter's heading rate must produce the asked course rate (finite difference)."""
