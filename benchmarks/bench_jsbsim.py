@@ -26,16 +26,20 @@ For N = 10, 50 and 100 shoal_uav aircraft the same run measures
 The figure is the ratio runner RTF / bare RTF (target >= 0.8), and whether 100
 aircraft run faster than real time. The runner's time is also split into the part
 inside ``JsbsimFleet.step`` (JSBSim with its autopilot) and the rest (guidance, state
-reads, commands, log). Runs alternate (bare, bare without autopilot, runner, runner
-with the trajectory log only) ``--repeats`` times and the best of each is kept, so
-that a busy second core disturbs the ratio as little as possible.
+reads, commands, log). Each of ``--repeats`` rounds runs bare JSBSim and the runner back
+to back (then the runner with the trajectory log only, and bare JSBSim without the
+autopilot); the ratio reported is the median over the rounds of the runner's RTF over
+the bare RTF of the same round, with their range. On a shared machine whose speed drifts
+by 10 % from one second to the next, a ratio of neighbouring runs is steadier than the
+best runner over the best bare run (printed beside it). The RTF columns are the best of
+each kind.
 
 Real-time factors are simulated time over the process's CPU time (``time.process_time``,
 all threads): on a shared machine that is what one idle core would give, where wall-clock
 figures swing with the other users' load. The wall-clock ratio is printed beside it.
 
 Run on demand (not a test): ``.venv/bin/python benchmarks/bench_jsbsim.py [--quick]
-[--sizes 10 50 100] [--duration 60] [--repeats 3] [--json out.json]``. One core is used.
+[--sizes 10 50 100] [--duration 60] [--repeats 5] [--json out.json]``. One core is used.
 """
 
 from __future__ import annotations
@@ -151,10 +155,11 @@ def measure(n: int, duration_s: float, repeats: int, no_ap_root: str) -> dict:
     lean = replace(sc, constraint_log=scenario.ConstraintLog.NONE)
     bare, bare_no_ap, runs, leans = [], [], [], []
     for _ in range(repeats):
+        # the bare run and the runner back to back: their ratio is one paired sample
         bare.append(bare_rtf(sc))
-        bare_no_ap.append(bare_rtf(sc, no_ap_root))
         runs.append(runner_rtf(sc))
         leans.append(runner_rtf(lean))
+        bare_no_ap.append(bare_rtf(sc, no_ap_root))
     rate = sc.aircraft.fdm_rate_hz
 
     def best(rows, key):
@@ -163,8 +168,10 @@ def measure(n: int, duration_s: float, repeats: int, no_ap_root: str) -> dict:
     b, b0 = best(bare, "cpu"), best(bare_no_ap, "cpu")
     r, rl = best(runs, "cpu"), best(leans, "cpu")
     top = max(runs, key=lambda x: x["wall"])
+    paired = sorted(x["cpu"] / y["cpu"] for x, y in zip(runs, bare))
     return {"n": n, "duration_s": duration_s, "clock": "process CPU time",
-            "bare_rtf": b, "runner_rtf": r, "ratio": r / b,
+            "bare_rtf": b, "runner_rtf": r, "ratio": float(np.median(paired)),
+            "ratio_paired_min": paired[0], "ratio_paired_max": paired[-1], "ratio_best_over_best": r / b,
             "runner_traj_log_only_rtf": rl, "ratio_traj_log_only": rl / b,
             "bare_without_autopilot_rtf": b0,
             "bare_us_per_aircraft_step": 1e6 / (b * n * rate),
@@ -184,13 +191,13 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", type=int, nargs="+", default=[10, 50, 100])
     ap.add_argument("--duration", type=float, default=60.0, help="simulated seconds per run")
-    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--quick", action="store_true", help="20 s runs, one repeat")
     ap.add_argument("--json", type=Path, default=None, help="also write the results here")
     args = ap.parse_args()
     duration, repeats = (20.0, 1) if args.quick else (args.duration, args.repeats)
     rows = []
-    print(f"# bench_jsbsim: {duration:g} s simulated per run, best of {repeats}; FDM 120 Hz, "
+    print(f"# bench_jsbsim: {duration:g} s simulated per run, {repeats} rounds; FDM 120 Hz, "
           f"autopilot 40 Hz, guidance 10 Hz; {platform.processor() or platform.machine()}")
     print("# bare JSBSim = FGFDMExec.run() alone on the same shoal_uav model files, INCLUDING its "
           "autopilot <system> (run inside JSBSim at 40 Hz, setpoints fixed: wings level, start "
@@ -198,7 +205,8 @@ def main() -> None:
           "the same with the autopilot system removed from a copy of the model (airframe only).")
     print("# RTF = simulated time / this process's CPU time (what one idle core gives; the machine "
           "may be shared); the last column repeats the ratio over wall-clock time.")
-    print("| aircraft | bare JSBSim RTF (model incl. autopilot) | runner RTF | ratio "
+    print("| aircraft | bare JSBSim RTF (model incl. autopilot) | runner RTF | ratio: median of paired runs "
+          "(their range; best over best) "
           "| runner RTF, trajectory log only | ratio | bare RTF, no autopilot "
           "| us/aircraft-step bare / runner / bare no autopilot | runner wall time in JSBSim "
           "| wall-clock: bare / runner RTF, ratio |")
@@ -208,7 +216,8 @@ def main() -> None:
         for n in args.sizes:
             r = measure(n, duration, repeats, no_ap_root)
             rows.append(r)
-            print(f"| {n} | {r['bare_rtf']:.1f} | {r['runner_rtf']:.1f} | {r['ratio']:.2f} | "
+            print(f"| {n} | {r['bare_rtf']:.1f} | {r['runner_rtf']:.1f} | {r['ratio']:.2f} "
+                  f"({r['ratio_paired_min']:.2f}-{r['ratio_paired_max']:.2f}; best/best {r['ratio_best_over_best']:.2f}) | "
                   f"{r['runner_traj_log_only_rtf']:.1f} | {r['ratio_traj_log_only']:.2f} | "
                   f"{r['bare_without_autopilot_rtf']:.1f} | "
                   f"{r['bare_us_per_aircraft_step']:.2f} / {r['runner_us_per_aircraft_step']:.2f} / "

@@ -31,6 +31,7 @@ started by :meth:`JsbsimFleet.launch`.
 from __future__ import annotations
 
 import math
+import operator
 import os
 import time
 from dataclasses import dataclass
@@ -449,8 +450,9 @@ class JsbsimFleet:
         current bank, -g tan(phi) / V (the parked aircraft's are 0 in every case)."""
         n = self._n
         fly = self._flying_idx
-        raw = np.array([g() for g in self._getters], dtype=float)
-        block, pos, vel = kernels.fleet_read(raw, fly, self._origin_row, self._parked_cols)
+        raw = np.fromiter(map(operator.call, self._getters), float, len(self._getters))
+        block, pos, vel = np.empty((kernels.BLOCK_ROWS, n)), np.empty((n, 2)), np.empty((n, 2))
+        kernels.fleet_read(raw, fly, self._origin_row, self._parked_cols, block, pos, vel)
         # numpy's arctangent, not libm's (fdm.kernels says why)
         if fly.size == n:
             np.arctan2(vel[:, 1], vel[:, 0], out=block[COURSE])

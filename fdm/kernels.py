@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
 from numba import njit
 
 from fdm.geo import east_north
@@ -42,21 +41,20 @@ BLOCK_ROWS = 9
 
 
 @njit(cache=True)
-def fleet_read(raw, flying, origin, parked):
-    """A new state block, position and velocity from one tick's property reads: all but
-    the course (COURSE row) and the turn rate (TURN row).
+def fleet_read(raw, flying, origin, parked, block, pos, vel):
+    """Fill a new state block, position and velocity from one tick's property reads: all
+    but the course (COURSE row) and the turn rate (TURN row).
 
     raw : (7 M,) the ``READ_PROPERTIES`` of the M flying aircraft, aircraft-major.
     flying : (M,) their ids, ascending. origin : (lat0, lon0, h0, k_east, k_north) (fdm.geo).
     parked : (11, N) the parked aircraft's columns (rows LAT ... PHI of the block, then
         the ground velocity east, north); only read when M < N.
-    Returns block (9, N) rows ``LAT ... TURN``, pos (N, 2) ENU position (east, north)
-    and vel (N, 2) ground velocity (east, north); UP is filled for every aircraft.
+    Out: block (9, N) rows ``LAT ... TURN``, pos (N, 2) ENU position (east, north) and
+    vel (N, 2) ground velocity (east, north); UP is filled for every aircraft. (Outputs
+    are passed in rather than returned: each array handed back from compiled code costs
+    a Python call.)
     """
     n = parked.shape[1]
-    block = np.empty((BLOCK_ROWS, n))
-    pos = np.empty((n, 2))
-    vel = np.empty((n, 2))
     if flying.shape[0] < n:
         for a in range(n):
             for row in range(PHI + 1):
@@ -80,7 +78,6 @@ def fleet_read(raw, flying, origin, parked):
     for a in range(n):
         pos[a, 0], pos[a, 1] = east_north(block[LAT, a], block[LON, a], lat0, lon0, k_east, k_north)
         block[UP, a] = block[H_SL, a] - h0
-    return block, pos, vel
 
 
 @njit(cache=True)

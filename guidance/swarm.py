@@ -75,15 +75,44 @@ def combine(n: int, pair_i: np.ndarray, c: Constraints, sigma: np.ndarray) -> np
     return np.asarray(sigma, dtype=float) * best
 
 
-@dataclass(slots=True)
 class SwarmStep:
     """Result of the swarm law for N robots: (N,) omega, u_safe and active-constraint count,
-    plus the per-pair :class:`Constraints` for diagnostics."""
+    plus the per-pair :class:`Constraints` for diagnostics.
 
-    omega: np.ndarray
-    u_safe: np.ndarray
-    n_active: np.ndarray
-    constraints: Constraints
+    The compiled pass (:func:`swarm_law`, ``kernels.decide_all``) fills two blocks, ``terms``
+    (9, P): rho, q, h, Lf h, Lg h^i, Lg h^j, |p|, Psi, u_safe^ij, and ``flags`` (4, P):
+    inside, in N_i, active, guarded; :attr:`constraints` views them on first use (the
+    batch log reads the blocks themselves). :attr:`blocks` stacks them from
+    ``constraints`` when the step was built from separate arrays."""
+
+    __slots__ = ("omega", "u_safe", "n_active", "_constraints", "_blocks")
+
+    def __init__(self, omega: np.ndarray, u_safe: np.ndarray, n_active: np.ndarray,
+                 constraints: Constraints | None = None, blocks: tuple | None = None) -> None:
+        if constraints is None and blocks is None:
+            raise ValueError("a SwarmStep needs its constraints or their blocks")
+        self.omega, self.u_safe, self.n_active = omega, u_safe, n_active
+        self._constraints, self._blocks = constraints, blocks
+
+    @property
+    def constraints(self) -> Constraints:
+        if self._constraints is None:
+            terms, flags = self._blocks
+            t = PairTerms(rho=terms[0], q=terms[1], h=terms[2], lf=terms[3], lg_i=terms[4], lg_j=terms[5],
+                          dist=terms[6], inside=flags[0])
+            self._constraints = Constraints(terms=t, psi=terms[7], u_ij=terms[8], in_ni=flags[1],
+                                            active=flags[2], guarded=flags[3])
+        return self._constraints
+
+    @property
+    def blocks(self) -> tuple[np.ndarray, np.ndarray]:
+        """(terms (9, P), flags (4, P)) as described above."""
+        if self._blocks is None:
+            c = self._constraints
+            t = c.terms
+            self._blocks = (np.array([t.rho, t.q, t.h, t.lf, t.lg_i, t.lg_j, t.dist, c.psi, c.u_ij], dtype=float),
+                            np.array([t.inside, c.in_ni, c.active, c.guarded], dtype=bool))
+        return self._blocks
 
 
 def swarm_law(pos: np.ndarray, vel: np.ndarray, omega_ref: np.ndarray,
@@ -120,18 +149,7 @@ def swarm_law(pos: np.ndarray, vel: np.ndarray, omega_ref: np.ndarray,
                         _NONE if unknown_rate_pair is None else np.asarray(unknown_rate_pair, dtype=bool),
                         _per_robot(omega_max, n), _per_robot(r, n), _per_robot(d, n), _per_robot(gamma, n),
                         _per_robot(sigma, n), float(lg_guard), terms, flags, u_safe, omega, n_active)
-    return step_from_blocks(terms, flags, u_safe, omega, n_active)
-
-
-def step_from_blocks(terms: np.ndarray, flags: np.ndarray, u_safe: np.ndarray, omega: np.ndarray,
-                     n_active: np.ndarray) -> SwarmStep:
-    """A :class:`SwarmStep` around the blocks :func:`guidance.kernels.swarm_pairs` fills:
-    terms (9, P) rows rho, q, h, Lf h, Lg h^i, Lg h^j, |p|, Psi, u_safe^ij; flags (4, P)
-    rows inside, in N_i, active, guarded (views, no copies)."""
-    t = PairTerms(rho=terms[0], q=terms[1], h=terms[2], lf=terms[3], lg_i=terms[4], lg_j=terms[5],
-                  dist=terms[6], inside=flags[0])
-    c = Constraints(terms=t, psi=terms[7], u_ij=terms[8], in_ni=flags[1], active=flags[2], guarded=flags[3])
-    return SwarmStep(omega=omega, u_safe=u_safe, n_active=n_active, constraints=c)
+    return SwarmStep(omega, u_safe, n_active, blocks=(terms, flags))
 
 
 _NONE = np.zeros(0, dtype=bool)

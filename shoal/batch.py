@@ -17,12 +17,12 @@ from pathlib import Path
 from typing import Callable
 
 import numpy as np
+import pyarrow as pa
 
 from guidance.gvf import unit
 from guidance.swarm import assumption_margin, stage_indicator
 from shoal import analysis
-from shoal.log import (CONSTRAINT_FLAGS, CONSTRAINT_FLOATS, CONSTRAINT_SCHEMA, TableWriter, constraint_rows,
-                       trajectory_schema)
+from shoal.log import CONSTRAINT_ROW, CONSTRAINT_SCHEMA, TableWriter, constraint_rows, trajectory_schema
 from shoal.errors import ShoalError
 from shoal.fleets import make_fleet
 from shoal.scenario import ConstraintLog, Scenario
@@ -81,7 +81,6 @@ def run(sc: Scenario, out_dir: str | Path | None, *, progress: ProgressFn | None
         fleet.schedule_cuts(sc.faults.mavlink_cuts)
     n_ticks = int(round(sc.duration_s / sc.dt_s))
     group_name = np.asarray(spec.group_names, dtype=object)[spec.group]
-    ids = np.arange(spec.n, dtype=np.int32)
     omega_last = np.zeros(spec.n)
     traj = cons = None
     fdm_wall = None
@@ -90,10 +89,9 @@ def run(sc: Scenario, out_dir: str | Path | None, *, progress: ProgressFn | None
     try:
         if out is not None:
             path = core.path
-            traj = TableWriter(out / "trajectory.parquet",
-                               trajectory_schema(fleet.fixed_wing, mavlink is not None, exchange is not None),
-                               derive={"x": lambda c: c["_pos"][:, 0], "y": lambda c: c["_pos"][:, 1],
-                                       "path_error": lambda c: path.phi(c["_pos"])})
+            traj = _TrajectoryLog(out / "trajectory.parquet",
+                                  trajectory_schema(fleet.fixed_wing, mavlink is not None, exchange is not None),
+                                  path, group_name)
             if sc.constraint_log is not ConstraintLog.NONE:
                 cons = TableWriter(out / "constraints.parquet", CONSTRAINT_SCHEMA, derive=_CONSTRAINT_DERIVED)
         for k in range(n_ticks + 1):
@@ -131,7 +129,8 @@ def run(sc: Scenario, out_dir: str | Path | None, *, progress: ProgressFn | None
                     extra["nbr_age_max"] = exchange.max_age(t)
                     extra["nbr_lost"] = np.bincount(pairs.i[pairs.lost], minlength=spec.n).astype(np.int32)
                     extra["cooperating"] = coop.copy()
-                _log_tick(traj, cons, sc, t, ids, group_name, st, dec, active, extra)
+                traj.append(t, st, dec, active, extra)
+                _log_constraints(cons, sc, t, st, dec)
             if k == n_ticks:
                 break
             fleet.step(sc.dt_s)
@@ -178,36 +177,78 @@ def _json_default(x):
     return str(x)
 
 
-def _log_tick(traj: TableWriter, cons: TableWriter | None, sc: Scenario,
-              t: float, ids, group_name, st, dec: Decision, active, extra: dict) -> None:
-    # x, y and the path error are derived from the positions when the log is flushed (TableWriter derive)
-    extra.update({
-        "t": t, "id": ids, "group": group_name, "_pos": st.pos_m, "heading": st.course_rad,
-        "speed": st.ground_speed_m_s, "omega": dec.omega, "omega_ref": dec.omega_ref,
-        "u_safe": dec.u_safe, "active": active.copy(), "n_constraints": dec.n_active,
-    })
-    traj.append(extra)
+class _TrajectoryLog:
+    """trajectory.parquet for the batch runner: every tick logs every robot, in id order.
+
+    Per tick the numeric columns go into the writer as one float64 block (robots x
+    columns, in the order the first tick fixes; flags and counts are cast back when the
+    log is flushed), x and y as the positions; id and group repeat every tick and are
+    filled in at flush, with the path error. An append is three copies rather than twenty:
+    the tick's arrays are copied while they are still in the caches."""
+
+    _BASE = ("heading", "speed", "omega", "omega_ref", "u_safe", "active", "n_constraints")
+
+    def __init__(self, path, schema, guide_path, group_name: np.ndarray) -> None:
+        n = len(group_name)
+        ids = np.arange(n, dtype=np.int32)
+        self._types = {f.name: f.type for f in schema}
+        self._extra: list[str] | None = None  # the fleet's and the exchange's columns, in order
+        derive = {"x": lambda c: c["_pos"][:, 0], "y": lambda c: c["_pos"][:, 1],
+                  "path_error": lambda c: guide_path.phi(c["_pos"]),
+                  "id": lambda c: np.tile(ids, len(c["t"]) // n),
+                  "group": lambda c: np.tile(group_name, len(c["t"]) // n)}
+        self._packed = [f.name for f in schema if f.name not in derive and f.name != "t"]
+        self._col: dict[str, int] = {}
+        for name in self._packed:
+            derive[name] = self._unpack(name)
+        self.writer = TableWriter(path, schema, derive=derive)
+
+    def _unpack(self, name: str):
+        typ = self._types[name]
+        if pa.types.is_boolean(typ):
+            return lambda c: c["_f"][:, self._col[name]] != 0.0
+        if pa.types.is_integer(typ):
+            return lambda c: c["_f"][:, self._col[name]].astype(np.int64)
+        return lambda c: c["_f"][:, self._col[name]]
+
+    def append(self, t: float, st, dec: Decision, active: np.ndarray, extra: dict) -> None:
+        if self._extra is None:
+            self._extra = list(extra)
+            order = [*self._BASE, *self._extra]
+            if sorted(order) != sorted(self._packed):
+                raise ValueError(f"trajectory.parquet: the tick gives the columns {sorted(order)}, "
+                                 f"the schema wants {sorted(self._packed)}")
+            self._col = {name: k for k, name in enumerate(order)}
+        vals = [st.course_rad, st.ground_speed_m_s, dec.omega, dec.omega_ref, dec.u_safe, active, dec.n_active]
+        vals += [extra[name] for name in self._extra]
+        self.writer.append({"t": t, "_pos": st.pos_m, "_f": np.array(vals, dtype=float).T})
+
+    def close(self) -> None:
+        self.writer.close()
+
+
+def _log_constraints(cons: TableWriter | None, sc: Scenario, t: float, st, dec: Decision) -> None:
     if cons is None or dec.step is None:
         return
-    c = dec.step.constraints
-    f, b, ij = constraint_rows(dec.pair_i, dec.pair_j, c.psi, c.terms.h, c.terms.lg_i, c.terms.lg_j, c.terms.dist,
-                               c.in_ni, c.active, c.guarded, st.course_rad, st.pos_m,
-                               sc.constraint_log is ConstraintLog.OVERTAKING)
-    if f.shape[0]:
-        cons.append({"t": t, "_f": f, "_b": b, "_ij": ij})
+    terms, flags = dec.step.blocks
+    rows = constraint_rows(dec.pair_i, dec.pair_j, terms, flags, st.course_rad, st.pos_m,
+                           sc.constraint_log is ConstraintLog.OVERTAKING)
+    if rows.shape[0]:
+        cons.append({"_rows": rows, "t": t})
 
 
 def _constraint_derived() -> dict:
-    """constraints.parquet's columns from the blocks constraint_rows gives; stage and
-    assumption from the ground velocities' directions (the course), at flush time."""
-    col = {name: k for k, name in enumerate(CONSTRAINT_FLOATS)}
-    derive = {name: (lambda c, k=col[name]: c["_f"][:, k]) for name in ("psi", "h", "lg_i", "lg_j", "dist")}
-    derive.update({name: (lambda c, k=k: c["_b"][:, k]) for k, name in enumerate(CONSTRAINT_FLAGS)})
-    derive["i"] = lambda c: c["_ij"][:, 0]
-    derive["j"] = lambda c: c["_ij"][:, 1]
-    f = lambda c, name: c["_f"][:, col[name]]  # noqa: E731
-    derive["stage"] = lambda c: stage_indicator(unit(f(c, "course_i")), unit(f(c, "course_j")))
-    derive["assumption"] = lambda c: assumption_margin(c["_f"][:, 7:9], c["_f"][:, 9:11], unit(f(c, "course_i")))
+    """constraints.parquet's columns from the blocks constraint_rows gives (flags and ids
+    cast back); stage and assumption from the ground velocities' directions (the course),
+    at flush time."""
+    col = {name: k for k, name in enumerate(CONSTRAINT_ROW)}
+    get = lambda c, name: c["_rows"][:, col[name]]  # noqa: E731
+    derive = {name: (lambda c, name=name: get(c, name)) for name in ("psi", "h", "lg_i", "lg_j", "dist")}
+    derive.update({name: (lambda c, name=name: get(c, name) != 0.0) for name in ("in_ni", "active", "guarded")})
+    derive.update({name: (lambda c, name=name: get(c, name).astype(np.int32)) for name in ("i", "j")})
+    derive["stage"] = lambda c: stage_indicator(unit(get(c, "course_i")), unit(get(c, "course_j")))
+    derive["assumption"] = lambda c: assumption_margin(c["_rows"][:, 12:14], c["_rows"][:, 14:16],
+                                                       unit(get(c, "course_i")))
     return derive
 
 

@@ -45,40 +45,40 @@ CONSTRAINT_SCHEMA = pa.schema([
 ])
 
 
-# one tick's logged pairs as constraint_rows returns them: float block columns, bool block columns
-CONSTRAINT_FLOATS = ("psi", "h", "lg_i", "lg_j", "dist", "course_i", "course_j", "xi", "yi", "xj", "yj")
-CONSTRAINT_FLAGS = ("in_ni", "active", "guarded")
+# the columns of the block constraint_rows returns (one float64 block: a single array to
+# hand back from compiled code; the flags are 0/1, i and j whole numbers, cast at flush)
+CONSTRAINT_ROW = ("i", "j", "psi", "h", "lg_i", "lg_j", "dist", "in_ni", "active", "guarded",
+                  "course_i", "course_j", "xi", "yi", "xj", "yj")
 
 
 @njit(cache=True)
-def constraint_rows(pair_i, pair_j, psi, h, lg_i, lg_j, dist, in_ni, active, guarded, course, pos,
-                    overtaking_only):
+def constraint_rows(pair_i, pair_j, terms, flags, course, pos, overtaking_only):
     """One tick's constraints.parquet rows in one pass: the pairs with Psi < 0 (and, with
-    ``overtaking_only``, j in N_i), as a float block (K, 11) with the columns
-    ``CONSTRAINT_FLOATS`` (the two courses and positions for the stage and assumption
-    columns, derived when the log is flushed), a bool block (K, 3) ``CONSTRAINT_FLAGS``
-    and (K, 2) int32 (i, j)."""
+    ``overtaking_only``, j in N_i), as a (K, 16) block with the columns ``CONSTRAINT_ROW``
+    (the two courses and positions give the stage and assumption columns, derived when
+    the log is flushed). ``terms``, ``flags``: the swarm law's per-pair blocks
+    (guidance.swarm.SwarmStep)."""
+    psi, in_ni = terms[7], flags[1]
     count = 0
     for k in range(psi.shape[0]):
         if psi[k] < 0.0 and (in_ni[k] or not overtaking_only):
             count += 1
-    f = np.empty((count, 11))
-    b = np.empty((count, 3), dtype=np.bool_)
-    ij = np.empty((count, 2), dtype=np.int32)
+    out = np.empty((count, 16))
     w = 0
     for k in range(psi.shape[0]):
         if not (psi[k] < 0.0 and (in_ni[k] or not overtaking_only)):
             continue
         i = pair_i[k]
         j = pair_j[k]
-        f[w, 0], f[w, 1], f[w, 2], f[w, 3], f[w, 4] = psi[k], h[k], lg_i[k], lg_j[k], dist[k]
-        f[w, 5], f[w, 6] = course[i], course[j]
-        f[w, 7], f[w, 8], f[w, 9], f[w, 10] = pos[i, 0], pos[i, 1], pos[j, 0], pos[j, 1]
-        b[w, 0], b[w, 1], b[w, 2] = in_ni[k], active[k], guarded[k]
-        ij[w, 0] = i
-        ij[w, 1] = j
+        row = out[w]
+        # psi, h, lg_i, lg_j, dist are terms rows 7, 2, 4, 5, 6; in N_i, active, guarded flags rows 1-3
+        row[0], row[1], row[2], row[3], row[4], row[5], row[6] = i, j, psi[k], terms[2, k], terms[4, k], \
+            terms[5, k], terms[6, k]
+        row[7], row[8], row[9] = in_ni[k], flags[2, k], flags[3, k]
+        row[10], row[11], row[12], row[13], row[14], row[15] = course[i], course[j], pos[i, 0], pos[i, 1], \
+            pos[j, 0], pos[j, 1]
         w += 1
-    return f, b, ij
+    return out
 
 
 MAVLINK_FIELDS = [("cmd_latency_s", pa.float64()), ("cmd_age_s", pa.float64())]
@@ -102,8 +102,14 @@ class TableWriter:
     A column given as a scalar (a tick's time, say) stands for that value on every row
     of its append. ``derive`` maps column names to functions of the flushed columns
     (a dict of arrays) that compute them at flush time, over many rows at once, rather
-    than on every append (the trajectory's path error from x and y, for instance).
-    Appended keys outside the schema are buffered for ``derive`` and not written."""
+    than on every append (the trajectory's path error from the positions, for instance).
+    Appended keys outside the schema are buffered for ``derive`` and not written; they
+    may have more than one dimension (rows first).
+
+    Every append copies its columns into per-column buffers at once, while the arrays are
+    fresh in the caches: gathering a few hundred small arrays per column at flush time
+    instead costs a cache miss per array and dominated the cost of a small run's log.
+    Every append must give the keys of the first one."""
 
     def __init__(self, path: str | Path, schema: pa.Schema, flush_rows: int = 200_000,
                  derive: dict | None = None) -> None:
@@ -115,8 +121,10 @@ class TableWriter:
         if unknown:
             raise ValueError(f"{self.path.name}: derived columns {sorted(unknown)} are not in the schema")
         self.rows = 0
-        self._buf: list[tuple[int, dict]] = []
-        self._buffered = 0
+        self._cols: dict[str, np.ndarray] = {}  # name -> buffer (capacity, ...)
+        self._keys = None
+        self._fill = 0
+        self._cap = 0
         # dictionary encoding only where values repeat (names, ids, counts): on float columns
         # it finds nothing to share and costs most of the write
         repeating = [f.name for f in schema if pa.types.is_string(f.type) or pa.types.is_integer(f.type)]
@@ -126,31 +134,58 @@ class TableWriter:
         n = _rows(columns)
         if n == 0:
             return
-        self._buf.append((n, columns))
-        self._buffered += n
-        if self._buffered >= self.flush_rows:
+        if columns.keys() != self._keys:
+            if self._keys is not None:
+                raise ValueError(f"{self.path.name}: an append gave the columns {sorted(columns)}, "
+                                 f"the first gave {sorted(self._keys)}")
+            self._keys = columns.keys() & columns.keys()  # a set, not a view of the caller's dict
+            self._allocate(columns, n)
+        start, end = self._fill, self._fill + n
+        if end > self._cap:
+            self._grow(end)
+        cols = self._cols
+        for name, v in columns.items():
+            cols[name][start:end] = v
+        self._fill = end
+        if end >= self.flush_rows:
             self.flush()
 
+    def _allocate(self, columns: dict, n: int) -> None:
+        fields = {f.name: f.type for f in self.schema}
+        self._cap = min(max(4096, n), max(self.flush_rows, n))
+        for name, v in columns.items():
+            typ = fields.get(name)
+            if typ is not None and pa.types.is_string(typ):
+                dtype, shape = object, ()
+            elif typ is not None and pa.types.is_integer(typ):  # wide: the cast at flush checks the range
+                dtype, shape = np.int64, ()
+            elif typ is not None:
+                dtype, shape = typ.to_pandas_dtype(), ()
+            else:  # an extra buffered for derive: as given
+                a = np.asarray(v)
+                dtype, shape = a.dtype, a.shape[1:]
+            self._cols[name] = np.empty((self._cap, *shape), dtype=dtype)
+
+    def _grow(self, need: int) -> None:
+        cap = max(need, min(2 * self._cap, max(self.flush_rows, need)))
+        for name, buf in self._cols.items():
+            new = np.empty((cap, *buf.shape[1:]), dtype=buf.dtype)
+            new[:self._fill] = buf[:self._fill]
+            self._cols[name] = new
+        self._cap = cap
+
     def flush(self) -> None:
-        if not self._buf or self._writer is None:
+        if not self._fill or self._writer is None:
             return
-        cols = {}
-        strings = {f.name for f in self.schema if pa.types.is_string(f.type)}
-        counts = np.array([n for n, _ in self._buf])
-        for name, first in self._buf[0][1].items():
-            parts = [b[name] for _, b in self._buf]
-            if np.ndim(first) == 0:  # a column given as one value per append
-                cols[name] = np.repeat(np.array(parts, dtype=object if name in strings else None), counts)
-                continue
-            if name in strings:
-                parts = [np.asarray(p, dtype=object) for p in parts]
-            cols[name] = np.concatenate(parts)
+        cols = {name: buf[:self._fill] for name, buf in self._cols.items()}
         for name, fn in self.derive.items():
             cols[name] = fn(cols)
         self._writer.write_table(pa.table({f.name: pa.array(cols[f.name], type=f.type) for f in self.schema},
                                           schema=self.schema))
-        self.rows += self._buffered
-        self._buf, self._buffered = [], 0
+        # the buffers are reused: write_table has written them out (a string column's
+        # buffer holds references only, released with the next rows)
+        self.rows += self._fill
+        self._fill = 0
 
     def close(self) -> None:
         if self._writer is not None:
@@ -159,6 +194,7 @@ class TableWriter:
             finally:
                 self._writer.close()
                 self._writer = None
+                self._cols = {}
 
     def __enter__(self) -> "TableWriter":
         return self

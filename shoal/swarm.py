@@ -19,7 +19,7 @@ from guidance.neighbours import VerletPairs
 from guidance.stale import predict as stale_predict
 from guidance.paths import Path
 from guidance.gvf import field as gvf_field
-from guidance.swarm import SwarmStep, outward_guard, step_from_blocks, swarm_law, swarm_law_pairs
+from guidance.swarm import SwarmStep, outward_guard, swarm_law, swarm_law_pairs
 from shoal.errors import ScenarioError
 from shoal.scenario import InitKind, Scenario
 
@@ -165,7 +165,7 @@ class GuidanceCore:
         """:meth:`decide` with every robot active, on an ellipse, every pair overtaking, in one
         compiled call (the same arithmetic in the same order: bit-identical results)."""
         nb, mem = self.neighbours, self._all
-        pos_c, vel_c = self._lead(pos, heading, speed, omega_last, vel)
+        pos_c, vel_c = self._lead(pos, heading, speed, omega_last, vel) if self.lead_s > 0.0 else (pos, vel)
         if not nb.built_for(pos, mem):
             nb.build(pos, mem)
         sigma, omega_max, r, d, gamma = self._per_robot
@@ -177,7 +177,7 @@ class GuidanceCore:
             if fresh:
                 break
             nb.build(pos, mem)
-        step = step_from_blocks(terms, flags, u_safe, omega, n_active)
+        step = SwarmStep(omega, u_safe, n_active, blocks=(terms, flags))
         return self._finish(pos, heading, active, mem, w_ref, step, pi, pj)
 
     def _lead(self, pos, heading, speed, omega, vel):

@@ -1,0 +1,61 @@
+"""shoal.log.TableWriter: what goes in comes out, in row groups, with derived columns."""
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+import pytest
+
+from shoal.log import TableWriter
+
+SCHEMA = pa.schema([("t", pa.float64()), ("id", pa.int32()), ("name", pa.string()), ("v", pa.float64()),
+                    ("ok", pa.bool_()), ("norm", pa.float64())])
+
+
+def _appends(rng, ticks, n):
+    for k in range(ticks):
+        yield {"t": 0.1 * k, "id": np.arange(n), "name": np.array([f"a{i}" for i in range(n)], dtype=object),
+               "v": rng.normal(size=n), "ok": rng.random(n) < 0.5, "_p": rng.normal(size=(n, 2))}
+
+
+@pytest.mark.parametrize("flush_rows", [7, 1000, 200_000])
+def test_appended_rows_come_back_in_order_with_derived_columns(tmp_path, flush_rows):
+    """Scalar columns repeat over their append, 2-D extras feed ``derive`` and are not
+    written, the buffers grow past their first size (5000 rows > 4096) and row groups of
+    ``flush_rows`` split nothing."""
+    rng = np.random.default_rng(1)
+    sent = list(_appends(rng, 500, 10))
+    path = tmp_path / "x.parquet"
+    with TableWriter(path, SCHEMA, flush_rows=flush_rows,
+                     derive={"norm": lambda c: np.hypot(c["_p"][:, 0], c["_p"][:, 1])}) as w:
+        for cols in sent:
+            w.append(cols)
+    got = pq.read_table(path)
+    assert got.schema == SCHEMA and got.num_rows == 5000 == w.rows
+    np.testing.assert_array_equal(got.column("t").to_numpy(), np.repeat([c["t"] for c in sent], 10))
+    np.testing.assert_array_equal(got.column("id").to_numpy(), np.tile(np.arange(10), 500))
+    assert got.column("name").to_pylist()[:3] == ["a0", "a1", "a2"]
+    np.testing.assert_array_equal(got.column("v").to_numpy(), np.concatenate([c["v"] for c in sent]))
+    np.testing.assert_array_equal(got.column("ok").to_numpy(), np.concatenate([c["ok"] for c in sent]))
+    p = np.concatenate([c["_p"] for c in sent])
+    np.testing.assert_array_equal(got.column("norm").to_numpy(), np.hypot(p[:, 0], p[:, 1]))
+    if flush_rows == 7:
+        assert pq.ParquetFile(path).num_row_groups == 500  # a flush whenever 7 rows are buffered
+
+
+def test_an_append_must_give_the_first_appends_columns(tmp_path):
+    rng = np.random.default_rng(2)
+    first, second = list(_appends(rng, 2, 3))
+    del second["ok"]
+    with TableWriter(tmp_path / "x.parquet", SCHEMA, derive={"norm": lambda c: c["_p"][:, 0]}) as w:
+        w.append(first)
+        with pytest.raises(ValueError, match="columns"):
+            w.append(second)
+    assert pq.read_table(tmp_path / "x.parquet").num_rows == 3  # what was appended is kept
+
+
+def test_an_id_too_large_for_its_column_is_an_error_not_a_wrap(tmp_path):
+    w = TableWriter(tmp_path / "x.parquet", SCHEMA, derive={"norm": lambda c: c["v"]})
+    w.append({"t": 0.0, "id": np.array([2**40]), "name": np.array(["a"], dtype=object), "v": np.zeros(1),
+              "ok": np.ones(1, bool)})
+    with pytest.raises(pa.ArrowInvalid):
+        w.close()
