@@ -132,10 +132,11 @@ def bare_rtf(sc: scenario.Scenario, root_dir: str | None = None) -> dict:
 def runner_rtf(sc: scenario.Scenario) -> dict:
     """``shoal.batch.run`` with both logs (or as ``sc`` says); real-time factors over the
     process's CPU time and over wall-clock time of the stepping loop."""
-    marks = []  # (simulated s, process CPU s) after every tick
+    marks = []  # (simulated s, process CPU s) after the first tick
 
     def progress(t_sim, _duration, _wall):
-        marks.append((t_sim, time.process_time()))
+        if not marks:  # only the first: reading the process CPU clock is a system call
+            marks.append((t_sim, time.process_time()))
 
     with tempfile.TemporaryDirectory(prefix="bench_jsbsim_") as tmp:
         res = batch.run(sc, Path(tmp), write_summary=False, progress=progress, progress_every_s=0.0,
