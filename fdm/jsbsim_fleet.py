@@ -469,9 +469,10 @@ class JsbsimFleet:
         for a in (block, pos, vel):
             a.flags.writeable = False
         self._block = block
-        self._state = FleetState(pos_m=pos, course_rad=block[COURSE], ground_speed_m_s=block[GS],
-                                 turn_rate_rad_s=block[TURN], alt_m=block[kernels.UP], airspeed_m_s=block[VT],
-                                 bank_rad=block[PHI], lat_deg=block[LAT], lon_deg=block[LON], vel=vel)
+        # positional, in FleetState's field order: pos, course, ground speed, turn rate, alt,
+        # airspeed, bank, lat, lon, vel
+        lat, lon, _, course, gs, vt, phi, up, turn = block
+        self._state = FleetState(pos, course, gs, turn, up, vt, phi, lat, lon, vel)
 
     def _fill_parked(self, idx: np.ndarray) -> None:
         """Write parked aircraft ``idx`` into the parked columns the read starts from (fdm.kernels):

@@ -279,7 +279,7 @@ def pairs_all(pos, idx, radius2):
 
 
 @njit(cache=True)
-def decide_all(pos, heading, speed, pos_c, vel_c, omega_last, omega_known, members, ref, ci, cj, half_skin2,
+def decide_all(pos, heading, speed, pos_c, vel_c, omega_last, ref, ci, cj, omega_known, members, half_skin2,
                radius2, sigma, k, kd, published, c, omega_max, r, d, gamma, lg_guard):
     """One guidance tick of a fleet whose robots are all active, on an ellipse, every pair
     overtaking (shoal.swarm.GuidanceCore.decide's usual case), in one call: the Verlet

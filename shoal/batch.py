@@ -220,8 +220,9 @@ class _TrajectoryLog:
                                  f"the schema wants {sorted(self._packed)}")
             self._col = {name: k for k, name in enumerate(order)}
         vals = [st.course_rad, st.ground_speed_m_s, dec.omega, dec.omega_ref, dec.u_safe, active, dec.n_active]
-        vals += [extra[name] for name in self._extra]
-        self.writer.append({"t": t, "_pos": st.pos_m, "_f": np.array(vals, dtype=float).T})
+        vals.extend(map(extra.__getitem__, self._extra))
+        # the block first: the writer counts an append's rows from its first column
+        self.writer.append({"_f": np.array(vals, dtype=float).T, "_pos": st.pos_m, "t": t})
 
     def close(self) -> None:
         self.writer.close()

@@ -111,8 +111,11 @@ class GuidanceCore:
                       and not (self._any_static or self._any_ignore or self._any_obstacle))
         f8 = lambda x: np.ascontiguousarray(x, dtype=float)  # noqa: E731
         self._per_robot = tuple(f8(x) for x in (spec.sigma, spec.omega_max, spec.c3bf_r, spec.d, spec.gamma))
-        self._gains = (float(ke), float(kd), law is GvfLaw.PUBLISHED)
-        self._lg_guard = float(lg_guard)
+        sigma, omega_max, r, d, gamma = self._per_robot
+        # decide_all's arguments after the states and the Verlet list, in its order
+        self._fused_consts = (self._known, self._all, self.neighbours.half_skin2, self.neighbours.radius2, sigma,
+                              float(ke), float(kd), law is GvfLaw.PUBLISHED, self._ellipse, omega_max, r, d, gamma,
+                              float(lg_guard))
 
     @classmethod
     def from_scenario(cls, sc: Scenario, spec: SwarmSpec | None = None) -> "GuidanceCore":
@@ -168,12 +171,9 @@ class GuidanceCore:
         pos_c, vel_c = self._lead(pos, heading, speed, omega_last, vel) if self.lead_s > 0.0 else (pos, vel)
         if not nb.built_for(pos, mem):
             nb.build(pos, mem)
-        sigma, omega_max, r, d, gamma = self._per_robot
         for _ in range(2):
             fresh, w_ref, pi, pj, terms, flags, u_safe, omega, n_active = kernels.decide_all(
-                pos, heading, speed, pos_c, vel_c, omega_last, self._known, mem, nb.ref, nb.ci, nb.cj,
-                nb.half_skin2, nb.radius2, sigma, *self._gains, self._ellipse, omega_max, r, d, gamma,
-                self._lg_guard)
+                pos, heading, speed, pos_c, vel_c, omega_last, nb.ref, nb.ci, nb.cj, *self._fused_consts)
             if fresh:
                 break
             nb.build(pos, mem)
