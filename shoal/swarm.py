@@ -168,6 +168,10 @@ class GuidanceCore:
         """:meth:`decide` with every robot active, on an ellipse, every pair overtaking, in one
         compiled call (the same arithmetic in the same order: bit-identical results)."""
         nb, mem = self.neighbours, self._all
+        f8 = np.asarray  # float64 arrays as given (the fleets' are) pass through without a copy
+        pos, vel, heading, speed = f8(pos, dtype=float), f8(vel, dtype=float), f8(heading, dtype=float), \
+            f8(speed, dtype=float)
+        omega_last = f8(omega_last, dtype=float)
         pos_c, vel_c = self._lead(pos, heading, speed, omega_last, vel) if self.lead_s > 0.0 else (pos, vel)
         if not nb.built_for(pos, mem):
             nb.build(pos, mem)

@@ -70,3 +70,16 @@ def test_fused_tick_is_not_used_for_a_partly_active_fleet():
     d = core.decide(pos, vel, heading, spec.speed, active, np.zeros(spec.n))
     assert np.all(d.omega[:4] == 0.0) and np.all(d.omega_ref[:4] == 0.0)
     assert not np.isin(d.pair_i, np.arange(4)).any() and not np.isin(d.pair_j, np.arange(4)).any()
+
+
+def test_fused_tick_takes_lists_and_integer_arrays():
+    """Inputs that are not float64 arrays are converted, as on the general path."""
+    sc = _scenario(0.0)
+    spec = SwarmSpec.from_scenario(sc)
+    core = GuidanceCore.from_scenario(sc, spec)
+    pos, heading, active, _ = initial_states(sc, spec, core.path)
+    vel = spec.speed[:, None] * np.column_stack((np.cos(heading), np.sin(heading)))
+    want = core.decide(pos, vel, heading, spec.speed, active, np.zeros(spec.n))
+    got = GuidanceCore.from_scenario(sc, spec).decide(pos.tolist(), vel.tolist(), heading.tolist(),
+                                                      spec.speed.tolist(), active, np.zeros(spec.n, dtype=int))
+    np.testing.assert_array_equal(got.omega, want.omega)
