@@ -42,11 +42,10 @@ from aircraft.flight_controller import ControllerGains, FlightController, Flight
 from fdm import kernels
 from fdm.base import CommandKind, FleetState
 from fdm.geo import GeoOrigin, enu_to_geodetic
-from fdm.kernels import COURSE, GS, H_SL, LAT, LON, PHI, TURN, VT
+from fdm.kernels import COURSE, FT_TO_M, GS, H_SL, LAT, LON, PARKED_VE, PARKED_VN, PHI, TURN, VT
 
 import jsbsim
 
-FT_TO_M = 0.3048
 M_TO_FT = 1.0 / FT_TO_M
 
 MODEL_NAME = "shoal_uav"
@@ -260,7 +259,7 @@ class JsbsimFleet:
         self._park_pos = pos.copy()
         self._park_course = course.copy()
         self._bank_cmd = np.zeros(n)
-        self._parked_cols = np.zeros((11, n))  # the parked aircraft's state (fdm.kernels.fleet_read)
+        self._parked_cols = np.zeros((kernels.PARKED_ROWS, n))  # the parked aircraft's state (fdm.kernels)
         self._fdms: list = [None] * n
         self._controllers: list = [None] * n
         self._reader_of: list = [None] * n
@@ -276,8 +275,7 @@ class JsbsimFleet:
         self._origin_row = np.array([self.origin.lat_deg, self.origin.lon_deg, self.origin.h_m, k_east, k_north])
         self._fill_parked(np.flatnonzero(parked_mask))
         self._rebuild()
-        # before any step: the coordinated-turn rate at the current bank, -g tan(phi) / V
-        self._read(initial_turn=True)
+        self._read()  # before any step the turn rates are those of coordinated turns at the bank
 
     # ---------------------------------------------------------------- protocol
     @property
@@ -442,12 +440,12 @@ class JsbsimFleet:
         self._bank_setters = [self._controllers[i].bank_setter for i in self._flying_idx]
         self._getters = [g for i in self._flying_idx for g in self._reader_of[i]]
 
-    def _read(self, prev_course=None, dt_s: float = 0.0, keep_turn=None, initial_turn: bool = False) -> None:
+    def _read(self, prev_course=None, dt_s: float = 0.0, keep_turn=None) -> None:
         """Read the flying aircraft's properties into a new state (block, position, velocity).
 
         The turn rates: with ``prev_course`` the course change over ``dt_s``; else
-        ``keep_turn`` (N,); else, ``initial_turn``, the coordinated-turn rate at the
-        current bank, -g tan(phi) / V (the parked aircraft's are 0 in every case)."""
+        ``keep_turn`` (N,); else (before the first step) the coordinated-turn rate at the
+        current bank, -g tan(phi) / V. The parked aircraft's are 0 in every case."""
         n = self._n
         fly = self._flying_idx
         raw = np.fromiter(map(operator.call, self._getters), float, len(self._getters))
@@ -464,7 +462,7 @@ class JsbsimFleet:
             block[TURN] = keep_turn
             block[TURN, self._parked_idx] = 0.0
         else:
-            block[TURN] = -9.80665 * np.tan(block[PHI]) / np.maximum(block[GS], 1.0) if initial_turn else 0.0
+            block[TURN] = -9.80665 * np.tan(block[PHI]) / np.maximum(block[GS], 1.0)
             block[TURN, self._parked_idx] = 0.0
         for a in (block, pos, vel):
             a.flags.writeable = False
@@ -486,8 +484,8 @@ class JsbsimFleet:
         cols[COURSE, idx] = course
         cols[GS, idx] = cols[VT, idx] = self._airspeed_sp[idx]
         cols[PHI, idx] = 0.0
-        cols[9, idx] = self._airspeed_sp[idx] * np.cos(course)
-        cols[10, idx] = self._airspeed_sp[idx] * np.sin(course)
+        cols[PARKED_VE, idx] = self._airspeed_sp[idx] * np.cos(course)
+        cols[PARKED_VN, idx] = self._airspeed_sp[idx] * np.sin(course)
 
     @property
     def throughput_aircraft_steps_per_s(self) -> float:

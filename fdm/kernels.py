@@ -38,6 +38,9 @@ READ_PROPERTIES = (
 # rows of the fleet's state block
 LAT, LON, H_SL, COURSE, GS, VT, PHI, UP, TURN = range(9)
 BLOCK_ROWS = 9
+# the parked aircraft's columns: the block's rows LAT ... PHI, then the ground velocity
+PARKED_VE, PARKED_VN = 9, 10
+PARKED_ROWS = 11
 
 
 @njit(cache=True)
@@ -59,8 +62,8 @@ def fleet_read(raw, flying, origin, parked, block, pos, vel):
         for a in range(n):
             for row in range(PHI + 1):
                 block[row, a] = parked[row, a]
-            vel[a, 0] = parked[9, a]
-            vel[a, 1] = parked[10, a]
+            vel[a, 0] = parked[PARKED_VE, a]
+            vel[a, 1] = parked[PARKED_VN, a]
     lat0, lon0, h0, k_east, k_north = origin[0], origin[1], origin[2], origin[3], origin[4]
     for m in range(flying.shape[0]):
         a = flying[m]

@@ -29,7 +29,6 @@ import numpy as np
 from guidance import kernels
 
 
-
 @dataclass(slots=True)
 class PairTerms:
     """C3BF terms of pairs (i overtakes j), each of shape (...,).

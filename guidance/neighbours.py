@@ -137,4 +137,3 @@ class VerletPairs:
         self._members = mem.copy()
         self._members_src = mem
         self.builds += 1
-

@@ -88,10 +88,9 @@ def run(sc: Scenario, out_dir: str | Path | None, *, progress: ProgressFn | None
     last_report = wall0
     try:
         if out is not None:
-            path = core.path
             traj = _TrajectoryLog(out / "trajectory.parquet",
                                   trajectory_schema(fleet.fixed_wing, mavlink is not None, exchange is not None),
-                                  path, group_name)
+                                  core.path, group_name)
             if sc.constraint_log is not ConstraintLog.NONE:
                 cons = TableWriter(out / "constraints.parquet", CONSTRAINT_SCHEMA, derive=_CONSTRAINT_DERIVED)
         for k in range(n_ticks + 1):
@@ -177,13 +176,23 @@ def _json_default(x):
     return str(x)
 
 
+def _from_block(key: str, k: int, typ: pa.DataType):
+    """A derive function: column ``k`` of the float64 block buffered under ``key``, cast
+    back to the schema's ``typ`` (flags were stored as 0/1, counts and ids as whole numbers)."""
+    if pa.types.is_boolean(typ):
+        return lambda c: c[key][:, k] != 0.0
+    if pa.types.is_integer(typ):  # int64: the cast to the schema's width at flush checks the range
+        return lambda c: c[key][:, k].astype(np.int64)
+    return lambda c: c[key][:, k]
+
+
 class _TrajectoryLog:
     """trajectory.parquet for the batch runner: every tick logs every robot, in id order.
 
     Per tick the numeric columns go into the writer as one float64 block (robots x
-    columns, in the order the first tick fixes; flags and counts are cast back when the
-    log is flushed), x and y as the positions; id and group repeat every tick and are
-    filled in at flush, with the path error. An append is three copies rather than twenty:
+    columns: the base ones, then the fleet's and the exchange's in schema order), x and y
+    as the positions; id and group repeat every tick and are filled in at flush, with the
+    path error and the block's columns. An append is three copies rather than twenty:
     the tick's arrays are copied while they are still in the caches."""
 
     _BASE = ("heading", "speed", "omega", "omega_ref", "u_safe", "active", "n_constraints")
@@ -191,34 +200,23 @@ class _TrajectoryLog:
     def __init__(self, path, schema, guide_path, group_name: np.ndarray) -> None:
         n = len(group_name)
         ids = np.arange(n, dtype=np.int32)
-        self._types = {f.name: f.type for f in schema}
-        self._extra: list[str] | None = None  # the fleet's and the exchange's columns, in order
         derive = {"x": lambda c: c["_pos"][:, 0], "y": lambda c: c["_pos"][:, 1],
                   "path_error": lambda c: guide_path.phi(c["_pos"]),
                   "id": lambda c: np.tile(ids, len(c["t"]) // n),
                   "group": lambda c: np.tile(group_name, len(c["t"]) // n)}
-        self._packed = [f.name for f in schema if f.name not in derive and f.name != "t"]
-        self._col: dict[str, int] = {}
-        for name in self._packed:
-            derive[name] = self._unpack(name)
+        packed = [f for f in schema if f.name not in derive and f.name != "t"]
+        # the columns the fleet and the exchange give (extra_columns), in schema order
+        self._extra = [f.name for f in packed if f.name not in self._BASE]
+        self._extra_set = set(self._extra)
+        order = [*self._BASE, *self._extra]
+        for f in packed:
+            derive[f.name] = _from_block("_f", order.index(f.name), f.type)
         self.writer = TableWriter(path, schema, derive=derive)
 
-    def _unpack(self, name: str):
-        typ = self._types[name]
-        if pa.types.is_boolean(typ):
-            return lambda c: c["_f"][:, self._col[name]] != 0.0
-        if pa.types.is_integer(typ):
-            return lambda c: c["_f"][:, self._col[name]].astype(np.int64)
-        return lambda c: c["_f"][:, self._col[name]]
-
     def append(self, t: float, st, dec: Decision, active: np.ndarray, extra: dict) -> None:
-        if self._extra is None:
-            self._extra = list(extra)
-            order = [*self._BASE, *self._extra]
-            if sorted(order) != sorted(self._packed):
-                raise ValueError(f"trajectory.parquet: the tick gives the columns {sorted(order)}, "
-                                 f"the schema wants {sorted(self._packed)}")
-            self._col = {name: k for k, name in enumerate(order)}
+        if extra.keys() != self._extra_set:
+            raise ValueError(f"trajectory.parquet: the tick gives the extra columns {sorted(extra)}, "
+                             f"the schema wants {sorted(self._extra)}")
         vals = [st.course_rad, st.ground_speed_m_s, dec.omega, dec.omega_ref, dec.u_safe, active, dec.n_active]
         vals.extend(map(extra.__getitem__, self._extra))
         # the block first: the writer counts an append's rows from its first column
@@ -239,17 +237,14 @@ def _log_constraints(cons: TableWriter | None, sc: Scenario, t: float, st, dec: 
 
 
 def _constraint_derived() -> dict:
-    """constraints.parquet's columns from the blocks constraint_rows gives (flags and ids
-    cast back); stage and assumption from the ground velocities' directions (the course),
-    at flush time."""
+    """constraints.parquet's columns from the blocks constraint_rows gives; stage and
+    assumption from the ground velocities' directions (the course), at flush time."""
     col = {name: k for k, name in enumerate(CONSTRAINT_ROW)}
-    get = lambda c, name: c["_rows"][:, col[name]]  # noqa: E731
-    derive = {name: (lambda c, name=name: get(c, name)) for name in ("psi", "h", "lg_i", "lg_j", "dist")}
-    derive.update({name: (lambda c, name=name: get(c, name) != 0.0) for name in ("in_ni", "active", "guarded")})
-    derive.update({name: (lambda c, name=name: get(c, name).astype(np.int32)) for name in ("i", "j")})
-    derive["stage"] = lambda c: stage_indicator(unit(get(c, "course_i")), unit(get(c, "course_j")))
-    derive["assumption"] = lambda c: assumption_margin(c["_rows"][:, 12:14], c["_rows"][:, 14:16],
-                                                       unit(get(c, "course_i")))
+    derive = {f.name: _from_block("_rows", col[f.name], f.type) for f in CONSTRAINT_SCHEMA if f.name in col}
+    course_i = lambda c: c["_rows"][:, col["course_i"]]  # noqa: E731
+    derive["stage"] = lambda c: stage_indicator(unit(course_i(c)), unit(c["_rows"][:, col["course_j"]]))
+    derive["assumption"] = lambda c: assumption_margin(c["_rows"][:, col["xi"]:col["yi"] + 1],
+                                                       c["_rows"][:, col["xj"]:col["yj"] + 1], unit(course_i(c)))
     return derive
 
 

@@ -138,7 +138,7 @@ class TableWriter:
             if self._keys is not None:
                 raise ValueError(f"{self.path.name}: an append gave the columns {sorted(columns)}, "
                                  f"the first gave {sorted(self._keys)}")
-            self._keys = columns.keys() & columns.keys()  # a set, not a view of the caller's dict
+            self._keys = set(columns)
             self._allocate(columns, n)
         start, end = self._fill, self._fill + n
         if end > self._cap:

@@ -110,8 +110,7 @@ class GuidanceCore:
         self.fused = (self._ellipse is not None and np.isfinite(sensing_range)
                       and not (self._any_static or self._any_ignore or self._any_obstacle))
         f8 = lambda x: np.ascontiguousarray(x, dtype=float)  # noqa: E731
-        self._per_robot = tuple(f8(x) for x in (spec.sigma, spec.omega_max, spec.c3bf_r, spec.d, spec.gamma))
-        sigma, omega_max, r, d, gamma = self._per_robot
+        sigma, omega_max, r, d, gamma = (f8(x) for x in (spec.sigma, spec.omega_max, spec.c3bf_r, spec.d, spec.gamma))
         # decide_all's arguments after the states and the Verlet list, in its order
         self._fused_consts = (self._known, self._all, self.neighbours.half_skin2, self.neighbours.radius2, sigma,
                               float(ke), float(kd), law is GvfLaw.PUBLISHED, self._ellipse, omega_max, r, d, gamma,
@@ -172,7 +171,7 @@ class GuidanceCore:
         pos, vel, heading, speed = f8(pos, dtype=float), f8(vel, dtype=float), f8(heading, dtype=float), \
             f8(speed, dtype=float)
         omega_last = f8(omega_last, dtype=float)
-        pos_c, vel_c = self._lead(pos, heading, speed, omega_last, vel) if self.lead_s > 0.0 else (pos, vel)
+        pos_c, vel_c = self._lead(pos, heading, speed, omega_last, vel)
         if not nb.built_for(pos, mem):
             nb.build(pos, mem)
         for _ in range(2):
