@@ -247,11 +247,12 @@ class GuidanceCore:
                 pj_w = np.where(static, 0.0, pj_w)
                 known = known | static
             known = known & (rel != 3)
+        pos_c, vel_c = pos, vel  # where the C3BF looks; the U-turn guard (_finish) judges the present
         if self.lead_s > 0.0:
-            pos, vel = self._lead(pos, heading, speed, np.zeros(sp.n) if omega_own is None else omega_own, vel)
+            pos_c, vel_c = self._lead(pos, heading, speed, np.zeros(sp.n) if omega_own is None else omega_own, vel)
             pj_pos, pj_vel = self._lead(pj_pos, np.arctan2(pj_vel[:, 1], pj_vel[:, 0]), np.hypot(pj_vel[:, 0], pj_vel[:, 1]),
                                         np.where(known, pj_w, 0.0), pj_vel)
-        step = swarm_law_pairs(pos, vel, w_ref, pi, pj_pos, pj_vel, pj_w, known, sp.omega_max[pj], r_pair,
+        step = swarm_law_pairs(pos_c, vel_c, w_ref, pi, pj_pos, pj_vel, pj_w, known, sp.omega_max[pj], r_pair,
                                omega_max=sp.omega_max, d=sp.d, gamma=sp.gamma, sigma=sp.sigma,
                                lg_guard=self.lg_guard, pj_spread=spread)
         return self._finish(pos, heading, active, members, w_ref, step, pi, pj)

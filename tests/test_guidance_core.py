@@ -83,3 +83,39 @@ def test_fused_tick_takes_lists_and_integer_arrays():
     got = GuidanceCore.from_scenario(sc, spec).decide(pos.tolist(), vel.tolist(), heading.tolist(),
                                                       spec.speed.tolist(), active, np.zeros(spec.n, dtype=int))
     np.testing.assert_array_equal(got.omega, want.omega)
+
+
+def test_exchange_path_with_perfect_pairs_is_decide_with_lead_and_outward_guard():
+    """decide_pairs given every neighbour's true state decides what decide does, also with
+    the lead and the U-turn guard on: the guard judges each robot's current course against
+    the field where the robot is now (not where the lead predicts it)."""
+    from dataclasses import replace
+
+    from shoal.exchange import PairSet
+
+    base = _scenario(0.3)
+    sc = replace(base, guidance=replace(base.guidance, max_outward_deg=25.0))
+    spec = SwarmSpec.from_scenario(sc)
+    core = GuidanceCore.from_scenario(sc, spec)
+    unguarded = GuidanceCore.from_scenario(replace(base, guidance=replace(base.guidance, max_outward_deg=180.0)), spec)
+    pos, heading, active, _ = initial_states(sc, spec, core.path)
+    speed = spec.speed
+    omega_last = np.zeros(spec.n)
+    guard_acted = 0
+    for _ in range(200):
+        vel = speed[:, None] * np.column_stack((np.cos(heading), np.sin(heading)))
+        a = core.decide(pos, vel, heading, speed, active, omega_last)
+        i, j = a.pair_i, a.pair_j
+        pairs = PairSet(i=i, j=j, pos=pos[j], vel=vel[j], omega=omega_last[j], known=np.ones(len(i), bool),
+                        r=spec.c3bf_r[i], age=np.zeros(len(i)), lost=np.zeros(len(i), bool))
+        b = core.decide_pairs(pos, vel, heading, speed, active, pairs, omega_own=omega_last)
+        np.testing.assert_allclose(b.u_safe, a.u_safe, rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(b.omega, a.omega, rtol=1e-9, atol=1e-12)
+        free = unguarded.decide(pos, vel, heading, speed, active, omega_last)
+        guard_acted += int(np.any(free.u_safe != a.u_safe))
+        w = np.where(np.abs(a.omega) < 1e-12, 1e-12, a.omega)
+        nh = heading + a.omega * sc.dt_s
+        pos = pos + (speed / w)[:, None] * np.column_stack((np.sin(nh) - np.sin(heading),
+                                                           np.cos(heading) - np.cos(nh)))
+        heading, omega_last = nh, a.omega
+    assert guard_acted > 0
