@@ -23,6 +23,23 @@ def _scenario(lead_s: float) -> scenario.Scenario:
     return scenario.parse(doc, "<test fused>")
 
 
+def _fly(sc, spec, core, ticks):
+    """The swarm flown as unicycles along exact arcs with ``core.decide``'s turn rates:
+    yields (pos, vel, heading, omega_last, decision) every tick."""
+    pos, heading, active, _ = initial_states(sc, spec, core.path)
+    speed = spec.speed
+    omega_last = np.zeros(spec.n)
+    for _ in range(ticks):
+        vel = speed[:, None] * np.column_stack((np.cos(heading), np.sin(heading)))
+        dec = core.decide(pos, vel, heading, speed, active, omega_last)
+        yield pos, vel, heading, omega_last, dec
+        w = np.where(np.abs(dec.omega) < 1e-12, 1e-12, dec.omega)
+        nh = heading + dec.omega * sc.dt_s
+        pos = pos + (speed / w)[:, None] * np.column_stack((np.sin(nh) - np.sin(heading),
+                                                           np.cos(heading) - np.cos(nh)))
+        heading, omega_last = nh, dec.omega
+
+
 @pytest.mark.parametrize("lead_s", [0.0, 0.3])
 def test_fused_tick_is_the_general_decide_bit_for_bit(lead_s):
     """Over 300 ticks of a counter-rotating swarm flown with the decided turn rates (so the
@@ -33,14 +50,10 @@ def test_fused_tick_is_the_general_decide_bit_for_bit(lead_s):
     fused, general = GuidanceCore.from_scenario(sc, spec), GuidanceCore.from_scenario(sc, spec)
     assert fused.fused
     general.fused = False
-    pos, heading, active, _ = initial_states(sc, spec, fused.path)
-    speed = spec.speed
-    omega_last = np.zeros(spec.n)
+    active = np.ones(spec.n, bool)
     active_pairs = 0
-    for _ in range(300):
-        vel = speed[:, None] * np.column_stack((np.cos(heading), np.sin(heading)))
-        a = fused.decide(pos, vel, heading, speed, active, omega_last)
-        b = general.decide(pos, vel, heading, speed, active, omega_last)
+    for pos, vel, heading, omega_last, a in _fly(sc, spec, fused, 300):
+        b = general.decide(pos, vel, heading, spec.speed, active, omega_last)
         for name in ("omega", "omega_ref", "u_safe", "n_active", "pair_i", "pair_j"):
             np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
         ca, cb = a.step.constraints, b.step.constraints
@@ -49,12 +62,6 @@ def test_fused_tick_is_the_general_decide_bit_for_bit(lead_s):
         for name in ("rho", "q", "h", "lf", "lg_i", "lg_j", "dist", "inside"):
             np.testing.assert_array_equal(getattr(ca.terms, name), getattr(cb.terms, name), err_msg=name)
         active_pairs += int(a.n_active.sum())
-        # unicycles along exact arcs
-        w = np.where(np.abs(a.omega) < 1e-12, 1e-12, a.omega)
-        nh = heading + a.omega * sc.dt_s
-        pos = pos + (speed / w)[:, None] * np.column_stack((np.sin(nh) - np.sin(heading),
-                                                           np.cos(heading) - np.cos(nh)))
-        heading, omega_last = nh, a.omega
     assert fused.neighbours.builds == general.neighbours.builds > 5
     assert active_pairs > 0  # the C3BF acted: the comparison covered active constraints
 
@@ -98,24 +105,15 @@ def test_exchange_path_with_perfect_pairs_is_decide_with_lead_and_outward_guard(
     spec = SwarmSpec.from_scenario(sc)
     core = GuidanceCore.from_scenario(sc, spec)
     unguarded = GuidanceCore.from_scenario(replace(base, guidance=replace(base.guidance, max_outward_deg=180.0)), spec)
-    pos, heading, active, _ = initial_states(sc, spec, core.path)
-    speed = spec.speed
-    omega_last = np.zeros(spec.n)
+    active = np.ones(spec.n, bool)
     guard_acted = 0
-    for _ in range(200):
-        vel = speed[:, None] * np.column_stack((np.cos(heading), np.sin(heading)))
-        a = core.decide(pos, vel, heading, speed, active, omega_last)
+    for pos, vel, heading, omega_last, a in _fly(sc, spec, core, 200):
         i, j = a.pair_i, a.pair_j
         pairs = PairSet(i=i, j=j, pos=pos[j], vel=vel[j], omega=omega_last[j], known=np.ones(len(i), bool),
                         r=spec.c3bf_r[i], age=np.zeros(len(i)), lost=np.zeros(len(i), bool))
-        b = core.decide_pairs(pos, vel, heading, speed, active, pairs, omega_own=omega_last)
+        b = core.decide_pairs(pos, vel, heading, spec.speed, active, pairs, omega_own=omega_last)
         np.testing.assert_allclose(b.u_safe, a.u_safe, rtol=1e-9, atol=1e-12)
         np.testing.assert_allclose(b.omega, a.omega, rtol=1e-9, atol=1e-12)
-        free = unguarded.decide(pos, vel, heading, speed, active, omega_last)
+        free = unguarded.decide(pos, vel, heading, spec.speed, active, omega_last)
         guard_acted += int(np.any(free.u_safe != a.u_safe))
-        w = np.where(np.abs(a.omega) < 1e-12, 1e-12, a.omega)
-        nh = heading + a.omega * sc.dt_s
-        pos = pos + (speed / w)[:, None] * np.column_stack((np.sin(nh) - np.sin(heading),
-                                                           np.cos(heading) - np.cos(nh)))
-        heading, omega_last = nh, a.omega
     assert guard_acted > 0
