@@ -258,7 +258,7 @@ def run_sitl(sc: Scenario, out_dir: str | Path, *, hosts: int = 2, tick_timeout_
     ``router_endpoint``: where the launcher's Zenoh router listens (default a free port
     on 127.0.0.1); give an address the other machines reach to spread the hosts.
     ``realtime``: pace the ticks by the wall clock (tick k is released no earlier than
-    k dt after the start; the barrier still holds, so a slow host slows the swarm down
+    k dt after tick 0 was; the barrier still holds, so a slow host slows the swarm down
     rather than being skipped). Default: lockstep as fast as the machine allows.
     ``host_prefixes``: per host, a command prefix to start it with (e.g. ``["ip",
     "netns", "exec", "ns_b"]`` or an ``ssh`` line); hosts then connect to the router.
@@ -345,12 +345,16 @@ def run_sitl(sc: Scenario, out_dir: str | Path, *, hosts: int = 2, tick_timeout_
                 cells = (np.floor(pos / cell_m).astype(np.int64) if spatial
                          else np.zeros((n, 2), dtype=np.int64))
                 plan = TickPlan(tuple(now_launched), present, cells, spatial)
-                if realtime:
-                    wait = t_start + k * sc.dt_s - time.perf_counter()
+                if realtime and k > 0:
+                    wait = t_release0 + k * sc.dt_s - time.perf_counter()
                     if wait > 0:
                         time.sleep(wait)  # the shell paces real time; nothing below it sleeps
                 if on_tick is not None:
                     on_tick(k, procs)
+                if k == 0:
+                    # the pace is anchored at tick 0's release, not at the loop's start: tick
+                    # 0's decoding and launches would otherwise eat into tick 1's interval
+                    t_release0 = time.perf_counter()
                 for p, name in zip(procs, names):
                     if p.poll() not in (None, 0) and name not in lost_hosts:
                         lost_hosts.add(name)

@@ -247,7 +247,8 @@ def test_realtime_clock_paces_the_flight(tmp_path):
 
     s = run_sitl(sc, tmp_path, hosts=2, realtime=True, on_tick=stamp)
     assert s["clock"] == "realtime" and s["lost_hosts"] == []
-    # tick k is released no earlier than k dt after tick 0: 30 ticks span >= 3 s of wall time
+    # tick k is released no earlier than k dt after tick 0 was, and on_tick(0) runs before
+    # that release: ticks 0 and 30 are stamped at least 3 s apart, with no tolerance needed
     assert seen["k"] == 30
-    assert seen["last"] - seen["first"] >= 3.0 - 1e-3
+    assert seen["last"] - seen["first"] >= 3.0
     assert s["separation_violations"] == 0
