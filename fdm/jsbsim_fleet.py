@@ -377,6 +377,12 @@ class JsbsimFleet:
         self.sim_time_s += stepped_s
         self._read(prev_course=prev_course, dt_s=stepped_s)
 
+    @property
+    def block(self) -> np.ndarray:
+        """(9, N) the block behind :meth:`state`, rows ``fdm.kernels.LAT ... TURN``
+        (read-only, uncopied, as the state's arrays)."""
+        return self._block
+
     def state(self) -> FleetState:
         """The state after the last step. Its arrays are read-only (each step makes new
         ones), so the same state is handed out until the next step, at no copy."""

@@ -24,6 +24,7 @@ from guidance.swarm import assumption_margin, stage_indicator
 from shoal import analysis
 from shoal.log import CONSTRAINT_ROW, CONSTRAINT_SCHEMA, TableWriter, constraint_rows, trajectory_schema
 from shoal.errors import ShoalError
+from shoal.fast_tick import FastTick
 from shoal.fleets import make_fleet
 from shoal.scenario import ConstraintLog, Scenario
 from shoal.swarm import Decision, GuidanceCore, SwarmSpec, initial_states
@@ -42,13 +43,14 @@ class RunResult:
 
 def run(sc: Scenario, out_dir: str | Path | None, *, progress: ProgressFn | None = None,
         progress_every_s: float = 1.0, write_summary: bool = True,
-        mavlink=None, metrics: bool = True) -> RunResult:
+        mavlink=None, metrics: bool = True, fast_tick: bool = True) -> RunResult:
     """Run a scenario in batch mode; write logs and summary to ``out_dir`` (None: no files).
 
     ``mavlink``: a :class:`shoal.mavlink_loop.MavlinkOptions` to fly every aircraft
     through its own MAVLink endpoint (JSBSim backend only).
     Returns the summary (metrics computed from the written log when there is one and
-    ``metrics`` is true).
+    ``metrics`` is true). ``fast_tick``: take :class:`shoal.fast_tick.FastTick` on the
+    ticks it covers (the same logs, bit for bit; False: the general path throughout).
     """
     spec = SwarmSpec.from_scenario(sc)
     core = GuidanceCore.from_scenario(sc, spec)
@@ -82,7 +84,7 @@ def run(sc: Scenario, out_dir: str | Path | None, *, progress: ProgressFn | None
     n_ticks = int(round(sc.duration_s / sc.dt_s))
     group_name = np.asarray(spec.group_names, dtype=object)[spec.group]
     omega_last = np.zeros(spec.n)
-    traj = cons = None
+    traj = cons = fast = None
     fdm_wall = None
     wall0 = time.perf_counter()
     last_report = wall0
@@ -93,6 +95,9 @@ def run(sc: Scenario, out_dir: str | Path | None, *, progress: ProgressFn | None
                                   core.path, group_name)
             if sc.constraint_log is not ConstraintLog.NONE:
                 cons = TableWriter(out / "constraints.parquet", CONSTRAINT_SCHEMA, derive=_CONSTRAINT_DERIVED)
+        fast = (FastTick.build(core, fleet, traj, cons, sc.constraint_log is ConstraintLog.OVERTAKING, exchange)
+                if fast_tick else None)
+        everyone = bool(active.all())  # every robot in the swarm (changes with launches only)
         for k in range(n_ticks + 1):
             t = k * sc.dt_s
             if ships:
@@ -106,34 +111,39 @@ def run(sc: Scenario, out_dir: str | Path | None, *, progress: ProgressFn | None
                     if rid is not None:
                         active[rid] = True
                         fleet.launch(np.array([rid]))
+                        everyone = bool(active.all())
             st = fleet.state()
-            vel = st.vel_m_s
-            if exchange is None:
-                dec = core.decide(st.pos_m, vel, st.course_rad, st.ground_speed_m_s, active, omega_last)
+            if fast is not None and everyone:  # the usual fixed-wing tick, compiled (shoal.fast_tick)
+                omega = fast(t, st, omega_last, traj is not None and k % sc.log_every == 0)
             else:
-                coop = getattr(fleet, "cooperating", None)
-                coop = np.ones(spec.n, bool) if coop is None else coop()
-                states = np.column_stack((st.pos_m[:, 0], st.pos_m[:, 1], st.course_rad, st.ground_speed_m_s,
-                                          omega_last, np.ones(spec.n), coop.astype(float)))
-                exchange.publish(k, t, states, active)
-                exchange.deliver(t)
-                pairs = exchange.pairs(t, st.pos_m, active, spec.omega_max, spec.c3bf_r,
-                                       sc.guidance.sensing_range)
-                dec = core.decide_pairs(st.pos_m, vel, st.course_rad, st.ground_speed_m_s, active, pairs,
-                                        omega_own=omega_last)
-            cmd = fleet.command_turn_rate(dec.omega, st)
-            if traj is not None and k % sc.log_every == 0:
-                extra = fleet.extra_columns(st, cmd)
-                if exchange is not None:
-                    extra["nbr_age_max"] = exchange.max_age(t)
-                    extra["nbr_lost"] = np.bincount(pairs.i[pairs.lost], minlength=spec.n).astype(np.int32)
-                    extra["cooperating"] = coop.copy()
-                traj.append(t, st, dec, active, extra)
-                _log_constraints(cons, sc, t, st, dec)
+                vel = st.vel_m_s
+                if exchange is None:
+                    dec = core.decide(st.pos_m, vel, st.course_rad, st.ground_speed_m_s, active, omega_last)
+                else:
+                    coop = getattr(fleet, "cooperating", None)
+                    coop = np.ones(spec.n, bool) if coop is None else coop()
+                    states = np.column_stack((st.pos_m[:, 0], st.pos_m[:, 1], st.course_rad, st.ground_speed_m_s,
+                                              omega_last, np.ones(spec.n), coop.astype(float)))
+                    exchange.publish(k, t, states, active)
+                    exchange.deliver(t)
+                    pairs = exchange.pairs(t, st.pos_m, active, spec.omega_max, spec.c3bf_r,
+                                           sc.guidance.sensing_range)
+                    dec = core.decide_pairs(st.pos_m, vel, st.course_rad, st.ground_speed_m_s, active, pairs,
+                                            omega_own=omega_last)
+                cmd = fleet.command_turn_rate(dec.omega, st)
+                if traj is not None and k % sc.log_every == 0:
+                    extra = fleet.extra_columns(st, cmd)
+                    if exchange is not None:
+                        extra["nbr_age_max"] = exchange.max_age(t)
+                        extra["nbr_lost"] = np.bincount(pairs.i[pairs.lost], minlength=spec.n).astype(np.int32)
+                        extra["cooperating"] = coop.copy()
+                    traj.append(t, st, dec, active, extra)
+                    _log_constraints(cons, sc, t, st, dec)
+                omega = dec.omega
             if k == n_ticks:
                 break
             fleet.step(sc.dt_s)
-            omega_last = fleet.applied_turn_rate(dec.omega)
+            omega_last = fleet.applied_turn_rate(omega)
             if progress is not None:
                 now = time.perf_counter()
                 if now - last_report >= progress_every_s:
@@ -153,6 +163,7 @@ def run(sc: Scenario, out_dir: str | Path | None, *, progress: ProgressFn | None
         "real_time_factor": sc.duration_s / wall if wall > 0 else float("inf"),
         "agent_steps_per_s": spec.n * n_ticks / wall if wall > 0 else float("inf"),
         "neighbour_list_builds": core.neighbours.builds,
+        "fast_ticks": fast.ticks if fast is not None else 0,
     }
     if fdm_wall is not None:
         summary["fdm_step_wall_s"] = fdm_wall
@@ -209,6 +220,7 @@ class _TrajectoryLog:
         self._extra = [f.name for f in packed if f.name not in self._BASE]
         self._extra_set = set(self._extra)
         order = [*self._BASE, *self._extra]
+        self.columns = tuple(order)  # the block's columns, in order
         for f in packed:
             derive[f.name] = _from_block("_f", order.index(f.name), f.type)
         self.writer = TableWriter(path, schema, derive=derive)

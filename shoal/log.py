@@ -125,6 +125,7 @@ class TableWriter:
         self._keys = None
         self._fill = 0
         self._cap = 0
+        self._reserved = 0  # rows the last reserve() made room for, until its commit()
         # dictionary encoding only where values repeat (names, ids, counts): on float columns
         # it finds nothing to share and costs most of the write
         repeating = [f.name for f in schema if pa.types.is_string(f.type) or pa.types.is_integer(f.type)]
@@ -146,6 +147,33 @@ class TableWriter:
         cols = self._cols
         for name, v in columns.items():
             cols[name][start:end] = v
+        self._fill = end
+        if end >= self.flush_rows:
+            self.flush()
+
+    def reserve(self, n: int, like: dict) -> tuple[dict, int]:
+        """Room for ``n`` more rows, for a caller that fills the buffers itself: returns
+        (the buffers by column name, the first free row). Rows written from there are
+        taken in by :meth:`commit`; any buffer may be replaced by the next reserve or
+        append, so take them again each time. ``like`` gives the columns as an append
+        would (one row of each suffices): the keys of every append."""
+        if like.keys() != self._keys:
+            if self._keys is not None:
+                raise ValueError(f"{self.path.name}: a reserve gave the columns {sorted(like)}, "
+                                 f"the first append gave {sorted(self._keys)}")
+            self._keys = set(like)
+            self._allocate(like, n)
+        if self._fill + n > self._cap:
+            self._grow(self._fill + n)
+        self._reserved = n
+        return self._cols, self._fill
+
+    def commit(self, n: int) -> None:
+        """Take in the ``n`` rows written after the last :meth:`reserve` (at most its ``n``)."""
+        if not 0 <= n <= self._reserved:
+            raise ValueError(f"{self.path.name}: commit of {n} rows, {self._reserved} reserved")
+        self._reserved = 0
+        end = self._fill + n
         self._fill = end
         if end >= self.flush_rows:
             self.flush()

@@ -1,0 +1,162 @@
+"""The batch runner's usual fixed-wing tick in one compiled call.
+
+With JSBSim aircraft in still air, every aircraft in the swarm and the guidance on its
+fused path (``GuidanceCore.fused``: an ellipse, a finite range, every pair overtaking, no
+outward guard), a guidance tick of :func:`shoal.batch.run` is: decide (``decide_all``),
+turn the turn rates into bank commands (``JsbsimAdapter.bank_for``), log the tick into
+trajectory.parquet and constraints.parquet, and command the fleet. Done through those
+layers, each step is a handful of Python calls and numpy operations on ten-element
+arrays, and at ten aircraft their dispatch, paid right after JSBSim's stepping has pushed
+the interpreter's working set out of the caches, is a fifth of the run
+(benchmarks/bench_jsbsim.py). :class:`FastTick` does the same tick as one compiled call
+that decides and writes the log rows straight into the log writers' buffers, then
+numpy's arctangent and limits for the bank (numpy's, as ``bank_for`` uses: its
+vectorised arctangent and libm's differ in the last bit for a few inputs in a hundred)
+and the fleet's bank setters.
+
+The arithmetic is the general path's, in its order: the logs of a run are bit for bit
+those of the same run with ``fast_tick=False`` (tests/test_fast_tick.py). Every other
+case (wind, mother ships still holding aircraft, MAVLink in the loop, the modelled
+exchange, relations, the outward guard) takes the general path.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from fdm.kernels import LAT, LON, PHI, UP, VT
+from guidance.fixedwing import G0_M_S2
+from guidance.kernels import decide_all
+from shoal.log import CONSTRAINT_ROW, constraint_rows
+
+# the trajectory block's columns the kernel writes, in _TrajectoryLog's order (checked when
+# a FastTick is built: a schema change that moves them turns the fast tick off, not wrong)
+TRAJECTORY_BLOCK = ("heading", "speed", "omega", "omega_ref", "u_safe", "active", "n_constraints",
+                    "z", "airspeed", "bank", "bank_cmd", "lat", "lon")
+_BANK_CMD = TRAJECTORY_BLOCK.index("bank_cmd")
+
+
+@njit(cache=True)
+def fixed_wing_tick(pos, heading, speed, pos_c, vel_c, omega_last, ref, ci, cj, omega_known, members, half_skin2,
+                    radius2, sigma, k, kd, published, c, omega_max, r, d, gamma, lg_guard,
+                    neg_va, block, t, omega, x,
+                    traj_f, traj_pos, traj_t, traj_row, cons_rows, cons_t, cons_row, overtaking_only):
+    """One guidance tick: ``decide_all`` (its arguments first), then
+
+    omega (N,) out: the turn rates; x (N,) out: -V_a omega / g, the bank before its
+    arctangent (``JsbsimAdapter.bank_for``'s still-air arithmetic); block: the fleet
+    state's (9, N) block (altitude, airspeed, bank, lat, lon for the log).
+    traj_f, traj_pos, traj_t: the trajectory writer's buffers, filled from row
+    ``traj_row`` (N rows; the bank_cmd column is left to the caller), or skipped when
+    ``traj_row`` < 0; cons_rows, cons_t: the constraint writer's, from ``cons_row`` (< 0:
+    skipped; room for every candidate pair).
+
+    Returns (fresh, constraint rows written); nothing is computed or written when not
+    fresh (the Verlet candidates must be rebuilt first, as in ``decide_all``)."""
+    fresh, omega_ref, pi, pj, terms, flags, u_safe, om, n_active = decide_all(
+        pos, heading, speed, pos_c, vel_c, omega_last, ref, ci, cj, omega_known, members, half_skin2, radius2,
+        sigma, k, kd, published, c, omega_max, r, d, gamma, lg_guard)
+    if not fresh:
+        return False, 0
+    n = pos.shape[0]
+    for a in range(n):
+        omega[a] = om[a]
+        b = neg_va[a] * om[a]
+        x[a] = b / G0_M_S2
+    if traj_row >= 0:
+        for a in range(n):
+            row = traj_f[traj_row + a]
+            row[0], row[1], row[2], row[3], row[4] = heading[a], speed[a], om[a], omega_ref[a], u_safe[a]
+            row[5], row[6] = 1.0, n_active[a]
+            row[7], row[8], row[9] = block[UP, a], block[VT, a], block[PHI, a]
+            row[11], row[12] = block[LAT, a], block[LON, a]
+            traj_pos[traj_row + a, 0] = pos[a, 0]
+            traj_pos[traj_row + a, 1] = pos[a, 1]
+            traj_t[traj_row + a] = t
+    written = 0
+    if cons_row >= 0:
+        rows = constraint_rows(pi, pj, terms, flags, heading, pos, overtaking_only)
+        written = rows.shape[0]
+        for w in range(written):
+            cons_rows[cons_row + w] = rows[w]
+            cons_t[cons_row + w] = t
+    return True, written
+
+
+class FastTick:
+    """The usual fixed-wing batch tick (see the module's text); :meth:`build` says when."""
+
+    def __init__(self, core, adapter, traj, cons, overtaking_only: bool) -> None:
+        self.core, self.adapter = core, adapter
+        self.fleet = adapter.fleet
+        self.traj = traj.writer if traj is not None else None
+        self.cons = cons
+        self.overtaking_only = bool(overtaking_only)
+        n = core.spec.n
+        self.n = n
+        self._neg_va = np.ascontiguousarray(adapter._neg_va, dtype=float)
+        self._lim = adapter.bank_limit_rad
+        # the writers' first appends fix their buffers' shapes: these say what they are
+        self._traj_like = {"_f": np.empty((1, len(TRAJECTORY_BLOCK))), "_pos": np.empty((1, 2)), "t": 0.0}
+        self._cons_like = {"_rows": np.empty((1, len(CONSTRAINT_ROW))), "t": 0.0}
+        self._none_f, self._none_1 = np.empty((0, 1)), np.empty(0)
+        self.ticks = 0  # ticks taken through here (the run's summary reports it)
+
+    @classmethod
+    def build(cls, core, fleet, traj, cons, overtaking_only: bool, exchange) -> "FastTick | None":
+        """A FastTick for this run, or None where the general path must run: not JSBSim in
+        still air through the plain adapter (MAVLink in the loop has its own), the
+        modelled exchange, guidance off its fused path, the outward guard on, or a
+        trajectory log whose block is laid out otherwise."""
+        from shoal.fleets import JsbsimAdapter
+
+        if type(fleet) is not JsbsimAdapter or fleet._windy or exchange is not None:
+            return None
+        if not core.fused or core.max_outward_rad < np.pi:
+            return None
+        if traj is not None and tuple(traj.columns) != TRAJECTORY_BLOCK:
+            return None
+        return cls(core, fleet, traj, cons, overtaking_only)
+
+    def __call__(self, t: float, st, omega_last: np.ndarray, log: bool) -> np.ndarray:
+        """Decide, log (when ``log``) and command one tick at the fleet state ``st`` (every
+        aircraft in the swarm); returns the turn rates."""
+        core, n = self.core, self.n
+        nb, mem = core.neighbours, core._all
+        pos, heading, speed = st.pos_m, st.course_rad, st.ground_speed_m_s
+        pos_c, vel_c = core._lead(pos, heading, speed, omega_last, st.vel_m_s)
+        if not nb.built_for(pos, mem):
+            nb.build(pos, mem)
+        omega, x = np.empty(n), np.empty(n)
+        traj = self.traj if log else None
+        cons = self.cons if log else None
+        for _ in range(2):
+            if traj is not None:
+                tb, t_row = traj.reserve(n, self._traj_like)
+                tf, tp, tt = tb["_f"], tb["_pos"], tb["t"]
+            else:
+                tf, tp, tt, t_row = self._none_f, self._none_f, self._none_1, -1
+            if cons is not None:
+                cb, c_row = cons.reserve(len(nb.ci), self._cons_like)
+                cf, ct = cb["_rows"], cb["t"]
+            else:
+                cf, ct, c_row = self._none_f, self._none_1, -1
+            fresh, written = fixed_wing_tick(pos, heading, speed, pos_c, vel_c, omega_last, nb.ref, nb.ci, nb.cj,
+                                             *core._fused_consts, self._neg_va, self.fleet.block, float(t), omega, x,
+                                             tf, tp, tt, t_row, cf, ct, c_row, self.overtaking_only)
+            if fresh:
+                break
+            nb.build(pos, mem)
+        # bank_for's still-air path from here on: numpy's arctangent, then the limits
+        np.arctan(x, out=x)
+        np.maximum(x, -self._lim, out=x)
+        np.minimum(x, self._lim, out=x)
+        if traj is not None:
+            tf[t_row:t_row + n, _BANK_CMD] = x
+            traj.commit(n)
+        if cons is not None:
+            cons.commit(written)
+        self.fleet.command(x)
+        self.ticks += 1
+        return omega

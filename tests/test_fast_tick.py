@@ -1,0 +1,136 @@
+"""The batch runner's compiled fixed-wing tick (shoal.fast_tick) against its general path.
+
+Each case runs the same JSBSim scenario twice, with ``fast_tick`` on and off, and asserts
+that every column of both logs is equal bit for bit, and that the fast tick really took
+the ticks it should (counted in the summary) and that the run without it took none."""
+
+import tomllib
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+
+from shoal import batch, scenario
+from shoal.fast_tick import TRAJECTORY_BLOCK, FastTick
+from shoal.log import TableWriter
+
+
+def _band(n=8, lead_s=0.0, constraint_log="overtaking", log_every=1, duration_s=40.0, wind=None):
+    doc = {
+        "scenario": {"name": "fast-tick", "backend": "jsbsim", "duration_s": duration_s, "dt_s": 0.1,
+                     "settle_s": duration_s, "constraint_log": constraint_log, "log_every": log_every},
+        "aircraft": {"altitude_m": 100.0, "bank_limit_deg": 45.0, "bank_cmd_margin_deg": 2.0,
+                     "fdm_rate_hz": 120.0, "controller_rate_hz": 40.0, "r_margin_m": 6.0},
+        "path": {"kind": "ellipse", "a": 250.0, "b": 160.0, "rotation_rad": -0.7},
+        "guidance": {"ke": 1.0, "kd": 1.0, "sensing_range": 150.0, "verlet_skin": 30.0, "lg_guard": 5.0,
+                     "lead_s": lead_s},
+        "speeds": {"linspace": [14.0, 26.0], "shuffle_seed": 5},
+        "group": [{"name": "swarm", "count": n, "r": 12.0, "d": 0.6, "gamma": 7e-5,
+                   "init": {"kind": "band", "level_min": -0.2, "level_max": 0.6, "seed": 3, "clearance_r": 2.0}}],
+    }
+    if wind is not None:
+        doc["aircraft"]["wind_enu_m_s"] = wind
+    return scenario.parse(doc, "<test fast tick>")
+
+
+def _small_mother_ship():
+    """fw_mother_ship.toml with 6 aircraft: launches (general path) then the swarm (fast)."""
+    with open("scenarios/fw_mother_ship.toml", "rb") as f:
+        doc = tomllib.load(f)
+    doc["group"][0]["count"] = 6
+    doc["speeds"]["boost_last"] = 1
+    doc["scenario"]["duration_s"] = doc["scenario"]["settle_s"] = 60.0
+    return scenario.parse(doc, "<test fast tick: small mother ship>")
+
+
+def _both(sc, tmp_path):
+    fast = batch.run(sc, tmp_path / "fast", write_summary=False, metrics=False)
+    slow = batch.run(sc, tmp_path / "general", write_summary=False, metrics=False, fast_tick=False)
+    assert slow.summary["fast_ticks"] == 0
+    for name in ("trajectory.parquet", "constraints.parquet"):
+        if not (tmp_path / "general" / name).exists():
+            assert not (tmp_path / "fast" / name).exists()
+            continue
+        a, b = pq.read_table(tmp_path / "fast" / name), pq.read_table(tmp_path / "general" / name)
+        assert a.schema == b.schema and a.num_rows == b.num_rows > 0, name
+        for col in a.column_names:
+            assert a.column(col).equals(b.column(col)), f"{name}: column {col} differs"
+    return fast.summary, tmp_path / "fast"
+
+
+@pytest.mark.parametrize("kw", [{}, {"lead_s": 0.3, "constraint_log": "all_negative"},
+                                {"log_every": 3, "constraint_log": "none"}],
+                         ids=["overtaking-log", "lead-all-negative", "every-3rd-no-constraints"])
+def test_fast_tick_logs_are_the_general_paths_bit_for_bit(tmp_path, kw):
+    sc = _band(**kw)
+    s, out = _both(sc, tmp_path)
+    assert s["fast_ticks"] == round(sc.duration_s / sc.dt_s) + 1  # every tick: all fly from t = 0
+    assert s["neighbour_list_builds"] > 1  # the fast tick rebuilt the Verlet list on the way
+    if kw.get("constraint_log", "overtaking") != "none":
+        c = pq.read_table(out / "constraints.parquet")
+        assert c.num_rows > 0 and np.any(c.column("active").to_numpy())  # the C3BF acted
+
+
+def test_fast_tick_takes_over_once_the_ship_has_launched_everyone(tmp_path):
+    sc = _small_mother_ship()
+    s, out = _both(sc, tmp_path)
+    n_ticks = round(sc.duration_s / sc.dt_s) + 1
+    assert 0 < s["fast_ticks"] < n_ticks  # the launches took the general path, the swarm the fast one
+    t = pq.read_table(out / "trajectory.parquet")
+    active = t.column("active").to_numpy().reshape(n_ticks, -1)
+    first_all = int(np.argmax(active.all(axis=1)))
+    assert n_ticks - first_all == s["fast_ticks"]
+
+
+def test_fast_tick_is_not_built_where_the_general_path_must_run(tmp_path):
+    windy = _band(duration_s=2.0, wind=[3.0, 1.0, 0.0])
+    assert batch.run(windy, tmp_path / "w", write_summary=False, metrics=False).summary["fast_ticks"] == 0
+    counter = scenario.load("scenarios/fw_counter_rotating.toml").with_duration(1.0)
+    assert batch.run(counter, tmp_path / "c", write_summary=False, metrics=False).summary["fast_ticks"] == 0
+    kinematic = scenario.load("scenarios/pair_overtaking.toml").with_duration(1.0)
+    assert batch.run(kinematic, None, write_summary=False).summary["fast_ticks"] == 0
+
+
+def test_fast_tick_refuses_a_trajectory_block_laid_out_otherwise():
+    class Log:
+        columns = TRAJECTORY_BLOCK[::-1]
+        writer = None
+
+    sc = _band(duration_s=1.0)
+    from shoal.fleets import make_fleet
+    from shoal.swarm import GuidanceCore, SwarmSpec, initial_states
+
+    spec = SwarmSpec.from_scenario(sc)
+    core = GuidanceCore.from_scenario(sc, spec)
+    pos, heading, active, _ = initial_states(sc, spec, core.path)
+    fleet = make_fleet(sc, spec, pos, heading, parked=~active)
+    try:
+        assert FastTick.build(core, fleet, Log(), None, True, None) is None
+        Log.columns = TRAJECTORY_BLOCK
+        assert FastTick.build(core, fleet, Log(), None, True, None) is not None
+    finally:
+        fleet.close()
+
+
+def test_table_writer_reserve_and_commit(tmp_path):
+    import pyarrow as pa
+
+    schema = pa.schema([("t", pa.float64()), ("v", pa.float64())])
+    w = TableWriter(tmp_path / "r.parquet", schema, flush_rows=5)
+    like = {"v": np.empty(1), "t": 0.0}
+    bufs, row = w.reserve(3, like)
+    assert row == 0
+    bufs["v"][0:3] = [1.0, 2.0, 3.0]
+    bufs["t"][0:3] = 0.5
+    w.commit(2)  # fewer rows than reserved: the third is not taken
+    w.append({"v": np.array([4.0, 5.0, 6.0, 7.0]), "t": 1.0})  # 6 rows: a row group is flushed
+    bufs, row = w.reserve(1, like)
+    assert row == 0
+    with pytest.raises(ValueError, match="commit of 5 rows"):
+        w.commit(5)
+    with pytest.raises(ValueError, match="a reserve gave the columns"):
+        w.reserve(1, {"v": np.empty(1)})
+    w.close()
+    got = pq.read_table(tmp_path / "r.parquet")
+    np.testing.assert_array_equal(got.column("v").to_numpy(), [1.0, 2.0, 4.0, 5.0, 6.0, 7.0])
+    np.testing.assert_array_equal(got.column("t").to_numpy(), [0.5, 0.5, 1.0, 1.0, 1.0, 1.0])
