@@ -383,10 +383,21 @@ class JsbsimFleet:
         (read-only, uncopied, as the state's arrays)."""
         return self._block
 
+    def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(block, pos, vel): :attr:`block` and the state's (N, 2) ENU position and ground
+        velocity, the arrays :meth:`state` is made of, without making it."""
+        return self._block, self._pos, self._vel
+
     def state(self) -> FleetState:
         """The state after the last step. Its arrays are read-only (each step makes new
         ones), so the same state is handed out until the next step, at no copy."""
-        return self._state
+        st = self._state
+        if st is None:
+            # positional, in FleetState's field order: pos, course, ground speed, turn rate,
+            # alt, airspeed, bank, lat, lon, vel
+            lat, lon, _, course, gs, vt, phi, up, turn = self._block
+            st = self._state = FleetState(self._pos, course, gs, turn, up, vt, phi, lat, lon, self._vel)
+        return st
 
     def close(self) -> None:
         """Drop every JSBSim instance (each ``FGFDMExec`` is freed with its last reference)."""
@@ -470,13 +481,11 @@ class JsbsimFleet:
         else:
             block[TURN] = -9.80665 * np.tan(block[PHI]) / np.maximum(block[GS], 1.0)
             block[TURN, self._parked_idx] = 0.0
-        for a in (block, pos, vel):
-            a.flags.writeable = False
-        self._block = block
-        # positional, in FleetState's field order: pos, course, ground speed, turn rate, alt,
-        # airspeed, bank, lat, lon, vel
-        lat, lon, _, course, gs, vt, phi, up, turn = block
-        self._state = FleetState(pos, course, gs, turn, up, vt, phi, lat, lon, vel)
+        block.setflags(write=False)
+        pos.setflags(write=False)
+        vel.setflags(write=False)
+        self._block, self._pos, self._vel = block, pos, vel
+        self._state = None  # built by state() when asked for (the batch runner's fast tick is not)
 
     def _fill_parked(self, idx: np.ndarray) -> None:
         """Write parked aircraft ``idx`` into the parked columns the read starts from (fdm.kernels):

@@ -112,10 +112,10 @@ def run(sc: Scenario, out_dir: str | Path | None, *, progress: ProgressFn | None
                         active[rid] = True
                         fleet.launch(np.array([rid]))
                         everyone = bool(active.all())
-            st = fleet.state()
             if fast is not None and everyone:  # the usual fixed-wing tick, compiled (shoal.fast_tick)
-                omega = fast(t, st, omega_last, traj is not None and k % sc.log_every == 0)
+                omega = fast(t, omega_last, traj is not None and k % sc.log_every == 0)
             else:
+                st = fleet.state()
                 vel = st.vel_m_s
                 if exchange is None:
                     dec = core.decide(st.pos_m, vel, st.course_rad, st.ground_speed_m_s, active, omega_last)

@@ -25,7 +25,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from fdm.kernels import LAT, LON, PHI, UP, VT
+from fdm.kernels import COURSE, GS, LAT, LON, PHI, UP, VT
 from guidance.fixedwing import G0_M_S2
 from guidance.kernels import decide_all
 from shoal.log import CONSTRAINT_ROW, constraint_rows
@@ -119,13 +119,14 @@ class FastTick:
             return None
         return cls(core, fleet, traj, cons, overtaking_only)
 
-    def __call__(self, t: float, st, omega_last: np.ndarray, log: bool) -> np.ndarray:
-        """Decide, log (when ``log``) and command one tick at the fleet state ``st`` (every
-        aircraft in the swarm); returns the turn rates."""
+    def __call__(self, t: float, omega_last: np.ndarray, log: bool) -> np.ndarray:
+        """Decide, log (when ``log``) and command one tick at the fleet's present state
+        (every aircraft in the swarm); returns the turn rates."""
         core, n = self.core, self.n
         nb, mem = core.neighbours, core._all
-        pos, heading, speed = st.pos_m, st.course_rad, st.ground_speed_m_s
-        pos_c, vel_c = core._lead(pos, heading, speed, omega_last, st.vel_m_s)
+        block, pos, vel = self.fleet.arrays()
+        heading, speed = block[COURSE], block[GS]
+        pos_c, vel_c = core._lead(pos, heading, speed, omega_last, vel)
         if not nb.built_for(pos, mem):
             nb.build(pos, mem)
         omega, x = np.empty(n), np.empty(n)
@@ -143,7 +144,7 @@ class FastTick:
             else:
                 cf, ct, c_row = self._none_f, self._none_1, -1
             fresh, written = fixed_wing_tick(pos, heading, speed, pos_c, vel_c, omega_last, nb.ref, nb.ci, nb.cj,
-                                             *core._fused_consts, self._neg_va, self.fleet.block, float(t), omega, x,
+                                             *core._fused_consts, self._neg_va, block, float(t), omega, x,
                                              tf, tp, tt, t_row, cf, ct, c_row, self.overtaking_only)
             if fresh:
                 break

@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from fdm.base import Fleet, FleetState
+from fdm.kernels import TURN
 from fdm.unicycle import UnicycleFleet
 from guidance.fixedwing import G0_M_S2, bank_for_turn_rate
 from shoal.errors import ShoalError
@@ -112,7 +113,7 @@ class JsbsimAdapter:
         """The course rates the aircraft flew over the last step, measured from their ground
         velocity (the roll response makes them lag the commanded ``omega``); these are what
         neighbours use as omega_j. Read-only (the fleet's state, uncopied)."""
-        return self.fleet.state().turn_rate_rad_s
+        return self.fleet.block[TURN]
 
     def state(self) -> FleetState:
         return self.fleet.state()
