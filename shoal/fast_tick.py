@@ -84,6 +84,22 @@ def fixed_wing_tick(pos, heading, speed, pos_c, vel_c, omega_last, ref, ci, cj, 
     return True, written
 
 
+@njit(cache=True)
+def limit_bank(x, lim, traj_f, traj_row):
+    """``bank_for``'s limits on x (N,) in place, as np.maximum then np.minimum do them (a
+    NaN stays NaN), and x into the trajectory buffer's bank_cmd column from ``traj_row``
+    (< 0: no log this tick)."""
+    for a in range(x.shape[0]):
+        b = x[a]
+        if b < -lim:
+            b = -lim
+        if b > lim:
+            b = lim
+        x[a] = b
+        if traj_row >= 0:
+            traj_f[traj_row + a, _BANK_CMD] = b
+
+
 class FastTick:
     """The usual fixed-wing batch tick (see the module's text); :meth:`build` says when."""
 
@@ -151,10 +167,8 @@ class FastTick:
             nb.build(pos, mem)
         # bank_for's still-air path from here on: numpy's arctangent, then the limits
         np.arctan(x, out=x)
-        np.maximum(x, -self._lim, out=x)
-        np.minimum(x, self._lim, out=x)
+        limit_bank(x, self._lim, tf, t_row)
         if traj is not None:
-            tf[t_row:t_row + n, _BANK_CMD] = x
             traj.commit(n)
         if cons is not None:
             cons.commit(written)

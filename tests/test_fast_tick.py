@@ -134,3 +134,23 @@ def test_table_writer_reserve_and_commit(tmp_path):
     got = pq.read_table(tmp_path / "r.parquet")
     np.testing.assert_array_equal(got.column("v").to_numpy(), [1.0, 2.0, 4.0, 5.0, 6.0, 7.0])
     np.testing.assert_array_equal(got.column("t").to_numpy(), [0.5, 0.5, 1.0, 1.0, 1.0, 1.0])
+
+
+def test_limit_bank_is_numpys_maximum_then_minimum():
+    from shoal.fast_tick import _BANK_CMD, limit_bank
+
+    rng = np.random.default_rng(4)
+    x = np.concatenate((rng.normal(0.0, 1.0, 200), [np.nan, 0.0, -0.0, np.inf, -np.inf, 0.75, -0.75]))
+    lim = 0.75
+    want = np.minimum(np.maximum(x, -lim), lim)
+    buf = np.zeros((x.size + 3, len(TRAJECTORY_BLOCK)))
+    got = x.copy()
+    limit_bank(got, lim, buf, 2)
+    np.testing.assert_array_equal(got, want)  # NaN where NaN
+    assert np.array_equal(np.signbit(got), np.signbit(want))
+    np.testing.assert_array_equal(buf[2:2 + x.size, _BANK_CMD], want)
+    assert not buf[:2].any() and not buf[2 + x.size:].any()
+    assert not np.delete(buf[2:2 + x.size], _BANK_CMD, axis=1).any()  # only the bank_cmd column
+    quiet = x.copy()
+    limit_bank(quiet, lim, np.empty((0, len(TRAJECTORY_BLOCK))), -1)  # no log this tick
+    np.testing.assert_array_equal(quiet, want)
