@@ -64,6 +64,10 @@ def fixed_wing_tick(pos, heading, speed, pos_c, vel_c, omega_last, ref, ci, cj, 
         omega[a] = om[a]
         b = neg_va[a] * om[a]
         x[a] = b / G0_M_S2
+    # the buffers' sizes are the caller's promise; compiled code does not check its indices
+    if traj_row >= 0 and (traj_row + n > traj_f.shape[0] or traj_row + n > traj_pos.shape[0]
+                          or traj_row + n > traj_t.shape[0] or traj_f.shape[1] != len(TRAJECTORY_BLOCK)):
+        raise ValueError("fixed_wing_tick: the trajectory buffers have no room for the tick's rows")
     if traj_row >= 0:
         for a in range(n):
             row = traj_f[traj_row + a]
@@ -78,6 +82,8 @@ def fixed_wing_tick(pos, heading, speed, pos_c, vel_c, omega_last, ref, ci, cj, 
     if cons_row >= 0:
         rows = constraint_rows(pi, pj, terms, flags, heading, pos, overtaking_only)
         written = rows.shape[0]
+        if cons_row + written > cons_rows.shape[0] or cons_row + written > cons_t.shape[0]:
+            raise ValueError("fixed_wing_tick: the constraint buffers have no room for the tick's rows")
         for w in range(written):
             cons_rows[cons_row + w] = rows[w]
             cons_t[cons_row + w] = t
@@ -89,6 +95,8 @@ def limit_bank(x, lim, traj_f, traj_row):
     """``bank_for``'s limits on x (N,) in place, as np.maximum then np.minimum do them (a
     NaN stays NaN), and x into the trajectory buffer's bank_cmd column from ``traj_row``
     (< 0: no log this tick)."""
+    if traj_row >= 0 and traj_row + x.shape[0] > traj_f.shape[0]:
+        raise ValueError("limit_bank: the trajectory buffer has no room for the tick's rows")
     for a in range(x.shape[0]):
         b = x[a]
         if b < -lim:

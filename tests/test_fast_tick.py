@@ -154,3 +154,39 @@ def test_limit_bank_is_numpys_maximum_then_minimum():
     quiet = x.copy()
     limit_bank(quiet, lim, np.empty((0, len(TRAJECTORY_BLOCK))), -1)  # no log this tick
     np.testing.assert_array_equal(quiet, want)
+
+
+def test_fast_tick_refuses_buffers_too_small_for_the_tick():
+    """Compiled code does not check its indices: the kernel checks the room it was given."""
+    from shoal.fast_tick import _BANK_CMD, limit_bank
+    from shoal.fleets import make_fleet
+    from shoal.swarm import GuidanceCore, SwarmSpec, initial_states
+
+    class Short:  # a writer that reserves one row fewer than asked for
+        def reserve(self, n, like):
+            m = n - 1
+            return {"_f": np.empty((m, len(TRAJECTORY_BLOCK))), "_pos": np.empty((m, 2)), "t": np.empty(m)}, 0
+
+        def commit(self, n):
+            raise AssertionError("nothing may be committed")
+
+    class Log:
+        columns = TRAJECTORY_BLOCK
+        writer = Short()
+
+    sc = _band(duration_s=1.0)
+    spec = SwarmSpec.from_scenario(sc)
+    core = GuidanceCore.from_scenario(sc, spec)
+    pos, heading, active, _ = initial_states(sc, spec, core.path)
+    fleet = make_fleet(sc, spec, pos, heading, parked=~active)
+    try:
+        fast = FastTick.build(core, fleet, Log(), None, True, None)
+        with pytest.raises(ValueError, match="trajectory buffers have no room"):
+            fast(0.0, np.zeros(spec.n), True)
+        assert fast.ticks == 0
+        assert fast(0.0, np.zeros(spec.n), False).shape == (spec.n,)  # unlogged ticks need no room
+    finally:
+        fleet.close()
+    with pytest.raises(ValueError, match="no room"):
+        limit_bank(np.zeros(4), 0.5, np.empty((3, len(TRAJECTORY_BLOCK))), 0)
+    assert _BANK_CMD == TRAJECTORY_BLOCK.index("bank_cmd")
