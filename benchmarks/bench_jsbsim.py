@@ -9,7 +9,9 @@ For N = 10, 50 and 100 shoal_uav aircraft the same run measures
   over the time from the end of the first tick to the closed log files: fleet set-up
   and trim, the first tick (where the compiled guidance kernels are loaded from their
   cache) and the metrics are not timed; every later tick and writing the whole log are.
-  The same runner with the constraint log off (trajectory.parquet only) is reported too.
+  The same runner with the constraint log off (trajectory.parquet only) is reported too,
+  and the runner on its general path throughout (``fast_tick=False``: the tick that
+  wind, aircraft on a ship, MAVLink in the loop or the modelled exchange take).
 * **bare JSBSim**: the same N aircraft of the very same model files (``shoal_uav`` with
   its autopilot ``<system>``, which runs inside ``FGFDMExec.run()``), trimmed at the same
   initial states, the autopilot engaged at the same rate (every 3rd FDM step) with its
@@ -27,8 +29,8 @@ The figure is the ratio runner RTF / bare RTF (target >= 0.8), and whether 100
 aircraft run faster than real time. The runner's time is also split into the part
 inside ``JsbsimFleet.step`` (JSBSim with its autopilot) and the rest (guidance, state
 reads, commands, log). Each of ``--repeats`` rounds runs bare JSBSim and the runner back
-to back (then the runner with the trajectory log only, and bare JSBSim without the
-autopilot); the ratio reported is the median over the rounds of the runner's RTF over
+to back (then the runner with the trajectory log only, the general path, and bare
+JSBSim without the autopilot); the ratio reported is the median over the rounds of the runner's RTF over
 the bare RTF of the same round, with their range. On a shared machine whose speed drifts
 by 10 % from one second to the next, a ratio of neighbouring runs is steadier than the
 best runner over the best bare run (printed beside it). The RTF columns are the best of
@@ -129,9 +131,10 @@ def bare_rtf(sc: scenario.Scenario, root_dir: str | None = None) -> dict:
     return {"cpu": n_ticks * sc.dt_s / cpu, "wall": n_ticks * sc.dt_s / wall}
 
 
-def runner_rtf(sc: scenario.Scenario) -> dict:
+def runner_rtf(sc: scenario.Scenario, fast_tick: bool = True) -> dict:
     """``shoal.batch.run`` with both logs (or as ``sc`` says); real-time factors over the
-    process's CPU time and over wall-clock time of the stepping loop."""
+    process's CPU time and over wall-clock time of the stepping loop. ``fast_tick``
+    False: the general path on every tick (what wind, ships, MAVLink or the exchange get)."""
     marks = []  # (simulated s, process CPU s) after the first tick
 
     def progress(t_sim, _duration, _wall):
@@ -140,7 +143,7 @@ def runner_rtf(sc: scenario.Scenario) -> dict:
 
     with tempfile.TemporaryDirectory(prefix="bench_jsbsim_") as tmp:
         res = batch.run(sc, Path(tmp), write_summary=False, progress=progress, progress_every_s=0.0,
-                        metrics=False)
+                        metrics=False, fast_tick=fast_tick)
         c_end = time.process_time()  # the log files are closed
         s = res.summary
         s.update(analysis.summarize(Path(tmp), sc))
@@ -154,12 +157,13 @@ def runner_rtf(sc: scenario.Scenario) -> dict:
 def measure(n: int, duration_s: float, repeats: int, no_ap_root: str) -> dict:
     sc = bench_scenario(n, duration_s)
     lean = replace(sc, constraint_log=scenario.ConstraintLog.NONE)
-    bare, bare_no_ap, runs, leans = [], [], [], []
+    bare, bare_no_ap, runs, leans, generals = [], [], [], [], []
     for _ in range(repeats):
         # the bare run and the runner back to back: their ratio is one paired sample
         bare.append(bare_rtf(sc))
         runs.append(runner_rtf(sc))
         leans.append(runner_rtf(lean))
+        generals.append(runner_rtf(sc, fast_tick=False))
         bare_no_ap.append(bare_rtf(sc, no_ap_root))
     rate = sc.aircraft.fdm_rate_hz
 
@@ -170,10 +174,12 @@ def measure(n: int, duration_s: float, repeats: int, no_ap_root: str) -> dict:
     r, rl = best(runs, "cpu"), best(leans, "cpu")
     top = max(runs, key=lambda x: x["wall"])
     paired = sorted(x["cpu"] / y["cpu"] for x, y in zip(runs, bare))
+    paired_general = sorted(x["cpu"] / y["cpu"] for x, y in zip(generals, bare))
     return {"n": n, "duration_s": duration_s, "clock": "process CPU time",
             "bare_rtf": b, "runner_rtf": r, "ratio": float(np.median(paired)),
             "ratio_paired_min": paired[0], "ratio_paired_max": paired[-1], "ratio_best_over_best": r / b,
             "runner_traj_log_only_rtf": rl, "ratio_traj_log_only": rl / b,
+            "general_path_rtf": best(generals, "cpu"), "ratio_general_path": float(np.median(paired_general)),
             "bare_without_autopilot_rtf": b0,
             "bare_us_per_aircraft_step": 1e6 / (b * n * rate),
             "runner_us_per_aircraft_step": 1e6 / (r * n * rate),
@@ -185,6 +191,7 @@ def measure(n: int, duration_s: float, repeats: int, no_ap_root: str) -> dict:
             "all_bare": bare, "all_bare_without_autopilot": bare_no_ap,
             "all_runner": [{k: x[k] for k in ("cpu", "wall")} for x in runs],
             "all_runner_traj_log_only": [{k: x[k] for k in ("cpu", "wall")} for x in leans],
+            "all_runner_general_path": [{k: x[k] for k in ("cpu", "wall")} for x in generals],
             "min_separation_m": top["min_separation_m"], "violations": top["violations"]}
 
 
@@ -208,10 +215,10 @@ def main() -> None:
           "may be shared); the last column repeats the ratio over wall-clock time.")
     print("| aircraft | bare JSBSim RTF (model incl. autopilot) | runner RTF | ratio: median of paired runs "
           "(their range; best over best) "
-          "| runner RTF, trajectory log only | ratio | bare RTF, no autopilot "
+          "| runner RTF, trajectory log only | ratio | general path (fast tick off): ratio | bare RTF, no autopilot "
           "| us/aircraft-step bare / runner / bare no autopilot | runner wall time in JSBSim "
           "| wall-clock: bare / runner RTF, ratio |")
-    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
     with tempfile.TemporaryDirectory(prefix="bench_jsbsim_model_") as tmp:
         no_ap_root = model_without_autopilot(Path(tmp))
         for n in args.sizes:
@@ -220,6 +227,7 @@ def main() -> None:
             print(f"| {n} | {r['bare_rtf']:.1f} | {r['runner_rtf']:.1f} | {r['ratio']:.2f} "
                   f"({r['ratio_paired_min']:.2f}-{r['ratio_paired_max']:.2f}; best/best {r['ratio_best_over_best']:.2f}) | "
                   f"{r['runner_traj_log_only_rtf']:.1f} | {r['ratio_traj_log_only']:.2f} | "
+                  f"{r['ratio_general_path']:.2f} | "
                   f"{r['bare_without_autopilot_rtf']:.1f} | "
                   f"{r['bare_us_per_aircraft_step']:.2f} / {r['runner_us_per_aircraft_step']:.2f} / "
                   f"{r['bare_without_autopilot_us_per_aircraft_step']:.2f} | "
