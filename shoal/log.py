@@ -135,21 +135,11 @@ class TableWriter:
         n = _rows(columns)
         if n == 0:
             return
-        if columns.keys() != self._keys:
-            if self._keys is not None:
-                raise ValueError(f"{self.path.name}: an append gave the columns {sorted(columns)}, "
-                                 f"the first gave {sorted(self._keys)}")
-            self._keys = set(columns)
-            self._allocate(columns, n)
-        start, end = self._fill, self._fill + n
-        if end > self._cap:
-            self._grow(end)
-        cols = self._cols
+        cols, start = self.reserve(n, columns)
+        end = start + n
         for name, v in columns.items():
             cols[name][start:end] = v
-        self._fill = end
-        if end >= self.flush_rows:
-            self.flush()
+        self.commit(n)
 
     def reserve(self, n: int, like: dict) -> tuple[dict, int]:
         """Room for ``n`` more rows, for a caller that fills the buffers itself: returns
@@ -159,8 +149,8 @@ class TableWriter:
         would (one row of each suffices): the keys of every append."""
         if like.keys() != self._keys:
             if self._keys is not None:
-                raise ValueError(f"{self.path.name}: a reserve gave the columns {sorted(like)}, "
-                                 f"the first append gave {sorted(self._keys)}")
+                raise ValueError(f"{self.path.name}: rows with the columns {sorted(like)}, "
+                                 f"the first rows had {sorted(self._keys)}")
             self._keys = set(like)
             self._allocate(like, n)
         if self._fill + n > self._cap:

@@ -43,6 +43,17 @@ def _small_mother_ship():
     return scenario.parse(doc, "<test fast tick: small mother ship>")
 
 
+def _core_and_fleet(sc):
+    """The guidance core and the JSBSim fleet (adapter) of ``sc``, as batch.run makes them."""
+    from shoal.fleets import make_fleet
+    from shoal.swarm import GuidanceCore, SwarmSpec, initial_states
+
+    spec = SwarmSpec.from_scenario(sc)
+    core = GuidanceCore.from_scenario(sc, spec)
+    pos, heading, active, _ = initial_states(sc, spec, core.path)
+    return core, make_fleet(sc, spec, pos, heading, parked=~active)
+
+
 def _both(sc, tmp_path):
     fast = batch.run(sc, tmp_path / "fast", write_summary=False, metrics=False)
     slow = batch.run(sc, tmp_path / "general", write_summary=False, metrics=False, fast_tick=False)
@@ -96,14 +107,7 @@ def test_fast_tick_refuses_a_trajectory_block_laid_out_otherwise():
         columns = TRAJECTORY_BLOCK[::-1]
         writer = None
 
-    sc = _band(duration_s=1.0)
-    from shoal.fleets import make_fleet
-    from shoal.swarm import GuidanceCore, SwarmSpec, initial_states
-
-    spec = SwarmSpec.from_scenario(sc)
-    core = GuidanceCore.from_scenario(sc, spec)
-    pos, heading, active, _ = initial_states(sc, spec, core.path)
-    fleet = make_fleet(sc, spec, pos, heading, parked=~active)
+    core, fleet = _core_and_fleet(_band(duration_s=1.0))
     try:
         assert FastTick.build(core, fleet, Log(), None, True, None) is None
         Log.columns = TRAJECTORY_BLOCK
@@ -128,7 +132,7 @@ def test_table_writer_reserve_and_commit(tmp_path):
     assert row == 0
     with pytest.raises(ValueError, match="commit of 5 rows"):
         w.commit(5)
-    with pytest.raises(ValueError, match="a reserve gave the columns"):
+    with pytest.raises(ValueError, match="the first rows had"):
         w.reserve(1, {"v": np.empty(1)})
     w.close()
     got = pq.read_table(tmp_path / "r.parquet")
@@ -159,8 +163,6 @@ def test_limit_bank_is_numpys_maximum_then_minimum():
 def test_fast_tick_refuses_buffers_too_small_for_the_tick():
     """Compiled code does not check its indices: the kernel checks the room it was given."""
     from shoal.fast_tick import _BANK_CMD, limit_bank
-    from shoal.fleets import make_fleet
-    from shoal.swarm import GuidanceCore, SwarmSpec, initial_states
 
     class Short:  # a writer that reserves one row fewer than asked for
         def reserve(self, n, like):
@@ -174,17 +176,14 @@ def test_fast_tick_refuses_buffers_too_small_for_the_tick():
         columns = TRAJECTORY_BLOCK
         writer = Short()
 
-    sc = _band(duration_s=1.0)
-    spec = SwarmSpec.from_scenario(sc)
-    core = GuidanceCore.from_scenario(sc, spec)
-    pos, heading, active, _ = initial_states(sc, spec, core.path)
-    fleet = make_fleet(sc, spec, pos, heading, parked=~active)
+    core, fleet = _core_and_fleet(_band(duration_s=1.0))
+    n = core.spec.n
     try:
         fast = FastTick.build(core, fleet, Log(), None, True, None)
         with pytest.raises(ValueError, match="trajectory buffers have no room"):
-            fast(0.0, np.zeros(spec.n), True)
+            fast(0.0, np.zeros(n), True)
         assert fast.ticks == 0
-        assert fast(0.0, np.zeros(spec.n), False).shape == (spec.n,)  # unlogged ticks need no room
+        assert fast(0.0, np.zeros(n), False).shape == (n,)  # unlogged ticks need no room
     finally:
         fleet.close()
     with pytest.raises(ValueError, match="no room"):
