@@ -119,7 +119,7 @@ class FastTick:
         self.overtaking_only = bool(overtaking_only)
         n = core.spec.n
         self.n = n
-        self._neg_va = np.ascontiguousarray(adapter._neg_va, dtype=float)
+        self._neg_va = -np.ascontiguousarray(adapter.airspeed_m_s, dtype=float)  # as bank_for has it
         self._lim = adapter.bank_limit_rad
         # the writers' first appends fix their buffers' shapes: these say what they are
         self._traj_like = {"_f": np.empty((1, len(TRAJECTORY_BLOCK))), "_pos": np.empty((1, 2)), "t": 0.0}
@@ -135,7 +135,7 @@ class FastTick:
         trajectory log whose block is laid out otherwise."""
         from shoal.fleets import JsbsimAdapter
 
-        if type(fleet) is not JsbsimAdapter or fleet._windy or exchange is not None:
+        if type(fleet) is not JsbsimAdapter or not fleet.still_air or exchange is not None:
             return None
         if not core.fused or core.max_outward_rad < np.pi:
             return None
@@ -173,6 +173,8 @@ class FastTick:
             if fresh:
                 break
             nb.build(pos, mem)
+        else:  # a list built at these very positions is fresh: this cannot happen
+            raise RuntimeError("fast tick: the Verlet list is stale right after its rebuild")
         # bank_for's still-air path from here on: numpy's arctangent, then the limits
         np.arctan(x, out=x)
         limit_bank(x, self._lim, tf, t_row)

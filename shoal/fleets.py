@@ -80,6 +80,11 @@ class JsbsimAdapter:
         self._neg_va = -self.airspeed_m_s
         self.source = source
 
+    @property
+    def still_air(self) -> bool:
+        """No mean wind: the heading rate is the course rate."""
+        return not self._windy
+
     def heading_rate_for(self, omega: np.ndarray, state: FleetState) -> np.ndarray:
         """Heading rate (rad/s, counter-clockwise) that gives course rate ``omega`` (N,)."""
         if not self._windy:

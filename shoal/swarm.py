@@ -180,6 +180,8 @@ class GuidanceCore:
             if fresh:
                 break
             nb.build(pos, mem)
+        else:  # a list built at these very positions is fresh: this cannot happen
+            raise RuntimeError("decide: the Verlet list is stale right after its rebuild")
         step = SwarmStep(omega, u_safe, n_active, blocks=(terms, flags))
         return self._finish(pos, heading, active, mem, w_ref, step, pi, pj)
 
