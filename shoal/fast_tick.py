@@ -147,16 +147,16 @@ class FastTick:
         """Decide, log (when ``log``) and command one tick at the fleet's present state
         (every aircraft in the swarm); returns the turn rates."""
         core, n = self.core, self.n
-        nb, mem = core.neighbours, core._all
+        nb = core.neighbours
         block, pos, vel = self.fleet.arrays()
         heading, speed = block[COURSE], block[GS]
         pos_c, vel_c = core._lead(pos, heading, speed, omega_last, vel)
-        if not nb.built_for(pos, mem):
-            nb.build(pos, mem)
         omega, x = np.empty(n), np.empty(n)
         traj = self.traj if log else None
         cons = self.cons if log else None
-        for _ in range(2):
+
+        def attempt():
+            # the writers' room is asked for again after a rebuild: the candidates changed
             if traj is not None:
                 tb, t_row = traj.reserve(n, self._traj_like)
                 tf, tp, tt = tb["_f"], tb["_pos"], tb["t"]
@@ -170,11 +170,9 @@ class FastTick:
             fresh, written = fixed_wing_tick(pos, heading, speed, pos_c, vel_c, omega_last, nb.ref, nb.ci, nb.cj,
                                              *core._fused_consts, self._neg_va, block, float(t), omega, x,
                                              tf, tp, tt, t_row, cf, ct, c_row, self.overtaking_only)
-            if fresh:
-                break
-            nb.build(pos, mem)
-        else:  # a list built at these very positions is fresh: this cannot happen
-            raise RuntimeError("fast tick: the Verlet list is stale right after its rebuild")
+            return fresh, written, tf, t_row
+
+        _, written, tf, t_row = core.with_fresh_list(pos, attempt)
         # bank_for's still-air path from here on: numpy's arctangent, then the limits
         np.arctan(x, out=x)
         limit_bank(x, self._lim, tf, t_row)

@@ -172,18 +172,29 @@ class GuidanceCore:
             f8(speed, dtype=float)
         omega_last = f8(omega_last, dtype=float)
         pos_c, vel_c = self._lead(pos, heading, speed, omega_last, vel)
-        if not nb.built_for(pos, mem):
-            nb.build(pos, mem)
-        for _ in range(2):
-            fresh, w_ref, pi, pj, terms, flags, u_safe, omega, n_active = kernels.decide_all(
-                pos, heading, speed, pos_c, vel_c, omega_last, nb.ref, nb.ci, nb.cj, *self._fused_consts)
-            if fresh:
-                break
-            nb.build(pos, mem)
-        else:  # a list built at these very positions is fresh: this cannot happen
-            raise RuntimeError("decide: the Verlet list is stale right after its rebuild")
+        _, w_ref, pi, pj, terms, flags, u_safe, omega, n_active = self.with_fresh_list(pos, lambda: kernels.decide_all(
+            pos, heading, speed, pos_c, vel_c, omega_last, nb.ref, nb.ci, nb.cj, *self._fused_consts))
         step = SwarmStep(omega, u_safe, n_active, blocks=(terms, flags))
         return self._finish(pos, heading, active, mem, w_ref, step, pi, pj)
+
+    def with_fresh_list(self, pos: np.ndarray, attempt):
+        """``attempt()``'s result with the Verlet list fresh for every robot at ``pos``.
+
+        ``attempt`` calls a fused kernel (``kernels.decide_all`` or one built on it) on the
+        list as it is then (``neighbours.ref``, ``ci``, ``cj``) and returns a tuple whose
+        first item says whether the kernel found the list fresh; if not, the list is
+        rebuilt at ``pos`` and ``attempt`` called once more. (The kernel checks the
+        displacement itself: one compiled call a tick rather than two.)"""
+        nb, mem = self.neighbours, self._all
+        if not nb.built_for(pos, mem):
+            nb.build(pos, mem)
+        out = attempt()
+        if not out[0]:
+            nb.build(pos, mem)
+            out = attempt()
+            if not out[0]:  # a list built at these very positions is fresh: this cannot happen
+                raise RuntimeError("guidance: the Verlet list is stale right after its rebuild")
+        return out
 
     def _lead(self, pos, heading, speed, omega, vel):
         """Positions and velocities ``lead_s`` ahead along each robot's turn at ``omega``

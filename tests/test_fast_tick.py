@@ -12,7 +12,6 @@ import pytest
 
 from shoal import batch, scenario
 from shoal.fast_tick import TRAJECTORY_BLOCK, FastTick
-from shoal.log import TableWriter
 
 
 def _band(n=8, lead_s=0.0, constraint_log="overtaking", log_every=1, duration_s=40.0, wind=None):
@@ -114,30 +113,6 @@ def test_fast_tick_refuses_a_trajectory_block_laid_out_otherwise():
         assert FastTick.build(core, fleet, Log(), None, True, None) is not None
     finally:
         fleet.close()
-
-
-def test_table_writer_reserve_and_commit(tmp_path):
-    import pyarrow as pa
-
-    schema = pa.schema([("t", pa.float64()), ("v", pa.float64())])
-    w = TableWriter(tmp_path / "r.parquet", schema, flush_rows=5)
-    like = {"v": np.empty(1), "t": 0.0}
-    bufs, row = w.reserve(3, like)
-    assert row == 0
-    bufs["v"][0:3] = [1.0, 2.0, 3.0]
-    bufs["t"][0:3] = 0.5
-    w.commit(2)  # fewer rows than reserved: the third is not taken
-    w.append({"v": np.array([4.0, 5.0, 6.0, 7.0]), "t": 1.0})  # 6 rows: a row group is flushed
-    bufs, row = w.reserve(1, like)
-    assert row == 0
-    with pytest.raises(ValueError, match="commit of 5 rows"):
-        w.commit(5)
-    with pytest.raises(ValueError, match="the first rows had"):
-        w.reserve(1, {"v": np.empty(1)})
-    w.close()
-    got = pq.read_table(tmp_path / "r.parquet")
-    np.testing.assert_array_equal(got.column("v").to_numpy(), [1.0, 2.0, 4.0, 5.0, 6.0, 7.0])
-    np.testing.assert_array_equal(got.column("t").to_numpy(), [0.5, 0.5, 1.0, 1.0, 1.0, 1.0])
 
 
 def test_limit_bank_is_numpys_maximum_then_minimum():

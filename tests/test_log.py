@@ -59,3 +59,27 @@ def test_an_id_too_large_for_its_column_is_an_error_not_a_wrap(tmp_path):
               "ok": np.ones(1, bool)})
     with pytest.raises(pa.ArrowInvalid):
         w.close()
+
+
+def test_reserve_and_commit_for_callers_that_fill_the_buffers(tmp_path):
+    """What shoal.fast_tick does: rows written into the reserved buffers, fewer committed
+    than reserved, mixed with appends; commits beyond the reservation and other keys refused."""
+    schema = pa.schema([("t", pa.float64()), ("v", pa.float64())])
+    w = TableWriter(tmp_path / "r.parquet", schema, flush_rows=5)
+    like = {"v": np.empty(1), "t": 0.0}
+    bufs, row = w.reserve(3, like)
+    assert row == 0
+    bufs["v"][0:3] = [1.0, 2.0, 3.0]
+    bufs["t"][0:3] = 0.5
+    w.commit(2)  # fewer rows than reserved: the third is not taken
+    w.append({"v": np.array([4.0, 5.0, 6.0, 7.0]), "t": 1.0})  # 6 rows: a row group is flushed
+    bufs, row = w.reserve(1, like)
+    assert row == 0
+    with pytest.raises(ValueError, match="commit of 5 rows"):
+        w.commit(5)
+    with pytest.raises(ValueError, match="the first rows had"):
+        w.reserve(1, {"v": np.empty(1)})
+    w.close()
+    got = pq.read_table(tmp_path / "r.parquet")
+    np.testing.assert_array_equal(got.column("v").to_numpy(), [1.0, 2.0, 4.0, 5.0, 6.0, 7.0])
+    np.testing.assert_array_equal(got.column("t").to_numpy(), [0.5, 0.5, 1.0, 1.0, 1.0, 1.0])
