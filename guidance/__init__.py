@@ -8,6 +8,7 @@ No I/O, no clocks, no globals. Modules:
 * :mod:`guidance.swarm` -- overtaking rule and swarm law (u_safe, omega).
 * :mod:`guidance.neighbours` -- pairs within a sensing range (cell list).
 * :mod:`guidance.fixedwing` -- turn rate <-> bank angle.
+* :mod:`guidance.wind` -- the law's control in a constant wind: heading rate, trochoid look-ahead.
 """
 
 from guidance.types import Direction, GvfLaw, NeighbourRate, Relation

@@ -14,6 +14,17 @@ For robot i and obstacle j (seed paper, eqs. c3bf, h_dot, lghi, lghj):
 
 so that along the unicycle dynamics dh/dt = Lf h + Lg h^i omega_i + Lg h^j omega_j.
 
+Aircraft in a constant wind w (ENU, m/s): the ground velocity is v_i = V_a,i a_i + w with
+a_i the unit air velocity, and the bank turns a_i: d v_i/dt = -psi_dot_i E (v_i - w), with
+psi_dot_i the air-relative heading rate (g tan(bank) / V_a). The relative state p, v is
+unchanged in form (the wind cancels in v = v_j - v_i), so h, rho and Lf h are the still-air
+ones evaluated on ground velocities, and only the control directions change:
+
+    Lg h^i = c . E (v_i - w),  Lg h^j = -c . E (v_j - w)
+
+with the controls omega_i, omega_j the heading rates psi_dot (guidance.wind). w = 0 gives
+the seed's terms, bit for bit.
+
 Degenerate geometry is made finite rather than raising, because it happens in a
 running swarm: for |v| -> 0 the direction v/|v| is taken as 0 (then c = p);
 inside the real radius (|p| <= r, already a collision) q is clipped at 0 and the
@@ -57,7 +68,7 @@ class PairTerms:
 
 
 def pair_terms(p_i: np.ndarray, v_i: np.ndarray, p_j: np.ndarray, v_j: np.ndarray,
-               r: float | np.ndarray, d: float | np.ndarray) -> PairTerms:
+               r: float | np.ndarray, d: float | np.ndarray, wind=(0.0, 0.0)) -> PairTerms:
     """C3BF terms for robot i overtaking obstacle j.
 
     Parameters
@@ -66,17 +77,19 @@ def pair_terms(p_i: np.ndarray, v_i: np.ndarray, p_j: np.ndarray, v_j: np.ndarra
         aircraft); all broadcast against each other.
     r : safety radius (> 0), broadcasts over (...,).
     d : adaptive-radius exponent in [0, 1], broadcasts.
+    wind : constant wind (east, north), m/s; the Lg terms are then per unit heading rate.
     """
     p_i, v_i, p_j, v_j = np.broadcast_arrays(*(np.asarray(a, dtype=float) for a in (p_i, v_i, p_j, v_j)))
     return terms_xy(p_j[..., 0] - p_i[..., 0], p_j[..., 1] - p_i[..., 1],
-                    v_i[..., 0], v_i[..., 1], v_j[..., 0], v_j[..., 1], r, d)
+                    v_i[..., 0], v_i[..., 1], v_j[..., 0], v_j[..., 1], r, d, wind)
 
 
 def terms_xy(px: np.ndarray, py: np.ndarray, vix: np.ndarray, viy: np.ndarray,
-             vjx: np.ndarray, vjy: np.ndarray, r, d) -> PairTerms:
+             vjx: np.ndarray, vjy: np.ndarray, r, d, wind=(0.0, 0.0)) -> PairTerms:
     """:func:`pair_terms` on separate components: relative position p = p_j - p_i
     (px, py) and the two velocities. Same broadcasting; the hot path of the swarm law."""
-    rho, q, h, lf, lg_i, lg_j, dist, inside = kernels.c3bf_terms(px, py, vix, viy, vjx, vjy, r, d)
+    rho, q, h, lf, lg_i, lg_j, dist, inside = kernels.c3bf_terms(px, py, vix, viy, vjx, vjy, r, d,
+                                                                 float(wind[0]), float(wind[1]))
     return PairTerms(rho=rho, q=q, h=h, lf=lf, lg_i=lg_i, lg_j=lg_j, dist=dist, inside=inside)
 
 

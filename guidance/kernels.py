@@ -76,9 +76,9 @@ def gvf_omega(e, nx, ny, hxx, hxy, hyx, hyy, sigma, k, kd, heading, speed, publi
 
 
 @njit(cache=True, inline="always")
-def _terms(px, py, vix, viy, vjx, vjy, r, d):
-    """(rho, q, h, Lf h, Lg h^i, Lg h^j, |p|, inside) of a pair from p = p_j - p_i and the
-    two velocities (guidance.c3bf)."""
+def _terms(px, py, vix, viy, vjx, vjy, r, d, wx, wy):
+    """(rho, q, h, Lf h, Lg h^i, Lg h^j, |p|, inside) of a pair from p = p_j - p_i, the two
+    ground velocities and the wind (wx, wy) (guidance.c3bf; 0, 0 in still air)."""
     vx = vjx - vix
     vy = vjy - viy
     dist2 = px * px + py * py
@@ -95,8 +95,11 @@ def _terms(px, py, vix, viy, vjx, vjy, r, d):
     scale = qq / max(vnorm, _EPS) if vnorm > _EPS else 0.0
     cx = px + vx * scale
     cy = py + vy * scale
-    # Lg h^i = c . E v_i, Lg h^j = -c . E v_j with E v = (v_y, -v_x)
-    return rh, qq, pv + vnorm * qq, lf, cx * viy - cy * vix, cy * vjx - cx * vjy, dn, q2 <= 0.0
+    # Lg h^i = c . E (v_i - w), Lg h^j = -c . E (v_j - w) with E v = (v_y, -v_x): the bank turns
+    # the air velocity (in still air w = 0 and these are the seed's c . E v_i, -c . E v_j)
+    lg_i = cx * (viy - wy) - cy * (vix - wx)
+    lg_j = cy * (vjx - wx) - cx * (vjy - wy)
+    return rh, qq, pv + vnorm * qq, lf, lg_i, lg_j, dn, q2 <= 0.0
 
 
 @njit(cache=True, inline="always")
@@ -123,11 +126,12 @@ def _rule(lf, lg_i, lg_j, h, omega_ref_i, omega_j, known, spread, omega_max_j, g
     return psi, (-psi / lg_i if active else 0.0), in_ni, active, guarded
 
 
-@guvectorize([f"void({', '.join([_F8] * 8)}, {', '.join([_F8 + '[:]'] * 7)}, boolean[:])"],
-             "(),(),(),(),(),(),(),()->(),(),(),(),(),(),(),()", nopython=True, cache=True)
-def c3bf_terms(px, py, vix, viy, vjx, vjy, r, d, rho, q, h, lf, lg_i, lg_j, dist, inside):
+@guvectorize([f"void({', '.join([_F8] * 10)}, {', '.join([_F8 + '[:]'] * 7)}, boolean[:])"],
+             "(),(),(),(),(),(),(),(),(),()->(),(),(),(),(),(),(),()", nopython=True, cache=True)
+def c3bf_terms(px, py, vix, viy, vjx, vjy, r, d, wx, wy, rho, q, h, lf, lg_i, lg_j, dist, inside):
     """:func:`_terms` element-wise (broadcasting)."""
-    rho[0], q[0], h[0], lf[0], lg_i[0], lg_j[0], dist[0], inside[0] = _terms(px, py, vix, viy, vjx, vjy, r, d)
+    rho[0], q[0], h[0], lf[0], lg_i[0], lg_j[0], dist[0], inside[0] = _terms(px, py, vix, viy, vjx, vjy, r, d,
+                                                                             wx, wy)
 
 
 @guvectorize([f"void({', '.join([_F8] * 5)}, {_F8}, boolean, {', '.join([_F8] * 5)}, "
@@ -142,13 +146,14 @@ def overtaking_rule(lf, lg_i, lg_j, h, omega_ref_i, omega_j, known, spread, omeg
 
 @njit(cache=True)
 def swarm_pairs(pos, vel, omega_ref, pair_i, pair_j, omega_last, omega_known, static_pair, unknown_pair,
-                omega_max, r, d, gamma, sigma, lg_guard, terms, flags, u_safe, omega, n_active):
+                omega_max, r, d, gamma, sigma, lg_guard, wx, wy, terms, flags, u_safe, omega, n_active):
     """The swarm law from true states in one pass over the pairs (guidance.swarm.swarm_law).
 
     Per pair k (i = pair_i[k] considers j = pair_j[k]): a static j (static_pair[k]) has
     v_j = 0 and a known rate 0; an unknown_pair j's rate is never trusted. Writes
     terms[:, k] = (rho, q, h, Lf h, Lg h^i, Lg h^j, |p|, Psi, u_safe^ij) and
-    flags[:, k] = (inside, in N_i, active, guarded); then per robot u_safe = sigma_i
+    flags[:, k] = (inside, in N_i, active, guarded), with the wind (wx, wy) in the Lg terms
+    (omega, omega_ref, omega_last are then air-relative heading rates); per robot u_safe = sigma_i
     max_j (sigma_i u_safe^ij) over active pairs, omega = omega_ref + u_safe within
     +/- omega_max, and the active-constraint count. ``static_pair`` / ``unknown_pair``
     may be empty (none)."""
@@ -173,7 +178,7 @@ def swarm_pairs(pos, vel, omega_ref, pair_i, pair_j, omega_last, omega_known, st
         if has_unknown and unknown_pair[k]:
             known = False
         rh, qq, h, lf, lg_i, lg_j, dn, inside = _terms(pos[j, 0] - pos[i, 0], pos[j, 1] - pos[i, 1],
-                                                      vel[i, 0], vel[i, 1], vjx, vjy, r[i], d[i])
+                                                      vel[i, 0], vel[i, 1], vjx, vjy, r[i], d[i], wx, wy)
         psi, u_ij, in_ni, active, guarded = _rule(lf, lg_i, lg_j, h, omega_ref[i], wj, known, math.nan,
                                                   omega_max[j], gamma[i], sigma[i], lg_guard)
         terms[0, k], terms[1, k], terms[2, k], terms[3, k], terms[4, k] = rh, qq, h, lf, lg_i
@@ -282,7 +287,7 @@ def pairs_all(pos, idx, radius2):
 def decide_all(pos, heading, speed, pos_c, vel_c, omega_last, ref, ci, cj, omega_known, members, half_skin2,
                radius2, sigma, k, kd, published, c, omega_max, r, d, gamma, lg_guard):
     """One guidance tick of a fleet whose robots are all active, on an ellipse, every pair
-    overtaking (shoal.swarm.GuidanceCore.decide's usual case), in one call: the Verlet
+    overtaking, in still air (shoal.swarm.GuidanceCore.decide's usual case), in one call: the Verlet
     check, the GVF turn rates (:func:`gvf_omega_ellipse`, at the true states pos, heading,
     speed), the pairs within range (:func:`pairs_closer` of the candidates ci, cj built
     at positions ``ref``) and the swarm law (:func:`swarm_pairs`, at the states pos_c,
@@ -308,5 +313,5 @@ def decide_all(pos, heading, speed, pos_c, vel_c, omega_last, ref, ci, cj, omega
     n_active = np.empty(n, dtype=np.int64)
     none = np.empty(0, dtype=np.bool_)
     swarm_pairs(pos_c, vel_c, omega_ref, pi, pj, omega_last, omega_known, none, none, omega_max, r, d, gamma,
-                sigma, lg_guard, terms, flags, u_safe, omega, n_active)
+                sigma, lg_guard, 0.0, 0.0, terms, flags, u_safe, omega, n_active)
     return True, omega_ref, pi, pj, terms, flags, u_safe, omega, n_active

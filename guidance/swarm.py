@@ -120,7 +120,7 @@ def swarm_law(pos: np.ndarray, vel: np.ndarray, omega_ref: np.ndarray,
               omega_known: np.ndarray, omega_max: np.ndarray, r: np.ndarray, d: np.ndarray,
               gamma: np.ndarray, sigma: np.ndarray, lg_guard: float,
               static_pair: np.ndarray | None = None,
-              unknown_rate_pair: np.ndarray | None = None) -> SwarmStep:
+              unknown_rate_pair: np.ndarray | None = None, wind=(0.0, 0.0)) -> SwarmStep:
     """Safe turn rates for N robots from true states (the batch, perfect-comms case).
 
     Parameters
@@ -135,6 +135,8 @@ def swarm_law(pos: np.ndarray, vel: np.ndarray, omega_ref: np.ndarray,
     static_pair : optional (P,) bool, pairs where j is treated as a static obstacle.
     unknown_rate_pair : optional (P,) bool, pairs where j's turn rate is never trusted
         (a non-cooperating obstacle: worst case -|Lg h^j| omega_max_j).
+    wind : constant wind (east, north); with wind, every turn rate (omega_ref, omega_last,
+        omega_max and the result) is the air-relative heading rate (guidance.wind).
     """
     n = len(pos)
     p = len(pair_i)
@@ -148,7 +150,8 @@ def swarm_law(pos: np.ndarray, vel: np.ndarray, omega_ref: np.ndarray,
                         _NONE if static_pair is None else np.asarray(static_pair, dtype=bool),
                         _NONE if unknown_rate_pair is None else np.asarray(unknown_rate_pair, dtype=bool),
                         _per_robot(omega_max, n), _per_robot(r, n), _per_robot(d, n), _per_robot(gamma, n),
-                        _per_robot(sigma, n), float(lg_guard), terms, flags, u_safe, omega, n_active)
+                        _per_robot(sigma, n), float(lg_guard), float(wind[0]), float(wind[1]), terms, flags,
+                        u_safe, omega, n_active)
     return SwarmStep(omega, u_safe, n_active, blocks=(terms, flags))
 
 
@@ -165,7 +168,7 @@ def swarm_law_pairs(pos: np.ndarray, vel: np.ndarray, omega_ref: np.ndarray, pai
                     pj_pos: np.ndarray, pj_vel: np.ndarray, pj_omega: np.ndarray,
                     pj_known: np.ndarray, pj_omega_max: np.ndarray, r_pair: np.ndarray, *,
                     omega_max: np.ndarray, d: np.ndarray, gamma: np.ndarray, sigma: np.ndarray,
-                    lg_guard: float, pj_spread: np.ndarray | None = None) -> SwarmStep:
+                    lg_guard: float, pj_spread: np.ndarray | None = None, wind=(0.0, 0.0)) -> SwarmStep:
     """The swarm law from each robot's own view of its neighbours (received, maybe stale).
 
     Same law as :func:`swarm_law`, but neighbour j's state is given per pair (P, 2) /
@@ -176,7 +179,7 @@ def swarm_law_pairs(pos: np.ndarray, vel: np.ndarray, omega_ref: np.ndarray, pai
     px = pj_pos[:, 0] - pos[:, 0][pair_i]
     py = pj_pos[:, 1] - pos[:, 1][pair_i]
     t = terms_xy(px, py, vel[:, 0][pair_i], vel[:, 1][pair_i], pj_vel[:, 0], pj_vel[:, 1],
-                 r_pair, _gather(d, pair_i))
+                 r_pair, _gather(d, pair_i), wind)
     c = _rule(t, omega_ref[pair_i], pj_omega, pj_known, pj_omega_max, _gather(gamma, pair_i),
               _gather(sigma, pair_i), lg_guard, pj_spread)
     u_safe = combine(n, pair_i, c, sigma)

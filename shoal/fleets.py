@@ -56,13 +56,11 @@ class UnicycleAdapter:
 class JsbsimAdapter:
     """JSBSim fixed-wing aircraft at constant airspeed and altitude, turned by bank angle.
 
-    The swarm law's turn rate omega (course rate over the ground, rad/s, counter-clockwise)
-    becomes a bank command through the coordinated turn (guidance.fixedwing):
-    bank = atan(-V_a psi_dot / g), clipped to the bank limit, with V_a the aircraft's
-    airspeed setpoint. In still air the heading rate psi_dot is omega. With a constant
-    wind w (known to the guidance, as an autopilot's wind estimate is) the course rate of
-    a turn at heading rate psi_dot is psi_dot V_a (V_a + w . a) / V_g^2 (a the unit air
-    velocity, V_g the ground speed), so psi_dot = omega V_g^2 / (V_a (V_a + w . a)).
+    The swarm law's turn rate is the air-relative heading rate psi_dot (rad/s,
+    counter-clockwise; in still air it is the course rate over the ground): the guidance
+    works in the control the bank sets (guidance.wind). It becomes a bank command through
+    the coordinated turn (guidance.fixedwing): bank = atan(-V_a psi_dot / g), clipped to the
+    bank limit, with V_a the aircraft's airspeed setpoint.
 
     Aircraft waiting on a mother ship have no JSBSim instance: :meth:`place` parks them at
     the ship, :meth:`launch` creates and trims them there, flying the ship's heading.
@@ -85,23 +83,12 @@ class JsbsimAdapter:
         """No mean wind: the heading rate is the course rate."""
         return not self._windy
 
-    def heading_rate_for(self, omega: np.ndarray, state: FleetState) -> np.ndarray:
-        """Heading rate (rad/s, counter-clockwise) that gives course rate ``omega`` (N,)."""
-        if not self._windy:
-            return omega
-        va = self.airspeed_m_s
-        air = state.vel_m_s - self.wind_h_m_s  # air velocity, ENU
-        a_hat = air / np.maximum(np.hypot(air[:, 0], air[:, 1]), 1e-6)[:, None]
-        denom = va * (va + a_hat @ self.wind_h_m_s)
-        return omega * state.ground_speed_m_s**2 / np.maximum(denom, 1e-6)
-
     def bank_for(self, omega: np.ndarray, state: FleetState) -> np.ndarray:
-        """Bank commands (rad, limited) that fly course rates ``omega`` (N,)."""
-        if self._windy or type(omega) is not np.ndarray or omega.shape != self._neg_va.shape:
-            return bank_for_turn_rate(self.heading_rate_for(omega, state), self.airspeed_m_s,
-                                      self.bank_limit_rad)
-        # still air, the guidance tick's call: bank_for_turn_rate's arithmetic, in the order it
-        # does it, in one buffer (tests/test_fixedwing_config.py holds the two equal)
+        """Bank commands (rad, limited) that fly heading rates ``omega`` (N,)."""
+        if type(omega) is not np.ndarray or omega.shape != self._neg_va.shape:
+            return bank_for_turn_rate(omega, self.airspeed_m_s, self.bank_limit_rad)
+        # the guidance tick's call: bank_for_turn_rate's arithmetic, in the order it does it,
+        # in one buffer (tests/test_fixedwing_config.py holds the two equal)
         bank = self._neg_va * omega
         bank /= G0_M_S2
         np.arctan(bank, out=bank)
@@ -109,7 +96,7 @@ class JsbsimAdapter:
         return np.minimum(bank, self.bank_limit_rad, out=bank)
 
     def command_turn_rate(self, omega: np.ndarray, state: FleetState) -> np.ndarray:
-        """Command bank angles for course rates ``omega`` (N,); returns the bank commands (rad)."""
+        """Command bank angles for heading rates ``omega`` (N,); returns the bank commands (rad)."""
         bank = self.bank_for(omega, state)
         self.fleet.command(bank)
         return bank

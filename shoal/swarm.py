@@ -20,6 +20,7 @@ from guidance.stale import predict as stale_predict
 from guidance.paths import Path
 from guidance.gvf import field as gvf_field
 from guidance.swarm import SwarmStep, outward_guard, swarm_law, swarm_law_pairs
+from guidance import wind as windlaw
 from shoal.errors import ScenarioError
 from shoal.scenario import InitKind, Scenario
 
@@ -40,6 +41,12 @@ class SwarmSpec:
     speed: np.ndarray
     relation: np.ndarray  # (G, G) int: how group a treats group b (0 overtake, 1 static, 2 ignore)
     r_cbf: np.ndarray | None = None  # (N,) radius the C3BF uses when not r (fixed wing: r + margin)
+    wind_m_s: tuple[float, float] = (0.0, 0.0)  # mean wind (east, north) the guidance knows (fixed wing)
+
+    @property
+    def windy(self) -> bool:
+        """A mean wind: the law's turn rates are air-relative heading rates (guidance.wind)."""
+        return self.wind_m_s != (0.0, 0.0)
 
     @property
     def n(self) -> int:
@@ -58,7 +65,9 @@ class SwarmSpec:
         speed = np.concatenate([np.asarray(g.speeds, dtype=float) for g in sc.groups])
         omega_max = rep(lambda g: g.omega_max_rad_s)
         r_cbf = None
+        wind = (0.0, 0.0)
         if sc.aircraft is not None:
+            wind = (float(sc.aircraft.wind_enu_m_s[0]), float(sc.aircraft.wind_enu_m_s[1]))
             # fixed wing: the turn rate the bank command limit allows at each airspeed, g tan(bank) / V,
             # and the C3BF radius widened by the margin for the roll response (docs/fixed_wing.md)
             omega_max = np.minimum(omega_max, max_turn_rate(sc.aircraft.bank_cmd_limit_rad, speed))
@@ -68,7 +77,7 @@ class SwarmSpec:
             group=np.concatenate([np.full(g.count, k) for k, g in enumerate(sc.groups)]),
             sigma=rep(lambda g: int(g.direction)),
             r=rep(lambda g: g.r), d=rep(lambda g: g.d), gamma=rep(lambda g: g.gamma),
-            omega_max=omega_max, speed=speed, relation=rel, r_cbf=r_cbf,
+            omega_max=omega_max, speed=speed, relation=rel, r_cbf=r_cbf, wind_m_s=wind,
         )
 
 
@@ -107,7 +116,9 @@ class GuidanceCore:
         # the usual tick in one compiled call (kernels.decide_all): an ellipse (or circle), a
         # finite sensing range, every pair overtaking; each robot's constants as float64 arrays
         self._ellipse = getattr(path, "kernel_consts", None)
-        self.fused = (self._ellipse is not None and np.isfinite(sensing_range)
+        self.wind = np.array(spec.wind_m_s, dtype=float)
+        self.windy = spec.windy
+        self.fused = (self._ellipse is not None and np.isfinite(sensing_range) and not self.windy
                       and not (self._any_static or self._any_ignore or self._any_obstacle))
         f8 = lambda x: np.ascontiguousarray(x, dtype=float)  # noqa: E731
         sigma, omega_max, r, d, gamma = (f8(x) for x in (spec.sigma, spec.omega_max, spec.c3bf_r, spec.d, spec.gamma))
@@ -140,7 +151,9 @@ class GuidanceCore:
         """Turn rates for the active robots (inactive ones get 0).
 
         pos, vel : (N, 2) positions and ground velocities; heading, speed : (N,) course
-        (rad) and ground speed; active : (N,) bool; omega_last : (N,) last applied rates.
+        (rad) and ground speed; active : (N,) bool; omega_last : (N,) last applied rates
+        (course rates, as measured). In a mean wind (``spec.windy``) the decision's turn
+        rates (omega, omega_ref, u_safe) are air-relative heading rates (guidance.wind).
         """
         sp = self.spec
         if self.fused and active.all():
@@ -157,10 +170,13 @@ class GuidanceCore:
                 pi, pj, rel = pi[keep], pj[keep], rel[keep]
             static = rel == 1
             obstacle = rel == 3
+        if self.windy:  # the law's control is the heading rate: convert the GVF's and the measured course rates
+            w_ref = windlaw.heading_rate(w_ref, vel, self.wind)
+            omega_last = windlaw.heading_rate(omega_last, vel, self.wind)
         pos_c, vel_c = self._lead(pos, heading, speed, omega_last, vel)
         step = swarm_law(pos_c, vel_c, w_ref, pi, pj, omega_last=omega_last, omega_known=self._known,
                          omega_max=sp.omega_max, r=sp.c3bf_r, d=sp.d, gamma=sp.gamma, sigma=sp.sigma,
-                         lg_guard=self.lg_guard, static_pair=static, unknown_rate_pair=obstacle)
+                         lg_guard=self.lg_guard, static_pair=static, unknown_rate_pair=obstacle, wind=self.wind)
         return self._finish(pos, heading, active, members, w_ref, step, pi, pj)
 
     def _decide_fused(self, pos, vel, heading, speed, active, omega_last) -> Decision:
@@ -207,6 +223,8 @@ class GuidanceCore:
         scenario combines a lead with distrusted rates."""
         if self.lead_s <= 0.0:
             return pos, vel
+        if self.windy:  # omega is the heading rate: the air-relative arc plus the drift
+            return windlaw.predict(pos, vel, omega, self.wind, self.lead_s)
         x, y, c = stale_predict(pos[:, 0], pos[:, 1], heading, speed, omega, self.lead_s, True)
         return np.column_stack((x, y)), speed[:, None] * np.column_stack((np.cos(c), np.sin(c)))
 
@@ -260,14 +278,19 @@ class GuidanceCore:
                 pj_w = np.where(static, 0.0, pj_w)
                 known = known | static
             known = known & (rel != 3)
+        omega_own = np.zeros(sp.n) if omega_own is None else omega_own
+        if self.windy:  # heading rates (guidance.wind): the GVF's, the own and the neighbours' measured rates
+            w_ref = windlaw.heading_rate(w_ref, vel, self.wind)
+            omega_own = windlaw.heading_rate(omega_own, vel, self.wind)
+            pj_w = windlaw.heading_rate(pj_w, pj_vel, self.wind)
         pos_c, vel_c = pos, vel  # where the C3BF looks; the U-turn guard (_finish) judges the present
         if self.lead_s > 0.0:
-            pos_c, vel_c = self._lead(pos, heading, speed, np.zeros(sp.n) if omega_own is None else omega_own, vel)
+            pos_c, vel_c = self._lead(pos, heading, speed, omega_own, vel)
             pj_pos, pj_vel = self._lead(pj_pos, np.arctan2(pj_vel[:, 1], pj_vel[:, 0]), np.hypot(pj_vel[:, 0], pj_vel[:, 1]),
                                         np.where(known, pj_w, 0.0), pj_vel)
         step = swarm_law_pairs(pos_c, vel_c, w_ref, pi, pj_pos, pj_vel, pj_w, known, sp.omega_max[pj], r_pair,
                                omega_max=sp.omega_max, d=sp.d, gamma=sp.gamma, sigma=sp.sigma,
-                               lg_guard=self.lg_guard, pj_spread=spread)
+                               lg_guard=self.lg_guard, pj_spread=spread, wind=self.wind)
         return self._finish(pos, heading, active, members, w_ref, step, pi, pj)
 
 

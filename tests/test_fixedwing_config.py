@@ -173,20 +173,16 @@ def test_adapter_in_place_bank_is_bank_for_turn_rate_bit_for_bit():
     assert np.abs(bank).max() == math.radians(38.0)  # some were clipped
 
 
-def test_adapter_wind_correction_gives_the_commanded_course_rate():
-    """With a wind the course rate of a coordinated turn differs from the heading rate;
-    the adapter's heading rate must produce the asked course rate (finite difference)."""
-    wind = np.array([6.0, -3.0])
-    va = 20.0
-    ad = JsbsimAdapter(_Recorder(), np.array([va, va]), math.radians(60.0), (*wind, 0.0))
-    psi = np.array([0.4, 2.5])  # air headings
-    v_ground = va * np.stack((np.cos(psi), np.sin(psi)), -1) + wind
-    omega = np.array([0.12, -0.2])
-    psi_dot = ad.heading_rate_for(omega, _state(v_ground))
-    dt = 1e-6
-    v2 = va * np.stack((np.cos(psi + psi_dot * dt), np.sin(psi + psi_dot * dt)), -1) + wind
-    course_rate = (np.arctan2(v2[:, 1], v2[:, 0]) - np.arctan2(v_ground[:, 1], v_ground[:, 0])) / dt
-    np.testing.assert_allclose(course_rate, omega, rtol=1e-4)
+def test_adapter_flies_the_heading_rate_it_is_given_in_wind():
+    """In wind the guidance decides heading rates (guidance.wind): the adapter banks for
+    exactly that rate, with no second conversion."""
+    wind = (6.0, -3.0, 0.0)
+    va = np.array([20.0, 20.0])
+    ad = JsbsimAdapter(_Recorder(), va, math.radians(60.0), wind)
+    psi_dot = np.array([0.12, -0.2])
+    v_ground = va[:, None] * np.array([[1.0, 0.0], [0.0, 1.0]]) + np.array(wind[:2])
+    np.testing.assert_array_equal(ad.bank_for(psi_dot, _state(v_ground)),
+                                  bank_for_turn_rate(psi_dot, va, math.radians(60.0)))
 
 
 def test_parked_aircraft_are_not_simulated_until_launched():
