@@ -256,6 +256,8 @@ class JsbsimFleet:
 
         self._airspeed_sp = airspeed
         self._alt_sp = alt
+        self._h_sl_base = np.zeros(n)  # each aircraft's altitude setpoint above MSL at its start
+        self._alt_off = np.zeros(n)  # offsets from it (set_altitude_offsets)
         self._park_pos = pos.copy()
         self._park_course = course.copy()
         self._bank_cmd = np.zeros(n)
@@ -314,6 +316,17 @@ class JsbsimFleet:
         for set_bank, b in zip(self._bank_setters, (v if len(self._bank_setters) == self._n
                                                     else v[self._flying_idx]).tolist()):
             set_bank(b)
+
+    def set_altitude_offsets(self, offsets_m) -> None:
+        """Altitude setpoints ``offsets_m`` (N,) metres above each aircraft's own altitude
+        (``alt_m``), e.g. guidance.vertical's layers; the autopilot climbs or descends to them
+        (climb rate limited). Parked aircraft keep theirs for their launch."""
+        off = np.array(offsets_m, dtype=float).reshape(-1)
+        if off.shape[0] != self._n or not np.all(np.isfinite(off)):
+            raise ValueError(f"expected {self._n} finite altitude offsets, got {off!r}")
+        self._alt_off = off
+        for i in np.flatnonzero(self._flying).tolist():
+            self._controllers[i].altitude_sp_m = float(self._h_sl_base[i] + off[i])
 
     def set_mode(self, mode: FlightMode, index=None) -> None:
         """Set the flight mode of every flying aircraft, or of aircraft ``index`` (int or iterable)."""
@@ -435,10 +448,11 @@ class JsbsimFleet:
         if self.turbulence is not None:
             _apply_turbulence(fdm, self.turbulence, self.turbulence.seed + i)
         # engages the autopilot system on the fleet's schedule
+        self._h_sl_base[i] = float(h_sl)
         ctrl = FlightController(
             fdm,
             airspeed_m_s=float(self._airspeed_sp[i]),
-            altitude_m=float(h_sl),
+            altitude_m=float(h_sl) + float(self._alt_off[i]),
             bank_limit_rad=self.bank_limit_rad,
             gains=self.gains,
             every=self._ctrl_every,

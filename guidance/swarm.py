@@ -188,6 +188,24 @@ def swarm_law_pairs(pos: np.ndarray, vel: np.ndarray, omega_ref: np.ndarray, pai
     return SwarmStep(omega=omega, u_safe=u_safe, n_active=n_active, constraints=c)
 
 
+def infeasible(omega_ref: np.ndarray, u_safe: np.ndarray, n_active: np.ndarray, sigma: np.ndarray,
+               omega_max: np.ndarray) -> np.ndarray:
+    """(...,) bool: robots whose combined constraint cannot be met within their turn-rate limit.
+
+    Every constraint j in N_i has sigma_i Lg h^i > 0, so each Psi_ij grows with
+    sigma_i omega_i, and u_safe^i is the smallest outward turn that makes every Psi_ij >= 0.
+    The combined constraint is feasible iff sigma_i (omega_ref_i + u_safe^i) <= omega_max_i.
+    Where it is not, the clipped command omega_i = sigma_i omega_max_i is the admissible turn
+    rate that maximises every Psi_ij at once (no other |omega| <= omega_max does better for
+    any of them): the law's handling of the infeasible case, by design. The barrier's
+    guarantee is then void for those ticks and safety rests on the radius margin; runs count
+    these robot-ticks (shoal.analysis). Works on (N,) arrays or logged (T, N) grids.
+    """
+    need = np.asarray(sigma, dtype=float) * (np.asarray(omega_ref) + np.asarray(u_safe))
+    om = np.asarray(omega_max, dtype=float)
+    return (np.asarray(n_active) > 0) & (need > om * (1.0 + 1e-12))
+
+
 def outward_guard(u_safe: np.ndarray, heading: np.ndarray, field_dir: np.ndarray, sigma: np.ndarray,
                   max_outward_rad: float) -> np.ndarray:
     """U-turn guard: drop the outward push of robots already heading far outward.

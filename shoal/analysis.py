@@ -14,6 +14,8 @@ import numpy as np
 from fdm.unicycle import arc_step
 from guidance.gvf import omega_ref
 from guidance.paths import Path as GPath
+from guidance.swarm import infeasible
+from shoal.guarantee import age_bound_s
 from shoal.log import read_table
 from shoal.scenario import Scenario
 from shoal.swarm import SwarmSpec, level_set_start
@@ -46,9 +48,9 @@ def load_grid(path: str | Path) -> Grid:
 
 
 def pair_separation(x: np.ndarray, y: np.ndarray, active: np.ndarray, r_pair: np.ndarray,
-                    chunk: int = 256) -> tuple[np.ndarray, int]:
+                    chunk: int = 256, z: np.ndarray | None = None) -> tuple[np.ndarray, int]:
     """Minimum distance between active robots per tick (inf with < 2 active) and the number
-    of pair-ticks closer than r_pair (N, N). x, y, active: (T, N)."""
+    of pair-ticks closer than r_pair (N, N). x, y, active (and z for 3D distance): (T, N)."""
     T, n = x.shape
     iu = np.triu_indices(n, 1)
     rmin = r_pair[iu]
@@ -58,7 +60,12 @@ def pair_separation(x: np.ndarray, y: np.ndarray, active: np.ndarray, r_pair: np
         xs, ys, a = x[s:s + chunk], y[s:s + chunk], active[s:s + chunk]
         dx = xs[:, :, None] - xs[:, None, :]
         dy = ys[:, :, None] - ys[:, None, :]
-        d = np.sqrt(dx * dx + dy * dy)[:, iu[0], iu[1]]
+        d2 = dx * dx + dy * dy
+        if z is not None:
+            zs = z[s:s + chunk]
+            dz = zs[:, :, None] - zs[:, None, :]
+            d2 = d2 + dz * dz
+        d = np.sqrt(d2)[:, iu[0], iu[1]]
         both = a[:, iu[0]] & a[:, iu[1]]
         d = np.where(both, d, np.inf)
         min_d[s:s + chunk] = d.min(axis=1) if d.shape[1] else np.inf
@@ -110,7 +117,10 @@ def summarize(out_dir: str | Path, sc: Scenario) -> dict:
     path = sc.path.build()
     r_pair = np.maximum(spec.r[:, None], spec.r[None, :])
     active = grid["active"].astype(bool)
-    min_d, violations = pair_separation(grid["x"], grid["y"], active, r_pair)
+    vertical = sc.aircraft is not None and sc.aircraft.vertical is not None
+    # with the vertical layer, safety is judged on the 3D distance (guidance.vertical)
+    min_d, violations = pair_separation(grid["x"], grid["y"], active, r_pair,
+                                        z=grid["z"] if vertical else None)
     settled = grid.t >= sc.settle_s
     final = grid.t >= grid.t[-1] - sc.final_window_s
     e = np.abs(grid["path_error"])
@@ -138,6 +148,23 @@ def summarize(out_dir: str | Path, sc: Scenario) -> dict:
         "settle_s": sc.settle_s,
         "parameters": _parameters(sc),
     }
+    if vertical:
+        min_h, viol_h = pair_separation(grid["x"], grid["y"], active, r_pair)
+        res["separation_3d"] = True
+        res["min_horizontal_separation"] = float(min_h.min())
+        res["horizontal_separation_violations"] = viol_h
+        res["max_abs_layer_offset_m"] = float(np.max(np.abs(np.where(active, grid["z"] - sc.aircraft.altitude_m,
+                                                                          0.0))))
+    # the barrier's assumption of a feasible combined constraint (guidance.swarm.infeasible)
+    inf = infeasible(grid["omega_ref"], grid["u_safe"], np.where(active, grid["n_constraints"], 0),
+                     spec.sigma[None, :], spec.omega_max[None, :])
+    constrained = int(np.sum(active & (grid["n_constraints"] > 0)))
+    res["infeasible_robot_ticks"] = int(inf.sum())
+    res["infeasible_fraction_of_constrained"] = float(inf.sum() / constrained) if constrained else 0.0
+    bound = age_bound_s(sc)
+    if "nbr_age_max" in grid.cols and bound is not None:
+        res["stale_age_bound_s"] = bound
+        res["stale_beyond_bound_robot_ticks"] = int(np.sum(active & (grid["nbr_age_max"] > bound)))
     # robots engaged in no C3BF constraint during the final window ("free")
     free = (grid["n_constraints"][final].max(axis=0) == 0) & active[-1]
     res["n_free_at_end"] = int(free.sum())

@@ -81,6 +81,16 @@ def run(sc: Scenario, out_dir: str | Path | None, *, progress: ProgressFn | None
         exchange = Exchange(sc.faults, sc.stale, spec.n, np.arange(spec.n), sc.dt_s)
     if mavlink is not None and sc.faults is not None and sc.faults.mavlink_cuts:
         fleet.schedule_cuts(sc.faults.mavlink_cuts)
+    vertical = None
+    if sc.aircraft is not None and sc.aircraft.vertical is not None:
+        if mavlink is not None:
+            fleet.close()
+            raise ShoalError(f"{sc.source}: [aircraft.vertical] is not flown over MAVLink yet (batch without "
+                             f"--mavlink only): the altitude commands have no MAVLink path in shoal")
+        from guidance.vertical import VerticalLayers
+
+        vertical = VerticalLayers(spec.n, sc.aircraft.vertical, spec.c3bf_r)
+        offsets = np.zeros(spec.n)
     n_ticks = int(round(sc.duration_s / sc.dt_s))
     group_name = np.asarray(spec.group_names, dtype=object)[spec.group]
     omega_last = np.zeros(spec.n)
@@ -96,7 +106,7 @@ def run(sc: Scenario, out_dir: str | Path | None, *, progress: ProgressFn | None
             if sc.constraint_log is not ConstraintLog.NONE:
                 cons = TableWriter(out / "constraints.parquet", CONSTRAINT_SCHEMA, derive=_CONSTRAINT_DERIVED)
         fast = (FastTick.build(core, fleet, traj, cons, sc.constraint_log is ConstraintLog.OVERTAKING, exchange)
-                if fast_tick else None)
+                if fast_tick and vertical is None else None)
         everyone = bool(active.all())  # every robot in the swarm (changes with launches only)
         for k in range(n_ticks + 1):
             t = k * sc.dt_s
@@ -131,6 +141,11 @@ def run(sc: Scenario, out_dir: str | Path | None, *, progress: ProgressFn | None
                     dec = core.decide_pairs(st.pos_m, vel, st.course_rad, st.ground_speed_m_s, active, pairs,
                                             omega_own=omega_last)
                 cmd = fleet.command_turn_rate(dec.omega, st)
+                if vertical is not None:
+                    new = vertical.update(t, st.pos_m, vel, active, dec.pair_i, dec.pair_j)
+                    if not np.array_equal(new, offsets):
+                        offsets = new
+                        fleet.command_altitude(offsets)
                 if traj is not None and k % sc.log_every == 0:
                     extra = fleet.extra_columns(st, cmd)
                     if exchange is not None:
@@ -167,6 +182,9 @@ def run(sc: Scenario, out_dir: str | Path | None, *, progress: ProgressFn | None
     }
     if fdm_wall is not None:
         summary["fdm_step_wall_s"] = fdm_wall
+    if vertical is not None:
+        summary["vertical_triggers"] = vertical.triggers
+        summary["vertical_resolutions"] = vertical.resolutions
     summary["mavlink_in_the_loop"] = mavlink is not None
     if exchange is not None:
         summary["exchange"] = exchange.channel.counters.as_dict()

@@ -153,6 +153,11 @@ def main(argv: list[str] | None = None) -> int:
         if args.cmd == "check":
             print(f"{args.scenario}: ok: scenario {sc.name!r}, {sc.n} robots in "
                   f"{len(sc.groups)} group(s), {sc.duration_s:g} s at dt {sc.dt_s:g} s")
+            from shoal.guarantee import assess, format_report
+
+            a = assess(sc)
+            if a is not None:
+                print(format_report(a))
             return 0
         if args.mode is not None:
             from dataclasses import replace

@@ -101,6 +101,10 @@ class JsbsimAdapter:
         self.fleet.command(bank)
         return bank
 
+    def command_altitude(self, offsets_m: np.ndarray) -> None:
+        """Altitude offsets (N,) m from the common altitude (guidance.vertical's layers)."""
+        self.fleet.set_altitude_offsets(offsets_m)
+
     def applied_turn_rate(self, omega: np.ndarray) -> np.ndarray:
         """The course rates the aircraft flew over the last step, measured from their ground
         velocity (the roll response makes them lag the commanded ``omega``); these are what

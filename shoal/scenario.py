@@ -19,6 +19,7 @@ import numpy as np
 from guidance import Direction, GvfLaw, NeighbourRate, Relation
 from guidance.paths import Circle, Ellipse, Path, Superellipse
 from guidance.stale import LOST_RULES, PREDICTIONS, StaleSpec
+from guidance.vertical import VerticalSpec
 from comms import faults as fm
 from comms.faults import FaultSpec
 from shoal.errors import ScenarioError
@@ -563,6 +564,14 @@ TURBULENCE_KEYS = {
     "seed": _Key("int", default=1, lo=0, doc="random seed; aircraft i uses seed + i"),
 }
 
+VERTICAL_KEYS = {
+    "layer_m": _pos("m", required=True, doc="altitude layer spacing; must exceed every group's r"),
+    "lookahead_s": _Key("float", default=6.0, lo=0.0, lo_open=True, hi=60.0, unit="s",
+                        doc="closest-approach horizon of the trigger"),
+    "hold_s": _Key("float", default=10.0, lo=0.0, lo_open=True, hi=600.0, unit="s",
+                   doc="a resolution is held at least this long"),
+}
+
 AIRCRAFT_KEYS = {
     "altitude_m": _pos("m", default=100.0, doc="common altitude above the origin"),
     "bank_limit_deg": _Key("float", default=None, lo=0.0, lo_open=True, hi=70.0, unit="deg",
@@ -588,6 +597,9 @@ AIRCRAFT_KEYS = {
     "group_r_margin_m": _Key("table", default=None, unit="m",
                              doc="{group = margin}: a group's own r_margin_m (e.g. one that treats "
                                  "moving aircraft as static obstacles needs more)"),
+    "vertical": _Key("table", default=None,
+                     doc="[aircraft.vertical]: last-resort vertical separation (guidance.vertical); "
+                         "safety is then judged on 3D distance"),
 }
 
 
@@ -614,6 +626,7 @@ class AircraftSpec:
     origin_h_m: float = 0.0
     r_margin_m: float = 0.0
     group_r_margin_m: tuple[tuple[str, float], ...] = ()  # (group name, margin) overrides
+    vertical: "VerticalSpec | None" = None  # last-resort vertical separation, off by default
 
     def margin_for(self, group: str) -> float:
         """The C3BF radius margin of ``group`` (m)."""
@@ -678,13 +691,25 @@ def _parse_aircraft(file: str, table, backend: Backend, dt_s: float,
         turb = TurbulenceSpec(**{k: ts.get(k) for k in TURBULENCE_KEYS})
         if turb.severity == 0:
             turb = None
+    vertical = None
+    if vals["vertical"] is not None:
+        vs = _Section(file, "aircraft.vertical", vals["vertical"], VERTICAL_KEYS)
+        vv = {k: vs.get(k) for k in VERTICAL_KEYS}
+        r_max = max(g.r for g in groups)
+        if vv["layer_m"] <= r_max:
+            vs.fail("layer_m", f"must exceed the largest safety radius r = {r_max:g} m (one layer apart "
+                               f"must be safe), got {vv['layer_m']:g}")
+        if vals["altitude_m"] - vv["layer_m"] < 20.0:
+            vs.fail("layer_m", f"the lower layer would fly {vals['altitude_m'] - vv['layer_m']:g} m above the "
+                               f"origin; keep at least 20 m (raise altitude_m)")
+        vertical = VerticalSpec(**vv)
     return AircraftSpec(altitude_m=vals["altitude_m"], bank_limit_rad=bank_limit_rad,
                         bank_cmd_limit_rad=bank_cmd_limit_rad,
                         fdm_rate_hz=fdm_hz, controller_rate_hz=ctrl_hz,
                         wind_enu_m_s=(float(wind[0]), float(wind[1]), float(wind[2])),
                         turbulence=turb, origin_lat_deg=vals["origin_lat_deg"],
                         origin_lon_deg=vals["origin_lon_deg"], origin_h_m=vals["origin_h_m"],
-                        r_margin_m=vals["r_margin_m"], group_r_margin_m=tuple(margins))
+                        r_margin_m=vals["r_margin_m"], group_r_margin_m=tuple(margins), vertical=vertical)
 
 
 # --------------------------------------------------------------------------- faults

@@ -20,6 +20,8 @@ SECTIONS = [
     ("[group.init]", "INIT_KEYS", "how a group starts: explicit, level_set, band or mother_ship"),
     ("[aircraft]", "AIRCRAFT_KEYS", "fixed-wing (JSBSim) runs only"),
     ("[aircraft.turbulence]", "TURBULENCE_KEYS", "fixed-wing turbulence"),
+    ("[aircraft.vertical]", "VERTICAL_KEYS", "last-resort vertical separation (guidance.vertical); "
+     "safety is then judged on 3D distance"),
     ("[faults]", "FAULT_KEYS", "comms faults on the neighbour-state exchange (docs/dropout.md); "
      "each fault is a table or an array of tables"),
     ("scope keys", "SCOPE_KEYS", "which links and when: allowed in loss, burst_loss, delay and rate_limit"),

@@ -273,6 +273,10 @@ def run_sitl(sc: Scenario, out_dir: str | Path, *, hosts: int = 2, tick_timeout_
     from shoal.log import TableWriter, trajectory_schema
     from shoal.swarm import SwarmSpec, initial_states
 
+    if sc.aircraft is not None and sc.aircraft.vertical is not None:
+        raise ShoalError(f"{sc.source}: [aircraft.vertical] is flown in batch mode only for now (the SITL "
+                         f"companions have no altitude command path yet)")
+
     _check(sc)
     if exchange not in EXCHANGES:
         raise ShoalError(f"SITL exchange must be one of {EXCHANGES}, got {exchange!r}")

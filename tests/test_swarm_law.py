@@ -174,3 +174,50 @@ def test_rule_psi_is_the_c3bf_psi():
                              np.full(len(i), wmax), 0.6, 0.6, gamma, 1.0, 0.1)
         lgj_w = t.lg_j * w_last[j] if known else -np.abs(t.lg_j) * wmax
         np.testing.assert_allclose(c.psi, t.psi(w_ref[i], lgj_w, gamma), rtol=1e-12, atol=1e-12)
+
+
+def _closing_pair(wmax):
+    """Aircraft 0 (clockwise, 30 m/s) 25 m behind and 4 m inside aircraft 1 (14 m/s), both
+    flying east: 0 closes at 16 m/s and must turn outward (left, for clockwise orbits) far
+    harder than ``wmax`` allows."""
+    pos = np.array([[0.0, 0.0], [25.0, -4.0]])
+    vel = np.array([[30.0, 0.0], [14.0, 0.0]])
+    i, j = np.array([0]), np.array([1])
+    ones = np.ones(2)
+    return swarm_law(pos, vel, np.zeros(2), i, j, omega_last=np.zeros(2), omega_known=np.ones(2, bool),
+                     omega_max=wmax * ones, r=18.0 * ones, d=0.6 * ones, gamma=7e-5 * ones, sigma=ones,
+                     lg_guard=5.0), pos, vel
+
+
+def test_an_encounter_infeasible_under_omega_max_is_detected_and_flown_at_the_outward_limit():
+    from guidance.swarm import infeasible
+
+    wmax = 0.3
+    out, pos, vel = _closing_pair(wmax)
+    c = out.constraints
+    assert bool(c.active[0])
+    assert out.u_safe[0] > wmax  # the barrier asks for more than the airframe can turn
+    flags = infeasible(np.zeros(2), out.u_safe, out.n_active, np.ones(2), wmax * np.ones(2))
+    assert flags.tolist() == [True, False]
+    # handled as designed: the command is the outward limit, which maximises Psi over every
+    # admissible turn rate (Psi grows with sigma_i omega_i for every j in N_i)
+    assert out.omega[0] == wmax
+    t = c.terms
+    grid = np.linspace(-wmax, wmax, 401)
+    psi = t.lf[0] + t.lg_i[0] * grid + t.lg_j[0] * 0.0 + 7e-5 * t.h[0] ** 3
+    assert psi.argmax() == len(grid) - 1 and psi[-1] < 0.0  # still < 0: the guarantee is void here
+    # with a limit that covers the ask the same encounter is feasible and flagged so
+    out2, _, _ = _closing_pair(10.0 * out.u_safe[0])
+    assert not infeasible(np.zeros(2), out2.u_safe, out2.n_active, np.ones(2), 10.0 * out.u_safe[0] * np.ones(2)).any()
+
+
+def test_infeasible_flags_only_constrained_robots_beyond_their_limit():
+    from guidance.swarm import infeasible
+
+    sigma = np.array([1.0, -1.0, 1.0, 1.0])
+    w_ref = np.array([0.1, -0.1, 0.5, 0.1])
+    u = np.array([0.25, -0.25, 0.0, 0.15])
+    n_act = np.array([1, 1, 0, 2])
+    # 0: 0.35 > 0.3; 1: clockwise sense mirrored, -0.35 < -0.3; 2: no constraint (the GVF alone
+    # saturating is not the barrier's business); 3: 0.25 within 0.3
+    assert infeasible(w_ref, u, n_act, sigma, np.full(4, 0.3)).tolist() == [True, True, False, False]

@@ -1,0 +1,96 @@
+"""The C3BF radius margin a fixed wing needs, from its roll response, speeds, gusts and delay.
+
+The seed's guarantee holds for turn rates applied the instant they are decided. An
+aircraft applies them late, and in the meantime a pair keeps closing; the swarm law
+therefore works with the radius r + m and safety is judged against r. The margin m is
+what the pair can close while the command is still on its way (docs/fixed_wing.md):
+
+    lag      = T_d + dt / 2 + tau_c - lead          (s, not below 0)
+    m        = v_close lag + g_rel (T_d + dt / 2)   (m)
+
+* T_d: the airframe's equivalent roll delay for the design correction, measured on
+  JSBSim at the slowest airspeed, where it is longest (fdm.roll_response);
+* dt / 2: the guidance step's zero-order hold, on average;
+* tau_c: the part of the neighbour-state age nothing compensates (0 with the stale
+  measures on, which predict the state forward and widen the radius by the prediction's
+  error bound; the fixed delay itself without them);
+* lead: guidance.lead_s, the C3BF's look-ahead, which imposes the constraint on the
+  geometry of the moment the command will act;
+* v_close: the largest closing speed of two aircraft flying the same orbit, V_max - V_min;
+  a constant wind adds nothing (it cancels in the relative velocity, guidance.wind);
+* g_rel: the largest relative gust velocity of two aircraft in independent turbulence,
+  3 sqrt(2) sigma_h (MIL-F-8785C low-altitude intensity, :func:`gust_sigma_h`), which the
+  law cannot see coming and which moves the pair until the response to it has acted.
+
+Every input comes from the scenario and the airframe (shoal.guarantee); nothing here is
+a hand-tuned number.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+FT_PER_M = 1.0 / 0.3048
+
+
+def gust_sigma_h(w20_m_s: float, altitude_m: float) -> float:
+    """Horizontal gust intensity sigma_u = sigma_v (m/s) of the MIL-F-8785C low-altitude
+    model (below 1000 ft): sigma_w = 0.1 W20 and sigma_u / sigma_w = 1 / (0.177 + 0.000823 h)^0.4
+    with h in feet (MIL-F-8785C, 3.7.4.3; MIL-HDBK-1797, Dryden form). W20: wind at 20 ft."""
+    h_ft = min(max(altitude_m * FT_PER_M, 10.0), 1000.0)
+    return 0.1 * w20_m_s / (0.177 + 0.000823 * h_ft) ** 0.4
+
+
+def relative_gust_bound(w20_m_s: float, altitude_m: float) -> float:
+    """g_rel = 3 sqrt(2) sigma_h: three sigma of the difference of two independent gusts."""
+    return 3.0 * math.sqrt(2.0) * gust_sigma_h(w20_m_s, altitude_m)
+
+
+def stale_age_bound(cap_m: float, bank_cmd_limit_rad: float) -> float:
+    """The neighbour-state age up to which the stale measures' widened radius covers the
+    prediction error (guidance.stale.prediction_error_bound, V (omega_max + |omega|) age^2 / 2
+    <= V omega_max age^2 = g tan(bank) age^2 at its largest) before the cap ``cap_m`` stops it:
+    age = sqrt(cap / (g tan bank))."""
+    from guidance.fixedwing import G0_M_S2
+
+    return math.sqrt(cap_m / (G0_M_S2 * math.tan(bank_cmd_limit_rad)))
+
+
+@dataclass(frozen=True)
+class Margin:
+    """The margin and the figures it is made of (SI)."""
+
+    v_close_m_s: float
+    roll_delay_s: float
+    hold_s: float
+    comm_delay_s: float
+    lead_s: float
+    gust_rel_m_s: float
+
+    @property
+    def lag_s(self) -> float:
+        return max(self.roll_delay_s + self.hold_s + self.comm_delay_s - self.lead_s, 0.0)
+
+    @property
+    def closing_m(self) -> float:
+        return self.v_close_m_s * self.lag_s
+
+    @property
+    def gust_m(self) -> float:
+        return self.gust_rel_m_s * (self.roll_delay_s + self.hold_s)
+
+    @property
+    def total_m(self) -> float:
+        return self.closing_m + self.gust_m
+
+
+def radius_margin(v_close_m_s: float, roll_delay_s: float, dt_s: float, lead_s: float,
+                  comm_delay_s: float = 0.0, gust_rel_m_s: float = 0.0) -> Margin:
+    """The :class:`Margin` for these figures (see the module's formula)."""
+    for name, val in (("v_close_m_s", v_close_m_s), ("roll_delay_s", roll_delay_s), ("dt_s", dt_s),
+                      ("lead_s", lead_s), ("comm_delay_s", comm_delay_s), ("gust_rel_m_s", gust_rel_m_s)):
+        if not (math.isfinite(val) and val >= 0.0):
+            raise ValueError(f"{name} must be a finite number >= 0, got {val!r}")
+    return Margin(float(v_close_m_s), float(roll_delay_s), 0.5 * float(dt_s), float(comm_delay_s),
+                  float(lead_s), float(gust_rel_m_s))

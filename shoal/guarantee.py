@@ -1,0 +1,148 @@
+"""What a fixed-wing scenario's safety rests on: the assumptions, and the margins computed for them.
+
+``shoal check`` prints :func:`format_report`; ``shoal.analysis`` counts, from a run's log,
+the ticks where an assumption was void (infeasible combined constraint, neighbour state
+older than the age the stale measures cover). The margins are guidance.margins' formula
+on figures taken from the scenario and measured on the airframe (fdm.roll_response):
+
+* design correction: a bank step 0 -> half the command limit at the slowest airspeed.
+  The scenario's ``r_margin_m`` must cover this margin, else ``shoal check`` warns;
+* full reversal: -limit -> +limit at the slowest airspeed, the worst the roll loop does.
+  Printed for reference: the lead and the adaptive radius's early start are what keep
+  the rare reversal while closing at full speed safe, not the margin (docs/fixed_wing.md).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from guidance.margins import Margin, radius_margin, relative_gust_bound, stale_age_bound
+from shoal.scenario import Scenario
+
+
+@dataclass(frozen=True)
+class Assessment:
+    """The figures and warnings of one scenario (SI)."""
+
+    v_min_m_s: float
+    v_max_m_s: float
+    design_bank_rad: float
+    design_delay_s: float
+    reversal_delay_s: float
+    design: Margin
+    reversal: Margin
+    configured_margin_m: dict  # group -> r_margin_m
+    wind_m_s: float
+    gust_rel_m_s: float
+    comm_delay_s: float  # worst fixed + jitter delay of the scenario's faults
+    stale_on: bool
+    age_bound_s: float | None  # the age the stale widening covers (None: measures off)
+    warnings: list = field(default_factory=list)
+
+    def as_dict(self) -> dict:
+        m = lambda x: {"total_m": x.total_m, "closing_m": x.closing_m, "gust_m": x.gust_m,  # noqa: E731
+                       "lag_s": x.lag_s, "v_close_m_s": x.v_close_m_s, "roll_delay_s": x.roll_delay_s,
+                       "hold_s": x.hold_s, "comm_delay_s": x.comm_delay_s, "lead_s": x.lead_s,
+                       "gust_rel_m_s": x.gust_rel_m_s}
+        return {"v_min_m_s": self.v_min_m_s, "v_max_m_s": self.v_max_m_s,
+                "design_bank_deg": math.degrees(self.design_bank_rad), "design_margin": m(self.design),
+                "reversal_margin": m(self.reversal), "configured_margin_m": dict(self.configured_margin_m),
+                "wind_m_s": self.wind_m_s, "comm_delay_s": self.comm_delay_s, "stale_on": self.stale_on,
+                "age_bound_s": self.age_bound_s, "warnings": list(self.warnings)}
+
+
+def assess(sc: Scenario) -> Assessment | None:
+    """The assessment of a JSBSim scenario (None for the kinematic backend: the seed's
+    theorem applies as published there, up to the turn-rate limit)."""
+    ac = sc.aircraft
+    if ac is None:
+        return None
+    from fdm.roll_response import measure_step
+
+    speeds = [v for g in sc.groups for v in g.speeds]
+    v_min, v_max = float(min(speeds)), float(max(speeds))
+    # closing speed of two aircraft on the same orbit: the fastest behind the slowest of one sense
+    v_close = 0.0
+    for sense in {g.direction for g in sc.groups}:
+        same = [v for g in sc.groups if g.direction == sense for v in g.speeds]
+        v_close = max(v_close, float(max(same) - min(same)))
+    lim = ac.bank_cmd_limit_rad
+    design_bank = 0.5 * lim
+    rates = dict(fdm_rate_hz=ac.fdm_rate_hz, controller_rate_hz=ac.controller_rate_hz,
+                 bank_limit_rad=ac.bank_limit_rad)
+    t_design = measure_step(v_min, 0.0, design_bank, **rates).delay_s
+    t_rev = measure_step(v_min, -lim, lim, **rates).delay_s
+    gust = 0.0
+    if ac.turbulence is not None:
+        gust = relative_gust_bound(ac.turbulence.windspeed_20ft_m_s, ac.altitude_m)
+    stale_on = sc.stale is not None and sc.stale.enabled
+    comm = sc.faults.max_delay_s if sc.faults is not None else 0.0
+    tau_c = 0.0 if stale_on else comm
+    lead = sc.guidance.lead_s
+    design = radius_margin(v_close, t_design, sc.dt_s, lead, tau_c, gust)
+    reversal = radius_margin(v_close, t_rev, sc.dt_s, lead, tau_c, gust)
+    configured = {g.name: ac.margin_for(g.name) for g in sc.groups}
+    age_bound = age_bound_s(sc)
+    warnings = []
+    if age_bound is not None:
+        if comm > age_bound:
+            warnings.append(f"the neighbour-state delay ({comm:g} s) exceeds the {age_bound:.2f} s the stale "
+                            f"measures' widened radius covers (margin_cap_r x r): the guarantee is void "
+                            f"for every pair")
+    elif comm > 0.0:
+        warnings.append(f"a {comm:g} s neighbour-state delay with the stale measures off: the margin "
+                        f"must also cover it ([stale] enabled = true predicts it away)")
+    for name, have in configured.items():
+        if have + 1e-9 < design.total_m:
+            warnings.append(f"group {name!r}: r_margin_m = {have:g} m is below the computed design margin "
+                            f"{design.total_m:.1f} m")
+    names = {g.name: g for g in sc.groups}
+    for g in sc.groups:
+        for other, rel in g.avoid.items():
+            if names[other].direction != g.direction and rel.value != "ignore":
+                warnings.append(f"group {g.name!r} avoids {other!r}, which orbits the other way: head-on "
+                                f"encounters close at up to {max(g.speeds) + max(names[other].speeds):.1f} m/s, "
+                                f"which the margin does not bound (docs/fixed_wing.md, item 5)")
+    wind = math.hypot(ac.wind_enu_m_s[0], ac.wind_enu_m_s[1])
+    if wind + gust / math.sqrt(2.0) >= v_min:
+        warnings.append(f"mean wind {wind:.1f} m/s plus gusts reaches the slowest airspeed {v_min:g} m/s: "
+                        f"an aircraft can be blown backwards and the heading-rate conversion breaks down")
+    return Assessment(v_min, v_max, design_bank, t_design, t_rev, design, reversal, configured, wind, gust,
+                      comm, stale_on, age_bound, warnings)
+
+
+def age_bound_s(sc: Scenario) -> float | None:
+    """The neighbour-state age the stale measures' widened radius covers (None: no bound,
+    the measures or their margin being off, or a kinematic scenario without a bank limit)."""
+    if sc.aircraft is None or sc.stale is None or not (sc.stale.enabled and sc.stale.margin):
+        return None
+    return stale_age_bound(sc.stale.margin_cap_r * min(g.r for g in sc.groups), sc.aircraft.bank_cmd_limit_rad)
+
+
+def format_report(a: Assessment) -> str:
+    """The assumptions and margins, for ``shoal check``."""
+    d, rv = a.design, a.reversal
+    lines = [
+        "safety rests on (docs/fixed_wing.md, 'What the guarantee assumes'):",
+        f"  airspeeds {a.v_min_m_s:.1f}-{a.v_max_m_s:.1f} m/s: same-orbit closing speed up to "
+        f"{d.v_close_m_s:.1f} m/s",
+        f"  roll response measured on JSBSim at {a.v_min_m_s:.1f} m/s: T_d = {a.design_delay_s:.2f} s for "
+        f"0 -> {math.degrees(a.design_bank_rad):.1f} deg, {a.reversal_delay_s:.2f} s for a full reversal",
+        f"  guidance hold {d.hold_s:g} s, look-ahead {d.lead_s:g} s, uncompensated comms delay {d.comm_delay_s:g} s",
+        f"  mean wind {a.wind_m_s:.1f} m/s (known to the guidance), relative gusts up to {a.gust_rel_m_s:.2f} m/s",
+        f"  design margin  = {d.v_close_m_s:.1f} m/s x {d.lag_s:.2f} s + {d.gust_rel_m_s:.2f} m/s x "
+        f"{d.roll_delay_s + d.hold_s:.2f} s = {d.total_m:.1f} m",
+        f"  reversal margin = {rv.v_close_m_s:.1f} m/s x {rv.lag_s:.2f} s + {rv.gust_rel_m_s:.2f} m/s x "
+        f"{rv.roll_delay_s + rv.hold_s:.2f} s = {rv.total_m:.1f} m (not required; reference)",
+        "  configured r_margin_m: " + ", ".join(f"{g} {m:g} m" for g, m in a.configured_margin_m.items()),
+    ]
+    if a.stale_on:
+        lines.append(f"  neighbour delay {a.comm_delay_s:g} s, stale measures on"
+                     + (f": ages up to {a.age_bound_s:.2f} s covered" if a.age_bound_s is not None else ""))
+    lines.append("  a run's summary counts the robot-ticks where the combined constraint was infeasible "
+                 "under the turn-rate limit (infeasible_robot_ticks) and where a neighbour state was older "
+                 "than that bound (stale_beyond_bound_robot_ticks)")
+    for w in a.warnings:
+        lines.append(f"warning: {w}")
+    return "\n".join(lines)

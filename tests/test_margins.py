@@ -1,0 +1,102 @@
+"""The computed C3BF radius margin (guidance.margins, shoal.guarantee) against hand derivations,
+and the airframe's roll response it is built on (fdm.roll_response) against its documented table."""
+
+import math
+from pathlib import Path
+
+import pytest
+
+from fdm.roll_response import measure_step
+from guidance.margins import gust_sigma_h, radius_margin, relative_gust_bound, stale_age_bound
+from shoal.cli import main
+from shoal.guarantee import assess
+from shoal.scenario import load, parse
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_margin_by_hand():
+    """18 m/s closing, T_d 0.33 s, 10 Hz guidance, 0.3 s lead, 3.5 m/s gusts:
+    lag = 0.33 + 0.05 - 0.3 = 0.08 s, closing 18 x 0.08 = 1.44 m, gusts 3.5 x 0.38 = 1.33 m."""
+    m = radius_margin(18.0, 0.33, 0.1, 0.3, 0.0, 3.5)
+    assert m.lag_s == pytest.approx(0.08)
+    assert m.closing_m == pytest.approx(1.44)
+    assert m.gust_m == pytest.approx(1.33)
+    assert m.total_m == pytest.approx(2.77)
+    # without the stale measures a 250 ms delay adds 18 x 0.25 = 4.5 m
+    assert radius_margin(18.0, 0.33, 0.1, 0.3, 0.25, 3.5).total_m == pytest.approx(2.77 + 4.5)
+    # a lead longer than the lag leaves nothing to close, never a negative margin
+    assert radius_margin(18.0, 0.1, 0.1, 0.5).total_m == 0.0
+
+
+@pytest.mark.parametrize("bad", [float("nan"), -1.0, float("inf")])
+def test_margin_refuses_bad_figures(bad):
+    with pytest.raises(ValueError, match="roll_delay_s"):
+        radius_margin(18.0, bad, 0.1, 0.3)
+
+
+def test_gust_intensity_by_hand():
+    """MIL-F-8785C low altitude at 100 m (328.08 ft), W20 = 6 m/s: sigma_w = 0.6 m/s,
+    sigma_u = 0.6 / (0.177 + 0.000823 x 328.08)^0.4 = 0.6 / 0.44701^0.4 = 0.6 / 0.72466."""
+    assert gust_sigma_h(6.0, 100.0) == pytest.approx(0.6 / 0.72466, rel=1e-4)
+    assert relative_gust_bound(6.0, 100.0) == pytest.approx(3 * math.sqrt(2) * 0.6 / 0.72466, rel=1e-4)
+    assert gust_sigma_h(0.0, 100.0) == 0.0
+
+
+def test_stale_age_bound_by_hand():
+    """A 24 m cap at 43 deg: sqrt(24 / (9.80665 tan 43 deg)) = sqrt(24 / 9.14485) = 1.6200 s."""
+    assert stale_age_bound(24.0, math.radians(43.0)) == pytest.approx(1.62001, rel=1e-5)
+
+
+def test_roll_response_matches_the_documented_table():
+    """docs/fixed_wing.md item 1: T_d of a 0 -> 10 deg step 0.33 s at 14 m/s and 0.19 s at 32 m/s,
+    a full -43 -> +43 deg reversal 0.99 s and 0.63 s; slower aircraft respond later."""
+    slow = measure_step(14.0, 0.0, math.radians(10.0))
+    fast = measure_step(32.0, 0.0, math.radians(10.0))
+    assert slow.delay_s == pytest.approx(0.33, abs=0.03)
+    assert fast.delay_s == pytest.approx(0.19, abs=0.03)
+    assert slow.delay_s > fast.delay_s
+    rev = measure_step(14.0, math.radians(-43.0), math.radians(43.0))
+    assert rev.delay_s == pytest.approx(0.99, abs=0.06)
+    assert rev.overshoot_rad < math.radians(1.0)
+
+
+def _scenario(tmp_path, extra_aircraft="", extra=""):
+    text = (ROOT / "scenarios" / "fw_mother_ship.toml").read_text()
+    text = text.replace('r_margin_m = 6.0 ', f'r_margin_m = 6.0\n{extra_aircraft}\n# ')
+    f = tmp_path / "s.toml"
+    f.write_text(text + extra)
+    return load(f)
+
+
+def test_assessment_of_the_shipped_mother_ship(tmp_path):
+    sc = load(ROOT / "scenarios" / "fw_mother_ship.toml")
+    a = assess(sc)
+    speeds = sc.groups[0].speeds
+    assert a.v_min_m_s == min(speeds) and a.design.v_close_m_s == pytest.approx(max(speeds) - min(speeds))
+    t_d = measure_step(min(speeds), 0.0, 0.5 * sc.aircraft.bank_cmd_limit_rad).delay_s
+    assert a.design.total_m == pytest.approx(a.design.v_close_m_s * (t_d + 0.05 - 0.3))
+    assert a.reversal.total_m > a.design.total_m
+    assert a.warnings == []  # 6 m covers the design margin
+
+
+def test_assessment_warns_where_an_assumption_fails(tmp_path):
+    windy = _scenario(tmp_path, 'wind_enu_m_s = [6.0, 0.0, 0.0]\nturbulence = { windspeed_20ft_m_s = 6.0, severity = 3 }')
+    a = assess(windy)
+    assert a.gust_rel_m_s == pytest.approx(relative_gust_bound(6.0, 100.0))
+    assert a.design.gust_m > 0.0
+    slow_delay = _scenario(tmp_path, extra="\n[faults.delay]\ndelay_s = 2.0\n[stale]\nenabled = true\n")
+    assert any("exceeds the 1.62 s" in w for w in assess(slow_delay).warnings)
+    naive = _scenario(tmp_path, extra="\n[faults.delay]\ndelay_s = 0.25\n[stale]\nenabled = false\n")
+    a = assess(naive)
+    assert a.design.comm_delay_s == 0.25 and any("stale measures off" in w for w in a.warnings)
+    thin = _scenario(tmp_path, 'group_r_margin_m = { swarm = 1.0 }')
+    assert any("r_margin_m = 1 m is below the computed design margin" in w for w in assess(thin).warnings)
+
+
+def test_check_prints_the_assumptions(capsys):
+    assert main(["check", str(ROOT / "scenarios" / "fw_mother_ship.toml")]) == 0
+    out = capsys.readouterr().out
+    assert "design margin" in out and "full reversal" in out and "infeasible_robot_ticks" in out
+    assert main(["check", str(ROOT / "scenarios" / "mother_ship.toml")]) == 0
+    assert "design margin" not in capsys.readouterr().out  # kinematic: the seed's theorem as published
