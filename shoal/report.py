@@ -34,6 +34,8 @@ class Cell:
     with_violations: int = 0
     violations: int = 0
     min_separation: float = math.inf
+    min_seps: list = field(default_factory=list)  # each ok run's min separation
+    infeasible: list = field(default_factory=list)
     r: list = field(default_factory=list)
     path_error: list = field(default_factory=list)
     effort: list = field(default_factory=list)
@@ -81,6 +83,8 @@ def aggregate(sweep: Sweep, rows: list[dict]) -> tuple[list[Cell], int]:
             c.violations += v
             c.with_violations += v > 0
             c.min_separation = min(c.min_separation, _f(row["min_separation"]))
+            c.min_seps.append(_f(row["min_separation"]))
+            c.infeasible.append(_f(row.get("infeasible_robot_ticks", "")))
             c.r.append(_f(row["r"]))
             c.path_error.append(_f(row["final_max_abs_path_error"]))
             c.effort.append(_f(row["mean_abs_u_safe"]))
@@ -136,6 +140,7 @@ def write_report(sweep: Sweep, out_dir: str | Path) -> Path:
                  _num(_mean(c.omega_sq), ".4f")]
         lines.append("| " + " | ".join(vals) + " |")
     lines.append("")
+    lines += _distribution(sweep, cells)
     if plots:
         lines += ["## Plots", ""] + [f"![{p.stem}]({p.name})" for p in plots] + [""]
     msgs = [m for c in cells for m in c.messages]
@@ -147,6 +152,38 @@ def write_report(sweep: Sweep, out_dir: str | Path) -> Path:
     path = out / "report.md"
     path.write_text("\n".join(lines))
     return path
+
+
+def _quantile(xs: list, q: float) -> float:
+    """The q-quantile (linear interpolation) of the finite values of xs; NaN for none."""
+    xs = sorted(x for x in xs if math.isfinite(x))
+    if not xs:
+        return math.nan
+    k = q * (len(xs) - 1)
+    lo = int(math.floor(k))
+    hi = min(lo + 1, len(xs) - 1)
+    return xs[lo] + (xs[hi] - xs[lo]) * (k - lo)
+
+
+def _distribution(sweep: Sweep, cells: list[Cell]) -> list[str]:
+    """The runs' min separations per cell: not only how many fell below r, but how close the
+    rest came (quantiles over the seeds) and the guarantee's void ticks."""
+    head = [f"`{k}`" for k in sweep.grid_keys] + (["variant"] if any(c.variant for c in cells) else []) + [
+        "runs", "min", "5 %", "25 %", "median", "max", "runs within r + 1 m", "mean infeasible robot-ticks"]
+    out = ["## Distribution of the runs' min separation", "",
+           "Each run's closest approach of two active robots, over its seeds (quantiles interpolate between "
+           "runs); `min_separation.hist.png` shows the histograms.", "",
+           "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for c in cells:
+        vals = [format_value(c.values[k]) for k in sweep.grid_keys]
+        if any(x.variant for x in cells):
+            vals.append(c.variant)
+        r = min(c.r) if c.r else math.nan
+        near = sum(1 for m in c.min_seps if math.isfinite(m) and m < r + 1.0)
+        vals += [f"{c.runs}"] + [_num(_quantile(c.min_seps, q)) for q in (0.0, 0.05, 0.25, 0.5, 1.0)] + [
+            f"{near}" if c.runs else "-", _num(_mean(c.infeasible), ".1f")]
+        out.append("| " + " | ".join(vals) + " |")
+    return out + [""]
 
 
 def _plots(sweep: Sweep, cells: list[Cell], out: Path) -> list[Path]:
@@ -226,6 +263,25 @@ def _plots(sweep: Sweep, cells: list[Cell], out: Path) -> list[Path]:
     ax.set_title(f"{sweep.name}: closest approach")
     legend(ax)
     files.append(_save(plt, fig, out / "min_separation.png"))
+    # distribution of min separation, one histogram per cell
+    seps = [x for c in cells for x in c.min_seps if math.isfinite(x)]
+    if seps:
+        fig, ax = plt.subplots(figsize=(7.5, 4.5))
+        lo, hi = min(seps + rs), max(seps + rs)
+        bins = [lo + (hi - lo) * k / 40 for k in range(41)] if hi > lo else 10
+        for k, c in enumerate(cells):
+            xs = [x for x in c.min_seps if math.isfinite(x)]
+            if xs:
+                label = ", ".join([f"{kk} = {format_value(c.values[kk])}" for kk in others] + ([c.variant] if c.variant else []))
+                ax.hist(xs, bins=bins, histtype="step", linewidth=1.4, color=_COLOURS[k % len(_COLOURS)],
+                        label=f"{label or 'runs'} ({len(xs)})")
+        for rr in rs:
+            ax.axvline(rr, color="r", linewidth=1.2, linestyle=(0, (1, 1)))
+        ax.set_xlabel("run's min separation")
+        ax.set_ylabel("runs")
+        ax.set_title(f"{sweep.name}: distribution of min separation (r dotted)")
+        ax.legend(fontsize=8, loc="upper left")
+        files.append(_save(plt, fig, out / "min_separation.hist.png"))
     # path error and effort
     fig, (a1, a2, a3) = plt.subplots(3, 1, figsize=(7.5, 9), sharex=True)
     draw(a1, lambda c: _mean(c.path_error))

@@ -71,6 +71,7 @@ METRIC_COLUMNS = [
     "separation_violations", "min_separation",
     "final_max_abs_path_error", "max_abs_path_error",
     "max_abs_omega", "omega_limit", "mean_abs_u_safe", "mean_omega_sq",
+    "infeasible_robot_ticks", "min_horizontal_separation", "vertical_resolutions",
     "wall_time_s", "sim_wall_time_s", "real_time_factor", "finished_at",
 ]
 
@@ -495,6 +496,10 @@ def run_one(task: dict) -> dict:
             "max_abs_path_error": s.get("max_abs_path_error"),
             "max_abs_omega": s.get("max_abs_omega"), "omega_limit": s.get("omega_limit"),
             "mean_abs_u_safe": s["mean_abs_u_safe"], "mean_omega_sq": s["mean_omega_sq"],
+            "infeasible_robot_ticks": s.get("infeasible_robot_ticks"),
+            # with [aircraft.vertical] min_separation is 3D; this is the plane's (blank otherwise)
+            "min_horizontal_separation": s.get("min_horizontal_separation"),
+            "vertical_resolutions": s.get("vertical_resolutions"),
             "sim_wall_time_s": s.get("wall_time_s"), "real_time_factor": s.get("real_time_factor"),
         })
         s["sweep_overrides"] = task.get("overrides", {})

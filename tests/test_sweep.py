@@ -111,9 +111,21 @@ def test_tiny_sweep_applies_overrides_and_resumes(tmp_path):
     # report: one table row per grid point, the plots
     assert cli.main(["sweep", str(f), "--out", str(out), "--report-only"]) == 0
     md = (out / "report.md").read_text()
-    table = [ln for ln in md.splitlines() if ln.startswith("| 0.3 |") or ln.startswith("| 1.0 |")]
+    counts, dist = md.split("## Distribution of the runs' min separation")
+    table = [ln for ln in counts.splitlines() if ln.startswith("| 0.3 |") or ln.startswith("| 1.0 |")]
     assert len(table) == 4 and all("| 2 |" in ln for ln in table)  # 2 seeds each
-    for png in ("violations.png", "min_separation.png", "effort.png"):
+    # the distribution table: per cell, min <= median <= max of the two runs' own min separations
+    by_cell = {}
+    for r in ok:
+        by_cell.setdefault((r["guidance.ke"], r["group[0].gamma"]), []).append(float(r["min_separation"]))
+    rows = [ln.split("|")[1:-1] for ln in dist.splitlines() if ln.startswith("| 0.3 |") or ln.startswith("| 1.0 |")]
+    assert len(rows) == 4
+    for cells in rows:
+        seps = by_cell[(cells[0].strip(), cells[1].strip())]
+        lo, med, hi = float(cells[3]), float(cells[6]), float(cells[7])
+        assert lo == pytest.approx(min(seps), abs=5e-4) and hi == pytest.approx(max(seps), abs=5e-4)
+        assert med == pytest.approx(sum(seps) / 2, abs=1e-3)  # two runs: the median is their mean
+    for png in ("violations.png", "min_separation.png", "min_separation.hist.png", "effort.png"):
         assert (out / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     # a changed duration is another configuration: new run ids, nothing taken from the old rows
     assert not {r.run_id for r in load_sweep(f, duration_s=2.0).runs} & {r.run_id for r in sw.runs}
