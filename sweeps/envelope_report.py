@@ -1,0 +1,167 @@
+"""Write docs/envelope.md (and its plot) from the results of the envelope sweeps.
+
+    .venv/bin/python sweeps/envelope_report.py --holdout runs/holdout \
+        [--tuning LABEL=DIR ...] [--out docs/envelope.md]
+
+``--holdout`` is the output directory of ``shoal sweep sweeps/fw_envelope_holdout.toml``:
+its results are the figures the safety claims rest on (shuffles picked before any tuning).
+Each ``--tuning LABEL=DIR`` adds a table of another results directory (the tuning shuffles,
+or a baseline) under that label, marked as not part of the claim. Every figure comes from
+results.csv, i.e. from each run's logged trajectory (shoal.analysis); the page records the
+date, the machine and this command.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import platform
+import shlex
+import sys
+from datetime import datetime, timezone
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from shoal.report import _quantile  # noqa: E402
+from shoal.sweep import read_results  # noqa: E402
+
+CONDITIONS = {
+    "still": "still air, perfect comms",
+    "wind6_turb": "6 m/s constant wind (east) + MIL-F-8785C turbulence (W20 = 6 m/s, severity 3)",
+    "delay250": "250 ms fixed delay on every neighbour link, stale measures on",
+    "loss30": "30 % independent loss on every neighbour link, stale measures on",
+}
+
+
+def _f(x) -> float:
+    try:
+        return float(x)
+    except (TypeError, ValueError):
+        return math.nan
+
+
+def _machine() -> str:
+    cpu = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return f"{platform.node() or 'this machine'}: {cpu}, {os.cpu_count()} cores, Python {platform.python_version()}"
+
+
+def _rows(out_dir: Path) -> dict[str, list[dict]]:
+    _, rows = read_results(out_dir / "results.csv")
+    by: dict[str, list[dict]] = {}
+    latest: dict[str, dict] = {}
+    for r in rows:
+        if r["status"] == "ok" or latest.get(r["run_id"], {}).get("status") != "ok":
+            latest[r["run_id"]] = r
+    for r in latest.values():
+        by.setdefault(r["variant"], []).append(r)
+    return by
+
+
+def _table(by: dict[str, list[dict]]) -> list[str]:
+    head = ["condition", "swarms (ok)", "with a violation", "pair-ticks < r", "min separation: min / 5 % / median (m)",
+            "horizontal min (m)", "swarms that used the vertical layer", "mean infeasible robot-ticks", "errors"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for var in [v for v in CONDITIONS if v in by] + [v for v in by if v not in CONDITIONS]:
+        rows = by[var]
+        ok = [r for r in rows if r["status"] == "ok"]
+        seps = [_f(r["min_separation"]) for r in ok]
+        viol = [int(_f(r["separation_violations"])) for r in ok]
+        hor = [_f(r.get("min_horizontal_separation")) for r in ok]
+        hor = [h for h in hor if math.isfinite(h)]
+        vert = [_f(r.get("vertical_resolutions")) for r in ok]
+        inf = [_f(r.get("infeasible_robot_ticks")) for r in ok]
+        inf = [x for x in inf if math.isfinite(x)]
+        q = lambda p: _quantile(seps, p)  # noqa: E731
+        lines.append("| " + " | ".join([
+            CONDITIONS.get(var, var), str(len(ok)), str(sum(v > 0 for v in viol)), str(sum(viol)),
+            f"{q(0.0):.2f} / {q(0.05):.2f} / {q(0.5):.2f}" if ok else "-",
+            f"{min(hor):.2f}" if hor else "-",
+            str(sum(1 for v in vert if math.isfinite(v) and v > 0)) if any(math.isfinite(v) for v in vert) else "-",
+            f"{sum(inf) / len(inf):.0f}" if inf else "-",
+            str(len(rows) - len(ok))]) + " |")
+    return lines
+
+
+def _plot(by: dict[str, list[dict]], r: float, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    seps = {v: [_f(x["min_separation"]) for x in rows if x["status"] == "ok"] for v, rows in by.items()}
+    allv = [s for xs in seps.values() for s in xs if math.isfinite(s)] + [r]
+    lo, hi = min(allv) - 0.5, max(allv) + 0.5
+    bins = [lo + (hi - lo) * k / 50 for k in range(51)]
+    for k, (var, xs) in enumerate(seps.items()):
+        ax.hist([x for x in xs if math.isfinite(x)], bins=bins, histtype="step", linewidth=1.6,
+                label=f"{var} ({len(xs)} swarms)", color=f"C{k}")
+    ax.axvline(r, color="r", linestyle=(0, (1, 1)), linewidth=1.4)
+    ax.annotate(f"r = {r:g} m", xy=(r, 0.95), xycoords=("data", "axes fraction"), color="r", fontsize=8,
+                ha="right")
+    ax.set_xlabel("swarm's min separation (m; 3D where the vertical layer is on)")
+    ax.set_ylabel("swarms")
+    ax.set_title("Fixed-wing mother ship, held-out speed shuffles: closest approach per swarm")
+    ax.legend(fontsize=8, loc="upper left")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--holdout", required=True, type=Path)
+    ap.add_argument("--tuning", action="append", default=[], metavar="LABEL=DIR")
+    ap.add_argument("--out", type=Path, default=ROOT / "docs" / "envelope.md")
+    args = ap.parse_args(argv)
+    by = _rows(args.holdout)
+    if not by:
+        ap.error(f"{args.holdout}/results.csv holds no runs")
+    r = min(_f(x["r"]) for rows in by.values() for x in rows if x["status"] == "ok")
+    img = args.out.parent / "img" / "envelope_min_separation.png"
+    img.parent.mkdir(parents=True, exist_ok=True)
+    _plot(by, r, img)
+    cmd = " ".join(shlex.quote(a) for a in ["sweeps/envelope_report.py", *(argv if argv is not None else sys.argv[1:])])
+    now = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
+    text = [
+        "# Fixed-wing safety envelope: measured",
+        "",
+        f"Written by `{cmd}` on {now}, on {_machine()}. Do not edit by hand: rerun the script.",
+        "",
+        "The judged figures come from `sweeps/fw_envelope_holdout.toml`: the fixed-wing mother ship "
+        "(50 JSBSim aircraft, 360 s, r = 12 m, C3BF radius r + 6 m, lead 0.3 s, the wind-aware law and the "
+        "vertical layer on) on speed shuffles 9000..9099, picked before any tuning and used by no test. "
+        "A violation is a pair-tick (two active aircraft at one logged 0.1 s tick) closer than r, "
+        "recomputed from each run's trajectory.parquet (3D distance with the vertical layer; "
+        "'horizontal min' is the plane's). Zero violations over N swarms bound the rate of swarms with a "
+        "violation under these conditions at about 3/N (95 %), they do not show it is zero.",
+        "",
+        "## Held-out shuffles (the claim)",
+        "",
+        *_table(by),
+        "",
+        f"![min separation per swarm](img/{img.name})",
+        "",
+    ]
+    for spec in args.tuning:
+        label, _, d = spec.partition("=")
+        tb = _rows(Path(d))
+        if tb:
+            text += [f"## {label} (not part of the claim)", "", *_table(tb), ""]
+    args.out.write_text("\n".join(text))
+    print(f"wrote {args.out} and {img}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
