@@ -100,3 +100,50 @@ def test_check_prints_the_assumptions(capsys):
     assert "design margin" in out and "full reversal" in out and "infeasible_robot_ticks" in out
     assert main(["check", str(ROOT / "scenarios" / "mother_ship.toml")]) == 0
     assert "design margin" not in capsys.readouterr().out  # kinematic: the seed's theorem as published
+
+
+def test_a_run_counts_neighbour_states_older_than_the_bound(tmp_path):
+    """2 s of delay on every link is beyond the 1.62 s the stale widening covers: every aircraft
+    holding a neighbour state counts its ticks; 0.1 s of delay counts none (from the log)."""
+    import json
+
+    from shoal import batch
+
+    counts = {}
+    for delay in (0.1, 2.0):
+        f = tmp_path / f"d{delay}.toml"
+        f.write_text(f"""
+[scenario]
+name = "aged"
+backend = "jsbsim"
+duration_s = 4.0
+dt_s = 0.1
+[aircraft]
+altitude_m = 100.0
+r_margin_m = 6.0
+[path]
+kind = "circle"
+radius = 300.0
+[guidance]
+ke = 1.0
+kd = 1.0
+sensing_range = 400.0
+[[group]]
+name = "a"
+count = 2
+r = 12.0
+d = 0.6
+gamma = 7e-5
+speeds = [16.0, 24.0]
+init = {{ kind = "explicit", positions = [[300.0, 0.0], [0.0, 300.0]], headings_rad = [-1.5708, 3.1416] }}
+[faults.delay]
+delay_s = {delay}
+[stale]
+enabled = true
+""")
+        batch.run(load(f), tmp_path / f"o{delay}")
+        s = json.loads((tmp_path / f"o{delay}" / "summary.json").read_text())
+        assert s["stale_age_bound_s"] == pytest.approx(stale_age_bound(24.0, math.radians(43.0)))
+        counts[delay] = s["stale_beyond_bound_robot_ticks"]
+    assert counts[0.1] == 0
+    assert counts[2.0] >= 2 * 15  # both aircraft, from about t = 2.1 s (age 2 s and up) to 4 s
