@@ -36,15 +36,18 @@ class RollStep:
 def measure_step(airspeed_m_s: float, bank_from_rad: float, bank_to_rad: float, *,
                  fdm_rate_hz: float = 120.0, controller_rate_hz: float = 40.0,
                  bank_limit_rad: float = math.radians(45.0), settle_s: float = 3.0,
-                 response_s: float = 6.0) -> RollStep:
-    """Fly the step on a fresh JSBSim aircraft in still air and return its :class:`RollStep`."""
+                 response_s: float = 6.0, altitude_m: float = 100.0, origin_lat_deg: float = 47.0,
+                 origin_lon_deg: float = 8.0, origin_h_m: float = 0.0) -> RollStep:
+    """Fly the step on a fresh JSBSim aircraft in still air (at ``altitude_m`` above the
+    origin) and return its :class:`RollStep`."""
     from fdm.jsbsim_fleet import JsbsimFleet  # jsbsim is imported only when used
 
     if bank_from_rad == bank_to_rad:
         raise ValueError("a bank step needs two different banks")
     dt = 1.0 / fdm_rate_hz
-    with JsbsimFleet(47.0, 8.0, [[0.0, 0.0]], 0.0, airspeed_m_s, 100.0, bank_limit_rad=bank_limit_rad,
-                     fdm_rate_hz=fdm_rate_hz, controller_rate_hz=controller_rate_hz) as fleet:
+    with JsbsimFleet(origin_lat_deg, origin_lon_deg, [[0.0, 0.0]], 0.0, airspeed_m_s, altitude_m,
+                     bank_limit_rad=bank_limit_rad, fdm_rate_hz=fdm_rate_hz, controller_rate_hz=controller_rate_hz,
+                     origin_h_m=origin_h_m) as fleet:
         fleet.command([bank_from_rad])
         for _ in range(int(round(settle_s * fdm_rate_hz))):
             fleet.step(dt)

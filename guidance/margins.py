@@ -16,8 +16,10 @@ what the pair can close while the command is still on its way (docs/fixed_wing.m
   error bound; the fixed delay itself without them);
 * lead: guidance.lead_s, the C3BF's look-ahead, which imposes the constraint on the
   geometry of the moment the command will act;
-* v_close: the largest closing speed of two aircraft flying the same orbit, V_max - V_min;
-  a constant wind adds nothing (it cancels in the relative velocity, guidance.wind);
+* v_close: the largest closing speed of two aircraft on the same ground track: in a wind
+  w the aircraft crab by different angles, and along a track with crosswind w_c their
+  ground speeds are sqrt(V^2 - w_c^2) + w_t, so v_close = sqrt(V_max^2 - w^2) -
+  sqrt(V_min^2 - w^2) at its largest (:func:`closing_speed`; V_max - V_min in still air);
 * g_rel: the largest relative gust velocity of two aircraft in independent turbulence,
   3 sqrt(2) sigma_h (MIL-F-8785C low-altitude intensity, :func:`gust_sigma_h`), which the
   law cannot see coming and which moves the pair until the response to it has acted.
@@ -47,14 +49,26 @@ def relative_gust_bound(w20_m_s: float, altitude_m: float) -> float:
     return 3.0 * math.sqrt(2.0) * gust_sigma_h(w20_m_s, altitude_m)
 
 
-def stale_age_bound(cap_m: float, bank_cmd_limit_rad: float) -> float:
+def closing_speed(v_min_m_s: float, v_max_m_s: float, wind_m_s: float = 0.0) -> float:
+    """The largest closing speed (m/s) of two aircraft at airspeeds v_min and v_max on one
+    ground track in a wind of ``wind_m_s``: sqrt(v_max^2 - w_c^2) - sqrt(v_min^2 - w_c^2) grows
+    with the crosswind w_c, so it is largest with all of the wind across (w < v_min)."""
+    w = float(wind_m_s)
+    if not (0.0 <= w < v_min_m_s <= v_max_m_s):
+        raise ValueError(f"need 0 <= wind < v_min <= v_max, got wind {w!r}, v_min {v_min_m_s!r}, "
+                         f"v_max {v_max_m_s!r}")
+    return math.sqrt(v_max_m_s ** 2 - w * w) - math.sqrt(v_min_m_s ** 2 - w * w)
+
+
+def stale_age_bound(cap_m: float, bank_cmd_limit_rad: float, ground_over_air: float = 1.0) -> float:
     """The neighbour-state age up to which the stale measures' widened radius covers the
-    prediction error (guidance.stale.prediction_error_bound, V (omega_max + |omega|) age^2 / 2
-    <= V omega_max age^2 = g tan(bank) age^2 at its largest) before the cap ``cap_m`` stops it:
-    age = sqrt(cap / (g tan bank))."""
+    prediction error (guidance.stale.prediction_error_bound for the constant-turn
+    prediction, V (omega_max + |omega|) age^2 / 2 <= V omega_max age^2, with V omega_max =
+    g tan(bank) in still air and up to ``ground_over_air`` = V_g / V_a times that in wind)
+    before the cap ``cap_m`` stops it: age = sqrt(cap / (g tan bank V_g / V_a))."""
     from guidance.fixedwing import G0_M_S2
 
-    return math.sqrt(cap_m / (G0_M_S2 * math.tan(bank_cmd_limit_rad)))
+    return math.sqrt(cap_m / (G0_M_S2 * math.tan(bank_cmd_limit_rad) * ground_over_air))
 
 
 @dataclass(frozen=True)

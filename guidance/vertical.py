@@ -9,12 +9,15 @@ moves the two aircraft onto different altitude layers; the planar law keeps runn
 unchanged for every pair meanwhile. Safety is then judged on the 3D distance
 (shoal.analysis).
 
-Trigger, per pair (i, j) on the same layer: the straight-line closest approach
+Trigger, per pair (i, j) the law considers (listed either way): the straight-line closest approach
 (p = p_j - p_i, v = v_j - v_i, t* = -p.v / |v|^2, d* = |p + v t*|) comes within
 ``lookahead_s`` (0 <= t* <= lookahead) and closer than r_c (d* < r_c), or the pair is already
 inside r_c. While the C3BF holds (h >= 0 for radius r_c) the relative velocity lies
 outside the collision cone of the adaptive radius rho >= r_c, so d* >= r_c: the trigger fires
 only where the planar barrier is already broken at r_c, never in a nominal overtake.
+
+A triggered pair already on different layers keeps them (both holds are extended);
+``triggers`` counts every triggered pair-tick, on one layer or not.
 
 Resolution: layers are whole multiples of ``layer_m`` (> r, so that one layer apart is
 safe) in {-1, 0, +1}. On one layer L: both on 0 -> the faster of the two (the overtaker;
@@ -88,8 +91,12 @@ class VerticalLayers:
         """One tick: pos, vel (N, 2) ground positions and velocities, active (N,) bool, the
         directed pairs the law considered. Returns the (N,) altitude offsets (m)."""
         sp = self.spec
-        keep = active[pair_i] & active[pair_j] & (pair_i < pair_j)
-        i, j = pair_i[keep], pair_j[keep]
+        keep = active[pair_i] & active[pair_j] & (pair_i != pair_j)
+        # each unordered pair once, whichever way (or both ways) the law listed it
+        lo, hi = np.minimum(pair_i[keep], pair_j[keep]), np.maximum(pair_i[keep], pair_j[keep])
+        if lo.size:
+            lo, hi = np.unique(np.stack((lo, hi)), axis=1)
+        i, j = lo, hi
         if i.size:
             hit = self._triggered(pos, vel, i, j)
             speed2 = np.sum(vel * vel, axis=1)

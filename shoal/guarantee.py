@@ -17,7 +17,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from guidance.margins import Margin, radius_margin, relative_gust_bound, stale_age_bound
+from guidance.margins import Margin, closing_speed, radius_margin, relative_gust_bound, stale_age_bound
+from shoal.errors import ShoalError
 from shoal.scenario import Scenario
 
 
@@ -62,17 +63,24 @@ def assess(sc: Scenario) -> Assessment | None:
 
     speeds = [v for g in sc.groups for v in g.speeds]
     v_min, v_max = float(min(speeds)), float(max(speeds))
-    # closing speed of two aircraft on the same orbit: the fastest behind the slowest of one sense
+    wind = math.hypot(ac.wind_enu_m_s[0], ac.wind_enu_m_s[1])
+    # closing speed of two aircraft on the same orbit: the fastest behind the slowest of one
+    # sense, on a ground track with all of the wind across it (guidance.margins.closing_speed)
     v_close = 0.0
     for sense in {g.direction for g in sc.groups}:
         same = [v for g in sc.groups if g.direction == sense for v in g.speeds]
-        v_close = max(v_close, float(max(same) - min(same)))
+        v_close = max(v_close, closing_speed(float(min(same)), float(max(same)), wind))
     lim = ac.bank_cmd_limit_rad
     design_bank = 0.5 * lim
     rates = dict(fdm_rate_hz=ac.fdm_rate_hz, controller_rate_hz=ac.controller_rate_hz,
-                 bank_limit_rad=ac.bank_limit_rad)
-    t_design = measure_step(v_min, 0.0, design_bank, **rates).delay_s
-    t_rev = measure_step(v_min, -lim, lim, **rates).delay_s
+                 bank_limit_rad=ac.bank_limit_rad, altitude_m=ac.altitude_m, origin_lat_deg=ac.origin_lat_deg,
+                 origin_lon_deg=ac.origin_lon_deg, origin_h_m=ac.origin_h_m)
+    try:
+        t_design = measure_step(v_min, 0.0, design_bank, **rates).delay_s
+        t_rev = measure_step(v_min, -lim, lim, **rates).delay_s
+    except (RuntimeError, ValueError) as exc:
+        raise ShoalError(f"{sc.source}: could not measure the airframe's roll response at {v_min:g} m/s "
+                         f"on JSBSim: {exc}") from None
     gust = 0.0
     if ac.turbulence is not None:
         gust = relative_gust_bound(ac.turbulence.windspeed_20ft_m_s, ac.altitude_m)
@@ -104,7 +112,6 @@ def assess(sc: Scenario) -> Assessment | None:
                 warnings.append(f"group {g.name!r} avoids {other!r}, which orbits the other way: head-on "
                                 f"encounters close at up to {max(g.speeds) + max(names[other].speeds):.1f} m/s, "
                                 f"which the margin does not bound (docs/fixed_wing.md, item 5)")
-    wind = math.hypot(ac.wind_enu_m_s[0], ac.wind_enu_m_s[1])
     if wind + gust / math.sqrt(2.0) >= v_min:
         warnings.append(f"mean wind {wind:.1f} m/s plus gusts reaches the slowest airspeed {v_min:g} m/s: "
                         f"an aircraft can be blown backwards and the heading-rate conversion breaks down")
@@ -117,7 +124,13 @@ def age_bound_s(sc: Scenario) -> float | None:
     the measures or their margin being off, or a kinematic scenario without a bank limit)."""
     if sc.aircraft is None or sc.stale is None or not (sc.stale.enabled and sc.stale.margin):
         return None
-    return stale_age_bound(sc.stale.margin_cap_r * min(g.r for g in sc.groups), sc.aircraft.bank_cmd_limit_rad)
+    if sc.stale.predict != "constant_turn":  # the bound is derived for the constant-turn prediction only
+        return None
+    ac = sc.aircraft
+    v_min = min(min(g.speeds) for g in sc.groups)
+    wind = math.hypot(ac.wind_enu_m_s[0], ac.wind_enu_m_s[1])
+    return stale_age_bound(sc.stale.margin_cap_r * min(g.r for g in sc.groups), ac.bank_cmd_limit_rad,
+                           (v_min + wind) / v_min)
 
 
 def format_report(a: Assessment) -> str:

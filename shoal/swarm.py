@@ -277,6 +277,8 @@ class GuidanceCore:
                 pj_vel = np.where(static[:, None], 0.0, pj_vel)
                 pj_w = np.where(static, 0.0, pj_w)
                 known = known | static
+                if spread is not None:  # a static obstacle does not turn: no rate band (in wind Lg h^j != 0)
+                    spread = np.where(static, np.nan, spread)
             known = known & (rel != 3)
         omega_own = np.zeros(sp.n) if omega_own is None else omega_own
         if self.windy:  # heading rates (guidance.wind): the GVF's, the own and the neighbours' measured rates

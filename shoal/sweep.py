@@ -548,8 +548,9 @@ class ResultsFile:
         self.path, self.columns = path, columns
         header, _ = read_results(path)
         if header is not None and header != columns:
-            raise SweepError(f"{path}: written by a different sweep (columns {header} differ from "
-                             f"{columns}); use another --out or move the file away")
+            raise SweepError(f"{path}: written with other columns, by another sweep or an older shoal "
+                             f"(columns {header} differ from {columns}); use another --out or move the "
+                             f"file away")
         new = header is None
         if not new:
             with path.open("rb") as f:  # a crash mid-row leaves no newline: start a fresh line

@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 
 from fdm.roll_response import measure_step
-from guidance.margins import gust_sigma_h, radius_margin, relative_gust_bound, stale_age_bound
+from guidance.margins import closing_speed, gust_sigma_h, radius_margin, relative_gust_bound, stale_age_bound
 from shoal.cli import main
 from shoal.guarantee import assess
 from shoal.scenario import load, parse
@@ -27,6 +27,15 @@ def test_margin_by_hand():
     assert radius_margin(18.0, 0.33, 0.1, 0.3, 0.25, 3.5).total_m == pytest.approx(2.77 + 4.5)
     # a lead longer than the lag leaves nothing to close, never a negative margin
     assert radius_margin(18.0, 0.1, 0.1, 0.5).total_m == 0.0
+
+
+def test_crosswind_closing_speed_by_hand():
+    """14 and 28 m/s on one track with 6 m/s across: each crabs, ground speeds sqrt(28^2 - 36)
+    = 27.3496 and sqrt(14^2 - 36) = 12.6491, closing at 14.7005 m/s (14 in still air)."""
+    assert closing_speed(14.0, 28.0) == 14.0
+    assert closing_speed(14.0, 28.0, 6.0) == pytest.approx(27.349589 - 12.649111, rel=1e-6)
+    with pytest.raises(ValueError, match="wind"):
+        closing_speed(14.0, 28.0, 14.0)
 
 
 @pytest.mark.parametrize("bad", [float("nan"), -1.0, float("inf")])
@@ -84,6 +93,7 @@ def test_assessment_warns_where_an_assumption_fails(tmp_path):
     windy = _scenario(tmp_path, 'wind_enu_m_s = [6.0, 0.0, 0.0]\nturbulence = { windspeed_20ft_m_s = 6.0, severity = 3 }')
     a = assess(windy)
     assert a.gust_rel_m_s == pytest.approx(relative_gust_bound(6.0, 100.0))
+    assert a.design.v_close_m_s == pytest.approx(closing_speed(a.v_min_m_s, a.v_max_m_s, 6.0))
     assert a.design.gust_m > 0.0
     slow_delay = _scenario(tmp_path, extra="\n[faults.delay]\ndelay_s = 2.0\n[stale]\nenabled = true\n")
     assert any("exceeds the 1.62 s" in w for w in assess(slow_delay).warnings)

@@ -218,6 +218,6 @@ def test_infeasible_flags_only_constrained_robots_beyond_their_limit():
     w_ref = np.array([0.1, -0.1, 0.5, 0.1])
     u = np.array([0.25, -0.25, 0.0, 0.15])
     n_act = np.array([1, 1, 0, 2])
-    # 0: 0.35 > 0.3; 1: clockwise sense mirrored, -0.35 < -0.3; 2: no constraint (the GVF alone
+    # 0: 0.35 > 0.3; 1: counter-clockwise, the mirror image: -0.35 < -0.3; 2: no constraint (the GVF alone
     # saturating is not the barrier's business); 3: 0.25 within 0.3
     assert infeasible(w_ref, u, n_act, sigma, np.full(4, 0.3)).tolist() == [True, True, False, False]

@@ -45,11 +45,21 @@ def test_a_collision_course_parts_the_pair_faster_up_slower_down_then_they_retur
 def test_no_return_onto_a_layer_where_it_would_trigger_again():
     v = _layers(2)
     v.layer[:] = [1, 0]
-    v.hold_until[:] = -1.0
+    v.hold_until[:] = -1.0  # the hold is over
     pos = np.array([[0.0, 0.0], [100.0, 0.0]])
     vel = np.array([[20.0, 0.0], [0.0, 0.0]])  # 0 would run into 1 within 5 s on the common layer
-    off = v.update(0.0, pos, vel, np.ones(2, bool), np.array([0]), np.array([1]))
-    assert off.tolist() == [13.0, 0.0]  # different layers: no trigger, and 0 stays up
+    none = np.empty(0, dtype=np.int64)  # no pair listed: only the return check can keep 0 up
+    assert v.update(0.0, pos, vel, np.ones(2, bool), none, none).tolist() == [13.0, 0.0]
+    clear = np.array([[0.0, 0.0], [-300.0, 0.0]])  # 1 behind and opening: 0 returns
+    assert v.update(0.1, clear, vel, np.ones(2, bool), none, none).tolist() == [0.0, 0.0]
+
+
+def test_a_pair_listed_one_way_only_is_seen():
+    """The law may list (j, i) but not (i, j) (an ignoring group, a lost neighbour)."""
+    v = _layers(2)
+    pos = np.array([[0.0, 0.0], [200.0, 2.0]])
+    vel = np.array([[28.0, 0.0], [-14.0, 0.0]])
+    assert v.update(0.0, pos, vel, np.ones(2, bool), np.array([1]), np.array([0])).tolist() == [13.0, -13.0]
 
 
 def test_both_high_the_slower_returns():
@@ -90,7 +100,7 @@ def test_the_schema_refuses_layers_that_are_not_safe(tmp_path):
 def _scenario_text(vertical: str) -> str:
     # two aircraft 130 m apart nose to nose at 22 m/s each (44 m/s closing), 2 m abeam: the
     # planar C3BF sees the other from the first tick but cannot turn either out of the way in
-    # time at a 15 deg bank limit
+    # time at an 8 deg bank limit (6 deg commanded)
     return f"""
 [scenario]
 name = "head-on"

@@ -81,13 +81,18 @@ def test_still_air_lg_terms_would_be_wrong_in_wind():
 
 
 def test_zero_wind_is_the_seed_bit_for_bit():
+    """With w = 0 the Lg terms are the seed's c . E v_i and -c . E v_j, written out here in
+    the kernel's order of operations: equal to the last bit."""
     rng = np.random.default_rng(3)
     p_i, p_j = rng.normal(size=(50, 2)) * 30, rng.normal(size=(50, 2)) * 30
     v_i, v_j = rng.normal(size=(50, 2)) * 10, rng.normal(size=(50, 2)) * 10
-    a = pair_terms(p_i, v_i, p_j, v_j, 12.0, 0.6)
-    b = pair_terms(p_i, v_i, p_j, v_j, 12.0, 0.6, wind=(0.0, 0.0))
-    for name in ("rho", "q", "h", "lf", "lg_i", "lg_j", "dist"):
-        np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
+    t = pair_terms(p_i, v_i, p_j, v_j, 12.0, 0.6, wind=(0.0, 0.0))
+    p, v = p_j - p_i, v_j - v_i
+    vn = np.sqrt(v[:, 0] * v[:, 0] + v[:, 1] * v[:, 1])
+    scale = t.q / vn
+    cx, cy = p[:, 0] + v[:, 0] * scale, p[:, 1] + v[:, 1] * scale
+    np.testing.assert_array_equal(t.lg_i, cx * v_i[:, 1] - cy * v_i[:, 0])
+    np.testing.assert_array_equal(t.lg_j, cy * v_j[:, 0] - cx * v_j[:, 1])
 
 
 @settings(max_examples=200, deadline=None)
@@ -152,3 +157,38 @@ def test_windy_gvf_tracks_the_path_with_heading_rates():
     # measured: 3.2e-4 (under 0.1 m) against 3.3e-2 (5-9 m) unconverted
     assert converted < 2e-3
     assert unconverted > 10 * converted
+
+
+def test_decide_and_decide_pairs_agree_in_wind():
+    """The perfect-comms decision and the exchange path's (neighbours given per pair, as
+    received, here exactly) convert the same rates in wind and decide the same turn rates."""
+    from types import SimpleNamespace
+
+    from guidance import GvfLaw, NeighbourRate
+    from guidance.paths import Circle
+    from shoal.swarm import GuidanceCore, SwarmSpec
+
+    n = 6
+    rng = np.random.default_rng(11)
+    w = np.array([5.0, -3.0])
+    va = rng.uniform(14.0, 28.0, n)
+    ang = np.linspace(0, 0.3, n)  # an arc of 90 m: close enough for constraints
+    pos = np.column_stack((300 * np.cos(ang), 300 * np.sin(ang))) + rng.normal(size=(n, 2)) * 5
+    psi = ang - np.pi / 2 + rng.normal(size=n) * 0.2
+    vel = va[:, None] * unit(psi) + w
+    ones = np.ones(n)
+    spec = SwarmSpec(group_names=("a",), group=np.zeros(n, int), sigma=ones, r=12 * ones, d=0.6 * ones,
+                     gamma=7e-5 * ones, omega_max=0.6 * ones, speed=va, relation=np.zeros((1, 1), np.int8),
+                     r_cbf=18 * ones, wind_m_s=(5.0, -3.0))
+    core = GuidanceCore(spec, Circle(300.0), 1.0, 1.0, GvfLaw.CORRECT, 400.0, 5.0, NeighbourRate.KNOWN, 50.0,
+                        lead_s=0.3)
+    course, gs = _course(vel), np.hypot(vel[:, 0], vel[:, 1])
+    omega_last = rng.normal(size=n) * 0.1
+    active = np.ones(n, bool)
+    a = core.decide(pos, vel, course, gs, active, omega_last)
+    pairs = SimpleNamespace(i=a.pair_i, j=a.pair_j, pos=pos[a.pair_j], vel=vel[a.pair_j], omega=omega_last[a.pair_j],
+                            known=np.ones(len(a.pair_i), bool), r=spec.c3bf_r[a.pair_i])
+    b = core.decide_pairs(pos, vel, course, gs, active, pairs, omega_own=omega_last)
+    assert len(a.pair_i) > 0 and np.any(a.n_active > 0)
+    np.testing.assert_allclose(b.omega, a.omega, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(b.omega_ref, a.omega_ref, rtol=1e-12)
