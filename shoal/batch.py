@@ -89,7 +89,7 @@ def run(sc: Scenario, out_dir: str | Path | None, *, progress: ProgressFn | None
                              f"--mavlink only): the altitude commands have no MAVLink path in shoal")
         from guidance.vertical import VerticalLayers
 
-        vertical = VerticalLayers(spec.n, sc.aircraft.vertical, spec.c3bf_r)
+        vertical = VerticalLayers(spec.n, sc.aircraft.vertical, spec.c3bf_r, spec.wind_m_s)
         offsets = np.zeros(spec.n)
     n_ticks = int(round(sc.duration_s / sc.dt_s))
     group_name = np.asarray(spec.group_names, dtype=object)[spec.group]
@@ -142,7 +142,7 @@ def run(sc: Scenario, out_dir: str | Path | None, *, progress: ProgressFn | None
                                             omega_own=omega_last)
                 cmd = fleet.command_turn_rate(dec.omega, st)
                 if vertical is not None:
-                    new = vertical.update(t, st.pos_m, vel, active, dec.pair_i, dec.pair_j)
+                    new = vertical.update(t, st.pos_m, vel, active, dec.pair_i, dec.pair_j, omega_last)
                     if not np.array_equal(new, offsets):
                         offsets = new
                         fleet.command_altitude(offsets)

@@ -568,7 +568,7 @@ VERTICAL_KEYS = {
     "layer_m": _pos("m", required=True, doc="altitude layer spacing; must exceed every group's r"),
     "lookahead_s": _Key("float", default=6.0, lo=0.0, lo_open=True, hi=60.0, unit="s",
                         doc="closest-approach horizon of the trigger"),
-    "hold_s": _Key("float", default=10.0, lo=0.0, lo_open=True, hi=600.0, unit="s",
+    "hold_s": _Key("float", default=30.0, lo=0.0, lo_open=True, hi=600.0, unit="s",
                    doc="a resolution is held at least this long"),
 }
 
