@@ -1,12 +1,12 @@
 """Write docs/envelope.md (and its plot) from the results of the envelope sweeps.
 
     .venv/bin/python sweeps/envelope_report.py --holdout runs/holdout \
-        [--tuning LABEL=DIR ...] [--out docs/envelope.md]
+        [--also "LABEL=DIR" ...] [--out docs/envelope.md]
 
 ``--holdout`` is the output directory of ``shoal sweep sweeps/fw_envelope_holdout.toml``:
 its results are the figures the safety claims rest on (shuffles picked before any tuning).
-Each ``--tuning LABEL=DIR`` adds a table of another results directory (the tuning shuffles,
-or a baseline) under that label, marked as not part of the claim. Every figure comes from
+Each ``--also LABEL=DIR`` adds a table of another results directory (the tuning shuffles,
+an earlier held-out set, a baseline) under that label, marked as not part of the claim. Every figure comes from
 results.csv, i.e. from each run's logged trajectory (shoal.analysis); the page records the
 date, the machine and this command.
 """
@@ -121,9 +121,15 @@ def _plot(by: dict[str, list[dict]], r: float, path: Path) -> None:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--holdout", required=True, type=Path)
-    ap.add_argument("--tuning", action="append", default=[], metavar="LABEL=DIR")
+    ap.add_argument("--also", action="append", default=[], metavar="LABEL=DIR")
+    ap.add_argument("--sweep", type=Path, default=ROOT / "sweeps" / "fw_envelope_holdout.toml",
+                    help="the held-out sweep file (for its shuffles)")
     ap.add_argument("--out", type=Path, default=ROOT / "docs" / "envelope.md")
     args = ap.parse_args(argv)
+    from shoal.sweep import load_sweep
+
+    sw = load_sweep(args.sweep)
+    seeds = f"{min(sw.seeds)}..{max(sw.seeds)}" if len(sw.seeds) > 1 else str(sw.seeds[0])
     by = _rows(args.holdout)
     if not by:
         ap.error(f"{args.holdout}/results.csv holds no runs")
@@ -138,9 +144,11 @@ def main(argv=None) -> int:
         "",
         f"Written by `{cmd}` on {now}, on {_machine()}. Do not edit by hand: rerun the script.",
         "",
-        "The judged figures come from `sweeps/fw_envelope_holdout.toml`: the fixed-wing mother ship "
+        f"The judged figures come from `{args.sweep.relative_to(ROOT) if args.sweep.is_relative_to(ROOT) else args.sweep}`: "
+        "the fixed-wing mother ship "
         "(50 JSBSim aircraft, 360 s, r = 12 m, C3BF radius r + 6 m, lead 0.3 s, the wind-aware law and the "
-        "vertical layer on) on speed shuffles 9000..9099, picked before any tuning and used by no test. "
+        f"vertical layer on) on speed shuffles {seeds}, picked before they were flown and used by no test "
+        "or tuning (the sweep file's header says how they were chosen). "
         "A violation is a pair-tick (two active aircraft at one logged 0.1 s tick) closer than r, "
         "recomputed from each run's trajectory.parquet (3D distance with the vertical layer; "
         "'horizontal min' is the plane's). Zero violations over N swarms bound the rate of swarms with a "
@@ -153,7 +161,7 @@ def main(argv=None) -> int:
         f"![min separation per swarm](img/{img.name})",
         "",
     ]
-    for spec in args.tuning:
+    for spec in args.also:
         label, _, d = spec.partition("=")
         tb = _rows(Path(d))
         if tb:
