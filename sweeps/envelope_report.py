@@ -1,7 +1,7 @@
 """Write docs/envelope.md (and its plot) from the results of the envelope sweeps.
 
     .venv/bin/python sweeps/envelope_report.py --holdout runs/holdout \
-        [--also "LABEL=DIR" ...] [--out docs/envelope.md]
+        [--claim "LABEL=DIR" ...] [--also "LABEL=DIR" ...] [--out docs/envelope.md]
 
 ``--holdout`` is the output directory of ``shoal sweep sweeps/fw_envelope_holdout.toml``:
 its results are the figures the safety claims rest on (shuffles picked before any tuning).
@@ -33,6 +33,7 @@ CONDITIONS = {
     "wind6_turb": "6 m/s constant wind (east) + MIL-F-8785C turbulence (W20 = 6 m/s, severity 3)",
     "delay250": "250 ms fixed delay on every neighbour link, stale measures on",
     "loss30": "30 % independent loss on every neighbour link, stale measures on",
+    "wind6": "6 m/s constant wind (east), no turbulence",
 }
 
 
@@ -122,6 +123,9 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--holdout", required=True, type=Path)
     ap.add_argument("--also", action="append", default=[], metavar="LABEL=DIR")
+    ap.add_argument("--claim", action="append", default=[], metavar="LABEL=DIR",
+                    help="another held-out results directory whose figures are claims (e.g. the "
+                         "counter-rotating swarms)")
     ap.add_argument("--sweep", type=Path, default=ROOT / "sweeps" / "fw_envelope_holdout.toml",
                     help="the held-out sweep file (for its shuffles)")
     ap.add_argument("--out", type=Path, default=ROOT / "docs" / "envelope.md")
@@ -161,6 +165,11 @@ def main(argv=None) -> int:
         f"![min separation per swarm](img/{img.name})",
         "",
     ]
+    for spec in args.claim:
+        label, _, d = spec.partition("=")
+        tb = _rows(Path(d))
+        if tb:
+            text += [f"## {label}", "", *_table(tb), ""]
     for spec in args.also:
         label, _, d = spec.partition("=")
         tb = _rows(Path(d))
