@@ -8,6 +8,7 @@ import pytest
 
 from fdm.roll_response import measure_step
 from guidance.margins import closing_speed, gust_sigma_h, radius_margin, relative_gust_bound, stale_age_bound
+from fw_support import fw_scenario
 from shoal.cli import main
 from shoal.guarantee import assess
 from shoal.scenario import load, parse
@@ -122,35 +123,9 @@ def test_a_run_counts_neighbour_states_older_than_the_bound(tmp_path):
     counts = {}
     for delay in (0.1, 2.0):
         f = tmp_path / f"d{delay}.toml"
-        f.write_text(f"""
-[scenario]
-name = "aged"
-backend = "jsbsim"
-duration_s = 4.0
-dt_s = 0.1
-[aircraft]
-altitude_m = 100.0
-r_margin_m = 6.0
-[path]
-kind = "circle"
-radius = 300.0
-[guidance]
-ke = 1.0
-kd = 1.0
-sensing_range = 400.0
-[[group]]
-name = "a"
-count = 2
-r = 12.0
-d = 0.6
-gamma = 7e-5
-speeds = [16.0, 24.0]
-init = {{ kind = "explicit", positions = [[300.0, 0.0], [0.0, 300.0]], headings_rad = [-1.5708, 3.1416] }}
-[faults.delay]
-delay_s = {delay}
-[stale]
-enabled = true
-""")
+        f.write_text(fw_scenario(name="aged", duration_s=4.0, speeds=[16.0, 24.0],
+                                 positions=[[300.0, 0.0], [0.0, 300.0]], headings_rad=[-1.5708, 3.1416],
+                                 guidance="ke = 1.0", tail=f"[faults.delay]\ndelay_s = {delay}\n[stale]\nenabled = true"))
         batch.run(load(f), tmp_path / f"o{delay}")
         s = json.loads((tmp_path / f"o{delay}" / "summary.json").read_text())
         assert s["stale_age_bound_s"] == pytest.approx(stale_age_bound(24.0, math.radians(43.0)))

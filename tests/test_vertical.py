@@ -13,6 +13,7 @@ from guidance.gvf import unit
 from guidance.vertical import VerticalLayers, VerticalSpec, closest_approach
 from shoal import batch, scenario
 from shoal.errors import ScenarioError
+from fw_support import fw_scenario
 
 
 def test_closest_approach_by_hand():
@@ -101,35 +102,10 @@ def _scenario_text(vertical: str) -> str:
     # two aircraft 130 m apart nose to nose at 22 m/s each (44 m/s closing), 2 m abeam: the
     # planar C3BF sees the other from the first tick but cannot turn either out of the way in
     # time at an 8 deg bank limit (6 deg commanded)
-    return f"""
-[scenario]
-name = "head-on"
-backend = "jsbsim"
-duration_s = 12.0
-dt_s = 0.1
-[aircraft]
-altitude_m = 100.0
-bank_limit_deg = 8.0
-r_margin_m = 6.0
-#VERTICAL
-{vertical}
-[path]
-kind = "circle"
-radius = 2000.0
-[guidance]
-ke = 0.01
-kd = 1.0
-sensing_range = 400.0
-lg_guard = 5.0
-[[group]]
-name = "a"
-count = 2
-r = 12.0
-d = 0.6
-gamma = 7e-5
-speeds = [22.0, 22.0]
-init = {{ kind = "explicit", positions = [[-65.0, 1.0], [65.0, -1.0]], headings_rad = [0.0, 3.141592653589793] }}
-"""
+    return fw_scenario(name="head-on", duration_s=12.0, speeds=[22.0, 22.0],
+                       positions=[[-65.0, 1.0], [65.0, -1.0]], headings_rad=[0.0, 3.141592653589793],
+                       aircraft=f"bank_limit_deg = 8.0\n#VERTICAL\n{vertical}",
+                       guidance="ke = 0.01\nlg_guard = 5.0", path='kind = "circle"\nradius = 2000.0')
 
 
 def test_a_head_on_encounter_is_resolved_in_the_vertical(tmp_path):
