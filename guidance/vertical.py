@@ -47,7 +47,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from guidance.stale import predict as predict_arc
 from guidance.wind import heading_rate, predict as predict_trochoid
 
 
@@ -100,17 +99,11 @@ class VerticalLayers:
     def _ahead(self, pos, vel, turn_rate):
         """(K, N, 2) positions at the look-ahead's sample times, each aircraft flown along its
         present turn (course rate ``turn_rate``; in wind the trochoid of its heading rate)."""
+        # in still air the heading rate is the course rate and the trochoid is the ground arc
+        psi_dot = heading_rate(turn_rate, vel, self.wind) if self.windy else turn_rate
         out = np.empty((len(self._taus), len(pos), 2))
-        if self.windy:
-            psi_dot = heading_rate(turn_rate, vel, self.wind)
-            for k, tau in enumerate(self._taus):
-                out[k] = predict_trochoid(pos, vel, psi_dot, self.wind, float(tau))[0]
-        else:
-            course = np.arctan2(vel[:, 1], vel[:, 0])
-            speed = np.hypot(vel[:, 0], vel[:, 1])
-            for k, tau in enumerate(self._taus):
-                x, y, _ = predict_arc(pos[:, 0], pos[:, 1], course, speed, turn_rate, float(tau), True)
-                out[k, :, 0], out[k, :, 1] = x, y
+        for k, tau in enumerate(self._taus):
+            out[k] = predict_trochoid(pos, vel, psi_dot, self.wind, float(tau))[0]
         return out
 
     def _triggered(self, pos, vel, i, j, ahead=None) -> np.ndarray:

@@ -41,17 +41,6 @@ class Assessment:
     age_bound_s: float | None  # the age the stale widening covers (None: measures off)
     warnings: list = field(default_factory=list)
 
-    def as_dict(self) -> dict:
-        m = lambda x: {"total_m": x.total_m, "closing_m": x.closing_m, "gust_m": x.gust_m,  # noqa: E731
-                       "lag_s": x.lag_s, "v_close_m_s": x.v_close_m_s, "roll_delay_s": x.roll_delay_s,
-                       "hold_s": x.hold_s, "comm_delay_s": x.comm_delay_s, "lead_s": x.lead_s,
-                       "gust_rel_m_s": x.gust_rel_m_s}
-        return {"v_min_m_s": self.v_min_m_s, "v_max_m_s": self.v_max_m_s,
-                "design_bank_deg": math.degrees(self.design_bank_rad), "design_margin": m(self.design),
-                "reversal_margin": m(self.reversal), "configured_margin_m": dict(self.configured_margin_m),
-                "wind_m_s": self.wind_m_s, "comm_delay_s": self.comm_delay_s, "stale_on": self.stale_on,
-                "age_bound_s": self.age_bound_s, "warnings": list(self.warnings)}
-
 
 def assess(sc: Scenario) -> Assessment | None:
     """The assessment of a JSBSim scenario (None for the kinematic backend: the seed's

@@ -154,7 +154,7 @@ def write_report(sweep: Sweep, out_dir: str | Path) -> Path:
     return path
 
 
-def _quantile(xs: list, q: float) -> float:
+def quantile(xs: list, q: float) -> float:
     """The q-quantile (linear interpolation) of the finite values of xs; NaN for none."""
     xs = sorted(x for x in xs if math.isfinite(x))
     if not xs:
@@ -180,7 +180,7 @@ def _distribution(sweep: Sweep, cells: list[Cell]) -> list[str]:
             vals.append(c.variant)
         r = min(c.r) if c.r else math.nan
         near = sum(1 for m in c.min_seps if math.isfinite(m) and m < r + 1.0)
-        vals += [f"{c.runs}"] + [_num(_quantile(c.min_seps, q)) for q in (0.0, 0.05, 0.25, 0.5, 1.0)] + [
+        vals += [f"{c.runs}"] + [_num(quantile(c.min_seps, q)) for q in (0.0, 0.05, 0.25, 0.5, 1.0)] + [
             f"{near}" if c.runs else "-", _num(_mean(c.infeasible), ".1f")]
         out.append("| " + " | ".join(vals) + " |")
     return out + [""]

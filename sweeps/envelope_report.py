@@ -25,7 +25,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from shoal.report import _quantile  # noqa: E402
+from shoal.report import quantile  # noqa: E402
 from shoal.sweep import read_results  # noqa: E402
 
 CONDITIONS = {
@@ -82,7 +82,7 @@ def _table(by: dict[str, list[dict]]) -> list[str]:
         vert = [_f(r.get("vertical_resolutions")) for r in ok]
         inf = [_f(r.get("infeasible_robot_ticks")) for r in ok]
         inf = [x for x in inf if math.isfinite(x)]
-        q = lambda p: _quantile(seps, p)  # noqa: E731
+        q = lambda p: quantile(seps, p)  # noqa: E731
         lines.append("| " + " | ".join([
             CONDITIONS.get(var, var), str(len(ok)), str(sum(v > 0 for v in viol)), str(sum(viol)),
             f"{q(0.0):.2f} / {q(0.05):.2f} / {q(0.5):.2f}" if ok else "-",
