@@ -4,7 +4,7 @@ A sweep file (TOML) names a base scenario and what to vary::
 
     [sweep]
     scenario = "../scenarios/mother_ship.toml"   # relative to the sweep file
-    seeds = 5                 # 0..4, or an explicit list [3, 7, 11]
+    seeds = 5                 # 0..4, or an explicit list [3, 7, 11], or {first = 100, count = 5}
     seed_key = "speeds.shuffle_seed"             # dotted key receiving the seed
     duration_s = 20.0         # optional: cut every run to this (like ``shoal run --duration``)
 
@@ -266,8 +266,17 @@ def load_sweep(path: str | Path, *, seeds: int | None = None, duration_s: float 
         _fail(file, "sweep.seed_key", f"expected a dotted key such as 'faults.seed', got {seed_key!r}")
     raw_seeds = seeds if seeds is not None else sw.get("seeds", 1)
     where = "--seeds" if seeds is not None else "sweep.seeds"
+    if isinstance(raw_seeds, dict):
+        # a range: {first = 30000, count = 1000} is 30000..30999
+        if set(raw_seeds) != {"first", "count"} or not all(
+                isinstance(raw_seeds[k], int) and not isinstance(raw_seeds[k], bool) for k in ("first", "count")):
+            _fail(file, where, f"a seed range is {{first = N, count = M}} with integers, got {raw_seeds!r}")
+        if raw_seeds["count"] < 1 or raw_seeds["first"] < 0:
+            _fail(file, where, f"a seed range needs first >= 0 and count >= 1, got {raw_seeds!r}")
+        raw_seeds = list(range(raw_seeds["first"], raw_seeds["first"] + raw_seeds["count"]))
     if isinstance(raw_seeds, bool) or not isinstance(raw_seeds, (int, list)):
-        _fail(file, where, f"expected a count >= 1 or a list of integer seeds, got {raw_seeds!r}")
+        _fail(file, where, f"expected a count >= 1, a list of integer seeds or {{first = N, count = M}}, "
+                           f"got {raw_seeds!r}")
     if isinstance(raw_seeds, int):
         if raw_seeds < 1:
             _fail(file, where, f"expected a count >= 1, got {raw_seeds}")

@@ -131,6 +131,13 @@ def test_tiny_sweep_applies_overrides_and_resumes(tmp_path):
     assert not {r.run_id for r in load_sweep(f, duration_s=2.0).runs} & {r.run_id for r in sw.runs}
 
 
+def test_a_seed_range_is_the_same_sweep_as_its_list(tmp_path):
+    ranged = load_sweep(_write(tmp_path, 'seed_key = "speeds.shuffle_seed"\nseeds = {first = 300, count = 4}\n', "a.toml"))
+    listed = load_sweep(_write(tmp_path, 'seed_key = "speeds.shuffle_seed"\nseeds = [300, 301, 302, 303]\n', "b.toml"))
+    assert [r.seed for r in ranged.runs] == [300, 301, 302, 303]
+    assert [r.run_id for r in ranged.runs] == [r.run_id for r in listed.runs]
+
+
 def test_failed_runs_are_recorded_and_the_others_finish(tmp_path, capsys):
     f = _write(tmp_path, """\
 seeds = [4]
@@ -187,6 +194,9 @@ def test_run_one_never_raises(tmp_path):
     ('[grid]\n"guidance.ke" = [0.3]\n[variants]\na = { "guidance.kdd" = 1.0 }\n', "[variants.a]"),
     ('seed_key = "speeds.shuffle_seed"\nseeds = -1\n', "[sweep.seeds]"),
     ('seed_key = "guidance.gvf_law"\nseeds = [1, 2]\n', "[sweep.seed_key]"),
+    ('seed_key = "speeds.shuffle_seed"\nseeds = {first = 5, count = 0}\n', "[sweep.seeds]"),
+    ('seed_key = "speeds.shuffle_seed"\nseeds = {first = 5}\n', "[sweep.seeds]"),
+    ('seed_key = "speeds.shuffle_seed"\nseeds = {first = 5, count = 2.5}\n', "[sweep.seeds]"),
     ('[grid]\n"guidance.ke" = [0.3]\n[report]\nx = "guidance.kd"\n', "[report.x]"),
     ('duration = 3\n', "[sweep.duration]"),
     ('[gird]\n', "[gird]"),
