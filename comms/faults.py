@@ -164,6 +164,18 @@ class FaultSpec:
         """Worst case total delay of one message (every delay rule adds up)."""
         return sum(r.max_s for r in self.rules if isinstance(r, Delay))
 
+    @property
+    def loss_rate(self) -> float:
+        """Long-run fraction of one link's messages lost, the rules taken as independent
+        (burst loss at its stationary rate), ignoring their scopes and windows: the worst link."""
+        kept = 1.0
+        for r in self.rules:
+            if isinstance(r, Loss):
+                kept *= 1.0 - r.p
+            elif isinstance(r, BurstLoss):
+                kept *= 1.0 - r.mean_loss
+        return 1.0 - kept
+
 
 # --------------------------------------------------------------------------- randomness
 

@@ -10,12 +10,18 @@ on figures taken from the scenario and measured on the airframe (fdm.roll_respon
 * full reversal: -limit -> +limit at the slowest airspeed, the worst the roll loop does.
   Printed for reference: the lead and the adaptive radius's early start are what keep
   the rare reversal while closing at full speed safe, not the margin (docs/fixed_wing.md).
+
+It also places the scenario on the measured envelope (shoal/envelope.json, written by
+sweeps/envelope_report.py from held-out sweeps; docs/envelope.md) and warns where held-out
+swarms at a condition no more disturbed than the scenario's had violations.
 """
 
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import dataclass, field
+from pathlib import Path
 
 from guidance.margins import Margin, closing_speed, radius_margin, relative_gust_bound, stale_age_bound
 from shoal.errors import ShoalError
@@ -40,6 +46,8 @@ class Assessment:
     stale_on: bool
     age_bound_s: float | None  # the age the stale widening covers (None: measures off)
     warnings: list = field(default_factory=list)
+    disturbance: dict = field(default_factory=dict)  # this scenario on the measured envelope's axes
+    envelope_source: str | None = None  # what the measured envelope is (None: no envelope file)
 
 
 def assess(sc: Scenario) -> Assessment | None:
@@ -101,11 +109,67 @@ def assess(sc: Scenario) -> Assessment | None:
                 warnings.append(f"group {g.name!r} avoids {other!r}, which orbits the other way: head-on "
                                 f"encounters close at up to {max(g.speeds) + max(names[other].speeds):.1f} m/s, "
                                 f"which the margin does not bound (docs/fixed_wing.md, item 5)")
+    turb_w20 = ac.turbulence.windspeed_20ft_m_s if ac.turbulence is not None else 0.0
+    disturbance = {"wind_m_s": wind, "turbulence_w20_m_s": turb_w20, "delay_s": comm,
+                   "loss_p": sc.faults.loss_rate if sc.faults is not None else 0.0}
+    env = load_envelope()
+    if env is not None:
+        warnings += envelope_warnings(disturbance, env)
     if wind + gust / math.sqrt(2.0) >= v_min:
         warnings.append(f"mean wind {wind:.1f} m/s plus gusts reaches the slowest airspeed {v_min:g} m/s: "
                         f"an aircraft can be blown backwards and the heading-rate conversion breaks down")
     return Assessment(v_min, v_max, design_bank, t_design, t_rev, design, reversal, configured, wind, gust,
-                      comm, stale_on, age_bound, warnings)
+                      comm, stale_on, age_bound, warnings, disturbance,
+                      None if env is None else f"{env['scenario']}, {len(env['points'])} conditions, {env['date']}")
+
+
+ENVELOPE_FILE = Path(__file__).with_name("envelope.json")
+_AXIS_NAMES = {"wind_m_s": ("mean wind", "m/s", 1.0), "turbulence_w20_m_s": ("turbulence W20", "m/s", 1.0),
+               "delay_s": ("delay", "s", 1.0), "loss_p": ("loss", "%", 100.0)}
+
+
+def load_envelope(path: Path = ENVELOPE_FILE) -> dict | None:
+    """The measured envelope written by sweeps/envelope_report.py (None if there is none)."""
+    try:
+        env = json.loads(path.read_text())
+    except FileNotFoundError:
+        return None
+    except (OSError, ValueError) as exc:
+        raise ShoalError(f"{path}: the measured envelope cannot be read ({exc}); rerun sweeps/envelope_report.py") \
+            from None
+    if not isinstance(env, dict) or not isinstance(env.get("points"), list):
+        raise ShoalError(f"{path}: not an envelope file (no 'points' list); rerun sweeps/envelope_report.py")
+    return env
+
+
+def _describe(point: dict) -> str:
+    parts = [f"{name} {point[k] * scale:g} {unit}" for k, (name, unit, scale) in _AXIS_NAMES.items() if point[k] > 0]
+    return ", ".join(parts) or "still air, perfect comms"
+
+
+def envelope_warnings(disturbance: dict, env: dict) -> list[str]:
+    """Warnings for a scenario on the measured envelope's axes (wind, turbulence, delay, loss).
+
+    More disturbance is taken as never safer: a measured condition the scenario meets or
+    exceeds on every axis, and at which held-out swarms had a violation, is cited (the worst
+    such by rate); if no clean measured condition is at least as disturbed on every axis,
+    the scenario lies outside what was measured."""
+    axes = list(_AXIS_NAMES)
+    tol = 1e-9
+    covered = [p for p in env["points"] if all(disturbance[a] >= p[a] - tol for a in axes)]
+    failing = [p for p in covered if p["with_violation"] > 0]
+    out = []
+    if failing:
+        p = max(failing, key=lambda q: q["with_violation"] / q["swarms"])
+        out.append(f"measured envelope (docs/envelope.md): at {_describe(p)}, {p['with_violation']} of "
+                   f"{p['swarms']} held-out fixed-wing mother-ship swarms had a pair closer than r "
+                   f"(worst {p['min_separation_m']:.2f} m for r = {env['r_m']:g} m); this scenario "
+                   f"({_describe(disturbance)}) is at least as disturbed: collisions are to be expected")
+    elif not any(p["with_violation"] == 0 and all(p[a] >= disturbance[a] - tol for a in axes)
+                 for p in env["points"]):
+        out.append(f"measured envelope (docs/envelope.md): no clean measured condition covers this "
+                   f"scenario ({_describe(disturbance)}); its safety is not measured")
+    return out
 
 
 def age_bound_s(sc: Scenario) -> float | None:
@@ -142,6 +206,8 @@ def format_report(a: Assessment) -> str:
     if a.stale_on:
         lines.append(f"  neighbour delay {a.comm_delay_s:g} s, stale measures on"
                      + (f": ages up to {a.age_bound_s:.2f} s covered" if a.age_bound_s is not None else ""))
+    if a.envelope_source is not None:
+        lines.append(f"  measured envelope: {a.envelope_source}; this scenario: {_describe(a.disturbance)}")
     lines.append("  a run's summary counts the robot-ticks where the combined constraint was infeasible "
                  "under the turn-rate limit (infeasible_robot_ticks) and where a neighbour state was older "
                  "than that bound (stale_beyond_bound_robot_ticks)")

@@ -1,7 +1,7 @@
 """Write docs/envelope.md (and its plot) from the results of the envelope sweeps.
 
     .venv/bin/python sweeps/envelope_report.py --holdout runs/holdout \
-        [--claim "LABEL=DIR" ...] [--also "LABEL=DIR" ...] [--out docs/envelope.md]
+        [--points DIR ...] [--claim "LABEL=DIR" ...] [--also "LABEL=DIR" ...] [--out docs/envelope.md]
 
 ``--holdout`` is the output directory of ``shoal sweep sweeps/fw_envelope_holdout.toml``:
 its results are the figures the safety claims rest on (shuffles picked before any tuning).
@@ -14,6 +14,7 @@ date, the machine and this command.
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import os
 import platform
@@ -34,7 +35,51 @@ CONDITIONS = {
     "delay250": "250 ms fixed delay on every neighbour link, stale measures on",
     "loss30": "30 % independent loss on every neighbour link, stale measures on",
     "wind6": "6 m/s constant wind (east), no turbulence",
+    "wind3_turb": "3 m/s constant wind (east) + MIL-F-8785C turbulence (W20 = 3 m/s, severity 3)",
+    "delay100": "100 ms fixed delay on every neighbour link, stale measures on",
+    "loss15": "15 % independent loss on every neighbour link, stale measures on",
+    "wind10_turb": "10 m/s constant wind (east) + MIL-F-8785C turbulence (W20 = 10 m/s, severity 3)",
+    "delay1000": "1 s fixed delay on every neighbour link, stale measures on",
+    "loss60": "60 % independent loss on every neighbour link, stale measures on",
 }
+
+# the axes of shoal/envelope.json: how far one condition departs from still air, perfect comms
+AXES = ("wind_m_s", "turbulence_w20_m_s", "delay_s", "loss_p")
+
+
+def _condition(row: dict) -> dict:
+    """A run's condition on the envelope's axes, from its override columns."""
+    import json as _json
+
+    wind = row.get("aircraft.wind_enu_m_s") or ""
+    w = _json.loads(wind) if wind else [0.0, 0.0, 0.0]
+    return {"wind_m_s": round(math.hypot(w[0], w[1]), 6),
+            "turbulence_w20_m_s": _f(row.get("aircraft.turbulence.windspeed_20ft_m_s") or 0.0),
+            "delay_s": _f(row.get("faults.delay.delay_s") or 0.0),
+            "loss_p": _f(row.get("faults.loss.p") or 0.0)}
+
+
+def envelope_points(*dirs: Path) -> list[dict]:
+    """One entry per measured condition (pooled over the directories): its axes, the swarms,
+    how many had a violation, the pair-ticks and the worst min separation."""
+    pooled: dict[tuple, dict] = {}
+    for d in dirs:
+        for var, rows in _rows(d).items():
+            for r in rows:
+                if r["status"] != "ok":
+                    continue
+                c = _condition(r)
+                key = tuple(c[a] for a in AXES)
+                e = pooled.setdefault(key, {**c, "variants": [], "swarms": 0, "with_violation": 0,
+                                            "pair_ticks": 0, "min_separation_m": math.inf})
+                if var not in e["variants"]:
+                    e["variants"].append(var)
+                v = int(_f(r["separation_violations"]))
+                e["swarms"] += 1
+                e["with_violation"] += v > 0
+                e["pair_ticks"] += v
+                e["min_separation_m"] = min(e["min_separation_m"], _f(r["min_separation"]))
+    return sorted(pooled.values(), key=lambda e: tuple(e[a] for a in AXES))
 
 
 def _f(x) -> float:
@@ -119,6 +164,22 @@ def _plot(by: dict[str, list[dict]], r: float, path: Path) -> None:
     plt.close(fig)
 
 
+def _envelope_section(pts: list[dict], r: float) -> list[str]:
+    head = ["mean wind (m/s)", "turbulence W20 (m/s)", "fixed delay (s)", "loss", "swarms",
+            "with a violation", "pair-ticks < r", "worst min separation (m)"]
+    lines = ["## The envelope: every measured condition", "",
+             "One row per condition, pooled over the held-out shuffles flown at it (the judged 100 and, "
+             "for the other points, the first 20 of them: sweeps/fw_envelope_points.toml). All other "
+             f"settings as judged. Rows with violations are outside the envelope (r = {r:g} m); "
+             "`shoal check` warns about a scenario at or beyond them (shoal/envelope.json).", "",
+             "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for e in pts:
+        lines.append("| " + " | ".join([f"{e['wind_m_s']:g}", f"{e['turbulence_w20_m_s']:g}", f"{e['delay_s']:g}",
+                                        f"{100 * e['loss_p']:g} %", str(e["swarms"]), str(e["with_violation"]),
+                                        str(e["pair_ticks"]), f"{e['min_separation_m']:.2f}"]) + " |")
+    return lines + [""]
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--holdout", required=True, type=Path)
@@ -128,7 +189,13 @@ def main(argv=None) -> int:
                          "counter-rotating swarms)")
     ap.add_argument("--sweep", type=Path, default=ROOT / "sweeps" / "fw_envelope_holdout.toml",
                     help="the held-out sweep file (for its shuffles)")
+    ap.add_argument("--points", type=Path, action="append", default=[], metavar="DIR",
+                    help="results of sweeps/fw_envelope_points.toml (the envelope's other points, on "
+                         "held-out shuffles); pooled with --holdout into the envelope table and "
+                         "shoal/envelope.json")
     ap.add_argument("--out", type=Path, default=ROOT / "docs" / "envelope.md")
+    ap.add_argument("--json", type=Path, default=ROOT / "shoal" / "envelope.json",
+                    help="the machine-readable envelope `shoal check` warns with")
     args = ap.parse_args(argv)
     from shoal.sweep import load_sweep
 
@@ -165,6 +232,15 @@ def main(argv=None) -> int:
         f"![min separation per swarm](img/{img.name})",
         "",
     ]
+    if args.points:
+        pts = envelope_points(args.holdout, *args.points)
+        text += _envelope_section(pts, r)
+        env = {"written_by": cmd, "date": now, "machine": _machine(), "r_m": r,
+               "scenario": "scenarios/fw_mother_ship.toml with the settings of " + str(
+                   args.sweep.relative_to(ROOT) if args.sweep.is_relative_to(ROOT) else args.sweep),
+               "axes": list(AXES), "points": pts}
+        args.json.write_text(json.dumps(env, indent=1) + "\n")
+        print(f"wrote {args.json}")
     for spec in args.claim:
         label, _, d = spec.partition("=")
         tb = _rows(Path(d))
