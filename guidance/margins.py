@@ -26,6 +26,13 @@ what the pair can close while the command is still on its way (docs/fixed_wing.m
 
 Every input comes from the scenario and the airframe (shoal.guarantee); nothing here is
 a hand-tuned number.
+
+The kinematic backend turns instantly but holds each decided turn rate for one step dt.
+The cone condition h_ij >= 0 of a tick says the pair's straight-line relative motion keeps
+at least the radius; in the step, each robot's arc leaves its tangent line by at most
+v (1 - cos(omega_max dt)) / omega_max <= v omega_max dt^2 / 2, so the pair's relative
+position leaves the straight line by at most (v_i + v_j) omega_max dt^2 / 2, which
+:func:`step_margin` bounds over the swarm and the law adds to the radius (guidance.step_margin).
 """
 
 from __future__ import annotations
@@ -108,3 +115,13 @@ def radius_margin(v_close_m_s: float, roll_delay_s: float, dt_s: float, lead_s: 
             raise ValueError(f"{name} must be a finite number >= 0, got {val!r}")
     return Margin(float(v_close_m_s), float(roll_delay_s), 0.5 * float(dt_s), float(comm_delay_s),
                   float(lead_s), float(gust_rel_m_s))
+
+
+def step_margin(v_max: float, omega_max: float, dt: float) -> float:
+    """The radius margin for one held step of a turn-rate-limited unicycle pair: the most the
+    pair's relative position leaves straight-line motion in one step, v_max omega_max dt^2
+    (the module's docstring; units: those of v_max x dt)."""
+    for name, val in (("v_max", v_max), ("omega_max", omega_max), ("dt", dt)):
+        if not (math.isfinite(val) and val >= 0.0):
+            raise ValueError(f"{name} must be a finite number >= 0, got {val!r}")
+    return float(v_max) * float(omega_max) * float(dt) ** 2

@@ -232,6 +232,10 @@ GUIDANCE_KEYS = {
     "lead_s": _Key("float", default=0.0, lo=0.0, hi=5.0, unit="s or T",
                    doc="the C3BF acts on the pair's states predicted this far ahead along each robot's "
                        "measured turn (compensates the roll response's delay; 0: the seed's law)"),
+    "step_margin": _Key("bool", default=True,
+                        doc="kinematic backend: widen the C3BF radius by v_max omega_max dt^2, the most one "
+                            "held step moves a pair off straight-line motion (guidance.margins.step_margin; "
+                            "false: the seed's law)"),
 }
 
 SPEED_KEYS = {
@@ -305,6 +309,7 @@ class GuidanceSpec:
     verlet_skin: float
     max_outward_deg: float = 180.0
     lead_s: float = 0.0
+    step_margin: bool = True
 
 
 @dataclass(frozen=True)

@@ -15,6 +15,7 @@ from guidance import GvfLaw, NeighbourRate, Relation, kernels
 from guidance.gvf import omega_ref_fleet as gvf_omega_ref
 from guidance.c3bf import barrier
 from guidance.fixedwing import max_turn_rate
+from guidance.margins import step_margin
 from guidance.neighbours import VerletPairs
 from guidance.stale import predict as stale_predict
 from guidance.paths import Path
@@ -72,6 +73,9 @@ class SwarmSpec:
             # and the C3BF radius widened by the margin for the roll response (docs/fixed_wing.md)
             omega_max = np.minimum(omega_max, max_turn_rate(sc.aircraft.bank_cmd_limit_rad, speed))
             r_cbf = rep(lambda g: g.r + sc.aircraft.margin_for(g.name))
+        elif sc.guidance.step_margin:
+            # kinematic: one held step's departure from straight-line motion (guidance.margins)
+            r_cbf = rep(lambda g: g.r) + step_margin(float(speed.max()), float(omega_max.max()), sc.dt_s)
         return cls(
             group_names=names,
             group=np.concatenate([np.full(g.count, k) for k, g in enumerate(sc.groups)]),

@@ -7,13 +7,22 @@ from pathlib import Path
 import pytest
 
 from fdm.roll_response import measure_step
-from guidance.margins import closing_speed, gust_sigma_h, radius_margin, relative_gust_bound, stale_age_bound
+import numpy as np
+
+from guidance.margins import (closing_speed, gust_sigma_h, radius_margin, relative_gust_bound, stale_age_bound,
+                             step_margin)
 from fw_support import fw_scenario
 from shoal.cli import main
 from shoal.guarantee import assess
 from shoal.scenario import load, parse
 
 ROOT = Path(__file__).resolve().parents[1]
+
+
+def _raw(path: Path) -> dict:
+    import tomllib
+
+    return tomllib.loads(path.read_text())
 
 
 def test_margin_by_hand():
@@ -132,3 +141,37 @@ def test_a_run_counts_neighbour_states_older_than_the_bound(tmp_path):
         counts[delay] = s["stale_beyond_bound_robot_ticks"]
     assert counts[0.1] == 0
     assert counts[2.0] >= 2 * 15  # both aircraft, from about t = 2.1 s (age 2 s and up) to 4 s
+
+
+def test_the_step_margin_is_the_hand_derivation_for_the_mother_ship():
+    # mother ship, published shuffle: the fastest robot is a boosted one, 6 + 5 x 32/49 + 10 =
+    # 19.265 m/s; omega_max 6 rad/s, dt 1/60 s: 19.265 x 6 / 3600 = 0.0321 (the pair's two arcs,
+    # each at most v omega dt^2 / 2 off its tangent)
+    sc = load(ROOT / "scenarios" / "mother_ship.toml")
+    assert step_margin(21.0, 6.0, 1 / 60) == pytest.approx(0.035, rel=1e-12)
+    from shoal.swarm import SwarmSpec
+
+    spec = SwarmSpec.from_scenario(sc)
+    assert spec.speed.max() == pytest.approx(6 + 5 * 32 / 49 + 10)
+    assert np.allclose(spec.c3bf_r, spec.r + (6 + 5 * 32 / 49 + 10) * 6 / 3600)
+    off = parse({**_raw(ROOT / "scenarios" / "mother_ship.toml"), "guidance": {"ke": 0.3, "kd": 2.0,
+                                                                            "step_margin": False}})
+    assert np.array_equal(SwarmSpec.from_scenario(off).c3bf_r, spec.r)  # the seed's law
+    with pytest.raises(ValueError, match="dt"):
+        step_margin(1.0, 1.0, -0.1)
+
+
+def test_two_held_arcs_leave_straight_line_motion_by_at_most_the_step_margin():
+    rng = np.random.default_rng(12)
+    for _ in range(2000):
+        v = rng.uniform(0.5, 25.0, 2)
+        om = rng.uniform(-6.0, 6.0, 2)
+        psi = rng.uniform(-np.pi, np.pi, 2)
+        dt = rng.uniform(0.005, 0.1)
+        for tau in np.linspace(0.0, dt, 7):
+            # exact arcs from the origin vs. the straight lines along the initial headings
+            arc = np.stack([(np.sin(psi + om * tau) - np.sin(psi)) * v / om,
+                            (np.cos(psi) - np.cos(psi + om * tau)) * v / om], -1)
+            line = np.stack([v * tau * np.cos(psi), v * tau * np.sin(psi)], -1)
+            rel_dev = np.hypot(*((arc[1] - arc[0]) - (line[1] - line[0])))
+            assert rel_dev <= step_margin(v.max(), np.abs(om).max(), dt) + 1e-12

@@ -89,13 +89,19 @@ def test_turn_rate_within_documented_limit(run):
     assert np.allclose(rate[both], g["omega"][:-1][both], atol=1e-6)
 
 
+RECOVERY_S = 3.0
+
+
 def test_every_robot_ends_within_its_documented_band(run):
     sc, out, summary, g = run
     spec = SwarmSpec.from_scenario(sc)
     final = g.t >= g.t[-1] - sc.final_window_s
     phi = g["path_error"][final]
     assert np.allclose(phi, sc.path.build().phi(np.stack((g["x"][final], g["y"][final]), -1)))
-    free = g["n_constraints"][final].max(axis=0) == 0
+    # free: no constraint over the final window nor the RECOVERY_S before it (a robot whose
+    # overtake ended a moment ago is still on its way back to the path)
+    recent = g.t >= g.t[-1] - sc.final_window_s - RECOVERY_S
+    free = g["n_constraints"][recent].max(axis=0) == 0
     assert free.any()
     if sc.guidance.gvf_law is GvfLaw.CORRECT:
         err = np.abs(phi)
