@@ -108,6 +108,24 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+class _Terminated(KeyboardInterrupt):
+    """SIGTERM, raised where the main thread stands."""
+
+
+def _raise_terminated(signum, frame) -> None:
+    raise _Terminated()
+
+
+def _interrupt_on_sigterm() -> None:
+    """SIGTERM stops a long command like Ctrl-C does (workers stopped, files closed), instead
+    of killing the process where it stands."""
+    import signal
+    import threading
+
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, _raise_terminated)
+
+
 def main_sweep(args: argparse.Namespace) -> int:
     """``shoal sweep``: run (or resume) a sweep, then write its report."""
     from shoal.report import write_report
@@ -119,6 +137,7 @@ def main_sweep(args: argparse.Namespace) -> int:
     try:
         sw = load_sweep(args.sweep, seeds=args.seeds, duration_s=args.duration)
         failed = 0
+        _interrupt_on_sigterm()
         if not args.report_only:
             res = run_sweep(sw, args.out, jobs=args.jobs, keep_logs=args.keep_logs,
                             progress=None if args.quiet else _sweep_progress)
@@ -132,10 +151,10 @@ def main_sweep(args: argparse.Namespace) -> int:
     except ShoalError as exc:
         print(f"shoal: error: {exc}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print(f"\nshoal: interrupted; finished runs are in {args.out}/results.csv, "
-              f"the same command resumes", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as exc:
+        print(f"\nshoal: {'terminated' if isinstance(exc, _Terminated) else 'interrupted'}; finished runs "
+              f"are in {args.out}/results.csv, the same command resumes", file=sys.stderr)
+        return 143 if isinstance(exc, _Terminated) else 130
     return 1 if failed else 0
 
 

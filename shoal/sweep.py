@@ -693,6 +693,21 @@ def run_sweep(sweep: Sweep, out_dir: str | Path, *, jobs: int | None = None, kee
                         results=results_path)
 
 
+def _worker_init(parent_pid: int) -> None:
+    """A worker dies with the sweep: on Linux the kernel sends it SIGTERM when the parent
+    exits, however it exits (even SIGKILL), so no orphan keeps flying a run nobody records."""
+    if sys.platform.startswith("linux"):
+        import ctypes
+        import signal
+
+        try:
+            ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, int(signal.SIGTERM))  # PR_SET_PDEATHSIG
+        except OSError:
+            pass
+    if os.getppid() != parent_pid:  # the parent died before the death signal was armed
+        os._exit(1)
+
+
 _SINGLE_THREAD = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 
 
@@ -703,7 +718,8 @@ def _run_pool(tasks: list[tuple[RunSpec, dict]], jobs: int, record) -> None:
     saved = {k: os.environ.get(k) for k in _SINGLE_THREAD}
     for k, v in _SINGLE_THREAD.items():
         os.environ.setdefault(k, v)
-    ex = ProcessPoolExecutor(max_workers=min(jobs, len(tasks)), mp_context=multiprocessing.get_context("spawn"))
+    ex = ProcessPoolExecutor(max_workers=min(jobs, len(tasks)), mp_context=multiprocessing.get_context("spawn"),
+                             initializer=_worker_init, initargs=(os.getpid(),))
     try:
         futs = {ex.submit(run_one, task): run for run, task in tasks}
         for fut in as_completed(futs):
@@ -715,8 +731,10 @@ def _run_pool(tasks: list[tuple[RunSpec, dict]], jobs: int, record) -> None:
             except Exception as exc:  # e.g. the task could not be sent
                 row = {"status": "error", "error": f"{type(exc).__name__}: {exc}", "wall_time_s": 0.0}
             record(run, row)
-    except BaseException:  # Ctrl-C: drop what has not started; the rows written stay
+    except BaseException:  # Ctrl-C or SIGTERM: drop what has not started; the rows written stay
         ex.shutdown(wait=False, cancel_futures=True)
+        for proc in list((getattr(ex, "_processes", None) or {}).values()):
+            proc.terminate()  # the runs in flight too: a resumed sweep redoes them
         raise
     else:
         ex.shutdown(wait=True)

@@ -225,3 +225,60 @@ def test_shipped_example_sweep_loads():
     sw = load_sweep(ROOT / "sweeps" / "mother_ship_gains.toml", seeds=2, duration_s=5.0)
     assert len(sw.runs) == 3 * 3 * 2 * 2
     assert {r.overrides["guidance.gvf_law"] for r in sw.runs} == {"correct", "published"}
+
+
+def _children(pid: int) -> set[int]:
+    """Every descendant of ``pid`` (from /proc)."""
+    kids: dict[int, list[int]] = {}
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit():
+            try:
+                ppid = int((d / "stat").read_text().rsplit(")", 1)[1].split()[1])
+            except (OSError, IndexError, ValueError):
+                continue
+            kids.setdefault(ppid, []).append(int(d.name))
+    out, todo = set(), [pid]
+    while todo:
+        for c in kids.get(todo.pop(), []):
+            out.add(c)
+            todo.append(c)
+    return out
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"
+
+
+@pytest.mark.skipif(not Path("/proc").is_dir(), reason="needs /proc to find the worker processes")
+@pytest.mark.parametrize("sig", ["SIGTERM", "SIGKILL"])
+def test_a_stopped_sweep_leaves_no_worker_flying(tmp_path, sig):
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    f = _write(tmp_path, 'seeds = 4\nseed_key = "speeds.shuffle_seed"\n')  # 70 s runs: far longer than the test
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-m", "shoal.cli", "sweep", str(f), "--out", str(out), "--jobs", "2"],
+                            cwd=ROOT, stderr=subprocess.PIPE, text=True)
+    workers: set[int] = set()
+    deadline = time.monotonic() + 60
+    while len(workers) < 2 and time.monotonic() < deadline:  # wait until both workers are up
+        time.sleep(0.2)
+        workers = {c for c in _children(proc.pid) if "spawn_main" in Path(f"/proc/{c}/cmdline").read_text(errors="replace")} \
+            if proc.poll() is None else set()
+    assert len(workers) >= 2, "the sweep never started its workers"
+    time.sleep(1.0)
+    proc.send_signal(getattr(signal, sig))
+    _, err = proc.communicate(timeout=30)
+    if sig == "SIGTERM":
+        assert proc.returncode == 143 and "terminated" in err and "resumes" in err
+        assert (out / "results.csv").read_text().startswith("run_id,")  # the header is there, not truncated
+    deadline = time.monotonic() + 15
+    while any(_alive(w) for w in workers) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert not [w for w in workers if _alive(w)], f"workers outlived the sweep after {sig}"
