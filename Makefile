@@ -33,7 +33,8 @@ test: $(STAMP) $(NFT_STAMP)
 	$(PY) -m pytest -q
 
 bench: $(STAMP)
-	$(PY) benchmarks/bench_batch.py
+	$(PY) benchmarks/bench_batch.py --doc docs/bench_batch.md
+	$(PY) benchmarks/bench_jsbsim.py --doc docs/bench_jsbsim.md
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache

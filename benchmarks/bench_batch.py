@@ -19,9 +19,14 @@ from __future__ import annotations
 import argparse
 import json
 import platform
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _doc import load, write_doc  # noqa: E402
 
 from shoal import batch, scenario
 
@@ -47,9 +52,9 @@ def measure(n: int, sensing_range: float, steps: int, repeats: int) -> dict:
     best = None
     for _ in range(repeats):
         sc = dense_scenario(n, sensing_range, steps)
-        t0 = time.perf_counter()
+        t0 = time.process_time()  # CPU time: the machine may be shared (one thread: numba runs serial)
         res = batch.run(sc, None)
-        wall = time.perf_counter() - t0
+        wall = time.process_time() - t0
         best = wall if best is None else min(best, wall)
     return {"n": n, "sensing_range": sensing_range, "steps": steps, "wall_s": best,
             "agent_steps_per_s": n * steps / best, "us_per_agent_step": 1e6 * best / (n * steps),
@@ -60,7 +65,9 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="fewer steps (smoke run)")
     ap.add_argument("--json", help="also write the results to this file")
+    ap.add_argument("--doc", type=Path, default=None, help="also write the table here (markdown: docs/bench_batch.md)")
     args = ap.parse_args()
+    load0 = load()
     steps = {50: 600, 500: 300, 5000: 120} if not args.quick else {50: 60, 500: 30, 5000: 12}
     rows = [measure(n, 3.0, steps[n], 3) for n in (50, 500, 5000)]
     base = [measure(n, float("inf"), steps[n] // (1 if n == 50 else 3), 1) for n in (50, 500)]
@@ -79,6 +86,24 @@ def main() -> None:
     if args.json:
         with open(args.json, "w") as f:
             json.dump({"rows": rows, "all_pairs": base}, f, indent=2)
+    if args.doc is not None:
+        body = [f"Batch kinematic runner on a dense ellipse (1.0 L of path per robot, sensing range 3.0 L, "
+                f"dt 1/60, no logging; {platform.python_implementation()} {platform.python_version()}, numpy "
+                f"{np.__version__}; {'quick' if args.quick else 'full'} run). Time is this process's CPU time "
+                "(best of 3; one repeat for the all-pairs baseline), so the ratios do not depend on the "
+                "machine's speed or on other jobs, beyond shared caches.", "",
+                "| N | sensing range | agent-steps/s | us per agent-step | cost per agent-step vs N = 50 |",
+                "|---|---|---|---|---|"]
+        for r in rows + base:
+            rng = "all pairs" if not np.isfinite(r["sensing_range"]) else f"{r['sensing_range']:g}"
+            body.append(f"| {r['n']} | {rng} | {r['agent_steps_per_s']:,.0f} | {r['us_per_agent_step']:.2f} | "
+                        f"{r['us_per_agent_step'] / ref:.2f} |")
+        body.append("")
+        for b in base:
+            same = next(r for r in rows if r["n"] == b["n"])
+            body.append(f"* N = {b['n']}: the cell list + Verlet reuse does "
+                        f"{same['agent_steps_per_s'] / b['agent_steps_per_s']:.1f}x the all-pairs search's agent-steps/s.")
+        write_doc(args.doc, "Benchmark: the batch kinematic runner", body, load0)
 
 
 if __name__ == "__main__":

@@ -50,6 +50,7 @@ import argparse
 import json
 import platform
 import shutil
+import sys
 import tempfile
 import time
 from dataclasses import replace
@@ -57,6 +58,8 @@ from pathlib import Path
 
 import numpy as np
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _doc import load, write_doc  # noqa: E402
 from fdm.jsbsim_fleet import MODEL_NAME, MODEL_ROOT_DIR, engage_fixed_autopilot, make_trimmed_fdm
 from fdm.geo import GeoOrigin, enu_to_geodetic
 from shoal import analysis, batch, scenario
@@ -202,7 +205,9 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--quick", action="store_true", help="20 s runs, one repeat")
     ap.add_argument("--json", type=Path, default=None, help="also write the results here")
+    ap.add_argument("--doc", type=Path, default=None, help="also write the table here (markdown: docs/bench_jsbsim.md)")
     args = ap.parse_args()
+    load0 = load()
     duration, repeats = (20.0, 1) if args.quick else (args.duration, args.repeats)
     rows = []
     print(f"# bench_jsbsim: {duration:g} s simulated per run, {repeats} rounds; FDM 120 Hz, "
@@ -213,26 +218,28 @@ def main() -> None:
           "the same with the autopilot system removed from a copy of the model (airframe only).")
     print("# RTF = simulated time / this process's CPU time (what one idle core gives; the machine "
           "may be shared); the last column repeats the ratio over wall-clock time.")
-    print("| aircraft | bare JSBSim RTF (model incl. autopilot) | runner RTF | ratio: median of paired runs "
-          "(their range; best over best) "
-          "| runner RTF, trajectory log only | ratio | general path (fast tick off): ratio | bare RTF, no autopilot "
-          "| us/aircraft-step bare / runner / bare no autopilot | runner wall time in JSBSim "
-          "| wall-clock: bare / runner RTF, ratio |")
-    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+    table = ["| aircraft | bare JSBSim RTF (model incl. autopilot) | runner RTF | ratio: median of paired runs "
+             "(their range; best over best) "
+             "| runner RTF, trajectory log only | ratio | general path (fast tick off): ratio | bare RTF, no autopilot "
+             "| us/aircraft-step bare / runner / bare no autopilot | runner wall time in JSBSim "
+             "| wall-clock: bare / runner RTF, ratio |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    print("\n".join(table))
     with tempfile.TemporaryDirectory(prefix="bench_jsbsim_model_") as tmp:
         no_ap_root = model_without_autopilot(Path(tmp))
         for n in args.sizes:
             r = measure(n, duration, repeats, no_ap_root)
             rows.append(r)
-            print(f"| {n} | {r['bare_rtf']:.1f} | {r['runner_rtf']:.1f} | {r['ratio']:.2f} "
-                  f"({r['ratio_paired_min']:.2f}-{r['ratio_paired_max']:.2f}; best/best {r['ratio_best_over_best']:.2f}) | "
-                  f"{r['runner_traj_log_only_rtf']:.1f} | {r['ratio_traj_log_only']:.2f} | "
-                  f"{r['ratio_general_path']:.2f} | "
-                  f"{r['bare_without_autopilot_rtf']:.1f} | "
-                  f"{r['bare_us_per_aircraft_step']:.2f} / {r['runner_us_per_aircraft_step']:.2f} / "
-                  f"{r['bare_without_autopilot_us_per_aircraft_step']:.2f} | "
-                  f"{100 * r['fdm_share']:.0f} % | "
-                  f"{r['wall_bare_rtf']:.1f} / {r['wall_runner_rtf']:.1f}, {r['wall_ratio']:.2f} |", flush=True)
+            table.append(f"| {n} | {r['bare_rtf']:.1f} | {r['runner_rtf']:.1f} | **{r['ratio']:.2f}** "
+                         f"({r['ratio_paired_min']:.2f}-{r['ratio_paired_max']:.2f}; best/best {r['ratio_best_over_best']:.2f}) | "
+                         f"{r['runner_traj_log_only_rtf']:.1f} | {r['ratio_traj_log_only']:.2f} | "
+                         f"{r['ratio_general_path']:.2f} | "
+                         f"{r['bare_without_autopilot_rtf']:.1f} | "
+                         f"{r['bare_us_per_aircraft_step']:.2f} / {r['runner_us_per_aircraft_step']:.2f} / "
+                         f"{r['bare_without_autopilot_us_per_aircraft_step']:.2f} | "
+                         f"{100 * r['fdm_share']:.0f} % | "
+                         f"{r['wall_bare_rtf']:.1f} / {r['wall_runner_rtf']:.1f}, {r['wall_ratio']:.2f} |")
+            print(table[-1], flush=True)
     big = [r for r in rows if r["n"] >= 100]
     verdict = {
         "ratio_target_0_8_met": all(r["ratio"] >= 0.8 for r in rows),
@@ -242,6 +249,14 @@ def main() -> None:
     print(json.dumps(verdict))
     if args.json is not None:
         args.json.write_text(json.dumps({"rows": rows, **verdict}, indent=2))
+    if args.doc is not None:
+        body = [f"The batch runner on N JSBSim aircraft beside bare JSBSim stepping of the same model files "
+                f"(the module docstring of benchmarks/bench_jsbsim.py says what each column runs): {duration:g} s "
+                f"simulated per run, {repeats} rounds, FDM 120 Hz, autopilot 40 Hz, guidance 10 Hz. RTF = "
+                "simulated time over this process's CPU time; the ratio is the median over the rounds of the "
+                "runner's RTF over the bare RTF of the same round (target >= 0.8).", "", *table, "",
+                f"Verdict: {json.dumps(verdict)}"]
+        write_doc(args.doc, "Benchmark: fixed-wing batch runner against bare JSBSim", body, load0)
 
 
 if __name__ == "__main__":

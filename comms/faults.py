@@ -165,7 +165,7 @@ class FaultSpec:
         return sum(r.max_s for r in self.rules if isinstance(r, Delay))
 
     @property
-    def loss_rate(self) -> float:
+    def link_loss_p(self) -> float:
         """Long-run fraction of one link's messages lost, the rules taken as independent
         (burst loss at its stationary rate), ignoring their scopes and windows: the worst link."""
         kept = 1.0

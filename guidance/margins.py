@@ -28,11 +28,16 @@ Every input comes from the scenario and the airframe (shoal.guarantee); nothing 
 a hand-tuned number.
 
 The kinematic backend turns instantly but holds each decided turn rate for one step dt.
-The cone condition h_ij >= 0 of a tick says the pair's straight-line relative motion keeps
-at least the radius; in the step, each robot's arc leaves its tangent line by at most
-v (1 - cos(omega_max dt)) / omega_max <= v omega_max dt^2 / 2, so the pair's relative
-position leaves the straight line by at most (v_i + v_j) omega_max dt^2 / 2, which
-:func:`step_margin` bounds over the swarm and the law adds to the radius (guidance.step_margin).
+The cone condition h_ij >= 0 of a tick speaks of the pair's straight-line relative motion.
+In the step, a robot at speed v and turn rate omega is at time tau displaced from where
+straight-line motion would have put it by e(tau) = v int_0^tau (u(psi + omega s) - u(psi)) ds,
+u the unit heading vector; |u(a) - u(b)| <= |a - b| gives |e| <= v |omega| tau^2 / 2, and
+|e| <= 2 v tau always. The pair's relative position therefore leaves straight-line motion by
+at most (v_i + v_j) dt min(omega_max dt / 2, 2) <= v_max dt min(omega_max dt, 4), which
+:func:`step_margin` returns and the law adds to the radius (guidance.step_margin). This
+covers the hold only: it assumes the cone condition held at the tick against the widened
+radius (not so on ticks where the combined constraint is infeasible under omega_max), and
+with guidance.lead_s > 0 the cone acts on the predicted states.
 """
 
 from __future__ import annotations
@@ -119,9 +124,12 @@ def radius_margin(v_close_m_s: float, roll_delay_s: float, dt_s: float, lead_s: 
 
 def step_margin(v_max: float, omega_max: float, dt: float) -> float:
     """The radius margin for one held step of a turn-rate-limited unicycle pair: the most the
-    pair's relative position leaves straight-line motion in one step, v_max omega_max dt^2
-    (the module's docstring; units: those of v_max x dt)."""
-    for name, val in (("v_max", v_max), ("omega_max", omega_max), ("dt", dt)):
+    pair's relative position leaves straight-line motion in one step,
+    v_max dt min(omega_max dt, 4) (the module's docstring). Units: v_max in L/T (or m/s),
+    omega_max in rad per T (may be inf: no limit), dt in T; the margin in L (or m)."""
+    for name, val in (("v_max", v_max), ("dt", dt)):
         if not (math.isfinite(val) and val >= 0.0):
             raise ValueError(f"{name} must be a finite number >= 0, got {val!r}")
-    return float(v_max) * float(omega_max) * float(dt) ** 2
+    if math.isnan(omega_max) or omega_max < 0.0:
+        raise ValueError(f"omega_max must be a number >= 0 (inf: no limit), got {omega_max!r}")
+    return float(v_max) * float(dt) * min(float(omega_max) * float(dt), 4.0)

@@ -32,6 +32,12 @@ class Grid:
         return self.cols[name]
 
 
+# time (s, or the kinematic scenarios' T) a robot must have been free of constraints before
+# the final window to count as "free" there. Chosen, not derived: with the one-step margin a
+# mother-ship robot left its last overtake 0.1 T before the final window at |phi| = 1.5
+# (band 0.6), and a robot's return to the path takes a few T
+FREE_RECOVERY = 3.0
+
 def load_grid(path: str | Path) -> Grid:
     """Read trajectory.parquet into (T, N) arrays, checking every tick holds all robots."""
     tab = read_table(path)
@@ -165,8 +171,10 @@ def summarize(out_dir: str | Path, sc: Scenario) -> dict:
     if "nbr_age_max" in grid.cols and bound is not None:
         res["stale_age_bound_s"] = bound
         res["stale_beyond_bound_robot_ticks"] = int(np.sum(active & (grid["nbr_age_max"] > bound)))
-    # robots engaged in no C3BF constraint during the final window ("free")
-    free = (grid["n_constraints"][final].max(axis=0) == 0) & active[-1]
+    # robots engaged in no C3BF constraint during the final window nor the FREE_RECOVERY
+    # before it ("free": one whose overtake ended a moment ago is still on its way back)
+    recent = grid.t >= grid.t[-1] - sc.final_window_s - FREE_RECOVERY
+    free = (grid["n_constraints"][recent].max(axis=0) == 0) & active[-1]
     res["n_free_at_end"] = int(free.sum())
     res["final_max_abs_path_error_free"] = float(e[final][:, free].max()) if free.any() else 0.0
     res["final_max_abs_orbit_error_free"] = float(orbit_err[final][:, free].max()) if free.any() else 0.0

@@ -113,17 +113,21 @@ class _Terminated(KeyboardInterrupt):
 
 
 def _raise_terminated(signum, frame) -> None:
+    import signal
+
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)  # a second SIGTERM during the clean-up kills
     raise _Terminated()
 
 
-def _interrupt_on_sigterm() -> None:
+def _interrupt_on_sigterm():
     """SIGTERM stops a long command like Ctrl-C does (workers stopped, files closed), instead
-    of killing the process where it stands."""
+    of killing the process where it stands. Returns the previous handler (None: not set)."""
     import signal
     import threading
 
-    if threading.current_thread() is threading.main_thread():
-        signal.signal(signal.SIGTERM, _raise_terminated)
+    if threading.current_thread() is not threading.main_thread():
+        return None
+    return signal.signal(signal.SIGTERM, _raise_terminated)
 
 
 def main_sweep(args: argparse.Namespace) -> int:
@@ -134,10 +138,12 @@ def main_sweep(args: argparse.Namespace) -> int:
     if args.jobs is not None and args.jobs < 1:
         print(f"shoal: error: --jobs must be >= 1, got {args.jobs}", file=sys.stderr)
         return 2
+    import signal
+
+    previous = _interrupt_on_sigterm()
     try:
         sw = load_sweep(args.sweep, seeds=args.seeds, duration_s=args.duration)
         failed = 0
-        _interrupt_on_sigterm()
         if not args.report_only:
             res = run_sweep(sw, args.out, jobs=args.jobs, keep_logs=args.keep_logs,
                             progress=None if args.quiet else _sweep_progress)
@@ -155,6 +161,9 @@ def main_sweep(args: argparse.Namespace) -> int:
         print(f"\nshoal: {'terminated' if isinstance(exc, _Terminated) else 'interrupted'}; finished runs "
               f"are in {args.out}/results.csv, the same command resumes", file=sys.stderr)
         return 143 if isinstance(exc, _Terminated) else 130
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
     return 1 if failed else 0
 
 

@@ -111,10 +111,12 @@ def assess(sc: Scenario) -> Assessment | None:
                                 f"which the margin does not bound (docs/fixed_wing.md, item 5)")
     turb_w20 = ac.turbulence.windspeed_20ft_m_s if ac.turbulence is not None else 0.0
     disturbance = {"wind_m_s": wind, "turbulence_w20_m_s": turb_w20, "delay_s": comm,
-                   "loss_p": sc.faults.loss_rate if sc.faults is not None else 0.0}
+                   "loss_p": sc.faults.link_loss_p if sc.faults is not None else 0.0}
     env = load_envelope()
     if env is not None:
-        warnings += envelope_warnings(disturbance, env)
+        setup = {"n_aircraft": sc.n,
+                 "vertical_layer_m": ac.vertical.layer_m if ac.vertical is not None else None}
+        warnings += envelope_warnings(disturbance, env, setup)
     if wind + gust / math.sqrt(2.0) >= v_min:
         warnings.append(f"mean wind {wind:.1f} m/s plus gusts reaches the slowest airspeed {v_min:g} m/s: "
                         f"an aircraft can be blown backwards and the heading-rate conversion breaks down")
@@ -128,8 +130,12 @@ _AXIS_NAMES = {"wind_m_s": ("mean wind", "m/s", 1.0), "turbulence_w20_m_s": ("tu
                "delay_s": ("delay", "s", 1.0), "loss_p": ("loss", "%", 100.0)}
 
 
+MIN_COVER_SWARMS = 20  # a clean point flown on fewer swarms covers nothing
+
+
 def load_envelope(path: Path = ENVELOPE_FILE) -> dict | None:
-    """The measured envelope written by sweeps/envelope_report.py (None if there is none)."""
+    """The measured envelope written by sweeps/envelope_report.py (None if there is none),
+    checked: every point has finite, non-negative axes and at least one swarm."""
     try:
         env = json.loads(path.read_text())
     except FileNotFoundError:
@@ -139,6 +145,24 @@ def load_envelope(path: Path = ENVELOPE_FILE) -> dict | None:
             from None
     if not isinstance(env, dict) or not isinstance(env.get("points"), list):
         raise ShoalError(f"{path}: not an envelope file (no 'points' list); rerun sweeps/envelope_report.py")
+
+    def bad(what: str):
+        return ShoalError(f"{path}: {what}; rerun sweeps/envelope_report.py")
+
+    if env.get("axes") != list(_AXIS_NAMES):
+        raise bad(f"axes {env.get('axes')!r}, expected {list(_AXIS_NAMES)}")
+    for key in ("r_m", "scenario", "date", "settings"):
+        if key not in env:
+            raise bad(f"no {key!r}")
+    for k, p in enumerate(env["points"]):
+        try:
+            vals = [float(p[a]) for a in _AXIS_NAMES] + [float(p["min_separation_m"])]
+            counts = [p["swarms"], p["with_violation"], p["pair_ticks"]]
+        except (KeyError, TypeError, ValueError) as exc:
+            raise bad(f"point {k} is incomplete ({exc!r})") from None
+        if not all(math.isfinite(v) and v >= 0 for v in vals) or not all(
+                isinstance(c, int) and c >= 0 for c in counts) or counts[0] < 1 or counts[1] > counts[0]:
+            raise bad(f"point {k} has an invalid value: {p}")
     return env
 
 
@@ -147,26 +171,41 @@ def _describe(point: dict) -> str:
     return ", ".join(parts) or "still air, perfect comms"
 
 
-def envelope_warnings(disturbance: dict, env: dict) -> list[str]:
+def envelope_warnings(disturbance: dict, env: dict, settings: dict | None = None) -> list[str]:
     """Warnings for a scenario on the measured envelope's axes (wind, turbulence, delay, loss).
 
     More disturbance is taken as never safer: a measured condition the scenario meets or
     exceeds on every axis, and at which held-out swarms had a violation, is cited (the worst
-    such by rate); if no clean measured condition is at least as disturbed on every axis,
-    the scenario lies outside what was measured."""
+    such by rate); if no clean measured condition flown on at least MIN_COVER_SWARMS swarms
+    is at least as disturbed on every axis, the scenario lies outside what was measured.
+    ``settings`` (n_aircraft, vertical_layer_m) are compared with the envelope's: a scenario
+    with more aircraft, or without the vertical layer the envelope was flown with, is not
+    covered by its clean points either."""
     axes = list(_AXIS_NAMES)
     tol = 1e-9
+    out = []
+    same_setup = True
+    have = env.get("settings") or {}
+    if settings is not None:
+        if settings.get("n_aircraft", 0) > have.get("n_aircraft", math.inf):
+            same_setup = False
+            out.append(f"measured envelope (docs/envelope.md): flown with {have['n_aircraft']} aircraft, this "
+                       f"scenario has {settings['n_aircraft']}: its clean figures do not cover it")
+        if have.get("vertical_layer_m") is not None and settings.get("vertical_layer_m") is None:
+            same_setup = False
+            out.append(f"measured envelope (docs/envelope.md): flown with the vertical layer on "
+                       f"([aircraft.vertical] layer_m = {have['vertical_layer_m']:g}); this scenario has it "
+                       f"off, so its clean figures do not cover it")
     covered = [p for p in env["points"] if all(disturbance[a] >= p[a] - tol for a in axes)]
     failing = [p for p in covered if p["with_violation"] > 0]
-    out = []
     if failing:
         p = max(failing, key=lambda q: q["with_violation"] / q["swarms"])
         out.append(f"measured envelope (docs/envelope.md): at {_describe(p)}, {p['with_violation']} of "
                    f"{p['swarms']} held-out fixed-wing mother-ship swarms had a pair closer than r "
                    f"(worst {p['min_separation_m']:.2f} m for r = {env['r_m']:g} m); this scenario "
                    f"({_describe(disturbance)}) is at least as disturbed: collisions are to be expected")
-    elif not any(p["with_violation"] == 0 and all(p[a] >= disturbance[a] - tol for a in axes)
-                 for p in env["points"]):
+    elif same_setup and not any(p["with_violation"] == 0 and p["swarms"] >= MIN_COVER_SWARMS
+                                and all(p[a] >= disturbance[a] - tol for a in axes) for p in env["points"]):
         out.append(f"measured envelope (docs/envelope.md): no clean measured condition covers this "
                    f"scenario ({_describe(disturbance)}); its safety is not measured")
     return out

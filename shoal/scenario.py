@@ -233,7 +233,7 @@ GUIDANCE_KEYS = {
                    doc="the C3BF acts on the pair's states predicted this far ahead along each robot's "
                        "measured turn (compensates the roll response's delay; 0: the seed's law)"),
     "step_margin": _Key("bool", default=True,
-                        doc="kinematic backend: widen the C3BF radius by v_max omega_max dt^2, the most one "
+                        doc="kinematic backend: widen the C3BF radius by v_max dt min(omega_max dt, 4), the most one "
                             "held step moves a pair off straight-line motion (guidance.margins.step_margin; "
                             "false: the seed's law)"),
 }

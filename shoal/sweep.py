@@ -546,7 +546,9 @@ def read_results(path: str | Path) -> tuple[list[str] | None, list[dict[str, str
     with p.open(newline="") as f:
         reader = csv.DictReader(f)
         header = list(reader.fieldnames or [])
-        rows = [r for r in reader if r.get("status") in ("ok", "error") and None not in r]
+        # a row cut short has None for its missing fields (None as a key: too many fields)
+        rows = [r for r in reader if r.get("status") in ("ok", "error") and None not in r
+                and None not in r.values()]
     return header, rows
 
 
@@ -732,9 +734,14 @@ def _run_pool(tasks: list[tuple[RunSpec, dict]], jobs: int, record) -> None:
                 row = {"status": "error", "error": f"{type(exc).__name__}: {exc}", "wall_time_s": 0.0}
             record(run, row)
     except BaseException:  # Ctrl-C or SIGTERM: drop what has not started; the rows written stay
+        # the runs in flight too (a resumed sweep redoes them); taken before shutdown(), which
+        # forgets the executor's processes
+        in_flight = list((getattr(ex, "_processes", None) or {}).values())
+        for proc in in_flight:
+            proc.terminate()
         ex.shutdown(wait=False, cancel_futures=True)
-        for proc in list((getattr(ex, "_processes", None) or {}).values()):
-            proc.terminate()  # the runs in flight too: a resumed sweep redoes them
+        for proc in in_flight:
+            proc.join(timeout=5.0)
         raise
     else:
         ex.shutdown(wait=True)

@@ -41,6 +41,8 @@ CONDITIONS = {
     "wind10_turb": "10 m/s constant wind (east) + MIL-F-8785C turbulence (W20 = 10 m/s, severity 3)",
     "delay1000": "1 s fixed delay on every neighbour link, stale measures on",
     "loss60": "60 % independent loss on every neighbour link, stale measures on",
+    "correct": "kinematic, the correct GVF law",
+    "published": "kinematic, the published GVF law",
 }
 
 # the axes of shoal/envelope.json: how far one condition departs from still air, perfect comms
@@ -63,12 +65,20 @@ def envelope_points(*dirs: Path) -> list[dict]:
     """One entry per measured condition (pooled over the directories): its axes, the swarms,
     how many had a violation, the pair-ticks and the worst min separation."""
     pooled: dict[tuple, dict] = {}
+    seen: set[str] = set()
     for d in dirs:
         for var, rows in _rows(d).items():
             for r in rows:
-                if r["status"] != "ok":
+                if r["status"] != "ok" or r["run_id"] in seen:  # a directory given twice counts once
                     continue
+                seen.add(r["run_id"])
+                for col in ("separation_violations", "min_separation"):
+                    if not math.isfinite(_f(r.get(col))):
+                        raise SystemExit(f"envelope_report: {d}/results.csv, run {r['run_id']}: {col} is "
+                                         f"{r.get(col)!r}, not a number")
                 c = _condition(r)
+                if not all(math.isfinite(c[a]) and c[a] >= 0 for a in AXES):
+                    raise SystemExit(f"envelope_report: {d}/results.csv, run {r['run_id']}: condition {c}")
                 key = tuple(c[a] for a in AXES)
                 e = pooled.setdefault(key, {**c, "variants": [], "swarms": 0, "with_violation": 0,
                                             "pair_ticks": 0, "min_separation_m": math.inf})
@@ -128,10 +138,12 @@ def _table(by: dict[str, list[dict]]) -> list[str]:
         inf = [_f(r.get("infeasible_robot_ticks")) for r in ok]
         inf = [x for x in inf if math.isfinite(x)]
         q = lambda p: quantile(seps, p)  # noqa: E731
+        rs = [_f(r["r"]) for r in ok]
+        nd = 3 if rs and min(rs) < 5.0 else 2  # millimetres matter at the kinematic r = 0.6
         lines.append("| " + " | ".join([
             CONDITIONS.get(var, var), str(len(ok)), str(sum(v > 0 for v in viol)), str(sum(viol)),
-            f"{q(0.0):.2f} / {q(0.05):.2f} / {q(0.5):.2f}" if ok else "-",
-            f"{min(hor):.2f}" if hor else "-",
+            f"{q(0.0):.{nd}f} / {q(0.05):.{nd}f} / {q(0.5):.{nd}f}" if ok else "-",
+            f"{min(hor):.{nd}f}" if hor else "-",
             str(sum(1 for v in vert if math.isfinite(v) and v > 0)) if any(math.isfinite(v) for v in vert) else "-",
             f"{sum(inf) / len(inf):.0f}" if inf else "-",
             str(len(rows) - len(ok))]) + " |")
@@ -235,11 +247,16 @@ def main(argv=None) -> int:
     if args.points:
         pts = envelope_points(args.holdout, *args.points)
         text += _envelope_section(pts, r)
+        first = next(x for rows in by.values() for x in rows if x["status"] == "ok")
+        layer = _f(first.get("aircraft.vertical.layer_m"))
         env = {"written_by": cmd, "date": now, "machine": _machine(), "r_m": r,
                "scenario": "scenarios/fw_mother_ship.toml with the settings of " + str(
                    args.sweep.relative_to(ROOT) if args.sweep.is_relative_to(ROOT) else args.sweep),
+               # what every point shares, which shoal check compares a scenario against
+               "settings": {"n_aircraft": int(_f(first["n_robots"])),
+                            "vertical_layer_m": layer if math.isfinite(layer) else None},
                "axes": list(AXES), "points": pts}
-        args.json.write_text(json.dumps(env, indent=1) + "\n")
+        args.json.write_text(json.dumps(env, indent=1, allow_nan=False) + "\n")
         print(f"wrote {args.json}")
     for spec in args.claim:
         label, _, d = spec.partition("=")

@@ -24,7 +24,8 @@ def _pt(wind=0.0, turb=0.0, delay=0.0, loss=0.0, bad=0, n=20):
             "swarms": n, "with_violation": bad, "pair_ticks": 3 * bad, "min_separation_m": 5.0 if bad else 15.0}
 
 
-ENV = {"r_m": 12.0, "scenario": "test", "date": "today", "points": [
+ENV = {"r_m": 12.0, "scenario": "test", "date": "today", "axes": list(AXES),
+       "settings": {"n_aircraft": 50, "vertical_layer_m": 13.0}, "points": [
     _pt(), _pt(wind=6.0), _pt(wind=6.0, turb=6.0, bad=2, n=100), _pt(delay=0.1), _pt(delay=0.25, bad=1),
     _pt(loss=0.3, bad=2)]}
 
@@ -55,6 +56,24 @@ def test_a_condition_no_measured_point_covers_is_said_to_be_unmeasured():
     assert "not measured" in w
 
 
+def test_a_clean_point_on_few_swarms_covers_nothing():
+    thin = {**ENV, "points": [_pt(), _pt(wind=8.0, n=8)]}
+    (w,) = envelope_warnings(_d(wind=8.0), thin)
+    assert "not measured" in w
+    assert envelope_warnings(_d(wind=8.0), {**thin, "points": [_pt(), _pt(wind=8.0, n=20)]}) == []
+
+
+def test_a_scenario_set_up_unlike_the_envelope_is_not_covered_by_it():
+    ws = envelope_warnings(_d(), ENV, {"n_aircraft": 50, "vertical_layer_m": None})
+    assert len(ws) == 1 and "vertical layer on" in ws[0]
+    ws = envelope_warnings(_d(), ENV, {"n_aircraft": 200, "vertical_layer_m": 13.0})
+    assert len(ws) == 1 and "flown with 50 aircraft" in ws[0] and "200" in ws[0]
+    assert envelope_warnings(_d(), ENV, {"n_aircraft": 20, "vertical_layer_m": 13.0}) == []
+    # a failing point is cited whatever the setup
+    ws = envelope_warnings(_d(loss=0.3), ENV, {"n_aircraft": 50, "vertical_layer_m": None})
+    assert any("collisions are to be expected" in w for w in ws)
+
+
 def test_a_broken_envelope_file_is_a_clear_error(tmp_path):
     assert load_envelope(tmp_path / "absent.json") is None
     bad = tmp_path / "e.json"
@@ -64,6 +83,17 @@ def test_a_broken_envelope_file_is_a_clear_error(tmp_path):
     bad.write_text(json.dumps({"points": 3}))
     with pytest.raises(ShoalError, match="no 'points' list"):
         load_envelope(bad)
+    for broken, what in [({**ENV, "axes": ["wind_m_s"]}, "axes"),
+                         ({k: v for k, v in ENV.items() if k != "r_m"}, "'r_m'"),
+                         ({**ENV, "points": [{"wind_m_s": 1.0}]}, "incomplete"),
+                         ({**ENV, "points": [_pt(n=0)]}, "invalid value"),
+                         ({**ENV, "points": [_pt(bad=3, n=2)]}, "invalid value"),
+                         ({**ENV, "points": [{**_pt(), "delay_s": -1.0}]}, "invalid value")]:
+        bad.write_text(json.dumps(broken))
+        with pytest.raises(ShoalError, match=what):
+            load_envelope(bad)
+    bad.write_text(json.dumps(ENV))
+    assert load_envelope(bad) == ENV
 
 
 def test_the_shipped_envelope_is_well_formed_and_has_the_judged_conditions():
@@ -97,5 +127,8 @@ def test_shoal_check_warns_about_the_judged_conditions_the_envelope_failed():
         assert all(w in a.warnings for w in expected)
         failing = [p for p in env["points"] if p["with_violation"] and all(a.disturbance[k] >= p[k] for k in AXES)]
         assert bool(failing) == any("collisions are to be expected" in w for w in a.warnings)
-    still = assess(_mother_ship())
+    # still air with the layer the envelope was flown with: covered, no envelope warning
+    still = assess(_mother_ship(**{"aircraft.vertical.layer_m": 13.0}))
     assert not any("measured envelope" in w for w in still.warnings)
+    # the shipped file has the layer off: said so
+    assert any("vertical layer on" in w for w in assess(_mother_ship()).warnings)

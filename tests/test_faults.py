@@ -168,5 +168,5 @@ def test_the_loss_rate_combines_the_rules_as_independent_losses():
 
     spec = FaultSpec(rules=(Loss(p=0.3), Delay(delay_s=0.1), BurstLoss(p_enter=0.1, p_exit=0.4)))
     # burst loss at its stationary rate 0.1 / 0.5 = 0.2; kept = 0.7 x 0.8
-    assert spec.loss_rate == pytest.approx(1 - 0.7 * 0.8)
-    assert FaultSpec().loss_rate == 0.0
+    assert spec.link_loss_p == pytest.approx(1 - 0.7 * 0.8)
+    assert FaultSpec().link_loss_p == 0.0

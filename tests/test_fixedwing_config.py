@@ -132,7 +132,8 @@ def test_swarm_spec_limits_come_from_the_bank_limit(tmp_path):
     np.testing.assert_allclose(SwarmSpec.from_scenario(scenario.load(_write(tmp_path, per_group, "g.toml"))).c3bf_r,
                                21.0)
     uni = SwarmSpec.from_scenario(scenario.load(SCENARIOS / "mother_ship.toml"))
-    assert uni.r_cbf is None and uni.c3bf_r is uni.r
+    # kinematic: no airframe margin, only the one-step margin (guidance.margins.step_margin)
+    np.testing.assert_allclose(uni.c3bf_r - uni.r, uni.speed.max() * 6.0 / 3600.0)
 
 
 def _state(vel, speed_air=None):

@@ -159,6 +159,11 @@ def test_the_step_margin_is_the_hand_derivation_for_the_mother_ship():
     assert np.array_equal(SwarmSpec.from_scenario(off).c3bf_r, spec.r)  # the seed's law
     with pytest.raises(ValueError, match="dt"):
         step_margin(1.0, 1.0, -0.1)
+    # no turn-rate limit: the bound of two chords, 4 v_max dt (a scenario may leave omega_max out)
+    assert step_margin(2.0, float("inf"), 0.1) == pytest.approx(0.8)
+    no_limit = _raw(ROOT / "scenarios" / "mother_ship.toml")
+    del no_limit["group"][0]["omega_max_rad_s"]
+    assert np.allclose(SwarmSpec.from_scenario(parse(no_limit)).c3bf_r - spec.r, spec.speed.max() * 4 / 60)
 
 
 def test_two_held_arcs_leave_straight_line_motion_by_at_most_the_step_margin():
@@ -175,3 +180,6 @@ def test_two_held_arcs_leave_straight_line_motion_by_at_most_the_step_margin():
             line = np.stack([v * tau * np.cos(psi), v * tau * np.sin(psi)], -1)
             rel_dev = np.hypot(*((arc[1] - arc[0]) - (line[1] - line[0])))
             assert rel_dev <= step_margin(v.max(), np.abs(om).max(), dt) + 1e-12
+            # and the per-robot bound it rests on is tight to second order: not off by 2
+            # (1e-9: the closed-form arc loses digits to cancellation when omega is near 0)
+            assert np.all(np.hypot(*(arc - line).T) <= 0.5 * v * np.abs(om) * tau ** 2 + 1e-9)

@@ -13,7 +13,7 @@ from guidance import GvfLaw
 from guidance.c3bf import pair_terms
 from guidance.gvf import unit
 from shoal import batch, scenario
-from shoal.analysis import load_grid, lone_orbit_band
+from shoal.analysis import FREE_RECOVERY, load_grid, lone_orbit_band
 from shoal.swarm import SwarmSpec
 
 RUNS = [
@@ -89,18 +89,15 @@ def test_turn_rate_within_documented_limit(run):
     assert np.allclose(rate[both], g["omega"][:-1][both], atol=1e-6)
 
 
-RECOVERY_S = 3.0
-
-
 def test_every_robot_ends_within_its_documented_band(run):
     sc, out, summary, g = run
     spec = SwarmSpec.from_scenario(sc)
     final = g.t >= g.t[-1] - sc.final_window_s
     phi = g["path_error"][final]
     assert np.allclose(phi, sc.path.build().phi(np.stack((g["x"][final], g["y"][final]), -1)))
-    # free: no constraint over the final window nor the RECOVERY_S before it (a robot whose
-    # overtake ended a moment ago is still on its way back to the path)
-    recent = g.t >= g.t[-1] - sc.final_window_s - RECOVERY_S
+    # free: no constraint over the final window nor the FREE_RECOVERY before it (a robot whose
+    # overtake ended a moment ago is still on its way back to the path): as shoal.analysis
+    recent = g.t >= g.t[-1] - sc.final_window_s - FREE_RECOVERY
     free = g["n_constraints"][recent].max(axis=0) == 0
     assert free.any()
     if sc.guidance.gvf_law is GvfLaw.CORRECT:

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from shoal import cli, scenario
-from shoal.sweep import SweepError, load_sweep, run_sweep, run_one, set_dotted
+from shoal.sweep import SweepError, load_sweep, read_results, run_sweep, run_one, set_dotted
 
 ROOT = Path(__file__).resolve().parents[1]
 MOTHER_SHIP = ROOT / "scenarios" / "mother_ship.toml"
@@ -261,7 +261,8 @@ def test_a_stopped_sweep_leaves_no_worker_flying(tmp_path, sig):
     import sys
     import time
 
-    f = _write(tmp_path, 'seeds = 4\nseed_key = "speeds.shuffle_seed"\n')  # 70 s runs: far longer than the test
+    # 600 s runs (some 30 CPU-s each): both are in flight when the signal comes
+    f = _write(tmp_path, 'seeds = 4\nseed_key = "speeds.shuffle_seed"\nduration_s = 600.0\n')
     out = tmp_path / "out"
     proc = subprocess.Popen([sys.executable, "-m", "shoal.cli", "sweep", str(f), "--out", str(out), "--jobs", "2"],
                             cwd=ROOT, stderr=subprocess.PIPE, text=True)
@@ -273,11 +274,16 @@ def test_a_stopped_sweep_leaves_no_worker_flying(tmp_path, sig):
             if proc.poll() is None else set()
     assert len(workers) >= 2, "the sweep never started its workers"
     time.sleep(1.0)
+    sent = time.monotonic()
     proc.send_signal(getattr(signal, sig))
-    _, err = proc.communicate(timeout=30)
+    _, err = proc.communicate(timeout=60)
     if sig == "SIGTERM":
         assert proc.returncode == 143 and "terminated" in err and "resumes" in err
+        # it stopped the runs in flight rather than waiting for them to finish
+        assert time.monotonic() - sent < 10.0
+        assert not [w for w in workers if _alive(w)], "the sweep exited before its workers"
         assert (out / "results.csv").read_text().startswith("run_id,")  # the header is there, not truncated
+        assert not read_results(out / "results.csv")[1]  # no run was recorded as done
     deadline = time.monotonic() + 15
     while any(_alive(w) for w in workers) and time.monotonic() < deadline:
         time.sleep(0.2)

@@ -1,0 +1,42 @@
+"""Write a benchmark's figures into docs/: the table, with the date, the machine and the command."""
+
+from __future__ import annotations
+
+import os
+import platform
+import shlex
+import sys
+from datetime import datetime, timezone
+from pathlib import Path
+
+
+def machine() -> str:
+    """'host: CPU model, N cores, Python x.y.z'."""
+    cpu = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return f"{platform.node() or 'this machine'}: {cpu}, {os.cpu_count()} cores, Python {platform.python_version()}"
+
+
+def load() -> str:
+    try:
+        return "load average " + " / ".join(f"{x:.1f}" for x in os.getloadavg()) + " (1 / 5 / 15 min)"
+    except OSError:
+        return "load average unknown"
+
+
+def write_doc(path: Path, title: str, body: list[str], load_at_start: str) -> None:
+    """``path``: '# title', who wrote it and when, then ``body`` (markdown lines)."""
+    cmd = " ".join(shlex.quote(a) for a in [Path(sys.argv[0]).as_posix(), *sys.argv[1:]])
+    now = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
+    text = [f"# {title}", "",
+            f"Written by `{cmd}` on {now}, on {machine()}; {load_at_start} at the start, {load()} at "
+            "the end. Do not edit by hand: rerun the benchmark.", "", *body, ""]
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text("\n".join(text))
+    print(f"wrote {path}")
