@@ -54,9 +54,9 @@ def measure(n: int, sensing_range: float, steps: int, repeats: int) -> dict:
         sc = dense_scenario(n, sensing_range, steps)
         t0 = time.process_time()  # CPU time: the machine may be shared (one thread: numba runs serial)
         res = batch.run(sc, None)
-        wall = time.process_time() - t0
-        best = wall if best is None else min(best, wall)
-    return {"n": n, "sensing_range": sensing_range, "steps": steps, "wall_s": best,
+        cpu = time.process_time() - t0
+        best = cpu if best is None else min(best, cpu)
+    return {"n": n, "sensing_range": sensing_range, "steps": steps, "cpu_s": best,
             "agent_steps_per_s": n * steps / best, "us_per_agent_step": 1e6 * best / (n * steps),
             "neighbour_list_builds": res.summary["neighbour_list_builds"]}
 

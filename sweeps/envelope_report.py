@@ -16,8 +16,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
-import platform
 import shlex
 import sys
 from datetime import datetime, timezone
@@ -25,7 +23,9 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "benchmarks"))
 
+from _doc import machine  # noqa: E402
 from shoal.report import quantile  # noqa: E402
 from shoal.sweep import read_results  # noqa: E402
 
@@ -97,18 +97,6 @@ def _f(x) -> float:
         return float(x)
     except (TypeError, ValueError):
         return math.nan
-
-
-def _machine() -> str:
-    cpu = platform.processor() or platform.machine()
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return f"{platform.node() or 'this machine'}: {cpu}, {os.cpu_count()} cores, Python {platform.python_version()}"
 
 
 def _rows(out_dir: Path) -> dict[str, list[dict]]:
@@ -225,7 +213,7 @@ def main(argv=None) -> int:
     text = [
         "# Fixed-wing safety envelope: measured",
         "",
-        f"Written by `{cmd}` on {now}, on {_machine()}. Do not edit by hand: rerun the script.",
+        f"Written by `{cmd}` on {now}, on {machine()}. Do not edit by hand: rerun the script.",
         "",
         f"The judged figures come from `{args.sweep.relative_to(ROOT) if args.sweep.is_relative_to(ROOT) else args.sweep}`: "
         "the fixed-wing mother ship "
@@ -249,7 +237,7 @@ def main(argv=None) -> int:
         text += _envelope_section(pts, r)
         first = next(x for rows in by.values() for x in rows if x["status"] == "ok")
         layer = _f(first.get("aircraft.vertical.layer_m"))
-        env = {"written_by": cmd, "date": now, "machine": _machine(), "r_m": r,
+        env = {"written_by": cmd, "date": now, "machine": machine(), "r_m": r,
                "scenario": "scenarios/fw_mother_ship.toml with the settings of " + str(
                    args.sweep.relative_to(ROOT) if args.sweep.is_relative_to(ROOT) else args.sweep),
                # what every point shares, which shoal check compares a scenario against
