@@ -96,7 +96,10 @@ def test_assessment_of_the_shipped_mother_ship(tmp_path):
     t_d = measure_step(min(speeds), 0.0, 0.5 * sc.aircraft.bank_cmd_limit_rad).delay_s
     assert a.design.total_m == pytest.approx(a.design.v_close_m_s * (t_d + 0.05 - 0.3))
     assert a.reversal.total_m > a.design.total_m
-    assert a.warnings == []  # 6 m covers the design margin
+    # 6 m covers the design margin; the only warning is that the measured envelope was flown
+    # with the vertical layer on, which the shipped file leaves off (tests/test_envelope.py)
+    assert [w for w in a.warnings if not w.startswith("measured envelope")] == []
+    assert len(a.warnings) == 1 and "vertical layer on" in a.warnings[0]
 
 
 def test_assessment_warns_where_an_assumption_fails(tmp_path):
