@@ -247,12 +247,12 @@ def main(argv=None) -> int:
         args.json.write_text(json.dumps(env, indent=1, allow_nan=False) + "\n")
         print(f"wrote {args.json}")
     for spec in args.claim:
-        label, _, d = spec.partition("=")
+        label, _, d = spec.rpartition("=")
         tb = _rows(Path(d))
         if tb:
             text += [f"## {label}", "", *_table(tb), ""]
     for spec in args.also:
-        label, _, d = spec.partition("=")
+        label, _, d = spec.rpartition("=")
         tb = _rows(Path(d))
         if tb:
             text += [f"## {label} (not part of the claim)", "", *_table(tb), ""]
