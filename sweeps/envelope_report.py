@@ -211,7 +211,7 @@ def main(argv=None) -> int:
     cmd = " ".join(shlex.quote(a) for a in ["sweeps/envelope_report.py", *(argv if argv is not None else sys.argv[1:])])
     now = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
     text = [
-        "# Fixed-wing safety envelope: measured",
+        "# Safety on held-out swarms, and the fixed-wing envelope: measured",
         "",
         f"Written by `{cmd}` on {now}, on {machine()}. Do not edit by hand: rerun the script.",
         "",
@@ -223,7 +223,9 @@ def main(argv=None) -> int:
         "A violation is a pair-tick (two active aircraft at one logged 0.1 s tick) closer than r, "
         "recomputed from each run's trajectory.parquet (3D distance with the vertical layer; "
         "'horizontal min' is the plane's). Zero violations over N swarms bound the rate of swarms with a "
-        "violation under these conditions at about 3/N (95 %), they do not show it is zero.",
+        "violation under these conditions at about 3/N (95 %), they do not show it is zero. "
+        "The other held-out claims (each with its own sweep file) and the tuning sets follow as their "
+        "own sections; the kinematic sections' separations are in the seed's length unit L.",
         "",
         "## Held-out shuffles (the claim)",
         "",
