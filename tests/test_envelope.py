@@ -12,7 +12,7 @@ from shoal.guarantee import ENVELOPE_FILE, assess, envelope_warnings, load_envel
 import tomllib
 from pathlib import Path
 
-from shoal.sweep import set_dotted
+from shoal.sweep import load_sweep, set_dotted
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -105,6 +105,9 @@ def test_the_shipped_envelope_is_well_formed_and_has_the_judged_conditions():
     conditions = {tuple(p[a] for a in AXES): p for p in env["points"]}
     for judged in [(0, 0, 0, 0), (6, 6, 0, 0), (0, 0, 0.25, 0), (0, 0, 0, 0.3)]:
         assert judged in conditions and conditions[judged]["swarms"] >= 50
+    # still air and the wind with turbulence were flown on all of the judged file's shuffles
+    judged_seeds = len(load_sweep(ROOT / "sweeps" / "fw_envelope_holdout.toml").seeds)
+    assert conditions[(0, 0, 0, 0)]["swarms"] == conditions[(6, 6, 0, 0)]["swarms"] == judged_seeds == 100
 
 
 def _mother_ship(**overrides):
