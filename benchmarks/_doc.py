@@ -1,4 +1,5 @@
-"""Write a benchmark's figures into docs/: the table, with the date, the machine and the command."""
+"""Write measured figures into docs/ (the benchmarks, sweeps/seed_report.py): the table, with the
+date, the machine, its load and the command."""
 
 from __future__ import annotations
 
@@ -36,7 +37,7 @@ def write_doc(path: Path, title: str, body: list[str], load_at_start: str) -> No
     now = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
     text = [f"# {title}", "",
             f"Written by `{cmd}` on {now}, on {machine()}; {load_at_start} at the start, {load()} at "
-            "the end. Do not edit by hand: rerun the benchmark.", "", *body, ""]
+            "the end. Do not edit by hand: rerun the command.", "", *body, ""]
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text("\n".join(text))
     print(f"wrote {path}")

@@ -38,6 +38,7 @@ class Grid:
 # (band 0.6), and a robot's return to the path takes a few T
 FREE_RECOVERY = 3.0
 
+
 def load_grid(path: str | Path) -> Grid:
     """Read trajectory.parquet into (T, N) arrays, checking every tick holds all robots."""
     tab = read_table(path)

@@ -13,7 +13,9 @@ from __future__ import annotations
 
 import argparse
 import json
+import signal
 import sys
+import threading
 from pathlib import Path
 
 from guidance import GvfLaw
@@ -113,8 +115,6 @@ class _Terminated(KeyboardInterrupt):
 
 
 def _raise_terminated(signum, frame) -> None:
-    import signal
-
     signal.signal(signal.SIGTERM, signal.SIG_DFL)  # a second SIGTERM during the clean-up kills
     raise _Terminated()
 
@@ -122,9 +122,6 @@ def _raise_terminated(signum, frame) -> None:
 def _interrupt_on_sigterm():
     """SIGTERM stops a long command like Ctrl-C does (workers stopped, files closed), instead
     of killing the process where it stands. Returns the previous handler (None: not set)."""
-    import signal
-    import threading
-
     if threading.current_thread() is not threading.main_thread():
         return None
     return signal.signal(signal.SIGTERM, _raise_terminated)
@@ -138,8 +135,6 @@ def main_sweep(args: argparse.Namespace) -> int:
     if args.jobs is not None and args.jobs < 1:
         print(f"shoal: error: --jobs must be >= 1, got {args.jobs}", file=sys.stderr)
         return 2
-    import signal
-
     previous = _interrupt_on_sigterm()
     try:
         sw = load_sweep(args.sweep, seeds=args.seeds, duration_s=args.duration)

@@ -27,6 +27,13 @@ from guidance.margins import Margin, closing_speed, radius_margin, relative_gust
 from shoal.errors import ShoalError
 from shoal.scenario import Scenario
 
+ENVELOPE_FILE = Path(__file__).with_name("envelope.json")
+# the measured envelope's axes (sweeps/envelope_report.py writes them): how far a condition
+# departs from still air, perfect comms; name, unit and scale for the messages
+ENVELOPE_AXES = {"wind_m_s": ("mean wind", "m/s", 1.0), "turbulence_w20_m_s": ("turbulence W20", "m/s", 1.0),
+                 "delay_s": ("delay", "s", 1.0), "loss_p": ("loss", "%", 100.0)}
+MIN_COVER_SWARMS = 20  # a clean point flown on fewer swarms covers nothing
+
 
 @dataclass(frozen=True)
 class Assessment:
@@ -125,14 +132,6 @@ def assess(sc: Scenario) -> Assessment | None:
                       None if env is None else f"{env['scenario']}, {len(env['points'])} conditions, {env['date']}")
 
 
-ENVELOPE_FILE = Path(__file__).with_name("envelope.json")
-_AXIS_NAMES = {"wind_m_s": ("mean wind", "m/s", 1.0), "turbulence_w20_m_s": ("turbulence W20", "m/s", 1.0),
-               "delay_s": ("delay", "s", 1.0), "loss_p": ("loss", "%", 100.0)}
-
-
-MIN_COVER_SWARMS = 20  # a clean point flown on fewer swarms covers nothing
-
-
 def load_envelope(path: Path = ENVELOPE_FILE) -> dict | None:
     """The measured envelope written by sweeps/envelope_report.py (None if there is none),
     checked: every point has finite, non-negative axes and at least one swarm."""
@@ -149,14 +148,14 @@ def load_envelope(path: Path = ENVELOPE_FILE) -> dict | None:
     def bad(what: str):
         return ShoalError(f"{path}: {what}; rerun sweeps/envelope_report.py")
 
-    if env.get("axes") != list(_AXIS_NAMES):
-        raise bad(f"axes {env.get('axes')!r}, expected {list(_AXIS_NAMES)}")
+    if env.get("axes") != list(ENVELOPE_AXES):
+        raise bad(f"axes {env.get('axes')!r}, expected {list(ENVELOPE_AXES)}")
     for key in ("r_m", "scenario", "date", "settings"):
         if key not in env:
             raise bad(f"no {key!r}")
     for k, p in enumerate(env["points"]):
         try:
-            vals = [float(p[a]) for a in _AXIS_NAMES] + [float(p["min_separation_m"])]
+            vals = [float(p[a]) for a in ENVELOPE_AXES] + [float(p["min_separation_m"])]
             counts = [p["swarms"], p["with_violation"], p["pair_ticks"]]
         except (KeyError, TypeError, ValueError) as exc:
             raise bad(f"point {k} is incomplete ({exc!r})") from None
@@ -167,7 +166,7 @@ def load_envelope(path: Path = ENVELOPE_FILE) -> dict | None:
 
 
 def _describe(point: dict) -> str:
-    parts = [f"{name} {point[k] * scale:g} {unit}" for k, (name, unit, scale) in _AXIS_NAMES.items() if point[k] > 0]
+    parts = [f"{name} {point[k] * scale:g} {unit}" for k, (name, unit, scale) in ENVELOPE_AXES.items() if point[k] > 0]
     return ", ".join(parts) or "still air, perfect comms"
 
 
@@ -181,7 +180,7 @@ def envelope_warnings(disturbance: dict, env: dict, settings: dict | None = None
     ``settings`` (n_aircraft, vertical_layer_m) are compared with the envelope's: a scenario
     with more aircraft, or without the vertical layer the envelope was flown with, is not
     covered by its clean points either."""
-    axes = list(_AXIS_NAMES)
+    axes = list(ENVELOPE_AXES)
     tol = 1e-9
     out = []
     same_setup = True

@@ -26,6 +26,7 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
 from _doc import machine  # noqa: E402
+from shoal.guarantee import ENVELOPE_AXES  # noqa: E402
 from shoal.report import quantile  # noqa: E402
 from shoal.sweep import read_results  # noqa: E402
 
@@ -37,24 +38,17 @@ CONDITIONS = {
     "wind6": "6 m/s constant wind (east), no turbulence",
     "wind3_turb": "3 m/s constant wind (east) + MIL-F-8785C turbulence (W20 = 3 m/s, severity 3)",
     "delay100": "100 ms fixed delay on every neighbour link, stale measures on",
-    "loss15": "15 % independent loss on every neighbour link, stale measures on",
-    "wind10_turb": "10 m/s constant wind (east) + MIL-F-8785C turbulence (W20 = 10 m/s, severity 3)",
-    "delay1000": "1 s fixed delay on every neighbour link, stale measures on",
-    "loss60": "60 % independent loss on every neighbour link, stale measures on",
     "correct": "kinematic, the correct GVF law",
     "published": "kinematic, the published GVF law",
 }
 
-# the axes of shoal/envelope.json: how far one condition departs from still air, perfect comms
-AXES = ("wind_m_s", "turbulence_w20_m_s", "delay_s", "loss_p")
+AXES = tuple(ENVELOPE_AXES)  # shoal/envelope.json's axes, as shoal check reads them
 
 
 def _condition(row: dict) -> dict:
     """A run's condition on the envelope's axes, from its override columns."""
-    import json as _json
-
     wind = row.get("aircraft.wind_enu_m_s") or ""
-    w = _json.loads(wind) if wind else [0.0, 0.0, 0.0]
+    w = json.loads(wind) if wind else [0.0, 0.0, 0.0]
     return {"wind_m_s": round(math.hypot(w[0], w[1]), 6),
             "turbulence_w20_m_s": _f(row.get("aircraft.turbulence.windspeed_20ft_m_s") or 0.0),
             "delay_s": _f(row.get("faults.delay.delay_s") or 0.0),

@@ -12,18 +12,16 @@ every figure comes from the run's summary, i.e. from its logged trajectory
 from __future__ import annotations
 
 import argparse
-import shlex
 import shutil
 import sys
 import tempfile
-from datetime import datetime, timezone
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
-from _doc import load, machine  # noqa: E402
+from _doc import load, write_doc  # noqa: E402
 from guidance import GvfLaw  # noqa: E402
 from shoal import scenario  # noqa: E402
 from shoal.cli import main_run  # noqa: E402
@@ -55,14 +53,7 @@ def main(argv=None) -> int:
                             shutil.copy(src, img / f"{stem}{suffix}_{kind}.png")
                 print(f"{name} {law.value}: min separation {s['min_separation']:.3f}, "
                       f"violations {s['separation_violations']}", file=sys.stderr)
-    cmd = " ".join(shlex.quote(a) for a in ["sweeps/seed_report.py", *(argv if argv is not None else sys.argv[1:])])
-    now = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
     text = [
-        "# The seed's three simulations: measured",
-        "",
-        f"Written by `{cmd}` on {now}, on {machine()}; {load0} at the start, {load()} at the end. "
-        "Do not edit by hand: rerun the script.",
-        "",
         "One run per scenario and GVF law, the shipped scenario files (the seed's published "
         "parameters, sources in each file's header; the one-step margin on, docs/architecture.md "
         "item 14). phi is the path's implicit function, 0 on the path; \"free\" robots are those "
@@ -81,9 +72,7 @@ def main(argv=None) -> int:
             f"{s['final_max_abs_path_error_free']:.3f} | {s['final_max_abs_orbit_error']:.3f} / "
             f"{s['final_max_abs_orbit_error_free']:.3f} | {s['max_abs_omega']:.2f} ({s['omega_limit']:g}) | "
             f"{s['wall_time_s']:.1f} | {s['real_time_factor']:.1f} |")
-    text.append("")
-    args.out.write_text("\n".join(text))
-    print(f"wrote {args.out}")
+    write_doc(args.out, "The seed's three simulations: measured", text, load0)
     return 0
 
 
