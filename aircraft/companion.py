@@ -22,7 +22,8 @@ Like the vehicle, :meth:`Companion.step` takes the time step as an argument, nev
 blocks and never sleeps, so vehicle and companion can run in lockstep;
 :meth:`Companion.spin` is the wall-clock loop for real-time use.
 
-From the shell (stream a constant bank to a vehicle for 20 s)::
+From the shell (stream a constant bank to a flying vehicle for 20 s; it sends no arm
+command unless given ``--arm``)::
 
     python -m aircraft.companion --vehicle 127.0.0.1:14550 --sysid 1 --bank-deg 25 --duration 20
 """
@@ -50,6 +51,7 @@ from comms.mavlink_link import LinkCounters, UdpLink, parse_host_port
 from comms.mavlink_messages import (
     Attitude,
     CommandAck,
+    CommandInt,
     CommandLong,
     GlobalPositionInt,
     Heartbeat,
@@ -101,6 +103,8 @@ class CompanionConfig:
     telemetry_hz : ``(message id, Hz)`` to request once the vehicle is heard.
     command_retry_s, command_attempts : resend a command after this long without an ACK,
         up to this many sends in all.
+    url : a connection string (:mod:`comms.mavlink_url`: udpin:, udpout:, tcp:, a serial
+        device with its baud rate); when given it replaces ``vehicle`` and ``listen``.
     """
 
     vehicle: tuple[str, int] | None = ("127.0.0.1", 14550)
@@ -117,6 +121,7 @@ class CompanionConfig:
     telemetry_hz: tuple[tuple[int, float], ...] = DEFAULT_TELEMETRY_HZ
     command_retry_s: float = 1.0
     command_attempts: int = 3
+    url: str | None = None
 
     def __post_init__(self) -> None:
         def bad(name: str, why: str):
@@ -136,6 +141,13 @@ class CompanionConfig:
         for msg_id, hz in self.telemetry_hz:
             if not hz > 0.0:
                 bad("telemetry_hz", f"rate of message {msg_id} must be positive")
+        if self.url is not None:
+            from comms.mavlink_url import UrlError, parse_url
+
+            try:
+                parse_url(self.url)
+            except UrlError as exc:
+                bad("url", str(exc))
 
 
 @dataclass(frozen=True)
@@ -145,7 +157,10 @@ class VehicleView:
     ``*_time_s`` are companion-clock times of the last message of each kind (None = never).
     ``pos_enu_m`` is (x east, y north, up above the origin); ``vel_enu_m_s`` the ground
     velocity; ``course_rad`` counter-clockwise from east (NaN while not moving);
-    ``bank_rad`` right wing down positive.
+    ``bank_rad`` right wing down positive. ``time_boot_s`` is the autopilot's own clock
+    (time_boot_ms) of the last position; ``unix_offset_s`` its SYSTEM_TIME unix time minus
+    its boot time (None until a SYSTEM_TIME with a set clock arrives), so
+    ``time_boot_s + unix_offset_s`` is the position's UTC time (GPS time on an autopilot).
     """
 
     sysid: int | None = None
@@ -166,6 +181,9 @@ class VehicleView:
     heartbeat_time_s: float | None = None
     position_time_s: float | None = None
     attitude_time_s: float | None = None
+    time_boot_s: float = math.nan
+    attitude_boot_s: float = math.nan
+    unix_offset_s: float | None = None
 
     @property
     def heard(self) -> bool:
@@ -187,6 +205,7 @@ class PendingCommand:
     attempts: int = 1
     result: int | None = None
     timed_out: bool = False
+    int_msg: object | None = None  # a COMMAND_INT: resent as is
 
     @property
     def done(self) -> bool:
@@ -225,9 +244,15 @@ class Companion:
         e.g. a :class:`comms.tlog.TlogWriter` (the link's .tlog)."""
         self.config = config
         self.counters = CompanionCounters()
-        remotes = () if config.vehicle is None else (tuple(config.vehicle),)
-        self.link = UdpLink(tuple(config.listen), src_system=config.own_system, src_component=config.own_component,
-                            remotes=remotes, learn_peers=config.vehicle is None, recorder=recorder)
+        if config.url is not None:
+            from comms.mavlink_url import open_link
+
+            self.link = open_link(config.url, config.own_system, config.own_component, recorder=recorder)
+        else:
+            remotes = () if config.vehicle is None else (tuple(config.vehicle),)
+            self.link = UdpLink(tuple(config.listen), src_system=config.own_system,
+                                src_component=config.own_component, remotes=remotes,
+                                learn_peers=config.vehicle is None, recorder=recorder)
         self.origin = GeoOrigin(config.origin_lat_deg, config.origin_lon_deg, config.origin_h_m)
         self.target_system = int(config.target_system)
         self.target_component = int(config.target_component)
@@ -276,6 +301,14 @@ class Companion:
             raise CompanionError(f"bank command must be finite, got {bank_rad!r}")
         self._bank_cmd = b
 
+    def send_bank_now(self, bank_rad: float) -> None:
+        """Set the bank command and send it at once (the stream's next target then follows
+        one period later): a fresh decision does not wait for the stream's slot."""
+        self.set_bank(bank_rad)
+        self._streaming = True
+        self._next_command = self._t
+        self._send_due()
+
     def start_streaming(self) -> None:
         """Start sending SET_ATTITUDE_TARGET at ``command_rate_hz`` (the first one at the next step)."""
         if not self._streaming:
@@ -311,6 +344,23 @@ class Companion:
         pc = PendingCommand(int(command), p, self._t)
         self._pending[pc.command] = pc  # one outstanding per command id (MAVLink command protocol)
         self._send(CommandLong(self._target(), self.target_component, pc.command, p, 0))
+        self.counters.commands_sent += 1
+        return pc
+
+    def command_int(self, command: int, params: tuple[float, ...], lat_deg: float, lon_deg: float, alt_m: float,
+                    frame: int = M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT) -> PendingCommand:
+        """Send COMMAND_INT ``command`` at (lat, lon, alt) (params padded to 4); resent until ACKed.
+        ArduPilot takes positional commands such as MAV_CMD_DO_REPOSITION only this way."""
+        p = tuple(float(x) for x in params) + (0.0,) * (4 - len(params))
+        if len(p) != 4:
+            raise CompanionError(f"COMMAND_INT has 4 float parameters, got {len(params)}")
+        if not all(math.isfinite(v) for v in (lat_deg, lon_deg, alt_m)):
+            raise CompanionError(f"COMMAND_INT position must be finite, got {(lat_deg, lon_deg, alt_m)}")
+        msg = CommandInt(self._target(), self.target_component, int(command), p, int(round(lat_deg * 1e7)),
+                         int(round(lon_deg * 1e7)), float(alt_m), frame=int(frame))
+        pc = PendingCommand(int(command), p, self._t, int_msg=msg)
+        self._pending[pc.command] = pc
+        self._send(msg)
         self.counters.commands_sent += 1
         return pc
 
@@ -386,7 +436,8 @@ class Companion:
                 continue
             pc.attempts += 1
             pc.sent_time_s = t
-            self._send(CommandLong(self._target(), self.target_component, pc.command, pc.params, pc.attempts - 1))
+            self._send(pc.int_msg if pc.int_msg is not None else
+                       CommandLong(self._target(), self.target_component, pc.command, pc.params, pc.attempts - 1))
             self.counters.commands_resent += 1
         if self._streaming and t >= self._next_command - 1e-9 and self.target_system != 0:
             self._send(ap.roll_only_attitude_target(self._bank_cmd, t, self.target_system, self.target_component))
@@ -421,10 +472,15 @@ class Companion:
             self._view = dataclasses.replace(
                 v, lat_deg=m.lat_deg, lon_deg=m.lon_deg, pos_enu_m=(float(e), float(n), float(u)),
                 vel_enu_m_s=vel, ground_speed_m_s=gs,
-                course_rad=math.atan2(vel[1], vel[0]) if gs > 0.05 else math.nan, position_time_s=t)
+                course_rad=math.atan2(vel[1], vel[0]) if gs > 0.05 else math.nan, position_time_s=t,
+                time_boot_s=m.time_boot_s)
         elif isinstance(m, Attitude):
             self._view = dataclasses.replace(v, bank_rad=m.roll_rad, pitch_rad=m.pitch_rad,
-                                             heading_ned_rad=float(wrap_2pi(m.yaw_rad)), attitude_time_s=t)
+                                             heading_ned_rad=float(wrap_2pi(m.yaw_rad)), attitude_time_s=t,
+                                             attitude_boot_s=m.time_boot_s)
+        elif type(m).__name__ == "SystemTime":  # comms.mavlink_messages.SystemTime
+            if m.time_unix_s > 1.0e9:  # 0 until the autopilot's clock is set (GPS time)
+                self._view = dataclasses.replace(v, unix_offset_s=m.time_unix_s - m.time_boot_s)
         elif isinstance(m, VfrHud):
             self._view = dataclasses.replace(v, airspeed_m_s=m.airspeed_m_s)
         elif isinstance(m, CommandAck):
@@ -467,8 +523,8 @@ class Companion:
 
 # -------------------------------------------------------------------------- CLI
 def main(config: CompanionConfig, bank_rad: float, duration_s: float, mode: PlaneMode = PlaneMode.GUIDED,
-         arm: bool = True, connect_timeout_s: float = 10.0, out: TextIO = sys.stdout) -> int:
-    """Connect, optionally arm, set ``mode``, stream ``bank_rad`` for ``duration_s``, report once a second.
+         arm: bool = False, connect_timeout_s: float = 10.0, out: TextIO = sys.stdout) -> int:
+    """Connect, arm only if ``arm``, set ``mode``, stream ``bank_rad`` for ``duration_s``, report once a second.
 
     Returns 0 on success, 1 if the vehicle was not heard or refused a command."""
     with Companion(config) as c:
@@ -515,7 +571,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--rate", type=float, default=d.command_rate_hz, help="attitude target rate, Hz (10-25)")
     p.add_argument("--bank-deg", type=float, default=0.0, help="bank to command, deg, right wing down positive")
     p.add_argument("--mode", default="GUIDED", help="mode to set (default GUIDED)")
-    p.add_argument("--no-arm", action="store_true", help="do not send an arm command")
+    p.add_argument("--arm", action="store_true",
+                   help="send an arm command before setting the mode (default: none; the aircraft is "
+                        "expected to be flying, armed, already)")
     p.add_argument("--duration", type=float, default=10.0, help="seconds of streaming")
     return p
 
@@ -533,7 +591,7 @@ def cli(argv: list[str] | None = None) -> int:
     except (ValueError, CommsError) as exc:
         parser.error(str(exc))
     try:
-        return main(config, math.radians(a.bank_deg), a.duration, mode=mode, arm=not a.no_arm)
+        return main(config, math.radians(a.bank_deg), a.duration, mode=mode, arm=a.arm)
     except KeyboardInterrupt:
         return 130
     except CommsError as exc:

@@ -5,6 +5,10 @@
     shoal check SCENARIO.toml        validate a scenario file and print what it holds
     shoal sweep SWEEP.toml --out DIR [--jobs N] [--duration S] [--seeds N] [--keep-logs]
                 [--report-only] [--quiet]   a parameter grid x seeds in parallel (shoal.sweep)
+    shoal fly SCENARIO.toml --id K --autopilot URL [--zenoh ENDPOINT ...] [--takeoff]
+              one aircraft's real-time companion (shoal.fly)
+    shoal swarm SCENARIO.toml --out DIR (--arduplane BIN | --vehicles shoal) [--speedup K]
+              a real-time swarm of autopilots and companions (shoal.flight_swarm)
 
 Argument parsing is kept apart from :func:`main_run`, which tests call directly.
 """
@@ -107,7 +111,95 @@ def build_parser() -> argparse.ArgumentParser:
     w.add_argument("--report-only", action="store_true",
                    help="run nothing; rewrite report.md and the plots from results.csv")
     w.add_argument("--quiet", action="store_true", help="no progress lines")
+    f = sub.add_parser("fly", help="one aircraft's companion in real time: its autopilot over MAVLink, "
+                       "its neighbours over Zenoh")
+    f.add_argument("scenario", type=Path, help="scenario TOML file (fixed-wing, with [aircraft])")
+    f.add_argument("--id", type=int, required=True, dest="aid", help="this aircraft's index in the scenario")
+    f.add_argument("--autopilot", required=True, metavar="URL",
+                   help="udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT or DEVICE,BAUD (e.g. /dev/ttyUSB0,57600)")
+    f.add_argument("--sysid", type=int, default=None, help="the autopilot's system id (default: id + 1; 0 = first heard)")
+    f.add_argument("--zenoh", action="append", default=[], metavar="ENDPOINT",
+                   help="Zenoh endpoint to connect to, e.g. tcp/192.168.1.10:7447 (repeatable); none: "
+                        "peer mode with multicast scouting on the local network")
+    f.add_argument("--zenoh-prefix", default="shoal/swarm", help="key prefix of this swarm (default %(default)s)")
+    f.add_argument("--duration", type=float, default=None, help="hand back after this many seconds of guidance")
+    f.add_argument("--takeoff", action="store_true",
+                   help="SITL: set TAKEOFF and arm an aircraft on the ground (never done otherwise)")
+    f.add_argument("--handback", choices=["RTL", "LOITER"], default="RTL",
+                   help="mode set when the companion hands the aircraft back (default %(default)s)")
+    f.add_argument("--rate", type=float, default=20.0, help="attitude target rate, Hz (10-25)")
+    f.add_argument("--out", type=Path, default=None, help="directory for fly_K.csv and fly_K.json")
+    f.add_argument("--progress", action="store_true", help="print phases and a line every 5 s")
+    s = sub.add_parser("swarm", help="a real-time swarm: N autopilots (ArduPlane SITL or shoal's own "
+                       "vehicles), a Zenoh router and N shoal fly companions")
+    s.add_argument("scenario", type=Path, help="scenario TOML file (fixed-wing, with [aircraft] and [launch])")
+    s.add_argument("--out", type=Path, required=True, help="output directory (must not hold a run)")
+    s.add_argument("--arduplane", default=None, metavar="BIN",
+                   help="ArduPlane SITL binary (default: $SHOAL_ARDUPLANE)")
+    s.add_argument("--vehicles", choices=["arduplane", "shoal"], default="arduplane",
+                   help="autopilots to fly: ArduPlane SITL or shoal's own simulated vehicle")
+    s.add_argument("--speedup", type=float, default=1.0, help="ArduPlane SITL --speedup (default 1)")
+    s.add_argument("--duration", type=float, default=None,
+                   help="seconds of flight after the last launch (default: the scenario's duration_s)")
+    s.add_argument("--plots", action="store_true", help="also write swarm_xy.png and swarm_separation.png")
+    s.add_argument("--kill", action="append", default=[], metavar="K@T",
+                   help="SIGKILL companion K at T s after the last launch (repeatable)")
+    s.add_argument("--cut-zenoh", action="append", default=[], metavar="K@T",
+                   help="close companion K's Zenoh session at T s after the last launch (repeatable)")
+    s.add_argument("--quiet", action="store_true", help="no progress lines")
     return p
+
+
+def main_fly(args: argparse.Namespace) -> int:
+    """``shoal fly``."""
+    from comms.ardupilot import PlaneMode
+    from comms.zenoh_link import ZenohConfig
+    from shoal.fly import FlyConfig, main_fly as fly
+
+    try:
+        z = (ZenohConfig(prefix=args.zenoh_prefix, mode="client", connect=tuple(args.zenoh)) if args.zenoh
+             else ZenohConfig(prefix=args.zenoh_prefix, mode="peer", multicast_scouting=True))
+        cfg = FlyConfig(aid=args.aid, autopilot=args.autopilot, zenoh=z, duration_s=args.duration,
+                        takeoff=args.takeoff, handback=PlaneMode[args.handback], out=args.out,
+                        target_system=args.sysid, rate_hz=args.rate, progress=args.progress)
+        return fly(args.scenario, cfg)
+    except (ShoalError, ValueError) as exc:
+        print(f"shoal fly: error: {exc}", file=sys.stderr)
+        return 2
+
+
+def main_swarm(args: argparse.Namespace) -> int:
+    """``shoal swarm``."""
+    import os
+
+    from shoal.flight_swarm import SwarmOptions, parse_fault, run_swarm
+
+    previous = _interrupt_on_sigterm()
+    try:
+        faults = tuple(parse_fault(x, "kill") for x in args.kill) + tuple(
+            parse_fault(x, "cut_zenoh") for x in args.cut_zenoh)
+        opts = SwarmOptions(vehicles=args.vehicles, arduplane=args.arduplane or os.environ.get("SHOAL_ARDUPLANE"),
+                            speedup=args.speedup, duration_s=args.duration, plots=args.plots, faults=faults,
+                            progress=not args.quiet)
+        sc = load(args.scenario)
+        s = run_swarm(sc, args.out, opts)
+    except ShoalError as exc:
+        print(f"shoal swarm: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt as exc:
+        print(f"\nshoal swarm: {'terminated' if isinstance(exc, _Terminated) else 'interrupted'}; autopilots "
+              f"and companions stopped, logs so far in {args.out}", file=sys.stderr)
+        return 143 if isinstance(exc, _Terminated) else 130
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+    print(f"{sc.name}: {s['n_aircraft']} aircraft ({s['vehicles']}), min separation {s['min_separation_3d_m']} m "
+          f"(3D), {s['pair_ticks_below_r_3d']} pair-ticks < r = {s['r']:g} m; {s['overtakes']} overtakes, "
+          f"{s['overtakes_outside']} on the outside -> {args.out}/summary.json")
+    bad = [a for a in s["aircraft"] if a["exit_code"] not in (0,)]
+    for a in bad:
+        print(f"  aircraft {a['aircraft']}: {a['reason']} (exit {a['exit_code']})")
+    return 0 if s["pair_ticks_below_r_3d"] == 0 else 1
 
 
 class _Terminated(KeyboardInterrupt):
@@ -171,6 +263,10 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     if args.cmd == "sweep":
         return main_sweep(args)
+    if args.cmd == "fly":
+        return main_fly(args)
+    if args.cmd == "swarm":
+        return main_swarm(args)
     try:
         sc = load(args.scenario)
         if args.cmd == "check":

@@ -368,6 +368,7 @@ class Scenario:
     aircraft: AircraftSpec | None = None  # fixed-wing options, backend 'jsbsim' only
     faults: FaultSpec | None = None  # [faults]: comms faults on the neighbour exchange
     stale: StaleSpec | None = None  # [stale]: guidance on stale neighbour states
+    launch: "LaunchSpec | None" = None  # [launch]: where real aircraft take off (shoal swarm / fly)
 
     @property
     def exchange(self) -> bool:
@@ -387,7 +388,7 @@ class Scenario:
         return replace(self, duration_s=float(duration_s), settle_s=min(self.settle_s, duration_s))
 
 
-TOP_KEYS = {"scenario", "path", "guidance", "speeds", "group", "aircraft", "faults", "stale"}
+TOP_KEYS = {"scenario", "path", "guidance", "speeds", "group", "aircraft", "faults", "stale", "launch"}
 
 
 def load(path: str | FsPath) -> Scenario:
@@ -462,8 +463,9 @@ def parse(data: dict, file: str = "<memory>") -> Scenario:
     aircraft = _parse_aircraft(file, data.get("aircraft"), vals["backend"], vals["dt_s"], tuple(groups))
     faults = _parse_faults(file, data["faults"], tuple(groups)) if "faults" in data else None
     stale = _parse_stale(file, data["stale"]) if "stale" in data else None
+    launch = _parse_launch(file, data["launch"], aircraft) if "launch" in data else None
     return Scenario(path=path, guidance=guidance, groups=tuple(groups), source=file, aircraft=aircraft,
-                    faults=faults, stale=stale, **vals)
+                    faults=faults, stale=stale, launch=launch, **vals)
 
 
 def _parse_path(file: str, table) -> PathSpec:
@@ -605,6 +607,11 @@ AIRCRAFT_KEYS = {
     "vertical": _Key("table", default=None,
                      doc="[aircraft.vertical]: last-resort vertical separation (guidance.vertical); "
                          "safety is then judged on 3D distance"),
+    "turn_gain": _Key("float", default=1.0, lo=0.3, hi=1.5,
+                      doc="achieved course rate / g tan(bank) / V of the autopilot flown: 1 for "
+                          "shoal's own vehicle, 0.745 measured on ArduPlane SITL's plane model "
+                          "(../shared/ardupilot/README.md); sets the turn-rate limit and the first "
+                          "bank conversion of `shoal fly`, which then measures it in flight"),
 }
 
 
@@ -632,6 +639,7 @@ class AircraftSpec:
     r_margin_m: float = 0.0
     group_r_margin_m: tuple[tuple[str, float], ...] = ()  # (group name, margin) overrides
     vertical: "VerticalSpec | None" = None  # last-resort vertical separation, off by default
+    turn_gain: float = 1.0  # achieved course rate / coordinated-turn rate (ArduPlane SITL: 0.745)
 
     def margin_for(self, group: str) -> float:
         """The C3BF radius margin of ``group`` (m)."""
@@ -714,7 +722,8 @@ def _parse_aircraft(file: str, table, backend: Backend, dt_s: float,
                         wind_enu_m_s=(float(wind[0]), float(wind[1]), float(wind[2])),
                         turbulence=turb, origin_lat_deg=vals["origin_lat_deg"],
                         origin_lon_deg=vals["origin_lon_deg"], origin_h_m=vals["origin_h_m"],
-                        r_margin_m=vals["r_margin_m"], group_r_margin_m=tuple(margins), vertical=vertical)
+                        r_margin_m=vals["r_margin_m"], group_r_margin_m=tuple(margins), vertical=vertical,
+                        turn_gain=vals["turn_gain"])
 
 
 # --------------------------------------------------------------------------- faults
@@ -895,3 +904,71 @@ def _parse_faults(file: str, table, groups: tuple[GroupSpec, ...]) -> FaultSpec:
                 lo, hi = window(sec, "at_s")
                 cuts.append(fm.MavlinkCut(aircraft=sec.get("aircraft"), at_s=lo, until_s=hi))
     return FaultSpec(seed=s.get("seed"), rules=tuple(rules), mavlink_cuts=tuple(cuts))
+
+
+# --------------------------------------------------------------------------- launch
+HOME_LAYOUTS = ("line", "circle")
+
+LAUNCH_KEYS = {
+    "homes": _Key("str", default="line", doc="line: homes spaced along a line across the runway "
+                  "heading; circle: homes on a circle about center"),
+    "center": _Key("vec2", default=(0.0, 0.0), unit="m", doc="ENU centre of the homes"),
+    "spacing_m": _Key("float", default=40.0, lo=5.0, unit="m",
+                      doc="distance between neighbouring homes (line) or along the circle"),
+    "heading_deg": _Key("float", default=0.0, lo=-360.0, hi=360.0, unit="deg",
+                        doc="runway heading, clockwise from north (every aircraft takes off this way)"),
+    "interval_s": _Key("float", default=20.0, lo=0.0, unit="s",
+                       doc="launch queue: aircraft k takes off k x interval_s after the first"),
+    "takeoff_alt_m": _Key("float", default=50.0, lo=10.0, hi=500.0, unit="m",
+                          doc="height the autopilot's TAKEOFF climbs to (ArduPlane TKOFF_ALT)"),
+    "join_alt_m": _Key("float", default=40.0, lo=5.0, hi=500.0, unit="m",
+                       doc="the companion takes control once the aircraft is this high"),
+    "park_distance_m": _Key("float", default=250.0, lo=0.0, unit="m",
+                            doc="each aircraft's guided point (where ArduPlane flies if the companion "
+                                "goes silent) lies this far outside the path, spread by aircraft"),
+}
+
+
+@dataclass(frozen=True)
+class LaunchSpec:
+    """Real aircraft's starts (``[launch]``): homes and a launch queue, the mother ship's
+    equivalent for aircraft that take off from the ground (``shoal swarm``)."""
+
+    homes: str = "line"
+    center: tuple[float, float] = (0.0, 0.0)
+    spacing_m: float = 40.0
+    heading_deg: float = 0.0
+    interval_s: float = 20.0
+    takeoff_alt_m: float = 50.0
+    join_alt_m: float = 40.0
+    park_distance_m: float = 250.0
+
+    def home_enu(self, n: int) -> np.ndarray:
+        """(n, 2) ENU home of every aircraft."""
+        k = np.arange(n, dtype=float)
+        cx, cy = self.center
+        if self.homes == "circle":
+            rad = max(self.spacing_m * n / (2.0 * math.pi), self.spacing_m)
+            ang = 2.0 * math.pi * k / max(n, 1)
+            return np.stack((cx + rad * np.cos(ang), cy + rad * np.sin(ang)), -1)
+        hdg = math.radians(self.heading_deg)
+        across = np.array([math.cos(hdg), -math.sin(hdg)])  # to the right of the runway heading (ENU)
+        off = (k - (n - 1) / 2.0) * self.spacing_m
+        return np.stack((cx + off * across[0], cy + off * across[1]), -1)
+
+    def launch_time_s(self, aid: int) -> float:
+        return aid * self.interval_s
+
+
+def _parse_launch(file: str, table, aircraft) -> LaunchSpec:
+    s = _Section(file, "launch", table, LAUNCH_KEYS)
+    vals = {k: s.get(k) for k in LAUNCH_KEYS}
+    if vals["homes"] not in HOME_LAYOUTS:
+        s.fail("homes", f"expected one of {', '.join(HOME_LAYOUTS)}, got {vals['homes']!r}")
+    if vals["join_alt_m"] > vals["takeoff_alt_m"]:
+        s.fail("join_alt_m", f"must not exceed takeoff_alt_m ({vals['takeoff_alt_m']:g} m): the aircraft "
+                             f"would never get there in TAKEOFF, got {vals['join_alt_m']:g}")
+    if aircraft is None:
+        s.fail(None, "needs a fixed-wing scenario (backend = \"jsbsim\" with [aircraft])")
+    vals["center"] = (float(vals["center"][0]), float(vals["center"][1]))
+    return LaunchSpec(**vals)

@@ -32,6 +32,7 @@ SECTIONS = [
     ("[faults.partition]", "PARTITION_KEYS", "no message between sides"),
     ("[faults.silent]", "SILENT_KEYS", "aircraft that publish nothing"),
     ("[faults.mavlink_cut]", "CUT_KEYS", "companion-autopilot link cut (MAVLink in the loop)"),
+    ("[launch]", "LAUNCH_KEYS", "real aircraft's homes and launch queue (shoal swarm, shoal fly)"),
     ("[stale]", "STALE_KEYS", "guidance on stale neighbour states (docs/dropout.md); "
      "giving [faults] or [stale] routes neighbour states through the modelled exchange"),
 ]

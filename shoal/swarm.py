@@ -71,7 +71,10 @@ class SwarmSpec:
             wind = (float(sc.aircraft.wind_enu_m_s[0]), float(sc.aircraft.wind_enu_m_s[1]))
             # fixed wing: the turn rate the bank command limit allows at each airspeed, g tan(bank) / V,
             # and the C3BF radius widened by the margin for the roll response (docs/fixed_wing.md)
-            omega_max = np.minimum(omega_max, max_turn_rate(sc.aircraft.bank_cmd_limit_rad, speed))
+            w_bank = max_turn_rate(sc.aircraft.bank_cmd_limit_rad, speed)
+            if sc.aircraft.turn_gain != 1.0:  # an autopilot that turns less than coordinated
+                w_bank = w_bank * sc.aircraft.turn_gain
+            omega_max = np.minimum(omega_max, w_bank)
             r_cbf = rep(lambda g: g.r + sc.aircraft.margin_for(g.name))
         elif sc.guidance.step_margin:
             # kinematic: one held step's departure from straight-line motion (guidance.margins)

@@ -1,0 +1,710 @@
+"""``shoal fly``: one aircraft's companion, in real time, as it runs on a companion computer.
+
+    shoal fly SCENARIO.toml --id K --autopilot URL [--zenoh ENDPOINT ...] [--takeoff] [--out DIR]
+
+Each tick the companion takes its own telemetry from the autopilot (MAVLink, any link of
+:mod:`comms.mavlink_url`), the neighbour states it received over Zenoh, makes the same
+per-aircraft decision as a SITL companion (:func:`shoal.sitl.decide_from_pairs`: GVF
+plus C3BF over its own view of its neighbours) and streams the bank target
+(SET_ATTITUDE_TARGET, roll only) at ``rate_hz``; a fresh position report triggers a
+decision and its target at once.
+
+Time.  Every state carries the autopilot's own time: ``time_boot_ms`` of the position
+report plus the autopilot's SYSTEM_TIME offset (GPS time on a real aircraft; SITL's
+clock on ArduPlane SITL, so ``--speedup`` works), so neighbour states share one time
+base and their age is known; :mod:`guidance.stale` brings them to the decision time.
+
+Lifecycle (safe by default).
+
+1. Connect and wait for the autopilot's heartbeat, position and clock.
+2. Never arms: an aircraft on the ground waits until it is airborne (someone else flew
+   it off). Only with ``takeoff`` (for SITL) does the companion set TAKEOFF and arm, at
+   its slot of the scenario's launch queue (``[launch]``).
+3. Join once airborne (above ``[launch].join_alt_m``): airspeed (MAV_CMD_DO_CHANGE_SPEED),
+   guided point (MAV_CMD_DO_REPOSITION: where ArduPlane flies if the companion goes
+   silent, a *park point* outside the path), GUIDED, altitude (MAV_CMD_DO_CHANGE_ALTITUDE);
+   the C3BF is active from the first target.
+4. Fly until ``duration_s`` has passed, then hand back: stop the targets and set the
+   hand-back mode (RTL by default, LOITER on request).
+5. Hand back at once, and exit non-zero, on any fault of its own: telemetry silent for
+   ``telemetry_timeout_s``, Zenoh lost or silent for ``zenoh_timeout_s``, an exception,
+   SIGINT/SIGTERM, or a main loop stalled for ``watchdog_s`` (a watchdog thread sends the
+   mode command itself).
+
+Neighbours see an aircraft that is not under shoal's guidance (taking off, handed back)
+as non-cooperating: its turn rate is flagged unknown, so they assume the worst; a silent
+one is lost (an obstacle predicted straight on) and then forgotten (``[stale]``).
+
+Closed-loop turn rate.  ArduPlane turns at 0.745 of g tan(bank) / V (its plane model's
+turns are not coordinated: ../shared/ardupilot/README.md). The companion converts a
+turn rate to bank with ``atan(omega V / (k g))`` and measures ``k`` in flight: whenever
+the measured bank exceeds 8 deg, the measured ``k_meas`` updates
+``k`` through a first-order filter (time constant 10 s; signs: bank right wing down,
+rates counter-clockwise, so k_meas = -omega_achieved V / (g tan(bank))), starting from the scenario's
+``[aircraft].turn_gain``. Commanded and achieved rates are logged.
+
+Outputs (in ``out``): ``fly_K.csv``, one row per decision and per phase change, written
+line by line (flushed every second, so a SIGKILL loses at most the last second), and
+``fly_K.json`` at exit: why it ended, CPU, latencies, turn-rate tracking.
+"""
+
+from __future__ import annotations
+
+import csv
+import enum
+import json
+import math
+import os
+import resource
+import select
+import signal
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from comms.ardupilot import PlaneMode
+from comms.zenoh_link import ZenohConfig
+from shoal.errors import ShoalError
+
+G0 = 9.80665
+BANK_FOR_GAIN_RAD = math.radians(8.0)
+GAIN_TAU_S = 10.0
+GAIN_LIMITS = (0.3, 1.5)
+RATE_FILTER = 0.5  # weight of the newest sample in the achieved-rate filter
+
+M_GPI, M_ATT, M_VFR, M_SYS, M_TIME = 33, 30, 74, 1, 2
+FLY_TELEMETRY_HZ = ((M_GPI, 20.0), (M_ATT, 20.0), (M_VFR, 4.0), (M_SYS, 1.0), (M_TIME, 1.0))
+
+
+class FlyError(ShoalError):
+    """A companion that cannot start as configured."""
+
+
+class Phase(enum.Enum):
+    CONNECTING = "connecting"
+    WAITING = "waiting"  # on the ground / for its launch slot / for someone to fly it off
+    TAKING_OFF = "taking_off"
+    JOINING = "joining"
+    FLYING = "flying"
+    HANDED_BACK = "handed_back"
+
+
+@dataclass(frozen=True)
+class FlyConfig:
+    """One ``shoal fly`` companion (see the module docstring)."""
+
+    aid: int
+    autopilot: str
+    zenoh: ZenohConfig = field(default_factory=ZenohConfig)
+    duration_s: float | None = None
+    takeoff: bool = False
+    handback: PlaneMode = PlaneMode.RTL
+    out: Path | None = None
+    target_system: int | None = None  # None: aid + 1 (ArduPilot SITL instance aid's id)
+    rate_hz: float = 20.0
+    launch_at_unix_s: float | None = None  # takeoff: not before this UTC time
+    connect_timeout_s: float = 90.0
+    airborne_timeout_s: float = 180.0
+    telemetry_timeout_s: float = 2.0
+    zenoh_timeout_s: float = 5.0
+    watchdog_s: float = 2.0
+    arm_retry_s: float = 5.0
+    progress: bool = False
+
+    def __post_init__(self) -> None:
+        if self.handback not in (PlaneMode.RTL, PlaneMode.LOITER):
+            raise FlyError(f"hand-back mode must be RTL or LOITER, got {self.handback.name}")
+        if self.duration_s is not None and not self.duration_s > 0:
+            raise FlyError(f"duration must be positive, got {self.duration_s}")
+        if not 10.0 <= self.rate_hz <= 25.0:
+            raise FlyError(f"rate_hz must be 10..25 Hz (ArduPlane drops a target after 3 s), got {self.rate_hz}")
+
+
+def park_point(sc, aid: int, n: int) -> np.ndarray:
+    """The ENU point aircraft ``aid`` of ``n`` parks at (its guided point): on the path's
+    outward normal at polar angle 2 pi aid / n + pi / 2, ``[launch].park_distance_m`` out."""
+    path = sc.path.build()
+    d = sc.launch.park_distance_m if sc.launch is not None else 250.0
+    ang = 2.0 * math.pi * aid / max(n, 1) + math.pi / 2.0
+    p0 = np.asarray(path.point_at(np.array([ang])), dtype=float).reshape(2)
+    g = np.asarray(path.grad(p0.reshape(1, 2)), dtype=float).reshape(2)
+    return p0 + d * g / max(float(np.hypot(*g)), 1e-9)
+
+
+class _Log:
+    """fly_K.csv, line by line; flushed at most a second apart (and at close)."""
+
+    COLUMNS = ("wall_s", "t_s", "phase", "mode", "armed", "cooperating", "x_m", "y_m", "z_m", "lat_deg",
+               "lon_deg", "course_rad", "ground_speed_m_s", "airspeed_m_s", "bank_rad", "bank_cmd_rad",
+               "omega_cmd_rad_s", "omega_ref_rad_s", "omega_ach_rad_s", "turn_gain", "n_constraints",
+               "n_neighbours", "max_age_s", "latency_s")
+
+    def __init__(self, path: Path | None) -> None:
+        self._f = None
+        if path is not None:
+            self._f = open(path, "w", newline="")
+            self._w = csv.writer(self._f)
+            self._w.writerow(self.COLUMNS)
+        self._flushed = time.monotonic()
+
+    def row(self, **v) -> None:
+        if self._f is None:
+            return
+        self._w.writerow([_fmt(v.get(c)) for c in self.COLUMNS])
+        now = time.monotonic()
+        if now - self._flushed >= 1.0:
+            self._f.flush()
+            self._flushed = now
+
+    def close(self) -> None:
+        if self._f is not None:
+            self._f.flush()
+            os.fsync(self._f.fileno())
+            self._f.close()
+            self._f = None
+
+
+def _fmt(v) -> str:
+    if v is None:
+        return ""
+    if isinstance(v, bool):
+        return "1" if v else "0"
+    if isinstance(v, float):
+        return repr(v) if math.isfinite(v) else ""
+    return str(v)
+
+
+class Flight:
+    """One companion's flight (build with :meth:`from_scenario`, then :meth:`run`)."""
+
+    def __init__(self, sc, config: FlyConfig) -> None:
+        from aircraft.companion import Companion, CompanionConfig
+        from comms.neighbour_table import NeighbourTable
+        from comms.zenoh_link import NeighbourLink
+        from guidance.stale import StaleSpec
+        from shoal.swarm import GuidanceCore, SwarmSpec
+
+        if sc.aircraft is None:
+            raise FlyError(f"{sc.source}: shoal fly flies fixed-wing scenarios (backend = \"jsbsim\" with [aircraft])")
+        self.sc, self.cfg = sc, config
+        self.spec = SwarmSpec.from_scenario(sc)
+        n = self.spec.n
+        if not 0 <= config.aid < n:
+            raise FlyError(f"--id {config.aid}: the scenario has aircraft 0..{n - 1}")
+        self.aid, self.n = config.aid, n
+        self.core = GuidanceCore.from_scenario(sc, self.spec)
+        self.stale = sc.stale or StaleSpec()
+        self.airspeed = float(self.spec.speed[self.aid])
+        self.group = int(self.spec.group[self.aid])
+        ac = sc.aircraft
+        self.bank_cmd_limit = float(ac.bank_cmd_limit_rad)
+        self.gain = float(ac.turn_gain)
+        sysid = config.target_system if config.target_system is not None else self.aid + 1
+        self.companion = Companion(CompanionConfig(
+            url=config.autopilot, target_system=sysid, origin_lat_deg=ac.origin_lat_deg,
+            origin_lon_deg=ac.origin_lon_deg, origin_h_m=ac.origin_h_m, command_rate_hz=config.rate_hz,
+            telemetry_hz=FLY_TELEMETRY_HZ))
+        self.table = NeighbourTable(self.aid)
+        self._zenoh_error: str | None = None
+        try:
+            self.link = NeighbourLink(config.zenoh, self.aid, self.table, cell_m=None, clock=self._now_unix)
+        except Exception as exc:
+            self.companion.close()
+            raise FlyError(f"cannot open the Zenoh session ({config.zenoh.mode}, connect "
+                           f"{list(config.zenoh.connect)}): {exc}") from None
+        self.phase = Phase.CONNECTING
+        self.reason: str | None = None
+        self.exit_code = 0
+        self._seq = 0
+        self._last_gpi_boot = math.nan
+        self._last_gpi_wall = math.nan
+        self._course_prev = math.nan
+        self._omega_ach = 0.0
+        self._omega_cmd = 0.0
+        self._fly_start_t: float | None = None
+        self._heard_neighbour_wall: float | None = None
+        self._loop_beat = time.monotonic()
+        self._stop = threading.Event()
+        self._stop_reason: str | None = None
+        self._watchdog_fired = False
+        self._zenoh_cut = False
+        self._wall_offset: float | None = None
+        self.bad_own_states = 0
+        self.latencies: list[float] = []
+        self.track_err: list[float] = []
+        self.ages: list[float] = []
+        out = Path(config.out) if config.out is not None else None
+        if out is not None:
+            out.mkdir(parents=True, exist_ok=True)
+        self.out = out
+        self.log = _Log(out / f"fly_{self.aid}.csv" if out is not None else None)
+        self.park = park_point(sc, self.aid, n)
+
+    @classmethod
+    def from_file(cls, scenario_path, config: FlyConfig) -> "Flight":
+        from shoal import scenario
+
+        return cls(scenario.load(scenario_path), config)
+
+    # ---------------------------------------------------------------- time
+    def _now_unix(self) -> float:
+        """The swarm's time base now: the autopilot's clock, advanced by the wall clock
+        since its last position report."""
+        v = self.companion.view
+        if v.unix_offset_s is not None and math.isfinite(self._last_gpi_boot):
+            return self._last_gpi_boot + v.unix_offset_s + (time.monotonic() - self._last_gpi_wall)
+        return time.time()
+
+    def _state_time(self) -> float:
+        v = self.companion.view
+        if v.unix_offset_s is not None:
+            return v.time_boot_s + v.unix_offset_s
+        if self._wall_offset is None:
+            self._wall_offset = time.time() - v.time_boot_s
+        return v.time_boot_s + self._wall_offset
+
+    # ------------------------------------------------------------- signals
+    def request_stop(self, reason: str) -> None:
+        if self._stop_reason is None:
+            self._stop_reason = reason
+        self._stop.set()
+
+    def cut_zenoh(self) -> None:
+        """Fault injection (SIGUSR1 in ``shoal fly``): this companion's Zenoh session
+        closes, as if its radio link were gone; its own watchdog must notice."""
+        self._zenoh_cut = True
+
+    # ---------------------------------------------------------------- loop
+    def run(self) -> int:
+        """Fly; returns the exit status (0: flew and handed back as planned)."""
+        wd = threading.Thread(target=self._watchdog, name=f"fly-{self.aid}-watchdog", daemon=True)
+        wd.start()
+        try:
+            self._connect()
+            if self.phase is not Phase.HANDED_BACK:
+                self._get_airborne()
+            if self.phase is not Phase.HANDED_BACK:
+                self._join()
+            if self.phase is not Phase.HANDED_BACK:
+                self._fly()
+        except Exception as exc:  # any fault of its own: hand back, then report
+            self._hand_back(f"exception: {type(exc).__name__}: {exc}", code=4)
+        finally:
+            self._stop.set()
+            self._finish()
+        return self.exit_code
+
+    def _spin(self, seconds: float) -> None:
+        """Run the link for ``seconds`` of wall time (publishing as telemetry comes)."""
+        end = time.monotonic() + seconds
+        while not self._stop.is_set():
+            self._service()
+            now = time.monotonic()
+            if now >= end:
+                return
+            self._wait(min(0.02, end - now))
+
+    def _wait(self, timeout: float) -> None:
+        fd = self.companion.link.fileno()
+        if fd >= 0:
+            select.select([fd], [], [], max(0.0, timeout))
+        else:
+            time.sleep(max(0.0, timeout))
+
+    def _service(self) -> bool:
+        """Read the link, publish on a new position; True when a new position came in."""
+        self._loop_beat = time.monotonic()
+        c = self.companion
+        now = time.monotonic()
+        c.step(now - getattr(self, "_last_step", now))
+        self._last_step = now
+        v = c.view
+        if v.position_time_s is None or v.time_boot_s == self._last_gpi_boot:
+            return False
+        dt = v.time_boot_s - self._last_gpi_boot if math.isfinite(self._last_gpi_boot) else math.nan
+        self._last_gpi_boot = v.time_boot_s
+        self._last_gpi_wall = now
+        crs = v.course_rad
+        if math.isfinite(dt) and dt > 0 and math.isfinite(crs) and math.isfinite(self._course_prev):
+            d = (crs - self._course_prev + math.pi) % (2 * math.pi) - math.pi
+            self._omega_ach += RATE_FILTER * (d / dt - self._omega_ach)
+            self._update_gain(v, dt)
+        self._course_prev = crs
+        self._publish(v)
+        return True
+
+    def _update_gain(self, v, dt: float) -> None:
+        if self.phase is not Phase.FLYING or not math.isfinite(v.bank_rad) or abs(v.bank_rad) < BANK_FOR_GAIN_RAD:
+            return
+        gs = v.ground_speed_m_s
+        k_meas = -self._omega_ach * gs / (G0 * math.tan(v.bank_rad))  # right bank turns clockwise
+        if GAIN_LIMITS[0] <= k_meas <= GAIN_LIMITS[1]:
+            self.gain += min(1.0, dt / GAIN_TAU_S) * (k_meas - self.gain)
+
+    def _cooperating(self) -> bool:
+        return self.phase is Phase.FLYING
+
+    def _on_ground(self, v) -> bool:
+        return (not v.armed) and v.pos_enu_m[2] < 5.0
+
+    def _publish(self, v) -> None:
+        from comms.neighbour_msg import NeighbourState, WireError
+
+        if self._zenoh_cut:
+            if self.link is not None:
+                try:
+                    self.link.close()
+                except Exception:
+                    pass
+                self.link = None
+            return
+        if self.link is None:
+            return
+        x, y, z = v.pos_enu_m
+        if not self._plausible(v):
+            return  # no fix yet (ArduPlane reports 0, 0 before its EKF has an origin)
+        crs = v.course_rad if math.isfinite(v.course_rad) else 0.0
+        tas = v.airspeed_m_s if math.isfinite(v.airspeed_m_s) else v.ground_speed_m_s
+        s = NeighbourState(self.aid, self.group, self._seq, self._state_time(), x, y, z, crs,
+                           min(max(v.ground_speed_m_s, 0.0), 199.0), float(np.clip(self._omega_ach, -19.0, 19.0)),
+                           min(max(tas, 0.0), 199.0), omega_known=self._cooperating(), parked=self._on_ground(v))
+        self._seq += 1
+        try:
+            self.link.publish(s)
+        except WireError as exc:  # our own state would not decode: not sent, counted
+            self.bad_own_states += 1
+            self._say(f"own state not published: {exc}") if self.bad_own_states == 1 else None
+        except Exception as exc:
+            self._zenoh_error = f"{type(exc).__name__}: {exc}"
+
+    @staticmethod
+    def _plausible(v) -> bool:
+        x, y, z = v.pos_enu_m
+        return all(math.isfinite(a) for a in (x, y, z)) and max(abs(x), abs(y)) < 1.0e5 and z > -100.0
+
+    # ------------------------------------------------------------ phases
+    def _set_phase(self, phase: Phase) -> None:
+        self.phase = phase
+        self._say(f"phase {phase.value}")
+        self._log_row()
+
+    def _say(self, text: str) -> None:
+        if self.cfg.progress:
+            sys.stderr.write(f"[fly {self.aid}] {text}\n")
+            sys.stderr.flush()
+
+    def _command(self, pending, what: str, timeout_s: float = 5.0) -> bool:
+        end = time.monotonic() + timeout_s
+        while not pending.done and time.monotonic() < end and not self._stop.is_set():
+            if self._service() and self.phase in (Phase.JOINING, Phase.FLYING):
+                self._decide_and_send()  # guidance goes on while a command is answered
+            self._wait(0.02)
+        if not pending.accepted:
+            self._say(f"{what}: {'no answer' if pending.result is None else f'refused (result {pending.result})'}")
+        return pending.accepted
+
+    def _connect(self) -> None:
+        c = self.companion
+        end = time.monotonic() + self.cfg.connect_timeout_s
+        self._say(f"connecting to {self.cfg.autopilot}")
+        while not self._stop.is_set():
+            self._service()
+            v = c.view
+            if v.heard and v.position_time_s is not None and self._plausible(v) and (v.unix_offset_s is not None
+                                                              or time.monotonic() > end - self.cfg.connect_timeout_s + 10):
+                break
+            if time.monotonic() > end:
+                self._hand_back(f"no autopilot heard on {self.cfg.autopilot} within {self.cfg.connect_timeout_s:g} s",
+                                code=3, send=False)
+                return
+            self._wait(0.05)
+        if self._stop.is_set():
+            self._hand_back(self._stop_reason or "stopped", code=130, send=False)
+            return
+        if c.view.unix_offset_s is None:
+            self._say("the autopilot sends no SYSTEM_TIME with a set clock: states are stamped with this "
+                      "computer's clock")
+        self._set_phase(Phase.WAITING)
+
+    def _airborne(self) -> bool:
+        v = self.companion.view
+        join = self.sc.launch.join_alt_m if self.sc.launch is not None else 20.0
+        return v.armed and v.pos_enu_m[2] >= join
+
+    def _get_airborne(self) -> None:
+        c = self.companion
+        if self._airborne():
+            return
+        if not self.cfg.takeoff:
+            self._say("waiting for the aircraft to be airborne (shoal fly never arms or takes off "
+                      "without --takeoff)")
+            end = time.monotonic() + self.cfg.airborne_timeout_s
+            while not self._airborne():
+                if self._stop.is_set():
+                    return self._hand_back(self._stop_reason or "stopped", code=130, send=False)
+                if time.monotonic() > end:
+                    return self._hand_back(f"not airborne within {self.cfg.airborne_timeout_s:g} s", code=3,
+                                           send=False)
+                self._spin(0.1)
+            return
+        if self.cfg.launch_at_unix_s is not None:
+            while self._now_unix() < self.cfg.launch_at_unix_s and not self._stop.is_set():
+                self._spin(0.05)
+        if self._stop.is_set():
+            return self._hand_back(self._stop_reason or "stopped", code=130, send=False)
+        self._set_phase(Phase.TAKING_OFF)
+        if self.sc.launch is not None:
+            c.set_param("TKOFF_ALT", float(self.sc.launch.takeoff_alt_m)) if hasattr(c, "set_param") else None
+        if not self._command(c.set_mode(PlaneMode.TAKEOFF), "mode TAKEOFF"):
+            return self._hand_back("the autopilot refused TAKEOFF", code=3)
+        end = time.monotonic() + 60.0
+        while not c.view.armed:  # ArduPlane may refuse the first arm ("Gyros inconsistent")
+            if self._stop.is_set() or time.monotonic() > end:
+                return self._hand_back(self._stop_reason or "could not arm within 60 s", code=3)
+            if not self._command(c.arm(), "arm"):
+                self._spin(self.cfg.arm_retry_s)
+            else:
+                self._spin(0.5)
+        end = time.monotonic() + self.cfg.airborne_timeout_s
+        while not self._airborne():
+            if self._stop.is_set():
+                return self._hand_back(self._stop_reason or "stopped", code=130)
+            if time.monotonic() > end:
+                return self._hand_back(f"not at join height within {self.cfg.airborne_timeout_s:g} s", code=3)
+            self._spin(0.1)
+
+    def _join(self) -> None:
+        from fdm.geo import GeoOrigin, enu_to_geodetic
+
+        c = self.companion
+        self._set_phase(Phase.JOINING)
+        if not self._command(c.set_mode(PlaneMode.GUIDED), "mode GUIDED"):
+            return self._hand_back("the autopilot refused GUIDED", code=3)
+        # the first target at once: the C3BF is active from the moment the aircraft is ours
+        self._decide_and_send()
+        ac = self.sc.aircraft
+        lat, lon, _ = enu_to_geodetic(self.park[0], self.park[1], 0.0,
+                                      GeoOrigin(ac.origin_lat_deg, ac.origin_lon_deg, ac.origin_h_m))
+        # guided point (ArduPlane's fallback when the targets stop): the park point at the swarm's height
+        self.guided_point_set = self._command(
+            c.command_int(192, (-1.0, 0.0, 0.0, math.nan), float(lat), float(lon), float(ac.altitude_m)),
+            "guided point (DO_REPOSITION)")
+        self._command(c.change_airspeed(self.airspeed), f"airspeed {self.airspeed:g} m/s")
+        self._command(c.command(186, (float(ac.altitude_m), 3.0)), f"altitude {ac.altitude_m:g} m")
+        self._fly_start_t = self._now_unix()
+        self._set_phase(Phase.FLYING)
+
+    def _fly(self) -> None:
+        period = 1.0 / self.cfg.rate_hz
+        next_report = time.monotonic() + 5.0
+        while True:
+            if self._stop.is_set():
+                return self._hand_back(self._stop_reason or "stopped", code=130)
+            fresh = self._service()
+            now = time.monotonic()
+            if now - self._last_gpi_wall > self.cfg.telemetry_timeout_s:
+                return self._hand_back(f"telemetry lost: no position for {now - self._last_gpi_wall:.1f} s",
+                                       code=3, send=True)
+            fault = self._zenoh_fault(now)
+            if fault:
+                return self._hand_back(fault, code=3)
+            if fresh:
+                self._decide_and_send()
+            if self.cfg.duration_s is not None and self._now_unix() - self._fly_start_t >= self.cfg.duration_s:
+                return self._hand_back(f"flew {self.cfg.duration_s:g} s", code=0)
+            if now >= next_report:
+                next_report = now + 5.0
+                v = self.companion.view
+                self._say(f"t+{self._now_unix() - self._fly_start_t:6.1f} s  x={v.pos_enu_m[0]:7.1f} "
+                          f"y={v.pos_enu_m[1]:7.1f} z={v.pos_enu_m[2]:6.1f}  gain {self.gain:.3f}  "
+                          f"neighbours {len(self.table.known_ids())}")
+            self._wait(min(period, 0.02))
+
+    def _zenoh_fault(self, now: float) -> str | None:
+        if self._zenoh_error is not None:
+            return f"Zenoh lost: {self._zenoh_error}"
+        if self.n < 2:
+            return None
+        got = self.link.received if self.link is not None else 0
+        if got > getattr(self, "_rx_seen", 0):  # armed by the first neighbour state heard
+            self._rx_seen = got
+            self._heard_neighbour_wall = now
+        if self._heard_neighbour_wall is not None and now - self._heard_neighbour_wall > self.cfg.zenoh_timeout_s:
+            return f"Zenoh lost: no neighbour state for {now - self._heard_neighbour_wall:.1f} s"
+        return None
+
+    # ------------------------------------------------------------ decision
+    def own_state(self):
+        from shoal.sitl import OwnState
+
+        v = self.companion.view
+        x, y, z = v.pos_enu_m
+        return OwnState(x, y, z, v.course_rad if math.isfinite(v.course_rad) else 0.0, v.ground_speed_m_s,
+                        v.airspeed_m_s, v.bank_rad, v.lat_deg, v.lon_deg, self._omega_ach, False)
+
+    def pairs_now(self, t_s: float, own):
+        """The PairSet of this aircraft's neighbours at ``t_s``: every state held, aged by
+        the time base and brought to t_s by the stale measures."""
+        from guidance import stale as st
+        from shoal.exchange import PairSet
+
+        held = [self.table.get(j) for j in self.table.known_ids()]
+        lost_ids = self.table.lost
+        nb = [s for s in held if s is not None and s.aircraft_id != self.aid and 0 <= s.aircraft_id < self.n
+              and not s.parked]
+        m = len(nb)
+        if m == 0:
+            z = np.zeros(0)
+            return PairSet(i=np.zeros(0, np.int64), j=np.zeros(0, np.int64), pos=np.zeros((0, 2)),
+                           vel=np.zeros((0, 2)), omega=z, known=np.zeros(0, bool), r=z, age=z,
+                           lost=np.zeros(0, bool)), 0.0
+        j = np.array([s.aircraft_id for s in nb], dtype=np.int64)
+        age = np.array([t_s - s.t_s for s in nb])
+        # a neighbour whose session went away is lost at once, however recent its last state
+        age = np.where(np.isin(j, list(lost_ids)), np.maximum(age, self.stale.lost_after_s + 1e-3), age)
+        known = np.array([s.omega_known for s in nb], dtype=bool)
+        f = lambda a: np.array([getattr(s, a) for s in nb], dtype=float)  # noqa: E731
+        r_i = np.full(m, float(self.spec.c3bf_r[self.aid]))
+        v = st.apply(self.stale, f("x_m"), f("y_m"), f("course_rad"), f("ground_speed_m_s"), f("omega_rad_s"),
+                     known, age, self.spec.omega_max[j], r_i, np.full(m, own.x), np.full(m, own.y))
+        keep = v.keep & (np.hypot(v.x - own.x, v.y - own.y) < self.core.neighbours.radius)
+        k = np.flatnonzero(keep)
+        ps = PairSet(i=np.full(k.size, self.aid, np.int64), j=j[k], pos=np.stack((v.x[k], v.y[k]), -1),
+                     vel=np.stack((v.vx[k], v.vy[k]), -1), omega=v.omega[k], known=v.known[k] & ~v.lost[k],
+                     r=v.r[k], age=age[k], lost=v.lost[k], spread=None if v.spread is None else v.spread[k])
+        return ps, float(age[k].max()) if k.size else 0.0
+
+    def bank_for(self, omega: float, ground_speed: float) -> float:
+        """Bank (right wing down positive) for course rate ``omega`` (counter-clockwise
+        positive) at ``ground_speed``, with the measured turn gain."""
+        b = math.atan(-omega * max(ground_speed, 1.0) / (self.gain * G0))
+        return max(-self.bank_cmd_limit, min(self.bank_cmd_limit, b))
+
+    def _decide_and_send(self) -> None:
+        from shoal.sitl import decide_from_pairs
+
+        own = self.own_state()
+        if not all(math.isfinite(a) for a in (own.x, own.y, own.speed)):
+            return
+        t = self._state_time()
+        pairs, max_age = self.pairs_now(t, own)
+        dec = decide_from_pairs(self.core, self.aid, own, pairs)
+        bank = self.bank_for(dec.omega, own.speed)
+        self.companion.send_bank_now(bank)
+        lat = time.monotonic() - self._last_gpi_wall
+        self.latencies.append(lat)
+        self.ages.append(max_age)
+        self.track_err.append(self._omega_ach - self._omega_cmd)
+        self._omega_cmd = dec.omega
+        self._log_row(omega_cmd=dec.omega, omega_ref=dec.omega_ref, bank_cmd=bank, n_constraints=dec.n_constraints,
+                      n_neighbours=int(pairs.j.size), max_age=max_age, latency=lat)
+
+    def _log_row(self, **d) -> None:
+        v = self.companion.view
+        x, y, z = v.pos_enu_m
+        self.log.row(wall_s=time.time(), t_s=self._state_time() if v.position_time_s is not None else None,
+                     phase=self.phase.value, mode=v.mode.name if v.mode is not None else v.custom_mode,
+                     armed=v.armed, cooperating=self._cooperating(), x_m=x, y_m=y, z_m=z, lat_deg=v.lat_deg,
+                     lon_deg=v.lon_deg, course_rad=v.course_rad, ground_speed_m_s=v.ground_speed_m_s,
+                     airspeed_m_s=v.airspeed_m_s, bank_rad=v.bank_rad, bank_cmd_rad=d.get("bank_cmd"),
+                     omega_cmd_rad_s=d.get("omega_cmd"), omega_ref_rad_s=d.get("omega_ref"),
+                     omega_ach_rad_s=self._omega_ach, turn_gain=self.gain, n_constraints=d.get("n_constraints"),
+                     n_neighbours=d.get("n_neighbours"), max_age_s=d.get("max_age"), latency_s=d.get("latency"))
+
+    # ----------------------------------------------------------- hand back
+    def _hand_back(self, reason: str, code: int, send: bool = True) -> None:
+        if self.phase is Phase.HANDED_BACK:
+            return
+        self.reason, self.exit_code = reason, code
+        c = self.companion
+        c.stop_streaming()
+        was_ours = self.phase in (Phase.JOINING, Phase.FLYING, Phase.TAKING_OFF)
+        self.phase = Phase.HANDED_BACK
+        self._say(f"handing back ({reason})")
+        if send and was_ours:
+            # the configured mode; LOITER if the autopilot refuses it (e.g. no RTL)
+            for mode in dict.fromkeys((self.cfg.handback, PlaneMode.LOITER)):
+                p = c.set_mode(mode)
+                end = time.monotonic() + 3.0
+                while not p.done and time.monotonic() < end:
+                    try:
+                        self._service()
+                    except Exception:
+                        break
+                    self._wait(0.02)
+                self.handback_accepted, self.handback_mode = p.accepted, mode.name
+                if p.accepted:
+                    break
+        self._log_row()
+
+    def _watchdog(self) -> None:
+        """If the main loop stops turning, send the hand-back mode from this thread."""
+        while not self._stop.wait(0.25):
+            if self.phase in (Phase.FLYING, Phase.JOINING) and time.monotonic() - self._loop_beat > self.cfg.watchdog_s:
+                self._watchdog_fired = True
+                try:
+                    self.companion.stop_streaming()
+                    self.companion.set_mode(self.cfg.handback)
+                except Exception:
+                    pass
+                return
+
+    def _finish(self) -> None:
+        ru = resource.getrusage(resource.RUSAGE_SELF)
+        lat = np.array(self.latencies)
+        err = np.abs(np.array(self.track_err[1:]))
+        ages = np.array(self.ages)
+        flew = (self._now_unix() - self._fly_start_t) if self._fly_start_t is not None else 0.0
+        summary = {
+            "aircraft": self.aid, "autopilot": self.cfg.autopilot, "reason": self.reason, "exit_code": self.exit_code,
+            "handback_mode": getattr(self, "handback_mode", None), "handback_accepted": getattr(self, "handback_accepted", None),
+            "watchdog_fired": self._watchdog_fired, "flown_s": flew, "decisions": int(lat.size),
+            "cpu_s": ru.ru_utime + ru.ru_stime, "turn_gain_final": self.gain,
+            "latency_p50_ms": float(np.percentile(lat, 50) * 1e3) if lat.size else None,
+            "latency_p99_ms": float(np.percentile(lat, 99) * 1e3) if lat.size else None,
+            "turn_error_median_deg_s": float(np.degrees(np.median(err))) if err.size else None,
+            "turn_error_p95_deg_s": float(np.degrees(np.percentile(err, 95))) if err.size else None,
+            "neighbour_age_p50_ms": float(np.percentile(ages, 50) * 1e3) if ages.size else None,
+            "neighbour_age_p99_ms": float(np.percentile(ages, 99) * 1e3) if ages.size else None,
+            "zenoh_received": self.link.received if self.link is not None else None,
+            "mavlink": {k: v for k, v in vars(self.companion.counters).items() if isinstance(v, int)},
+        }
+        self.summary = summary
+        self.log.close()
+        if self.out is not None:
+            tmp = self.out / f"fly_{self.aid}.json.tmp"
+            tmp.write_text(json.dumps(summary, indent=2))
+            os.replace(tmp, self.out / f"fly_{self.aid}.json")
+        try:
+            if self.link is not None:
+                self.link.close()
+        finally:
+            self.companion.close()
+        self._say(f"done: {self.reason} (exit {self.exit_code})")
+
+
+def main_fly(scenario_path, config: FlyConfig) -> int:
+    """``shoal fly``: signals hand back before exiting (SIGINT 130, SIGTERM 143); SIGUSR1
+    cuts this companion's Zenoh session (fault injection for tests and drills)."""
+    flight = Flight.from_file(scenario_path, config)
+    codes = {signal.SIGINT: 130, signal.SIGTERM: 143}
+
+    def on_signal(signum, _frame):
+        flight.request_stop(f"signal {signal.Signals(signum).name}")
+        flight._signal_code = codes.get(signum, 130)
+
+    old = {s: signal.signal(s, on_signal) for s in codes}
+    old_usr1 = signal.signal(signal.SIGUSR1, lambda *_: flight.cut_zenoh())
+    try:
+        code = flight.run()
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+        signal.signal(signal.SIGUSR1, old_usr1)
+    if code == 130 and hasattr(flight, "_signal_code"):
+        code = flight._signal_code
+    return code
