@@ -257,6 +257,15 @@ class NeighbourLink:
             self._alive_cv.wait_for(lambda: want <= self.alive_ids, timeout=timeout_s)
             return want - self.alive_ids
 
+    def routers_connected(self) -> int:
+        """How many Zenoh routers this session is connected to now (0 when closed)."""
+        if self._session is None:
+            return 0
+        try:
+            return len(list(self._session.info.routers_zid()))
+        except Exception:
+            return 0
+
     # -- fetch on request --------------------------------------------------------
     def _on_query(self, query) -> None:
         params = str(query.parameters)

@@ -123,6 +123,10 @@ def build_parser() -> argparse.ArgumentParser:
                         "peer mode with multicast scouting on the local network")
     f.add_argument("--zenoh-prefix", default="shoal/swarm", help="key prefix of this swarm (default %(default)s)")
     f.add_argument("--duration", type=float, default=None, help="hand back after this many seconds of guidance")
+    f.add_argument("--launch-at", type=float, default=None, metavar="UNIX_S",
+                   help="with --takeoff: take off at this time of the autopilot's clock (a launch queue)")
+    f.add_argument("--end-at", type=float, default=None, metavar="UNIX_S",
+                   help="hand back at this time of the autopilot's clock")
     f.add_argument("--takeoff", action="store_true",
                    help="SITL: set TAKEOFF and arm an aircraft on the ground (never done otherwise)")
     f.add_argument("--handback", choices=["RTL", "LOITER"], default="RTL",
@@ -161,7 +165,8 @@ def main_fly(args: argparse.Namespace) -> int:
              else ZenohConfig(prefix=args.zenoh_prefix, mode="peer", multicast_scouting=True))
         cfg = FlyConfig(aid=args.aid, autopilot=args.autopilot, zenoh=z, duration_s=args.duration,
                         takeoff=args.takeoff, handback=PlaneMode[args.handback], out=args.out,
-                        target_system=args.sysid, rate_hz=args.rate, progress=args.progress)
+                        target_system=args.sysid, rate_hz=args.rate, progress=args.progress,
+                        launch_at_unix_s=args.launch_at, end_at_unix_s=args.end_at)
         return fly(args.scenario, cfg)
     except (ShoalError, ValueError) as exc:
         print(f"shoal fly: error: {exc}", file=sys.stderr)

@@ -48,6 +48,8 @@ from shoal.errors import ShoalError
 RECORD_HZ = 10.0
 GRID_HZ = 10.0
 ARDUPLANE_PORT0 = 5760
+BOOT_S = 30.0  # ArduPlane SITL: GPS and EKF ready 16-20 s after boot with five running (its README)
+TAKEOFF_S = 25.0  # from the launch slot to flying under shoal (arming retries, climb to join height)
 AIRBORNE_M = 5.0
 
 
@@ -152,6 +154,12 @@ class _Recorder:
             self._f.flush()
             self._flushed = now
 
+    def latest_time(self) -> float | None:
+        """The newest autopilot time (the swarm's time base) any aircraft reported."""
+        ts = [c.view.time_boot_s + c.view.unix_offset_s for c in self.obs.values()
+              if c.view.unix_offset_s is not None and math.isfinite(c.view.time_boot_s)]
+        return max(ts) if ts else None
+
     def fds(self) -> list[int]:
         return [f for c in self.obs.values() if (f := c.link.fileno()) >= 0]
 
@@ -222,13 +230,16 @@ def run_swarm(sc, out_dir: str | Path, opts: SwarmOptions) -> dict:
     env = dict(os.environ)
     env.setdefault("PYTHONUNBUFFERED", "1")
     session = zenoh.open(ZenohConfig(prefix=prefix, mode="router", listen=(router,)).to_zenoh())
-    wall0 = time.monotonic()
+    epoch = int(time.time())  # the swarm's time base at the first launch slot is epoch + BOOT_S
     recorder = None
     summary: dict = {}
     try:
         # ---------------------------------------------------------- autopilots
         if opts.vehicles == "arduplane":
             parm = _write_parm(out / "shoal.parm", sc)
+            # one time base for every instance: they boot together (SERIAL0 not waiting for its
+            # client) from one --start-time, so their SYSTEM_TIME clocks agree (SITL's GPS time
+            # is the start time plus the simulated time since boot)
             defaults = [str(p.resolve()) for p in (binary.parent / "plane.parm", parm) if p.exists()]
             for i in range(n):
                 lat, lon, _ = enu_to_geodetic(homes[i, 0], homes[i, 1], 0.0, origin)
@@ -236,6 +247,7 @@ def run_swarm(sc, out_dir: str | Path, opts: SwarmOptions) -> dict:
                 wd.mkdir(parents=True, exist_ok=True)
                 cmd = [str(binary.resolve()), "--model", "plane", "--speedup", f"{K:g}", "-I", str(i),
                        "--defaults", ",".join(defaults), "--sysid", str(i + 1), "-w",
+                       "--serial0", "tcp:0", "--start-time", str(epoch),
                        "--home", f"{float(lat):.7f},{float(lon):.7f},{ac.origin_h_m:g},{la.heading_deg % 360:g}"]
                 lf = open(wd / "arduplane.log", "w")
                 logs.append(lf)
@@ -248,17 +260,18 @@ def run_swarm(sc, out_dir: str | Path, opts: SwarmOptions) -> dict:
             for i in range(n):
                 urls_fly[i] = urls_rec[i] = f"udpout:127.0.0.1:{_free_port()}"
         recorder = _Recorder(sc, urls_rec, out / "telemetry.csv", request=opts.vehicles == "arduplane")
-        launch_wall = {i: None for i in range(n)}
         fly_cmd = [sys.executable, "-m", "shoal.cli", "fly", str(sc.source)]
         t_last_launch = (n - 1) * la.interval_s
         pending_faults = sorted(opts.faults, key=lambda f: f.after_s)
 
         def start_fly(i: int) -> None:
-            dur = duration + t_last_launch - la.launch_time_s(i)
             cmd = fly_cmd + ["--id", str(i), "--autopilot", urls_fly[i], "--zenoh", router,
-                             "--zenoh-prefix", prefix, "--duration", f"{dur:g}", "--out", str(fly_dir), "--progress"]
-            if opts.vehicles == "arduplane":
-                cmd.append("--takeoff")
+                             "--zenoh-prefix", prefix, "--out", str(fly_dir), "--progress"]
+            if opts.vehicles == "arduplane":  # slots and the end on the autopilots' common clock
+                cmd += ["--takeoff", "--launch-at", f"{epoch + BOOT_S + la.launch_time_s(i):.3f}",
+                        "--end-at", f"{epoch + BOOT_S + t_last_launch + TAKEOFF_S + duration:.3f}"]
+            else:  # shoal's vehicles: created at their slot, on this machine's clock
+                cmd += ["--end-at", f"{wall_epoch + t_last_launch + duration:.3f}", "--handback", "LOITER"]
             lf = open(fly_dir / f"fly_{i}.log", "w")
             logs.append(lf)
             procs[f"fly{i}"] = subprocess.Popen(cmd, stdout=lf, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
@@ -278,13 +291,16 @@ def run_swarm(sc, out_dir: str | Path, opts: SwarmOptions) -> dict:
 
         # ------------------------------------------------------------ the flight
         t0 = time.monotonic()
-        sim = lambda: (time.monotonic() - t0) * K  # noqa: E731  simulated seconds since the first launch
+        wall_epoch = time.time()
         if opts.vehicles == "arduplane":
-            for i in range(n):  # the recorders' connections to SERIAL1 do not boot SITL: the companions' do
-                start_fly(i) if la.launch_time_s(i) == 0.0 else None
-            launched = {i for i in range(n) if la.launch_time_s(i) == 0.0}
+            for i in range(n):  # every companion at once; each takes off at its slot
+                start_fly(i)
+            launched = set(range(n))
+            t_ref = epoch + BOOT_S  # faults: T s after the last launch, on the autopilots' clock
+            sim = lambda: recorder.latest_time() - t_ref if recorder.latest_time() else (time.monotonic() - t0) * K - BOOT_S  # noqa: E731,E501
         else:
             launched = set()
+            sim = lambda: time.monotonic() - t0  # noqa: E731
         next_attach = time.monotonic() + 1.0
         died: set[str] = set()
         unreachable: set[int] = set()
@@ -294,12 +310,10 @@ def run_swarm(sc, out_dir: str | Path, opts: SwarmOptions) -> dict:
             s = sim()
             for i in range(n):
                 if i not in launched and s >= la.launch_time_s(i):
-                    if opts.vehicles == "shoal":
-                        start_vehicle(i)
-                        time.sleep(0.3)
+                    start_vehicle(i)
+                    time.sleep(0.3)
                     start_fly(i)
                     launched.add(i)
-                    launch_wall[i] = time.monotonic()
                     say(f"aircraft {i} launched at t = {s:.0f} s")
             if time.monotonic() >= next_attach:
                 next_attach = time.monotonic() + 1.0
@@ -326,7 +340,8 @@ def run_swarm(sc, out_dir: str | Path, opts: SwarmOptions) -> dict:
             flies = [procs[f"fly{i}"] for i in range(n) if f"fly{i}" in procs]
             if len(flies) == n and all(p.poll() is not None for p in flies):
                 break
-            if end_sim is None and s > t_last_launch + duration + 60.0 + opts.boot_timeout_s:
+            if end_sim is None and (time.monotonic() - t0) * K > (t_last_launch + duration + TAKEOFF_S + BOOT_S
+                                                                  + 60.0 + opts.boot_timeout_s):
                 say("companions still running long after the end: stopping them")
                 for p in flies:
                     if p.poll() is None:

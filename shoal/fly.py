@@ -106,7 +106,8 @@ class FlyConfig:
     out: Path | None = None
     target_system: int | None = None  # None: aid + 1 (ArduPilot SITL instance aid's id)
     rate_hz: float = 20.0
-    launch_at_unix_s: float | None = None  # takeoff: not before this UTC time
+    launch_at_unix_s: float | None = None  # takeoff: not before this time (the swarm's time base)
+    end_at_unix_s: float | None = None  # hand back at this time (the swarm's time base)
     connect_timeout_s: float = 90.0
     airborne_timeout_s: float = 180.0
     telemetry_timeout_s: float = 2.0
@@ -516,6 +517,8 @@ class Flight:
                 self._decide_and_send()
             if self.cfg.duration_s is not None and self._now_unix() - self._fly_start_t >= self.cfg.duration_s:
                 return self._hand_back(f"flew {self.cfg.duration_s:g} s", code=0)
+            if self.cfg.end_at_unix_s is not None and self._now_unix() >= self.cfg.end_at_unix_s:
+                return self._hand_back(f"flew {self._now_unix() - self._fly_start_t:.0f} s, to the end time", code=0)
             if now >= next_report:
                 next_report = now + 5.0
                 v = self.companion.view
@@ -525,16 +528,35 @@ class Flight:
             self._wait(min(period, 0.02))
 
     def _zenoh_fault(self, now: float) -> str | None:
+        """A fault of this companion's own Zenoh link, or None.
+
+        * a publish that raised;
+        * client mode: no router connected for ``zenoh_timeout_s`` (a closed session counts);
+        * neighbours whose liveliness tokens are still there but whose states stopped
+          arriving for ``zenoh_timeout_s`` (the data path is broken).
+        Neighbours that all left (tokens gone, router still connected) are not a fault of
+        ours: they have handed back or ended, and are then lost obstacles, then forgotten."""
         if self._zenoh_error is not None:
             return f"Zenoh lost: {self._zenoh_error}"
-        if self.n < 2:
+        if self.cfg.zenoh.mode == "client":
+            up = self.link is not None and self.link.routers_connected() > 0
+            if up:
+                self._router_seen_wall = now
+            elif now - getattr(self, "_router_seen_wall", now) > self.cfg.zenoh_timeout_s:
+                return f"Zenoh lost: no router connection for {now - self._router_seen_wall:.1f} s"
+            if not up:
+                return None
+        if self.n < 2 or self.link is None:
             return None
-        got = self.link.received if self.link is not None else 0
+        got = self.link.received
         if got > getattr(self, "_rx_seen", 0):  # armed by the first neighbour state heard
             self._rx_seen = got
             self._heard_neighbour_wall = now
-        if self._heard_neighbour_wall is not None and now - self._heard_neighbour_wall > self.cfg.zenoh_timeout_s:
-            return f"Zenoh lost: no neighbour state for {now - self._heard_neighbour_wall:.1f} s"
+        alive = len(self.link.alive_ids)
+        if (self._heard_neighbour_wall is not None and alive
+                and now - self._heard_neighbour_wall > self.cfg.zenoh_timeout_s):
+            return (f"Zenoh lost: {alive} neighbour(s) alive but no state from any for "
+                    f"{now - self._heard_neighbour_wall:.1f} s")
         return None
 
     # ------------------------------------------------------------ decision
