@@ -7,9 +7,12 @@ like ArduPlane (the ArduPlane specifics are in :mod:`comms.ardupilot`):
 
 * HEARTBEAT at 1 Hz: MAV_TYPE_FIXED_WING, MAV_AUTOPILOT_ARDUPILOTMEGA, ``custom_mode`` an
   ArduPlane mode number, ``base_mode`` as ArduPlane computes it (custom mode enabled,
-  armed flag), ``system_status`` STANDBY / ACTIVE / CRITICAL (fallback active);
-* SYS_STATUS, ATTITUDE, GLOBAL_POSITION_INT, LOCAL_POSITION_NED, VFR_HUD, GPS_RAW_INT at
-  configurable rates, changed by MAV_CMD_SET_MESSAGE_INTERVAL or REQUEST_DATA_STREAM;
+  armed flag), ``system_status`` STANDBY / ACTIVE / CRITICAL (mode-change fallback active);
+* SYS_STATUS, SYSTEM_TIME, ATTITUDE, GLOBAL_POSITION_INT, LOCAL_POSITION_NED, VFR_HUD,
+  GPS_RAW_INT at configurable rates, changed by MAV_CMD_SET_MESSAGE_INTERVAL or
+  REQUEST_DATA_STREAM; SYSTEM_TIME's unix time is ``epoch_unix_s`` + the simulated time
+  (by default the wall clock at the vehicle's start, so vehicles started on one machine
+  and run in real time share one time base);
 * COMMAND_LONG / COMMAND_INT always answered by a COMMAND_ACK (UNSUPPORTED for a command
   it does not know, DENIED for bad parameters, FAILED when it cannot do it), SET_MODE
   answered like ArduPilot does (a COMMAND_ACK for "command" 11);
@@ -17,12 +20,23 @@ like ArduPlane (the ArduPlane specifics are in :mod:`comms.ardupilot`):
   FBWA / FBWB / CRUISE (wings level), all holding height and airspeed;
 * in GUIDED, SET_ATTITUDE_TARGET's roll (read from ``q`` the way ArduPlane reads it)
   becomes the bank command; pitch, yaw and thrust stay with the vehicle's own height and
-  speed loops. MAV_CMD_DO_CHANGE_SPEED changes the airspeed setpoint;
-* when no attitude target has arrived for ``guided_timeout_s`` (3 s, like ArduPlane)
-  while in GUIDED, it falls back to ``fallback_mode`` (LOITER, or wings level reported
-  as FBWB), says so in a STATUSTEXT and in the next HEARTBEAT (sent at once);
+  speed loops. MAV_CMD_DO_CHANGE_SPEED changes the airspeed setpoint,
+  MAV_CMD_DO_CHANGE_ALTITUDE the altitude held (in every mode), MAV_CMD_DO_REPOSITION the
+  guided point (in GUIDED, or switching to it with MAV_DO_REPOSITION_FLAGS_CHANGE_MODE);
+* the attitude stream stopping in GUIDED (no target for ``guided_timeout_s``, 3 s, like
+  ArduPlane), by default (:attr:`StreamLoss.GUIDED_POINT`) as ArduPlane does: the last
+  roll is held for the timeout, then the vehicle stays in GUIDED, says nothing, and flies
+  its own bank (:func:`guided_point_bank_rad`) to its *guided point* -- where GUIDED was
+  entered, or the point of the last DO_REPOSITION -- and circles it at ``WP_LOITER_RAD``
+  (60 m, clockwise); before the first target after entering GUIDED it does so at once.
+  A new attitude target is followed at once. With :attr:`StreamLoss.MODE_CHANGE` (shoal's
+  earlier behaviour, kept for the batch runs' link cuts) it instead flies wings level until
+  the first target and, after the timeout, switches to ``fallback_mode`` (LOITER, or wings
+  level reported as FBWB), says so in a STATUSTEXT and in the next HEARTBEAT (sent at once,
+  ``system_status`` CRITICAL);
 * PARAM_REQUEST_LIST / PARAM_REQUEST_READ / PARAM_SET on the flight controller's
-  parameters (:data:`CONTROLLER_GAIN_PARAMS` and a few ArduPlane-named ones);
+  parameters (:data:`CONTROLLER_GAIN_PARAMS` and a few ArduPlane-named ones, the system
+  ids under both their ArduPlane 4.7 and older names);
 * bad input (garbage, truncated frames, bad CRCs, messages for another system) is
   dropped and counted (:attr:`Vehicle.link_counters`, :attr:`Vehicle.counters`).
 
@@ -32,7 +46,8 @@ aircraft by ``dt_s`` of simulated time and sends the telemetry that is due, all 
 the simulated clock.  A caller can so run vehicle and companion in lockstep, faster
 than real time.  :meth:`Vehicle.serve_realtime` is the loop that paces ``step`` to the
 wall clock (the only place that sleeps); :class:`RealtimeThread` runs it in a
-background thread for tests.
+background thread for tests.  The one other clock read is the default SYSTEM_TIME epoch,
+taken once when the vehicle is constructed (``VehicleConfig.epoch_unix_s`` fixes it).
 
 Run one from the shell::
 
@@ -43,6 +58,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import enum
 import logging
 import math
 import select
@@ -52,6 +68,7 @@ import time
 from dataclasses import dataclass
 from typing import Callable
 
+import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from aircraft.flight_controller import ControllerGains, FlightMode
@@ -89,8 +106,13 @@ from comms.mavlink_messages import (
     SetMode,
     StatusText,
     SysStatus,
+    SystemTime,
     VfrHud,
 )
+from fdm.geo import GeoOrigin, geodetic_to_enu
+from guidance import gvf, wind
+from guidance.fixedwing import G0_M_S2, bank_for_turn_rate
+from guidance.paths import Circle
 
 log = logging.getLogger(__name__)
 
@@ -101,6 +123,7 @@ M = mavlink2
 DEFAULT_STREAM_RATES_HZ: tuple[tuple[int, float], ...] = (
     (M.MAVLINK_MSG_ID_HEARTBEAT, 1.0),
     (M.MAVLINK_MSG_ID_SYS_STATUS, 1.0),
+    (M.MAVLINK_MSG_ID_SYSTEM_TIME, 1.0),
     (M.MAVLINK_MSG_ID_ATTITUDE, 10.0),
     (M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, 5.0),
     (M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 5.0),
@@ -161,6 +184,82 @@ class VehicleError(CommsError):
     """A vehicle cannot be configured or started as asked."""
 
 
+class StreamLoss(enum.Enum):
+    """What the vehicle does in GUIDED when SET_ATTITUDE_TARGET stops for ``guided_timeout_s``.
+
+    GUIDED_POINT: ArduPlane's behaviour (``ModeGuided::update``, ``Plane::calc_nav_roll``;
+    :mod:`comms.ardupilot`): the last roll is held for the timeout, then the vehicle stays
+    in GUIDED with no STATUSTEXT and no failsafe, and flies its own bank to the guided point
+    and around it at the loiter radius; with no target yet since GUIDED was entered it does
+    so at once. A new target is followed at once.
+    MODE_CHANGE: shoal's earlier behaviour: wings level until the first target; after the
+    timeout a switch to ``fallback_mode``, announced by STATUSTEXT and HEARTBEAT, with
+    ``system_status`` CRITICAL (the failsafe) until a mode command.
+    """
+
+    GUIDED_POINT = "guided_point"
+    MODE_CHANGE = "mode_change"
+
+
+@dataclass(frozen=True)
+class GuidedPoint:
+    """The point GUIDED flies to and circles when it has no attitude target.
+
+    ``east_m``, ``north_m``: ENU metres about the vehicle's origin. ``radius_m``: the loiter
+    radius (positive = clockwise, as ArduPlane's WP_LOITER_RAD) set by MAV_CMD_DO_REPOSITION,
+    or None for the vehicle's ``WP_LOITER_RAD``. Its altitude is the altitude the vehicle
+    holds (:attr:`Vehicle.hold_altitude_m`).
+    """
+
+    east_m: float
+    north_m: float
+    radius_m: float | None = None
+
+
+#: GVF gains of the vehicle's own lateral law: the fixed-wing scenarios' ke (1) and kd (1/s)
+GUIDED_POINT_KE = 1.0
+GUIDED_POINT_KD_1_S = 1.0
+#: bank the circle leaves for corrections: it is flown at a radius of at least
+#: V^2 / (g tan(bank_limit - this)) (V = airspeed + wind speed)
+GUIDED_POINT_BANK_MARGIN_RAD = math.radians(5.0)
+
+
+def guided_point_bank_rad(pos_enu_m, vel_enu_m_s, airspeed_m_s: float, center_enu_m, radius_m: float,
+                          bank_limit_rad: float, wind_enu_m_s=(0.0, 0.0)) -> float:
+    """Bank (rad, right wing down positive) that flies to a point and circles it.
+
+    The circle about ``center_enu_m`` of radius ``R = max(|radius_m|, V^2 / (g tan(b)))``,
+    ``V = airspeed_m_s + |wind|``, ``b = max(bank_limit_rad - 5 deg, bank_limit_rad / 2)``
+    (a circle the aircraft can hold with bank to spare), is the path
+    ``phi = |p - c|^2 / R^2 - 1`` of :mod:`guidance.gvf`, flown clockwise for ``radius_m > 0``
+    (sigma = sign(radius_m)) with k_e = 1 and k_d = 1/s: from far away the field points at
+    the centre, near the circle along it. Its course rate is turned into a heading rate for
+    the wind (:func:`guidance.wind.heading_rate`) and into the coordinated-turn bank at
+    ``airspeed_m_s``, clipped to +-``bank_limit_rad``
+    (:func:`guidance.fixedwing.bank_for_turn_rate`).
+
+    Parameters
+    ----------
+    pos_enu_m, vel_enu_m_s : the aircraft's horizontal position (m) and ground velocity (m/s), ENU.
+    airspeed_m_s : true airspeed.
+    center_enu_m : the point, ENU metres.
+    radius_m : loiter radius, positive = clockwise, non-zero.
+    bank_limit_rad : the roll limit.
+    wind_enu_m_s : horizontal wind (east, north).
+    """
+    wind_xy = np.asarray(wind_enu_m_s, dtype=float)[:2]
+    orbit_bank = max(bank_limit_rad - GUIDED_POINT_BANK_MARGIN_RAD, 0.5 * bank_limit_rad)
+    v_max = float(airspeed_m_s) + float(np.hypot(*wind_xy))
+    r = max(abs(float(radius_m)), v_max * v_max / (G0_M_S2 * math.tan(orbit_bank)))
+    vel = np.asarray(vel_enu_m_s, dtype=float)[:2]
+    course = math.atan2(vel[1], vel[0])
+    course_rate = gvf.omega_ref(Circle(r, center=(float(center_enu_m[0]), float(center_enu_m[1]))),
+                                np.asarray(pos_enu_m, dtype=float)[:2], course, float(np.hypot(*vel)),
+                                GUIDED_POINT_KE, GUIDED_POINT_KD_1_S, 1.0 if radius_m > 0 else -1.0)
+    heading_rate = wind.heading_rate(course_rate, vel, wind_xy) if wind_xy.any() else course_rate
+    return float(bank_for_turn_rate(heading_rate, airspeed_m_s, bank_limit_rad))
+
+
 @dataclass(frozen=True)
 class VehicleConfig:
     """One simulated MAVLink vehicle.
@@ -175,13 +274,24 @@ class VehicleConfig:
         (also the vehicle's "home": ``relative_alt`` is height above it).
     pos_enu_m : initial position, ENU metres (x east, y north).
     course_rad : initial course, counter-clockwise from east.
-    alt_m : altitude held, metres above the origin.
+    alt_m : altitude held at the start, metres above the origin.
+    alt_min_m, alt_max_m : the altitudes (above the origin) DO_CHANGE_ALTITUDE, DO_REPOSITION
+        and SH_ALT_MSL_M may ask for; the start altitude is the caller's and not bound by them.
     airspeed_m_s : true-airspeed setpoint; ``airspeed_min_m_s``/``max`` bound DO_CHANGE_SPEED.
     bank_limit_rad : bank limit (the ArduPlane ROLL_LIMIT_DEG parameter).
     loiter_bank_rad : bank flown in LOITER / CIRCLE, positive = clockwise.
+    loiter_radius_m : radius of the circle about the guided point (ArduPlane's WP_LOITER_RAD,
+        default 60 m), positive = clockwise.
     fdm_rate_hz, controller_rate_hz : JSBSim and autopilot rates.
-    guided_timeout_s : attitude-target silence in GUIDED before the fallback.
-    fallback_mode : LOITER or WINGS_LEVEL.
+    guided_timeout_s : attitude-target silence in GUIDED before ``stream_loss`` acts.
+    stream_loss : :class:`StreamLoss`: GUIDED_POINT (ArduPlane's, the default) or MODE_CHANGE.
+    fallback_mode : the mode of MODE_CHANGE: LOITER or WINGS_LEVEL.
+    gcs_sysid : the ground station's system id (MAV_GCS_SYSID / SYSID_MYGCS); stored and
+        reported only (the simulated vehicle has no GCS failsafe).
+    epoch_unix_s : Unix time (s) of simulated time 0, for SYSTEM_TIME; None = the wall
+        clock (``time.time()``) when the vehicle is constructed (less the simulated time a
+        shared fleet has already flown), so that vehicles run in real time on one machine
+        agree. Give a fixed value where a run must be deterministic.
     start_mode : ArduPlane mode at start (one of :data:`comms.ardupilot.SIMULATED_MODES`).
     start_armed : the simulation starts in the air, so armed by default; a disarmed
         vehicle's motor is off (throttle held at zero).
@@ -200,15 +310,21 @@ class VehicleConfig:
     pos_enu_m: tuple[float, float] = (0.0, 0.0)
     course_rad: float = 0.0
     alt_m: float = 100.0
+    alt_min_m: float = 20.0
+    alt_max_m: float = 1000.0
     airspeed_m_s: float = 22.0
     airspeed_min_m_s: float = 16.0
     airspeed_max_m_s: float = 28.0
     bank_limit_rad: float = math.radians(45.0)
     loiter_bank_rad: float = math.radians(20.0)
+    loiter_radius_m: float = ap.LOITER_RADIUS_DEFAULT_M
     fdm_rate_hz: float = 120.0
     controller_rate_hz: float | None = None
     guided_timeout_s: float = ap.GUIDED_ATTITUDE_TIMEOUT_S
+    stream_loss: StreamLoss = StreamLoss.GUIDED_POINT
     fallback_mode: FlightMode = FlightMode.LOITER
+    gcs_sysid: int = ap.GCS_SYSID_DEFAULT
+    epoch_unix_s: float | None = None
     start_mode: PlaneMode = PlaneMode.FLY_BY_WIRE_B
     start_armed: bool = True
     stream_rates_hz: tuple[tuple[int, float], ...] = DEFAULT_STREAM_RATES_HZ
@@ -221,12 +337,23 @@ class VehicleConfig:
 
         if not 1 <= int(self.sysid) <= 255:
             bad("sysid", "must be 1..255")
+        if not 1 <= int(self.gcs_sysid) <= 255:
+            bad("gcs_sysid", "must be 1..255")
         if not 0 <= int(self.port) <= 65535:
             bad("port", "must be 0..65535")
-        for name in ("origin_lat_deg", "origin_lon_deg", "origin_h_m", "course_rad", "alt_m",
-                     "airspeed_m_s", "bank_limit_rad", "loiter_bank_rad", "guided_timeout_s"):
+        for name in ("origin_lat_deg", "origin_lon_deg", "origin_h_m", "course_rad", "alt_m", "alt_min_m",
+                     "alt_max_m", "airspeed_m_s", "bank_limit_rad", "loiter_bank_rad", "loiter_radius_m",
+                     "guided_timeout_s"):
             if not math.isfinite(float(getattr(self, name))):
                 bad(name, "must be finite")
+        if not self.alt_min_m < self.alt_max_m:
+            bad("alt_min_m", "must be below alt_max_m")
+        if not abs(self.loiter_radius_m) >= 1.0:
+            bad("loiter_radius_m", "must be at least 1 m in size (negative = counter-clockwise)")
+        if not isinstance(self.stream_loss, StreamLoss):
+            bad("stream_loss", "must be StreamLoss.GUIDED_POINT or StreamLoss.MODE_CHANGE")
+        if self.epoch_unix_s is not None and not (math.isfinite(self.epoch_unix_s) and self.epoch_unix_s >= 0.0):
+            bad("epoch_unix_s", "must be a finite Unix time >= 0, or None for the wall clock")
         if not 0.0 < self.airspeed_min_m_s <= self.airspeed_m_s <= self.airspeed_max_m_s:
             bad("airspeed_m_s", "need 0 < airspeed_min_m_s <= airspeed_m_s <= airspeed_max_m_s")
         if not math.radians(5.0) <= self.bank_limit_rad <= math.radians(75.0):
@@ -258,6 +385,9 @@ class VehicleCounters:
     ``attitude_targets_ignored``: not in GUIDED, or no roll in the type mask (ArduPlane
     ignores those too); ``attitude_targets_malformed``: a zero or non-finite quaternion.
     ``handler_errors``: a message whose handling raised (a bug; the vehicle flies on).
+    ``stream_losses``: times the guided timeout acted (GUIDED without an attitude target for
+    ``guided_timeout_s``, either :class:`StreamLoss`); ``fallbacks``: the mode changes it made
+    (MODE_CHANGE).
     """
 
     messages_rx: int = 0
@@ -275,6 +405,7 @@ class VehicleCounters:
     param_sets_rejected: int = 0
     param_unknown: int = 0
     mode_changes: int = 0
+    stream_losses: int = 0
     fallbacks: int = 0
     statustexts_sent: int = 0
     handler_errors: int = 0
@@ -351,8 +482,12 @@ class Vehicle:
         self.airspeed_min_m_s = float(config.airspeed_min_m_s)
         self.airspeed_max_m_s = float(config.airspeed_max_m_s)
         self.guided_timeout_s = float(config.guided_timeout_s)
+        self.stream_loss = StreamLoss(config.stream_loss)
         self.fallback_mode = FlightMode(config.fallback_mode)
+        self.loiter_radius_m = float(config.loiter_radius_m)
+        self.gcs_sysid = int(config.gcs_sysid)
         self._airspeed_default = float(config.airspeed_m_s)
+        self._origin = GeoOrigin(config.origin_lat_deg, config.origin_lon_deg, config.origin_h_m)
 
         self._intervals: dict[int, float | None] = {}
         self._next_due: dict[int, float] = {}
@@ -368,6 +503,10 @@ class Vehicle:
         self.failsafe = False
         self._guided_since_s = 0.0
         self._last_target_s: float | None = None
+        #: where GUIDED flies without attitude targets (set on entering GUIDED and by DO_REPOSITION)
+        self.guided_point = GuidedPoint(*(float(v) for v in config.pos_enu_m))
+        #: True while, in GUIDED, the vehicle flies its own bank to and around the guided point
+        self.navigating = False
         self._load_frac = 0.0
         self.realtime_overruns = 0
         #: optional hook ``f(bank_rad, now_s)`` called when an attitude target is applied
@@ -378,6 +517,10 @@ class Vehicle:
         self._param_index = {p.name: i for i, p in enumerate(self._params)}
         self._set_armed(bool(config.start_armed), announce=False)
         self._enter_mode(PlaneMode(config.start_mode), failsafe=False, announce=False)
+        #: Unix time of simulated time 0 (SYSTEM_TIME). The wall clock is read last, as the
+        #: simulated clock can start, less the simulated time a shared fleet has flown already
+        self.epoch_unix_s = float(time.time() - self.time_s if config.epoch_unix_s is None
+                                  else config.epoch_unix_s)
 
     # ------------------------------------------------------------------ clock
     @property
@@ -402,6 +545,25 @@ class Vehicle:
     def bank_command_rad(self) -> float:
         return float(self._ctrl.bank_cmd_rad)
 
+    @property
+    def unix_time_s(self) -> float:
+        """The vehicle's UTC clock: ``epoch_unix_s`` + the simulated time (SYSTEM_TIME)."""
+        return self.epoch_unix_s + self.time_s
+
+    @property
+    def hold_altitude_m(self) -> float:
+        """The altitude the vehicle holds, metres above the origin (home)."""
+        return float(self._ctrl.altitude_sp_m) - self.config.origin_h_m
+
+    def _set_hold_altitude(self, up_m: float) -> None:
+        self._ctrl.altitude_sp_m = float(up_m) + self.config.origin_h_m
+
+    def _altitude_error(self, up_m: float) -> str | None:
+        lo, hi = self.config.alt_min_m, self.config.alt_max_m
+        if not (math.isfinite(up_m) and lo <= up_m <= hi):
+            return f"{up_m:g} m outside {lo:g}..{hi:g} m above home"
+        return None
+
     # ------------------------------------------------------------------- step
     def step(self, dt_s: float) -> None:
         """Handle waiting datagrams, check timeouts, fly ``dt_s`` of simulated time, send due telemetry.
@@ -414,7 +576,8 @@ class Vehicle:
         self.publish(self.time_s)
 
     def service(self, now_s: float) -> None:
-        """Handle every datagram waiting on the socket (non-blocking) and check the guided timeout."""
+        """Handle every datagram waiting on the socket (non-blocking), check the guided timeout
+        and, while navigating to the guided point, set the bank for it."""
         for r in self.link.poll():
             self.counters.messages_rx += 1
             try:
@@ -422,7 +585,7 @@ class Vehicle:
             except Exception:  # a bug must not take the aircraft down: count it and fly on
                 self.counters.handler_errors += 1
                 log.exception("vehicle %d: error handling %r", self.sysid, r.msg)
-        self._check_guided_timeout(now_s)
+        self._update_guided(now_s)
 
     def publish(self, now_s: float) -> None:
         """Send every streamed message that is due at ``now_s``."""
@@ -494,9 +657,17 @@ class Vehicle:
         self.plane_mode = mode
         self.failsafe = failsafe
         if fm is FlightMode.GUIDED and (changed or self._ctrl.mode is not FlightMode.GUIDED):
+            # entering GUIDED (ArduPlane: ModeGuided::_enter): the guided point is here, at
+            # WP_LOITER_RAD; no attitude target yet
             self._guided_since_s = self.time_s
             self._last_target_s = None
-            self._ctrl.set_bank_command(0.0)  # wings level until the first attitude target
+            x, y = (float(v) for v in self.fleet.state().pos_m[self.index])
+            self.guided_point = GuidedPoint(x, y)
+            # ArduPlane navigates until the first target; MODE_CHANGE flies wings level
+            self.navigating = self.stream_loss is StreamLoss.GUIDED_POINT
+            self._ctrl.set_bank_command(0.0)
+        elif fm is not FlightMode.GUIDED:
+            self.navigating = False
         self.fleet.set_mode(fm, self.index)
         if changed and announce:  # a change after the start: counted, and told at once
             self.counters.mode_changes += 1
@@ -510,16 +681,38 @@ class Vehicle:
             self._statustext(M.MAV_SEVERITY_INFO, "Armed" if armed else "Disarmed: motor off")
             self._send_message(M.MAVLINK_MSG_ID_HEARTBEAT, self.time_s)
 
-    def _check_guided_timeout(self, now_s: float) -> None:
+    def _update_guided(self, now_s: float) -> None:
+        """In GUIDED: act on an attitude stream silent for ``guided_timeout_s`` (see
+        :class:`StreamLoss`), and while navigating set the bank for the guided point."""
         if self.plane_mode is not PlaneMode.GUIDED:
             return
-        last = self._guided_since_s if self._last_target_s is None else max(self._last_target_s, self._guided_since_s)
-        if now_s - last > self.guided_timeout_s:
-            fb = ap.REPORTED_MODE[self.fallback_mode]
-            self.counters.fallbacks += 1
-            self._statustext(M.MAV_SEVERITY_WARNING,
-                             f"Guided attitude timeout {self.guided_timeout_s:.1f}s: {fb.name}")
-            self._enter_mode(fb, failsafe=True)
+        if self.stream_loss is StreamLoss.MODE_CHANGE:
+            last = self._guided_since_s if self._last_target_s is None else max(self._last_target_s,
+                                                                                self._guided_since_s)
+            if now_s - last > self.guided_timeout_s:
+                fb = ap.REPORTED_MODE[self.fallback_mode]
+                self.counters.stream_losses += 1
+                self.counters.fallbacks += 1
+                self._statustext(M.MAV_SEVERITY_WARNING,
+                                 f"Guided attitude timeout {self.guided_timeout_s:.1f}s: {fb.name}")
+                self._enter_mode(fb, failsafe=True)
+            return
+        if not self.navigating and self._last_target_s is not None \
+                and now_s - self._last_target_s > self.guided_timeout_s:
+            self.navigating = True  # ArduPlane: no mode change, no STATUSTEXT
+            self.counters.stream_losses += 1
+            log.info("vehicle %d: no attitude target for %.1f s: back to the guided point", self.sysid,
+                     self.guided_timeout_s)
+        if self.navigating:
+            self._ctrl.set_bank_command(self._guided_point_bank())
+
+    def _guided_point_bank(self) -> float:
+        st = self.fleet.state()
+        i = self.index
+        gp = self.guided_point
+        radius = self.loiter_radius_m if gp.radius_m is None else gp.radius_m
+        return guided_point_bank_rad(st.pos_m[i], st.vel_m_s[i], float(st.airspeed_m_s[i]), (gp.east_m, gp.north_m),
+                                     radius, float(self._ctrl.bank_limit_rad), self.fleet.wind_enu_m_s)
 
     # ---------------------------------------------------------------- receive
     def _addressed_to_me(self, system: int, component: int | None) -> bool:
@@ -554,8 +747,9 @@ class Vehicle:
             self._ack(m.command, result, why, r)
         elif isinstance(m, CommandInt):
             self.counters.commands_rx += 1
-            p = tuple(float(v) for v in m.params) + (float(m.x), float(m.y), float(m.z))
-            result, why = self._command(m.command, p, r)
+            # x, y are degE7 on the wire: handed on in degrees, like COMMAND_LONG's param5/6
+            p = tuple(float(v) for v in m.params) + (m.x * 1e-7, m.y * 1e-7, float(m.z))
+            result, why = self._command(m.command, p, r, frame=m.frame)
             self._ack(m.command, result, why, r)
         elif isinstance(m, ParamRequestList):
             for i in range(len(self._params)):
@@ -588,6 +782,7 @@ class Vehicle:
             return
         self._ctrl.set_bank_command(roll)
         self._last_target_s = now_s
+        self.navigating = False  # a target is followed at once
         c.attitude_targets_applied += 1
         if self.on_attitude_target is not None:
             self.on_attitude_target(roll, now_s)
@@ -602,14 +797,22 @@ class Vehicle:
                 self._statustext(M.MAV_SEVERITY_WARNING, why)
         self.link.send(CommandAck(command, result, r.src_system, r.src_component), r.address)
 
-    def _command(self, command: int, p: tuple[float, ...], r: Received) -> tuple[int, str | None]:
-        """Carry out one MAV_CMD; returns (MAV_RESULT, reason for a refusal)."""
+    def _command(self, command: int, p: tuple[float, ...], r: Received,
+                 frame: int | None = None) -> tuple[int, str | None]:
+        """Carry out one MAV_CMD; returns (MAV_RESULT, reason for a refusal).
+
+        ``p`` are param1..7 (latitude and longitude in degrees); ``frame`` is COMMAND_INT's
+        MAV_FRAME, None for a COMMAND_LONG (whose altitude is taken relative to home)."""
         if command == M.MAV_CMD_DO_SET_MODE:
             return self._do_set_mode(p[0], p[1])
         if command == M.MAV_CMD_COMPONENT_ARM_DISARM:
             return self._do_arm(p[0], p[1])
         if command == M.MAV_CMD_DO_CHANGE_SPEED:
             return self._do_change_speed(p[0], p[1])
+        if command == M.MAV_CMD_DO_CHANGE_ALTITUDE:
+            return self._do_change_altitude(p[0], p[1])
+        if command == M.MAV_CMD_DO_REPOSITION:
+            return self._do_reposition(p, frame)
         if command == M.MAV_CMD_SET_MESSAGE_INTERVAL:
             return self._do_set_interval(p[0], p[1])
         if command == M.MAV_CMD_GET_MESSAGE_INTERVAL:
@@ -674,6 +877,49 @@ class Vehicle:
             return M.MAV_RESULT_DENIED, (f"Change speed: {speed} outside "
                                          f"{self.airspeed_min_m_s:g}..{self.airspeed_max_m_s:g} m/s")
         self._ctrl.airspeed_sp_m_s = float(speed)
+        return M.MAV_RESULT_ACCEPTED, None
+
+    def _do_change_altitude(self, alt: float, frame_f: float) -> tuple[int, str | None]:
+        """MAV_CMD_DO_CHANGE_ALTITUDE: param1 the altitude (m), param2 its MAV_FRAME; in any mode."""
+        relative = ap.ALTITUDE_FRAME_RELATIVE.get(_as_int(frame_f))
+        if relative is None:
+            return M.MAV_RESULT_DENIED, (f"Change altitude: frame {frame_f:g} not supported "
+                                         f"(0 = above sea level, 3 = above home)")
+        up = float(alt) if relative else float(alt) - self.config.origin_h_m
+        err = self._altitude_error(up)
+        if err is not None:
+            return M.MAV_RESULT_DENIED, f"Change altitude: {err}"
+        self._set_hold_altitude(up)
+        return M.MAV_RESULT_ACCEPTED, None
+
+    def _do_reposition(self, p: tuple[float, ...], frame: int | None) -> tuple[int, str | None]:
+        """MAV_CMD_DO_REPOSITION, as ArduPlane's ``handle_command_int_do_reposition``: param5/6
+        the guided point (deg), param7 its altitude (NaN or 0: keep the one held), param3 > 0
+        the loiter radius (param4 non-zero: counter-clockwise), param2 bit 1 switches to GUIDED."""
+        lat, lon, alt = p[4], p[5], p[6]
+        if not (_finite(lat, lon) and -90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0):
+            return M.MAV_RESULT_DENIED, f"Reposition: bad latitude/longitude {lat:g}, {lon:g}"
+        up = None
+        if math.isfinite(alt) and alt != 0.0:
+            relative = True if frame is None else ap.ALTITUDE_FRAME_RELATIVE.get(int(frame))
+            if relative is None:
+                return M.MAV_RESULT_DENIED, f"Reposition: frame {frame} not supported (0, 3, 5, 6)"
+            up = float(alt) if relative else float(alt) - self.config.origin_h_m
+            err = self._altitude_error(up)
+            if err is not None:
+                return M.MAV_RESULT_DENIED, f"Reposition: {err}"
+        change_mode = math.isfinite(p[1]) and bool(int(p[1]) & ap.REPOSITION_CHANGE_MODE)
+        if self.plane_mode is not PlaneMode.GUIDED:
+            if not change_mode:
+                return M.MAV_RESULT_FAILED, "Reposition: not in GUIDED (param2 = 1 switches to it)"
+            self._enter_mode(PlaneMode.GUIDED, failsafe=False)
+        e, n, _ = geodetic_to_enu(lat, lon, self.config.origin_h_m, self._origin)
+        radius = self.guided_point.radius_m
+        if math.isfinite(p[2]) and p[2] > 0.0:
+            radius = float(p[2]) * (-1.0 if math.isfinite(p[3]) and p[3] != 0.0 else 1.0)
+        self.guided_point = GuidedPoint(float(e), float(n), radius)
+        if up is not None:
+            self._set_hold_altitude(up)
         return M.MAV_RESULT_ACCEPTED, None
 
     def _do_set_interval(self, msg_id_f: float, interval_us: float) -> tuple[int, str | None]:
@@ -746,7 +992,22 @@ class Vehicle:
             return None
 
         def set_alt(v: float):
-            ctrl.altitude_sp_m = v
+            up = v - self.config.origin_h_m
+            err = self._altitude_error(up)
+            if err is None:
+                self._set_hold_altitude(up)
+            return err
+
+        def set_gcs_sysid(v: float):
+            if v != int(v) or not 1 <= v <= 255:
+                return "must be 1..255"
+            self.gcs_sysid = int(v)
+            return None
+
+        def set_loiter_radius(v: float):
+            if v != int(v) or not 1 <= abs(v) <= 32767:
+                return "must be a whole 1..32767 m (negative = counter-clockwise)"
+            self.loiter_radius_m = v
             return None
 
         def set_fs_mode(v: float):
@@ -757,12 +1018,17 @@ class Vehicle:
             self.fallback_mode = fm
             return None
 
-        params = [
-            _Param(ap.SYSID_THISMAV.name, lambda: float(self.sysid), None, M.MAV_PARAM_TYPE_INT16),
+        # the system ids under their ArduPlane 4.7 names and the older ones: one value, either sets it
+        params = [_Param(name, lambda: float(self.sysid), None, M.MAV_PARAM_TYPE_INT16)
+                  for name, _ in ap.MAV_SYSID.names]
+        params += [_Param(name, lambda: float(self.gcs_sysid), set_gcs_sysid, M.MAV_PARAM_TYPE_INT16)
+                   for name, _ in ap.MAV_GCS_SYSID.names]
+        params += [
             _Param(ap.ROLL_LIMIT.name, lambda: deg(ctrl.bank_limit_rad), set_roll_limit),
             _Param(ap.AIRSPEED_CRUISE.name, lambda: ctrl.airspeed_sp_m_s, set_cruise),
             _Param(ap.AIRSPEED_MIN.name, lambda: self.airspeed_min_m_s, set_min),
             _Param(ap.AIRSPEED_MAX.name, lambda: self.airspeed_max_m_s, set_max),
+            _Param(ap.WP_LOITER_RAD.name, lambda: self.loiter_radius_m, set_loiter_radius, M.MAV_PARAM_TYPE_INT16),
             _Param("SH_GUIDED_TMO", lambda: self.guided_timeout_s, set_timeout),
             _Param("SH_FS_MODE", lambda: float(ap.REPORTED_MODE[self.fallback_mode]), set_fs_mode,
                    M.MAV_PARAM_TYPE_INT8),
@@ -843,6 +1109,8 @@ class Vehicle:
         if msg_id == M.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
             return AutopilotVersion(_CAPABILITIES, flight_sw_version=(0 << 24) | (1 << 16) | (0 << 8)
                                     | M.FIRMWARE_VERSION_TYPE_DEV, uid=self.sysid)
+        if msg_id == M.MAVLINK_MSG_ID_SYSTEM_TIME:
+            return SystemTime(self.epoch_unix_s + now_s, now_s)
         if msg_id == M.MAVLINK_MSG_ID_SYS_STATUS:
             lc = self.link.counters
             dropped = lc.frames_dropped
@@ -943,9 +1211,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--alt", type=float, default=d.alt_m, help="altitude above the origin, m")
     p.add_argument("--airspeed", type=float, default=d.airspeed_m_s, help="airspeed, m/s")
     p.add_argument("--start-mode", default=d.start_mode.name, help="ArduPlane mode at start (GUIDED, LOITER, FBWB ...)")
+    p.add_argument("--stream-loss", choices=[m.value for m in StreamLoss], default=d.stream_loss.value,
+                   help="what GUIDED does when attitude targets stop for --guided-timeout: guided_point (as "
+                        "ArduPlane: stays in GUIDED and circles the point where GUIDED was entered, or the "
+                        "last DO_REPOSITION point) or mode_change (switches to --fallback and says so); "
+                        "default %(default)s")
     p.add_argument("--fallback", choices=["loiter", "wings_level"], default="loiter",
-                   help="what to do when GUIDED attitude targets stop")
+                   help="the mode of --stream-loss mode_change (default %(default)s)")
     p.add_argument("--guided-timeout", type=float, default=d.guided_timeout_s, help="seconds (default %(default)s)")
+    p.add_argument("--loiter-radius", type=float, default=d.loiter_radius_m,
+                   help="radius of the circle about the guided point, m, negative = counter-clockwise "
+                        "(WP_LOITER_RAD, default %(default)s)")
     p.add_argument("--disarmed", action="store_true", help="start disarmed (motor off)")
     p.add_argument("--duration", type=float, default=None, help="stop after this many seconds")
     return p
@@ -956,8 +1232,9 @@ def config_from_args(a: argparse.Namespace) -> VehicleConfig:
         sysid=a.sysid, host=a.host, port=a.port, gcs=tuple(a.gcs), origin_lat_deg=a.lat, origin_lon_deg=a.lon,
         pos_enu_m=(a.x, a.y), course_rad=float(course_ned_to_enu(math.radians(a.course_deg))), alt_m=a.alt,
         airspeed_m_s=a.airspeed, start_mode=PlaneMode.parse(a.start_mode),
+        stream_loss=StreamLoss(a.stream_loss),
         fallback_mode=FlightMode.LOITER if a.fallback == "loiter" else FlightMode.WINGS_LEVEL,
-        guided_timeout_s=a.guided_timeout, start_armed=not a.disarmed)
+        guided_timeout_s=a.guided_timeout, loiter_radius_m=a.loiter_radius, start_armed=not a.disarmed)
 
 
 def cli(argv: list[str] | None = None) -> int:

@@ -18,7 +18,23 @@ Sources (public ArduPilot code and the MAVLink definitions):
 * the 3 s guided attitude timeout: ``Plane::calc_nav_roll`` (``ArduPlane/Attitude.cpp``)
   and ``ModeGuided::update`` (``ArduPlane/mode_guided.cpp``) use an external roll for
   3000 ms after the last SET_ATTITUDE_TARGET, then fall back to navigating (loitering
-  about) the guided waypoint, *without* a mode change;
+  about) the guided waypoint, *without* a mode change (measured on the ArduPlane
+  4.7.0-dev SITL: the last roll held 3.05-3.10 s, then GUIDED kept, no STATUSTEXT, back
+  to the point where GUIDED was entered); with no target since the mode was entered it
+  navigates at once (``Mode::enter`` zeroes ``guided_state.last_forced_rpy_ms``);
+* the guided waypoint: ``ModeGuided::_enter`` sets it to the current location;
+  ``ModeGuided::navigate`` loiters about it with ``update_loiter`` at ``WP_LOITER_RAD``
+  (default 60 m, negative = counter-clockwise) unless MAV_CMD_DO_REPOSITION gave a radius;
+* MAV_CMD_DO_REPOSITION: ``GCS_MAVLINK_Plane::handle_command_int_do_reposition``
+  (``ArduPlane/GCS_Mavlink.cpp``): DENIED for a bad latitude/longitude; in GUIDED, or
+  with param2 bit MAV_DO_REPOSITION_FLAGS_CHANGE_MODE (which switches to GUIDED), the
+  point becomes the guided waypoint and the answer is ACCEPTED; otherwise FAILED (not
+  DENIED: the parameters are fine, the mode is not). param3 > 0 is the loiter radius and
+  param4 non-zero makes it counter-clockwise;
+* MAV_CMD_DO_CHANGE_ALTITUDE: ``GCS_MAVLINK_Plane::handle_command_int_DO_CHANGE_ALTITUDE``:
+  param1 the altitude, param2 its MAV_FRAME (DENIED for a frame it cannot convert),
+  ACCEPTED in any mode; measured on the SITL: climbs and descends at 3.7 m/s;
+* SYSTEM_TIME is in the EXTRA3 stream group (``STREAM_EXTRA3_msgs``);
 * the SET_MODE answer: ``GCS_MAVLINK::handle_set_mode`` (``libraries/GCS_MAVLink/GCS_Common.cpp``)
   sends a COMMAND_ACK whose ``command`` is the SET_MODE message id, 11;
 * stream groups of REQUEST_DATA_STREAM: the ``STREAM_*_msgs`` tables of ``GCS_Common.cpp``;
@@ -27,7 +43,11 @@ Sources (public ArduPilot code and the MAVLink definitions):
   (``ArduPlane/AP_Arming_Plane.cpp``);
 * parameter names: ``ArduPlane/Parameters.cpp`` and the ArduPlane parameter list; the
   4.4+ names first, then the older ones (``ROLL_LIMIT_DEG`` was ``LIM_ROLL_CD``,
-  ``AIRSPEED_CRUISE`` was ``TRIM_ARSPD_CM``, ``AIRSPEED_MIN``/``MAX`` were ``ARSPD_FBW_MIN``/``MAX``).
+  ``AIRSPEED_CRUISE`` was ``TRIM_ARSPD_CM``, ``AIRSPEED_MIN``/``MAX`` were ``ARSPD_FBW_MIN``/``MAX``);
+  4.7 moved the system ids into the ``MAV_`` namespace (``SYSID_THISMAV`` -> ``MAV_SYSID``,
+  ``SYSID_MYGCS`` -> ``MAV_GCS_SYSID``: the "PARAMETER_CONVERSION - Added: Mar-2025" block of
+  ``convert_old_parameters`` in the vehicles' ``Parameters.cpp``; the 4.7.0-dev SITL answers
+  the new names only).
 """
 
 from __future__ import annotations
@@ -46,7 +66,8 @@ from comms.mavlink_messages import SetAttitudeTarget
 MAV_TYPE = mavlink2.MAV_TYPE_FIXED_WING
 MAV_AUTOPILOT = mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA
 AUTOPILOT_COMPONENT = mavlink2.MAV_COMP_ID_AUTOPILOT1  # 1
-#: ArduPlane's default SYSID_MYGCS: the system id whose HEARTBEATs count for the GCS failsafe
+#: ArduPlane's default MAV_GCS_SYSID (SYSID_MYGCS before 4.7): the system id whose HEARTBEATs
+#: count for the GCS failsafe
 GCS_SYSID_DEFAULT = 255
 
 
@@ -208,6 +229,21 @@ FORCE_ARM_DISARM_MAGIC = 21196
 #: COMMAND_ACK.command ArduPilot uses to answer a SET_MODE message (its message id)
 SET_MODE_ACK_COMMAND = mavlink2.MAVLINK_MSG_ID_SET_MODE
 
+#: MAV_CMD_DO_REPOSITION param2 bit: switch to GUIDED (else the command needs GUIDED already)
+REPOSITION_CHANGE_MODE = mavlink2.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE
+#: MAV_FRAMEs of a position command's altitude as ArduPlane converts them
+#: (``mavlink_coordinate_frame_to_location_alt_frame``), without the terrain frames:
+#: True = relative to home, False = above mean sea level
+ALTITUDE_FRAME_RELATIVE: dict[int, bool] = {
+    mavlink2.MAV_FRAME_GLOBAL: False,
+    mavlink2.MAV_FRAME_GLOBAL_INT: False,
+    mavlink2.MAV_FRAME_GLOBAL_RELATIVE_ALT: True,
+    mavlink2.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT: True,
+}
+
+#: ArduPlane's default WP_LOITER_RAD (m; positive = clockwise)
+LOITER_RADIUS_DEFAULT_M = 60.0
+
 #: REQUEST_DATA_STREAM groups (ArduPilot's STREAM_*_msgs), restricted to the messages shoal sends
 DATA_STREAM_GROUPS: dict[int, tuple[int, ...]] = {
     mavlink2.MAV_DATA_STREAM_EXTENDED_STATUS: (mavlink2.MAVLINK_MSG_ID_SYS_STATUS, mavlink2.MAVLINK_MSG_ID_GPS_RAW_INT),
@@ -215,6 +251,7 @@ DATA_STREAM_GROUPS: dict[int, tuple[int, ...]] = {
                                         mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED),
     mavlink2.MAV_DATA_STREAM_EXTRA1: (mavlink2.MAVLINK_MSG_ID_ATTITUDE,),
     mavlink2.MAV_DATA_STREAM_EXTRA2: (mavlink2.MAVLINK_MSG_ID_VFR_HUD,),
+    mavlink2.MAV_DATA_STREAM_EXTRA3: (mavlink2.MAVLINK_MSG_ID_SYSTEM_TIME,),
 }
 DATA_STREAM_GROUPS[mavlink2.MAV_DATA_STREAM_ALL] = tuple(
     m for group in list(DATA_STREAM_GROUPS.values()) for m in group)
@@ -240,7 +277,9 @@ class ParamName:
         raise KeyError(name)
 
 
-SYSID_THISMAV = ParamName((("SYSID_THISMAV", 1.0),))
+MAV_SYSID = ParamName((("MAV_SYSID", 1.0), ("SYSID_THISMAV", 1.0)))
+MAV_GCS_SYSID = ParamName((("MAV_GCS_SYSID", 1.0), ("SYSID_MYGCS", 1.0)))
+WP_LOITER_RAD = ParamName((("WP_LOITER_RAD", 1.0),))
 ROLL_LIMIT = ParamName((("ROLL_LIMIT_DEG", math.radians(1.0)), ("LIM_ROLL_CD", math.radians(0.01))))
 AIRSPEED_CRUISE = ParamName((("AIRSPEED_CRUISE", 1.0), ("TRIM_ARSPD_CM", 0.01)))
 AIRSPEED_MIN = ParamName((("AIRSPEED_MIN", 1.0), ("ARSPD_FBW_MIN", 1.0)))

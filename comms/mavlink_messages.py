@@ -141,6 +141,29 @@ class SysStatus:
 
 
 @dataclass(frozen=True)
+class SystemTime:
+    """SYSTEM_TIME (id 2): the sender's UTC clock and its boot clock, seconds.
+
+    ``time_unix_s`` is seconds since the Unix epoch (wire: microseconds, uint64), 0 while
+    the sender's clock is not set (an autopilot before its GPS has the time);
+    ``time_boot_s`` is seconds since the sender booted (wire: milliseconds, uint32).
+    """
+
+    time_unix_s: float
+    time_boot_s: float
+
+    msg_id: ClassVar[int] = mavlink2.MAVLINK_MSG_ID_SYSTEM_TIME
+
+    def to_wire(self):
+        return mavlink2.MAVLink_system_time_message(_clip_int(self.time_unix_s * 1e6, 0, 2**64 - 1),
+                                                    _ms(self.time_boot_s))
+
+    @classmethod
+    def from_wire(cls, m) -> "SystemTime":
+        return cls(m.time_unix_usec / 1e6, m.time_boot_ms / 1000.0)
+
+
+@dataclass(frozen=True)
 class Attitude:
     """ATTITUDE (id 30): Euler angles of the FRD body relative to NED, radians, and body rates."""
 
@@ -589,8 +612,8 @@ class AutopilotVersion:
 #: every domain message type, by MAVLink message id
 MESSAGE_TYPES: dict[int, type] = {
     cls.msg_id: cls
-    for cls in (Heartbeat, SysStatus, Attitude, GlobalPositionInt, LocalPositionNed, VfrHud, GpsRawInt,
-                StatusText, CommandLong, CommandInt, CommandAck, SetMode, SetAttitudeTarget,
+    for cls in (Heartbeat, SysStatus, SystemTime, Attitude, GlobalPositionInt, LocalPositionNed, VfrHud,
+                GpsRawInt, StatusText, CommandLong, CommandInt, CommandAck, SetMode, SetAttitudeTarget,
                 ParamRequestList, ParamRequestRead, ParamValue, ParamSet, RequestDataStream,
                 MessageInterval, AutopilotVersion)
 }

@@ -67,15 +67,29 @@ def telemetry_rates(tel: float) -> tuple[tuple[int, float], ...]:
 
 
 def vehicle_config(ac, sysid: int, airspeed_m_s: float, rates):
-    """The simulated autopilot of one aircraft of a scenario's ``[aircraft]`` section."""
-    from aircraft.vehicle import VehicleConfig
+    """The simulated autopilot of one aircraft of a scenario's ``[aircraft]`` section.
+
+    Its stream loss is :attr:`aircraft.vehicle.StreamLoss.MODE_CHANGE` (LOITER, reported as
+    a failsafe), not the vehicle's ArduPlane-like default, on purpose. A scenario's
+    ``[faults.mavlink_cut]`` models an aircraft whose autopilot gives up on the companion
+    and says so: :meth:`MavlinkAdapter.cooperating` reads that failsafe, the cut aircraft's
+    position broadcast marks it non-cooperating and its neighbours hold it as an obstacle
+    circling where it was cut (scenarios/fw_link_cut.toml, tests/test_link_cut.py,
+    docs/dropout.md). ArduPlane's behaviour would instead fly it back, unannounced, to its
+    guided point -- where GUIDED was entered, at launch -- across the swarm, with nothing
+    for the swarm to see. Runs without a cut never reach the timeout, so for them the
+    choice changes nothing. Its SYSTEM_TIME epoch is the .tlogs' (:data:`TLOG_EPOCH_S`):
+    runs on the simulated clock get one deterministic time base.
+    """
+    from aircraft.vehicle import StreamLoss, VehicleConfig
 
     return VehicleConfig(sysid=sysid, port=0, origin_lat_deg=ac.origin_lat_deg,
                          origin_lon_deg=ac.origin_lon_deg, origin_h_m=ac.origin_h_m,
                          alt_m=ac.altitude_m, airspeed_m_s=airspeed_m_s,
                          airspeed_min_m_s=min(airspeed_m_s, 10.0), airspeed_max_m_s=max(airspeed_m_s, 35.0),
                          bank_limit_rad=ac.bank_limit_rad, fdm_rate_hz=ac.fdm_rate_hz,
-                         stream_rates_hz=rates, loiter_bank_rad=min(math.radians(20.0), ac.bank_limit_rad))
+                         stream_rates_hz=rates, loiter_bank_rad=min(math.radians(20.0), ac.bank_limit_rad),
+                         stream_loss=StreamLoss.MODE_CHANGE, epoch_unix_s=TLOG_EPOCH_S)
 
 
 def companion_config(ac, vehicle_address, sysid: int, rates, command_rate_hz: float = 20.0):

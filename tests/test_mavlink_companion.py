@@ -10,7 +10,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from aircraft.companion import Companion, CompanionConfig, CompanionError, main
 from aircraft.flight_controller import FlightMode
-from aircraft.vehicle import RealtimeThread, Vehicle, VehicleConfig
+from aircraft.vehicle import RealtimeThread, StreamLoss, Vehicle, VehicleConfig
 from comms import mavlink_messages as mm
 from comms.ardupilot import ATTITUDE_TARGET_ROLL_ONLY, PlaneMode
 from comms.mavlink_link import UdpLink
@@ -40,6 +40,32 @@ def pair():
     with Vehicle(VehicleConfig(port=0, sysid=4, start_armed=False, course_rad=1.0)) as v, \
             Companion(CompanionConfig(vehicle=v.address, target_system=4)) as c:
         yield Pair(v, c)
+
+
+@pytest.fixture
+def pair_mode_change():
+    """The vehicle's earlier stream-loss option: LOITER, announced, reported as a failsafe."""
+    with Vehicle(VehicleConfig(port=0, sysid=4, start_armed=False, course_rad=1.0,
+                               stream_loss=StreamLoss.MODE_CHANGE)) as v, \
+            Companion(CompanionConfig(vehicle=v.address, target_system=4)) as c:
+        yield Pair(v, c)
+
+
+def _arm_guided_and_stream(pair, bank_rad):
+    """Arm, set GUIDED, stream ``bank_rad`` until the companion sees it flown; the streaming start time."""
+    c = pair.c
+    pair.run(0.5)
+    arm, guided = c.arm(), c.set_mode(PlaneMode.GUIDED)
+    assert pair.run(1.0, until=lambda p: arm.done and guided.done)
+    assert arm.accepted and guided.accepted
+    assert pair.run(1.5, until=lambda p: p.c.view.armed and p.c.view.mode is PlaneMode.GUIDED)
+    assert c.view.flight_mode is FlightMode.GUIDED
+    c.set_bank(bank_rad)
+    c.start_streaming()
+    t0 = c.time_s
+    assert pair.run(2.0, until=lambda p: abs(p.c.view.bank_rad - bank_rad) < math.radians(2.0))
+    assert c.time_s - t0 < 1.0
+    return t0
 
 
 def test_view_follows_the_vehicle(pair):
@@ -72,20 +98,9 @@ def test_telemetry_rates_requested(pair):
     assert after["VfrHud"] - before["VfrHud"] == pytest.approx(15, abs=2)  # 5 Hz
 
 
-def test_arm_guided_bank_and_fallback(pair):
+def test_arm_guided_bank_and_a_stream_loss_the_companion_cannot_see(pair):
     c, v = pair.c, pair.v
-    pair.run(0.5)
-    arm, guided = c.arm(), c.set_mode(PlaneMode.GUIDED)
-    assert pair.run(1.0, until=lambda p: arm.done and guided.done)
-    assert arm.accepted and guided.accepted
-    assert pair.run(1.5, until=lambda p: p.c.view.armed and p.c.view.mode is PlaneMode.GUIDED)
-    assert c.view.flight_mode is FlightMode.GUIDED
-
-    c.set_bank(math.radians(30.0))
-    c.start_streaming()
-    t0 = c.time_s
-    assert pair.run(2.0, until=lambda p: abs(p.c.view.bank_rad - math.radians(30.0)) < math.radians(2.0))
-    assert c.time_s - t0 < 1.0
+    t0 = _arm_guided_and_stream(pair, math.radians(30.0))
     # the turn the bank makes: course rate = -g tan(bank) / V (coordinated, no wind)
     pair.run(3.0)
     c0, t_a = v.fleet.state().course_rad[0], v.time_s
@@ -96,6 +111,22 @@ def test_arm_guided_bank_and_fallback(pair):
     assert sent == pytest.approx((c.time_s - t0) * 20.0, abs=2)
     assert v.counters.attitude_targets_applied >= sent - 1
 
+    # the stream stops: like ArduPlane the vehicle stays in GUIDED, healthy and silent, and
+    # after the 3 s timeout flies its own bank to the guided point; nothing tells the companion
+    c.stop_streaming()
+    t_stop = c.time_s
+    assert not pair.run(2.9, until=lambda p: p.v.navigating)
+    assert pair.run(0.3, until=lambda p: p.v.navigating)
+    assert not pair.run(3.0, until=lambda p: p.c.view.mode is not PlaneMode.GUIDED
+                        or p.c.view.system_status != ML.MAV_STATE_ACTIVE)
+    assert c.time_s - t_stop > 6.0 and v.counters.stream_losses == 1 and v.counters.fallbacks == 0
+    assert not any("Guided attitude timeout" in text for _, _, text in c.statustexts)
+
+
+def test_the_mode_change_option_shows_the_companion_loiter_and_the_failsafe(pair_mode_change):
+    pair = pair_mode_change
+    c = pair.c
+    _arm_guided_and_stream(pair, math.radians(30.0))
     c.stop_streaming()
     t_stop = c.time_s
     assert pair.run(4.0, until=lambda p: p.c.view.mode is not PlaneMode.GUIDED)
@@ -209,9 +240,18 @@ def test_cli_entry_points_parse(capsys):
         companion.cli(["--rate", "50"])  # outside 10..25 Hz: a clear error, exit status 2
     assert e.value.code == 2 and "command_rate_hz" in capsys.readouterr().err
     cfg = vehicle.config_from_args(vehicle.build_parser().parse_args(
-        ["--sysid", "3", "--port", "0", "--course-deg", "0", "--start-mode", "loiter", "--fallback", "wings_level"]))
+        ["--sysid", "3", "--port", "0", "--course-deg", "0", "--start-mode", "loiter", "--stream-loss", "mode_change",
+         "--fallback", "wings_level", "--loiter-radius", "-80"]))
     assert cfg.sysid == 3 and cfg.start_mode is PlaneMode.LOITER and cfg.fallback_mode is FlightMode.WINGS_LEVEL
+    assert cfg.stream_loss is StreamLoss.MODE_CHANGE and cfg.loiter_radius_m == -80.0
     assert cfg.course_rad == pytest.approx(math.pi / 2)  # north
+    assert vehicle.config_from_args(vehicle.build_parser().parse_args([])).stream_loss is StreamLoss.GUIDED_POINT
+    # the companion arms only when told to
+    assert companion.build_parser().parse_args([]).arm is False
+    assert companion.build_parser().parse_args(["--arm"]).arm is True
+    with pytest.raises(SystemExit):
+        companion.build_parser().parse_args(["--no-arm"])  # gone: not arming is the default
+    capsys.readouterr()
 
 
 def test_vehicle_cli_runs_for_a_duration(capsys):
@@ -225,8 +265,21 @@ def test_vehicle_cli_runs_for_a_duration(capsys):
 def test_cli_main_against_a_real_time_vehicle():
     with RealtimeThread(Vehicle(VehicleConfig(port=0, sysid=5, start_armed=False))) as rt:
         out = io.StringIO()
-        rc = main(CompanionConfig(vehicle=rt.vehicle.address, target_system=5), math.radians(20.0), 1.5, out=out)
+        rc = main(CompanionConfig(vehicle=rt.vehicle.address, target_system=5), math.radians(20.0), 1.5, arm=True,
+                  out=out)
         assert rc == 0, out.getvalue()
         assert rt.vehicle.armed and rt.vehicle.plane_mode is PlaneMode.GUIDED
         assert "mode GUIDED" in out.getvalue()
         assert rt.vehicle.counters.attitude_targets_applied >= 20
+
+
+def test_companion_cli_without_arm_leaves_a_disarmed_vehicle_disarmed():
+    from aircraft import companion
+
+    with RealtimeThread(Vehicle(VehicleConfig(port=0, sysid=6, start_armed=False))) as rt:
+        host, port = rt.vehicle.address
+        rc = companion.cli(["--vehicle", f"{host}:{port}", "--sysid", "6", "--bank-deg", "10", "--duration", "1"])
+        assert rc == 0
+        v = rt.vehicle
+        assert v.plane_mode is PlaneMode.GUIDED and v.counters.attitude_targets_applied >= 10  # it did its job
+        assert not v.armed  # but sent no arm command

@@ -4,7 +4,8 @@ simulated aircraft, sets GUIDED, and reports its mode, position and the fallback
 MAVProxy runs as a subprocess, non-interactively: ``--cmd`` sets GUIDED and makes it print
 GLOBAL_POSITION_INT once a second (its ``repeat`` and ``status`` commands); the test reads
 its standard output and asserts what it printed. The vehicle runs in real time in a
-background thread with a 1.5 s guided timeout, so the fallback shows within seconds.
+background thread with a 1.5 s guided timeout and its mode-change stream-loss option
+(StreamLoss.MODE_CHANGE: LOITER, announced), so the fallback shows within seconds.
 """
 
 import math
@@ -18,7 +19,7 @@ from pathlib import Path
 
 import pytest
 
-from aircraft.vehicle import RealtimeThread, Vehicle, VehicleConfig
+from aircraft.vehicle import RealtimeThread, StreamLoss, Vehicle, VehicleConfig
 from comms.frames import course_enu_to_ned
 from fdm.geo import GeoOrigin, geodetic_to_enu
 
@@ -44,7 +45,8 @@ def _read_until(proc, lines, done, timeout_s):
 
 def test_mavproxy_reads_mode_and_position_and_sees_the_fallback(tmp_path):
     assert MAVPROXY.exists(), f"MAVProxy is not installed in this environment ({MAVPROXY}); pip install -e '.[test]'"
-    cfg = VehicleConfig(port=0, sysid=1, guided_timeout_s=1.5, course_rad=math.radians(30.0))
+    cfg = VehicleConfig(port=0, sysid=1, guided_timeout_s=1.5, course_rad=math.radians(30.0),
+                        stream_loss=StreamLoss.MODE_CHANGE)
     origin = GeoOrigin(cfg.origin_lat_deg, cfg.origin_lon_deg, cfg.origin_h_m)
     with RealtimeThread(Vehicle(cfg)) as rt:
         host, port = rt.vehicle.address

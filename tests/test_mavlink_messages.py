@@ -21,6 +21,8 @@ EXAMPLES = [
     mm.Heartbeat(1, 3, 0b10011001, 15, 4, 3),
     mm.SysStatus(0x20FC3F, 0x20FC3F, 0x20FC3E, 0.125, 12.6, 3.5, 0.8, 0.0123, 17),
     mm.SysStatus(1, 1, 1),  # unknown battery: None on both sides
+    mm.SystemTime(1767225600.123456, 12.345),
+    mm.SystemTime(0.0, 0.5),  # the sender's clock not set yet
     mm.Attitude(12.345, 0.5236, -0.05, 2.9, 0.1, -0.02, 0.2),
     mm.GlobalPositionInt(3.5, 47.1234567, -122.7654321, 512.345, 100.25, (12.34, -5.67, 0.89), math.radians(271.23)),
     mm.GlobalPositionInt(0.0, 0.0, 0.0, 0.0, 0.0, (0.0, 0.0, 0.0), None),
@@ -96,6 +98,17 @@ def test_global_position_resolution(lat, lon, alt, v, hdg):
     assert abs(back.alt_msl_m - alt) <= 0.5e-3 + 1e-9
     assert all(abs(a - b) <= 0.5e-2 + 1e-9 for a, b in zip(back.vel_ned_m_s, msg.vel_ned_m_s))
     assert abs((back.heading_rad - hdg + math.pi) % (2 * math.pi) - math.pi) <= math.radians(0.005) + 1e-9
+
+
+def test_system_time_keeps_the_microsecond_of_a_present_day_unix_time():
+    """A float64 holds a 2026 Unix time to 0.24 us: the wire's microseconds survive the
+    round trip exactly, and the boot time to its millisecond."""
+    for unix_s in (1767225600.0, 1767225600.000001, 1798761599.999999, 0.0):
+        back = _wire_round_trip(mm.SystemTime(unix_s, 3600.0016))
+        assert round(back.time_unix_s * 1e6) == round(unix_s * 1e6)
+        assert back.time_boot_s == pytest.approx(3600.002, abs=1e-9)
+    w = mm.SystemTime(-5.0, -1.0).to_wire()  # before the epoch / boot: clipped to 0, not an error
+    assert w.time_unix_usec == 0 and w.time_boot_ms == 0
 
 
 def test_wire_fields_saturate_instead_of_raising():

@@ -5,21 +5,25 @@ Documented bounds (docs/mavlink.md, "Measured behaviour"), wall-clock seconds:
 
 * ATTITUDE roll within 2 deg of a 30 deg SET_ATTITUDE_TARGET: < REACH_30_MAX_S after the
   first target is sent (measured 0.52-0.53 s);
-* fallback after the stream stops: between the 3 s guided timeout and
-  FALLBACK_MAX_S after the last target (measured 3.03-3.04 s).
+* fallback after the stream stops (the vehicle's mode-change option, StreamLoss.MODE_CHANGE):
+  between the 3 s guided timeout and FALLBACK_MAX_S after the last target (measured
+  3.03-3.04 s);
+* SYSTEM_TIME of two vehicles started 0.5 s apart: the same Unix time within
+  UNIX_AGREE_S.
 
 Every wait is on a condition with a timeout; the only fixed pacing is the 20 Hz stream.
 """
 
 import math
 import random
+import select
 import socket
 import time
 
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from aircraft.vehicle import RealtimeThread, Vehicle, VehicleConfig
+from aircraft.vehicle import RealtimeThread, StreamLoss, Vehicle, VehicleConfig
 from mavlink_support import BANK_30_RAD, plain_client, roll_quaternion, send_bank, wait_message
 
 ML = mavutil.mavlink
@@ -28,6 +32,7 @@ REACH_30_MAX_S = 2.0
 TIMEOUT_S = 3.0
 FALLBACK_MAX_S = TIMEOUT_S + 1.0
 STREAM_HZ = 20.0
+UNIX_AGREE_S = 0.05
 LAST_SEND = {}
 
 
@@ -58,7 +63,8 @@ def _command(conn, cmd, *params, target=SYSID, timeout_s=2.0):
 
 
 def test_plain_pymavlink_client_guided_bank_fallback_and_acks():
-    with RealtimeThread(Vehicle(VehicleConfig(port=0, sysid=SYSID))) as rt:
+    cfg = VehicleConfig(port=0, sysid=SYSID, stream_loss=StreamLoss.MODE_CHANGE)  # the fallback is the subject
+    with RealtimeThread(Vehicle(cfg)) as rt:
         conn = plain_client(rt.vehicle.address)
         try:
             # 1. a fixed-wing ArduPilot HEARTBEAT
@@ -206,3 +212,39 @@ def test_garbage_and_truncated_frames_are_dropped_counted_and_the_aircraft_flies
             assert sys_status.errors_comm >= min(lc.frames_dropped, 0xFFFF) and sys_status.drop_rate_comm > 0
         finally:
             conn.close()
+
+
+def test_two_vehicles_started_half_a_second_apart_agree_on_unix_time():
+    """Each vehicle's SYSTEM_TIME is its wall-clock start plus its simulated time: run in real
+    time, two of them started 0.5 s apart tell the same Unix time. Judged by the largest
+    (unix time - receive time) of each, i.e. the least delayed message: within UNIX_AGREE_S
+    of each other, and both within 0.1 s of this machine's clock."""
+    with RealtimeThread(Vehicle(VehicleConfig(port=0, sysid=21))) as a:
+        time.sleep(0.5)  # the point of the test: one starts later
+        with RealtimeThread(Vehicle(VehicleConfig(port=0, sysid=22))) as b:
+            conns = {21: plain_client(a.vehicle.address), 22: plain_client(b.vehicle.address)}
+            try:
+                for sysid, conn in conns.items():
+                    ack = _command(conn, ML.MAV_CMD_SET_MESSAGE_INTERVAL, ML.MAVLINK_MSG_ID_SYSTEM_TIME, 50000,
+                                   target=sysid)
+                    assert ack is not None and ack.result == ML.MAV_RESULT_ACCEPTED
+                ahead = {21: [], 22: []}
+                by_socket = {conn.port: (sysid, conn) for sysid, conn in conns.items()}
+                t_end = time.monotonic() + 2.0
+                while time.monotonic() < t_end:
+                    ready, _, _ = select.select(list(by_socket), [], [], 0.05)
+                    for sock in ready:
+                        t_rx = time.time()
+                        sysid, conn = by_socket[sock]
+                        while (m := conn.recv_match(blocking=False)) is not None:
+                            if m.get_type() == "SYSTEM_TIME":
+                                ahead[sysid].append(m.time_unix_usec / 1e6 - t_rx)
+            finally:
+                for conn in conns.values():
+                    conn.close()
+    assert min(len(x) for x in ahead.values()) >= 20, {k: len(x) for k, x in ahead.items()}
+    best = {sysid: max(x) for sysid, x in ahead.items()}
+    print(f"\n[measured] SYSTEM_TIME - wall clock: vehicle 21 {best[21] * 1e3:+.1f} ms, "
+          f"vehicle 22 {best[22] * 1e3:+.1f} ms")
+    assert abs(best[21] - best[22]) < UNIX_AGREE_S
+    assert all(abs(x) < 0.1 for x in best.values())

@@ -1,35 +1,61 @@
 """aircraft.vehicle in lockstep with a plain pymavlink client (simulated clock, real UDP on
-127.0.0.1): identity, streams and their rates, commands and their ACKs, GUIDED attitude
-targets, the guided timeout fallback, parameters, bad addressing.
+127.0.0.1): identity, streams and their rates, SYSTEM_TIME, commands and their ACKs, GUIDED
+attitude targets, what the vehicle does when they stop (ArduPlane's guided point, and the
+mode-change fallback), DO_REPOSITION and DO_CHANGE_ALTITUDE, parameters, bad addressing.
 
 Each test steps the vehicle by 1/60 s and drains the client after every step, so times
 below are simulated seconds, exact to one step (1/60 s) unless stated otherwise.
 """
 
+import contextlib
 import dataclasses
 import math
 
+import numpy as np
 import pytest
 from pymavlink import mavutil
 
 from aircraft.flight_controller import ControllerGains, FlightMode
-from aircraft.vehicle import CONTROLLER_GAIN_PARAMS, Vehicle, VehicleConfig, VehicleError
+from aircraft.vehicle import (
+    CONTROLLER_GAIN_PARAMS,
+    StreamLoss,
+    Vehicle,
+    VehicleConfig,
+    VehicleError,
+    guided_point_bank_rad,
+)
 from comms.ardupilot import PlaneMode
 from comms.frames import course_enu_to_ned
+from fdm.geo import GeoOrigin, enu_to_geodetic
 from mavlink_support import BANK_30_RAD, Lockstep, plain_client, send_bank
 
 ML = mavutil.mavlink
 DT = 1.0 / 60.0
+ORIGIN = GeoOrigin(47.0, 8.0, 0.0)  # VehicleConfig's default origin
 
 
-@pytest.fixture
-def ls():
-    with Vehicle(VehicleConfig(port=0, sysid=3)) as v:
+@contextlib.contextmanager
+def lockstep(**config):
+    """A vehicle (system id 3, any free port, ``config`` on top) and a plain client in lockstep."""
+    with Vehicle(VehicleConfig(port=0, sysid=3, **config)) as v:
         conn = plain_client(v.address)
         try:
             yield Lockstep(v, conn, DT)
         finally:
             conn.close()
+
+
+@pytest.fixture
+def ls():
+    with lockstep() as pair:
+        yield pair
+
+
+@pytest.fixture
+def ls_mode_change():
+    """The earlier stream-loss behaviour: a mode change to LOITER, announced."""
+    with lockstep(stream_loss=StreamLoss.MODE_CHANGE) as pair:
+        yield pair
 
 
 def command(ls, cmd, *params, target=3, max_s=1.0):
@@ -163,16 +189,20 @@ def test_attitude_target_outside_guided_is_ignored(ls):
     assert abs(ls.vehicle.fleet.state().bank_rad[0]) < math.radians(1.0)
 
 
-def test_malformed_attitude_target_is_counted(ls):
+def test_malformed_attitude_target_is_counted_and_not_flown(ls):
     set_guided(ls)
+    send_bank(ls.conn, 3, BANK_30_RAD)
+    ls.step()
     ls.conn.mav.set_attitude_target_send(0, 3, 1, 0b11000110, [0.0, 0.0, 0.0, 0.0], 0, 0, 0, 0)
     ls.conn.mav.set_attitude_target_send(0, 3, 1, 0b11000110, [math.nan, 0.0, 0.0, 0.0], 0, 0, 0, 0)
     ls.step(2)
     assert ls.vehicle.counters.attitude_targets_malformed == 2
-    assert ls.vehicle.bank_command_rad == 0.0
+    assert ls.vehicle.counters.attitude_targets_applied == 1
+    assert ls.vehicle.bank_command_rad == pytest.approx(BANK_30_RAD, abs=1e-6)  # the last good one
 
 
-def test_fallback_after_the_guided_timeout(ls):
+def test_mode_change_option_falls_back_to_loiter_after_the_guided_timeout(ls_mode_change):
+    ls = ls_mode_change
     set_guided(ls)
     t_last = None
     for _ in range(int(2.0 / DT)):
@@ -190,15 +220,16 @@ def test_fallback_after_the_guided_timeout(ls):
     texts = [m.text for _, m in ls.of_type("STATUSTEXT")]
     assert any("Guided attitude timeout" in t and "LOITER" in t for t in texts)
     assert ls.vehicle.flight_mode is FlightMode.LOITER and ls.vehicle.counters.fallbacks == 1
+    assert ls.vehicle.counters.stream_losses == 1
     # a GCS taking over again clears the failsafe
     set_guided(ls)
     hit = ls.run_until(lambda m: m.get_type() == "HEARTBEAT", 1.5)
     assert hit[1].custom_mode == 15 and hit[1].system_status == ML.MAV_STATE_ACTIVE
 
 
-def test_fallback_without_any_target_and_wings_level_option():
-    cfg = VehicleConfig(port=0, sysid=3, fallback_mode=FlightMode.WINGS_LEVEL, guided_timeout_s=1.0,
-                        start_mode=PlaneMode.LOITER)
+def test_mode_change_option_falls_back_without_any_target_and_to_wings_level():
+    cfg = VehicleConfig(port=0, sysid=3, stream_loss=StreamLoss.MODE_CHANGE, fallback_mode=FlightMode.WINGS_LEVEL,
+                        guided_timeout_s=1.0, start_mode=PlaneMode.LOITER)
     with Vehicle(cfg) as v:
         conn = plain_client(v.address)
         ls = Lockstep(v, conn, DT)
@@ -212,6 +243,266 @@ def test_fallback_without_any_target_and_wings_level_option():
         ls.step(int(3.0 / DT))
         assert abs(v.fleet.state().bank_rad[0]) < math.radians(1.0)  # wings level
         conn.close()
+
+
+# ------------------------------------------------ stream loss like ArduPlane (the default)
+LOITER_RADIUS_M = 60.0  # VehicleConfig default, ArduPlane's WP_LOITER_RAD
+LAST_ROLL_RAD = math.radians(15.0)
+
+
+def _angle_about(points, center):
+    """Unwrapped angle (rad, counter-clockwise) of ENU points (K, 2) about ``center``."""
+    d = np.asarray(points) - np.asarray(center)
+    return np.unwrap(np.arctan2(d[:, 1], d[:, 0]))
+
+
+def _local_positions(ls, after_s):
+    """(t, east, north, up) of every LOCAL_POSITION_NED received after vehicle time ``after_s``."""
+    return np.array([(t, m.y, m.x, -m.z) for t, m in ls.of_type("LOCAL_POSITION_NED") if t > after_s])
+
+
+@pytest.fixture(scope="module")
+def stream_loss_run():
+    """GUIDED entered at the start; 14 s of a wings-level target, 1 s of 15 deg, then silence
+    for 110 s. Per step: (vehicle time, bank command, navigating); and what the client got."""
+    with lockstep() as ls:
+        v = ls.vehicle
+        set_guided(ls)
+        entered_at = tuple(float(c) for c in v.fleet.state().pos_m[0])
+        point = v.guided_point
+        for k in range(int(15.0 / DT)):
+            send_bank(ls.conn, 3, 0.0 if k < int(14.0 / DT) else LAST_ROLL_RAD)
+            ls.step()
+        t_last = ls.vehicle.time_s - DT  # the step that read the last target
+        steps = []
+        for _ in range(int(110.0 / DT)):
+            ls.step()
+            steps.append((v.time_s, v.bank_command_rad, v.navigating))
+        yield dict(ls=ls, v=v, entered_at=entered_at, point=point, t_last=t_last, steps=np.array(steps),
+                   counters=v.counters.snapshot())
+
+
+def test_the_guided_point_is_where_guided_was_entered(stream_loss_run):
+    r = stream_loss_run
+    assert r["point"] == r["v"].guided_point  # unchanged by the flight
+    # entered in the step the command was read, before that step's 1/60 s of flight at 22 m/s
+    assert math.dist((r["point"].east_m, r["point"].north_m), r["entered_at"]) < 22.5 * DT
+    assert r["point"].radius_m is None  # WP_LOITER_RAD
+
+
+def test_after_a_stream_loss_the_last_roll_is_held_for_the_timeout_then_the_vehicle_navigates(stream_loss_run):
+    r = stream_loss_run
+    t, bank, nav = r["steps"].T
+    held = t - r["t_last"] <= 3.0
+    assert held.any() and np.all(bank[held] == pytest.approx(LAST_ROLL_RAD, abs=1e-6)) and not nav[held].any()
+    t_nav = t[np.flatnonzero(nav)[0]]
+    print(f"\n[measured] lockstep: navigating {t_nav - r['t_last']:.3f} s simulated after the last target")
+    assert 3.0 < t_nav - r["t_last"] <= 3.0 + 2 * DT
+    assert nav[t >= t_nav].all()  # and it stays so: no target comes
+    assert r["counters"].stream_losses == 1
+
+
+def test_after_a_stream_loss_the_vehicle_stays_in_guided_and_says_nothing(stream_loss_run):
+    r = stream_loss_run
+    ls = r["ls"]
+    hbs = [m for t, m in ls.of_type("HEARTBEAT") if t > r["t_last"]]
+    assert len(hbs) >= 100
+    assert all(m.custom_mode == PlaneMode.GUIDED and m.system_status == ML.MAV_STATE_ACTIVE for m in hbs)
+    assert ls.of_type("STATUSTEXT") == []
+    c = r["counters"]
+    assert c.mode_changes == 1 and c.fallbacks == 0  # the one mode change is the test's GUIDED
+    assert r["v"].plane_mode is PlaneMode.GUIDED and not r["v"].failsafe
+
+
+def test_after_a_stream_loss_it_flies_back_and_circles_the_guided_point_clockwise(stream_loss_run):
+    """From the LOCAL_POSITION_NED the client logged: over the last 40 s every position is
+    within 3 m of the 60 m circle about the guided point, going round it clockwise at
+    about V / R (22 / 60 rad/s), at the height it held."""
+    r = stream_loss_run
+    center = (r["point"].east_m, r["point"].north_m)
+    pos = _local_positions(r["ls"], r["t_last"])
+    dist = np.hypot(pos[:, 1] - center[0], pos[:, 2] - center[1])
+    assert dist.max() > 300.0  # it was far away when the stream stopped
+    last = pos[:, 0] > pos[-1, 0] - 40.0
+    print(f"\n[measured] last 40 s: {dist[last].min():.2f}..{dist[last].max():.2f} m from the guided point")
+    assert np.all(np.abs(dist[last] - LOITER_RADIUS_M) < 3.0)
+    turned = _angle_about(pos[last, 1:3], center)
+    rate = (turned[-1] - turned[0]) / (pos[last, 0][-1] - pos[last, 0][0])
+    assert np.all(np.diff(turned) < 0.0)  # clockwise all the way
+    assert rate == pytest.approx(-22.0 / LOITER_RADIUS_M, rel=0.05)
+    assert np.all(np.abs(pos[:, 3] - 100.0) < 2.0)
+
+
+def test_the_vehicle_banks_within_its_roll_limit_while_navigating(stream_loss_run):
+    r = stream_loss_run
+    t, bank, nav = r["steps"].T
+    assert np.abs(bank[nav.astype(bool)]).max() <= math.radians(45.0) + 1e-9
+    rolls = [m.roll for t_m, m in r["ls"].of_type("ATTITUDE") if t_m > r["t_last"]]
+    assert max(abs(x) for x in rolls) < math.radians(45.0 + 1.5)  # the roll loop overshoots < 1.5 deg
+
+
+def test_a_new_attitude_target_is_followed_at_once_after_a_stream_loss(ls):
+    set_guided(ls)
+    for _ in range(int(1.0 / DT)):
+        send_bank(ls.conn, 3, 0.0)
+        ls.step()
+    ls.step(int(4.0 / DT))
+    v = ls.vehicle
+    assert v.navigating and v.counters.stream_losses == 1
+    send_bank(ls.conn, 3, math.radians(-20.0))
+    ls.step()
+    assert not v.navigating and v.bank_command_rad == pytest.approx(math.radians(-20.0), abs=1e-6)
+    for _ in range(int(2.0 / DT)):
+        send_bank(ls.conn, 3, math.radians(-20.0))
+        ls.step()
+        assert v.bank_command_rad == pytest.approx(math.radians(-20.0), abs=1e-6)
+    assert v.fleet.state().bank_rad[0] == pytest.approx(math.radians(-20.0), abs=math.radians(1.0))
+
+
+def test_wp_loiter_rad_sets_the_radius_and_a_negative_one_circles_counter_clockwise(ls):
+    v = ls.vehicle
+    ls.conn.mav.param_set_send(3, 1, b"WP_LOITER_RAD", -100.0, ML.MAV_PARAM_TYPE_INT16)
+    ls.conn.mav.param_set_send(3, 1, b"WP_LOITER_RAD", 0.5, ML.MAV_PARAM_TYPE_INT16)  # refused
+    ls.step(2)
+    assert v.loiter_radius_m == -100.0 and v.counters.param_sets_rejected == 1
+    set_guided(ls)  # no target: it circles where GUIDED was entered at once
+    center = (v.guided_point.east_m, v.guided_point.north_m)
+    ls.step(int(70.0 / DT))
+    pos = _local_positions(ls, v.time_s - 20.0)
+    dist = np.hypot(pos[:, 1] - center[0], pos[:, 2] - center[1])
+    assert np.all(np.abs(dist - 100.0) < 3.0)
+    assert np.all(np.diff(_angle_about(pos[:, 1:3], center)) > 0.0)  # counter-clockwise
+
+
+def test_guided_point_bank_points_at_the_centre_from_far_and_flies_the_circle_on_it():
+    """The lateral law against geometry: on the circle, on course, the bank is the
+    coordinated turn of radius R (atan(V^2 / (g R))); far east of the centre heading north
+    it turns left, towards it, at the limit; mirrored for counter-clockwise."""
+    v, r = 22.0, 60.0
+    on = guided_point_bank_rad((r, 0.0), (0.0, -v), v, (0.0, 0.0), r, math.radians(45.0))  # clockwise tangent
+    assert on == pytest.approx(math.atan(v * v / (9.80665 * r)), abs=1e-9)
+    ccw = guided_point_bank_rad((r, 0.0), (0.0, v), v, (0.0, 0.0), -r, math.radians(45.0))
+    assert ccw == pytest.approx(-on, abs=1e-9)
+    far = guided_point_bank_rad((2000.0, 0.0), (0.0, v), v, (0.0, 0.0), r, math.radians(45.0))
+    assert far == pytest.approx(-math.radians(45.0))
+    # a circle too tight for the limit is widened to one it can fly with 5 deg to spare
+    r_wide = v * v / (9.80665 * math.tan(math.radians(25.0)))
+    tight = guided_point_bank_rad((r_wide, 0.0), (0.0, -v), v, (0.0, 0.0), r, math.radians(30.0))
+    assert tight == pytest.approx(math.radians(25.0), abs=1e-9)
+
+
+# ------------------------------------------------------- DO_REPOSITION, DO_CHANGE_ALTITUDE
+def _latlon(east_m, north_m):
+    lat, lon, _ = enu_to_geodetic(east_m, north_m, 0.0, ORIGIN)
+    return float(lat), float(lon)
+
+
+def test_do_reposition_in_guided_moves_the_guided_point_and_its_altitude(ls):
+    set_guided(ls)  # no attitude target at all: it navigates (about where GUIDED was entered) at once
+    v = ls.vehicle
+    assert v.navigating
+    lat, lon = _latlon(-100.0, 500.0)
+    ack = command(ls, ML.MAV_CMD_DO_REPOSITION, -1, 0, 0, 0, lat, lon, 130.0)
+    assert ack.result == ML.MAV_RESULT_ACCEPTED
+    gp = v.guided_point
+    assert math.dist((gp.east_m, gp.north_m), (-100.0, 500.0)) < 1.0  # COMMAND_LONG: float32 degrees
+    assert v.hold_altitude_m == pytest.approx(130.0) and v.plane_mode is PlaneMode.GUIDED
+    ls.step(int(80.0 / DT))
+    pos = _local_positions(ls, v.time_s - 20.0)
+    dist = np.hypot(pos[:, 1] - gp.east_m, pos[:, 2] - gp.north_m)
+    assert np.all(np.abs(dist - LOITER_RADIUS_M) < 3.0)
+    assert np.all(np.abs(pos[:, 3] - 130.0) < 1.0)
+    # NaN and 0 keep the altitude held; a radius (param3) and param4 != 0: counter-clockwise
+    assert command(ls, ML.MAV_CMD_DO_REPOSITION, -1, 0, 150.0, 1, lat, lon, math.nan).result == 0
+    assert v.hold_altitude_m == pytest.approx(130.0) and v.guided_point.radius_m == -150.0
+    assert command(ls, ML.MAV_CMD_DO_REPOSITION, -1, 0, 0, 0, lat, lon, 0.0).result == 0
+    assert v.hold_altitude_m == pytest.approx(130.0) and v.guided_point.radius_m == -150.0
+
+
+def test_do_reposition_outside_guided_fails_unless_it_may_change_the_mode(ls):
+    v = ls.vehicle
+    lat, lon = _latlon(300.0, 0.0)
+    before = v.guided_point
+    ack = command(ls, ML.MAV_CMD_DO_REPOSITION, -1, 0, 0, 0, lat, lon, 120.0)
+    assert ack.result == ML.MAV_RESULT_FAILED  # ArduPlane: FAILED, not DENIED
+    assert v.plane_mode is PlaneMode.FLY_BY_WIRE_B and v.guided_point == before and v.hold_altitude_m == 100.0
+    ack = command(ls, ML.MAV_CMD_DO_REPOSITION, -1, ML.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE, 0, 0, lat, lon, 120.0)
+    assert ack.result == ML.MAV_RESULT_ACCEPTED
+    hb = [m for _, m in ls.of_type("HEARTBEAT")][-1]  # sent at once, with the mode change
+    assert hb.custom_mode == PlaneMode.GUIDED and v.plane_mode is PlaneMode.GUIDED
+    assert math.dist((v.guided_point.east_m, v.guided_point.north_m), (300.0, 0.0)) < 1.0
+    assert v.hold_altitude_m == pytest.approx(120.0) and v.navigating
+
+
+def test_do_reposition_as_command_int_takes_dege7_and_the_frame(ls):
+    set_guided(ls)
+    v = ls.vehicle
+    lat, lon = _latlon(250.0, -400.0)
+    x, y = round(lat * 1e7), round(lon * 1e7)
+
+    def reposition(frame, x, y, z):
+        ls.conn.mav.command_int_send(3, 1, frame, ML.MAV_CMD_DO_REPOSITION, 0, 0, -1, 0, 0, 0, x, y, z)
+        return ls.run_until(lambda m: m.get_type() == "COMMAND_ACK", 1.0)[1].result
+
+    assert reposition(ML.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, x, y, 110.0) == ML.MAV_RESULT_ACCEPTED
+    assert math.dist((v.guided_point.east_m, v.guided_point.north_m), (250.0, -400.0)) < 0.02  # 1e-7 deg
+    assert v.hold_altitude_m == pytest.approx(110.0)
+    assert reposition(ML.MAV_FRAME_GLOBAL_INT, x, y, 140.0) == ML.MAV_RESULT_ACCEPTED  # above sea level
+    assert v.hold_altitude_m == pytest.approx(140.0 - v.config.origin_h_m)
+    # a terrain frame, a latitude out of range, INT32_MAX ("current position"), an altitude too high
+    assert reposition(ML.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT, x, y, 110.0) == ML.MAV_RESULT_DENIED
+    assert reposition(ML.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, 95 * 10**7, y, 110.0) == ML.MAV_RESULT_DENIED
+    assert reposition(ML.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, 2**31 - 1, 2**31 - 1, 110.0) == ML.MAV_RESULT_DENIED
+    assert reposition(ML.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, x, y, 5000.0) == ML.MAV_RESULT_DENIED
+    assert v.hold_altitude_m == pytest.approx(140.0)  # refusals change nothing
+
+
+def test_do_change_altitude_climbs_to_the_new_altitude_and_holds_it_in_any_mode(ls):
+    v = ls.vehicle  # FBWB: wings level
+    ack = command(ls, ML.MAV_CMD_DO_CHANGE_ALTITUDE, 130.0, ML.MAV_FRAME_GLOBAL_RELATIVE_ALT)
+    assert ack.result == ML.MAV_RESULT_ACCEPTED and v.hold_altitude_m == pytest.approx(130.0)
+    t0 = v.time_s
+    hit = ls.run_until(lambda m: m.get_type() == "GLOBAL_POSITION_INT" and abs(m.relative_alt / 1000 - 130.0) < 2.0,
+                       30.0)
+    assert hit is not None
+    print(f"\n[measured] lockstep: 100 -> 130 m within 2 m after {hit[0] - t0:.1f} s simulated")
+    assert hit[0] - t0 < 30.0 / 3.0 + 5.0  # climb limited to 3 m/s, then the last metres
+    ls.received.clear()
+    ls.step(int(10.0 / DT))
+    overshoot = max(m.relative_alt / 1000 for _, m in ls.of_type("GLOBAL_POSITION_INT")) - 130.0
+    print(f"[measured] overshoot {overshoot:.2f} m")
+    assert overshoot < 1.5
+    ls.received.clear()
+    ls.step(int(5.0 / DT))
+    alts = [m.relative_alt / 1000 for _, m in ls.of_type("GLOBAL_POSITION_INT")]
+    assert max(abs(a - 130.0) for a in alts) < 0.5  # and holds it
+    assert v.param_value("SH_ALT_MSL_M") == pytest.approx(130.0 + v.config.origin_h_m)
+    ls.conn.mav.param_set_send(3, 1, b"SH_ALT_MSL_M", 5000.0, ML.MAV_PARAM_TYPE_REAL32)  # the same limits
+    ls.step(2)
+    assert v.hold_altitude_m == pytest.approx(130.0) and v.counters.param_sets_rejected == 1
+    # above sea level (frame 0), and refusals: too high, too low, a terrain frame, NaN
+    assert command(ls, ML.MAV_CMD_DO_CHANGE_ALTITUDE, 120.0, ML.MAV_FRAME_GLOBAL).result == 0
+    assert v.hold_altitude_m == pytest.approx(120.0 - v.config.origin_h_m)
+    for alt, frame in ((5000.0, 3), (5.0, 3), (120.0, ML.MAV_FRAME_GLOBAL_TERRAIN_ALT), (math.nan, 3)):
+        assert command(ls, ML.MAV_CMD_DO_CHANGE_ALTITUDE, alt, frame).result == ML.MAV_RESULT_DENIED
+    assert v.hold_altitude_m == pytest.approx(120.0)
+
+
+# ---------------------------------------------------------------------------- SYSTEM_TIME
+def test_system_time_is_the_epoch_plus_the_simulated_time_at_1hz():
+    epoch = 1767225600.0
+    with lockstep(epoch_unix_s=epoch) as ls:
+        ls.step(int(4.5 / DT))
+        got = [(t, m) for t, m in ls.of_type("SYSTEM_TIME")]
+        assert len(got) == 5  # at 0, 1, 2, 3, 4 s
+        for t, m in got:
+            assert m.get_srcSystem() == 3
+            assert abs(m.time_boot_ms / 1000 - t) <= DT + 1e-9  # sent at the end of the step it describes
+            # one instant: the unix time (us) and the boot time (ms) differ by the epoch, to the ms
+            assert abs(m.time_unix_usec / 1e6 - epoch - m.time_boot_ms / 1000) <= 0.0005 + 1e-6
+        assert ls.vehicle.unix_time_s == pytest.approx(epoch + ls.vehicle.time_s)
+        assert command(ls, ML.MAV_CMD_SET_MESSAGE_INTERVAL, ML.MAVLINK_MSG_ID_SYSTEM_TIME, 200000).result == 0
+        assert rate_hz(ls, "SYSTEM_TIME", 3.0) == pytest.approx(5.0, abs=0.34)
 
 
 def test_do_change_speed(ls):
@@ -321,11 +612,12 @@ def test_param_list_read_and_set(ls):
     assert all(len(name) <= 16 for name in by_name)
 
     ls.received.clear()
+    i_roll = v.param_names.index("ROLL_LIMIT_DEG")
     ls.conn.mav.param_request_read_send(3, 1, b"AIRSPEED_CRUISE", -1)
-    ls.conn.mav.param_request_read_send(3, 1, b"", 1)
+    ls.conn.mav.param_request_read_send(3, 1, b"", i_roll)
     ls.step(2)
     got = [(m.param_id, m.param_index) for _, m in ls.of_type("PARAM_VALUE")]
-    assert got == [("AIRSPEED_CRUISE", v.param_names.index("AIRSPEED_CRUISE")), ("ROLL_LIMIT_DEG", 1)]
+    assert got == [("AIRSPEED_CRUISE", v.param_names.index("AIRSPEED_CRUISE")), ("ROLL_LIMIT_DEG", i_roll)]
 
     ls.received.clear()
     ls.conn.mav.param_set_send(3, 1, b"ROLL_LIMIT_DEG", 20.0, ML.MAV_PARAM_TYPE_REAL32)
@@ -350,6 +642,32 @@ def test_param_list_read_and_set(ls):
     assert v.fleet.state().bank_rad[0] == pytest.approx(math.radians(20.0), abs=math.radians(0.5))
 
 
+def _read_params(ls, *names):
+    ls.received.clear()
+    for name in names:
+        ls.conn.mav.param_request_read_send(3, 1, name.encode(), -1)
+    ls.step(2)
+    return [(m.param_id, m.param_value) for _, m in ls.of_type("PARAM_VALUE")]
+
+
+def test_system_ids_answer_under_their_arduplane_4_7_and_older_names(ls):
+    """MAV_SYSID / SYSID_THISMAV and MAV_GCS_SYSID / SYSID_MYGCS are one value each;
+    setting the GCS id under either name changes both, the vehicle's own id is read-only."""
+    assert _read_params(ls, "MAV_SYSID", "SYSID_THISMAV", "MAV_GCS_SYSID", "SYSID_MYGCS") == [
+        ("MAV_SYSID", 3.0), ("SYSID_THISMAV", 3.0), ("MAV_GCS_SYSID", 255.0), ("SYSID_MYGCS", 255.0)]
+    ls.conn.mav.param_set_send(3, 1, b"MAV_GCS_SYSID", 200.0, ML.MAV_PARAM_TYPE_INT16)
+    ls.step(2)
+    assert _read_params(ls, "SYSID_MYGCS", "MAV_GCS_SYSID") == [("SYSID_MYGCS", 200.0), ("MAV_GCS_SYSID", 200.0)]
+    ls.conn.mav.param_set_send(3, 1, b"SYSID_MYGCS", 254.0, ML.MAV_PARAM_TYPE_INT16)
+    ls.conn.mav.param_set_send(3, 1, b"MAV_GCS_SYSID", 256.0, ML.MAV_PARAM_TYPE_INT16)  # refused
+    ls.step(2)
+    assert _read_params(ls, "MAV_GCS_SYSID", "SYSID_MYGCS") == [("MAV_GCS_SYSID", 254.0), ("SYSID_MYGCS", 254.0)]
+    ls.conn.mav.param_set_send(3, 1, b"MAV_SYSID", 9.0, ML.MAV_PARAM_TYPE_INT16)  # read-only, like SYSID_THISMAV
+    ls.step(2)
+    assert _read_params(ls, "MAV_SYSID", "SYSID_THISMAV") == [("MAV_SYSID", 3.0), ("SYSID_THISMAV", 3.0)]
+    assert ls.vehicle.gcs_sysid == 254 and ls.vehicle.counters.param_sets_rejected == 2
+
+
 def test_every_controller_gain_is_a_parameter():
     assert set(CONTROLLER_GAIN_PARAMS) == {f.name for f in dataclasses.fields(ControllerGains)}
     names = list(CONTROLLER_GAIN_PARAMS.values())
@@ -364,6 +682,11 @@ def test_every_controller_gain_is_a_parameter():
     (dict(airspeed_m_s=40.0), "airspeed_m_s"),
     (dict(stream_rates_hz=((9999, 1.0),)), "stream_rates_hz"),
     (dict(fallback_mode=FlightMode.GUIDED), "fallback_mode"),
+    (dict(stream_loss="guided_point"), "stream_loss"),  # the enum, not its value
+    (dict(loiter_radius_m=0.0), "loiter_radius_m"),
+    (dict(alt_min_m=500.0, alt_max_m=400.0), "alt_min_m"),
+    (dict(gcs_sysid=0), "gcs_sysid"),
+    (dict(epoch_unix_s=math.nan), "epoch_unix_s"),
 ])
 def test_config_is_validated(kw, match):
     with pytest.raises(VehicleError, match=match):
