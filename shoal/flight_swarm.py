@@ -47,6 +47,9 @@ from shoal.errors import ShoalError
 
 RECORD_HZ = 10.0
 GRID_HZ = 10.0
+JOIN_WINDOW_S = 20.0
+JOIN_TOL_M = 5.0  # joined: first within 5 m of the path after taking control
+PASS_WINDOW_RAD = 0.3  # abreast: within this angle about the path's centre  # "joined": median distance from the path over the last 20 s under shoal
 ARDUPLANE_PORT0 = 5760
 BOOT_S = 30.0  # ArduPlane SITL: GPS and EKF ready 16-20 s after boot with five running (its README)
 TAKEOFF_S = 25.0  # from the launch slot to flying under shoal (arming retries, climb to join height)
@@ -485,12 +488,21 @@ def analyse(sc, out: Path, *, n: int, wall_s: float, cpu: dict, opts: SwarmOptio
             err_all += list(np.abs(oa[1:] - oc[:-1]))
         j = fly.get(i) or {}
         d = tel.get(i)
-        joined = None
-        if d is not None:
-            p = np.stack((d["x_m"], d["y_m"]), -1)
-            lvl = np.abs(path.phi(p)) / np.maximum(np.hypot(*path.grad(p).T), 1e-9)
-            tail = lvl[-int(60 * RECORD_HZ):] if lvl.size else lvl
-            joined = float(np.median(tail)) if tail.size else None
+        joined = join_s = None
+        ts = [float(x["t_s"]) for x in fr if x["phase"] == "flying" and x["t_s"]]
+        if d is not None and ts:
+            t = _time_of(d)
+            m = t >= min(ts)
+            p = np.stack((d["x_m"][m], d["y_m"][m]), -1)
+            on = np.flatnonzero(np.abs(path.phi(p)) / np.maximum(np.hypot(*path.grad(p).T), 1e-9) < JOIN_TOL_M)
+            join_s = float(t[m][on[0]] - min(ts)) if on.size else None
+            # on the path? the telemetry over the last JOIN_WINDOW_S of its flight under shoal
+            t = _time_of(d)
+            m = (t >= max(ts) - JOIN_WINDOW_S) & (t <= max(ts))
+            if m.any():
+                p = np.stack((d["x_m"][m], d["y_m"][m]), -1)
+                lvl = np.abs(path.phi(p)) / np.maximum(np.hypot(*path.grad(p).T), 1e-9)
+                joined = float(np.median(lvl))
         flown = j.get("flown_s") or 0.0
         per.append({"aircraft": i, "exit_code": j.get("exit_code"), "reason": j.get("reason", "no fly_K.json (killed?)"),
                     "flown_s": flown, "decisions": j.get("decisions"), "turn_gain_final": j.get("turn_gain_final"),
@@ -499,8 +511,15 @@ def analyse(sc, out: Path, *, n: int, wall_s: float, cpu: dict, opts: SwarmOptio
                     "latency_p50_ms": j.get("latency_p50_ms"), "latency_p99_ms": j.get("latency_p99_ms"),
                     "turn_error_median_deg_s": j.get("turn_error_median_deg_s"),
                     "turn_error_p95_deg_s": j.get("turn_error_p95_deg_s"),
-                    "median_path_distance_last_60s_m": joined})
+                    "median_path_distance_end_m": joined, "join_time_s": join_s})
     ov = overtakes(tel, sc, out, n)
+    # the autopilots' own clocks against the recorder's: do they keep up (speedup x real time)?
+    rtf = []
+    for d in tel.values():
+        ok = np.isfinite(d["boot_s"]) & np.isfinite(d["wall_s"])
+        b, w = d["boot_s"][ok], d["wall_s"][ok]
+        if b.size > 20 and w[-1] - w[0] > 10.0:
+            rtf.append(float((b[-1] - b[0]) / (w[-1] - w[0])))
     lat_all = np.array(lat_all)
     err_all = np.degrees(np.array(err_all))
     cpus = [p["cpu_per_flight_s"] for p in per if p["cpu_per_flight_s"]]
@@ -514,6 +533,9 @@ def analyse(sc, out: Path, *, n: int, wall_s: float, cpu: dict, opts: SwarmOptio
         "latency_p50_ms": float(np.percentile(lat_all, 50) * 1e3) if lat_all.size else None,
         "latency_p99_ms": float(np.percentile(lat_all, 99) * 1e3) if lat_all.size else None,
         "companion_cpu_per_flight_s_mean": float(np.mean(cpus)) if cpus else None,
+        "autopilot_real_time_factor_min": min(rtf) if rtf else None,
+        "autopilot_real_time_factor_median": float(np.median(rtf)) if rtf else None,
+        "all_joined": all(p["join_time_s"] is not None for p in per),
         "autopilots_died": sorted(died), "process_cpu_s": cpu, "faults": [vars(f) for f in opts.faults], "aircraft": per,
         "telemetry_rows": int(sum(d["x_m"].size for d in tel.values())),
     }
@@ -612,15 +634,23 @@ def overtakes(tel: dict, sc, out: Path, n: int) -> dict:
             th_a = np.arctan2(pa_[:, 1] - cy, pa_[:, 0] - cx)
             th_b = np.arctan2(pb_[:, 1] - cy, pb_[:, 0] - cx)
             dth = (th_a - th_b + np.pi) % (2 * np.pi) - np.pi
-            near = np.abs(dth) < 0.5
-            flips = np.flatnonzero(near[1:] & near[:-1] & (np.sign(dth[1:]) != np.sign(dth[:-1])))
-            for k in flips:
-                la, lb = _path_distance(path, pa_[k]), _path_distance(path, pb_[k])
-                # who moved ahead: clockwise (the seed's sigma = +1) means a decreasing angle
+            near = np.abs(dth) < PASS_WINDOW_RAD
+            # an episode of being abreast; a pass if the order differs on leaving it from entering it
+            edges = np.flatnonzero(np.diff(near.astype(np.int8)))
+            starts = list(edges[near[edges + 1]] + 1) + ([0] if near[0] else [])
+            for k0 in sorted(starts):
+                k1 = k0
+                while k1 + 1 < near.size and near[k1 + 1]:
+                    k1 += 1
+                if k0 == 0 or k1 == near.size - 1 or np.sign(dth[k0]) == np.sign(dth[k1]):
+                    continue  # began or ended abreast, or fell back behind: no pass
+                km = k0 + int(np.argmin(np.abs(dth[k0:k1 + 1])))
+                la, lb = _path_distance(path, pa_[km]), _path_distance(path, pb_[km])
+                # who came out ahead: clockwise (the seed's sigma = +1) means a decreasing angle
                 sigma = int(sc.groups[0].direction)
-                a_ahead_after = sigma * dth[k + 1] < 0
+                a_ahead_after = sigma * dth[k1] < 0
                 over, under, lo_, lu = (a, b, la, lb) if a_ahead_after else (b, a, lb, la)
-                events.append({"t_s": float(g[k] - g[0] + lo - min(v[0] for v in flying.values())),
+                events.append({"t_s": float(g[km] - min(v[0] for v in flying.values())),
                                "overtaker": over, "overtaken": under, "overtaker_path_m": lo_,
                                "overtaken_path_m": lu, "outside": bool(lo_ > lu)})
     return {"count": len(events), "outside": sum(e["outside"] for e in events), "events": events}

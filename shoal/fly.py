@@ -38,7 +38,8 @@ one is lost (an obstacle predicted straight on) and then forgotten (``[stale]``)
 Closed-loop turn rate.  ArduPlane turns at 0.745 of g tan(bank) / V (its plane model's
 turns are not coordinated: ../shared/ardupilot/README.md). The companion converts a
 turn rate to bank with ``atan(omega V / (k g))`` and measures ``k`` in flight: whenever
-the measured bank exceeds 8 deg, the measured ``k_meas`` updates
+the measured bank exceeds 10 deg and is within 2 deg of the command (a steady turn, not a
+roll, during which the course rate lags the bank), the measured ``k_meas`` updates
 ``k`` through a first-order filter (time constant 10 s; signs: bank right wing down,
 rates counter-clockwise, so k_meas = -omega_achieved V / (g tan(bank))), starting from the scenario's
 ``[aircraft].turn_gain``. Commanded and achieved rates are logged.
@@ -68,10 +69,11 @@ import numpy as np
 
 from comms.ardupilot import PlaneMode
 from comms.zenoh_link import ZenohConfig
+from guidance.fixedwing import bank_for_turn_rate, turn_rate_for_bank
 from shoal.errors import ShoalError
 
-G0 = 9.80665
-BANK_FOR_GAIN_RAD = math.radians(8.0)
+BANK_FOR_GAIN_RAD = math.radians(10.0)
+BANK_STEADY_RAD = math.radians(2.0)
 GAIN_TAU_S = 10.0
 GAIN_LIMITS = (0.3, 1.5)
 RATE_FILTER = 0.5  # weight of the newest sample in the achieved-rate filter
@@ -341,8 +343,10 @@ class Flight:
     def _update_gain(self, v, dt: float) -> None:
         if self.phase is not Phase.FLYING or not math.isfinite(v.bank_rad) or abs(v.bank_rad) < BANK_FOR_GAIN_RAD:
             return
-        gs = v.ground_speed_m_s
-        k_meas = -self._omega_ach * gs / (G0 * math.tan(v.bank_rad))  # right bank turns clockwise
+        if abs(v.bank_rad - self.companion.bank_command_rad) > BANK_STEADY_RAD:
+            return  # rolling: the course rate lags the bank, the ratio means nothing yet
+        coordinated = float(turn_rate_for_bank(v.bank_rad, max(v.ground_speed_m_s, 1.0)))
+        k_meas = self._omega_ach / coordinated  # the achieved fraction of a coordinated turn
         if GAIN_LIMITS[0] <= k_meas <= GAIN_LIMITS[1]:
             self.gain += min(1.0, dt / GAIN_TAU_S) * (k_meas - self.gain)
 
@@ -603,8 +607,7 @@ class Flight:
     def bank_for(self, omega: float, ground_speed: float) -> float:
         """Bank (right wing down positive) for course rate ``omega`` (counter-clockwise
         positive) at ``ground_speed``, with the measured turn gain."""
-        b = math.atan(-omega * max(ground_speed, 1.0) / (self.gain * G0))
-        return max(-self.bank_cmd_limit, min(self.bank_cmd_limit, b))
+        return float(bank_for_turn_rate(omega, max(ground_speed, 1.0), self.bank_cmd_limit, self.gain))
 
     def _decide_and_send(self) -> None:
         from shoal.sitl import decide_from_pairs
@@ -642,6 +645,7 @@ class Flight:
         if self.phase is Phase.HANDED_BACK:
             return
         self.reason, self.exit_code = reason, code
+        self.handback_wall_s = time.monotonic()
         c = self.companion
         c.stop_streaming()
         was_ours = self.phase in (Phase.JOINING, Phase.FLYING, Phase.TAKING_OFF)

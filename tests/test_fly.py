@@ -1,0 +1,214 @@
+"""``shoal fly`` and ``shoal swarm``: real-time companions on real sockets and real Zenoh
+sessions, against shoal's own simulated vehicle (always) and ArduPlane SITL (when
+SHOAL_ARDUPLANE names its binary). Safety is judged from the autopilots' telemetry as a
+separate recorder logged it, never from the companions' own counters."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+
+from aircraft.vehicle import RealtimeThread, Vehicle, VehicleConfig
+from comms.ardupilot import PlaneMode
+from comms.frames import course_ned_to_enu
+from comms.zenoh_link import ZenohConfig
+from guidance.fixedwing import bank_for_turn_rate, turn_rate_for_bank
+from shoal import scenario
+from shoal.flight_swarm import SwarmOptions, load_telemetry, parse_fault, run_swarm
+from shoal.fly import FlyConfig, Flight, Phase, park_point
+
+ROOT = Path(__file__).resolve().parents[1]
+SCENARIO = ROOT / "scenarios" / "arduplane_ellipse.toml"
+ARDUPLANE = os.environ.get("SHOAL_ARDUPLANE")
+
+
+def _scenario(tmp_path: Path, count: int, interval_s: float) -> Path:
+    text = SCENARIO.read_text().replace("count = 5", f"count = {count}").replace(
+        "interval_s = 20.0", f"interval_s = {interval_s:g}")
+    p = tmp_path / "swarm.toml"
+    p.write_text(text)
+    return p
+
+
+def _vehicle(sc, x: float, y: float, armed: bool = True, alt: float = 60.0) -> Vehicle:
+    ac = sc.aircraft
+    return Vehicle(VehicleConfig(port=0, sysid=1, origin_lat_deg=ac.origin_lat_deg, origin_lon_deg=ac.origin_lon_deg,
+                                 origin_h_m=ac.origin_h_m, pos_enu_m=(x, y), alt_m=alt, airspeed_m_s=16.0,
+                                 course_rad=float(course_ned_to_enu(0.0)), bank_limit_rad=math.radians(65.0),
+                                 start_armed=armed))
+
+
+def _zenoh(tag: str) -> ZenohConfig:
+    return ZenohConfig(prefix=f"shoal/test_fly/{os.getpid()}/{tag}", mode="peer")
+
+
+def test_bank_with_a_turn_gain_flies_the_asked_turn_rate_and_its_inverse_agrees():
+    omega = np.array([-0.2, -0.05, 0.0, 0.1, 0.3])
+    v = 20.0
+    for k in (1.0, 0.745):
+        bank = bank_for_turn_rate(omega, v, math.radians(80.0), k)
+        assert np.all(np.sign(bank) == -np.sign(omega))  # right bank turns clockwise (omega < 0)
+        np.testing.assert_allclose(turn_rate_for_bank(bank, v, k), omega, atol=1e-12)
+    # less gain: more bank for the same rate
+    assert abs(bank_for_turn_rate(0.2, v, 1.5, 0.745)) > abs(bank_for_turn_rate(0.2, v, 1.5, 1.0))
+
+
+def test_park_points_lie_outside_the_path_and_apart():
+    sc = scenario.load(SCENARIO)
+    path = sc.path.build()
+    pts = np.array([park_point(sc, k, 5) for k in range(5)])
+    assert np.all(path.phi(pts) > 0)
+    d = np.hypot(*(pts[:, None] - pts[None]).transpose(2, 0, 1))
+    assert d[np.triu_indices(5, 1)].min() > 300.0  # loiter circles (ArduPlane: 60-100 m) apart
+
+
+def test_fly_never_arms_a_disarmed_aircraft_and_gives_up_saying_why():
+    sc = scenario.load(SCENARIO)
+    v = _vehicle(sc, 0.0, 100.0, armed=False)
+    with RealtimeThread(v) as rt:
+        f = Flight(sc, FlyConfig(aid=0, autopilot=f"udpout:127.0.0.1:{v.address[1]}", zenoh=_zenoh("arm"),
+                                 airborne_timeout_s=3.0, connect_timeout_s=20.0))
+        code = f.run()
+        assert code == 3 and "not airborne" in f.reason
+        assert not rt.vehicle.armed and rt.vehicle.plane_mode is PlaneMode.FLY_BY_WIRE_B
+
+
+def test_fly_joins_the_path_then_hands_back_when_its_telemetry_stops(tmp_path):
+    sc = scenario.load(SCENARIO)
+    v = _vehicle(sc, -40.0, 60.0)
+    with RealtimeThread(v) as rt:
+        f = Flight(sc, FlyConfig(aid=0, autopilot=f"udpout:127.0.0.1:{v.address[1]}", zenoh=_zenoh("tel"),
+                                 out=tmp_path, telemetry_timeout_s=1.5))
+        th = threading.Thread(target=f.run)
+        th.start()
+        t_end = time.monotonic() + 60.0
+        while f.phase is not Phase.FLYING and time.monotonic() < t_end:
+            time.sleep(0.1)
+        assert f.phase is Phase.FLYING
+        assert rt.vehicle.plane_mode is PlaneMode.GUIDED
+        time.sleep(35.0)
+        own = f.own_state()
+        path = sc.path.build()
+        p = np.array([[own.x, own.y]])
+        dist = float(path.phi(p)[0] / np.hypot(*path.grad(p)[0]))
+        assert abs(dist) < 15.0, f"not on the path after 35 s: {dist:.1f} m off"
+        rt.vehicle.link.cut = True  # the autopilot link goes silent
+        t_cut = time.monotonic()
+        th.join(10.0)
+        assert not th.is_alive()
+        assert f.exit_code == 3 and f.reason.startswith("telemetry lost")
+        assert f.handback_wall_s - t_cut < 1.5 + 1.0  # noticed within its timeout (and a report)
+    rows = list(csv.DictReader(open(tmp_path / "fly_0.csv")))
+    flying = [r for r in rows if r["phase"] == "flying" and r["omega_cmd_rad_s"]]
+    assert len(flying) > 300  # a decision per position report, 10-20 Hz
+    summary = json.loads((tmp_path / "fly_0.json").read_text())
+    assert summary["exit_code"] == 3 and summary["latency_p99_ms"] is not None
+    # the scenario says 0.745 (ArduPlane); shoal's vehicle turns coordinated: the estimate moves up
+    assert summary["turn_gain_final"] > 0.8
+
+
+def test_sigterm_makes_shoal_fly_hand_the_aircraft_back(tmp_path):
+    sc = scenario.load(SCENARIO)
+    v = _vehicle(sc, 0.0, 100.0)
+    with RealtimeThread(v) as rt:
+        p = subprocess.Popen([sys.executable, "-m", "shoal.cli", "fly", str(SCENARIO), "--id", "0", "--autopilot",
+                              f"udpout:127.0.0.1:{v.address[1]}", "--out", str(tmp_path), "--handback", "LOITER",
+                              "--zenoh-prefix", _zenoh("sig").prefix],
+                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+        try:
+            t_end = time.monotonic() + 60.0
+            while rt.vehicle.plane_mode is not PlaneMode.GUIDED and time.monotonic() < t_end:
+                time.sleep(0.2)
+            assert rt.vehicle.plane_mode is PlaneMode.GUIDED
+            time.sleep(2.0)
+            p.send_signal(signal.SIGTERM)
+            out, _ = p.communicate(timeout=20)
+        finally:
+            if p.poll() is None:
+                p.kill()
+        assert p.returncode == 143, out
+        assert rt.vehicle.plane_mode is PlaneMode.LOITER
+    s = json.loads((tmp_path / "fly_0.json").read_text())
+    assert "SIGTERM" in s["reason"] and s["handback_accepted"] and s["handback_mode"] == "LOITER"
+
+
+def _check_swarm(s: dict, out: Path, n: int) -> dict:
+    tel = load_telemetry(out)
+    assert sorted(tel) == list(range(n))
+    traj = pq.read_table(out / "trajectory.parquet").to_pydict()
+    assert set(traj["id"]) == set(range(n)) and len(traj["id"]) == s["telemetry_rows"]
+    assert s["grid_ticks"] > 0 and s["min_separation_3d_m"] is not None
+    return tel
+
+
+def test_three_shoal_vehicles_fly_as_a_swarm_of_three_fly_processes_in_real_time(tmp_path):
+    sc = scenario.load(_scenario(tmp_path, 3, 12.0))
+    out = tmp_path / "run"
+    s = run_swarm(sc, out, SwarmOptions(vehicles="shoal", duration_s=60.0, progress=False))
+    _check_swarm(s, out, 3)
+    assert s["pair_ticks_below_r_3d"] == 0, s["closest_pair"]
+    for a in s["aircraft"]:
+        assert a["exit_code"] == 0 and "end time" in a["reason"], a
+        assert a["join_time_s"] is not None and a["join_time_s"] < 75.0, a  # reached the path
+        assert a["latency_p99_ms"] is not None and a["turn_error_p95_deg_s"] is not None
+    # the slowest is overtaken, never overtakes: it ends on the path (the others may be passing outside)
+    assert s["aircraft"][0]["median_path_distance_end_m"] < 10.0, s["aircraft"][0]
+    assert s["overtakes"] == s["overtakes_outside"]
+    assert s["turn_error_median_deg_s"] is not None and s["latency_p50_ms"] is not None
+
+
+def test_a_second_run_into_the_same_directory_is_refused(tmp_path):
+    (tmp_path / "summary.json").write_text("{}")
+    sc = scenario.load(SCENARIO)
+    with pytest.raises(Exception, match="already holds a run"):
+        run_swarm(sc, tmp_path, SwarmOptions(vehicles="shoal", progress=False))
+
+
+def test_fault_options_are_checked():
+    assert parse_fault("2@30", "kill").aid == 2
+    for bad in ("2", "x@3", "1@-2", "1@soon"):
+        with pytest.raises(Exception, match="--kill"):
+            parse_fault(bad, "kill")
+
+
+@pytest.mark.skipif(not ARDUPLANE, reason="SHOAL_ARDUPLANE is not set: no ArduPlane SITL binary to fly "
+                    "(.ci/run sets it to ../shared/ardupilot/arduplane when that file exists)")
+def test_three_arduplanes_take_off_join_orbit_and_survive_a_killed_companion_and_a_cut_link(tmp_path):
+    """3 ArduPlane SITL aircraft take off from the launch queue and join; companion 1 is
+    SIGKILLed (ArduPlane's own fallback flies it to its guided point, still in GUIDED) and
+    companion 2's Zenoh session is cut (it must notice and hand back, RTL); separation is
+    recomputed from a recorder's telemetry."""
+    sc = scenario.load(_scenario(tmp_path, 3, 15.0))
+    out = tmp_path / "run"
+    s = run_swarm(sc, out, SwarmOptions(vehicles="arduplane", arduplane=ARDUPLANE, duration_s=70.0, progress=False,
+                                        faults=(parse_fault("1@15", "kill"), parse_fault("2@35", "cut_zenoh"))))
+    tel = _check_swarm(s, out, 3)
+    assert s["pair_ticks_below_r_3d"] == 0, s["closest_pair"]
+    a0, a1, a2 = s["aircraft"]
+    assert a0["exit_code"] == 0 and a0["join_time_s"] is not None and a0["median_path_distance_end_m"] < 10.0, a0
+    assert all(a["join_time_s"] is not None for a in (a1, a2)), (a1, a2)
+    assert a1["exit_code"] is None  # killed: no report of its own
+    assert a2["exit_code"] == 3 and a2["reason"].startswith("Zenoh lost"), a2
+    # the killed companion's aircraft: ArduPlane stays in GUIDED and heads for the park point
+    d1 = tel[1]
+    assert d1["mode"][-1] == "GUIDED"
+    park = park_point(sc, 1, 3)
+    assert math.hypot(d1["x_m"][-1] - park[0], d1["y_m"][-1] - park[1]) < 200.0
+    # the cut one was handed back
+    assert tel[2]["mode"][-1] == "RTL"
+    assert s["turn_error_median_deg_s"] is not None and s["latency_p99_ms"] is not None
+    for a in (a0,):
+        assert 0.6 < a["turn_gain_final"] < 0.9  # ArduPlane's 0.745, measured in flight
