@@ -60,6 +60,7 @@ from comms.mavlink_messages import (
     Received,
     RequestDataStream,
     StatusText,
+    SystemTime,
     VfrHud,
 )
 from fdm.geo import GeoOrigin, geodetic_to_enu
@@ -478,7 +479,7 @@ class Companion:
             self._view = dataclasses.replace(v, bank_rad=m.roll_rad, pitch_rad=m.pitch_rad,
                                              heading_ned_rad=float(wrap_2pi(m.yaw_rad)), attitude_time_s=t,
                                              attitude_boot_s=m.time_boot_s)
-        elif type(m).__name__ == "SystemTime":  # comms.mavlink_messages.SystemTime
+        elif isinstance(m, SystemTime):
             if m.time_unix_s > 1.0e9:  # 0 until the autopilot's clock is set (GPS time)
                 self._view = dataclasses.replace(v, unix_offset_s=m.time_unix_s - m.time_boot_s)
         elif isinstance(m, VfrHud):
