@@ -26,6 +26,8 @@ Lifecycle (safe by default).
    the C3BF is active from the first target.
 4. Fly until ``duration_s`` has passed, then hand back: stop the targets and set the
    hand-back mode (RTL by default, LOITER on request).
+   If the autopilot leaves GUIDED (the pilot switched mode, a failsafe), the companion
+   stops at once and never takes the aircraft back.
 5. Hand back at once, and exit non-zero, on any fault of its own: telemetry silent for
    ``telemetry_timeout_s``, Zenoh lost or silent for ``zenoh_timeout_s``, an exception,
    SIGINT/SIGTERM, or a main loop stalled for ``watchdog_s`` (a watchdog thread sends the
@@ -517,6 +519,11 @@ class Flight:
             fault = self._zenoh_fault(now)
             if fault:
                 return self._hand_back(fault, code=3)
+            mode = self.companion.view.mode
+            if mode is not None and mode is not PlaneMode.GUIDED:
+                # someone else (the pilot, a ground station, a failsafe) changed the mode: theirs now
+                return self._hand_back(f"the autopilot left GUIDED for {mode.name}: control is theirs",
+                                       code=3, send=False)
             if fresh:
                 self._decide_and_send()
             if self.cfg.duration_s is not None and self._now_unix() - self._fly_start_t >= self.cfg.duration_s:

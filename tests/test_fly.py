@@ -212,3 +212,29 @@ def test_three_arduplanes_take_off_join_orbit_and_survive_a_killed_companion_and
     assert s["turn_error_median_deg_s"] is not None and s["latency_p99_ms"] is not None
     for a in (a0,):
         assert 0.6 < a["turn_gain_final"] < 0.9  # ArduPlane's 0.745, measured in flight
+
+
+def test_a_mode_change_by_someone_else_ends_the_companions_control_for_good(tmp_path):
+    sc = scenario.load(SCENARIO)
+    v = _vehicle(sc, 0.0, 100.0)
+    with RealtimeThread(v) as rt:
+        f = Flight(sc, FlyConfig(aid=0, autopilot=f"udpout:127.0.0.1:{v.address[1]}", zenoh=_zenoh("pilot")))
+        th = threading.Thread(target=f.run)
+        th.start()
+        t_end = time.monotonic() + 60.0
+        while f.phase is not Phase.FLYING and time.monotonic() < t_end:
+            time.sleep(0.1)
+        assert f.phase is Phase.FLYING
+        sent = f.companion.counters.attitude_targets_sent
+        assert sent > 0
+        from aircraft.companion import Companion, CompanionConfig
+
+        with Companion(CompanionConfig(vehicle=v.address, own_system=254, target_system=1)) as gcs:
+            gcs.spin(5.0, until=lambda c: c.view.heard)
+            pending = gcs.set_mode(PlaneMode.FLY_BY_WIRE_B)  # a ground station's (the pilot's) switch
+            gcs.spin(5.0, until=lambda c: pending.done)
+            assert pending.accepted
+        th.join(10.0)
+        assert not th.is_alive() and f.exit_code == 3 and "left GUIDED for FLY_BY_WIRE_B" in f.reason
+        time.sleep(1.0)
+        assert rt.vehicle.plane_mode is PlaneMode.FLY_BY_WIRE_B  # not taken back, not changed
