@@ -105,6 +105,11 @@ def main() -> int:
 def _write(a, results: dict, load0: str, base: Path) -> int:
     if a.doc is None:
         return 0
+    img = base / "clean" / "swarm_xy.png"
+    if img.exists():  # the README's picture: the clean five-aircraft flight
+        import shutil
+
+        shutil.copyfile(img, ROOT / "docs" / "img" / "arduplane_swarm.png")
     body = ["shoal swarm over ArduPlane SITL (4.7.0-dev, `--model plane`, real time), one `shoal fly` "
             "companion per aircraft over TCP MAVLink, neighbour states over a Zenoh router on this machine. "
             "Separation is recomputed from a separate recorder's telemetry (10 Hz grid, positions "
