@@ -55,6 +55,17 @@ def _zenoh(tag: str) -> ZenohConfig:
     return ZenohConfig(prefix=f"shoal/test_fly/{os.getpid()}/{tag}", mode="peer")
 
 
+def _start_flying(f: Flight, timeout_s: float = 60.0) -> threading.Thread:
+    """Run the flight in a thread; return once it is flying under shoal."""
+    th = threading.Thread(target=f.run)
+    th.start()
+    t_end = time.monotonic() + timeout_s
+    while f.phase is not Phase.FLYING and time.monotonic() < t_end and th.is_alive():
+        time.sleep(0.1)
+    assert f.phase is Phase.FLYING, f.reason
+    return th
+
+
 def test_bank_with_a_turn_gain_flies_the_asked_turn_rate_and_its_inverse_agrees():
     omega = np.array([-0.2, -0.05, 0.0, 0.1, 0.3])
     v = 20.0
@@ -92,12 +103,7 @@ def test_fly_joins_the_path_then_hands_back_when_its_telemetry_stops(tmp_path):
     with RealtimeThread(v) as rt:
         f = Flight(sc, FlyConfig(aid=0, autopilot=f"udpout:127.0.0.1:{v.address[1]}", zenoh=_zenoh("tel"),
                                  out=tmp_path, telemetry_timeout_s=1.5))
-        th = threading.Thread(target=f.run)
-        th.start()
-        t_end = time.monotonic() + 60.0
-        while f.phase is not Phase.FLYING and time.monotonic() < t_end:
-            time.sleep(0.1)
-        assert f.phase is Phase.FLYING
+        th = _start_flying(f)
         assert rt.vehicle.plane_mode is PlaneMode.GUIDED
         time.sleep(35.0)
         own = f.own_state()
@@ -219,12 +225,7 @@ def test_a_mode_change_by_someone_else_ends_the_companions_control_for_good(tmp_
     v = _vehicle(sc, 0.0, 100.0)
     with RealtimeThread(v) as rt:
         f = Flight(sc, FlyConfig(aid=0, autopilot=f"udpout:127.0.0.1:{v.address[1]}", zenoh=_zenoh("pilot")))
-        th = threading.Thread(target=f.run)
-        th.start()
-        t_end = time.monotonic() + 60.0
-        while f.phase is not Phase.FLYING and time.monotonic() < t_end:
-            time.sleep(0.1)
-        assert f.phase is Phase.FLYING
+        th = _start_flying(f)
         sent = f.companion.counters.attitude_targets_sent
         assert sent > 0
         from aircraft.companion import Companion, CompanionConfig
