@@ -239,3 +239,29 @@ def test_a_mode_change_by_someone_else_ends_the_companions_control_for_good(tmp_
         assert not th.is_alive() and f.exit_code == 3 and "left GUIDED for FLY_BY_WIRE_B" in f.reason
         time.sleep(1.0)
         assert rt.vehicle.plane_mode is PlaneMode.FLY_BY_WIRE_B  # not taken back, not changed
+
+
+def test_launch_homes_lie_on_a_line_across_the_runway_or_on_a_circle(tmp_path):
+    from shoal.scenario import LaunchSpec
+
+    line = LaunchSpec(homes="line", spacing_m=40.0, heading_deg=90.0, center=(10.0, 20.0)).home_enu(3)
+    # runway heading east: homes spread north-south about the centre, 40 m apart
+    np.testing.assert_allclose(line, [[10.0, 60.0], [10.0, 20.0], [10.0, -20.0]], atol=1e-9)
+    circ = LaunchSpec(homes="circle", spacing_m=50.0).home_enu(8)
+    rad = np.hypot(circ[:, 0], circ[:, 1])
+    np.testing.assert_allclose(rad, rad[0])
+    assert np.hypot(*(circ[1] - circ[0])) > 40.0
+    assert LaunchSpec(interval_s=15.0).launch_time_s(3) == 45.0
+
+
+@pytest.mark.parametrize("patch, words", [
+    ('homes = "line"', 'homes = "spiral"', ),
+    ("join_alt_m = 40.0", "join_alt_m = 90.0"),
+])
+def test_a_bad_launch_section_is_refused_naming_the_key(tmp_path, patch, words):
+    text = SCENARIO.read_text().replace(patch, words)
+    p = tmp_path / "bad.toml"
+    p.write_text(text)
+    key = words.split(" =")[0]
+    with pytest.raises(scenario.ScenarioError, match=rf"\[launch\.{key}\]"):
+        scenario.load(p)
