@@ -184,6 +184,9 @@ class VehicleView:
     attitude_time_s: float | None = None
     time_boot_s: float = math.nan
     attitude_boot_s: float = math.nan
+    relative_alt_m: float = math.nan  # height above the autopilot's home (GLOBAL_POSITION_INT)
+    mav_type: int | None = None  # HEARTBEAT type and autopilot of the vehicle
+    autopilot: int | None = None
     unix_offset_s: float | None = None
 
     @property
@@ -465,7 +468,8 @@ class Companion:
             self.counters.heartbeats_rx += 1
             self._view = dataclasses.replace(
                 v, sysid=r.src_system, mode=ap.plane_mode_of(m.custom_mode), custom_mode=m.custom_mode,
-                armed=m.armed, system_status=m.system_status, heartbeat_time_s=t)
+                armed=m.armed, system_status=m.system_status, heartbeat_time_s=t, mav_type=m.mav_type,
+                autopilot=m.autopilot)
         elif isinstance(m, GlobalPositionInt):
             e, n, u = geodetic_to_enu(m.lat_deg, m.lon_deg, m.alt_msl_m, self.origin)
             vel = tuple(float(c) for c in ned_to_enu(m.vel_ned_m_s))
@@ -474,7 +478,7 @@ class Companion:
                 v, lat_deg=m.lat_deg, lon_deg=m.lon_deg, pos_enu_m=(float(e), float(n), float(u)),
                 vel_enu_m_s=vel, ground_speed_m_s=gs,
                 course_rad=math.atan2(vel[1], vel[0]) if gs > 0.05 else math.nan, position_time_s=t,
-                time_boot_s=m.time_boot_s)
+                time_boot_s=m.time_boot_s, relative_alt_m=m.relative_alt_m)
         elif isinstance(m, Attitude):
             self._view = dataclasses.replace(v, bank_rad=m.roll_rad, pitch_rad=m.pitch_rad,
                                              heading_ned_rad=float(wrap_2pi(m.yaw_rad)), attitude_time_s=t,

@@ -166,6 +166,11 @@ class NeighbourTable:
         with self._lock:
             return sorted(self._states)
 
+    def recv_time(self, aircraft_id: int) -> float | None:
+        """The receive time (the table's clock) of the newest state held of an aircraft."""
+        with self._lock:
+            return self._recv_s.get(aircraft_id)
+
     def get(self, aircraft_id: int) -> NeighbourState | None:
         with self._lock:
             return self._states.get(aircraft_id)

@@ -127,6 +127,14 @@ def build_parser() -> argparse.ArgumentParser:
                    help="with --takeoff: take off at this time of the autopilot's clock (a launch queue)")
     f.add_argument("--end-at", type=float, default=None, metavar="UNIX_S",
                    help="hand back at this time of the autopilot's clock")
+    f.add_argument("--take-control", action="store_true",
+                   help="once airborne, switch to GUIDED itself (default: wait for the pilot to select GUIDED)")
+    f.add_argument("--age-by", choices=["sender", "arrival"], default="sender",
+                   help="age neighbour states by the sender's autopilot clock (GPS time, default) or by their "
+                        "arrival on this computer's clock (SITL, whose clocks drift apart)")
+    f.add_argument("--at-end", choices=["park", "handback"], default="park",
+                   help="at the planned end: stop the targets so GUIDED flies to the park point (default), "
+                        "or set the --handback mode")
     f.add_argument("--takeoff", action="store_true",
                    help="SITL: set TAKEOFF and arm an aircraft on the ground (never done otherwise)")
     f.add_argument("--handback", choices=["RTL", "LOITER"], default="RTL",
@@ -166,7 +174,8 @@ def main_fly(args: argparse.Namespace) -> int:
         cfg = FlyConfig(aid=args.aid, autopilot=args.autopilot, zenoh=z, duration_s=args.duration,
                         takeoff=args.takeoff, handback=PlaneMode[args.handback], out=args.out,
                         target_system=args.sysid, rate_hz=args.rate, progress=args.progress,
-                        launch_at_unix_s=args.launch_at, end_at_unix_s=args.end_at)
+                        launch_at_unix_s=args.launch_at, end_at_unix_s=args.end_at,
+                        take_control=args.take_control, age_by=args.age_by, at_end=args.at_end)
         return fly(args.scenario, cfg)
     except (ShoalError, ValueError) as exc:
         print(f"shoal fly: error: {exc}", file=sys.stderr)

@@ -48,6 +48,8 @@ from shoal.errors import ShoalError
 RECORD_HZ = 10.0
 GRID_HZ = 10.0
 JOIN_WINDOW_S = 20.0
+TAIL_S = 20.0  # telemetry recorded after the last companion ended (parking / handed back), s
+GAP_S = 1.0  # no report for longer than this: the aircraft is unobserved there (not interpolated)
 JOIN_TOL_M = 5.0  # joined: first within 5 m of the path after taking control
 PASS_WINDOW_RAD = 0.3  # abreast: within this angle about the path's centre  # "joined": median distance from the path over the last 20 s under shoal
 ARDUPLANE_PORT0 = 5760
@@ -93,10 +95,19 @@ class SwarmOptions:
     boot_timeout_s: float = 120.0
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
+def _free_port(kind: int = socket.SOCK_STREAM) -> int:
+    with socket.socket(socket.AF_INET, kind) as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
+
+
+def _port_free(port: int) -> bool:
+    with socket.socket() as s:
+        try:
+            s.bind(("127.0.0.1", port))
+        except OSError:
+            return False
+    return True
 
 
 def _cpu_s(pid: int) -> float | None:
@@ -239,6 +250,11 @@ def run_swarm(sc, out_dir: str | Path, opts: SwarmOptions) -> dict:
     try:
         # ---------------------------------------------------------- autopilots
         if opts.vehicles == "arduplane":
+            busy = [p for i in range(n) for p in (ARDUPLANE_PORT0 + 10 * i, ARDUPLANE_PORT0 + 10 * i + 2)
+                    if not _port_free(p)]
+            if busy:
+                raise SwarmError(f"TCP ports {busy} are in use (another ArduPlane SITL swarm on this machine?): "
+                                 f"instance i needs 5760 + 10 i and 5762 + 10 i")
             parm = _write_parm(out / "shoal.parm", sc)
             # one time base for every instance: they boot together (SERIAL0 not waiting for its
             # client) from one --start-time, so their SYSTEM_TIME clocks agree (SITL's GPS time
@@ -261,7 +277,7 @@ def run_swarm(sc, out_dir: str | Path, opts: SwarmOptions) -> dict:
             say(f"{n} ArduPlane SITL instances starting (speedup {K:g})")
         else:
             for i in range(n):
-                urls_fly[i] = urls_rec[i] = f"udpout:127.0.0.1:{_free_port()}"
+                urls_fly[i] = urls_rec[i] = f"udpout:127.0.0.1:{_free_port(socket.SOCK_DGRAM)}"
         recorder = _Recorder(sc, urls_rec, out / "telemetry.csv", request=opts.vehicles == "arduplane")
         fly_cmd = [sys.executable, "-m", "shoal.cli", "fly", str(sc.source)]
         t_last_launch = (n - 1) * la.interval_s
@@ -270,11 +286,13 @@ def run_swarm(sc, out_dir: str | Path, opts: SwarmOptions) -> dict:
         def start_fly(i: int) -> None:
             cmd = fly_cmd + ["--id", str(i), "--autopilot", urls_fly[i], "--zenoh", router,
                              "--zenoh-prefix", prefix, "--out", str(fly_dir), "--progress"]
+            cmd += ["--age-by", "arrival"]  # SITL clocks drift apart (docs/fly.md): age by arrival
             if opts.vehicles == "arduplane":  # slots and the end on the autopilots' common clock
                 cmd += ["--takeoff", "--launch-at", f"{epoch + BOOT_S + la.launch_time_s(i):.3f}",
                         "--end-at", f"{epoch + BOOT_S + t_last_launch + TAKEOFF_S + duration:.3f}"]
             else:  # shoal's vehicles: created at their slot, on this machine's clock
-                cmd += ["--end-at", f"{wall_epoch + t_last_launch + duration:.3f}", "--handback", "LOITER"]
+                cmd += ["--end-at", f"{wall_epoch + t_last_launch + duration:.3f}", "--handback", "LOITER",
+                        "--take-control"]
             lf = open(fly_dir / f"fly_{i}.log", "w")
             logs.append(lf)
             procs[f"fly{i}"] = subprocess.Popen(cmd, stdout=lf, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
@@ -306,6 +324,7 @@ def run_swarm(sc, out_dir: str | Path, opts: SwarmOptions) -> dict:
             sim = lambda: time.monotonic() - t0  # noqa: E731
         next_attach = time.monotonic() + 1.0
         died: set[str] = set()
+        tail_end = None
         unreachable: set[int] = set()
         end_sim = None
         last_progress = 0.0
@@ -342,7 +361,11 @@ def run_swarm(sc, out_dir: str | Path, opts: SwarmOptions) -> dict:
                 say(f"{nm} exited (status {procs[nm].returncode}): see its log in {out}")
             flies = [procs[f"fly{i}"] for i in range(n) if f"fly{i}" in procs]
             if len(flies) == n and all(p.poll() is not None for p in flies):
-                break
+                if tail_end is None:  # go on recording: the aircraft parking or handed back are still flying
+                    tail_end = time.monotonic() + TAIL_S / K
+                    say(f"every companion has ended; recording {TAIL_S:g} s more")
+                elif time.monotonic() >= tail_end:
+                    break
             if end_sim is None and (time.monotonic() - t0) * K > (t_last_launch + duration + TAKEOFF_S + BOOT_S
                                                                   + 60.0 + opts.boot_timeout_s):
                 say("companions still running long after the end: stopping them")
@@ -426,9 +449,9 @@ def load_telemetry(out: Path) -> dict[int, dict[str, np.ndarray]]:
 
 
 def _time_of(d: dict) -> np.ndarray:
-    """The autopilot's UTC time where it gave one, else the recorder's arrival time."""
-    t = d["t_s"]
-    return t if np.isfinite(t).all() and t.size else d["wall_s"]
+    """The recorder's arrival time of each report: one clock for every aircraft (the
+    autopilots' own clocks drift apart in SITL: up to 0.5 s in minutes, measured)."""
+    return d["wall_s"]
 
 
 def _fly_logs(out: Path, n: int) -> dict[int, dict]:
@@ -489,7 +512,7 @@ def analyse(sc, out: Path, *, n: int, wall_s: float, cpu: dict, opts: SwarmOptio
         j = fly.get(i) or {}
         d = tel.get(i)
         joined = join_s = None
-        ts = [float(x["t_s"]) for x in fr if x["phase"] == "flying" and x["t_s"]]
+        ts = [float(x["wall_s"]) for x in fr if x["phase"] == "flying" and x["wall_s"]]
         if d is not None and ts:
             t = _time_of(d)
             m = t >= min(ts)
@@ -519,7 +542,7 @@ def analyse(sc, out: Path, *, n: int, wall_s: float, cpu: dict, opts: SwarmOptio
         ok = np.isfinite(d["boot_s"]) & np.isfinite(d["wall_s"])
         b, w = d["boot_s"][ok], d["wall_s"][ok]
         if b.size > 20 and w[-1] - w[0] > 10.0:
-            rtf.append(float((b[-1] - b[0]) / (w[-1] - w[0])))
+            rtf.append(float((b[-1] - b[0]) / (w[-1] - w[0])) / opts.speedup)  # 1.0: keeps the asked pace
     lat_all = np.array(lat_all)
     err_all = np.degrees(np.array(err_all))
     cpus = [p["cpu_per_flight_s"] for p in per if p["cpu_per_flight_s"]]
@@ -569,8 +592,13 @@ def separation(tel: dict, r: float) -> dict:
     t_hi = max(v[0][-1] for v in tr.values())
     grid = np.arange(t_lo, t_hi, 1.0 / GRID_HZ)
     P = np.full((len(tr), grid.size, 3), np.nan)
+    unobserved = 0
     for k, (a, (t, x, y, z)) in enumerate(sorted(tr.items())):
         inside = (grid >= t[0]) & (grid <= t[-1])
+        # a grid point between two reports more than GAP_S apart is not interpolated: unobserved
+        nxt = np.clip(np.searchsorted(t, grid), 1, t.size - 1)
+        inside &= (t[nxt] - t[nxt - 1]) <= GAP_S
+        unobserved += int(((grid >= t[0]) & (grid <= t[-1])).sum() - inside.sum())
         for c, v in enumerate((x, y, z)):
             P[k, inside, c] = np.interp(grid[inside], t, v)
     min3 = minxy = math.inf
@@ -594,7 +622,7 @@ def separation(tel: dict, r: float) -> dict:
     return {"min_separation_3d_m": min3 if math.isfinite(min3) else None,
             "min_separation_xy_m": minxy if math.isfinite(minxy) else None,
             "pair_ticks_below_r_3d": n3, "pair_ticks_below_r_xy": nxy, "grid_ticks": int(grid.size),
-            "closest_pair": worst}
+            "unobserved_aircraft_ticks": unobserved, "closest_pair": worst}
 
 
 def overtakes(tel: dict, sc, out: Path, n: int) -> dict:
@@ -606,7 +634,7 @@ def overtakes(tel: dict, sc, out: Path, n: int) -> dict:
     flying = {}
     for i in range(n):
         rows = _fly_rows(out, i)
-        ts = [float(x["t_s"]) for x in rows if x["phase"] == "flying" and x["t_s"]]
+        ts = [float(x["wall_s"]) for x in rows if x["phase"] == "flying" and x["wall_s"]]
         if ts:
             flying[i] = (min(ts), max(ts))
     tracks = {}

@@ -76,11 +76,14 @@ from shoal.errors import ShoalError
 
 BANK_FOR_GAIN_RAD = math.radians(10.0)
 BANK_STEADY_RAD = math.radians(2.0)
+MODE_REPORT_S = 3.0  # a mode accepted must show in the (1 Hz) heartbeat within this
 GAIN_TAU_S = 10.0
 GAIN_LIMITS = (0.3, 1.5)
 RATE_FILTER = 0.5  # weight of the newest sample in the achieved-rate filter
 
 M_GPI, M_ATT, M_VFR, M_SYS, M_TIME = 33, 30, 74, 1, 2
+M_AUTOPILOT_ARDUPILOT = 3  # MAV_AUTOPILOT_ARDUPILOTMEGA
+PLANE_TYPES = (1, 19, 20, 21, 22, 23, 24, 25)  # MAV_TYPE fixed wing and the VTOL planes (common.xml)
 FLY_TELEMETRY_HZ = ((M_GPI, 20.0), (M_ATT, 20.0), (M_VFR, 4.0), (M_SYS, 1.0), (M_TIME, 1.0))
 
 
@@ -119,14 +122,34 @@ class FlyConfig:
     watchdog_s: float = 2.0
     arm_retry_s: float = 5.0
     progress: bool = False
+    take_control: bool = False  # airborne and not in GUIDED: switch to GUIDED itself (else wait for the pilot)
+    age_by: str = "sender"  # neighbour ages: "sender" (its autopilot's clock: GPS time) or "arrival"
+    at_end: str = "park"  # planned end: "park" (targets stop, GUIDED flies to the park point) or "handback"
 
     def __post_init__(self) -> None:
         if self.handback not in (PlaneMode.RTL, PlaneMode.LOITER):
             raise FlyError(f"hand-back mode must be RTL or LOITER, got {self.handback.name}")
         if self.duration_s is not None and not self.duration_s > 0:
             raise FlyError(f"duration must be positive, got {self.duration_s}")
+        if self.age_by not in ("sender", "arrival"):
+            raise FlyError(f"age_by must be 'sender' or 'arrival', got {self.age_by!r}")
+        if self.at_end not in ("park", "handback"):
+            raise FlyError(f"at_end must be 'park' or 'handback', got {self.at_end!r}")
         if not 10.0 <= self.rate_hz <= 25.0:
             raise FlyError(f"rate_hz must be 10..25 Hz (ArduPlane drops a target after 3 s), got {self.rate_hz}")
+
+
+def _height(v) -> float:
+    """Height above the autopilot's home (relative_alt), else above the scenario's origin."""
+    return v.relative_alt_m if math.isfinite(v.relative_alt_m) else v.pos_enu_m[2]
+
+
+def _mode_command(companion, mode: PlaneMode):
+    """A MAV_CMD_DO_SET_MODE frame (the watchdog sends it from its own thread, unacknowledged)."""
+    from comms.mavlink_messages import CommandLong
+
+    return CommandLong(companion.target_system, companion.target_component, 176,
+                       (1.0, float(int(mode)), 0.0, 0.0, 0.0, 0.0, 0.0), 0)
 
 
 def park_point(sc, aid: int, n: int) -> np.ndarray:
@@ -239,6 +262,9 @@ class Flight:
         self._zenoh_cut = False
         self._wall_offset: float | None = None
         self.bad_own_states = 0
+        self._router_seen_wall = time.monotonic()
+        self._held: dict[int, tuple] = {}  # neighbour id -> (last state, its receive time)
+        self.join_results: dict[str, bool] = {}
         self.latencies: list[float] = []
         self.track_err: list[float] = []
         self.ages: list[float] = []
@@ -356,7 +382,7 @@ class Flight:
         return self.phase is Phase.FLYING
 
     def _on_ground(self, v) -> bool:
-        return (not v.armed) and v.pos_enu_m[2] < 5.0
+        return (not v.armed) and _height(v) < 5.0
 
     def _publish(self, v) -> None:
         from comms.neighbour_msg import NeighbourState, WireError
@@ -408,11 +434,29 @@ class Flight:
         end = time.monotonic() + timeout_s
         while not pending.done and time.monotonic() < end and not self._stop.is_set():
             if self._service() and self.phase in (Phase.JOINING, Phase.FLYING):
+                if self._left_guided():
+                    return False
                 self._decide_and_send()  # guidance goes on while a command is answered
             self._wait(0.02)
         if not pending.accepted:
             self._say(f"{what}: {'no answer' if pending.result is None else f'refused (result {pending.result})'}")
         return pending.accepted
+
+    def _left_guided(self) -> bool:
+        """Someone else (pilot, ground station, failsafe) took the mode: let go for good."""
+        mode = self.companion.view.mode
+        if self.phase in (Phase.JOINING, Phase.FLYING) and getattr(self, "_guided_seen", False) \
+                and mode is not None and mode is not PlaneMode.GUIDED:
+            self._hand_back(f"the autopilot left GUIDED for {mode.name}: control is theirs", code=3, send=False)
+            return True
+        if mode is PlaneMode.GUIDED and self.phase in (Phase.JOINING, Phase.FLYING):
+            self._guided_seen = True
+        elif (not getattr(self, "_guided_seen", False) and self.phase in (Phase.JOINING, Phase.FLYING)
+              and time.monotonic() - getattr(self, "_guided_at", time.monotonic()) > MODE_REPORT_S):
+            self._hand_back(f"GUIDED was accepted but the heartbeat still reports "
+                            f"{mode.name if mode else None} after {MODE_REPORT_S:g} s", code=3)
+            return True
+        return False
 
     def _connect(self) -> None:
         c = self.companion
@@ -432,6 +476,11 @@ class Flight:
         if self._stop.is_set():
             self._hand_back(self._stop_reason or "stopped", code=130, send=False)
             return
+        v = c.view
+        if v.autopilot != M_AUTOPILOT_ARDUPILOT or v.mav_type not in PLANE_TYPES:
+            self._hand_back(f"not an ArduPlane (HEARTBEAT autopilot {v.autopilot}, type {v.mav_type}): shoal fly "
+                            f"commands ArduPlane's GUIDED only", code=2, send=False)
+            return
         if c.view.unix_offset_s is None:
             self._say("the autopilot sends no SYSTEM_TIME with a set clock: states are stamped with this "
                       "computer's clock")
@@ -440,7 +489,7 @@ class Flight:
     def _airborne(self) -> bool:
         v = self.companion.view
         join = self.sc.launch.join_alt_m if self.sc.launch is not None else 20.0
-        return v.armed and v.pos_enu_m[2] >= join
+        return v.armed and _height(v) >= join
 
     def _get_airborne(self) -> None:
         c = self.companion
@@ -448,14 +497,15 @@ class Flight:
             return
         if not self.cfg.takeoff:
             self._say("waiting for the aircraft to be airborne (shoal fly never arms or takes off "
-                      "without --takeoff)")
+                      "without --takeoff)" + ("" if self.cfg.take_control else
+                                               ", then for the pilot to select GUIDED"))
             end = time.monotonic() + self.cfg.airborne_timeout_s
-            while not self._airborne():
+            while not (self._airborne() and (self.cfg.take_control or c.view.mode is PlaneMode.GUIDED)):
                 if self._stop.is_set():
                     return self._hand_back(self._stop_reason or "stopped", code=130, send=False)
                 if time.monotonic() > end:
-                    return self._hand_back(f"not airborne within {self.cfg.airborne_timeout_s:g} s", code=3,
-                                           send=False)
+                    why = ("the pilot did not select GUIDED" if self._airborne() else "not airborne")
+                    return self._hand_back(f"{why} within {self.cfg.airborne_timeout_s:g} s", code=3, send=False)
                 self._spin(0.1)
             return
         if self.cfg.launch_at_unix_s is not None:
@@ -464,12 +514,18 @@ class Flight:
         if self._stop.is_set():
             return self._hand_back(self._stop_reason or "stopped", code=130, send=False)
         self._set_phase(Phase.TAKING_OFF)
-        if self.sc.launch is not None:
-            c.set_param("TKOFF_ALT", float(self.sc.launch.takeoff_alt_m)) if hasattr(c, "set_param") else None
         if not self._command(c.set_mode(PlaneMode.TAKEOFF), "mode TAKEOFF"):
             return self._hand_back("the autopilot refused TAKEOFF", code=3)
+        end = time.monotonic() + MODE_REPORT_S  # from when the heartbeat says TAKEOFF, leaving it is an abort
+        while c.view.mode is not PlaneMode.TAKEOFF:
+            if self._stop.is_set() or time.monotonic() > end:
+                return self._hand_back(self._stop_reason or "TAKEOFF accepted but not reported", code=3)
+            self._spin(0.1)
         end = time.monotonic() + 60.0
         while not c.view.armed:  # ArduPlane may refuse the first arm ("Gyros inconsistent")
+            if c.view.mode is not None and c.view.mode is not PlaneMode.TAKEOFF:
+                return self._hand_back(f"the take-off was taken over ({c.view.mode.name}): control is theirs",
+                                       code=3, send=False)
             if self._stop.is_set() or time.monotonic() > end:
                 return self._hand_back(self._stop_reason or "could not arm within 60 s", code=3)
             if not self._command(c.arm(), "arm"):
@@ -480,6 +536,9 @@ class Flight:
         while not self._airborne():
             if self._stop.is_set():
                 return self._hand_back(self._stop_reason or "stopped", code=130)
+            if c.view.mode is not None and c.view.mode is not PlaneMode.TAKEOFF:
+                return self._hand_back(f"the take-off was taken over ({c.view.mode.name}): control is theirs",
+                                       code=3, send=False)
             if time.monotonic() > end:
                 return self._hand_back(f"not at join height within {self.cfg.airborne_timeout_s:g} s", code=3)
             self._spin(0.1)
@@ -488,20 +547,32 @@ class Flight:
         from fdm.geo import GeoOrigin, enu_to_geodetic
 
         c = self.companion
+        fault = self._zenoh_fault(time.monotonic())
+        if fault:
+            return self._hand_back(f"not joining: {fault}", code=3, send=False)
         self._set_phase(Phase.JOINING)
-        if not self._command(c.set_mode(PlaneMode.GUIDED), "mode GUIDED"):
+        if c.view.mode is not PlaneMode.GUIDED and not self._command(c.set_mode(PlaneMode.GUIDED), "mode GUIDED"):
             return self._hand_back("the autopilot refused GUIDED", code=3)
+        self._guided_at = time.monotonic()
         # the first target at once: the C3BF is active from the moment the aircraft is ours
         self._decide_and_send()
         ac = self.sc.aircraft
         lat, lon, _ = enu_to_geodetic(self.park[0], self.park[1], 0.0,
                                       GeoOrigin(ac.origin_lat_deg, ac.origin_lon_deg, ac.origin_h_m))
         # guided point (ArduPlane's fallback when the targets stop): the park point at the swarm's height
-        self.guided_point_set = self._command(
+        r = self.join_results
+        r["guided_point"] = self._command(
             c.command_int(192, (-1.0, 0.0, 0.0, math.nan), float(lat), float(lon), float(ac.altitude_m)),
             "guided point (DO_REPOSITION)")
-        self._command(c.change_airspeed(self.airspeed), f"airspeed {self.airspeed:g} m/s")
-        self._command(c.command(186, (float(ac.altitude_m), 3.0)), f"altitude {ac.altitude_m:g} m")
+        if self.phase is Phase.HANDED_BACK:
+            return
+        if not r["guided_point"]:
+            # without it, a silent companion's aircraft would fly back to where GUIDED began: maybe the path
+            return self._hand_back("the autopilot refused the park point (DO_REPOSITION)", code=3)
+        r["airspeed"] = self._command(c.change_airspeed(self.airspeed), f"airspeed {self.airspeed:g} m/s")
+        r["altitude"] = self._command(c.command(186, (float(ac.altitude_m), 3.0)), f"altitude {ac.altitude_m:g} m")
+        if self.phase is Phase.HANDED_BACK:
+            return
         self._fly_start_t = self._now_unix()
         self._set_phase(Phase.FLYING)
 
@@ -510,7 +581,7 @@ class Flight:
         next_report = time.monotonic() + 5.0
         while True:
             if self._stop.is_set():
-                return self._hand_back(self._stop_reason or "stopped", code=130)
+                return self._hand_back(self._stop_reason or "stopped", code=3 if self._watchdog_fired else 130)
             fresh = self._service()
             now = time.monotonic()
             if now - self._last_gpi_wall > self.cfg.telemetry_timeout_s:
@@ -519,17 +590,20 @@ class Flight:
             fault = self._zenoh_fault(now)
             if fault:
                 return self._hand_back(fault, code=3)
-            mode = self.companion.view.mode
-            if mode is not None and mode is not PlaneMode.GUIDED:
-                # someone else (the pilot, a ground station, a failsafe) changed the mode: theirs now
-                return self._hand_back(f"the autopilot left GUIDED for {mode.name}: control is theirs",
-                                       code=3, send=False)
+            if self._left_guided():
+                return
             if fresh:
                 self._decide_and_send()
+            done = None
             if self.cfg.duration_s is not None and self._now_unix() - self._fly_start_t >= self.cfg.duration_s:
-                return self._hand_back(f"flew {self.cfg.duration_s:g} s", code=0)
+                done = f"flew {self.cfg.duration_s:g} s"
             if self.cfg.end_at_unix_s is not None and self._now_unix() >= self.cfg.end_at_unix_s:
-                return self._hand_back(f"flew {self._now_unix() - self._fly_start_t:.0f} s, to the end time", code=0)
+                done = f"flew {self._now_unix() - self._fly_start_t:.0f} s, to the end time"
+            if done:
+                # planned end: the targets stop and GUIDED flies to the park point (apart from every other
+                # aircraft's), unless the hand-back mode was asked for
+                return self._hand_back(done + ("; parking (GUIDED to its park point)" if self.cfg.at_end == "park"
+                                               else ""), code=0, send=self.cfg.at_end == "handback")
             if now >= next_report:
                 next_report = now + 5.0
                 v = self.companion.view
@@ -557,7 +631,9 @@ class Flight:
                 return f"Zenoh lost: no router connection for {now - self._router_seen_wall:.1f} s"
             if not up:
                 return None
-        if self.n < 2 or self.link is None:
+        if self.link is None:
+            return "Zenoh lost: the session is closed"
+        if self.n < 2:
             return None
         got = self.link.received
         if got > getattr(self, "_rx_seen", 0):  # armed by the first neighbour state heard
@@ -585,10 +661,19 @@ class Flight:
         from guidance import stale as st
         from shoal.exchange import PairSet
 
-        held = [self.table.get(j) for j in self.table.known_ids()]
+        for j in self.table.known_ids():
+            s_j, recv = self.table.get(j), self.table.recv_time(j)
+            if s_j is not None and recv is not None:
+                self._held[j] = (s_j, recv)
         lost_ids = self.table.lost
-        nb = [s for s in held if s is not None and s.aircraft_id != self.aid and 0 <= s.aircraft_id < self.n
-              and not s.parked]
+        # a neighbour whose session went away keeps its last state (a lost obstacle) until forgotten
+        for j in [j for j, (s_j, recv) in self._held.items() if t_s - recv > self.stale.forget_after_s + 1.0]:
+            del self._held[j]
+        held = [(s_j, recv) for s_j, recv in self._held.values()]
+        nb = [(s_j, recv) for s_j, recv in held if s_j.aircraft_id != self.aid and 0 <= s_j.aircraft_id < self.n
+              and not s_j.parked]
+        recv_t = np.array([r for _, r in nb])
+        nb = [s_j for s_j, _ in nb]
         m = len(nb)
         if m == 0:
             z = np.zeros(0)
@@ -596,7 +681,9 @@ class Flight:
                            vel=np.zeros((0, 2)), omega=z, known=np.zeros(0, bool), r=z, age=z,
                            lost=np.zeros(0, bool)), 0.0
         j = np.array([s.aircraft_id for s in nb], dtype=np.int64)
-        age = np.array([t_s - s.t_s for s in nb])
+        # age on the sender's clock (GPS time on aircraft: includes the radio's delay), or on arrival by
+        # this companion's own clock (SITL instances' clocks drift apart: up to 0.5 s in minutes, measured)
+        age = (np.array([t_s - s.t_s for s in nb]) if self.cfg.age_by == "sender" else t_s - recv_t)
         # a neighbour whose session went away is lost at once, however recent its last state
         age = np.where(np.isin(j, list(lost_ids)), np.maximum(age, self.stale.lost_after_s + 1e-3), age)
         known = np.array([s.omega_known for s in nb], dtype=bool)
@@ -619,10 +706,12 @@ class Flight:
     def _decide_and_send(self) -> None:
         from shoal.sitl import decide_from_pairs
 
+        if self._stop.is_set() or self._watchdog_fired:
+            return
         own = self.own_state()
         if not all(math.isfinite(a) for a in (own.x, own.y, own.speed)):
             return
-        t = self._state_time()
+        t = self._state_time() if self.cfg.age_by == "sender" else self._now_unix()
         pairs, max_age = self.pairs_now(t, own)
         dec = decide_from_pairs(self.core, self.aid, own, pairs)
         bank = self.bank_for(dec.omega, own.speed)
@@ -675,15 +764,24 @@ class Flight:
         self._log_row()
 
     def _watchdog(self) -> None:
-        """If the main loop stops turning, send the hand-back mode from this thread."""
+        """If the main loop stops turning, stop the targets and send the hand-back mode from
+        this thread, once a second until the heartbeat shows it (latched: the main loop, if
+        it resumes, hands back too and never streams again)."""
         while not self._stop.wait(0.25):
-            if self.phase in (Phase.FLYING, Phase.JOINING) and time.monotonic() - self._loop_beat > self.cfg.watchdog_s:
+            stalled = time.monotonic() - self._loop_beat > self.cfg.watchdog_s
+            if not self._watchdog_fired and not (stalled and self.phase in (Phase.FLYING, Phase.JOINING)):
+                continue
+            if not self._watchdog_fired:
                 self._watchdog_fired = True
-                try:
-                    self.companion.stop_streaming()
-                    self.companion.set_mode(self.cfg.handback)
-                except Exception:
-                    pass
+                self.request_stop(f"watchdog: main loop stalled for more than {self.cfg.watchdog_s:g} s")
+            try:
+                self.companion.stop_streaming()
+                if self.companion.view.mode is self.cfg.handback:
+                    return
+                self.companion.link.send(_mode_command(self.companion, self.cfg.handback))
+            except Exception:
+                pass
+            if self._stop.wait(1.0) and self.phase is Phase.HANDED_BACK:
                 return
 
     def _finish(self) -> None:
@@ -695,7 +793,8 @@ class Flight:
         summary = {
             "aircraft": self.aid, "autopilot": self.cfg.autopilot, "reason": self.reason, "exit_code": self.exit_code,
             "handback_mode": getattr(self, "handback_mode", None), "handback_accepted": getattr(self, "handback_accepted", None),
-            "watchdog_fired": self._watchdog_fired, "flown_s": flew, "decisions": int(lat.size),
+            "watchdog_fired": self._watchdog_fired, "flown_s": flew, "join_results": self.join_results,
+            "age_by": self.cfg.age_by, "turn_gain_scenario": float(self.sc.aircraft.turn_gain), "decisions": int(lat.size),
             "cpu_s": ru.ru_utime + ru.ru_stime, "turn_gain_final": self.gain,
             "latency_p50_ms": float(np.percentile(lat, 50) * 1e3) if lat.size else None,
             "latency_p99_ms": float(np.percentile(lat, 99) * 1e3) if lat.size else None,

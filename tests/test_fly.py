@@ -86,6 +86,38 @@ def test_park_points_lie_outside_the_path_and_apart():
     assert d[np.triu_indices(5, 1)].min() > 300.0  # loiter circles (ArduPlane: 60-100 m) apart
 
 
+def test_a_lost_neighbour_stays_an_obstacle_until_forgotten():
+    from comms.neighbour_msg import NeighbourState
+    from shoal.sitl import OwnState
+
+    sc = scenario.load(SCENARIO)
+    f = Flight(sc, FlyConfig(aid=0, autopilot="udpout:127.0.0.1:9", zenoh=_zenoh("lost"), age_by="arrival"))
+    try:
+        own = OwnState(0.0, 180.0, 80.0, math.pi, 18.0, 17.0, 0.0, 0.0, 0.0, 0.0)
+        t0 = 1000.0
+        f.table.put(NeighbourState(1, 0, 5, t0, -60.0, 180.0, 80.0, math.pi, 20.0, 0.0, 19.0), t0)
+        ps, _ = f.pairs_now(t0 + 0.2, own)
+        assert list(ps.j) == [1] and not ps.lost[0]
+        f.table.mark_lost(1)  # its Zenoh session went away (killed, cut)
+        ps, _ = f.pairs_now(t0 + 0.4, own)
+        assert list(ps.j) == [1] and ps.lost[0] and not ps.known[0]  # an obstacle, worst-case turn rate
+        ps, _ = f.pairs_now(t0 + sc.stale.forget_after_s + 2.0, own)
+        assert ps.j.size == 0  # forgotten after forget_after_s
+    finally:
+        f.companion.close()
+        f.link.close()
+
+
+def test_fly_waits_for_the_pilot_to_select_guided_unless_told_to_take_control():
+    sc = scenario.load(SCENARIO)
+    v = _vehicle(sc, 0.0, 100.0)  # flying, armed, in FBWB
+    with RealtimeThread(v) as rt:
+        f = Flight(sc, FlyConfig(aid=0, autopilot=f"udpout:127.0.0.1:{v.address[1]}", zenoh=_zenoh("consent"),
+                                 airborne_timeout_s=4.0))
+        assert f.run() == 3 and "the pilot did not select GUIDED" in f.reason
+        assert rt.vehicle.plane_mode is PlaneMode.FLY_BY_WIRE_B  # never switched
+
+
 def test_fly_never_arms_a_disarmed_aircraft_and_gives_up_saying_why():
     sc = scenario.load(SCENARIO)
     v = _vehicle(sc, 0.0, 100.0, armed=False)
@@ -102,7 +134,7 @@ def test_fly_joins_the_path_then_hands_back_when_its_telemetry_stops(tmp_path):
     v = _vehicle(sc, -40.0, 60.0)
     with RealtimeThread(v) as rt:
         f = Flight(sc, FlyConfig(aid=0, autopilot=f"udpout:127.0.0.1:{v.address[1]}", zenoh=_zenoh("tel"),
-                                 out=tmp_path, telemetry_timeout_s=1.5))
+                                 out=tmp_path, telemetry_timeout_s=1.5, take_control=True))
         th = _start_flying(f)
         assert rt.vehicle.plane_mode is PlaneMode.GUIDED
         time.sleep(35.0)
@@ -127,12 +159,17 @@ def test_fly_joins_the_path_then_hands_back_when_its_telemetry_stops(tmp_path):
 
 
 def test_sigterm_makes_shoal_fly_hand_the_aircraft_back(tmp_path):
+    import zenoh
+
+    from shoal.flight_swarm import _free_port
+
     sc = scenario.load(SCENARIO)
     v = _vehicle(sc, 0.0, 100.0)
-    with RealtimeThread(v) as rt:
+    router = f"tcp/127.0.0.1:{_free_port()}"  # a router of its own: no scouting on the network
+    with RealtimeThread(v) as rt, zenoh.open(ZenohConfig(mode="router", listen=(router,)).to_zenoh()):
         p = subprocess.Popen([sys.executable, "-m", "shoal.cli", "fly", str(SCENARIO), "--id", "0", "--autopilot",
                               f"udpout:127.0.0.1:{v.address[1]}", "--out", str(tmp_path), "--handback", "LOITER",
-                              "--zenoh-prefix", _zenoh("sig").prefix],
+                              "--zenoh", router, "--zenoh-prefix", _zenoh("sig").prefix, "--take-control"],
                              stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
         try:
             t_end = time.monotonic() + 60.0
@@ -224,7 +261,8 @@ def test_a_mode_change_by_someone_else_ends_the_companions_control_for_good(tmp_
     sc = scenario.load(SCENARIO)
     v = _vehicle(sc, 0.0, 100.0)
     with RealtimeThread(v) as rt:
-        f = Flight(sc, FlyConfig(aid=0, autopilot=f"udpout:127.0.0.1:{v.address[1]}", zenoh=_zenoh("pilot")))
+        f = Flight(sc, FlyConfig(aid=0, autopilot=f"udpout:127.0.0.1:{v.address[1]}", zenoh=_zenoh("pilot"),
+                                 take_control=True))
         th = _start_flying(f)
         sent = f.companion.counters.attitude_targets_sent
         assert sent > 0

@@ -70,6 +70,7 @@ def test_tcp_stream_joins_a_frame_split_across_reads_and_counts_a_bad_crc():
         conn.sendall(frames[:cut])
         time.sleep(0.05)
         first = link.poll()
+        assert len(first) == 1  # the first frame; the second waits for its other half
         conn.sendall(frames[cut:])
         rest = _poll_until(link, 3 - len(first))
         got = first + rest
