@@ -64,12 +64,19 @@ def main() -> int:
     ap.add_argument("--duration", type=float, default=300.0)
     ap.add_argument("--capacity", default="8,10,12", help="aircraft counts for the capacity runs ('' = none)")
     ap.add_argument("--skip", default="", help="comma list of runs to skip: clean, faults")
-    ap.add_argument("--from-json", type=Path, default=None,
-                    help="fly nothing: write the doc from an earlier run's results.json")
+    ap.add_argument("--from-json", type=Path, nargs="+", default=None,
+                    help="fly nothing: write the doc from earlier runs' results.json (later files add rows)")
     a = ap.parse_args()
     if a.from_json is not None:
-        saved = json.loads(a.from_json.read_text())
-        return _write(a, saved["results"], saved["load0"], Path(saved["base"]))
+        results, load0, base = {}, None, None
+        for f in a.from_json:
+            saved = json.loads(f.read_text())
+            for name, s in saved["results"].items():
+                s.setdefault("_base", saved["base"])
+                results.setdefault(name, s)  # the first file's run of a name wins
+            load0 = load0 or saved["load0"]
+            base = base or Path(saved["base"])
+        return _write(a, results, load0, base)
     if not a.arduplane:
         print("no ArduPlane binary: pass --arduplane or set SHOAL_ARDUPLANE", file=sys.stderr)
         return 2
@@ -94,6 +101,7 @@ def main() -> int:
                                                    plots=True, faults=faults, progress=False))
         s["_wall"] = time.monotonic() - t
         s["_load"] = load()
+        s["_base"] = str(base)
         results[name] = s
         print(json.dumps({k: v for k, v in s.items() if k not in ("aircraft", "overtake_events")}, default=str),
               flush=True)
@@ -120,8 +128,9 @@ def _write(a, results: dict, load0: str, base: Path) -> int:
             "not bound a failure rate.", "",
             "| run | aircraft | flown after last launch (s) | pair-ticks < r (3D / horizontal) | min separation 3D (m) "
             "| all joined | overtakes (outside) | turn-rate error median / p95 (deg/s) | telemetry-to-command "
-            "latency p50 / p99 (ms) | companion CPU per flight-s | autopilot real-time factor (min) | load at end |",
-            "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+            "latency p50 / p99 (ms) | companion CPU per flight-s | autopilot real-time factor (min) | load at end "
+            "| logs |",
+            "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for name, s in results.items():
         body.append(
             f"| {name} | {s['n_aircraft']} | {s['duration_after_last_launch_s']:g} | {s['pair_ticks_below_r_3d']} / "
@@ -129,7 +138,7 @@ def _write(a, results: dict, load0: str, base: Path) -> int:
             f"{s['overtakes']} ({s['overtakes_outside']}) | {_fmt(s['turn_error_median_deg_s'])} / "
             f"{_fmt(s['turn_error_p95_deg_s'])} | {_fmt(s['latency_p50_ms'], 1)} / {_fmt(s['latency_p99_ms'], 1)} | "
             f"{_fmt(s['companion_cpu_per_flight_s_mean'], 3)} | {_fmt(s['autopilot_real_time_factor_min'], 3)} | "
-            f"{s['_load'].split(' (')[0].replace('load average ', '')} |")
+            f"{s['_load'].split(' (')[0].replace('load average ', '')} | `{Path(s.get('_base', base)).name}` |")
     body += ["", "r = 15 m (the C3BF works with r + 10 m). Turn-rate error: |achieved course rate - the rate "
              "commanded one decision earlier|, over every decision under shoal, pooled; it includes the roll "
              "transients of every C3BF manoeuvre, which is why p95 is far above the median. Latency: from a "

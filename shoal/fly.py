@@ -76,7 +76,9 @@ from shoal.errors import ShoalError
 
 BANK_FOR_GAIN_RAD = math.radians(10.0)
 BANK_STEADY_RAD = math.radians(2.0)
-MODE_REPORT_S = 3.0  # a mode accepted must show in the (1 Hz) heartbeat within this
+MODE_REPORT_S = 3.0
+LEAVE_STEP_M = 20.0  # parking layers: aircraft k parks (k + 1) x max(r + 5 m, this) above the swarm
+CLIMB_M_S = 3.0  # ArduPlane climbs at 3.7 m/s on DO_CHANGE_ALTITUDE (its README)  # a mode accepted must show in the (1 Hz) heartbeat within this
 GAIN_TAU_S = 10.0
 GAIN_LIMITS = (0.3, 1.5)
 RATE_FILTER = 0.5  # weight of the newest sample in the achieved-rate filter
@@ -97,6 +99,7 @@ class Phase(enum.Enum):
     TAKING_OFF = "taking_off"
     JOINING = "joining"
     FLYING = "flying"
+    LEAVING = "leaving"  # the planned end: climbing to its own layer, still under the C3BF
     HANDED_BACK = "handed_back"
 
 
@@ -379,7 +382,7 @@ class Flight:
             self.gain += min(1.0, dt / GAIN_TAU_S) * (k_meas - self.gain)
 
     def _cooperating(self) -> bool:
-        return self.phase is Phase.FLYING
+        return self.phase in (Phase.FLYING, Phase.LEAVING)
 
     def _on_ground(self, v) -> bool:
         return (not v.armed) and _height(v) < 5.0
@@ -433,7 +436,7 @@ class Flight:
     def _command(self, pending, what: str, timeout_s: float = 5.0) -> bool:
         end = time.monotonic() + timeout_s
         while not pending.done and time.monotonic() < end and not self._stop.is_set():
-            if self._service() and self.phase in (Phase.JOINING, Phase.FLYING):
+            if self._service() and self.phase in (Phase.JOINING, Phase.FLYING, Phase.LEAVING):
                 if self._left_guided():
                     return False
                 self._decide_and_send()  # guidance goes on while a command is answered
@@ -445,7 +448,7 @@ class Flight:
     def _left_guided(self) -> bool:
         """Someone else (pilot, ground station, failsafe) took the mode: let go for good."""
         mode = self.companion.view.mode
-        if self.phase in (Phase.JOINING, Phase.FLYING) and getattr(self, "_guided_seen", False) \
+        if self.phase in (Phase.JOINING, Phase.FLYING, Phase.LEAVING) and getattr(self, "_guided_seen", False) \
                 and mode is not None and mode is not PlaneMode.GUIDED:
             self._hand_back(f"the autopilot left GUIDED for {mode.name}: control is theirs", code=3, send=False)
             return True
@@ -576,7 +579,28 @@ class Flight:
         self._fly_start_t = self._now_unix()
         self._set_phase(Phase.FLYING)
 
+    def _leave_layer(self) -> float:
+        """The planned end: climb to this aircraft's own layer, ``LEAVE_STEP_M`` x (id + 1)
+        above the swarm, still under the C3BF, with the park point moved up to it; returns
+        the wall time by which the climb is given up waiting for. Every aircraft parks on a
+        different layer, so their straight flights to the park points cannot meet."""
+        from fdm.geo import GeoOrigin, enu_to_geodetic
+
+        ac = self.sc.aircraft
+        r = float(self.spec.r.max())
+        self._leave_alt = float(ac.altitude_m) + max(r + 5.0, LEAVE_STEP_M) * (self.aid + 1)
+        self._set_phase(Phase.LEAVING)
+        lat, lon, _ = enu_to_geodetic(self.park[0], self.park[1], 0.0,
+                                      GeoOrigin(ac.origin_lat_deg, ac.origin_lon_deg, ac.origin_h_m))
+        c = self.companion
+        self._command(c.command_int(192, (-1.0, 0.0, 0.0, math.nan), float(lat), float(lon), self._leave_alt),
+                      "park point on the leaving layer")
+        self._command(c.command(186, (self._leave_alt, 3.0)), f"altitude {self._leave_alt:g} m")
+        return time.monotonic() + (self._leave_alt - ac.altitude_m) / CLIMB_M_S + 15.0
+
     def _fly(self) -> None:
+        leave_until = None
+        done_reason = ""
         period = 1.0 / self.cfg.rate_hz
         next_report = time.monotonic() + 5.0
         while True:
@@ -599,11 +623,19 @@ class Flight:
                 done = f"flew {self.cfg.duration_s:g} s"
             if self.cfg.end_at_unix_s is not None and self._now_unix() >= self.cfg.end_at_unix_s:
                 done = f"flew {self._now_unix() - self._fly_start_t:.0f} s, to the end time"
+            if done and self.cfg.at_end == "handback":
+                return self._hand_back(done, code=0)
+            if done and leave_until is None:
+                leave_until = self._leave_layer()
+                if self.phase is Phase.HANDED_BACK:
+                    return
+            if leave_until is not None and (time.monotonic() >= leave_until
+                                            or _height(self.companion.view) >= self._leave_alt - 3.0):
+                # on its own layer: the targets stop and GUIDED flies to the park point at that height
+                return self._hand_back(f"{done_reason}; parking at {self._leave_alt:.0f} m (GUIDED to its park "
+                                       f"point)", code=0, send=False)
             if done:
-                # planned end: the targets stop and GUIDED flies to the park point (apart from every other
-                # aircraft's), unless the hand-back mode was asked for
-                return self._hand_back(done + ("; parking (GUIDED to its park point)" if self.cfg.at_end == "park"
-                                               else ""), code=0, send=self.cfg.at_end == "handback")
+                done_reason = done
             if now >= next_report:
                 next_report = now + 5.0
                 v = self.companion.view
@@ -744,7 +776,7 @@ class Flight:
         self.handback_wall_s = time.monotonic()
         c = self.companion
         c.stop_streaming()
-        was_ours = self.phase in (Phase.JOINING, Phase.FLYING, Phase.TAKING_OFF)
+        was_ours = self.phase in (Phase.JOINING, Phase.FLYING, Phase.LEAVING, Phase.TAKING_OFF)
         self.phase = Phase.HANDED_BACK
         self._say(f"handing back ({reason})")
         if send and was_ours:
@@ -769,7 +801,8 @@ class Flight:
         it resumes, hands back too and never streams again)."""
         while not self._stop.wait(0.25):
             stalled = time.monotonic() - self._loop_beat > self.cfg.watchdog_s
-            if not self._watchdog_fired and not (stalled and self.phase in (Phase.FLYING, Phase.JOINING)):
+            if not self._watchdog_fired and not (stalled and self.phase in (Phase.FLYING, Phase.JOINING,
+                                                                                Phase.LEAVING)):
                 continue
             if not self._watchdog_fired:
                 self._watchdog_fired = True
