@@ -64,6 +64,8 @@ def main() -> int:
     ap.add_argument("--duration", type=float, default=300.0)
     ap.add_argument("--capacity", default="8,10,12", help="aircraft counts for the capacity runs ('' = none)")
     ap.add_argument("--skip", default="", help="comma list of runs to skip: clean, faults")
+    ap.add_argument("--note", action="append", default=[],
+                    help="a paragraph to print under the table (e.g. where rows of different runs differ)")
     ap.add_argument("--from-json", type=Path, nargs="+", default=None,
                     help="fly nothing: write the doc from earlier runs' results.json (later files add rows)")
     a = ap.parse_args()
@@ -139,6 +141,8 @@ def _write(a, results: dict, load0: str, base: Path) -> int:
             f"{_fmt(s['turn_error_p95_deg_s'])} | {_fmt(s['latency_p50_ms'], 1)} / {_fmt(s['latency_p99_ms'], 1)} | "
             f"{_fmt(s['companion_cpu_per_flight_s_mean'], 3)} | {_fmt(s['autopilot_real_time_factor_min'], 3)} | "
             f"{s['_load'].split(' (')[0].replace('load average ', '')} | `{Path(s.get('_base', base)).name}` |")
+    for note in a.note:
+        body += ["", note]
     body += ["", "r = 15 m (the C3BF works with r + 10 m). Turn-rate error: |achieved course rate - the rate "
              "commanded one decision earlier|, over every decision under shoal, pooled; it includes the roll "
              "transients of every C3BF manoeuvre, which is why p95 is far above the median. Latency: from a "
