@@ -496,8 +496,6 @@ class Flight:
 
     def _get_airborne(self) -> None:
         c = self.companion
-        if self._airborne():
-            return
         if not self.cfg.takeoff:
             self._say("waiting for the aircraft to be airborne (shoal fly never arms or takes off "
                       "without --takeoff)" + ("" if self.cfg.take_control else
@@ -511,6 +509,8 @@ class Flight:
                     return self._hand_back(f"{why} within {self.cfg.airborne_timeout_s:g} s", code=3, send=False)
                 self._spin(0.1)
             return
+        if self._airborne():
+            return  # --takeoff on an aircraft already flying: it was asked to fly it
         if self.cfg.launch_at_unix_s is not None:
             while self._now_unix() < self.cfg.launch_at_unix_s and not self._stop.is_set():
                 self._spin(0.05)

@@ -113,7 +113,7 @@ def test_fly_waits_for_the_pilot_to_select_guided_unless_told_to_take_control():
     v = _vehicle(sc, 0.0, 100.0)  # flying, armed, in FBWB
     with RealtimeThread(v) as rt:
         f = Flight(sc, FlyConfig(aid=0, autopilot=f"udpout:127.0.0.1:{v.address[1]}", zenoh=_zenoh("consent"),
-                                 airborne_timeout_s=4.0))
+                                 airborne_timeout_s=4.0, duration_s=20.0))  # (duration: a failure ends)
         assert f.run() == 3 and "the pilot did not select GUIDED" in f.reason
         assert rt.vehicle.plane_mode is PlaneMode.FLY_BY_WIRE_B  # never switched
 
@@ -123,7 +123,7 @@ def test_fly_never_arms_a_disarmed_aircraft_and_gives_up_saying_why():
     v = _vehicle(sc, 0.0, 100.0, armed=False)
     with RealtimeThread(v) as rt:
         f = Flight(sc, FlyConfig(aid=0, autopilot=f"udpout:127.0.0.1:{v.address[1]}", zenoh=_zenoh("arm"),
-                                 airborne_timeout_s=3.0, connect_timeout_s=20.0))
+                                 airborne_timeout_s=3.0, connect_timeout_s=20.0, duration_s=20.0))
         code = f.run()
         assert code == 3 and "not airborne" in f.reason
         assert not rt.vehicle.armed and rt.vehicle.plane_mode is PlaneMode.FLY_BY_WIRE_B
