@@ -103,6 +103,10 @@ class Phase(enum.Enum):
     HANDED_BACK = "handed_back"
 
 
+#: the phases in which the companion streams targets (the aircraft is shoal's)
+CONTROLLED = (Phase.JOINING, Phase.FLYING, Phase.LEAVING)
+
+
 @dataclass(frozen=True)
 class FlyConfig:
     """One ``shoal fly`` companion (see the module docstring)."""
@@ -266,6 +270,14 @@ class Flight:
         self._wall_offset: float | None = None
         self.bad_own_states = 0
         self._router_seen_wall = time.monotonic()
+        self._last_step = time.monotonic()
+        self._rx_seen = 0  # neighbour samples counted at the last Zenoh check
+        self._guided_at: float | None = None  # GUIDED accepted (wall), not yet reported
+        self._guided_seen = False  # the heartbeat has reported GUIDED since
+        self._leave_alt = math.nan
+        self.handback_mode: str | None = None
+        self.handback_accepted: bool | None = None
+        self.signal_code: int | None = None
         self._held: dict[int, tuple] = {}  # neighbour id -> (last state, its receive time)
         self.join_results: dict[str, bool] = {}
         self.latencies: list[float] = []
@@ -354,7 +366,7 @@ class Flight:
         self._loop_beat = time.monotonic()
         c = self.companion
         now = time.monotonic()
-        c.step(now - getattr(self, "_last_step", now))
+        c.step(now - self._last_step)
         self._last_step = now
         v = c.view
         if v.position_time_s is None or v.time_boot_s == self._last_gpi_boot:
@@ -436,7 +448,7 @@ class Flight:
     def _command(self, pending, what: str, timeout_s: float = 5.0) -> bool:
         end = time.monotonic() + timeout_s
         while not pending.done and time.monotonic() < end and not self._stop.is_set():
-            if self._service() and self.phase in (Phase.JOINING, Phase.FLYING, Phase.LEAVING):
+            if self._service() and self.phase in CONTROLLED:
                 if self._left_guided():
                     return False
                 self._decide_and_send()  # guidance goes on while a command is answered
@@ -448,14 +460,15 @@ class Flight:
     def _left_guided(self) -> bool:
         """Someone else (pilot, ground station, failsafe) took the mode: let go for good."""
         mode = self.companion.view.mode
-        if self.phase in (Phase.JOINING, Phase.FLYING, Phase.LEAVING) and getattr(self, "_guided_seen", False) \
-                and mode is not None and mode is not PlaneMode.GUIDED:
+        if self.phase not in CONTROLLED:
+            return False
+        if self._guided_seen and mode is not None and mode is not PlaneMode.GUIDED:
             self._hand_back(f"the autopilot left GUIDED for {mode.name}: control is theirs", code=3, send=False)
             return True
-        if mode is PlaneMode.GUIDED and self.phase in (Phase.JOINING, Phase.FLYING):
+        if mode is PlaneMode.GUIDED:
             self._guided_seen = True
-        elif (not getattr(self, "_guided_seen", False) and self.phase in (Phase.JOINING, Phase.FLYING)
-              and time.monotonic() - getattr(self, "_guided_at", time.monotonic()) > MODE_REPORT_S):
+        elif (not self._guided_seen and self._guided_at is not None
+              and time.monotonic() - self._guided_at > MODE_REPORT_S):
             self._hand_back(f"GUIDED was accepted but the heartbeat still reports "
                             f"{mode.name if mode else None} after {MODE_REPORT_S:g} s", code=3)
             return True
@@ -546,9 +559,16 @@ class Flight:
                 return self._hand_back(f"not at join height within {self.cfg.airborne_timeout_s:g} s", code=3)
             self._spin(0.1)
 
-    def _join(self) -> None:
-        from fdm.geo import GeoOrigin, enu_to_geodetic
+    def _set_park_point(self, alt_m: float, what: str) -> bool:
+        """MAV_CMD_DO_REPOSITION (COMMAND_INT, as ArduPilot takes it) to the park point at
+        ``alt_m`` above home; True if accepted."""
+        from fdm.geo import enu_to_geodetic
 
+        c = self.companion
+        lat, lon, _ = enu_to_geodetic(self.park[0], self.park[1], 0.0, c.origin)
+        return self._command(c.command_int(192, (-1.0, 0.0, 0.0, math.nan), float(lat), float(lon), alt_m), what)
+
+    def _join(self) -> None:
         c = self.companion
         fault = self._zenoh_fault(time.monotonic())
         if fault:
@@ -560,13 +580,9 @@ class Flight:
         # the first target at once: the C3BF is active from the moment the aircraft is ours
         self._decide_and_send()
         ac = self.sc.aircraft
-        lat, lon, _ = enu_to_geodetic(self.park[0], self.park[1], 0.0,
-                                      GeoOrigin(ac.origin_lat_deg, ac.origin_lon_deg, ac.origin_h_m))
         # guided point (ArduPlane's fallback when the targets stop): the park point at the swarm's height
         r = self.join_results
-        r["guided_point"] = self._command(
-            c.command_int(192, (-1.0, 0.0, 0.0, math.nan), float(lat), float(lon), float(ac.altitude_m)),
-            "guided point (DO_REPOSITION)")
+        r["guided_point"] = self._set_park_point(float(ac.altitude_m), "guided point (DO_REPOSITION)")
         if self.phase is Phase.HANDED_BACK:
             return
         if not r["guided_point"]:
@@ -584,17 +600,12 @@ class Flight:
         above the swarm, still under the C3BF, with the park point moved up to it; returns
         the wall time by which the climb is given up waiting for. Every aircraft parks on a
         different layer, so their straight flights to the park points cannot meet."""
-        from fdm.geo import GeoOrigin, enu_to_geodetic
-
         ac = self.sc.aircraft
         r = float(self.spec.r.max())
         self._leave_alt = float(ac.altitude_m) + max(r + 5.0, LEAVE_STEP_M) * (self.aid + 1)
         self._set_phase(Phase.LEAVING)
-        lat, lon, _ = enu_to_geodetic(self.park[0], self.park[1], 0.0,
-                                      GeoOrigin(ac.origin_lat_deg, ac.origin_lon_deg, ac.origin_h_m))
         c = self.companion
-        self._command(c.command_int(192, (-1.0, 0.0, 0.0, math.nan), float(lat), float(lon), self._leave_alt),
-                      "park point on the leaving layer")
+        self._set_park_point(self._leave_alt, "park point on the leaving layer")
         self._command(c.command(186, (self._leave_alt, 3.0)), f"altitude {self._leave_alt:g} m")
         return time.monotonic() + (self._leave_alt - ac.altitude_m) / CLIMB_M_S + 15.0
 
@@ -659,7 +670,7 @@ class Flight:
             up = self.link is not None and self.link.routers_connected() > 0
             if up:
                 self._router_seen_wall = now
-            elif now - getattr(self, "_router_seen_wall", now) > self.cfg.zenoh_timeout_s:
+            elif now - self._router_seen_wall > self.cfg.zenoh_timeout_s:
                 return f"Zenoh lost: no router connection for {now - self._router_seen_wall:.1f} s"
             if not up:
                 return None
@@ -668,7 +679,7 @@ class Flight:
         if self.n < 2:
             return None
         got = self.link.received
-        if got > getattr(self, "_rx_seen", 0):  # armed by the first neighbour state heard
+        if got > self._rx_seen:  # armed by the first neighbour state heard
             self._rx_seen = got
             self._heard_neighbour_wall = now
         alive = len(self.link.alive_ids)
@@ -776,7 +787,7 @@ class Flight:
         self.handback_wall_s = time.monotonic()
         c = self.companion
         c.stop_streaming()
-        was_ours = self.phase in (Phase.JOINING, Phase.FLYING, Phase.LEAVING, Phase.TAKING_OFF)
+        was_ours = self.phase in CONTROLLED or self.phase is Phase.TAKING_OFF
         self.phase = Phase.HANDED_BACK
         self._say(f"handing back ({reason})")
         if send and was_ours:
@@ -801,8 +812,7 @@ class Flight:
         it resumes, hands back too and never streams again)."""
         while not self._stop.wait(0.25):
             stalled = time.monotonic() - self._loop_beat > self.cfg.watchdog_s
-            if not self._watchdog_fired and not (stalled and self.phase in (Phase.FLYING, Phase.JOINING,
-                                                                                Phase.LEAVING)):
+            if not self._watchdog_fired and not (stalled and self.phase in CONTROLLED):
                 continue
             if not self._watchdog_fired:
                 self._watchdog_fired = True
@@ -825,7 +835,7 @@ class Flight:
         flew = (self._now_unix() - self._fly_start_t) if self._fly_start_t is not None else 0.0
         summary = {
             "aircraft": self.aid, "autopilot": self.cfg.autopilot, "reason": self.reason, "exit_code": self.exit_code,
-            "handback_mode": getattr(self, "handback_mode", None), "handback_accepted": getattr(self, "handback_accepted", None),
+            "handback_mode": self.handback_mode, "handback_accepted": self.handback_accepted,
             "watchdog_fired": self._watchdog_fired, "flown_s": flew, "join_results": self.join_results,
             "age_by": self.cfg.age_by, "turn_gain_scenario": float(self.sc.aircraft.turn_gain), "decisions": int(lat.size),
             "cpu_s": ru.ru_utime + ru.ru_stime, "turn_gain_final": self.gain,
@@ -860,7 +870,7 @@ def main_fly(scenario_path, config: FlyConfig) -> int:
 
     def on_signal(signum, _frame):
         flight.request_stop(f"signal {signal.Signals(signum).name}")
-        flight._signal_code = codes.get(signum, 130)
+        flight.signal_code = codes.get(signum, 130)
 
     old = {s: signal.signal(s, on_signal) for s in codes}
     old_usr1 = signal.signal(signal.SIGUSR1, lambda *_: flight.cut_zenoh())
@@ -870,6 +880,6 @@ def main_fly(scenario_path, config: FlyConfig) -> int:
         for s, h in old.items():
             signal.signal(s, h)
         signal.signal(signal.SIGUSR1, old_usr1)
-    if code == 130 and hasattr(flight, "_signal_code"):
-        code = flight._signal_code
+    if code == 130 and flight.signal_code is not None:
+        code = flight.signal_code
     return code
