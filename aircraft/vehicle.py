@@ -38,7 +38,17 @@ like ArduPlane (the ArduPlane specifics are in :mod:`comms.ardupilot`):
   parameters (:data:`CONTROLLER_GAIN_PARAMS` and a few ArduPlane-named ones, the system
   ids under both their ArduPlane 4.7 and older names);
 * bad input (garbage, truncated frames, bad CRCs, messages for another system) is
-  dropped and counted (:attr:`Vehicle.link_counters`, :attr:`Vehicle.counters`).
+  dropped and counted (:attr:`Vehicle.link_counters`, :attr:`Vehicle.counters`);
+* MAVLink 2 signing as ArduPilot does it (:mod:`comms.mavlink_signing`): given a key
+  (``signing_key_file``, a file holding the passphrase, MAVProxy's key derivation) the
+  vehicle signs everything it sends and accepts only correctly signed frames with fresh
+  timestamps (RADIO_STATUS and RADIO excepted, as ArduPilot); the rest is dropped and
+  counted. SETUP_SIGNING sets, changes or (all-zero key, timestamp 0) removes the key
+  while disarmed, and is refused while armed ("ERROR: Won't setup signing when armed",
+  ArduPilot's ``GCS_MAVLINK::handle_setup_signing``); once a key is set it is accepted
+  only signed with that key. The vehicle has one link, which it treats like ArduPilot's
+  channels other than 0 (no unsigned exception for a "USB" channel); a key set by
+  SETUP_SIGNING lives in memory only (ArduPilot keeps it in its storage).
 
 Time.  The vehicle never reads a clock in :meth:`Vehicle.step`: ``step(dt_s)`` handles
 every datagram already waiting (non-blocking), checks the guided timeout, advances the
@@ -66,6 +76,7 @@ import sys
 import threading
 import time
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Callable
 
 import numpy as np
@@ -85,6 +96,12 @@ from comms.frames import (
     wrap_pi,
 )
 from comms.mavlink_link import LinkCounters, UdpLink, parse_host_port
+from comms.mavlink_signing import (
+    NEW_STREAM_LAG,
+    SigningConfig,
+    SigningState,
+    key_from_file,
+)
 from comms.mavlink_messages import (
     Attitude,
     AutopilotVersion,
@@ -104,6 +121,7 @@ from comms.mavlink_messages import (
     RequestDataStream,
     SetAttitudeTarget,
     SetMode,
+    SetupSigning,
     StatusText,
     SysStatus,
     SystemTime,
@@ -298,6 +316,8 @@ class VehicleConfig:
     stream_rates_hz : ``(message id, Hz)`` of the streamed messages (0 = off).
     realtime_step_s : step of :meth:`Vehicle.serve_realtime` (whole FDM steps).
     wind_enu_m_s : constant wind (east, north, up).
+    signing_key_file : a file (mode 0600) holding the MAVLink 2 signing passphrase; the key
+        is SHA-256 of it (MAVProxy's ``signing setup``). None: no key until a SETUP_SIGNING.
     """
 
     sysid: int = 1
@@ -330,6 +350,7 @@ class VehicleConfig:
     stream_rates_hz: tuple[tuple[int, float], ...] = DEFAULT_STREAM_RATES_HZ
     realtime_step_s: float = 1.0 / 60.0
     wind_enu_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    signing_key_file: Path | None = None
 
     def __post_init__(self) -> None:
         def bad(name: str, why: str):
@@ -388,6 +409,11 @@ class VehicleCounters:
     ``stream_losses``: times the guided timeout acted (GUIDED without an attitude target for
     ``guided_timeout_s``, either :class:`StreamLoss`); ``fallbacks``: the mode changes it made
     (MODE_CHANGE).
+    Signing (frames the link refused, copied from its :class:`comms.mavlink_signing.SigningCounters`
+    at every :meth:`Vehicle.service`): ``signed_rx`` correctly signed frames accepted,
+    ``unsigned_refused``, ``bad_signature``, ``replayed`` (replayed, reordered or stale
+    timestamps, and new streams past the 16 kept); ``setup_signing_accepted`` /
+    ``setup_signing_refused`` SETUP_SIGNING messages.
     """
 
     messages_rx: int = 0
@@ -409,6 +435,12 @@ class VehicleCounters:
     fallbacks: int = 0
     statustexts_sent: int = 0
     handler_errors: int = 0
+    signed_rx: int = 0
+    unsigned_refused: int = 0
+    bad_signature: int = 0
+    replayed: int = 0
+    setup_signing_accepted: int = 0
+    setup_signing_refused: int = 0
 
     def snapshot(self) -> "VehicleCounters":
         return dataclasses.replace(self)
@@ -471,8 +503,18 @@ class Vehicle:
             self._ctrl.loiter_bank_rad = float(config.loiter_bank_rad)
             self._user_gains: ControllerGains = self._ctrl.gains
             self._attach_jsbsim(fleet.fdms[self.index])
+            #: the signing state, kept across SETUP_SIGNING (its counters add up); the link
+            #: signs and checks while ``self.link.signing`` is it, not at all while None
+            self._signing: SigningState | None = None
+            if config.signing_key_file is not None:
+                try:
+                    key = key_from_file(config.signing_key_file)
+                except CommsError as exc:
+                    raise VehicleError(str(exc)) from None
+                self._signing = SigningState(SigningConfig(key))
             self.link = UdpLink((config.host, int(config.port)), src_system=int(config.sysid),
-                                src_component=ap.AUTOPILOT_COMPONENT, remotes=tuple(config.gcs))
+                                src_component=ap.AUTOPILOT_COMPONENT, remotes=tuple(config.gcs),
+                                signing=self._signing)
         except Exception:
             if self._owns_fleet:
                 fleet.close()
@@ -585,6 +627,7 @@ class Vehicle:
             except Exception:  # a bug must not take the aircraft down: count it and fly on
                 self.counters.handler_errors += 1
                 log.exception("vehicle %d: error handling %r", self.sysid, r.msg)
+        self._count_signing()
         self._update_guided(now_s)
 
     def publish(self, now_s: float) -> None:
@@ -722,6 +765,12 @@ class Vehicle:
 
     def _handle(self, r: Received, now_s: float) -> None:
         m = r.msg
+        if isinstance(m, SetupSigning):
+            if not self._addressed_to_me(m.target_system, m.target_component):
+                self.counters.wrong_target += 1  # ArduPilot's routing: not for this system
+                return
+            self._handle_setup_signing(m, r)
+            return
         if isinstance(m, Heartbeat):
             if m.autopilot == M.MAV_AUTOPILOT_INVALID:
                 self.counters.gcs_heartbeats_rx += 1
@@ -765,6 +814,47 @@ class Vehicle:
             self._handle_param_set(m)
         elif isinstance(m, RequestDataStream):
             self._handle_data_stream(m)
+
+    # ---------------------------------------------------------------- signing
+    @property
+    def signing(self) -> SigningState | None:
+        """The link's signing state while signing is on, else None."""
+        return self.link.signing
+
+    def _count_signing(self) -> None:
+        st = self._signing
+        if st is None:
+            return
+        sc, c = st.counters, self.counters
+        c.signed_rx = sc.signed_accepted
+        c.unsigned_refused = sc.unsigned_refused
+        c.bad_signature = sc.bad_signature
+        c.replayed = sc.replayed + sc.stale + sc.streams_full
+
+    def _handle_setup_signing(self, m: SetupSigning, r: Received) -> None:
+        """SETUP_SIGNING as ArduPilot's ``GCS_MAVLINK::handle_setup_signing`` (GCS_Signing.cpp):
+        refused while armed; otherwise the key takes effect at once, and an all-zero key with
+        timestamp 0 turns signing off. Like ``load_signing_key``, the own timestamp starts
+        60 s past the one given. No COMMAND_ACK (ArduPilot sends none)."""
+        if self.armed:
+            self.counters.setup_signing_refused += 1
+            self._statustext(M.MAV_SEVERITY_WARNING, "ERROR: Won't setup signing when armed")
+            return
+        if self.link.signing is not None and not r.signed:  # the link refuses these already
+            self.counters.setup_signing_refused += 1
+            return
+        self.counters.setup_signing_accepted += 1
+        if m.disables:
+            self.link.signing = None
+            log.info("vehicle %d: signing turned off by SETUP_SIGNING", self.sysid)
+            return
+        start = int(m.initial_timestamp) + NEW_STREAM_LAG
+        if self._signing is None:
+            self._signing = SigningState(SigningConfig(bytes(m.secret_key)), initial_timestamp=start)
+        else:
+            self._signing.set_key(bytes(m.secret_key), start)
+        self.link.signing = self._signing
+        log.info("vehicle %d: signing key set by SETUP_SIGNING", self.sysid)
 
     def _handle_attitude_target(self, m: SetAttitudeTarget, now_s: float) -> None:
         c = self.counters
@@ -1182,14 +1272,18 @@ def main(config: VehicleConfig, duration_s: float | None = None, stop: threading
     with Vehicle(config) as v:
         host, port = v.address
         sys.stderr.write(f"shoal vehicle: sysid {v.sysid} on udp {host}:{port}, mode {v.plane_mode.name}, "
-                         f"{'armed' if v.armed else 'disarmed'}\n")
+                         f"{'armed' if v.armed else 'disarmed'}, "
+                         f"{'MAVLink signing on' if v.signing is not None else 'no MAVLink signing'}\n")
         try:
             v.serve_realtime(stop=stop, duration_s=duration_s)
         except KeyboardInterrupt:
             pass
         lc = v.link_counters
+        c = v.counters
         sys.stderr.write(f"shoal vehicle: stopped at t={v.time_s:.1f} s; frames ok {lc.frames_rx}, "
-                         f"dropped {lc.frames_dropped}, wrong target {v.counters.wrong_target}\n")
+                         f"dropped {lc.frames_dropped}, wrong target {c.wrong_target}, signing: signed "
+                         f"{c.signed_rx}, unsigned refused {c.unsigned_refused}, bad signature "
+                         f"{c.bad_signature}, replayed/stale {c.replayed}\n")
     return 0
 
 
@@ -1223,6 +1317,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="radius of the circle about the guided point, m, negative = counter-clockwise "
                         "(WP_LOITER_RAD, default %(default)s)")
     p.add_argument("--disarmed", action="store_true", help="start disarmed (motor off)")
+    p.add_argument("--signing-key", type=Path, default=None, metavar="FILE",
+                   help="MAVLink 2 signing: FILE (mode 0600) holds the passphrase (key = its SHA-256, as "
+                        "MAVProxy's 'signing setup'); then only correctly signed frames are accepted")
     p.add_argument("--duration", type=float, default=None, help="stop after this many seconds")
     return p
 
@@ -1234,7 +1331,8 @@ def config_from_args(a: argparse.Namespace) -> VehicleConfig:
         airspeed_m_s=a.airspeed, start_mode=PlaneMode.parse(a.start_mode),
         stream_loss=StreamLoss(a.stream_loss),
         fallback_mode=FlightMode.LOITER if a.fallback == "loiter" else FlightMode.WINGS_LEVEL,
-        guided_timeout_s=a.guided_timeout, loiter_radius_m=a.loiter_radius, start_armed=not a.disarmed)
+        guided_timeout_s=a.guided_timeout, loiter_radius_m=a.loiter_radius, start_armed=not a.disarmed,
+        signing_key_file=a.signing_key)
 
 
 def cli(argv: list[str] | None = None) -> int:

@@ -21,6 +21,13 @@ every address a valid MAVLink frame came from (like a UDP server: a ground
 station that sends anything, e.g. its own HEARTBEAT, is answered).  Garbage does
 not make its sender a peer.
 
+Signing.  Given a :class:`comms.mavlink_signing.SigningState` (``signing=``), the link
+signs every frame it sends and checks every frame it receives by ArduPilot's rules
+(:mod:`comms.mavlink_signing`); with ``require_signed`` a frame that fails is dropped and
+counted (``frames_unauthenticated`` here, the reason in ``signing.counters``), never handed
+up and never makes its sender a peer. :attr:`Received.signed` is True only for a frame
+whose signature was verified.
+
 Counters (:class:`LinkCounters`) are plain integers, safe to read from another
 thread while the link runs.
 """
@@ -36,6 +43,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from comms.errors import CommsError
 from comms.mavlink_messages import Received, decode
+from comms.mavlink_signing import SigningState, Verdict
 
 MAGIC_V2 = 0xFD
 MAGIC_V1 = 0xFE
@@ -58,6 +66,8 @@ class LinkCounters:
     MAVLink 2 incompatibility flags other than "signed"; ``frames_undecodable``: a
     frame pymavlink could not unpack.  ``messages_unused``: well-formed messages of a
     type shoal does not use (not an error; not dropped by the link, just not handled).
+    ``frames_unauthenticated``: well-formed frames a signing link refused (unsigned, badly
+    signed, replayed or stale; the link's ``signing.counters`` say which).
     """
 
     datagrams_rx: int = 0
@@ -70,6 +80,7 @@ class LinkCounters:
     frames_bad_flags: int = 0
     frames_undecodable: int = 0
     messages_unused: int = 0
+    frames_unauthenticated: int = 0
     datagrams_tx: int = 0
     bytes_tx: int = 0
     send_errors: int = 0
@@ -100,10 +111,14 @@ def _frame_length(buf: bytes, i: int) -> int | None:
 
 
 class FrameParser:
-    """Splits datagrams into decoded pymavlink messages, counting what it drops."""
+    """Splits datagrams into decoded pymavlink messages, counting what it drops.
 
-    def __init__(self, counters: LinkCounters | None = None) -> None:
+    With ``signing`` every well-formed frame is also checked (:meth:`SigningState.check`):
+    refused ones are dropped; a message whose signature verified has ``get_signed()`` True."""
+
+    def __init__(self, counters: LinkCounters | None = None, signing: SigningState | None = None) -> None:
         self.counters = counters if counters is not None else LinkCounters()
+        self.signing = signing
         # a decoder only (never sends): no source ids needed
         self._mav = mavlink2.MAVLink(None)
 
@@ -153,6 +168,14 @@ class FrameParser:
                 c.bytes_skipped += 1
                 i += 1
                 continue
+            if self.signing is not None:
+                verdict = self.signing.check(frame, msg.get_msgId(), msg.get_srcSystem(), msg.get_srcComponent())
+                if not verdict.accepted:  # a whole, well-formed frame: skipped as a whole
+                    c.frames_unauthenticated += 1
+                    c.bytes_skipped += length
+                    i += length
+                    continue
+                msg._signed = verdict is Verdict.SIGNED  # pymavlink's flag, read by get_signed()
             c.frames_rx += 1
             out.append(msg)
             i += length
@@ -172,6 +195,8 @@ class UdpLink:
     max_datagrams_per_poll : bound on the work one :meth:`poll` does.
     recorder : optional callable given every valid frame received and every frame sent
         (raw bytes), e.g. a :class:`comms.tlog.TlogWriter`.
+    signing : optional :class:`comms.mavlink_signing.SigningState`: sign everything sent,
+        check everything received (see the module docstring).
     """
 
     def __init__(
@@ -184,6 +209,7 @@ class UdpLink:
         max_peers: int = 8,
         max_datagrams_per_poll: int = 512,
         recorder=None,
+        signing: SigningState | None = None,
     ) -> None:
         if not 1 <= src_system <= 255 or not 0 <= src_component <= 255:
             raise CommsError(f"MAVLink ids out of range: system {src_system}, component {src_component}")
@@ -191,7 +217,7 @@ class UdpLink:
         #: fault injection: while True nothing is sent and everything received is discarded
         #: (counted in ``datagrams_cut``), as if the radio or serial line were unplugged
         self.cut = False
-        self._parser = FrameParser(self.counters)
+        self._parser = FrameParser(self.counters, signing)
         self._mav = mavlink2.MAVLink(None, srcSystem=src_system, srcComponent=src_component)
         self._remotes = tuple((str(h), int(p)) for h, p in remotes)
         self._learn = bool(learn_peers)
@@ -217,6 +243,15 @@ class UdpLink:
     @property
     def src_system(self) -> int:
         return self._mav.srcSystem
+
+    @property
+    def signing(self) -> SigningState | None:
+        """The link's signing state (None: frames are sent unsigned and none is checked)."""
+        return self._parser.signing
+
+    @signing.setter
+    def signing(self, state: SigningState | None) -> None:
+        self._parser.signing = state
 
     @property
     def peers(self) -> tuple[tuple[str, int], ...]:
@@ -259,13 +294,16 @@ class UdpLink:
                 if dom is None:
                     self.counters.messages_unused += 1
                     continue
-                out.append(Received(dom, m.get_srcSystem(), m.get_srcComponent(), addr))
+                out.append(Received(dom, m.get_srcSystem(), m.get_srcComponent(), addr, m.get_signed()))
         return out
 
     def pack(self, msg) -> bytes:
-        """One MAVLink 2 frame for domain message ``msg`` (advances the sequence number)."""
+        """One MAVLink 2 frame for domain message ``msg`` (advances the sequence number;
+        signed when the link signs)."""
         buf = msg.to_wire().pack(self._mav)
         self._mav.seq = (self._mav.seq + 1) % 256
+        if self._parser.signing is not None:
+            buf = self._parser.signing.sign(buf)
         return buf
 
     def send(self, msg, address: tuple[str, int] | None = None) -> None:

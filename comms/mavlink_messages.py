@@ -609,24 +609,57 @@ class AutopilotVersion:
                    int(m.os_sw_version), int(m.board_version), int(m.vendor_id), int(m.product_id), int(m.uid))
 
 
+@dataclass(frozen=True)
+class SetupSigning:
+    """SETUP_SIGNING (id 256): give a system a MAVLink 2 signing key. ``secret_key`` 32 bytes,
+    ``initial_timestamp`` in 10 us units since 2015-01-01 UTC (:mod:`comms.mavlink_signing`);
+    an all-zero key with timestamp 0 turns signing off (ArduPilot's GCS_Signing.cpp)."""
+
+    target_system: int
+    target_component: int
+    secret_key: bytes
+    initial_timestamp: int
+
+    msg_id: ClassVar[int] = mavlink2.MAVLINK_MSG_ID_SETUP_SIGNING
+
+    @property
+    def disables(self) -> bool:
+        return self.initial_timestamp == 0 and not any(self.secret_key)
+
+    def to_wire(self):
+        key = bytes(self.secret_key)[:32].ljust(32, b"\0")
+        return mavlink2.MAVLink_setup_signing_message(_u8(self.target_system), _u8(self.target_component),
+                                                      list(key), _clip_int(self.initial_timestamp, 0, 2**64 - 1))
+
+    @classmethod
+    def from_wire(cls, m) -> "SetupSigning":
+        return cls(int(m.target_system), int(m.target_component), bytes(bytearray(m.secret_key)).ljust(32, b"\0"),
+                   int(m.initial_timestamp))
+
+
 #: every domain message type, by MAVLink message id
 MESSAGE_TYPES: dict[int, type] = {
     cls.msg_id: cls
     for cls in (Heartbeat, SysStatus, SystemTime, Attitude, GlobalPositionInt, LocalPositionNed, VfrHud,
                 GpsRawInt, StatusText, CommandLong, CommandInt, CommandAck, SetMode, SetAttitudeTarget,
                 ParamRequestList, ParamRequestRead, ParamValue, ParamSet, RequestDataStream,
-                MessageInterval, AutopilotVersion)
+                MessageInterval, AutopilotVersion, SetupSigning)
 }
 
 
 @dataclass(frozen=True)
 class Received:
-    """A decoded message with where it came from (MAVLink header source and UDP address)."""
+    """A decoded message with where it came from (MAVLink header source and UDP address).
+
+    ``signed``: True only for a frame whose MAVLink 2 signature the link verified (right
+    key, fresh timestamp: :mod:`comms.mavlink_signing`); False for every frame on a link
+    without signing, and for unsigned frames a signing link let in."""
 
     msg: object
     src_system: int
     src_component: int
     address: tuple[str, int] = field(default=("", 0))
+    signed: bool = False
 
 
 def decode(wire_msg):

@@ -20,6 +20,10 @@ A byte stream (TCP, serial) has no datagram boundaries: :class:`StreamLink` keep
 bytes of a frame cut by a read and completes it with the next read, using pymavlink's
 own stream parser; a frame whose CRC fails is dropped and counted (``frames_bad_crc``),
 as the UDP link does.
+
+Signing: every link takes an optional :class:`comms.mavlink_signing.SigningState`
+(``signing=``) and then signs what it sends and checks what it receives, as
+:class:`comms.mavlink_link.UdpLink` does.
 """
 
 from __future__ import annotations
@@ -35,6 +39,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 from comms.errors import CommsError
 from comms.mavlink_link import LinkCounters, UdpLink
 from comms.mavlink_messages import Received, decode
+from comms.mavlink_signing import SigningState, Verdict
 
 DEFAULT_BAUD = 57600
 RECONNECT_S = 1.0
@@ -97,17 +102,19 @@ def _serial(dev: str, baud: str, url: str) -> LinkUrl:
     return LinkUrl("serial", device=dev, baud=int(baud))
 
 
-def open_link(url: str | LinkUrl, src_system: int, src_component: int, recorder=None):
-    """Open the link a connection string names (a :class:`UdpLink` or a :class:`StreamLink`)."""
+def open_link(url: str | LinkUrl, src_system: int, src_component: int, recorder=None,
+              signing: SigningState | None = None):
+    """Open the link a connection string names (a :class:`UdpLink` or a :class:`StreamLink`),
+    signing and checking frames with ``signing`` when given."""
     u = parse_url(url) if isinstance(url, str) else url
     if u.kind == "udpin":
         return UdpLink((u.host, u.port), src_system=src_system, src_component=src_component,
-                       learn_peers=True, recorder=recorder)
+                       learn_peers=True, recorder=recorder, signing=signing)
     if u.kind == "udpout":
         return UdpLink(("0.0.0.0" if u.host not in ("127.0.0.1", "localhost") else "127.0.0.1", 0),
                        src_system=src_system, src_component=src_component, remotes=((u.host, u.port),),
-                       learn_peers=False, recorder=recorder)
-    return StreamLink(u, src_system=src_system, src_component=src_component, recorder=recorder)
+                       learn_peers=False, recorder=recorder, signing=signing)
+    return StreamLink(u, src_system=src_system, src_component=src_component, recorder=recorder, signing=signing)
 
 
 def _baud_constant(baud: int) -> int:
@@ -122,10 +129,12 @@ def _baud_constant(baud: int) -> int:
 class StreamLink:
     """MAVLink over a byte stream: a TCP connection (reconnected when it drops) or a serial line."""
 
-    def __init__(self, url: LinkUrl, src_system: int = 255, src_component: int = 191, recorder=None) -> None:
+    def __init__(self, url: LinkUrl, src_system: int = 255, src_component: int = 191, recorder=None,
+                 signing: SigningState | None = None) -> None:
         if url.kind not in ("tcp", "serial"):
             raise UrlError(f"StreamLink carries tcp or serial, not {url.kind}")
         self.url = url
+        self.signing = signing
         self.counters = LinkCounters()
         self.cut = False
         self.recorder = recorder
@@ -252,6 +261,14 @@ class StreamLink:
                     else:
                         self.counters.bytes_skipped += len(m.get_msgbuf() or b"")
                     continue
+                signed = False
+                if self.signing is not None:
+                    verdict = self.signing.check(bytes(m.get_msgbuf()), m.get_msgId(), m.get_srcSystem(),
+                                                 m.get_srcComponent())
+                    if not verdict.accepted:
+                        self.counters.frames_unauthenticated += 1
+                        continue
+                    signed = verdict is Verdict.SIGNED
                 self.counters.frames_rx += 1
                 if self.recorder is not None:
                     self.recorder(m.get_msgbuf())
@@ -259,12 +276,14 @@ class StreamLink:
                 if dom is None:
                     self.counters.messages_unused += 1
                     continue
-                out.append(Received(dom, m.get_srcSystem(), m.get_srcComponent(), self.address))
+                out.append(Received(dom, m.get_srcSystem(), m.get_srcComponent(), self.address, signed))
         return out
 
     def pack(self, msg) -> bytes:
         buf = msg.to_wire().pack(self._mav)
         self._mav.seq = (self._mav.seq + 1) % 256
+        if self.signing is not None:
+            buf = self.signing.sign(buf)
         return buf
 
     def send(self, msg, address=None) -> None:

@@ -46,6 +46,7 @@ EXAMPLES = [
     mm.MessageInterval(30, 0.05),
     mm.MessageInterval(30, None),
     mm.AutopilotVersion(0x2204A, 0x000100FF, 0, 0, 0, 0, 0, 7),
+    mm.SetupSigning(3, 1, bytes(range(1, 31)) + b"\0\0", 37744528100129),  # trailing zero key bytes trimmed, refilled
 ]
 
 

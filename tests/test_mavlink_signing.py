@@ -1,0 +1,403 @@
+"""MAVLink 2 signing (comms.mavlink_signing) against MAVProxy's key, pymavlink's signing and
+ArduPilot's rules; a real Vehicle on real UDP sockets refusing unsigned, wrongly signed and
+replayed frames and counting them; SETUP_SIGNING as ArduPilot takes it; a pymavlink mavutil
+connection (what MAVProxy uses) and shoal's own companion flying a vehicle signed; and, with
+SHOAL_ARDUPLANE, ArduPlane SITL set up and flown signed by ``shoal fly``.
+
+Vehicle tests run in lockstep (the vehicle stepped by 1/60 s of simulated time, the client
+drained after every step); the signing clock is the wall clock.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import os
+import socket
+import struct
+import time
+
+import pytest
+from pymavlink import mavutil
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+from aircraft.vehicle import Vehicle, VehicleConfig, VehicleError
+from comms.ardupilot import PlaneMode
+from comms.mavlink_signing import (
+    MAX_STREAMS,
+    NEW_STREAM_LAG,
+    SIGNING_EPOCH_UNIX_S,
+    SigningConfig,
+    SigningError,
+    SigningState,
+    Verdict,
+    key_from_file,
+    key_from_passphrase,
+    sign_frame,
+    timestamp_from_unix,
+    write_passphrase_file,
+)
+from mavlink_support import Lockstep, send_bank
+
+ML = mavutil.mavlink
+DT = 1.0 / 60.0
+PASSPHRASE = "shoal-test-passphrase-1"
+KEY = key_from_passphrase(PASSPHRASE)
+OTHER_KEY = key_from_passphrase("not-the-key")
+GUIDED = 15
+
+
+def now_ts() -> int:
+    return timestamp_from_unix(time.time())
+
+
+def hb_frame(mav, sysid_src=None) -> bytes:
+    return bytes(mavlink2.MAVLink_heartbeat_message(ML.MAV_TYPE_GCS, ML.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3).pack(mav))
+
+
+# ------------------------------------------------------------------ key and timestamps
+def test_the_key_of_a_passphrase_is_mavproxys():
+    from MAVProxy.modules.mavproxy_signing import SigningModule
+
+    for phrase in (PASSPHRASE, "a", "correct horse battery staple"):
+        # MAVProxy's own method (it uses nothing of the module's state)
+        assert key_from_passphrase(phrase) == SigningModule.passphrase_to_key(None, phrase)
+    assert len(KEY) == 32 and KEY != OTHER_KEY
+
+
+def test_a_key_file_must_be_private_and_hold_a_passphrase(tmp_path):
+    p = write_passphrase_file(tmp_path / "k.passphrase", PASSPHRASE)
+    assert key_from_file(p) == KEY
+    os.chmod(p, 0o644)
+    with pytest.raises(SigningError, match="chmod 600"):
+        key_from_file(p)
+    empty = tmp_path / "empty"
+    empty.write_text("\n")
+    os.chmod(empty, 0o600)
+    with pytest.raises(SigningError, match="empty"):
+        key_from_file(empty)
+    with pytest.raises(SigningError, match="No such file"):
+        key_from_file(tmp_path / "missing")
+    with pytest.raises(SigningError, match="ASCII"):
+        key_from_passphrase("schlüssel")
+
+
+def test_own_timestamps_increase_strictly_and_never_fall_behind_the_clock():
+    wall = [SIGNING_EPOCH_UNIX_S + 1000.0]
+    st = SigningState(SigningConfig(KEY), clock=lambda: wall[0])
+    seen = []
+    for step_s in (0.0, 0.0, 1.0, -5.0, -5.0, 0.00001, 30.0, -100.0, 0.0):
+        wall[0] += step_s
+        ts = st.next_timestamp()
+        assert ts >= timestamp_from_unix(wall[0])  # never behind the clock
+        seen.append(ts)
+    assert all(b > a for a, b in zip(seen, seen[1:]))  # strictly increasing, also when the clock steps back
+    assert timestamp_from_unix(SIGNING_EPOCH_UNIX_S + 1.0) == 100_000  # 10 us units since 2015-01-01
+
+
+# ------------------------------------------------------------- interoperability with pymavlink
+def test_shoal_and_pymavlink_accept_each_others_signed_frames():
+    tx_mav = mavlink2.MAVLink(None, 7, 1)
+    st = SigningState(SigningConfig(KEY, link_id=4))
+    f = st.sign(hb_frame(tx_mav))
+    rx = mavlink2.MAVLink(None)
+    rx.signing.secret_key = KEY
+    rx.signing.timestamp = now_ts()
+    m = rx.decode(bytearray(f))
+    assert m.get_signed() and m.get_link_id() == 4 and rx.signing.goodsig_count == 1
+
+    pm = mavlink2.MAVLink(None, 9, 2)
+    pm.signing.secret_key, pm.signing.sign_outgoing, pm.signing.link_id = KEY, True, 3
+    pm.signing.timestamp = now_ts()
+    g = bytes(mavlink2.MAVLink_heartbeat_message(1, 3, 0, 0, 0, 3).pack(pm))
+    rx2 = SigningState(SigningConfig(KEY))
+    assert rx2.check(g, 0, 9, 2) is Verdict.SIGNED
+    assert rx2.streams == {(9, 2, 3): int.from_bytes(g[-12:-6], "little")}
+
+
+# ---------------------------------------------------------------------- ArduPilot's rules
+def _signed(key, src=(5, 1), link_id=0, ts=None):
+    mav = mavlink2.MAVLink(None, *src)
+    return sign_frame(hb_frame(mav), key, link_id, now_ts() if ts is None else ts)
+
+
+def test_verification_follows_mavlink_signature_check():
+    st = SigningState(SigningConfig(KEY))
+    t0 = now_ts()
+    a = _signed(KEY, ts=t0)
+    assert st.check(a, 0, 5, 1) is Verdict.SIGNED
+    assert st.check(a, 0, 5, 1) is Verdict.REPLAY  # the same frame again
+    assert st.check(_signed(KEY, ts=t0 - 1), 0, 5, 1) is Verdict.REPLAY  # older on a known stream
+    assert st.check(_signed(KEY, ts=t0 + 1), 0, 5, 1) is Verdict.SIGNED
+    assert st.check(_signed(OTHER_KEY, ts=t0 + 2), 0, 5, 1) is Verdict.BAD_SIGNATURE
+    unsigned = hb_frame(mavlink2.MAVLink(None, 5, 1))
+    assert st.check(unsigned, 0, 5, 1) is Verdict.UNSIGNED
+    # a new stream (another link id) may lag the receiver's time by 60 s, not more
+    assert st.check(_signed(KEY, link_id=1, ts=now_ts() - NEW_STREAM_LAG + 200_000), 0, 5, 1) is Verdict.SIGNED
+    assert st.check(_signed(KEY, link_id=2, ts=now_ts() - NEW_STREAM_LAG - 200_000), 0, 5, 1) is Verdict.STALE
+    c = st.counters
+    assert (c.signed_accepted, c.replayed, c.bad_signature, c.unsigned_refused, c.stale) == (3, 2, 1, 1, 1)
+
+
+def test_a_forged_frame_cannot_block_the_genuine_stream():
+    """pymavlink's check_signature records the timestamp before checking the signature; the
+    MAVLink C library (ArduPilot) checks the signature first. shoal does as ArduPilot."""
+    far = now_ts() + 10 * 365 * 86400 * 100_000
+    forged = _signed(OTHER_KEY, ts=far)
+    st = SigningState(SigningConfig(KEY))
+    assert st.check(forged, 0, 5, 1) is Verdict.BAD_SIGNATURE
+    assert st.check(_signed(KEY), 0, 5, 1) is Verdict.SIGNED
+    # pymavlink itself would now refuse the genuine frame:
+    pm = mavlink2.MAVLink(None)
+    pm.signing.secret_key = KEY
+    pm.signing.timestamp = now_ts()
+    with pytest.raises(mavlink2.MAVError):
+        pm.decode(bytearray(forged))
+    with pytest.raises(mavlink2.MAVError, match="signature"):
+        pm.decode(bytearray(_signed(KEY)))
+
+
+def test_at_most_16_streams_and_radio_status_passes_unsigned():
+    st = SigningState(SigningConfig(KEY))
+    for link in range(MAX_STREAMS):
+        assert st.check(_signed(KEY, link_id=link), 0, 5, 1) is Verdict.SIGNED
+    assert st.check(_signed(KEY, link_id=MAX_STREAMS), 0, 5, 1) is Verdict.STREAMS_FULL
+    rs = bytes(mavlink2.MAVLink_radio_status_message(200, 190, 90, 10, 10, 0, 0).pack(mavlink2.MAVLink(None, 51, 68)))
+    assert st.check(rs, ML.MAVLINK_MSG_ID_RADIO_STATUS, 51, 68) is Verdict.UNSIGNED_ALLOWED  # GCS_Signing.cpp accept_list
+    assert st.counters.let_in == 1 and st.counters.streams_full == 1
+
+
+# ------------------------------------------------------------------ a raw ground station
+class RawGcs:
+    """A ground station on a plain UDP socket: packs with pymavlink, signs (or not) as told,
+    and reads the vehicle's frames with pymavlink's parser holding ``read_key`` (so a
+    vehicle frame that parses was signed with that key, when one is given)."""
+
+    def __init__(self, address, sysid=255, compid=190, read_key=None):
+        self.address = address
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+        self.sock.setblocking(False)
+        self.mav = mavlink2.MAVLink(None, sysid, compid)
+        self.rx = mavlink2.MAVLink(None)
+        self.rx.robust_parsing = True
+        if read_key is not None:
+            self.rx.signing.secret_key = read_key
+            self.rx.signing.timestamp = now_ts()
+        self.received = []
+        self.signed_rx = 0
+        self.unsigned_rx = 0
+
+    def send(self, wire_msg, key=None, link_id=0, ts=None) -> bytes:
+        buf = bytes(wire_msg.pack(self.mav))
+        self.mav.seq = (self.mav.seq + 1) % 256
+        if key is not None:
+            buf = sign_frame(buf, key, link_id, now_ts() if ts is None else ts)
+        self.sock.sendto(buf, self.address)
+        return buf
+
+    def raw(self, data: bytes) -> None:
+        self.sock.sendto(data, self.address)
+
+    def drain(self):
+        new = []
+        while True:
+            try:
+                data = self.sock.recv(65535)
+            except BlockingIOError:
+                return new
+            signed = len(data) > 2 and data[0] == 0xFD and data[2] & 1
+            for m in self.rx.parse_buffer(data) or []:
+                if m.get_type() == "BAD_DATA":
+                    continue
+                if signed:
+                    self.signed_rx += 1
+                else:
+                    self.unsigned_rx += 1
+                new.append(m)
+                self.received.append(m)
+
+    def close(self):
+        self.sock.close()
+
+
+@contextlib.contextmanager
+def signed_vehicle(tmp_path, key_file=True, **cfg):
+    kf = write_passphrase_file(tmp_path / "aircraft-0.passphrase", PASSPHRASE) if key_file else None
+    with Vehicle(VehicleConfig(port=0, sysid=3, signing_key_file=kf, **cfg)) as v:
+        yield v
+
+
+def run(v, gcs, seconds, until=None):
+    for _ in range(int(math.ceil(seconds / DT))):
+        v.step(DT)
+        for m in gcs.drain():
+            if until is not None and until(m):
+                return m
+    return None
+
+
+def set_mode_msg(mode=GUIDED, target=3):
+    return mavlink2.MAVLink_command_long_message(target, 1, ML.MAV_CMD_DO_SET_MODE, 0,
+                                                 ML.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, mode, 0, 0, 0, 0, 0)
+
+
+def is_ack(m, cmd=ML.MAV_CMD_DO_SET_MODE):
+    return m.get_type() == "COMMAND_ACK" and m.command == cmd
+
+
+def test_a_signing_vehicle_refuses_unsigned_wrongly_signed_and_replayed_frames_and_counts_them(tmp_path):
+    with signed_vehicle(tmp_path) as v:
+        gcs = RawGcs(v.address, read_key=KEY)
+        try:
+            assert v.plane_mode is PlaneMode.FLY_BY_WIRE_B
+            gcs.send(mavlink2.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3), key=KEY)  # signed hello: a peer
+            run(v, gcs, 1.2)
+            # the vehicle's own telemetry is signed with the key (pymavlink verified it)
+            assert gcs.signed_rx > 10 and gcs.unsigned_rx == 0 and gcs.rx.signing.goodsig_count == gcs.signed_rx
+            gcs.send(set_mode_msg())  # unsigned
+            gcs.send(set_mode_msg(), key=OTHER_KEY)  # signed with a random key
+            assert run(v, gcs, 1.0, until=is_ack) is None
+            assert v.plane_mode is PlaneMode.FLY_BY_WIRE_B
+            c = v.counters
+            assert (c.unsigned_refused, c.bad_signature, c.commands_rx) == (1, 1, 0)
+            assert v.link_counters.frames_unauthenticated == 2
+
+            good = gcs.send(set_mode_msg(mode=12), key=KEY)  # LOITER, correctly signed
+            ack = run(v, gcs, 1.0, until=is_ack)
+            assert ack is not None and ack.result == ML.MAV_RESULT_ACCEPTED and ack.get_signed()
+            assert v.plane_mode is PlaneMode.LOITER and v.counters.signed_rx == 2
+            # the same datagram replayed later: refused
+            gcs.send(set_mode_msg(mode=6), key=KEY)  # FBWB, signed, fresh: accepted
+            assert run(v, gcs, 1.0, until=is_ack) is not None and v.plane_mode is PlaneMode.FLY_BY_WIRE_B
+            gcs.raw(good)
+            assert run(v, gcs, 1.0, until=is_ack) is None
+            assert v.plane_mode is PlaneMode.FLY_BY_WIRE_B and v.counters.replayed == 1
+            # a stale new stream (another link id, 2 minutes old): refused too
+            gcs.send(set_mode_msg(mode=12), key=KEY, link_id=9, ts=now_ts() - 2 * NEW_STREAM_LAG)
+            assert run(v, gcs, 1.0, until=is_ack) is None
+            assert v.plane_mode is PlaneMode.FLY_BY_WIRE_B and v.counters.replayed == 2
+            assert v.counters.signed_rx == 3 and v.counters.handler_errors == 0
+        finally:
+            gcs.close()
+
+
+def test_refused_senders_do_not_become_peers(tmp_path):
+    with signed_vehicle(tmp_path) as v:
+        rogue = RawGcs(v.address)
+        try:
+            rogue.send(mavlink2.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3))
+            run(v, rogue, 1.5)
+            assert rogue.received == [] and v.link.peers == ()
+        finally:
+            rogue.close()
+
+
+# ------------------------------------------------------------------------ SETUP_SIGNING
+def setup_msg(key, ts, target=3):
+    return mavlink2.MAVLink_setup_signing_message(target, 1, list(key), ts)
+
+
+def test_setup_signing_as_ardupilot_takes_it(tmp_path):
+    with signed_vehicle(tmp_path, key_file=False, start_armed=False) as v:
+        gcs = RawGcs(v.address)
+        try:
+            gcs.send(mavlink2.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3))
+            run(v, gcs, 1.2)
+            assert v.signing is None and gcs.unsigned_rx > 0
+            # no key yet: an unsigned SETUP_SIGNING is taken (ArduPilot: unsigned frames pass
+            # while no key is set); the vehicle then signs everything
+            gcs.send(setup_msg(KEY, now_ts()))
+            run(v, gcs, 0.2)
+            assert v.signing is not None and v.counters.setup_signing_accepted == 1
+            gcs.rx.signing.secret_key, gcs.rx.signing.timestamp = KEY, now_ts()
+            n_signed = gcs.signed_rx
+            run(v, gcs, 1.2)
+            assert gcs.signed_rx > n_signed and gcs.rx.signing.badsig_count == 0
+            # now an unsigned SETUP_SIGNING (an attacker's key) is refused by the link
+            gcs.send(setup_msg(OTHER_KEY, now_ts()))
+            run(v, gcs, 0.2)
+            assert v.signing.key == KEY and v.counters.unsigned_refused == 1
+            # a signed one rotates the key (disarmed)
+            gcs.send(setup_msg(OTHER_KEY, now_ts()), key=KEY)
+            run(v, gcs, 0.2)
+            assert v.signing.key == OTHER_KEY and v.counters.setup_signing_accepted == 2
+            # armed: refused with ArduPilot's words, key unchanged
+            arm = mavlink2.MAVLink_command_long_message(3, 1, ML.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
+            gcs.rx.signing.secret_key = OTHER_KEY
+            gcs.send(arm, key=OTHER_KEY)
+            assert run(v, gcs, 1.0, until=lambda m: is_ack(m, ML.MAV_CMD_COMPONENT_ARM_DISARM)) is not None
+            assert v.armed
+            gcs.send(setup_msg(KEY, now_ts()), key=OTHER_KEY)
+            st = run(v, gcs, 0.5, until=lambda m: m.get_type() == "STATUSTEXT")
+            assert st is not None and st.text == "ERROR: Won't setup signing when armed"
+            assert v.signing.key == OTHER_KEY and v.counters.setup_signing_refused == 1
+            # disarmed again, an all-zero key with timestamp 0 (signed) turns signing off
+            disarm = mavlink2.MAVLink_command_long_message(3, 1, ML.MAV_CMD_COMPONENT_ARM_DISARM, 0, 0, 21196,
+                                                           0, 0, 0, 0, 0)
+            gcs.send(disarm, key=OTHER_KEY)
+            run(v, gcs, 0.5)
+            assert not v.armed
+            gcs.send(setup_msg(bytes(32), 0), key=OTHER_KEY)
+            run(v, gcs, 0.2)
+            assert v.signing is None
+            gcs.rx.signing.secret_key = None  # the vehicle's frames are unsigned again
+            gcs.send(set_mode_msg(mode=12))  # unsigned, accepted again
+            assert run(v, gcs, 1.0, until=is_ack) is not None and v.plane_mode is PlaneMode.LOITER
+            assert v.counters.handler_errors == 0
+        finally:
+            gcs.close()
+
+
+def test_setup_signing_for_another_system_is_ignored(tmp_path):
+    with signed_vehicle(tmp_path, key_file=False, start_armed=False) as v:
+        gcs = RawGcs(v.address)
+        try:
+            gcs.send(setup_msg(KEY, now_ts(), target=42))
+            run(v, gcs, 0.3)
+            assert v.signing is None and v.counters.wrong_target == 1
+        finally:
+            gcs.close()
+
+
+def test_a_bad_key_file_stops_the_vehicle_saying_why(tmp_path):
+    p = tmp_path / "open.passphrase"
+    p.write_text(PASSPHRASE)
+    os.chmod(p, 0o644)
+    with pytest.raises(VehicleError, match="chmod 600"):
+        Vehicle(VehicleConfig(port=0, signing_key_file=p))
+
+
+# --------------------------------------------------------- MAVProxy's way: mavutil + setup_signing
+def test_a_mavutil_connection_with_setup_signing_flies_the_vehicle_signed(tmp_path, monkeypatch):
+    """What MAVProxy's ``signing key PASSPHRASE`` does to its links: setup_signing(key,
+    sign_outgoing=True) on a mavutil connection (RADIO_STATUS / RADIO let in unsigned).
+    MAVProxy speaks MAVLink 2 by setting MAVLINK20 (mavproxy.py); so does this test."""
+    monkeypatch.setenv("MAVLINK20", "1")
+    with signed_vehicle(tmp_path) as v:
+        conn = mavutil.mavlink_connection(f"udpout:127.0.0.1:{v.address[1]}", source_system=255, source_component=190,
+                                          dialect="ardupilotmega")
+        conn.setup_signing(KEY, sign_outgoing=True,
+                           allow_unsigned_callback=lambda mav, msg_id: msg_id in (109, 166))
+        try:
+            conn.mav.heartbeat_send(ML.MAV_TYPE_GCS, ML.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+            ls = Lockstep(v, conn, DT)
+            assert ls.run_until(lambda m: m.get_type() == "HEARTBEAT", 2.0) is not None
+            conn.mav.command_long_send(3, 1, ML.MAV_CMD_DO_SET_MODE, 0, ML.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                                       GUIDED, 0, 0, 0, 0, 0)
+            hit = ls.run_until(lambda m: is_ack(m), 1.0)
+            assert hit is not None and hit[1].result == ML.MAV_RESULT_ACCEPTED and hit[1].get_signed()
+            assert v.plane_mode is PlaneMode.GUIDED
+            for k in range(120):  # 30 deg right for 4 s at 30 Hz
+                if k % 2 == 0:
+                    send_bank(conn, 3, math.radians(30.0))
+                ls.step(1)
+            assert v.counters.attitude_targets_applied >= 55
+            assert abs(v.bank_command_rad - math.radians(30.0)) < 1e-6
+            att = [m for _, m in ls.of_type("ATTITUDE")][-1]
+            assert abs(math.degrees(att.roll) - 30.0) < 3.0
+            assert v.counters.unsigned_refused == 0 and v.counters.bad_signature == 0 and v.counters.replayed == 0
+            s = conn.mav.signing  # every frame from the vehicle verified by pymavlink
+            assert s.goodsig_count > 50 and s.badsig_count == 0 and s.unsigned_count == 0 and s.reject_count == 0
+        finally:
+            conn.close()
