@@ -66,6 +66,7 @@ import sys
 import threading
 import time
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Callable
 
 import numpy as np
@@ -330,6 +331,7 @@ class VehicleConfig:
     stream_rates_hz: tuple[tuple[int, float], ...] = DEFAULT_STREAM_RATES_HZ
     realtime_step_s: float = 1.0 / 60.0
     wind_enu_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    signing_key_file: Path | None = None  # MAVLink 2 signing: a file holding the passphrase
 
     def __post_init__(self) -> None:
         def bad(name: str, why: str):
@@ -1223,6 +1225,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="radius of the circle about the guided point, m, negative = counter-clockwise "
                         "(WP_LOITER_RAD, default %(default)s)")
     p.add_argument("--disarmed", action="store_true", help="start disarmed (motor off)")
+    p.add_argument("--signing-key", type=Path, default=None, metavar="FILE",
+                   help="MAVLink 2 signing: a file holding the passphrase (mode 0600; the key is its SHA-256, "
+                        "as MAVProxy's `signing setup`); then only correctly signed frames are accepted")
     p.add_argument("--duration", type=float, default=None, help="stop after this many seconds")
     return p
 
@@ -1234,7 +1239,8 @@ def config_from_args(a: argparse.Namespace) -> VehicleConfig:
         airspeed_m_s=a.airspeed, start_mode=PlaneMode.parse(a.start_mode),
         stream_loss=StreamLoss(a.stream_loss),
         fallback_mode=FlightMode.LOITER if a.fallback == "loiter" else FlightMode.WINGS_LEVEL,
-        guided_timeout_s=a.guided_timeout, loiter_radius_m=a.loiter_radius, start_armed=not a.disarmed)
+        guided_timeout_s=a.guided_timeout, loiter_radius_m=a.loiter_radius, start_armed=not a.disarmed,
+        signing_key_file=a.signing_key)
 
 
 def cli(argv: list[str] | None = None) -> int:

@@ -9,6 +9,8 @@
               one aircraft's real-time companion (shoal.fly)
     shoal swarm SCENARIO.toml --out DIR (--arduplane BIN | --vehicles shoal) [--speedup K]
               a real-time swarm of autopilots and companions (shoal.flight_swarm)
+    shoal keys DIR --aircraft N | --ids LIST [--host NAME] [--force]
+              MAVLink signing passphrases and Zenoh TLS identities for a swarm (shoal.keys)
 
 Argument parsing is kept apart from :func:`main_run`, which tests call directly.
 """
@@ -35,7 +37,8 @@ def _progress(t_s: float, duration_s: float, wall_s: float) -> None:
 
 
 def main_run(sc: Scenario, out_dir: Path, *, plots: bool = False, quiet: bool = False,
-             mavlink=None, hosts: int = 2, realtime: bool = False) -> dict:
+             mavlink=None, hosts: int = 2, realtime: bool = False, keys: Path | None = None,
+             insecure: bool = False) -> dict:
     """Run a loaded scenario, write its outputs, return the summary.
 
     ``mavlink``: :class:`shoal.mavlink_loop.MavlinkOptions` for MAVLink in the loop."""
@@ -45,7 +48,7 @@ def main_run(sc: Scenario, out_dir: Path, *, plots: bool = False, quiet: bool = 
         from shoal.sitl import run_sitl
 
         summary = run_sitl(sc, out_dir, hosts=hosts, progress=None if quiet else _progress,
-                           realtime=realtime)
+                           realtime=realtime, keys=keys, insecure=insecure)
         if not quiet:
             sys.stderr.write("\n")
         return summary
@@ -96,6 +99,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="--mode sitl: number of host processes the aircraft are spread over")
     r.add_argument("--realtime", action="store_true",
                    help="--mode sitl: pace the lockstep clock by the wall clock")
+    r.add_argument("--keys", type=Path, default=None, metavar="DIR",
+                   help="--mode sitl: key directory made by `shoal keys` (default: a new one in OUT/keys)")
+    r.add_argument("--insecure", action="store_true",
+                   help="--mode sitl, lab use only: plain TCP Zenoh without authentication or access control")
     c = sub.add_parser("check", help="validate a scenario file")
     c.add_argument("scenario", type=Path)
     w = sub.add_parser("sweep", help="run a grid of scenario parameters x seeds in parallel; "
@@ -142,6 +149,13 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--rate", type=float, default=20.0, help="attitude target rate, Hz (10-25)")
     f.add_argument("--out", type=Path, default=None, help="directory for fly_K.csv and fly_K.json")
     f.add_argument("--progress", action="store_true", help="print phases and a line every 5 s")
+    f.add_argument("--keys", type=Path, default=None, metavar="DIR",
+                   help="the swarm's key directory (made by `shoal keys`): this aircraft's Zenoh TLS identity "
+                        "and MAVLink signing passphrase")
+    f.add_argument("--signing-key", type=Path, default=None, metavar="FILE",
+                   help="MAVLink signing passphrase file (default: DIR/mavlink/aircraft-K.passphrase of --keys)")
+    f.add_argument("--insecure", action="store_true",
+                   help="lab use only: plain TCP Zenoh without authentication or access control, unsigned MAVLink")
     s = sub.add_parser("swarm", help="a real-time swarm: N autopilots (ArduPlane SITL or shoal's own "
                        "vehicles), a Zenoh router and N shoal fly companions")
     s.add_argument("scenario", type=Path, help="scenario TOML file (fixed-wing, with [aircraft] and [launch])")
@@ -158,8 +172,44 @@ def build_parser() -> argparse.ArgumentParser:
                    help="SIGKILL companion K at T s after the last launch (repeatable)")
     s.add_argument("--cut-zenoh", action="append", default=[], metavar="K@T",
                    help="close companion K's Zenoh session at T s after the last launch (repeatable)")
+    s.add_argument("--keys", type=Path, default=None, metavar="DIR",
+                   help="key directory made by `shoal keys` (default: a new one in OUT/keys)")
+    s.add_argument("--insecure", action="store_true",
+                   help="lab use only: plain TCP Zenoh without authentication or access control, unsigned MAVLink")
     s.add_argument("--quiet", action="store_true", help="no progress lines")
+    k = sub.add_parser("keys", help="make a swarm's key directory: MAVLink signing passphrases and Zenoh "
+                       "TLS identities (one per aircraft and one for the launcher)")
+    k.add_argument("dir", type=Path, help="key directory to create (mode 0700)")
+    g = k.add_mutually_exclusive_group(required=True)
+    g.add_argument("--aircraft", type=int, default=None, metavar="N", help="aircraft ids 0..N-1")
+    g.add_argument("--ids", default=None, metavar="LIST", help="aircraft ids, e.g. 0,2,5 or 0-9")
+    k.add_argument("--host", action="append", default=[], metavar="NAME",
+                   help="a host name or address the Zenoh router is reached by, besides localhost/127.0.0.1 "
+                        "(repeatable)")
+    k.add_argument("--force", action="store_true", help="replace the keys in DIR")
     return p
+
+
+_INSECURE_WARNING = ("WARNING: --insecure: Zenoh without TLS or access control and MAVLink unsigned; anyone "
+                     "who reaches the network or the radio can forge neighbours or command the aircraft. "
+                     "Lab use only.")
+
+
+def main_keys(args: argparse.Namespace) -> int:
+    """``shoal keys``."""
+    from shoal.keys import main_keys as keys, parse_ids
+
+    try:
+        if args.aircraft is not None:
+            if not 1 <= args.aircraft <= 10000:
+                raise ShoalError(f"--aircraft must be 1..10000, got {args.aircraft}")
+            ids = list(range(args.aircraft))
+        else:
+            ids = parse_ids(args.ids)
+        return keys(args.dir, ids, hosts=tuple(args.host), force=args.force)
+    except ShoalError as exc:
+        print(f"shoal keys: error: {exc}", file=sys.stderr)
+        return 2
 
 
 def main_fly(args: argparse.Namespace) -> int:
@@ -168,14 +218,27 @@ def main_fly(args: argparse.Namespace) -> int:
     from comms.zenoh_link import ZenohConfig
     from shoal.fly import FlyConfig, main_fly as fly
 
+    from shoal.keys import open_keys
+
     try:
+        if args.insecure:
+            if args.keys is not None or args.signing_key is not None:
+                raise ShoalError("--insecure with --keys/--signing-key: choose one")
+            print(_INSECURE_WARNING, file=sys.stderr)
+            keys = None
+        elif args.keys is None:
+            raise ShoalError("no key material: give --keys DIR (made by `shoal keys DIR --aircraft N`), "
+                             "or --insecure for an open lab network")
+        else:
+            keys = open_keys(args.keys)
         z = (ZenohConfig(prefix=args.zenoh_prefix, mode="client", connect=tuple(args.zenoh)) if args.zenoh
              else ZenohConfig(prefix=args.zenoh_prefix, mode="peer", multicast_scouting=True))
         cfg = FlyConfig(aid=args.aid, autopilot=args.autopilot, zenoh=z, duration_s=args.duration,
                         takeoff=args.takeoff, handback=PlaneMode[args.handback], out=args.out,
                         target_system=args.sysid, rate_hz=args.rate, progress=args.progress,
                         launch_at_unix_s=args.launch_at, end_at_unix_s=args.end_at,
-                        take_control=args.take_control, age_by=args.age_by, at_end=args.at_end)
+                        take_control=args.take_control, age_by=args.age_by, at_end=args.at_end,
+                        keys=keys, signing_key_file=args.signing_key, insecure=args.insecure)
         return fly(args.scenario, cfg)
     except (ShoalError, ValueError) as exc:
         print(f"shoal fly: error: {exc}", file=sys.stderr)
@@ -194,7 +257,11 @@ def main_swarm(args: argparse.Namespace) -> int:
             parse_fault(x, "cut_zenoh") for x in args.cut_zenoh)
         opts = SwarmOptions(vehicles=args.vehicles, arduplane=args.arduplane or os.environ.get("SHOAL_ARDUPLANE"),
                             speedup=args.speedup, duration_s=args.duration, plots=args.plots, faults=faults,
-                            progress=not args.quiet)
+                            progress=not args.quiet, keys=args.keys, insecure=args.insecure)
+        if args.insecure:
+            if args.keys is not None:
+                raise ShoalError("--insecure with --keys: choose one")
+            print(_INSECURE_WARNING, file=sys.stderr)
         sc = load(args.scenario)
         s = run_swarm(sc, args.out, opts)
     except ShoalError as exc:
@@ -281,6 +348,8 @@ def main(argv: list[str] | None = None) -> int:
         return main_fly(args)
     if args.cmd == "swarm":
         return main_swarm(args)
+    if args.cmd == "keys":
+        return main_keys(args)
     try:
         sc = load(args.scenario)
         if args.cmd == "check":
@@ -305,8 +374,10 @@ def main(argv: list[str] | None = None) -> int:
             from shoal.mavlink_loop import MavlinkOptions
 
             mav = MavlinkOptions(tlog=args.tlog)
+        if args.insecure and sc.mode is Mode.SITL:
+            print(_INSECURE_WARNING, file=sys.stderr)
         summary = main_run(sc, args.out, plots=args.plots, quiet=args.quiet, mavlink=mav,
-                           hosts=args.hosts, realtime=args.realtime)
+                           hosts=args.hosts, realtime=args.realtime, keys=args.keys, insecure=args.insecure)
     except ShoalError as exc:
         print(f"shoal: error: {exc}", file=sys.stderr)
         return 2

@@ -93,6 +93,8 @@ class SwarmOptions:
     faults: tuple[Fault, ...] = ()
     progress: bool = True
     boot_timeout_s: float = 120.0
+    keys: Path | None = None  # a key directory made by `shoal keys`; None: one is made in OUT/keys
+    insecure: bool = False  # lab use: no Zenoh TLS/ACL and no MAVLink signing
 
 
 def _free_port(kind: int = socket.SOCK_STREAM) -> int:
@@ -227,6 +229,12 @@ def run_swarm(sc, out_dir: str | Path, opts: SwarmOptions) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     fly_dir = out / "fly"
     fly_dir.mkdir(exist_ok=True)
+    keystore = None
+    if not opts.insecure:
+        from shoal.keys import create_keys, open_keys
+
+        keystore = (open_keys(opts.keys, range(n)) if opts.keys is not None
+                    else create_keys(out / "keys", range(n)))
     la = sc.launch
     ac = sc.aircraft
     origin = GeoOrigin(ac.origin_lat_deg, ac.origin_lon_deg, ac.origin_h_m)
@@ -287,6 +295,7 @@ def run_swarm(sc, out_dir: str | Path, opts: SwarmOptions) -> dict:
             cmd = fly_cmd + ["--id", str(i), "--autopilot", urls_fly[i], "--zenoh", router,
                              "--zenoh-prefix", prefix, "--out", str(fly_dir), "--progress"]
             cmd += ["--age-by", "arrival"]  # SITL clocks drift apart (docs/fly.md): age by arrival
+            cmd += ["--insecure"] if keystore is None else ["--keys", str(keystore.root)]
             if opts.vehicles == "arduplane":  # slots and the end on the autopilots' common clock
                 cmd += ["--takeoff", "--launch-at", f"{epoch + BOOT_S + la.launch_time_s(i):.3f}",
                         "--end-at", f"{epoch + BOOT_S + t_last_launch + TAKEOFF_S + duration:.3f}"]

@@ -73,6 +73,7 @@ from comms.ardupilot import PlaneMode
 from comms.zenoh_link import ZenohConfig
 from guidance.fixedwing import bank_for_turn_rate, turn_rate_for_bank
 from shoal.errors import ShoalError
+from shoal.keys import KeyStore
 
 BANK_FOR_GAIN_RAD = math.radians(10.0)
 BANK_STEADY_RAD = math.radians(2.0)
@@ -132,6 +133,9 @@ class FlyConfig:
     take_control: bool = False  # airborne and not in GUIDED: switch to GUIDED itself (else wait for the pilot)
     age_by: str = "sender"  # neighbour ages: "sender" (its autopilot's clock: GPS time) or "arrival"
     at_end: str = "park"  # planned end: "park" (targets stop, GUIDED flies to the park point) or "handback"
+    keys: KeyStore | None = None  # the swarm's key directory (shoal keys): Zenoh TLS identity, passphrase
+    signing_key_file: Path | None = None  # MAVLink signing passphrase file (default: keys' for this id)
+    insecure: bool = False  # lab use: no Zenoh TLS/ACL and no MAVLink signing (a warning is printed)
 
     def __post_init__(self) -> None:
         if self.handback not in (PlaneMode.RTL, PlaneMode.LOITER):

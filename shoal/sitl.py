@@ -251,7 +251,8 @@ def decide_from_pairs(core, aid: int, own: OwnState, pairs) -> CompanionDecision
 def run_sitl(sc: Scenario, out_dir: str | Path, *, hosts: int = 2, tick_timeout_s: float = 60.0,
              progress=None, on_tick=None, router_endpoint: str | None = None,
              host_prefixes: list[list[str]] | None = None, realtime: bool = False,
-             exchange: str = "all", cell_m: float | None = None) -> dict:
+             exchange: str = "all", cell_m: float | None = None, keys: Path | None = None,
+             insecure: bool = False) -> dict:
     """Run ``sc`` as K host processes in lockstep; returns the summary (also written).
 
     ``on_tick(k, processes)`` is called before each tick (tests use it to kill a host).

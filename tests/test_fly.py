@@ -169,7 +169,7 @@ def test_sigterm_makes_shoal_fly_hand_the_aircraft_back(tmp_path):
     with RealtimeThread(v) as rt, zenoh.open(ZenohConfig(mode="router", listen=(router,)).to_zenoh()):
         p = subprocess.Popen([sys.executable, "-m", "shoal.cli", "fly", str(SCENARIO), "--id", "0", "--autopilot",
                               f"udpout:127.0.0.1:{v.address[1]}", "--out", str(tmp_path), "--handback", "LOITER",
-                              "--zenoh", router, "--zenoh-prefix", _zenoh("sig").prefix, "--take-control"],
+                              "--zenoh", router, "--zenoh-prefix", _zenoh("sig").prefix, "--take-control", "--insecure"],
                              stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
         try:
             t_end = time.monotonic() + 60.0
