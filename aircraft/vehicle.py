@@ -350,7 +350,7 @@ class VehicleConfig:
     stream_rates_hz: tuple[tuple[int, float], ...] = DEFAULT_STREAM_RATES_HZ
     realtime_step_s: float = 1.0 / 60.0
     wind_enu_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    signing_key_file: Path | None = None
+    signing_key_file: Path | None = None  # MAVLink 2 signing: a file holding the passphrase
 
     def __post_init__(self) -> None:
         def bad(name: str, why: str):
@@ -1318,8 +1318,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "(WP_LOITER_RAD, default %(default)s)")
     p.add_argument("--disarmed", action="store_true", help="start disarmed (motor off)")
     p.add_argument("--signing-key", type=Path, default=None, metavar="FILE",
-                   help="MAVLink 2 signing: FILE (mode 0600) holds the passphrase (key = its SHA-256, as "
-                        "MAVProxy's 'signing setup'); then only correctly signed frames are accepted")
+                   help="MAVLink 2 signing: a file holding the passphrase (mode 0600; the key is its SHA-256, "
+                        "as MAVProxy's `signing setup`); then only correctly signed frames are accepted")
     p.add_argument("--duration", type=float, default=None, help="stop after this many seconds")
     return p
 
