@@ -16,7 +16,12 @@ GUIDED (the ArduPlane specifics live in :mod:`comms.ardupilot`):
   airspeed (MAV_CMD_DO_CHANGE_SPEED), resending each command until its COMMAND_ACK
   arrives (MAVLink command protocol: ``confirmation`` counts the resends);
 * it streams the bank command as SET_ATTITUDE_TARGET roll-only
-  (``type_mask`` :data:`comms.ardupilot.ATTITUDE_TARGET_ROLL_ONLY`) at 10-25 Hz.
+  (``type_mask`` :data:`comms.ardupilot.ATTITUDE_TARGET_ROLL_ONLY`) at 10-25 Hz;
+* with a signing key (``signing_key``) it signs everything it sends (MAVLink 2 signing,
+  :mod:`comms.mavlink_signing`), can give the autopilot the key (:meth:`Companion.setup_signing`,
+  SETUP_SIGNING: ArduPilot takes it only while disarmed), and once the autopilot's own
+  HEARTBEAT arrives correctly signed (:attr:`Companion.signing_confirmed`) it accepts only
+  correctly signed frames from then on.
 
 Like the vehicle, :meth:`Companion.step` takes the time step as an argument, never
 blocks and never sleeps, so vehicle and companion can run in lockstep;
@@ -37,7 +42,7 @@ import math
 import select
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Callable, TextIO
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
@@ -48,6 +53,7 @@ from comms.ardupilot import PlaneMode
 from comms.errors import CommsError
 from comms.frames import ned_to_enu, wrap_2pi
 from comms.mavlink_link import LinkCounters, UdpLink, parse_host_port
+from comms.mavlink_signing import SigningConfig, SigningState
 from comms.mavlink_messages import (
     Attitude,
     CommandAck,
@@ -59,6 +65,7 @@ from comms.mavlink_messages import (
     ParamValue,
     Received,
     RequestDataStream,
+    SetupSigning,
     StatusText,
     SystemTime,
     VfrHud,
@@ -106,6 +113,9 @@ class CompanionConfig:
         up to this many sends in all.
     url : a connection string (:mod:`comms.mavlink_url`: udpin:, udpout:, tcp:, a serial
         device with its baud rate); when given it replaces ``vehicle`` and ``listen``.
+    signing_key : the 32-byte MAVLink 2 signing key (:func:`comms.mavlink_signing.key_from_passphrase`),
+        or None to send unsigned.
+    signing_link_id : the link id in the companion's signatures.
     """
 
     vehicle: tuple[str, int] | None = ("127.0.0.1", 14550)
@@ -123,6 +133,8 @@ class CompanionConfig:
     command_retry_s: float = 1.0
     command_attempts: int = 3
     url: str | None = None
+    signing_key: bytes | None = field(default=None, repr=False)
+    signing_link_id: int = 0
 
     def __post_init__(self) -> None:
         def bad(name: str, why: str):
@@ -142,6 +154,11 @@ class CompanionConfig:
         for msg_id, hz in self.telemetry_hz:
             if not hz > 0.0:
                 bad("telemetry_hz", f"rate of message {msg_id} must be positive")
+        if self.signing_key is not None:
+            try:
+                SigningConfig(bytes(self.signing_key), link_id=self.signing_link_id)
+            except CommsError as exc:
+                bad("signing_key", str(exc))
         if self.url is not None:
             from comms.mavlink_url import UrlError, parse_url
 
@@ -210,6 +227,7 @@ class PendingCommand:
     result: int | None = None
     timed_out: bool = False
     int_msg: object | None = None  # a COMMAND_INT: resent as is
+    ack_signed: bool = False  # the answer came correctly signed (MAVLink 2 signing)
 
     @property
     def done(self) -> bool:
@@ -233,6 +251,10 @@ class CompanionCounters:
     commands_timed_out: int = 0
     attitude_targets_sent: int = 0
     stream_fallbacks: int = 0
+    #: frames from the vehicle whose signature verified, and COMMAND_ACKs among them
+    signed_rx: int = 0
+    acks_signed: int = 0
+    setup_signing_sent: int = 0
     #: messages received from the vehicle, by domain type name ("Attitude", "Heartbeat" ...)
     rx_by_type: dict = dataclasses.field(default_factory=dict)
 
@@ -248,15 +270,23 @@ class Companion:
         e.g. a :class:`comms.tlog.TlogWriter` (the link's .tlog)."""
         self.config = config
         self.counters = CompanionCounters()
+        #: signing state (None: unsigned). Frames are checked but let in until the
+        #: autopilot is heard signing; then only correctly signed ones are accepted
+        self.signing: SigningState | None = None
+        if config.signing_key is not None:
+            self.signing = SigningState(SigningConfig(bytes(config.signing_key), link_id=config.signing_link_id,
+                                                      require_signed=False))
+        self._signing_confirmed = False
         if config.url is not None:
             from comms.mavlink_url import open_link
 
-            self.link = open_link(config.url, config.own_system, config.own_component, recorder=recorder)
+            self.link = open_link(config.url, config.own_system, config.own_component, recorder=recorder,
+                                  signing=self.signing)
         else:
             remotes = () if config.vehicle is None else (tuple(config.vehicle),)
             self.link = UdpLink(tuple(config.listen), src_system=config.own_system,
                                 src_component=config.own_component, remotes=remotes,
-                                learn_peers=config.vehicle is None, recorder=recorder)
+                                learn_peers=config.vehicle is None, recorder=recorder, signing=self.signing)
         self.origin = GeoOrigin(config.origin_lat_deg, config.origin_lon_deg, config.origin_h_m)
         self.target_system = int(config.target_system)
         self.target_component = int(config.target_component)
@@ -296,6 +326,21 @@ class Companion:
     @property
     def streaming(self) -> bool:
         return self._streaming
+
+    @property
+    def signing_confirmed(self) -> bool:
+        """True once a HEARTBEAT of the autopilot arrived signed with the companion's key
+        (from then on unsigned or wrongly signed frames are dropped)."""
+        return self._signing_confirmed
+
+    def setup_signing(self) -> None:
+        """Send SETUP_SIGNING with the companion's key and its current signing timestamp
+        (MAVProxy's ``signing setup``). ArduPilot refuses it while armed and sends no answer:
+        watch :attr:`signing_confirmed`."""
+        if self.signing is None:
+            raise CompanionError("no signing key configured (CompanionConfig.signing_key)")
+        self._send(SetupSigning(self._target(), self.target_component, self.signing.key, self.signing.timestamp))
+        self.counters.setup_signing_sent += 1
 
     # ------------------------------------------------------------ commanding
     def set_bank(self, bank_rad: float) -> None:
@@ -458,6 +503,12 @@ class Companion:
         if r.src_system != self.target_system:
             self.counters.other_systems_rx += 1
             return
+        if r.signed:
+            self.counters.signed_rx += 1
+            if (not self._signing_confirmed and isinstance(m, Heartbeat)
+                    and m.autopilot != M.MAV_AUTOPILOT_INVALID):
+                self._signing_confirmed = True
+                self.signing.require_signed = True  # from now on only signed frames count
         name = type(m).__name__
         self.counters.rx_by_type[name] = self.counters.rx_by_type.get(name, 0) + 1
         v = self._view
@@ -489,13 +540,14 @@ class Companion:
         elif isinstance(m, VfrHud):
             self._view = dataclasses.replace(v, airspeed_m_s=m.airspeed_m_s)
         elif isinstance(m, CommandAck):
-            self._handle_ack(m)
+            self.counters.acks_signed += r.signed
+            self._handle_ack(m, r.signed)
         elif isinstance(m, StatusText):
             self.statustexts.append((t, m.severity, m.text))
         elif isinstance(m, ParamValue):
             self.params[m.param_id] = m.value
 
-    def _handle_ack(self, m: CommandAck) -> None:
+    def _handle_ack(self, m: CommandAck, signed: bool = False) -> None:
         self.counters.acks_rx += 1
         self.acks.append(m)
         if m.command == M.MAV_CMD_SET_MESSAGE_INTERVAL:
@@ -516,6 +568,7 @@ class Companion:
             self._pending[m.command] = pc  # a final ACK follows
             return
         pc.result = m.result
+        pc.ack_signed = signed
 
     def _fallback_stream(self, msg_id: int) -> None:
         stream = _STREAM_OF.get(msg_id)

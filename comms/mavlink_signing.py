@@ -48,6 +48,7 @@ import math
 import os
 import stat
 import struct
+import threading
 import time
 from dataclasses import dataclass, fields
 from pathlib import Path
@@ -254,7 +255,8 @@ class SigningState:
     """One link's signing: its key, own timestamp, the streams heard and the counters.
 
     ``clock`` gives Unix time in seconds (the wall clock by default); the own timestamp is
-    never behind it. Not thread-safe except for reading :attr:`counters`.
+    never behind it. Signing may be called from several threads (a watchdog's command);
+    checking belongs to the thread that reads the link.
     """
 
     def __init__(self, config: SigningConfig, clock: Callable[[], float] = time.time,
@@ -263,6 +265,7 @@ class SigningState:
         self._clock = clock
         self._streams: dict[tuple[int, int, int], int] = {}
         self._ts = int(initial_timestamp)
+        self._lock = threading.Lock()
         self.configure(config)
 
     # ----------------------------------------------------------------- set-up
@@ -304,8 +307,9 @@ class SigningState:
 
     def next_timestamp(self) -> int:
         """The timestamp of the next signed frame: later than every one before, never behind the clock."""
-        self._ts = max(self._ts + 1, timestamp_from_unix(self._clock()))
-        return self._ts
+        with self._lock:
+            self._ts = max(self._ts + 1, timestamp_from_unix(self._clock()))
+            return self._ts
 
     @property
     def streams(self) -> dict[tuple[int, int, int], int]:
@@ -315,8 +319,10 @@ class SigningState:
     # ------------------------------------------------------------------ send
     def sign(self, frame: bytes) -> bytes:
         """``frame`` (an unsigned MAVLink 2 frame) signed with the next timestamp."""
-        out = sign_frame(frame, self._key, self.config.link_id, self.next_timestamp())
-        self.counters.signed_sent += 1
+        with self._lock:
+            self._ts = ts = max(self._ts + 1, timestamp_from_unix(self._clock()))
+            out = sign_frame(frame, self._key, self.config.link_id, ts)
+            self.counters.signed_sent += 1
         return out
 
     # --------------------------------------------------------------- receive

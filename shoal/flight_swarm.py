@@ -7,15 +7,25 @@ What it starts, all on this machine:
 
 * one autopilot per aircraft: ArduPlane SITL (``--arduplane BIN``: aircraft i is ArduPilot
   instance ``-I i``, system id i + 1, its home on the scenario's ``[launch]`` line or
-  circle; SERIAL0 tcp:5760+10i is the companion's, SERIAL1 tcp:5762+10i this recorder's,
-  SERIAL2 tcp:5763+10i stays free for other observers such as MAVProxy) or shoal's own
-  simulated vehicle (``--vehicles shoal``: one process each, created in the air over its
-  home at its launch slot, as if it had just taken off);
+  circle; SERIAL2 tcp:5763+10i is the companion's, SERIAL1 tcp:5762+10i this recorder's,
+  SERIAL0 tcp:5760+10i is not used: it is MAVLink channel 0, which ArduPilot always
+  accepts unsigned, see below) or shoal's own simulated vehicle (``--vehicles shoal``: one
+  process each, created in the air over its home at its launch slot, as if it had just
+  taken off, with ``--signing-key`` its passphrase file);
 * a Zenoh router (a session in router mode, in this process) and one ``shoal fly``
   process per aircraft, a client of the router, started at its slot of the launch queue
   (``[launch].interval_s``) with ``--takeoff`` for ArduPlane;
 * a recorder: its own MAVLink connection to every autopilot, logging their telemetry
   (``telemetry.csv``, line by line) independently of the companions.
+
+MAVLink signing (unless ``insecure``): each companion signs with its aircraft's passphrase
+from the key directory and, with ArduPlane, gives the autopilot the key before arming
+(``shoal fly``). ArduPilot then refuses unsigned frames on every channel but channel 0
+(``accept_unsigned_callback`` in ArduPilot's ``libraries/GCS_MAVLink/GCS_Signing.cpp``:
+channel 0, USB on a flight controller, SERIAL0 in SITL, always; RADIO_STATUS and RADIO
+everywhere), so the companion is on SERIAL2, never on SERIAL0. The recorder stays on
+SERIAL1 and signs with the same key (the launcher holds every aircraft's key), so its
+stream requests are still taken once signing is on.
 
 At the end it writes ``trajectory.parquet`` (the autopilots' telemetry), ``summary.json``
 (separation recomputed from that telemetry: pair-ticks < r at 10 Hz, in 3D and in the
@@ -53,6 +63,12 @@ GAP_S = 1.0  # no report for longer than this: the aircraft is unobserved there 
 JOIN_TOL_M = 5.0  # joined: first within 5 m of the path after taking control
 PASS_WINDOW_RAD = 0.3  # abreast: within this angle about the path's centre  # "joined": median distance from the path over the last 20 s under shoal
 ARDUPLANE_PORT0 = 5760
+#: TCP ports of ArduPlane SITL instance i: ARDUPLANE_PORT0 + 10 i + offset (SITL's convention:
+#: SERIAL0 +0, SERIAL1 +2, SERIAL2 +3). SERIAL0 is MAVLink channel 0, which ArduPilot accepts
+#: unsigned regardless of the key (GCS_Signing.cpp accept_unsigned_callback), so the companion
+#: must not be there; it is on SERIAL2; the recorder is on SERIAL1, where it always was.
+RECORDER_PORT_OFFSET = 2
+COMPANION_PORT_OFFSET = 3
 BOOT_S = 30.0  # ArduPlane SITL: GPS and EKF ready 16-20 s after boot with five running (its README)
 TAKEOFF_S = 25.0  # from the launch slot to flying under shoal (arming retries, climb to join height)
 AIRBORNE_M = 5.0
@@ -127,7 +143,10 @@ class _Recorder:
     COLUMNS = ("wall_s", "aircraft", "boot_s", "t_s", "lat_deg", "lon_deg", "x_m", "y_m", "z_m", "vx_m_s",
                "vy_m_s", "mode", "armed", "bank_rad")
 
-    def __init__(self, sc, urls: dict[int, str], path: Path, request: bool) -> None:
+    def __init__(self, sc, urls: dict[int, str], path: Path, request: bool,
+                 keys: dict[int, bytes] | None = None) -> None:
+        """``keys``: aircraft id -> MAVLink signing key (the recorder signs its own requests
+        with it, and verifies the telemetry); None: unsigned."""
         from aircraft.companion import Companion, CompanionConfig
 
         ac = sc.aircraft
@@ -143,7 +162,8 @@ class _Recorder:
         self._cfg = lambda aid: CompanionConfig(  # noqa: E731
             url=self.urls[aid], target_system=aid + 1, own_system=250, origin_lat_deg=ac.origin_lat_deg,
             origin_lon_deg=ac.origin_lon_deg, origin_h_m=ac.origin_h_m,
-            telemetry_hz=((33, RECORD_HZ), (30, RECORD_HZ), (2, 1.0)) if request else ())
+            telemetry_hz=((33, RECORD_HZ), (30, RECORD_HZ), (2, 1.0)) if request else (),
+            signing_key=None if keys is None else keys[aid], signing_link_id=1)
         self._Companion = Companion
         self.rows = 0
 
@@ -258,11 +278,11 @@ def run_swarm(sc, out_dir: str | Path, opts: SwarmOptions) -> dict:
     try:
         # ---------------------------------------------------------- autopilots
         if opts.vehicles == "arduplane":
-            busy = [p for i in range(n) for p in (ARDUPLANE_PORT0 + 10 * i, ARDUPLANE_PORT0 + 10 * i + 2)
+            busy = [p for i in range(n) for p in (ARDUPLANE_PORT0 + 10 * i + k for k in (0, 2, 3))
                     if not _port_free(p)]
             if busy:
                 raise SwarmError(f"TCP ports {busy} are in use (another ArduPlane SITL swarm on this machine?): "
-                                 f"instance i needs 5760 + 10 i and 5762 + 10 i")
+                                 f"instance i needs 5760, 5762 and 5763 + 10 i")
             parm = _write_parm(out / "shoal.parm", sc)
             # one time base for every instance: they boot together (SERIAL0 not waiting for its
             # client) from one --start-time, so their SYSTEM_TIME clocks agree (SITL's GPS time
@@ -280,13 +300,19 @@ def run_swarm(sc, out_dir: str | Path, opts: SwarmOptions) -> dict:
                 logs.append(lf)
                 procs[f"arduplane{i}"] = subprocess.Popen(cmd, cwd=wd, stdout=lf, stderr=subprocess.STDOUT,
                                                           stdin=subprocess.DEVNULL, start_new_session=True)
-                urls_fly[i] = f"tcp:127.0.0.1:{ARDUPLANE_PORT0 + 10 * i}"
-                urls_rec[i] = f"tcp:127.0.0.1:{ARDUPLANE_PORT0 + 10 * i + 2}"
+                urls_fly[i] = f"tcp:127.0.0.1:{ARDUPLANE_PORT0 + 10 * i + COMPANION_PORT_OFFSET}"  # SERIAL2
+                urls_rec[i] = f"tcp:127.0.0.1:{ARDUPLANE_PORT0 + 10 * i + RECORDER_PORT_OFFSET}"  # SERIAL1
             say(f"{n} ArduPlane SITL instances starting (speedup {K:g})")
         else:
             for i in range(n):
                 urls_fly[i] = urls_rec[i] = f"udpout:127.0.0.1:{_free_port(socket.SOCK_DGRAM)}"
-        recorder = _Recorder(sc, urls_rec, out / "telemetry.csv", request=opts.vehicles == "arduplane")
+        rec_keys = None
+        if keystore is not None:
+            from comms.mavlink_signing import key_from_passphrase
+
+            rec_keys = {i: key_from_passphrase(keystore.passphrase(i)) for i in range(n)}
+        recorder = _Recorder(sc, urls_rec, out / "telemetry.csv", request=opts.vehicles == "arduplane",
+                             keys=rec_keys)
         fly_cmd = [sys.executable, "-m", "shoal.cli", "fly", str(sc.source)]
         t_last_launch = (n - 1) * la.interval_s
         pending_faults = sorted(opts.faults, key=lambda f: f.after_s)
@@ -312,7 +338,8 @@ def run_swarm(sc, out_dir: str | Path, opts: SwarmOptions) -> dict:
             spec = {"sysid": i + 1, "port": port, "lat": ac.origin_lat_deg, "lon": ac.origin_lon_deg,
                     "h": ac.origin_h_m, "x": float(homes[i, 0]), "y": float(homes[i, 1]),
                     "course_deg": la.heading_deg, "alt": la.join_alt_m + 5.0,
-                    "airspeed": float(_speeds(sc)[i]), "bank_limit_deg": math.degrees(ac.bank_limit_rad)}
+                    "airspeed": float(_speeds(sc)[i]), "bank_limit_deg": math.degrees(ac.bank_limit_rad),
+                    "signing_key_file": None if keystore is None else str(keystore.passphrase_file(i))}
             lf = open(fly_dir / f"vehicle_{i}.log", "w")
             logs.append(lf)
             procs[f"vehicle{i}"] = subprocess.Popen(
@@ -769,7 +796,8 @@ def vehicle_main(spec: dict) -> int:
                         course_rad=float(course_ned_to_enu(math.radians(spec["course_deg"]))), alt_m=spec["alt"],
                         airspeed_m_s=spec["airspeed"], bank_limit_rad=math.radians(spec["bank_limit_deg"]),
                         airspeed_min_m_s=min(16.0, spec["airspeed"]), airspeed_max_m_s=max(28.0, spec["airspeed"]),
-                        start_mode=PlaneMode.FLY_BY_WIRE_B)
+                        start_mode=PlaneMode.FLY_BY_WIRE_B,
+                        signing_key_file=Path(spec["signing_key_file"]) if spec.get("signing_key_file") else None)
     signal.signal(signal.SIGTERM, lambda *_: (_ for _ in ()).throw(KeyboardInterrupt()))
     return main(cfg)
 

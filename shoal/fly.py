@@ -16,7 +16,15 @@ base and their age is known; :mod:`guidance.stale` brings them to the decision t
 
 Lifecycle (safe by default).
 
-1. Connect and wait for the autopilot's heartbeat, position and clock.
+1. Connect and wait for the autopilot's heartbeat, position and clock. With a signing key
+   (``signing_key_file``, or this aircraft's passphrase in ``keys``; not with ``insecure``)
+   every frame the companion sends is signed (MAVLink 2 signing, :mod:`comms.mavlink_signing`),
+   and before anything else the autopilot must sign too: if it does not yet, the companion
+   gives it the key (SETUP_SIGNING with a current timestamp; ArduPilot takes it only while
+   disarmed, so before arming), waits for its HEARTBEAT to arrive correctly signed, and
+   checks that a signed command (MAV_CMD_REQUEST_MESSAGE) gets a signed COMMAND_ACK. From
+   then on unsigned or wrongly signed frames are dropped; an autopilot that is armed and not
+   signing with this key is not flown (exit 3).
 2. Never arms: an aircraft on the ground waits until it is airborne (someone else flew
    it off). Only with ``takeoff`` (for SITL) does the companion set TAKEOFF and arm, at
    its slot of the scenario's launch queue (``[launch]``).
@@ -85,6 +93,8 @@ GAIN_LIMITS = (0.3, 1.5)
 RATE_FILTER = 0.5  # weight of the newest sample in the achieved-rate filter
 
 M_GPI, M_ATT, M_VFR, M_SYS, M_TIME = 33, 30, 74, 1, 2
+M_AUTOPILOT_VERSION = 148
+SIGNED_HEARTBEAT_S = 3.0  # HEARTBEAT is 1 Hz: a signed one within this, or signing is not on
 M_AUTOPILOT_ARDUPILOT = 3  # MAV_AUTOPILOT_ARDUPILOTMEGA
 PLANE_TYPES = (1, 19, 20, 21, 22, 23, 24, 25)  # MAV_TYPE fixed wing and the VTOL planes (common.xml)
 FLY_TELEMETRY_HZ = ((M_GPI, 20.0), (M_ATT, 20.0), (M_VFR, 4.0), (M_SYS, 1.0), (M_TIME, 1.0))
@@ -148,6 +158,23 @@ class FlyConfig:
             raise FlyError(f"at_end must be 'park' or 'handback', got {self.at_end!r}")
         if not 10.0 <= self.rate_hz <= 25.0:
             raise FlyError(f"rate_hz must be 10..25 Hz (ArduPlane drops a target after 3 s), got {self.rate_hz}")
+
+
+def signing_key_of(config: FlyConfig) -> bytes | None:
+    """The MAVLink signing key of a companion: from ``signing_key_file``, else this aircraft's
+    passphrase in ``keys``; None with ``insecure`` or neither given (unsigned)."""
+    from comms.mavlink_signing import SigningError, key_from_file, key_from_passphrase
+
+    if config.insecure:
+        return None
+    try:
+        if config.signing_key_file is not None:
+            return key_from_file(config.signing_key_file)
+        if config.keys is not None:
+            return key_from_passphrase(config.keys.passphrase(config.aid))
+    except SigningError as exc:
+        raise FlyError(f"MAVLink signing key: {exc}") from None
+    return None
 
 
 def _height(v) -> float:
@@ -243,10 +270,12 @@ class Flight:
         self.bank_cmd_limit = float(ac.bank_cmd_limit_rad)
         self.gain = float(ac.turn_gain)
         sysid = config.target_system if config.target_system is not None else self.aid + 1
+        self.signing_key = signing_key_of(config)
         self.companion = Companion(CompanionConfig(
             url=config.autopilot, target_system=sysid, origin_lat_deg=ac.origin_lat_deg,
             origin_lon_deg=ac.origin_lon_deg, origin_h_m=ac.origin_h_m, command_rate_hz=config.rate_hz,
-            telemetry_hz=FLY_TELEMETRY_HZ))
+            telemetry_hz=FLY_TELEMETRY_HZ, signing_key=self.signing_key))
+        self.signing_result: str | None = None  # "already", "set up", or why not
         self.table = NeighbourTable(self.aid)
         self._zenoh_error: str | None = None
         try:
@@ -504,7 +533,48 @@ class Flight:
         if c.view.unix_offset_s is None:
             self._say("the autopilot sends no SYSTEM_TIME with a set clock: states are stamped with this "
                       "computer's clock")
+        if c.signing is not None and not self._secure_link():
+            return
         self._set_phase(Phase.WAITING)
+
+    def _secure_link(self) -> bool:
+        """MAVLink signing before the aircraft is ours (see the module docstring, step 1);
+        False (handed back, exit 3) when the autopilot cannot be made to sign."""
+        c = self.companion
+        t_end = time.monotonic() + SIGNED_HEARTBEAT_S
+        while not c.signing_confirmed and time.monotonic() < t_end and not self._stop.is_set():
+            self._spin(0.05)
+        if c.signing_confirmed:
+            self.signing_result = "already"
+        elif c.view.armed:
+            self.signing_result = "armed, not signing"
+            self._hand_back("the autopilot is armed and does not sign with this aircraft's key; ArduPilot takes "
+                            "SETUP_SIGNING only while disarmed: set signing up on the ground", code=3, send=False)
+            return False
+        else:
+            for _ in range(3):
+                if self._stop.is_set():
+                    break
+                self._say("giving the autopilot the signing key (SETUP_SIGNING)")
+                c.setup_signing()
+                t_end = time.monotonic() + SIGNED_HEARTBEAT_S
+                while not c.signing_confirmed and time.monotonic() < t_end and not self._stop.is_set():
+                    self._spin(0.05)
+                if c.signing_confirmed:
+                    break
+            if not c.signing_confirmed:
+                self.signing_result = "not taken"
+                self._hand_back(self._stop_reason or "the autopilot did not take the signing key (no signed "
+                                "HEARTBEAT after SETUP_SIGNING)", code=3, send=False)
+                return False
+            self.signing_result = "set up"
+        pc = c.command(512, (float(M_AUTOPILOT_VERSION),))  # MAV_CMD_REQUEST_MESSAGE, signed
+        if not (self._command(pc, "signed MAV_CMD_REQUEST_MESSAGE") and pc.ack_signed):
+            self.signing_result = "signed command not acknowledged"
+            self._hand_back(self._stop_reason or "a signed command got no signed COMMAND_ACK", code=3, send=False)
+            return False
+        self._say(f"MAVLink signing: {self.signing_result}; signed commands acknowledged")
+        return True
 
     def _airborne(self) -> bool:
         v = self.companion.view
@@ -851,6 +921,9 @@ class Flight:
             "neighbour_age_p99_ms": float(np.percentile(ages, 99) * 1e3) if ages.size else None,
             "zenoh_received": self.link.received if self.link is not None else None,
             "mavlink": {k: v for k, v in vars(self.companion.counters).items() if isinstance(v, int)},
+            "mavlink_signing": None if self.companion.signing is None else {
+                "result": self.signing_result, "confirmed": self.companion.signing_confirmed,
+                **vars(self.companion.signing.counters)},
         }
         self.summary = summary
         self.log.close()

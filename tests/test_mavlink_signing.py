@@ -401,3 +401,110 @@ def test_a_mavutil_connection_with_setup_signing_flies_the_vehicle_signed(tmp_pa
             assert s.goodsig_count > 50 and s.badsig_count == 0 and s.unsigned_count == 0 and s.reject_count == 0
         finally:
             conn.close()
+
+
+# ------------------------------------------------------------ shoal's companion, end to end
+def _fly_scenario():
+    from shoal import scenario
+
+    return scenario.load(os.path.join(os.path.dirname(__file__), "..", "scenarios", "arduplane_ellipse.toml"))
+
+
+def _fly_vehicle(sc, key_file, armed=True):
+    from comms.frames import course_ned_to_enu
+
+    ac = sc.aircraft
+    return Vehicle(VehicleConfig(port=0, sysid=1, origin_lat_deg=ac.origin_lat_deg, origin_lon_deg=ac.origin_lon_deg,
+                                 origin_h_m=ac.origin_h_m, pos_enu_m=(0.0, 100.0), alt_m=60.0, airspeed_m_s=16.0,
+                                 course_rad=float(course_ned_to_enu(0.0)), bank_limit_rad=math.radians(65.0),
+                                 start_armed=armed, signing_key_file=key_file))
+
+
+def _zenoh(tag):
+    from comms.zenoh_link import ZenohConfig
+
+    return ZenohConfig(prefix=f"shoal/test_signing/{os.getpid()}/{tag}", mode="peer")
+
+
+def test_the_companion_gives_a_disarmed_vehicle_the_key_and_then_flies_signed_only(tmp_path):
+    from aircraft.companion import Companion, CompanionConfig
+    from aircraft.vehicle import RealtimeThread
+
+    with RealtimeThread(Vehicle(VehicleConfig(port=0, sysid=1, start_armed=False))) as rt:
+        v = rt.vehicle
+        with Companion(CompanionConfig(vehicle=v.address, target_system=1, signing_key=KEY)) as c:
+            assert c.spin(5.0, until=lambda c: c.view.heard)
+            assert not c.signing_confirmed and v.signing is None
+            c.setup_signing()
+            assert c.spin(5.0, until=lambda c: c.signing_confirmed)  # the vehicle's heartbeat, signed
+            assert v.signing is not None and v.signing.key == KEY
+            pc = c.set_mode(PlaneMode.LOITER)
+            assert c.spin(3.0, until=lambda c: pc.done) and pc.accepted and pc.ack_signed
+            # the companion now drops unsigned frames that claim to be the vehicle
+            rogue = RawGcs(c.link.address, sysid=1, compid=1)
+            try:
+                n0 = c.counters.heartbeats_rx
+                for _ in range(5):
+                    rogue.send(mavlink2.MAVLink_heartbeat_message(1, 3, 0x81, 0, 4, 3))  # "armed, MANUAL"
+                c.spin(0.5)
+                assert c.signing.counters.unsigned_refused >= 5 and c.view.mode is PlaneMode.LOITER
+                assert c.counters.heartbeats_rx - n0 <= 1
+            finally:
+                rogue.close()
+        assert v.counters.setup_signing_accepted == 1 and v.counters.signed_rx >= 2  # the mode command at least
+        assert v.counters.unsigned_refused == 0 and v.counters.bad_signature == 0
+
+
+def test_shoal_fly_and_a_signing_vehicle_fly_signed_end_to_end(tmp_path):
+    from aircraft.vehicle import RealtimeThread
+    from shoal.fly import FlyConfig, Flight, Phase
+
+    sc = _fly_scenario()
+    kf = write_passphrase_file(tmp_path / "aircraft-0.passphrase", PASSPHRASE)
+    with RealtimeThread(_fly_vehicle(sc, kf)) as rt:
+        v = rt.vehicle
+        f = Flight(sc, FlyConfig(aid=0, autopilot=f"udpout:127.0.0.1:{v.address[1]}", zenoh=_zenoh("e2e"),
+                                 take_control=True, duration_s=60.0, signing_key_file=kf, out=tmp_path))
+        import threading
+
+        th = threading.Thread(target=f.run)
+        th.start()
+        try:
+            t_end = time.monotonic() + 40.0
+            while f.phase is not Phase.FLYING and time.monotonic() < t_end and th.is_alive():
+                time.sleep(0.1)
+            assert f.phase is Phase.FLYING, f.reason
+            time.sleep(3.0)
+            assert v.plane_mode is PlaneMode.GUIDED and v.counters.attitude_targets_applied > 30
+            assert f.signing_result == "already" and f.companion.signing_confirmed
+            vc = v.counters
+            assert vc.signed_rx > 50 and vc.unsigned_refused == 0 and vc.bad_signature == 0 and vc.replayed == 0
+            cs = f.companion.signing.counters
+            assert cs.signed_accepted > 50 and cs.refused == 0 and cs.signed_sent > 50
+        finally:
+            f.request_stop("test over")
+            th.join(15.0)
+        assert not th.is_alive()
+    import json
+
+    s = json.loads((tmp_path / "fly_0.json").read_text())
+    assert s["mavlink_signing"]["confirmed"] and s["mavlink_signing"]["result"] == "already"
+    assert s["handback_accepted"]  # the signed hand-back command was acknowledged
+
+
+def test_shoal_fly_with_the_wrong_key_does_not_fly_an_armed_vehicle(tmp_path):
+    from aircraft.vehicle import RealtimeThread
+    from shoal.fly import FlyConfig, Flight
+
+    sc = _fly_scenario()
+    kf = write_passphrase_file(tmp_path / "aircraft-0.passphrase", PASSPHRASE)
+    wrong = write_passphrase_file(tmp_path / "other.passphrase", "not-the-key")
+    with RealtimeThread(_fly_vehicle(sc, kf)) as rt:
+        v = rt.vehicle
+        # the vehicle refuses everything the companion sends, so it never becomes a peer: the
+        # companion hears nothing and gives up
+        f = Flight(sc, FlyConfig(aid=0, autopilot=f"udpout:127.0.0.1:{v.address[1]}", zenoh=_zenoh("wrong"),
+                                 take_control=True, duration_s=30.0, connect_timeout_s=4.0, signing_key_file=wrong))
+        assert f.run() == 3 and "no autopilot heard" in f.reason
+        assert v.plane_mode is PlaneMode.FLY_BY_WIRE_B and v.counters.bad_signature > 0
+        assert v.counters.commands_rx == 0
