@@ -633,6 +633,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="send an arm command before setting the mode (default: none; the aircraft is "
                         "expected to be flying, armed, already)")
     p.add_argument("--duration", type=float, default=10.0, help="seconds of streaming")
+    p.add_argument("--signing-key", default=None, metavar="FILE",
+                   help="sign every frame with the MAVLink 2 key of the passphrase in FILE (mode 0600; "
+                        "the key is its SHA-256, as MAVProxy's 'signing setup')")
     return p
 
 
@@ -640,11 +643,13 @@ def cli(argv: list[str] | None = None) -> int:
     parser = build_parser()
     a = parser.parse_args(argv)
     try:
+        from comms.mavlink_signing import key_from_file
+
         config = CompanionConfig(
             vehicle=None if a.listen is not None else a.vehicle,
             listen=a.listen if a.listen is not None else ("0.0.0.0", 0),
             target_system=a.sysid, origin_lat_deg=a.lat, origin_lon_deg=a.lon, origin_h_m=a.origin_alt,
-            command_rate_hz=a.rate)
+            command_rate_hz=a.rate, signing_key=None if a.signing_key is None else key_from_file(a.signing_key))
         mode = PlaneMode.parse(a.mode)
     except (ValueError, CommsError) as exc:
         parser.error(str(exc))

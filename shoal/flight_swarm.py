@@ -570,7 +570,8 @@ def analyse(sc, out: Path, *, n: int, wall_s: float, cpu: dict, opts: SwarmOptio
                     "latency_p50_ms": j.get("latency_p50_ms"), "latency_p99_ms": j.get("latency_p99_ms"),
                     "turn_error_median_deg_s": j.get("turn_error_median_deg_s"),
                     "turn_error_p95_deg_s": j.get("turn_error_p95_deg_s"),
-                    "median_path_distance_end_m": joined, "join_time_s": join_s})
+                    "median_path_distance_end_m": joined, "join_time_s": join_s,
+                    "mavlink_signing": j.get("mavlink_signing")})
     ov = overtakes(tel, sc, out, n)
     # the autopilots' own clocks against the recorder's: do they keep up (speedup x real time)?
     rtf = []

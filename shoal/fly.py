@@ -923,7 +923,7 @@ class Flight:
             "mavlink": {k: v for k, v in vars(self.companion.counters).items() if isinstance(v, int)},
             "mavlink_signing": None if self.companion.signing is None else {
                 "result": self.signing_result, "confirmed": self.companion.signing_confirmed,
-                **vars(self.companion.signing.counters)},
+                "refused": self.companion.signing.counters.refused, **vars(self.companion.signing.counters)},
         }
         self.summary = summary
         self.log.close()

@@ -206,6 +206,8 @@ def test_three_shoal_vehicles_fly_as_a_swarm_of_three_fly_processes_in_real_time
     for a in s["aircraft"]:
         assert a["exit_code"] == 0 and "end time" in a["reason"], a
         assert a["join_time_s"] is not None and a["join_time_s"] < 75.0, a  # reached the path
+        sig = a["mavlink_signing"]  # keys made in OUT/keys: each vehicle has its passphrase, all signed
+        assert sig["confirmed"] and sig["result"] == "already" and sig["refused"] == 0, sig
         assert a["latency_p99_ms"] is not None and a["turn_error_p95_deg_s"] is not None
     # the slowest is overtaken, never overtakes: it ends on the path (the others may be passing outside)
     assert s["aircraft"][0]["median_path_distance_end_m"] < 10.0, s["aircraft"][0]

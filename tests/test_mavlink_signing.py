@@ -206,6 +206,8 @@ class RawGcs:
                 data = self.sock.recv(65535)
             except BlockingIOError:
                 return new
+            except ConnectionRefusedError:  # an earlier datagram found no one listening yet
+                continue
             signed = len(data) > 2 and data[0] == 0xFD and data[2] & 1
             for m in self.rx.parse_buffer(data) or []:
                 if m.get_type() == "BAD_DATA":
@@ -368,6 +370,47 @@ def test_a_bad_key_file_stops_the_vehicle_saying_why(tmp_path):
         Vehicle(VehicleConfig(port=0, signing_key_file=p))
 
 
+def test_the_vehicle_command_line_takes_a_signing_key_file(tmp_path):
+    import subprocess
+    import sys
+
+    kf = write_passphrase_file(tmp_path / "k.passphrase", PASSPHRASE)
+    probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    probe.bind(("127.0.0.1", 0))
+    port = probe.getsockname()[1]
+    probe.close()
+    p = subprocess.Popen([sys.executable, "-m", "aircraft.vehicle", "--sysid", "3", "--port", str(port),
+                          "--signing-key", str(kf), "--duration", "25"], stderr=subprocess.PIPE, text=True)
+    gcs = RawGcs(("127.0.0.1", port), read_key=KEY)
+    try:
+        def wait(pred, seconds):
+            t_end = time.monotonic() + seconds
+            while time.monotonic() < t_end:
+                for m in gcs.drain():
+                    if pred(m):
+                        return m
+                time.sleep(0.02)
+            return None
+
+        heard = None
+        t_end = time.monotonic() + 15.0
+        while heard is None and time.monotonic() < t_end:  # the process starts (JSBSim) ...
+            gcs.send(mavlink2.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3), key=KEY)
+            heard = wait(lambda m: m.get_type() == "HEARTBEAT", 0.5)
+        assert heard is not None and heard.get_signed()
+        gcs.send(set_mode_msg(mode=12))  # unsigned: no answer
+        assert wait(is_ack, 1.5) is None
+        gcs.send(set_mode_msg(mode=12), key=KEY)
+        ack = wait(is_ack, 2.0)
+        assert ack is not None and ack.result == ML.MAV_RESULT_ACCEPTED and ack.get_signed()
+        assert gcs.unsigned_rx == 0
+    finally:
+        gcs.close()
+        p.send_signal(2)  # SIGINT: the vehicle stops and prints its counters
+        _, err = p.communicate(timeout=20)
+    assert "MAVLink signing on" in err and "unsigned refused 1" in err, err
+
+
 # --------------------------------------------------------- MAVProxy's way: mavutil + setup_signing
 def test_a_mavutil_connection_with_setup_signing_flies_the_vehicle_signed(tmp_path, monkeypatch):
     """What MAVProxy's ``signing key PASSPHRASE`` does to its links: setup_signing(key,
@@ -489,6 +532,7 @@ def test_shoal_fly_and_a_signing_vehicle_fly_signed_end_to_end(tmp_path):
 
     s = json.loads((tmp_path / "fly_0.json").read_text())
     assert s["mavlink_signing"]["confirmed"] and s["mavlink_signing"]["result"] == "already"
+    assert s["mavlink_signing"]["refused"] == 0 and s["mavlink_signing"]["signed_accepted"] > 50
     assert s["handback_accepted"]  # the signed hand-back command was acknowledged
 
 
@@ -508,3 +552,93 @@ def test_shoal_fly_with_the_wrong_key_does_not_fly_an_armed_vehicle(tmp_path):
         assert f.run() == 3 and "no autopilot heard" in f.reason
         assert v.plane_mode is PlaneMode.FLY_BY_WIRE_B and v.counters.bad_signature > 0
         assert v.counters.commands_rx == 0
+
+
+# --------------------------------------------------------------------- ArduPlane SITL
+ARDUPLANE = os.environ.get("SHOAL_ARDUPLANE")
+
+
+@pytest.mark.skipif(not ARDUPLANE, reason="SHOAL_ARDUPLANE is not set: no ArduPlane SITL binary to set up "
+                    "signing on (.ci/run sets it to ../shared/ardupilot/arduplane when that file exists)")
+def test_shoal_fly_sets_up_signing_on_arduplane_flies_signed_and_an_unsigned_mode_change_is_refused(tmp_path):
+    """One ArduPlane SITL instance, ports as ``shoal swarm`` lays them out (the companion on
+    SERIAL2 tcp:5763, not on SERIAL0 = channel 0, which ArduPilot accepts unsigned):
+    ``shoal fly --takeoff`` gives the disarmed autopilot its key (SETUP_SIGNING), takes off
+    and joins signed; an unsigned DO_SET_MODE sent down the companion's own TCP connection is
+    then refused (no ACK, the mode stays GUIDED); the signed hand-back is accepted."""
+    import subprocess
+    import threading
+
+    from shoal import scenario
+    from shoal.flight_swarm import ARDUPLANE_PORT0, COMPANION_PORT_OFFSET, _port_free, _write_parm
+    from shoal.fly import FlyConfig, Flight, Phase
+    from fdm.geo import GeoOrigin, enu_to_geodetic
+
+    busy = [p for p in (ARDUPLANE_PORT0, ARDUPLANE_PORT0 + 2, ARDUPLANE_PORT0 + 3) if not _port_free(p)]
+    assert not busy, f"TCP ports {busy} in use: another ArduPlane SITL on this machine?"
+    src = os.path.join(os.path.dirname(__file__), "..", "scenarios", "arduplane_ellipse.toml")
+    p = tmp_path / "one.toml"
+    p.write_text(open(src).read().replace("count = 5", "count = 1"))
+    sc = scenario.load(p)
+    ac, la = sc.aircraft, sc.launch
+    home = la.home_enu(1)[0]
+    lat, lon, _ = enu_to_geodetic(home[0], home[1], 0.0, GeoOrigin(ac.origin_lat_deg, ac.origin_lon_deg,
+                                                                      ac.origin_h_m))
+    binary = os.path.abspath(ARDUPLANE)
+    parm = _write_parm(tmp_path / "shoal.parm", sc)
+    defaults = ",".join(str(x) for x in (os.path.join(os.path.dirname(binary), "plane.parm"), parm)
+                        if os.path.exists(x))
+    wd = tmp_path / "ardupilot"
+    wd.mkdir()
+    log_f = open(wd / "arduplane.log", "w")
+    ap = subprocess.Popen([binary, "--model", "plane", "--speedup", "1", "-I", "0", "--defaults", defaults,
+                           "--sysid", "1", "-w", "--serial0", "tcp:0", "--start-time", str(int(time.time())),
+                           "--home", f"{float(lat):.7f},{float(lon):.7f},{ac.origin_h_m:g},{la.heading_deg % 360:g}"],
+                          cwd=wd, stdout=log_f, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                          start_new_session=True)
+    kf = write_passphrase_file(tmp_path / "aircraft-0.passphrase", PASSPHRASE)
+    f = th = None
+    try:
+        time.sleep(2.0)  # the TCP ports open
+        f = Flight(sc, FlyConfig(aid=0, autopilot=f"tcp:127.0.0.1:{ARDUPLANE_PORT0 + COMPANION_PORT_OFFSET}",
+                                 zenoh=_zenoh("arduplane"), takeoff=True, duration_s=240.0, signing_key_file=kf,
+                                 out=tmp_path, connect_timeout_s=60.0))
+        th = threading.Thread(target=f.run)
+        th.start()
+        t_end = time.monotonic() + 150.0
+        while f.phase is not Phase.FLYING and time.monotonic() < t_end and th.is_alive():
+            time.sleep(0.2)
+        assert f.phase is Phase.FLYING, f.reason
+        c = f.companion
+        assert f.signing_result == "set up" and c.signing_confirmed and c.counters.setup_signing_sent >= 1
+        time.sleep(2.0)
+        st = c.signing.counters.snapshot()
+        assert st.signed_accepted > 100 and c.view.mode is PlaneMode.GUIDED
+        # an unsigned mode change on the companion's channel (its own TCP connection)
+        n_acks = len(c.acks)
+        mav = mavlink2.MAVLink(None, 255, 191)
+        frame = bytes(mavlink2.MAVLink_command_long_message(
+            1, 1, ML.MAV_CMD_DO_SET_MODE, 0, ML.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 12, 0, 0, 0, 0, 0).pack(mav))
+        legacy = bytes(mavlink2.MAVLink_set_mode_message(1, ML.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 12).pack(mav))
+        for _ in range(3):
+            c.link._sock.sendall(frame + legacy)
+            time.sleep(0.3)
+        time.sleep(3.0)
+        assert f.phase is Phase.FLYING and c.view.mode is PlaneMode.GUIDED, (f.phase, c.view.mode, f.reason)
+        assert not any(a.command in (ML.MAV_CMD_DO_SET_MODE, 11) for a in list(c.acks)[n_acks:])
+        # ArduPlane's frames stay signed and verify: nothing let in unsigned since signing was set up
+        st2 = c.signing.counters
+        assert st2.signed_accepted > st.signed_accepted + 50 and st2.let_in == st.let_in and st2.refused == 0
+        assert c.view.heartbeat_time_s is not None and c.time_s - c.view.heartbeat_time_s < 2.0
+    finally:
+        if f is not None:
+            f.request_stop("test over")
+        if th is not None:
+            th.join(20.0)
+        ap.terminate()
+        try:
+            ap.wait(10.0)
+        except subprocess.TimeoutExpired:
+            ap.kill()
+        log_f.close()
+    assert f.handback_accepted and f.handback_mode == "RTL"  # the signed hand-back was accepted
