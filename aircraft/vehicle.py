@@ -96,12 +96,6 @@ from comms.frames import (
     wrap_pi,
 )
 from comms.mavlink_link import LinkCounters, UdpLink, parse_host_port
-from comms.mavlink_signing import (
-    NEW_STREAM_LAG,
-    SigningConfig,
-    SigningState,
-    key_from_file,
-)
 from comms.mavlink_messages import (
     Attitude,
     AutopilotVersion,
@@ -126,6 +120,12 @@ from comms.mavlink_messages import (
     SysStatus,
     SystemTime,
     VfrHud,
+)
+from comms.mavlink_signing import (
+    NEW_STREAM_LAG,
+    SigningConfig,
+    SigningState,
+    key_from_file,
 )
 from fdm.geo import GeoOrigin, geodetic_to_enu
 from guidance import gvf, wind

@@ -247,6 +247,9 @@ def test_three_arduplanes_take_off_join_orbit_and_survive_a_killed_companion_and
     assert all(a["join_time_s"] is not None for a in (a1, a2)), (a1, a2)
     assert a1["exit_code"] is None  # killed: no report of its own
     assert a2["exit_code"] == 3 and a2["reason"].startswith("Zenoh lost"), a2
+    for a in (a0, a2):  # each companion gave its disarmed ArduPlane the key, then flew signed
+        sig = a["mavlink_signing"]
+        assert sig["result"] == "set up" and sig["confirmed"] and sig["refused"] == 0, sig
     # the killed companion's aircraft: ArduPlane stays in GUIDED and heads for the park point
     d1 = tel[1]
     assert d1["mode"][-1] == "GUIDED"

@@ -14,7 +14,6 @@ import contextlib
 import math
 import os
 import socket
-import struct
 import time
 
 import pytest
@@ -51,13 +50,15 @@ def now_ts() -> int:
     return timestamp_from_unix(time.time())
 
 
-def hb_frame(mav, sysid_src=None) -> bytes:
+def hb_frame(mav) -> bytes:
     return bytes(mavlink2.MAVLink_heartbeat_message(ML.MAV_TYPE_GCS, ML.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3).pack(mav))
 
 
 # ------------------------------------------------------------------ key and timestamps
 def test_the_key_of_a_passphrase_is_mavproxys():
-    from MAVProxy.modules.mavproxy_signing import SigningModule
+    mod = pytest.importorskip("MAVProxy.modules.mavproxy_signing",
+                              reason="MAVProxy is not installed (the Makefile installs it for the tests)")
+    SigningModule = mod.SigningModule
 
     for phrase in (PASSPHRASE, "a", "correct horse battery staple"):
         # MAVProxy's own method (it uses nothing of the module's state)
