@@ -38,7 +38,8 @@ import struct
 import threading
 import time
 from collections import deque
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+from pathlib import Path
 from typing import Callable
 
 from comms.neighbour_msg import NeighbourState, from_wire, to_wire
@@ -73,8 +74,39 @@ def latency_quantile(hist, q: float) -> float:
 
 
 @dataclass(frozen=True)
+class TlsIdentity:
+    """One Zenoh identity for mutual TLS: the swarm's CA certificate and this session's
+    certificate (its common name is the identity the router's access control sees) and
+    private key, PEM files (``shoal keys`` writes them, see :mod:`shoal.keys`)."""
+
+    ca_pem: Path
+    cert_pem: Path
+    key_pem: Path
+
+    def __post_init__(self) -> None:
+        for label, p in (("CA certificate", self.ca_pem), ("certificate", self.cert_pem),
+                         ("private key", self.key_pem)):
+            if not Path(p).is_file():
+                raise ValueError(f"zenoh TLS {label} {str(p)!r} is not a file")
+
+    @classmethod
+    def from_store(cls, store, name: str) -> "TlsIdentity":
+        """Identity ``name`` ("launcher", "aircraft-K") of a key store (:class:`shoal.keys.KeyStore`)."""
+        return cls(Path(store.zenoh_ca()), Path(store.zenoh_cert(name)), Path(store.zenoh_key(name)))
+
+
+@dataclass(frozen=True)
 class ZenohConfig:
-    """How a companion joins the swarm's Zenoh network."""
+    """How a companion joins the swarm's Zenoh network.
+
+    ``tls``: None is the open lab set-up (tcp, anyone on the network may join and say
+    anything). With an identity every endpoint must be ``tls/HOST:PORT``, only the tls
+    protocol is enabled (``transport/link/protocols``), the session presents its
+    certificate and checks the other side's against the CA (mutual TLS:
+    ``transport/link/tls/enable_mtls``; a connecting session also checks the router's
+    name against its certificate, ``verify_name_on_connect``). ``acl_json``: a router's
+    ``access_control`` section as JSON text (:func:`comms.zenoh_acl.swarm_acl_json`).
+    """
 
     prefix: str = "shoal/swarm"
     mode: str = "peer"  # "peer" or "client" (through a router)
@@ -82,6 +114,8 @@ class ZenohConfig:
     connect: tuple[str, ...] = ()
     multicast_scouting: bool = False
     lease_ms: int = 2000  # liveliness: a silent session is declared lost after this
+    tls: TlsIdentity | None = None
+    acl_json: str | None = None
 
     def __post_init__(self) -> None:
         if self.mode not in ("peer", "client", "router"):
@@ -90,6 +124,24 @@ class ZenohConfig:
             raise ValueError(f"zenoh prefix {self.prefix!r} must be a plain key expression")
         if self.lease_ms < 100:
             raise ValueError(f"lease_ms must be >= 100, got {self.lease_ms}")
+        if self.tls is not None:
+            plain = [e for e in (*self.listen, *self.connect) if not e.startswith("tls/")]
+            if plain:
+                raise ValueError(f"a secured Zenoh session takes tls/HOST:PORT endpoints only, got {plain}")
+            if self.multicast_scouting:
+                raise ValueError("a secured Zenoh session does not scout (give the router's tls endpoint)")
+        if self.acl_json is not None:
+            if self.tls is None:
+                raise ValueError("access control needs TLS identities (tls=...): without them the router "
+                                 "cannot tell who is who")
+            json.loads(self.acl_json)
+
+    @property
+    def secured(self) -> bool:
+        return self.tls is not None
+
+    def with_identity(self, tls: TlsIdentity | None, acl_json: str | None = None) -> "ZenohConfig":
+        return replace(self, tls=tls, acl_json=acl_json)
 
     def to_zenoh(self):
         import zenoh
@@ -100,6 +152,19 @@ class ZenohConfig:
         c.insert_json5("listen/endpoints", json.dumps(list(self.listen)))
         c.insert_json5("connect/endpoints", json.dumps(list(self.connect)))
         c.insert_json5("transport/link/tx/lease", json.dumps(self.lease_ms))
+        if self.tls is not None:
+            t = self.tls
+            # key names: eclipse-zenoh 1.10 DEFAULT_CONFIG.json5, transport/link/tls
+            tls = {"root_ca_certificate": str(t.ca_pem), "enable_mtls": True, "verify_name_on_connect": True,
+                   "connect_certificate": str(t.cert_pem), "connect_private_key": str(t.key_pem),
+                   "close_link_on_expiration": True}
+            if self.listen:
+                tls.update(listen_certificate=str(t.cert_pem), listen_private_key=str(t.key_pem))
+            c.insert_json5("transport/link/tls", json.dumps(tls))
+            c.insert_json5("transport/link/protocols", json.dumps(["tls"]))
+            c.insert_json5("scouting/gossip/enabled", json.dumps(False))
+        if self.acl_json is not None:
+            c.insert_json5("access_control", self.acl_json)
         return c
 
 
@@ -224,7 +289,8 @@ class NeighbourLink:
         return got
 
     def _on_sample(self, sample) -> None:
-        if Keys.id_of(str(sample.key_expr)) == self.aircraft_id:
+        sender = Keys.id_of(str(sample.key_expr))
+        if sender == self.aircraft_id:
             return  # our own publication echoed back
         self.received += 1
         att = sample.attachment
@@ -232,7 +298,9 @@ class NeighbourLink:
             raw = att.to_bytes()
             if len(raw) == _WALL.size:
                 self.latency_hist[latency_bin((time.time_ns() - _WALL.unpack(raw)[0]) * 1e-9)] += 1
-        self.table.feed(sample.payload.to_bytes(), self._clock())
+        # the key names the sender (the router's access control ties it to the sender's
+        # certificate): a payload claiming another aircraft is dropped (sender_mismatch)
+        self.table.feed(sample.payload.to_bytes(), self._clock(), sender=sender if sender is not None else -1)
 
     def _on_alive(self, sample) -> None:
         aid = Keys.id_of(str(sample.key_expr))
@@ -292,7 +360,11 @@ class NeighbourLink:
                 return
             data = ok.payload.to_bytes()
             self.fetched += 1
-            self.table.feed(data, self._clock())
+            # a reply must come on the asked aircraft's own history key, about that aircraft
+            if Keys.id_of(str(ok.key_expr)) != aircraft_id:
+                self.table.feed(data, self._clock(), sender=-1)
+                return
+            self.table.feed(data, self._clock(), sender=aircraft_id)
 
         self._session.get(sel, on_reply, timeout=timeout_s)
 
