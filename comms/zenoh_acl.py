@@ -124,3 +124,15 @@ def swarm_acl_json(prefix: str, aircraft_ids: Iterable[int], participants: Mappi
                    launcher: str = LAUNCHER) -> str:
     """:func:`swarm_acl` as the JSON text :class:`comms.zenoh_link.ZenohConfig` carries."""
     return json.dumps(swarm_acl(prefix, aircraft_ids, participants, launcher), sort_keys=True)
+
+
+def secured_router(prefix: str, endpoint: str, store, aircraft_ids: Iterable[int],
+                   participants: Mapping[str, str] | None = None, lease_ms: int = 2000):
+    """The :class:`comms.zenoh_link.ZenohConfig` of a swarm's router: listening on the TLS
+    ``endpoint`` (``tls/HOST:PORT``) with the launcher's identity from key store ``store``
+    (:class:`shoal.keys.KeyStore`), mutual TLS, and :func:`swarm_acl` for the roster."""
+    from comms.zenoh_link import TlsIdentity, ZenohConfig
+
+    return ZenohConfig(prefix=prefix, mode="router", listen=(endpoint,), lease_ms=lease_ms,
+                       tls=TlsIdentity.from_store(store, LAUNCHER),
+                       acl_json=swarm_acl_json(prefix, aircraft_ids, participants))

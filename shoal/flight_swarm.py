@@ -242,7 +242,9 @@ def run_swarm(sc, out_dir: str | Path, opts: SwarmOptions) -> dict:
     duration = float(opts.duration_s if opts.duration_s is not None else sc.duration_s)
     K = float(opts.speedup)
     prefix = f"shoal/swarm{os.getpid()}"
-    router = f"tcp/127.0.0.1:{_free_port()}"
+    # secured (default): TLS with mutual authentication, the launcher's identity, and the
+    # swarm's access control (comms/zenoh_acl.py); --insecure: today's open tcp
+    router = f"{'tcp' if keystore is None else 'tls'}/127.0.0.1:{_free_port()}"
     say = (lambda s: sys.stderr.write(f"[swarm] {s}\n")) if opts.progress else (lambda s: None)  # noqa: E731
     procs: dict[str, subprocess.Popen] = {}
     logs = []
@@ -251,7 +253,13 @@ def run_swarm(sc, out_dir: str | Path, opts: SwarmOptions) -> dict:
     urls_rec: dict[int, str] = {}
     env = dict(os.environ)
     env.setdefault("PYTHONUNBUFFERED", "1")
-    session = zenoh.open(ZenohConfig(prefix=prefix, mode="router", listen=(router,)).to_zenoh())
+    if keystore is None:
+        hub_cfg = ZenohConfig(prefix=prefix, mode="router", listen=(router,))
+    else:
+        from comms.zenoh_acl import secured_router
+
+        hub_cfg = secured_router(prefix, router, keystore, range(n))
+    session = zenoh.open(hub_cfg.to_zenoh())
     epoch = int(time.time())  # the swarm's time base at the first launch slot is epoch + BOOT_S
     recorder = None
     summary: dict = {}
@@ -412,6 +420,7 @@ def run_swarm(sc, out_dir: str | Path, opts: SwarmOptions) -> dict:
         session.close()
     summary = analyse(sc, out, n=n, wall_s=wall, cpu=cpu, opts=opts, t_last_launch=t_last_launch,
                       duration_s=duration, died=died)
+    summary["zenoh_security"] = "insecure" if keystore is None else "mtls+acl"
     if opts.plots:
         summary["plots"] = [str(p) for p in plot_swarm(sc, out)]
     tmp = out / "summary.json.tmp"

@@ -64,7 +64,7 @@ import signal
 import sys
 import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -136,6 +136,9 @@ class FlyConfig:
     keys: KeyStore | None = None  # the swarm's key directory (shoal keys): Zenoh TLS identity, passphrase
     signing_key_file: Path | None = None  # MAVLink signing passphrase file (default: keys' for this id)
     insecure: bool = False  # lab use: no Zenoh TLS/ACL and no MAVLink signing (a warning is printed)
+    #: neighbour states whose time is further than this from the swarm's time base now are
+    #: dropped (comms.neighbour_table.Plausibility.time_window_s), s
+    neighbour_window_s: float = 10.0
 
     def __post_init__(self) -> None:
         if self.handback not in (PlaneMode.RTL, PlaneMode.LOITER):
@@ -148,6 +151,28 @@ class FlyConfig:
             raise FlyError(f"at_end must be 'park' or 'handback', got {self.at_end!r}")
         if not 10.0 <= self.rate_hz <= 25.0:
             raise FlyError(f"rate_hz must be 10..25 Hz (ArduPlane drops a target after 3 s), got {self.rate_hz}")
+        if not (self.neighbour_window_s > 0 and math.isfinite(self.neighbour_window_s)):
+            raise FlyError(f"neighbour_window_s must be a finite time > 0, got {self.neighbour_window_s}")
+
+
+def secured_client(z: ZenohConfig, keys: KeyStore, aid: int) -> ZenohConfig:
+    """``z`` with aircraft ``aid``'s TLS identity from ``keys``: the router's endpoints must be
+    ``tls/HOST:PORT`` (a secured companion neither scouts nor speaks plain tcp)."""
+    from comms.zenoh_link import TlsIdentity
+    from shoal.keys import aircraft_name
+
+    if not z.connect:
+        raise FlyError("secured Zenoh needs the router's endpoint: --zenoh tls/HOST:PORT (or --insecure for "
+                       "peer discovery on an open lab network)")
+    plain = [e for e in z.connect if not e.startswith("tls/")]
+    if plain:
+        raise FlyError(f"--zenoh {plain[0]}: with --keys the router is reached over TLS (tls/HOST:PORT); "
+                       f"plain endpoints need --insecure")
+    try:
+        ident = TlsIdentity.from_store(keys, aircraft_name(aid))
+    except ValueError as exc:
+        raise FlyError(f"{keys.root}: no Zenoh identity for aircraft {aid}: {exc}") from None
+    return replace(z, tls=ident, acl_json=None)
 
 
 def _height(v) -> float:
@@ -222,7 +247,7 @@ class Flight:
 
     def __init__(self, sc, config: FlyConfig) -> None:
         from aircraft.companion import Companion, CompanionConfig
-        from comms.neighbour_table import NeighbourTable
+        from comms.neighbour_table import NeighbourTable, Plausibility
         from comms.zenoh_link import NeighbourLink
         from guidance.stale import StaleSpec
         from shoal.swarm import GuidanceCore, SwarmSpec
@@ -247,10 +272,17 @@ class Flight:
             url=config.autopilot, target_system=sysid, origin_lat_deg=ac.origin_lat_deg,
             origin_lon_deg=ac.origin_lon_deg, origin_h_m=ac.origin_h_m, command_rate_hz=config.rate_hz,
             telemetry_hz=FLY_TELEMETRY_HZ))
-        self.table = NeighbourTable(self.aid)
+        # plausibility of what neighbours send (docs: comms/neighbour_table.py): the roster, UTC within
+        # the window, parked = on the ground (not armed, below 5 m): no more than walking speed
+        self.table = NeighbourTable(self.aid, plausibility=Plausibility(
+            roster=frozenset(range(n)), time_window_s=config.neighbour_window_s, parked_max_speed_m_s=3.0,
+            max_seq_rate_hz=5.0 * 20.0))
         self._zenoh_error: str | None = None
+        zcfg = config.zenoh
+        if config.keys is not None:
+            zcfg = secured_client(zcfg, config.keys, config.aid)
         try:
-            self.link = NeighbourLink(config.zenoh, self.aid, self.table, cell_m=None, clock=self._now_unix)
+            self.link = NeighbourLink(zcfg, self.aid, self.table, cell_m=None, clock=self._now_unix)
         except Exception as exc:
             self.companion.close()
             raise FlyError(f"cannot open the Zenoh session ({config.zenoh.mode}, connect "

@@ -248,6 +248,42 @@ def decide_from_pairs(core, aid: int, own: OwnState, pairs) -> CompanionDecision
 
 # ---------------------------------------------------------------------- launcher
 
+def _sitl_keys(out: Path, n: int, keys: Path | None, router_endpoint: str | None):
+    """The key store of a secured SITL run: ``keys`` (checked), else OUT/keys (made now, or
+    the one an earlier run into ``out`` made, if it holds every identity needed). The
+    router's host goes into the certificates' names when it is not loopback."""
+    from shoal.keys import KeyMaterialError, aircraft_name, create_keys, open_keys
+
+    def complete(ks) -> bool:
+        return all(ks.zenoh_cert(nm).is_file() for nm in ["launcher", *(aircraft_name(i) for i in range(n))])
+
+    if keys is not None:
+        ks = open_keys(keys)
+        if not complete(ks):
+            raise KeyMaterialError(f"{keys}: no Zenoh identity for some of aircraft 0..{n - 1} "
+                                   f"(make them with `shoal keys {keys} --aircraft {n} --force`)")
+        return ks
+    root = out / "keys"
+    if (root / "zenoh" / "ca.pem").is_file():
+        ks = open_keys(root)
+        if complete(ks):
+            return ks
+    host = ()
+    if router_endpoint:
+        h = router_endpoint.split("/", 1)[-1].rsplit(":", 1)[0].strip("[]")
+        host = () if h in ("127.0.0.1", "localhost") else (h,)
+    return create_keys(root, range(n), hosts=host, force=root.exists())
+
+
+def _host_tls(keystore, ids: list[int]) -> dict:
+    """Per aircraft of a host: its TLS identity's files (CA, certificate, key), so a host on
+    another machine needs only its own aircraft's."""
+    from shoal.keys import aircraft_name
+
+    return {str(a): [str(keystore.zenoh_ca()), str(keystore.zenoh_cert(aircraft_name(a))),
+                     str(keystore.zenoh_key(aircraft_name(a)))] for a in ids}
+
+
 def run_sitl(sc: Scenario, out_dir: str | Path, *, hosts: int = 2, tick_timeout_s: float = 60.0,
              progress=None, on_tick=None, router_endpoint: str | None = None,
              host_prefixes: list[list[str]] | None = None, realtime: bool = False,
@@ -294,7 +330,8 @@ def run_sitl(sc: Scenario, out_dir: str | Path, *, hosts: int = 2, tick_timeout_
     _, _, active, ships = initial_states(sc, spec, sc.path.build())
     hosts = max(1, min(int(hosts), n))
     prefix = f"shoal/sitl{os.getpid()}_{int(time.time() * 1000) % 1_000_000}"
-    router = router_endpoint or f"tcp/127.0.0.1:{_free_port()}"
+    keystore = None if insecure else _sitl_keys(out, n, keys, router_endpoint)
+    router = router_endpoint or f"{'tcp' if keystore is None else 'tls'}/127.0.0.1:{_free_port()}"
     names = [f"host{h}" for h in range(hosts)]
     groups = np.array_split(np.arange(n), hosts)
     n_ticks = int(round(sc.duration_s / sc.dt_s))
@@ -304,7 +341,18 @@ def run_sitl(sc: Scenario, out_dir: str | Path, *, hosts: int = 2, tick_timeout_
     pos = np.zeros((n, 2))
     vel = np.zeros((n, 2))
     wall0 = time.perf_counter()
-    hub_cfg = ZenohConfig(prefix=prefix, mode="router", listen=(router,))
+    if keystore is None:
+        hub_cfg = ZenohConfig(prefix=prefix, mode="router", listen=(router,))
+    else:
+        from comms.zenoh_acl import secured_router
+        from shoal.keys import aircraft_name
+
+        if not router.startswith("tls/"):
+            raise ShoalError(f"router endpoint {router!r}: a secured SITL router listens on tls/HOST:PORT "
+                             f"(or pass insecure=True / --insecure for plain tcp)")
+        # host h's clock participant speaks with the identity of its first aircraft
+        hub_cfg = secured_router(prefix, router, keystore, range(n),
+                                 participants={names[h]: aircraft_name(int(g[0])) for h, g in enumerate(groups)})
     for nm in names:  # a stale file from an earlier run must not be merged
         for suffix in (".arrows", ".stats.json"):
             (out / f"host_{nm}{suffix}").unlink(missing_ok=True)
@@ -315,7 +363,8 @@ def run_sitl(sc: Scenario, out_dir: str | Path, *, hosts: int = 2, tick_timeout_
                          "gvf_law": sc.guidance.gvf_law.value, "ids": ids.tolist(), "name": names[h],
                          "router": router, "prefix": prefix, "out": str(out / f"host_{names[h]}.arrows"),
                          "stats": str(out / f"host_{names[h]}.stats.json"), "exchange": exchange,
-                         "cell_m": cell_m, "wait_s": 0.8 * tick_timeout_s}
+                         "cell_m": cell_m, "wait_s": 0.8 * tick_timeout_s,
+                         "tls": None if keystore is None else _host_tls(keystore, ids.tolist())}
                 pre = list(host_prefixes[h]) if host_prefixes and h < len(host_prefixes) else []
                 procs.append(subprocess.Popen(pre + [sys.executable, "-m", "shoal.sitl", json.dumps(hspec)],
                                               env=dict(os.environ, PYTHONPATH=os.getcwd())))
@@ -402,6 +451,7 @@ def run_sitl(sc: Scenario, out_dir: str | Path, *, hosts: int = 2, tick_timeout_
                "real_time_factor": sc.duration_s / wall, "setup_s": setup_s,
                "flight_real_time_factor": sc.duration_s / max(t_end - t_start, 1e-9),
                "lost_hosts": sorted(lost_hosts),
+               "zenoh_security": "insecure" if keystore is None else "mtls+acl",
                "launches": [[t, rid] for t, rid in launches]}
     summary["rows"] = int(len(cols["t"]))
     summary["sitl"] = _merge_stats([out / f"host_{nm}.stats.json" for nm in names], wall, exchange, cell_m)
@@ -513,7 +563,7 @@ class _Aircraft:
     companion (from launch on), Zenoh link and table, and its own guidance core."""
 
     def __init__(self, aid: int, sc: Scenario, sspec, pos0, head0, parked: bool, ship, client: ZenohConfig,
-                 cell_m: float | None, signal: _Signal) -> None:
+                 cell_m: float | None, signal: _Signal, clock=time.monotonic, plausibility=None) -> None:
         from comms.neighbour_table import NeighbourTable
         from comms.zenoh_link import NeighbourLink, cell_of
         from fdm.jsbsim_fleet import JsbsimFleet, Turbulence
@@ -541,10 +591,10 @@ class _Aircraft:
         self.core = GuidanceCore.from_scenario(sc, sspec)  # read only (decide_companion)
         self.rates = telemetry_rates(min(50.0, 1.0 / sc.dt_s))
         self.fresh_every_tick = 1.0 / sc.dt_s <= 50.0 + 1e-9  # telemetry at least once per tick
-        self.table = NeighbourTable(aid, notify=signal)
+        self.table = NeighbourTable(aid, notify=signal, plausibility=plausibility)
         cell0 = None if cell_m is None else cell_of(float(np.float32(pos0[0])), float(np.float32(pos0[1])), cell_m)
         self.link = NeighbourLink(client, aid, self.table, cell_m=cell_m, initial_cell=cell0,
-                                  deliver=DELIVER)
+                                  deliver=DELIVER, clock=clock)
         self.vehicle = self.companion = None
         self.omega_last = 0.0
         self.stale_telemetry = 0
@@ -704,6 +754,23 @@ def host_main(spec: dict) -> int:
     for ship in ships:  # aircraft on a ship start at the ship's position of t = 0
         pos0[ship.members] = ship.position(0.0)
     client = ZenohConfig(prefix=spec["prefix"], mode="client", connect=(spec["router"],))
+    tls = spec.get("tls")
+
+    def client_of(aid: int) -> ZenohConfig:  # secured: aircraft aid's own identity
+        if not tls:
+            return client
+        from comms.zenoh_link import TlsIdentity
+
+        return client.with_identity(TlsIdentity(*(Path(p) for p in tls[str(aid)])))
+
+    # neighbour plausibility on the simulated clock (comms/neighbour_table.py): the roster,
+    # state times within the window of this host's tick, sequence = tick; parked aircraft
+    # ride their mother ship at its speed, so parked states may move
+    from comms.neighbour_table import Plausibility
+
+    sim_now = [0.0]
+    plaus = Plausibility(roster=frozenset(range(n)), time_window_s=max(2.0, 20.0 * sc.dt_s),
+                         max_seq_rate_hz=2.0 / sc.dt_s)
     cell_m = spec.get("cell_m") if spec.get("exchange") == "spatial" else None
     wait_s = float(spec.get("wait_s", 48.0))
     signal = _Signal()
@@ -715,7 +782,7 @@ def host_main(spec: dict) -> int:
     try:
         for aid in ids:
             acs.append(_Aircraft(aid, sc, sspec, pos0[aid], head0[aid], not bool(active0[aid]), ship_of.get(aid),
-                                 client, cell_m, signal))
+                                 client_of(aid), cell_m, signal, clock=lambda: sim_now[0], plausibility=plaus))
         writer = _StreamLog(spec["out"], trajectory_schema(True, exchange=sc.exchange))
         exch = None
         if sc.exchange:  # comms faults / stale-state measures: the batch runner's Exchange
@@ -732,13 +799,14 @@ def host_main(spec: dict) -> int:
         own = [a.own_state() for a in acs]
         report = b"".join(a.publish(0, 0.0, o) for a, o in zip(acs, own))
         published += len(acs)
-        part = LockstepParticipant(client, spec["name"])
+        part = LockstepParticipant(client_of(ids[0]), spec["name"])
         got = part.announce_ready(report, timeout_s=600.0)
         dt = sc.dt_s
         last_tick = int(round(sc.duration_s / dt))
         prev_plan = None
         while got is not None and got.tick != STOP_TICK:
             k, t_s = got.tick, got.t_s
+            sim_now[0] = t_s
             plan = decode_plan(got.body, n)
             for j, a in enumerate(acs):
                 if a.aid in plan.launches:
