@@ -1,17 +1,13 @@
-"""Test certificates for the secured Zenoh tests, laid out as shoal/keys.py lays them out.
-
-Until ``shoal.keys`` is on the branch, :func:`make_keys` mints a CA and one certificate
-per identity with the ``cryptography`` package (CN = the identity, SAN localhost and
-127.0.0.1, EKU server + client auth, keys as PKCS#8 PEM, mode 0600).
-"""
+"""Helpers for the secured Zenoh tests: free ports, sessions with or without an identity,
+and a certificate of the swarm's CA under a name outside the roster."""
 
 from __future__ import annotations
 
 import datetime as _dt
 import ipaddress
+import json
 import os
 import socket
-from dataclasses import dataclass
 from pathlib import Path
 
 
@@ -21,77 +17,54 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-@dataclass(frozen=True)
-class TestKeys:
-    root: Path
-    ids: tuple[int, ...]
+def raw_client(endpoint: str, *, ca: Path | None = None, cert: Path | None = None, key: Path | None = None):
+    """A zenoh.Config of a client built by hand (to try what ZenohConfig refuses to build)."""
+    import zenoh
 
-    def zenoh_ca(self) -> Path:
-        return self.root / "zenoh" / "ca.pem"
-
-    def zenoh_cert(self, name: str) -> Path:
-        return self.root / "zenoh" / f"{name}.pem"
-
-    def zenoh_key(self, name: str) -> Path:
-        return self.root / "zenoh" / f"{name}.key"
-
-    def aircraft_ids(self) -> list[int]:
-        return list(self.ids)
-
-
-def _key():
-    from cryptography.hazmat.primitives.asymmetric import ec
-
-    return ec.generate_private_key(ec.SECP256R1())
+    c = zenoh.Config()
+    c.insert_json5("mode", '"client"')
+    c.insert_json5("scouting/multicast/enabled", "false")
+    c.insert_json5("connect/endpoints", json.dumps([endpoint]))
+    tls = {}
+    if ca is not None:
+        tls["root_ca_certificate"] = str(ca)
+    if cert is not None:
+        # a connecting session presents its certificate only with enable_mtls (zenoh 1.10)
+        tls.update(connect_certificate=str(cert), connect_private_key=str(key), enable_mtls=True)
+    if tls:
+        c.insert_json5("transport/link/tls", json.dumps(tls))
+    return c
 
 
-def _write_key(path: Path, key) -> None:
-    from cryptography.hazmat.primitives import serialization
-
-    data = key.private_bytes(serialization.Encoding.PEM, serialization.PrivateFormat.PKCS8,
-                             serialization.NoEncryption())
-    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
-    with os.fdopen(fd, "wb") as f:
-        f.write(data)
-
-
-def _cert(subject_cn: str, key, issuer_cn: str, issuer_key, ca: bool):
+def issue_identity(store, name: str) -> tuple[Path, Path]:
+    """A certificate with common name ``name`` signed by ``store``'s CA (e.g. a name the
+    ACL does not know); returns (certificate, key) paths."""
     from cryptography import x509
-    from cryptography.hazmat.primitives import hashes
+    from cryptography.hazmat.primitives import hashes, serialization
+    from cryptography.hazmat.primitives.asymmetric import ec
     from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 
-    now = _dt.datetime.now(_dt.timezone.utc)
-    b = (x509.CertificateBuilder()
-         .subject_name(x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, subject_cn)]))
-         .issuer_name(x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, issuer_cn)]))
-         .public_key(key.public_key()).serial_number(x509.random_serial_number())
-         .not_valid_before(now - _dt.timedelta(minutes=5)).not_valid_after(now + _dt.timedelta(days=30))
-         .add_extension(x509.BasicConstraints(ca=ca, path_length=None), critical=True))
-    if ca:
-        b = b.add_extension(x509.KeyUsage(digital_signature=True, key_cert_sign=True, crl_sign=True,
-                                          content_commitment=False, key_encipherment=False,
-                                          data_encipherment=False, key_agreement=False,
-                                          encipher_only=False, decipher_only=False), critical=True)
-    else:
-        b = (b.add_extension(x509.SubjectAlternativeName([x509.DNSName("localhost"),
-                                                          x509.IPAddress(ipaddress.ip_address("127.0.0.1"))]),
-                             critical=False)
-             .add_extension(x509.ExtendedKeyUsage([ExtendedKeyUsageOID.SERVER_AUTH,
-                                                   ExtendedKeyUsageOID.CLIENT_AUTH]), critical=False))
-    return b.sign(issuer_key, hashes.SHA256())
-
-
-def make_keys(root: Path, ids, *, ca_cn: str = "shoal swarm CA", extra_names=()) -> TestKeys:
-    """A CA and certificates for "launcher", "aircraft-K" for K in ids, and ``extra_names``."""
-    from cryptography.hazmat.primitives import serialization
-
-    z = Path(root) / "zenoh"
-    z.mkdir(parents=True, exist_ok=True)
-    ca_key = _key()
-    (z / "ca.pem").write_bytes(_cert(ca_cn, ca_key, ca_cn, ca_key, True).public_bytes(serialization.Encoding.PEM))
-    _write_key(z / "ca.key", ca_key)
-    for name in ["launcher", *(f"aircraft-{k}" for k in ids), *extra_names]:
-        k = _key()
-        (z / f"{name}.pem").write_bytes(_cert(name, k, ca_cn, ca_key, False).public_bytes(serialization.Encoding.PEM))
-        _write_key(z / f"{name}.key", k)
-    return TestKeys(Path(root), tuple(ids))
+    z = Path(store.root) / "zenoh"
+    ca_key = serialization.load_pem_private_key((z / "ca.key").read_bytes(), None)
+    ca_cert = x509.load_pem_x509_certificate(store.zenoh_ca().read_bytes())
+    key = ec.generate_private_key(ec.SECP256R1())
+    now = _dt.datetime.now(_dt.timezone.utc) - _dt.timedelta(minutes=5)
+    cert = (x509.CertificateBuilder()
+            .subject_name(x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, name)]))
+            .issuer_name(ca_cert.subject).public_key(key.public_key())
+            .serial_number(x509.random_serial_number()).not_valid_before(now)
+            .not_valid_after(now + _dt.timedelta(days=2))
+            .add_extension(x509.BasicConstraints(ca=False, path_length=None), critical=True)
+            .add_extension(x509.SubjectAlternativeName([x509.DNSName("localhost"),
+                                                        x509.IPAddress(ipaddress.ip_address("127.0.0.1"))]),
+                           critical=False)
+            .add_extension(x509.ExtendedKeyUsage([ExtendedKeyUsageOID.SERVER_AUTH, ExtendedKeyUsageOID.CLIENT_AUTH]),
+                           critical=False)
+            .sign(ca_key, hashes.SHA256()))
+    cp, kp = z / f"{name}.pem", z / f"{name}.key"
+    cp.write_bytes(cert.public_bytes(serialization.Encoding.PEM))
+    fd = os.open(kp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+    with os.fdopen(fd, "wb") as f:
+        f.write(key.private_bytes(serialization.Encoding.PEM, serialization.PrivateFormat.PKCS8,
+                                  serialization.NoEncryption()))
+    return cp, kp
