@@ -84,7 +84,7 @@ from shoal import scenario
 from shoal.sitl import run_sitl
 ns_b, out = sys.argv[1], sys.argv[2]
 sc = scenario.load("scenarios/fw_counter_rotating.toml").with_duration(5.0)
-s = run_sitl(sc, out, hosts=2, router_endpoint="tcp/198.18.77.1:7448",
+s = run_sitl(sc, out, hosts=2, router_endpoint="tls/198.18.77.1:7448",
              host_prefixes=[[], ["ip", "netns", "exec", ns_b]])
 print(json.dumps({k: s.get(k) for k in ("lost_hosts", "separation_violations", "min_separation", "n")}))
 """

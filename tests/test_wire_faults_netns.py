@@ -52,11 +52,11 @@ from comms.zenoh_link import NeighbourLink, ZenohConfig
 spec = json.loads(sys.argv[1])
 got = []
 class Recording(NeighbourTable):
-    def feed(self, payload, recv_s):
+    def feed(self, payload, recv_s, sender=None):
         now = time.time()
         s = from_wire(bytes(payload))
         got.append((s.seq, now - s.t_s))
-        return super().feed(payload, recv_s)
+        return super().feed(payload, recv_s, sender)
 if spec["role"] == "rx":
     cfg, aid = ZenohConfig(prefix="shoal/wire", listen=(spec["endpoint"],)), 0
 else:
