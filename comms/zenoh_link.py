@@ -28,6 +28,13 @@ not relay between two other peers: a star of peers around one listener delivers 
 to the listener. Put a router in the middle (one session with ``mode = "router"``, or
 ``zenohd``) with the companions as clients or peers, or give every peer a listen
 endpoint and the others' endpoints to connect to.
+
+Secured (the default of ``shoal fly --keys``, ``shoal swarm`` and SITL): every session
+carries a :class:`TlsIdentity` (the swarm's CA, its own certificate, CN ``launcher`` or
+``aircraft-K``), endpoints are ``tls/HOST:PORT``, both ends authenticate (mutual TLS) and
+the router filters by certificate name (:mod:`comms.zenoh_acl`). The key names a state
+is published under carry the sender's id, which the router ties to its certificate;
+receivers drop a payload whose id differs from its key's (``sender_mismatch``).
 """
 
 from __future__ import annotations

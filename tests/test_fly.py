@@ -202,6 +202,7 @@ def test_three_shoal_vehicles_fly_as_a_swarm_of_three_fly_processes_in_real_time
     out = tmp_path / "run"
     s = run_swarm(sc, out, SwarmOptions(vehicles="shoal", duration_s=60.0, progress=False))
     _check_swarm(s, out, 3)
+    assert s["zenoh_security"] == "mtls+acl"  # secured by default: tls router, mTLS, ACL
     assert s["pair_ticks_below_r_3d"] == 0, s["closest_pair"]
     for a in s["aircraft"]:
         assert a["exit_code"] == 0 and "end time" in a["reason"], a

@@ -10,6 +10,7 @@ import json
 import math
 import threading
 import time
+from pathlib import Path
 
 import pytest
 import zenoh
@@ -94,7 +95,7 @@ def test_the_acl_is_accepted_by_zenoh_and_checks_its_input():
         swarm_acl(P, [0], {"h/1": "aircraft-0"})
     with pytest.raises(ValueError, match="tls/HOST:PORT"):
         ZenohConfig(mode="client", connect=("tcp/127.0.0.1:1",),
-                    tls=TlsIdentity(*(c for c in (__file__,) * 3)))
+                    tls=TlsIdentity(Path(__file__), Path(__file__), Path(__file__)))
     with pytest.raises(ValueError, match="needs TLS"):
         ZenohConfig(mode="router", acl_json="{}")
 
