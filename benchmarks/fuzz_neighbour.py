@@ -57,8 +57,8 @@ def _tables() -> dict[str, NeighbourTable]:
 
 def _genuine(k: int, base_t: float) -> bytes:
     t = base_t + 0.05 * k
-    a = 0.05 * k * 20.0 / 300.0
-    return to_wire(NeighbourState(1, 0, k, t, 300.0 * math.cos(a), 300.0 * math.sin(a), 100.0, a + math.pi / 2,
+    a = (0.05 * k * 20.0 / 300.0) % (2 * math.pi)  # a circle of 300 m at 20 m/s
+    return to_wire(NeighbourState(1, 0, k, t, 300.0 * math.cos(a), 300.0 * math.sin(a), 100.0, (a + math.pi / 2) % (2 * math.pi),
                                   20.0, 20.0 / 300.0, 20.0))
 
 
