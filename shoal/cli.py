@@ -11,6 +11,7 @@
               a real-time swarm of autopilots and companions (shoal.flight_swarm)
     shoal keys DIR --aircraft N | --ids LIST [--host NAME] [--force]
               MAVLink signing passphrases and Zenoh TLS identities for a swarm (shoal.keys)
+    shoal router --keys DIR [--listen tls/HOST:PORT]   the swarm's secured Zenoh router (shoal.router)
 
 Argument parsing is kept apart from :func:`main_run`, which tests call directly.
 """
@@ -187,12 +188,47 @@ def build_parser() -> argparse.ArgumentParser:
                    help="a host name or address the Zenoh router is reached by, besides localhost/127.0.0.1 "
                         "(repeatable)")
     k.add_argument("--force", action="store_true", help="replace the keys in DIR")
+    o = sub.add_parser("router", help="the swarm's Zenoh router for a real flight: mutual TLS with the "
+                       "launcher's identity and the swarm's access control")
+    o.add_argument("--keys", type=Path, required=True, metavar="DIR", help="key directory made by `shoal keys`")
+    o.add_argument("--listen", default="tls/0.0.0.0:7447", metavar="ENDPOINT",
+                   help="TLS endpoint to listen on (default %(default)s)")
+    o.add_argument("--prefix", default="shoal/swarm", help="the swarm's key prefix (default %(default)s; "
+                   "the companions' --zenoh-prefix)")
+    og = o.add_mutually_exclusive_group()
+    og.add_argument("--aircraft", type=int, default=None, metavar="N", help="roster: aircraft 0..N-1")
+    og.add_argument("--ids", default=None, metavar="LIST", help="roster, e.g. 0,2,5 or 0-9 (default: every "
+                    "aircraft in the key directory)")
+    o.add_argument("--report", type=float, default=10.0, metavar="S", help="print connections every S seconds")
+    o.add_argument("--duration", type=float, default=None, metavar="S", help="stop after S seconds")
     return p
 
 
 _INSECURE_WARNING = ("WARNING: --insecure: Zenoh without TLS or access control and MAVLink unsigned; anyone "
                      "who reaches the network or the radio can forge neighbours or command the aircraft. "
                      "Lab use only.")
+
+
+def main_router(args: argparse.Namespace) -> int:
+    """``shoal router``."""
+    from shoal.keys import open_keys, parse_ids
+    from shoal.router import main_router as router
+
+    try:
+        if args.aircraft is not None:
+            ids = list(range(args.aircraft))
+        elif args.ids is not None:
+            ids = parse_ids(args.ids)
+        else:
+            ids = open_keys(args.keys).aircraft_ids()
+        if not ids:
+            raise ShoalError(f"{args.keys}: no aircraft in the roster")
+        if not args.report > 0:
+            raise ShoalError(f"--report must be positive, got {args.report}")
+        return router(args.keys, args.listen, args.prefix, ids, report_s=args.report, duration_s=args.duration)
+    except ShoalError as exc:
+        print(f"shoal router: error: {exc}", file=sys.stderr)
+        return 2
 
 
 def main_keys(args: argparse.Namespace) -> int:
@@ -350,6 +386,8 @@ def main(argv: list[str] | None = None) -> int:
         return main_swarm(args)
     if args.cmd == "keys":
         return main_keys(args)
+    if args.cmd == "router":
+        return main_router(args)
     try:
         sc = load(args.scenario)
         if args.cmd == "check":

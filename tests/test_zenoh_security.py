@@ -317,3 +317,48 @@ def test_a_short_secured_sitl_run_flies_with_nothing_dropped(tmp_path):
     assert s["sitl"]["late_ticks"] == 0 and not s["sitl"]["dropped"], s["sitl"]
     assert (tmp_path / "keys" / "zenoh" / "launcher.pem").is_file()
     assert (tmp_path / "keys").stat().st_mode & 0o077 == 0
+
+
+def test_shoal_router_as_a_process_admits_the_roster_and_enforces_the_acl(tmp_path):
+    """``shoal router`` (the real-flight router): aircraft-1 publishes its own state and
+    aircraft-2 receives it; aircraft-1 under aircraft-2's key and a session without a
+    certificate get nothing through; SIGTERM stops it with exit 0."""
+    import signal as _signal
+    import subprocess
+    import sys
+
+    keys = create_keys(tmp_path / "k", IDS)
+    ep = f"tls/127.0.0.1:{free_port()}"
+    p = subprocess.Popen([sys.executable, "-m", "shoal.cli", "router", "--keys", str(keys.root), "--listen", ep,
+                          "--prefix", P, "--report", "0.5"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                         text=True)
+    try:
+        line = p.stdout.readline()
+        assert "listening on" in line and "mutual TLS" in line, line
+        assert _open_fails(raw_client(ep)), "a plain session connected to the secured router"
+        with zenoh.open(_client(keys, ep, "aircraft-2").to_zenoh()) as victim, \
+                zenoh.open(_client(keys, ep, "aircraft-1").to_zenoh()) as sender:
+            seen = _Seen(victim, f"{P}/state/*")
+            time.sleep(0.3)
+            t = time.time()
+            sender.put(f"{P}/state/2", to_wire(_state(2, 7, t)))
+            sender.put(f"{P}/state/1", to_wire(_state(1, 1, t)))
+            assert _wait(lambda: f"{P}/state/1" in seen.keys())
+            assert f"{P}/state/2" not in seen.keys()
+    finally:
+        p.send_signal(_signal.SIGTERM)
+        out, _ = p.communicate(timeout=20)
+    assert p.returncode == 0 and "stopped" in out and "Traceback" not in out, out
+
+
+def test_shoal_router_refuses_a_plain_endpoint_and_missing_keys(tmp_path):
+    import subprocess
+    import sys
+
+    r = subprocess.run([sys.executable, "-m", "shoal.cli", "router", "--keys", str(tmp_path / "none")],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "shoal keys" in r.stderr and "Traceback" not in r.stderr
+    keys = create_keys(tmp_path / "k", IDS)
+    r = subprocess.run([sys.executable, "-m", "shoal.cli", "router", "--keys", str(keys.root), "--listen",
+                        "tcp/127.0.0.1:7447"], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "tls/HOST:PORT" in r.stderr
