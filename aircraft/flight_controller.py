@@ -43,6 +43,14 @@ getters read them back.  Nothing runs in Python per FDM step.  Every field of
 so the gains stay settable at run time (``aircraft/vehicle.py`` exposes them as
 MAVLink parameters).
 
+Guards.  No non-finite number reaches the autopilot through this class: every setpoint,
+limit and command setter and the gains setter raise :class:`ControllerInputError` (a
+``ValueError``) for NaN or infinity and leave the property as it was; :meth:`state_finite`
+tells whether the loops' own state (integrators, servo commands, latched sensors) is
+still finite, and :meth:`reset_loops` restarts them from the current attitude after an
+owner found it was not. (The raw :attr:`FlightController.bank_setter` used by fleets
+writing N commands a tick is not guarded; its callers are.)
+
 Sign conventions (JSBSim's): bank and roll rate right-wing-down positive;
 positive aileron rolls right, positive elevator is trailing-edge down
 (nose down), positive rudder is trailing-edge left (nose left).
@@ -57,6 +65,10 @@ from dataclasses import dataclass
 
 FT_TO_M = 0.3048
 G_M_S2 = 9.80665
+
+
+class ControllerInputError(ValueError):
+    """A setpoint, limit, command or gain the controller refuses (non-finite)."""
 
 
 class FlightMode(enum.Enum):
@@ -129,6 +141,16 @@ class ControllerGains:
     scaler_min: float = 0.5
     scaler_max: float = 2.0
 
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            try:
+                ok = math.isfinite(float(v))
+            except (TypeError, ValueError):
+                ok = False
+            if not ok:
+                raise ControllerInputError(f"ControllerGains.{f.name}: {v!r} is not a finite number")
+
 
 GAIN_FIELDS: tuple[str, ...] = tuple(f.name for f in dataclasses.fields(ControllerGains))
 
@@ -178,6 +200,9 @@ class _Prop:
         return obj._get[self.path]()
 
     def __set__(self, obj, value) -> None:
+        value = float(value)
+        if not math.isfinite(value):
+            raise ControllerInputError(f"{self.name}: {value!r} is not finite")
         if self.cached:
             obj._write(self.path, float(value))
         else:
@@ -311,8 +336,27 @@ class FlightController:
         self.mode = mode
 
     def set_bank_command(self, bank_rad: float) -> None:
-        """Bank command used in GUIDED, right wing down positive (limited by the autopilot)."""
+        """Bank command used in GUIDED, right wing down positive (limited by the autopilot);
+        raises :class:`ControllerInputError` for a non-finite one (the last one stays)."""
         self.bank_cmd_rad = bank_rad
+
+    def state_finite(self) -> bool:
+        """True while the loops' state (integrators, bank demand, servo commands, latched
+        sensors) is finite."""
+        g = self._get
+        paths = (*AP_INTEGRATORS, AP_BANK_DEMAND, "fcs/aileron-cmd-norm", "fcs/rudder-cmd-norm",
+                 "fcs/elevator-cmd-norm", "fcs/throttle-cmd-norm", *(lat for lat, _ in AP_SENSORS))
+        return all(math.isfinite(g[p]()) for p in paths)
+
+    def reset_loops(self, phase: int = 0) -> None:
+        """Restart the loops from the current commands and attitude (:meth:`capture_trim`),
+        non-finite servo commands replaced by neutral ones first; ``phase`` as in the class."""
+        for path, neutral in (("fcs/aileron-cmd-norm", 0.0), ("fcs/rudder-cmd-norm", 0.0),
+                              ("fcs/elevator-cmd-norm", 0.0), ("fcs/throttle-cmd-norm", 0.5)):
+            if not math.isfinite(self._get[path]()):
+                self._set[path](neutral)
+        self.capture_trim()
+        self.engage(phase)
 
     @property
     def bank_setter(self):
@@ -339,6 +383,9 @@ class FlightController:
     def gains(self, gains: ControllerGains) -> None:
         if not isinstance(gains, ControllerGains):
             raise TypeError(f"expected ControllerGains, got {type(gains).__name__}")
+        for f in GAIN_FIELDS:  # a ControllerGains checks itself; dataclasses.replace too, but be sure
+            if not math.isfinite(float(getattr(gains, f))):
+                raise ControllerInputError(f"gain {f}: {getattr(gains, f)!r} is not finite")
         for f in GAIN_FIELDS:
             self._write(gain_property(f), float(getattr(gains, f)))
         self._gains = gains

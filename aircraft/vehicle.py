@@ -40,6 +40,25 @@ like ArduPlane (the ArduPlane specifics are in :mod:`comms.ardupilot`):
 * bad input (garbage, truncated frames, bad CRCs, messages for another system) is
   dropped and counted (:attr:`Vehicle.link_counters`, :attr:`Vehicle.counters`).
 
+Hardening (issue 14).  Every parameter has a safe range (:mod:`aircraft.param_ranges`,
+ArduPlane's where it has an equivalent); a PARAM_SET outside it, non-finite, or breaking a
+rule between gains is refused: PARAM_VALUE with the value in force and a STATUSTEXT.
+STATUSTEXTs are rate-limited on the simulated clock (a burst of
+:data:`STATUSTEXT_BURST`, then :data:`STATUSTEXT_RATE_HZ`; the rest counted in
+``statustexts_suppressed``), so a flood of refused commands cannot become a flood of
+answers. No input reaches a NaN flight state: the controller refuses non-finite
+setpoints, commands and gains (:class:`aircraft.flight_controller.ControllerInputError`);
+after every step the vehicle checks its aircraft's state and, should it ever be
+non-finite, restores the last finite one (a fresh trimmed JSBSim instance there, the
+default gains, wings level), says so in a STATUSTEXT and counts it
+(``nonfinite_recoveries``); an error in handling or telemetry is counted, never fatal.
+The receive path has a per-tick budget (:class:`comms.mavlink_link.RxBudget`,
+``VehicleConfig.rx_budget``; one tick = one :meth:`Vehicle.step`): reading, parsing and
+handling together take at most ``max_time_s`` of wall time, known peers and unknown
+senders have separate datagram budgets, junk costs little, and :meth:`serve_realtime`
+stops waiting on the socket once a tick's budget is spent, so floods slow neither the
+simulated clock nor the telemetry.
+
 Time.  The vehicle never reads a clock in :meth:`Vehicle.step`: ``step(dt_s)`` handles
 every datagram already waiting (non-blocking), checks the guided timeout, advances the
 aircraft by ``dt_s`` of simulated time and sends the telemetry that is due, all on
@@ -71,7 +90,8 @@ from typing import Callable
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from aircraft.flight_controller import ControllerGains, FlightMode
+from aircraft import param_ranges as pr
+from aircraft.flight_controller import ControllerGains, ControllerInputError, FlightMode
 from comms import ardupilot as ap
 from comms.ardupilot import PlaneMode
 from comms.errors import CommsError
@@ -84,7 +104,7 @@ from comms.frames import (
     wrap_2pi,
     wrap_pi,
 )
-from comms.mavlink_link import LinkCounters, UdpLink, parse_host_port
+from comms.mavlink_link import LinkCounters, RxBudget, UdpLink, parse_host_port
 from comms.mavlink_messages import (
     Attitude,
     AutopilotVersion,
@@ -132,6 +152,9 @@ DEFAULT_STREAM_RATES_HZ: tuple[tuple[int, float], ...] = (
 )
 STREAMABLE = frozenset(m for m, _ in DEFAULT_STREAM_RATES_HZ)
 MAX_STREAM_RATE_HZ = 100.0
+#: STATUSTEXT rate limit, simulated clock: a burst of this many, then this rate
+STATUSTEXT_BURST = 10
+STATUSTEXT_RATE_HZ = 5.0
 
 _SENSORS = (M.MAV_SYS_STATUS_SENSOR_3D_GYRO | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL | M.MAV_SYS_STATUS_SENSOR_3D_MAG
             | M.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE | M.MAV_SYS_STATUS_SENSOR_DIFFERENTIAL_PRESSURE
@@ -298,6 +321,7 @@ class VehicleConfig:
     stream_rates_hz : ``(message id, Hz)`` of the streamed messages (0 = off).
     realtime_step_s : step of :meth:`Vehicle.serve_realtime` (whole FDM steps).
     wind_enu_m_s : constant wind (east, north, up).
+    rx_budget : the receive path's per-step budget (:class:`comms.mavlink_link.RxBudget`).
     """
 
     sysid: int = 1
@@ -330,6 +354,7 @@ class VehicleConfig:
     stream_rates_hz: tuple[tuple[int, float], ...] = DEFAULT_STREAM_RATES_HZ
     realtime_step_s: float = 1.0 / 60.0
     wind_enu_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    rx_budget: RxBudget = RxBudget()
 
     def __post_init__(self) -> None:
         def bad(name: str, why: str):
@@ -362,6 +387,8 @@ class VehicleConfig:
             bad("loiter_bank_rad", "must not exceed bank_limit_rad")
         if not self.guided_timeout_s > 0.0:
             bad("guided_timeout_s", "must be positive")
+        if not isinstance(self.rx_budget, RxBudget):
+            bad("rx_budget", "must be a comms.mavlink_link.RxBudget")
         if self.fallback_mode not in (FlightMode.LOITER, FlightMode.WINGS_LEVEL):
             bad("fallback_mode", "must be FlightMode.LOITER or FlightMode.WINGS_LEVEL")
         if PlaneMode(self.start_mode) not in ap.SIMULATED_MODES:
@@ -384,7 +411,11 @@ class VehicleCounters:
     ``commands_rejected``: answered with a result other than ACCEPTED.
     ``attitude_targets_ignored``: not in GUIDED, or no roll in the type mask (ArduPlane
     ignores those too); ``attitude_targets_malformed``: a zero or non-finite quaternion.
-    ``handler_errors``: a message whose handling raised (a bug; the vehicle flies on).
+    ``handler_errors``: a message whose handling raised (a bug; the vehicle flies on);
+    ``publish_errors``: telemetry that could not be built or sent (likewise).
+    ``controller_refused``: a non-finite command the controller refused.
+    ``nonfinite_recoveries``: steps after which the aircraft's state was not finite and the
+    last finite one was restored. ``statustexts_suppressed``: over the STATUSTEXT rate.
     ``stream_losses``: times the guided timeout acted (GUIDED without an attitude target for
     ``guided_timeout_s``, either :class:`StreamLoss`); ``fallbacks``: the mode changes it made
     (MODE_CHANGE).
@@ -408,7 +439,11 @@ class VehicleCounters:
     stream_losses: int = 0
     fallbacks: int = 0
     statustexts_sent: int = 0
+    statustexts_suppressed: int = 0
     handler_errors: int = 0
+    publish_errors: int = 0
+    controller_refused: int = 0
+    nonfinite_recoveries: int = 0
 
     def snapshot(self) -> "VehicleCounters":
         return dataclasses.replace(self)
@@ -472,7 +507,9 @@ class Vehicle:
             self._user_gains: ControllerGains = self._ctrl.gains
             self._attach_jsbsim(fleet.fdms[self.index])
             self.link = UdpLink((config.host, int(config.port)), src_system=int(config.sysid),
-                                src_component=ap.AUTOPILOT_COMPONENT, remotes=tuple(config.gcs))
+                                src_component=ap.AUTOPILOT_COMPONENT, remotes=tuple(config.gcs),
+                                rx_budget=config.rx_budget)
+            self.link.auto_tick = False  # one budget per step (begin_tick in service)
         except Exception:
             if self._owns_fleet:
                 fleet.close()
@@ -513,6 +550,11 @@ class Vehicle:
         #: (the MAVLink-in-the-loop runner measures command latency with it)
         self.on_attitude_target = None
         self._closed = False
+        self._st_tokens = float(STATUSTEXT_BURST)
+        self._st_time_s = 0.0
+        self._tick_started_s: float | None = None
+        self._last_good: tuple | None = None  # (x, y, course_rad) of the last finite state
+        self._default_gains = self._user_gains
         self._params = self._build_params()
         self._param_index = {p.name: i for i, p in enumerate(self._params)}
         self._set_armed(bool(config.start_armed), announce=False)
@@ -576,28 +618,93 @@ class Vehicle:
         self.publish(self.time_s)
 
     def service(self, now_s: float) -> None:
-        """Handle every datagram waiting on the socket (non-blocking), check the guided timeout
-        and, while navigating to the guided point, set the bank for it."""
+        """Handle the datagrams waiting on the socket (non-blocking, within the tick's budget),
+        check the guided timeout and, while navigating to the guided point, set the bank for it.
+
+        The first call at a new simulated time starts a new tick of the receive budget."""
+        if self._tick_started_s != now_s:
+            self._tick_started_s = now_s
+            self.link.begin_tick()
+        t0 = time.perf_counter()
         for r in self.link.poll():
             self.counters.messages_rx += 1
             try:
                 self._handle(r, now_s)
+            except ControllerInputError:
+                self.counters.controller_refused += 1
             except Exception:  # a bug must not take the aircraft down: count it and fly on
                 self.counters.handler_errors += 1
                 log.exception("vehicle %d: error handling %r", self.sysid, r.msg)
-        self._update_guided(now_s)
+        self.link.charge(time.perf_counter() - t0)
+        try:
+            self._update_guided(now_s)
+        except ControllerInputError:
+            self.counters.controller_refused += 1
 
     def publish(self, now_s: float) -> None:
-        """Send every streamed message that is due at ``now_s``."""
+        """Check the aircraft's state (restoring the last finite one should it not be finite),
+        then send every streamed message that is due at ``now_s``."""
+        self._check_finite()
         eps = 1e-9
         for msg_id, iv in self._intervals.items():
             if iv is None:
                 continue
             due = self._next_due[msg_id]
             if now_s + eps >= due:
-                self._send_message(msg_id, now_s)
+                try:
+                    self._send_message(msg_id, now_s)
+                except Exception:  # never a dead vehicle over one message
+                    self.counters.publish_errors += 1
+                    log.exception("vehicle %d: error sending message %d", self.sysid, msg_id)
                 due += iv
                 self._next_due[msg_id] = due if due > now_s + eps else now_s + iv
+
+    # ------------------------------------------------------------- recovery
+    def state_finite(self) -> bool:
+        """True while the aircraft's state (position, speeds, attitude) and its controller's
+        loops are finite."""
+        col = self.fleet.block[:, self.index]
+        if not np.isfinite(col).all():
+            return False
+        return bool(self._ctrl.state_finite() and math.isfinite(self._rd_theta()) and math.isfinite(self._rd_psi()))
+
+    def _check_finite(self) -> None:
+        if self.state_finite():
+            st = self.fleet.state()
+            x, y = (float(v) for v in st.pos_m[self.index])
+            self._last_good = (x, y, float(st.course_rad[self.index]))
+            return
+        self._recover()
+
+    def _recover(self) -> None:
+        """The state is not finite: a fresh trimmed aircraft at the last finite position and
+        course, at the altitude and airspeed held, wings level, the default gains; said in a
+        STATUSTEXT, counted. (The controller's guards should make this unreachable.)"""
+        self.counters.nonfinite_recoveries += 1
+        ctrl = self._ctrl
+        hold_up = self.hold_altitude_m if math.isfinite(ctrl.altitude_sp_m) else float(self.config.alt_m)
+        airspeed = ctrl.airspeed_sp_m_s if math.isfinite(ctrl.airspeed_sp_m_s) else self._airspeed_default
+        bank_limit = ctrl.bank_limit_rad
+        loiter_bank = ctrl.loiter_bank_rad
+        x, y, course = self._last_good if self._last_good is not None else (*self.config.pos_enu_m,
+                                                                           self.config.course_rad)
+        fleet, i = self.fleet, self.index
+        fleet.park([i], (x, y), course)
+        fleet._alt_sp[i] = hold_up  # the altitude the new instance starts at (fleet internals)
+        fleet._airspeed_sp[i] = airspeed
+        fleet.launch([i])
+        self._ctrl = fleet.controllers[i]
+        self._attach_jsbsim(fleet.fdms[i])
+        self._user_gains = self._default_gains
+        self._ctrl.bank_limit_rad = bank_limit
+        self._ctrl.loiter_bank_rad = loiter_bank
+        self._ctrl.airspeed_sp_m_s = airspeed
+        self._set_hold_altitude(hold_up)
+        self._set_armed(self.armed, announce=False)
+        self._enter_mode(self.plane_mode, failsafe=self.failsafe, announce=False)
+        self._ctrl.set_bank_command(0.0)
+        log.warning("vehicle %d: non-finite state: restored at (%.0f, %.0f) m, default gains", self.sysid, x, y)
+        self._statustext(M.MAV_SEVERITY_CRITICAL, "Non-finite state: aircraft reset, default gains")
 
     # -------------------------------------------------------------- realtime
     def serve_realtime(self, stop: threading.Event | None = None, duration_s: float | None = None) -> None:
@@ -626,6 +733,9 @@ class Vehicle:
                 busy += time.monotonic() - t_busy
                 elapsed = time.monotonic() - t_start
                 self._load_frac = min(1.0, busy / elapsed) if elapsed > 0 else 0.0
+                continue
+            if self.link.budget_spent:  # this step's receive budget is used up: wait for the next step
+                time.sleep(max(0.0, step_s - behind))
                 continue
             try:
                 ready, _, _ = select.select([self.link], [], [], step_s - behind)
@@ -952,43 +1062,52 @@ class Vehicle:
 
     # ------------------------------------------------------------- parameters
     def _build_params(self) -> list[_Param]:
-        ctrl = self._ctrl
+        # the controller is read through self._ctrl each time: a recovery replaces it
         deg = math.degrees
 
         def set_roll_limit(v: float):
-            if not 5.0 <= v <= 75.0:
-                return "must be 5..75 deg"
-            ctrl.bank_limit_rad = math.radians(v)
+            err = pr.ROLL_LIMIT_DEG.error(v)
+            if err is not None:
+                return err
+            if abs(self._ctrl.loiter_bank_rad) > math.radians(v):
+                return "must not be below SH_LOIT_BANK_DEG"
+            self._ctrl.bank_limit_rad = math.radians(v)
             return None
 
         def set_cruise(v: float):
             if not self.airspeed_min_m_s <= v <= self.airspeed_max_m_s:
                 return f"must be {self.airspeed_min_m_s:g}..{self.airspeed_max_m_s:g} m/s"
-            ctrl.airspeed_sp_m_s = v
+            self._ctrl.airspeed_sp_m_s = v
             return None
 
         def set_min(v: float):
-            if not 0.0 < v <= min(ctrl.airspeed_sp_m_s, self.airspeed_max_m_s):
-                return "must be > 0 and <= AIRSPEED_CRUISE"
+            err = pr.AIRSPEED_ENVELOPE.error(v)
+            if err is not None:
+                return err
+            if not v <= min(self._ctrl.airspeed_sp_m_s, self.airspeed_max_m_s):
+                return "must be <= AIRSPEED_CRUISE"
             self.airspeed_min_m_s = v
             return None
 
         def set_max(v: float):
-            if not v >= max(ctrl.airspeed_sp_m_s, self.airspeed_min_m_s):
+            err = pr.AIRSPEED_ENVELOPE.error(v)
+            if err is not None:
+                return err
+            if not v >= max(self._ctrl.airspeed_sp_m_s, self.airspeed_min_m_s):
                 return "must be >= AIRSPEED_CRUISE"
             self.airspeed_max_m_s = v
             return None
 
         def set_timeout(v: float):
-            if not 0.1 <= v <= 60.0:
-                return "must be 0.1..60 s"
-            self.guided_timeout_s = v
-            return None
+            err = pr.GUIDED_TIMEOUT_S.error(v)
+            if err is None:
+                self.guided_timeout_s = v
+            return err
 
         def set_loiter(v: float):
-            if abs(math.radians(v)) > ctrl.bank_limit_rad:
+            if abs(math.radians(v)) > self._ctrl.bank_limit_rad:
                 return "must not exceed ROLL_LIMIT_DEG"
-            ctrl.loiter_bank_rad = math.radians(v)
+            self._ctrl.loiter_bank_rad = math.radians(v)
             return None
 
         def set_alt(v: float):
@@ -999,13 +1118,13 @@ class Vehicle:
             return err
 
         def set_gcs_sysid(v: float):
-            if v != int(v) or not 1 <= v <= 255:
-                return "must be 1..255"
-            self.gcs_sysid = int(v)
-            return None
+            err = pr.GCS_SYSID.error(v)
+            if err is None:
+                self.gcs_sysid = int(v)
+            return err
 
         def set_loiter_radius(v: float):
-            if v != int(v) or not 1 <= abs(v) <= 32767:
+            if pr.WP_LOITER_RAD.error(v) is not None or not 1 <= abs(v):
                 return "must be a whole 1..32767 m (negative = counter-clockwise)"
             self.loiter_radius_m = v
             return None
@@ -1024,16 +1143,16 @@ class Vehicle:
         params += [_Param(name, lambda: float(self.gcs_sysid), set_gcs_sysid, M.MAV_PARAM_TYPE_INT16)
                    for name, _ in ap.MAV_GCS_SYSID.names]
         params += [
-            _Param(ap.ROLL_LIMIT.name, lambda: deg(ctrl.bank_limit_rad), set_roll_limit),
-            _Param(ap.AIRSPEED_CRUISE.name, lambda: ctrl.airspeed_sp_m_s, set_cruise),
+            _Param(ap.ROLL_LIMIT.name, lambda: deg(self._ctrl.bank_limit_rad), set_roll_limit),
+            _Param(ap.AIRSPEED_CRUISE.name, lambda: self._ctrl.airspeed_sp_m_s, set_cruise),
             _Param(ap.AIRSPEED_MIN.name, lambda: self.airspeed_min_m_s, set_min),
             _Param(ap.AIRSPEED_MAX.name, lambda: self.airspeed_max_m_s, set_max),
             _Param(ap.WP_LOITER_RAD.name, lambda: self.loiter_radius_m, set_loiter_radius, M.MAV_PARAM_TYPE_INT16),
             _Param("SH_GUIDED_TMO", lambda: self.guided_timeout_s, set_timeout),
             _Param("SH_FS_MODE", lambda: float(ap.REPORTED_MODE[self.fallback_mode]), set_fs_mode,
                    M.MAV_PARAM_TYPE_INT8),
-            _Param("SH_LOIT_BANK_DEG", lambda: deg(ctrl.loiter_bank_rad), set_loiter),
-            _Param("SH_ALT_MSL_M", lambda: ctrl.altitude_sp_m, set_alt),
+            _Param("SH_LOIT_BANK_DEG", lambda: deg(self._ctrl.loiter_bank_rad), set_loiter),
+            _Param("SH_ALT_MSL_M", lambda: self._ctrl.altitude_sp_m, set_alt),
         ]
         for fname, pname in CONTROLLER_GAIN_PARAMS.items():
             params.append(_Param(pname, (lambda f=fname: float(getattr(self._user_gains, f))),
@@ -1041,7 +1160,16 @@ class Vehicle:
         return params
 
     def _set_gain(self, field_name: str, value: float) -> str | None:
-        self._user_gains = dataclasses.replace(self._user_gains, **{field_name: value})
+        """Set one controller gain if it is in its range (:data:`aircraft.param_ranges.GAIN_RANGES`)
+        and the gains together pass :func:`aircraft.param_ranges.gain_combination_error`."""
+        err = pr.GAIN_RANGES[field_name].error(value)
+        if err is not None:
+            return err
+        gains = dataclasses.replace(self._user_gains, **{field_name: value})
+        err = pr.gain_combination_error(gains)
+        if err is not None:
+            return err
+        self._user_gains = gains
         self._set_armed(self.armed, announce=False)  # re-applies the gains (with the disarm override)
         return None
 
@@ -1070,7 +1198,10 @@ class Vehicle:
         elif not math.isfinite(m.value):
             err = "not finite"
         else:
-            err = p.set(float(m.value))
+            try:
+                err = p.set(float(m.value))
+            except ControllerInputError as exc:
+                err = str(exc)
         if err is None:
             self.counters.param_sets_applied += 1
         else:
@@ -1092,6 +1223,15 @@ class Vehicle:
         self._rd_throttle = node("fcs/throttle-cmd-norm").get_double_value
 
     def _statustext(self, severity: int, text: str) -> None:
+        """Send a STATUSTEXT to every peer, within the rate limit (simulated clock)."""
+        now = self.time_s
+        self._st_tokens = min(float(STATUSTEXT_BURST),
+                              self._st_tokens + max(0.0, now - self._st_time_s) * STATUSTEXT_RATE_HZ)
+        self._st_time_s = now
+        if self._st_tokens < 1.0:
+            self.counters.statustexts_suppressed += 1
+            return
+        self._st_tokens -= 1.0
         self.counters.statustexts_sent += 1
         self.link.send(StatusText(severity, text))
 
