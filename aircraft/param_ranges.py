@@ -57,12 +57,14 @@ class ParamRange:
     integer: bool = False
 
     def error(self, v: float) -> str | None:
-        """Why ``v`` is refused, or None."""
+        """Why ``v`` is refused, or None. The ends are taken with a relative tolerance of
+        1e-6, the resolution of the float32 a PARAM_SET carries."""
         if not math.isfinite(v):
             return "not finite"
         if self.integer and v != math.floor(v):
             return f"must be a whole number {self.lo:g}..{self.hi:g}"
-        if not self.lo <= v <= self.hi:
+        tol = 1e-6 * max(abs(self.lo), abs(self.hi), 1e-3)
+        if not self.lo - tol <= v <= self.hi + tol:
             return f"must be {self.lo:g}..{self.hi:g}{(' ' + self.unit) if self.unit else ''}"
         return None
 
@@ -78,41 +80,44 @@ GAIN_RANGES: dict[str, ParamRange] = {
     "roll_rate_max_rad_s": ParamRange(0.5, math.pi, "rad/s", _ap("RLL2SRV_RMAX", 0, 180, "deg/s; 0 there = no limit, "
                                                                "here no roll at all: measured lower bound")),
     "roll_rate_p_norm_per_rad_s": ParamRange(0.08, 0.35, "norm/(rad/s)", _ap("RLL_RATE_P", 0.08, 0.35)),
-    "roll_rate_ff_norm_per_rad_s": ParamRange(0.1, 1.5, "norm/(rad/s)", _ap("RLL_RATE_FF", 0, 3.0,
-                                                                           "narrowed to the measured")),
-    "roll_rate_i_norm_per_rad": ParamRange(0.0, 4.0, "norm/rad", "measured; ArduPlane RLL_RATE_I 0.01..0.6, "
-                                           "shoal's default is 2"),
+    "roll_rate_ff_norm_per_rad_s": ParamRange(0.0, 3.0, "norm/(rad/s)", _ap("RLL_RATE_FF", 0, 3.0)),
+    "roll_rate_i_norm_per_rad": ParamRange(0.01, 4.0, "norm/rad", "ArduPlane RLL_RATE_I 0.01..0.6; the top "
+                                           "measured, shoal's default is 2"),
     "roll_i_max_norm": ParamRange(0.0, 1.0, "norm", _ap("RLL_RATE_IMAX", 0, 1)),
     "yaw_rate_p_norm_per_rad_s": ParamRange(0.0, 2.0, "norm/(rad/s)", _ap("YAW2SRV_DAMP", 0, 2)),
     "lat_accel_p_norm_per_g": ParamRange(0.0, 4.0, "norm/g", _ap("YAW2SRV_SLIP", 0, 4)),
     "lat_accel_i_norm_per_g_s": ParamRange(0.0, 6.0, "norm/(g s)", "measured; ArduPlane YAW2SRV_INT 0..2, "
                                            "shoal's default is 3"),
     "yaw_i_max_norm": ParamRange(0.0, 1.0, "norm", _ap("YAW2SRV_IMAX", 0, 4500, "cdeg of 4500 = 0..1")),
-    "alt_p_1_s": ParamRange(0.1, 2.0, "1/s", "measured (ArduPlane's TECS has no such gain)"),
-    "climb_rate_max_m_s": ParamRange(0.5, 6.0, "m/s", _ap("TECS_CLMB_MAX", 0.1, 20, "m/s; narrowed to what "
-                                                          "shoal_uav climbs (measured)")),
-    "climb_p_rad_per_m_s": ParamRange(0.01, 0.2, "rad/(m/s)", "measured (no ArduPlane equivalent)"),
-    "climb_i_rad_per_m": ParamRange(0.0, 0.1, "rad/m", "measured (no ArduPlane equivalent)"),
-    "pitch_i_max_rad": ParamRange(0.0, 0.5, "rad", "measured (no ArduPlane equivalent)"),
-    "pitch_max_rad": ParamRange(math.radians(5.0), math.radians(30.0), "rad",
-                                _ap("PTCH_LIM_MAX_DEG", 0, 90, "deg; measured 5..30 deg on shoal_uav")),
+    "alt_p_1_s": ParamRange(0.2, 2.0, "1/s", "measured (ArduPlane's TECS has no such gain)"),
+    "climb_rate_max_m_s": ParamRange(1.5, 20.0, "m/s", _ap("TECS_CLMB_MAX", 0.1, 20, "m/s; below 1.5 with the "
+                                                           "height loop's other gains low it hardly climbs (measured)")),
+    "climb_p_rad_per_m_s": ParamRange(0.02, 0.2, "rad/(m/s)", "measured (no ArduPlane equivalent)"),
+    "climb_i_rad_per_m": ParamRange(0.0075, 0.1, "rad/m", "measured (no ArduPlane equivalent)"),
+    "pitch_i_max_rad": ParamRange(0.06, 0.5, "rad", "measured (no ArduPlane equivalent)"),
+    "pitch_max_rad": ParamRange(math.radians(9.0), math.radians(30.0), "rad",
+                                _ap("PTCH_LIM_MAX_DEG", 0, 90, "deg; below 9 deg it hardly climbs with the height loop's other "
+                                    "gains low (measured); above 30 deg "
+                                    "argued: more than shoal_uav's thrust holds at 22 m/s")),
     "pitch_min_rad": ParamRange(math.radians(-30.0), math.radians(-5.0), "rad",
-                                _ap("PTCH_LIM_MIN_DEG", -90, 0, "deg; measured -30..-5 deg on shoal_uav")),
+                                _ap("PTCH_LIM_MIN_DEG", -90, 0, "deg; 0 cannot descend (measured); below -30 "
+                                    "deg argued: a dive past AIRSPEED_MAX")),
     "pitch_angle_p_1_s": ParamRange(1.0, 8.0, "1/s", "measured; ArduPlane PTCH2SRV_TCONST 0.4..1.0 s is "
                                     "1..2.5 1/s, shoal's default is 4"),
     "pitch_rate_max_rad_s": ParamRange(0.3, math.radians(100.0), "rad/s",
                                        _ap("PTCH2SRV_RMAX_UP", 0, 100, "deg/s; 0 there = no limit")),
     "pitch_rate_p_norm_per_rad_s": ParamRange(0.08, 0.35, "norm/(rad/s)", _ap("PTCH_RATE_P", 0.08, 0.35)),
-    "pitch_rate_i_norm_per_rad": ParamRange(0.0, 2.0, "norm/rad", "measured; ArduPlane PTCH_RATE_I 0.01..0.6, "
+    "pitch_rate_i_norm_per_rad": ParamRange(0.2, 2.0, "norm/rad", "measured (ArduPlane PTCH_RATE_I 0.01..0.6): "
+                                            "below 0.2, with the pitch loop's other gains low, it dives; "
                                             "shoal's default is 0.8"),
-    "elevator_i_max_norm": ParamRange(0.1, 1.0, "norm", _ap("PTCH_RATE_IMAX", 0, 1,
-                                                            "the trim elevator needs > 0.1 (measured)")),
+    "elevator_i_max_norm": ParamRange(0.1, 1.0, "norm", _ap("PTCH_RATE_IMAX", 0, 1, "the integrator holds the "
+                                                            "trim elevator: at least 0.1 (argued, see the corners)")),
     "speed_p_norm_per_m_s": ParamRange(0.01, 0.3, "norm/(m/s)", "measured (ArduPlane's TECS has no such gain)"),
     "speed_i_norm_per_m": ParamRange(0.0, 0.2, "norm/m", "measured (no ArduPlane equivalent)"),
-    "throttle_min_norm": ParamRange(0.0, 0.3, "norm", _ap("THR_MIN", 0, 100, "%; above 0.3 the aircraft cannot "
-                                                          "slow or descend (measured)")),
-    "throttle_max_norm": ParamRange(0.6, 1.0, "norm", _ap("THR_MAX", 0, 100, "%; below 0.6 it cannot hold "
-                                                          "height in a turn (measured)")),
+    "throttle_min_norm": ParamRange(0.0, 0.45, "norm", _ap("THR_MIN", 0, 100, "%; at 0.9 it overspeeds "
+                                                           "(measured), 0.45 flies")),
+    "throttle_max_norm": ParamRange(0.5, 1.0, "norm", _ap("THR_MAX", 0, 100, "%; at 0.1 it stalls in the "
+                                                          "climb (measured), 0.5 flies")),
     "scaling_speed_m_s": ParamRange(12.0, 35.0, "m/s", _ap("SCALING_SPEED", 0, 50, "m/s; about the flight "
                                                            "envelope (measured)")),
     "scaler_min": ParamRange(0.2, 1.0, "1", "measured (ArduPlane clips its speed scaler to 0.5..2)"),
@@ -132,18 +137,20 @@ GUIDED_TIMEOUT_S = ParamRange(0.1, 60.0, "s", "argued: ArduPlane's is a fixed 3 
 
 
 def gain_combination_error(g: ControllerGains) -> str | None:
-    """Rules between gains that each lie in range: why ``g`` is refused, or None.
+    """Rules between gains that each lie in their range: why ``g`` is refused, or None.
 
-    throttle_min < throttle_max - 0.3 (room for the speed loop: at least the trim throttle's
-    swing in a turn); pitch_min < 0 < pitch_max by their ranges; scaler_min <= scaler_max by
-    theirs; the roll loop's total rate gain (P + FF) at the largest scaler stays below
-    1.2 norm per rad/s, the pitch loop's P at the largest scaler below 0.7 (both measured:
-    above them the rate loops oscillate at 120 Hz).
+    THR_MIN at least 0.3 below THR_MAX (argued: the speed loop needs the trim throttle,
+    about 0.3 to 0.5 on shoal_uav, inside the band with room either side to speed up and
+    slow down across the 16..28 m/s envelope; a band of 0 is a fixed throttle, the
+    THR_MIN > THR_MAX of the issue's sweep clamps to nonsense); SH_RLL_RATE_P + SH_RLL_RATE_FF
+    at least 0.3 norm per rad/s (measured: with the roll loop's other gains at their low ends,
+    P + FF = 0.18 lags the bank command by 37 deg, 0.28 flies). The other orderings
+    (pitch_min < 0 < pitch_max, scaler_min <= 1 <= scaler_max) hold by the ranges, and the
+    loop-at-a-time corners of ``benchmarks/sweep_params.py --mode corners`` (every gain of a
+    loop at its low end, then all at the high end) fly.
     """
-    if not g.throttle_min_norm <= g.throttle_max_norm - 0.3:
+    if not g.throttle_min_norm <= g.throttle_max_norm - 0.3 + 1e-6:
         return "THR_MIN must be at least 0.3 below THR_MAX"
-    if (g.roll_rate_p_norm_per_rad_s + g.roll_rate_ff_norm_per_rad_s) * g.scaler_max > 3.0:
-        return "roll rate P + FF times SCALER_MAX must be <= 3"
-    if g.pitch_rate_p_norm_per_rad_s * g.scaler_max > 0.7:
-        return "pitch rate P times SCALER_MAX must be <= 0.7"
+    if g.roll_rate_p_norm_per_rad_s + g.roll_rate_ff_norm_per_rad_s < 0.3 - 1e-6:
+        return "SH_RLL_RATE_P + SH_RLL_RATE_FF must be >= 0.3"
     return None
