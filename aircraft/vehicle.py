@@ -53,8 +53,10 @@ non-finite, restores the last finite one (a fresh trimmed JSBSim instance there,
 default gains, wings level), says so in a STATUSTEXT and counts it
 (``nonfinite_recoveries``); an error in handling or telemetry is counted, never fatal.
 The receive path has a per-tick budget (:class:`comms.mavlink_link.RxBudget`,
-``VehicleConfig.rx_budget``; one tick = one :meth:`Vehicle.step`): reading, parsing and
-handling together take at most ``max_time_s`` of wall time, known peers and unknown
+``VehicleConfig.rx_budget``; one tick = one simulated time step): in :meth:`serve_realtime`
+reading, parsing and handling together take at most ``max_time_s`` of wall time (in
+lockstep the datagram budgets alone apply, so that a run does not depend on the machine's
+load), known peers and unknown
 senders have separate datagram budgets, junk costs little, and :meth:`serve_realtime`
 stops waiting on the socket once a tick's budget is spent, so floods slow neither the
 simulated clock nor the telemetry.
@@ -510,6 +512,7 @@ class Vehicle:
                                 src_component=ap.AUTOPILOT_COMPONENT, remotes=tuple(config.gcs),
                                 rx_budget=config.rx_budget)
             self.link.auto_tick = False  # one budget per step (begin_tick in service)
+            self.link.enforce_time = False  # wall time counts in serve_realtime only (lockstep stays deterministic)
         except Exception:
             if self._owns_fleet:
                 fleet.close()
@@ -689,10 +692,7 @@ class Vehicle:
         x, y, course = self._last_good if self._last_good is not None else (*self.config.pos_enu_m,
                                                                            self.config.course_rad)
         fleet, i = self.fleet, self.index
-        fleet.park([i], (x, y), course)
-        fleet._alt_sp[i] = hold_up  # the altitude the new instance starts at (fleet internals)
-        fleet._airspeed_sp[i] = airspeed
-        fleet.launch([i])
+        fleet.restart(i, (x, y), course, hold_up, airspeed)
         self._ctrl = fleet.controllers[i]
         self._attach_jsbsim(fleet.fdms[i])
         self._user_gains = self._default_gains
@@ -715,6 +715,13 @@ class Vehicle:
         stops catching up and carries on from now (``realtime_overruns`` counts it).
         """
         step_s = self.config.realtime_step_s
+        self.link.enforce_time = True
+        try:
+            self._serve_realtime(step_s, stop, duration_s)
+        finally:
+            self.link.enforce_time = False
+
+    def _serve_realtime(self, step_s: float, stop: threading.Event | None, duration_s: float | None) -> None:
         t_start = t_wall0 = time.monotonic()
         t_sim0 = self.time_s
         busy = 0.0

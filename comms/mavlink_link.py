@@ -327,6 +327,10 @@ class UdpLink:
         #: when False the owner calls :meth:`begin_tick` (e.g. once per simulation step) and
         #: every poll in between draws on one budget; when True each poll is a tick
         self.auto_tick = True
+        #: when False the wall-time part of the budget is not enforced (the datagram budgets
+        #: still are): for a link stepped in lockstep, whose results must not depend on the
+        #: machine's load
+        self.enforce_time = True
         self._tick_t0 = 0.0
         self._tick_time_s = 0.0
         self._tick_known = 0
@@ -393,7 +397,7 @@ class UdpLink:
 
     def charge(self, seconds: float) -> None:
         """Count ``seconds`` of the owner's handling of received messages against this tick."""
-        if self._budget is not None and seconds > 0.0:
+        if self._budget is not None and seconds > 0.0 and self.enforce_time:
             self._tick_time_s += seconds
             if self._tick_time_s >= self._budget.max_time_s:
                 self._spend()
@@ -431,7 +435,7 @@ class UdpLink:
                 if self._tick_drained >= budget.max_drain_datagrams or self._tick_known >= budget.max_known_datagrams:
                     self._spend()
                     break
-                if time.perf_counter() - t0 >= limit_s:
+                if self.enforce_time and time.perf_counter() - t0 >= limit_s:
                     self._spend()
                     break
                 if not self._read_one(out, budget):

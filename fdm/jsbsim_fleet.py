@@ -372,6 +372,20 @@ class JsbsimFleet:
         turn[todo] = 0.0
         self._read(keep_turn=turn)
 
+    def restart(self, index: int, pos_m, course_rad: float, alt_m: float, airspeed_m_s: float) -> None:
+        """Replace aircraft ``index``'s JSBSim instance and controller by a fresh trimmed one at
+        ENU ``pos_m`` (2,), ``course_rad``, ``alt_m`` above the origin and ``airspeed_m_s``
+        (e.g. after its state went non-finite); its altitude offset is kept, the default
+        gains restored."""
+        i = int(index)
+        if not (np.all(np.isfinite(np.asarray(pos_m, dtype=float))) and math.isfinite(course_rad)
+                and math.isfinite(alt_m) and math.isfinite(airspeed_m_s) and airspeed_m_s > 0.0):
+            raise ValueError("restart needs a finite position, course, altitude and a positive airspeed")
+        self.park([i], pos_m, course_rad)
+        self._alt_sp[i] = float(alt_m)
+        self._airspeed_sp[i] = float(airspeed_m_s)
+        self.launch([i])
+
     def step(self, dt_s: float) -> None:
         n_sub = int(round(dt_s * self.fdm_rate_hz))
         if n_sub < 1:
