@@ -68,7 +68,9 @@ the simulated clock.  A caller can so run vehicle and companion in lockstep, fas
 than real time.  :meth:`Vehicle.serve_realtime` is the loop that paces ``step`` to the
 wall clock (the only place that sleeps); :class:`RealtimeThread` runs it in a
 background thread for tests.  The one other clock read is the default SYSTEM_TIME epoch,
-taken once when the vehicle is constructed (``VehicleConfig.epoch_unix_s`` fixes it).
+taken once when the vehicle is constructed (``VehicleConfig.epoch_unix_s`` fixes it). (The
+receive budget times its own work with ``time.perf_counter``; that only counts in
+:meth:`serve_realtime`, never in a lockstep run.)
 
 Run one from the shell::
 
@@ -672,7 +674,10 @@ class Vehicle:
         return bool(self._ctrl.state_finite() and math.isfinite(self._rd_theta()) and math.isfinite(self._rd_psi()))
 
     def _check_finite(self) -> None:
-        if self.state_finite():
+        # the aircraft's state only, cheap enough for every step: non-finite loops show in it
+        # one step later
+        col = self.fleet.block[:, self.index]
+        if np.isfinite(col).all() and math.isfinite(self._rd_theta()):
             st = self.fleet.state()
             x, y = (float(v) for v in st.pos_m[self.index])
             self._last_good = (x, y, float(st.course_rad[self.index]))

@@ -16,7 +16,8 @@ for) and below 36 m/s (overspeed: 1.25 of the 28 m/s maximum), its bank within 7
 bank within 10 deg of the (clipped) command on average over the last 2 s of each bank
 command, the height at least 5 m up at t = 27 s (climbing) and at least 5 m below that at
 the end (descending again). ``--mode range`` flies each
-parameter's range ends and three values between (all must fly); ``--mode probe`` flies a
+parameter's range ends and three values between, and the corners below (all must fly);
+``--mode probe`` flies a
 wide grid around it, to find where flight ends; ``--mode corners`` flies, for each loop,
 all its gains at their low ends and all at their high ends together.
 
@@ -152,7 +153,7 @@ def main() -> int:
     t0 = time.perf_counter()
     defaults = pr.ControllerGains()
     rows = []  # (parameter, value, flew, why)
-    if args.mode == "corners":
+    if args.mode in ("corners", "range") and not args.only:
         for loop, fields in LOOPS.items():
             for end in ("lo", "hi"):
                 g = {f: getattr(pr.GAIN_RANGES[f], end) for f in fields}
@@ -163,7 +164,7 @@ def main() -> int:
                 ok, why = fly(g)
                 rows.append((f"{loop} at {end}", float("nan"), ok, why))
                 print(f"{loop:8s} {end}: {'flies' if ok else why}", flush=True)
-    else:
+    if args.mode != "corners":
         for f, r in pr.GAIN_RANGES.items():
             if args.only and f not in args.only:
                 continue

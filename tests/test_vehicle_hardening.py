@@ -345,6 +345,8 @@ def _flood_run(kind: str, rate_bytes_s: float, seconds: float = 6.0):
             base_att, _, base_sim, base_wall = _watch(conn, 2.0, v)
             proc = _flood(v.address, seconds, rate_bytes_s, kind)
             time.sleep(0.3)
+            while conn.recv_match(blocking=False) is not None:  # what queued meanwhile is not counted
+                pass
             n_att, n_hb, sim_s, wall_s = _watch(conn, seconds - 1.0, v)
             out, _ = proc.communicate(timeout=30)
             sent_bytes, sent_n, flood_s = out.split()
