@@ -17,7 +17,7 @@ bank within 10 deg of the (clipped) command on average over the last 2 s of each
 command, the height at least 5 m up at t = 27 s (climbing) and at least 5 m below that at
 the end (descending again). ``--mode range`` flies each
 parameter's range ends and three values between, and the corners below (all must fly);
-``--mode probe`` flies a
+(the roll loop's low corner with FF raised to the P + FF rule's least); ``--mode probe`` flies a
 wide grid around it, to find where flight ends; ``--mode corners`` flies, for each loop,
 all its gains at their low ends and all at their high ends together.
 
@@ -157,6 +157,8 @@ def main() -> int:
         for loop, fields in LOOPS.items():
             for end in ("lo", "hi"):
                 g = {f: getattr(pr.GAIN_RANGES[f], end) for f in fields}
+                if loop == "roll" and end == "lo":  # the lowest the P + FF rule allows
+                    g["roll_rate_ff_norm_per_rad_s"] = 0.3 - g["roll_rate_p_norm_per_rad_s"]
                 gains = dataclasses.replace(defaults, **g)
                 if pr.gain_combination_error(gains) is not None:
                     rows.append((f"{loop} at {end}", float("nan"), None, pr.gain_combination_error(gains)))

@@ -388,3 +388,33 @@ def test_a_command_flood_does_not_slow_the_clock():
     assert r["rate"] >= 0.9 * 10.0
     assert vc.commands_rx > 1000
     assert vc.statustexts_sent <= 10 + 5.0 * 12.0
+
+
+def test_peer_table_policy_authenticated_never_evicted_idle_ones_give_way():
+    """The peer table's admission rules, driven directly (on the wire, ``authenticated`` is a
+    frame whose Received has ``signed`` True, from the signing layer): a full table refuses an
+    unauthenticated newcomer; an authenticated newcomer takes the least recently heard
+    unauthenticated peer's slot, never an authenticated one's; a peer silent for
+    ``peer_idle_s`` gives way to any newcomer."""
+    from comms.mavlink_link import RxBudget, UdpLink
+
+    with UdpLink(("127.0.0.1", 0), max_peers=3, rx_budget=RxBudget(peer_idle_s=0.3)) as link:
+        a, b, c, d, e = (("127.0.0.1", 40000 + i) for i in range(5))
+        link._admit(a, True)
+        link._admit(b, False)
+        link._admit(c, True)
+        link._admit(d, False)  # full, d unauthenticated: refused
+        assert set(link.peers) == {a, b, c} and link.counters.peers_refused == 1
+        link._admit(e, True)  # authenticated: takes b's slot (the only unauthenticated one)
+        assert set(link.peers) == {a, c, e} and link.counters.peers_evicted == 1
+        link._admit(d, True)  # all three authenticated now: even an authenticated newcomer waits
+        assert set(link.peers) == {a, c, e} and link.counters.peers_refused == 2
+    with UdpLink(("127.0.0.1", 0), max_peers=2, rx_budget=RxBudget(peer_idle_s=0.2)) as link:
+        link._admit(("127.0.0.1", 1), False)
+        link._admit(("127.0.0.1", 2), False)
+        link._admit(("127.0.0.1", 3), False)
+        assert ("127.0.0.1", 3) not in link.peers
+        time.sleep(0.3)
+        link._admit(("127.0.0.1", 2), False)  # heard again: stays
+        link._admit(("127.0.0.1", 3), False)  # 1 has been silent 0.3 s > 0.2 s: gives way
+        assert set(link.peers) == {("127.0.0.1", 2), ("127.0.0.1", 3)}
