@@ -9,7 +9,8 @@ and nowhere else; frame conversion (NED <-> ENU, heading <-> course) is not done
 here but in :mod:`comms.frames`, by the endpoints.
 
 ``to_wire`` clamps every value into the range of its wire field (an int16 velocity
-saturates at +-327.67 m/s instead of raising); ``from_wire`` never raises on a
+saturates at +-327.67 m/s instead of raising; a non-finite value becomes the field's
+extreme, its "unknown" where it has one, or 0 -- never an exception); ``from_wire`` never raises on a
 well-formed frame: values the domain cannot use (a NaN quaternion, a command
 parameter out of range) are the handler's business, which answers them.
 
@@ -66,7 +67,10 @@ def _chars(text: str, n: int) -> bytes:
 
 
 def _cdeg_0_36000(angle_rad: float) -> int:
-    """Angle (rad, any range) -> centidegrees in [0, 35999]."""
+    """Angle (rad, any range) -> centidegrees in [0, 35999]; a non-finite angle -> UINT16_MAX
+    (the wire's "unknown")."""
+    if not math.isfinite(angle_rad):
+        return UINT16_MAX
     c = int(round(math.degrees(angle_rad) * 100.0)) % 36000
     return c
 
@@ -258,7 +262,7 @@ class VfrHud:
     msg_id: ClassVar[int] = mavlink2.MAVLINK_MSG_ID_VFR_HUD
 
     def to_wire(self):
-        hdg = int(round(math.degrees(self.heading_rad))) % 360
+        hdg = int(round(math.degrees(self.heading_rad))) % 360 if math.isfinite(self.heading_rad) else 0
         return mavlink2.MAVLink_vfr_hud_message(
             self.airspeed_m_s, self.groundspeed_m_s, hdg, _clip_int(self.throttle_frac * 100.0, 0, 100),
             self.alt_msl_m, self.climb_m_s)

@@ -418,3 +418,24 @@ def test_peer_table_policy_authenticated_never_evicted_idle_ones_give_way():
         link._admit(("127.0.0.1", 2), False)  # heard again: stays
         link._admit(("127.0.0.1", 3), False)  # 1 has been silent 0.3 s > 0.2 s: gives way
         assert set(link.peers) == {("127.0.0.1", 2), ("127.0.0.1", 3)}
+
+
+def test_every_message_packs_with_non_finite_fields():
+    """to_wire never raises for NaN or infinite values (the vehicle's telemetry of a state that
+    went bad still goes out while it recovers)."""
+    from pymavlink.dialects.v20 import ardupilotmega as m2
+
+    from comms import mavlink_messages as mm
+
+    mav = m2.MAVLink(None, srcSystem=1, srcComponent=1)
+    for bad in (math.nan, math.inf, -math.inf):
+        msgs = [mm.Attitude(bad, bad, bad, bad, bad, bad, bad),
+                mm.GlobalPositionInt(bad, bad, bad, bad, bad, (bad, bad, bad), bad),
+                mm.LocalPositionNed(bad, (bad, bad, bad), (bad, bad, bad)),
+                mm.VfrHud(bad, bad, bad, bad, bad, bad),
+                mm.GpsRawInt(bad, 3, bad, bad, bad, bad, bad, bad, bad, 10),
+                mm.SystemTime(bad, bad), mm.ParamValue("X", bad, 9, 1, 0), mm.MessageInterval(30, bad),
+                mm.SysStatus(0, 0, 0, load_frac=bad, drop_rate_comm_frac=bad)]
+        for m in msgs:
+            buf = m.to_wire().pack(mav)
+            assert len(buf) > 10, type(m).__name__
