@@ -10,7 +10,6 @@ Tick order (t = k dt):
 
 from __future__ import annotations
 
-import json
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -24,6 +23,7 @@ from guidance.swarm import assumption_margin, stage_indicator
 from shoal import analysis
 from shoal.log import CONSTRAINT_ROW, CONSTRAINT_SCHEMA, TableWriter, constraint_rows, trajectory_schema
 from shoal.errors import ShoalError
+from shoal.outdir import write_json
 from shoal.fast_tick import FastTick
 from shoal.fleets import make_fleet
 from shoal.scenario import ConstraintLog, Scenario
@@ -43,7 +43,7 @@ class RunResult:
 
 def run(sc: Scenario, out_dir: str | Path | None, *, progress: ProgressFn | None = None,
         progress_every_s: float = 1.0, write_summary: bool = True,
-        mavlink=None, metrics: bool = True, fast_tick: bool = True) -> RunResult:
+        mavlink=None, metrics: bool = True, fast_tick: bool = True, stop=None) -> RunResult:
     """Run a scenario in batch mode; write logs and summary to ``out_dir`` (None: no files).
 
     ``mavlink``: a :class:`shoal.mavlink_loop.MavlinkOptions` to fly every aircraft
@@ -51,6 +51,9 @@ def run(sc: Scenario, out_dir: str | Path | None, *, progress: ProgressFn | None
     Returns the summary (metrics computed from the written log when there is one and
     ``metrics`` is true). ``fast_tick``: take :class:`shoal.fast_tick.FastTick` on the
     ticks it covers (the same logs, bit for bit; False: the general path throughout).
+    ``stop``: a :class:`shoal.interrupt.StopOnSignal` the caller holds: when it has seen a
+    signal the run ends after the tick it is on, closes its logs (every finished tick in
+    them) and its summary says ``interrupted`` (the signal's name) and ``ticks_done``.
     """
     spec = SwarmSpec.from_scenario(sc)
     core = GuidanceCore.from_scenario(sc, spec)
@@ -94,6 +97,8 @@ def run(sc: Scenario, out_dir: str | Path | None, *, progress: ProgressFn | None
     n_ticks = int(round(sc.duration_s / sc.dt_s))
     group_name = np.asarray(spec.group_names, dtype=object)[spec.group]
     omega_last = np.zeros(spec.n)
+    interrupted = None
+    ticks_done = 0
     traj = cons = fast = None
     fdm_wall = None
     wall0 = time.perf_counter()
@@ -155,7 +160,11 @@ def run(sc: Scenario, out_dir: str | Path | None, *, progress: ProgressFn | None
                     traj.append(t, st, dec, active, extra)
                     _log_constraints(cons, sc, t, st, dec)
                 omega = dec.omega
+            ticks_done = k
             if k == n_ticks:
+                break
+            if stop is not None and stop.signal is not None:
+                interrupted = stop.signal  # after a whole tick: it is logged, the next is not begun
                 break
             fleet.step(sc.dt_s)
             omega_last = fleet.applied_turn_rate(omega)
@@ -175,6 +184,7 @@ def run(sc: Scenario, out_dir: str | Path | None, *, progress: ProgressFn | None
     summary = {
         "scenario": sc.name, "source": sc.source, "mode": "batch", "backend": sc.backend.value,
         "n": spec.n, "ticks": n_ticks, "wall_time_s": wall,
+        "interrupted": interrupted, "ticks_done": ticks_done,
         "real_time_factor": sc.duration_s / wall if wall > 0 else float("inf"),
         "agent_steps_per_s": spec.n * n_ticks / wall if wall > 0 else float("inf"),
         "neighbour_list_builds": core.neighbours.builds,
@@ -193,16 +203,8 @@ def run(sc: Scenario, out_dir: str | Path | None, *, progress: ProgressFn | None
     if out is not None and metrics:
         summary.update(analysis.summarize(out, sc))
         if write_summary:
-            (out / "summary.json").write_text(json.dumps(summary, indent=2, default=_json_default))
+            write_json(out / "summary.json", summary)
     return RunResult(summary=summary, out_dir=out, ticks=n_ticks, wall_time_s=wall)
-
-
-def _json_default(x):
-    if isinstance(x, (np.floating, np.integer)):
-        return x.item()
-    if isinstance(x, np.ndarray):
-        return x.tolist()
-    return str(x)
 
 
 def _from_block(key: str, k: int, typ: pa.DataType):

@@ -24,6 +24,7 @@ from pathlib import Path
 
 from guidance import GvfLaw
 from shoal.errors import ShoalError
+from shoal.outdir import write_json
 from shoal.scenario import Mode, Scenario, load
 
 
@@ -35,28 +36,31 @@ def _progress(t_s: float, duration_s: float, wall_s: float) -> None:
 
 
 def main_run(sc: Scenario, out_dir: Path, *, plots: bool = False, quiet: bool = False,
-             mavlink=None, hosts: int = 2, realtime: bool = False) -> dict:
+             mavlink=None, hosts: int = 2, realtime: bool = False, stop=None,
+             tick_timeout_s: float = 60.0) -> dict:
     """Run a loaded scenario, write its outputs, return the summary.
 
-    ``mavlink``: :class:`shoal.mavlink_loop.MavlinkOptions` for MAVLink in the loop."""
+    ``mavlink``: :class:`shoal.mavlink_loop.MavlinkOptions` for MAVLink in the loop.
+    ``stop``: a :class:`shoal.interrupt.StopOnSignal` (SIGINT / SIGTERM end the run at a
+    tick, logs whole, summary ``interrupted``)."""
     from shoal import batch
 
     if sc.mode is Mode.SITL:
         from shoal.sitl import run_sitl
 
         summary = run_sitl(sc, out_dir, hosts=hosts, progress=None if quiet else _progress,
-                           realtime=realtime)
+                           realtime=realtime, stop=stop, tick_timeout_s=tick_timeout_s)
         if not quiet:
             sys.stderr.write("\n")
         return summary
-    res = batch.run(sc, out_dir, progress=None if quiet else _progress, mavlink=mavlink)
+    res = batch.run(sc, out_dir, progress=None if quiet else _progress, mavlink=mavlink, stop=stop)
     if not quiet:
         sys.stderr.write("\n")
     if plots:
         from shoal.plots import plot_run
 
         res.summary["plots"] = [str(p) for p in plot_run(out_dir, sc)]
-        (Path(out_dir) / "summary.json").write_text(json.dumps(res.summary, indent=2, default=str))
+        write_json(Path(out_dir) / "summary.json", res.summary)
     return res.summary
 
 
@@ -79,7 +83,13 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="cmd", required=True)
     r = sub.add_parser("run", help="run a scenario and write trajectory.parquet and summary.json")
     r.add_argument("scenario", type=Path, help="scenario TOML file")
-    r.add_argument("--out", type=Path, required=True, help="output directory (created)")
+    r.add_argument("--out", type=Path, required=True,
+                   help="output directory (created; refused if it holds a run, unless --force)")
+    r.add_argument("--force", action="store_true", help="replace the run already in --out")
+    r.add_argument("--max-cpu-s", type=float, default=None, metavar="S",
+                   help="refuse a scenario whose estimated CPU time exceeds S seconds (shoal check shows it)")
+    r.add_argument("--tick-timeout", type=float, default=60.0, metavar="S",
+                   help="--mode sitl: a host that has not finished a tick in S seconds is dropped (lost)")
     r.add_argument("--mode", choices=[m.value for m in Mode], default=None,
                    help="override the scenario's mode")
     r.add_argument("--gvf-law", choices=[g.value for g in GvfLaw], default=None,
@@ -98,6 +108,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="--mode sitl: pace the lockstep clock by the wall clock")
     c = sub.add_parser("check", help="validate a scenario file")
     c.add_argument("scenario", type=Path)
+    c.add_argument("--max-cpu-s", type=float, default=None, metavar="S",
+                   help="also refuse the scenario if its estimated CPU time exceeds S seconds")
     w = sub.add_parser("sweep", help="run a grid of scenario parameters x seeds in parallel; "
                        "results.csv and report.md")
     w.add_argument("sweep", type=Path, help="sweep TOML file (see README, 'Sweeps')")
@@ -281,11 +293,17 @@ def main(argv: list[str] | None = None) -> int:
         return main_fly(args)
     if args.cmd == "swarm":
         return main_swarm(args)
+    from shoal import resources
+    from shoal.interrupt import StopOnSignal
+    from shoal.outdir import prepare
+
     try:
         sc = load(args.scenario)
         if args.cmd == "check":
+            est = resources.check(sc, max_cpu_s=args.max_cpu_s)
             print(f"{args.scenario}: ok: scenario {sc.name!r}, {sc.n} robots in "
                   f"{len(sc.groups)} group(s), {sc.duration_s:g} s at dt {sc.dt_s:g} s")
+            print(f"  estimate: {est.describe()}")
             from shoal.guarantee import assess, format_report
 
             a = assess(sc)
@@ -300,13 +318,17 @@ def main(argv: list[str] | None = None) -> int:
             sc = sc.with_gvf_law(GvfLaw(args.gvf_law))
         if args.duration is not None:
             sc = sc.with_duration(args.duration)
+        resources.check(sc, max_cpu_s=args.max_cpu_s, hosts=args.hosts if sc.mode is Mode.SITL else 1)
         mav = None
         if args.mavlink or args.tlog:
             from shoal.mavlink_loop import MavlinkOptions
 
             mav = MavlinkOptions(tlog=args.tlog)
-        summary = main_run(sc, args.out, plots=args.plots, quiet=args.quiet, mavlink=mav,
-                           hosts=args.hosts, realtime=args.realtime)
+        prepare(args.out, force=args.force)
+        with StopOnSignal() as stop:
+            summary = main_run(sc, args.out, plots=args.plots, quiet=args.quiet, mavlink=mav,
+                               hosts=args.hosts, realtime=args.realtime, stop=stop,
+                               tick_timeout_s=args.tick_timeout)
     except ShoalError as exc:
         print(f"shoal: error: {exc}", file=sys.stderr)
         return 2
@@ -316,6 +338,23 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{sc.name}: wrote {args.out}/trajectory.parquet, summary.json"
           + (", plots" if args.plots else ""))
     print(_brief(summary))
+    return run_status(summary)
+
+
+def run_status(summary: dict) -> int:
+    """The exit status of ``shoal run`` from its summary: 128 + the signal that interrupted
+    it (130 SIGINT, 143 SIGTERM), 1 when a SITL host was lost (its aircraft's log ends
+    early), else 0."""
+    from shoal.interrupt import exit_status
+
+    if summary.get("interrupted"):
+        print(f"shoal: interrupted by {summary['interrupted']} after tick {summary.get('ticks_done')}; "
+              f"every finished tick is in the log", file=sys.stderr)
+        return exit_status(summary["interrupted"])
+    if summary.get("lost_hosts"):
+        print(f"shoal: SITL hosts lost: {', '.join(summary['lost_hosts'])}; the run is incomplete",
+              file=sys.stderr)
+        return 1
     return 0
 
 

@@ -2,7 +2,9 @@
 
 A :class:`TableWriter` buffers rows and flushes a row group every ``flush_rows``
 rows; closing it (also on an exception, through ``with``) flushes the rest, so a run
-that fails part-way keeps everything logged up to the failure.
+that fails part-way keeps everything logged up to the failure. The file is written under
+a temporary name (created new, never through a link: :mod:`shoal.outdir`) and renamed to
+its own when closed, so the name only ever holds a complete, readable Parquet file.
 
 trajectory.parquet columns (DESIGN contract): t, id, group, x, y, heading, speed,
 omega, omega_ref, u_safe, path_error, active, plus n_constraints (active C3BF
@@ -129,7 +131,15 @@ class TableWriter:
         # dictionary encoding only where values repeat (names, ids, counts): on float columns
         # it finds nothing to share and costs most of the write
         repeating = [f.name for f in schema if pa.types.is_string(f.type) or pa.types.is_integer(f.type)]
-        self._writer = pq.ParquetWriter(self.path, schema, compression="zstd", use_dictionary=repeating)
+        from shoal.outdir import open_new
+
+        self._file, self._tmp = open_new(self.path)
+        try:
+            self._writer = pq.ParquetWriter(self._file, schema, compression="zstd", use_dictionary=repeating)
+        except BaseException:
+            self._file.close()
+            self._tmp.unlink(missing_ok=True)
+            raise
 
     def append(self, columns: dict) -> None:
         n = _rows(columns)
@@ -207,12 +217,18 @@ class TableWriter:
 
     def close(self) -> None:
         if self._writer is not None:
+            from shoal.outdir import commit
+
             try:
                 self.flush()
             finally:
-                self._writer.close()
-                self._writer = None
-                self._cols = {}
+                try:
+                    self._writer.close()
+                    self._file.close()
+                    commit(self._tmp, self.path)  # complete: in place under its own name
+                finally:
+                    self._writer = None
+                    self._cols = {}
 
     def __enter__(self) -> "TableWriter":
         return self

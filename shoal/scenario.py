@@ -22,7 +22,7 @@ from guidance.stale import LOST_RULES, PREDICTIONS, StaleSpec
 from guidance.vertical import VerticalSpec
 from comms import faults as fm
 from comms.faults import FaultSpec
-from shoal.errors import ScenarioError
+from shoal.errors import ScenarioError, quote
 
 
 class Backend(enum.Enum):
@@ -103,7 +103,7 @@ class _Section:
                 self.fail(key, f"missing; expected {spec.expected()}")
             return spec.default
         value = self.table[key]
-        bad = lambda: self.fail(key, f"expected {spec.expected()}, got {value!r}")  # noqa: E731
+        bad = lambda: self.fail(key, f"expected {spec.expected()}, got {quote(value)}")  # noqa: E731
         k = spec.kind
         if k == "float":
             if isinstance(value, bool) or not isinstance(value, (int, float)):
@@ -185,11 +185,16 @@ def _pos(unit: str = "", doc: str = "", **kw) -> _Key:
     return _Key("float", lo=0.0, lo_open=True, unit=unit, doc=doc, **kw)
 
 
+#: bounds of the run's clock: the shortest guidance step and the longest run
+MIN_DT_S = 1e-4
+MAX_DURATION_S = 1e6
+
 SCENARIO_KEYS = {
     "name": _Key("str", required=True, doc="scenario name, copied into summary.json"),
     "description": _Key("str", default=""),
-    "duration_s": _pos("s", required=True),
-    "dt_s": _Key("float", required=True, lo=0.0, lo_open=True, hi=1.0, unit="s",
+    "duration_s": _pos("s", required=True, hi=MAX_DURATION_S,
+                       doc="with dt_s at most 10,000,000 ticks (shoal.resources, also checked for memory)"),
+    "dt_s": _Key("float", required=True, lo=MIN_DT_S, hi=1.0, unit="s",
                  doc="guidance (and unicycle) step"),
     "log_every": _Key("int", default=1, lo=1, doc="log one tick out of this many"),
     "settle_s": _Key("float", default=None, lo=0.0, unit="s",
@@ -383,8 +388,9 @@ class Scenario:
         return replace(self, guidance=replace(self.guidance, gvf_law=law))
 
     def with_duration(self, duration_s: float) -> "Scenario":
-        if not duration_s > 0:
-            raise ScenarioError(f"{self.source}: duration override must be > 0, got {duration_s!r}")
+        if not 0 < duration_s <= MAX_DURATION_S:
+            raise ScenarioError(f"{self.source}: duration override must be in (0, {MAX_DURATION_S:g}] s, "
+                                f"got {quote(duration_s)}")
         return replace(self, duration_s=float(duration_s), settle_s=min(self.settle_s, duration_s))
 
 
@@ -473,7 +479,7 @@ def _parse_path(file: str, table) -> PathSpec:
     kind = s.get("kind")
     need = {"circle": ("radius",), "ellipse": ("a", "b"), "superellipse": ("a", "b")}
     if kind not in need:
-        s.fail("kind", f"expected one of 'circle', 'ellipse', 'superellipse', got {kind!r}")
+        s.fail("kind", f"expected one of 'circle', 'ellipse', 'superellipse', got {quote(kind)}")
     vals = {k: s.get(k) for k in PATH_KEYS}
     for k in need[kind]:
         if vals[k] is None:
@@ -511,11 +517,11 @@ def _parse_group(file, where, table, names, speeds_all, offset, path_spec) -> Gr
     avoid: dict[str, Relation] = {n: Relation.OVERTAKE for n in names}
     for other, rel in (vals["avoid"] or {}).items():
         if other not in names:
-            s.fail(f"avoid.{other}", f"no group named {other!r}; groups are {names}")
+            s.fail(f"avoid.{other}", f"no group named {quote(other)}; groups are {names}")
         try:
             avoid[other] = Relation(rel)
         except ValueError:
-            s.fail(f"avoid.{other}", f"expected one of 'overtake', 'static', 'ignore', got {rel!r}")
+            s.fail(f"avoid.{other}", f"expected one of 'overtake', 'static', 'ignore', got {quote(rel)}")
     init = _parse_init(file, f"{where}.init", vals["init"], count)
     return GroupSpec(name=vals["name"], count=count, direction=direction, r=vals["r"], d=vals["d"],
                      gamma=vals["gamma"], omega_max_rad_s=vals["omega_max_rad_s"], speeds=speeds,
@@ -694,9 +700,9 @@ def _parse_aircraft(file: str, table, backend: Backend, dt_s: float,
     margins = []
     for name, m in (vals["group_r_margin_m"] or {}).items():
         if name not in names:
-            s.fail(f"group_r_margin_m.{name}", f"no group named {name!r}; groups are {names}")
+            s.fail(f"group_r_margin_m.{name}", f"no group named {quote(name)}; groups are {names}")
         if isinstance(m, bool) or not isinstance(m, (int, float)) or not (0.0 <= m < math.inf):
-            s.fail(f"group_r_margin_m.{name}", f"expected a number >= 0 (m), got {m!r}")
+            s.fail(f"group_r_margin_m.{name}", f"expected a number >= 0 (m), got {quote(m)}")
         margins.append((name, float(m)))
     turb = None
     if vals["turbulence"] is not None:
@@ -804,9 +810,9 @@ def _parse_stale(file: str, table) -> StaleSpec:
     s = _Section(file, "stale", table, STALE_KEYS)
     vals = {k: s.get(k) for k in STALE_KEYS}
     if vals["predict"] not in PREDICTIONS:
-        s.fail("predict", f"expected one of {', '.join(PREDICTIONS)}, got {vals['predict']!r}")
+        s.fail("predict", f"expected one of {', '.join(PREDICTIONS)}, got {quote(vals['predict'])}")
     if vals["lost"] not in LOST_RULES:
-        s.fail("lost", f"expected one of {', '.join(LOST_RULES)}, got {vals['lost']!r}")
+        s.fail("lost", f"expected one of {', '.join(LOST_RULES)}, got {quote(vals['lost'])}")
     if vals["forget_after_s"] < vals["lost_after_s"]:
         s.fail("forget_after_s", f"must not be below lost_after_s ({vals['lost_after_s']:g} s)")
     return StaleSpec(**vals)
@@ -857,7 +863,7 @@ def _parse_faults(file: str, table, groups: tuple[GroupSpec, ...]) -> FaultSpec:
                 sec = _Section(file, where, entry, DELAY_KEYS)
                 dist = sec.get("distribution")
                 if dist not in ("uniform", "normal"):
-                    sec.fail("distribution", f"expected 'uniform' or 'normal', got {dist!r}")
+                    sec.fail("distribution", f"expected 'uniform' or 'normal', got {quote(dist)}")
                 rules.append(fm.Delay(delay_s=sec.get("delay_s"), jitter_s=sec.get("jitter_s"),
                                       distribution=dist, reorder=sec.get("reorder"), scope=scope(sec)))
             elif kind == "rate_limit":
@@ -871,10 +877,10 @@ def _parse_faults(file: str, table, groups: tuple[GroupSpec, ...]) -> FaultSpec:
                     sec.fail(None, "give either groups (group names) or sides (lists of aircraft ids)")
                 if gr is not None:
                     if not (isinstance(gr, list) and len(gr) >= 2 and all(isinstance(g, str) for g in gr)):
-                        sec.fail("groups", f"expected a list of at least two group names, got {gr!r}")
+                        sec.fail("groups", f"expected a list of at least two group names, got {quote(gr)}")
                     for g in gr:
                         if g not in names:
-                            sec.fail("groups", f"no group named {g!r}; groups are {sorted(names)}")
+                            sec.fail("groups", f"no group named {quote(g)}; groups are {sorted(names)}")
                     offs = {}
                     off = 0
                     for g in groups:
@@ -885,7 +891,7 @@ def _parse_faults(file: str, table, groups: tuple[GroupSpec, ...]) -> FaultSpec:
                     if not (isinstance(sides, list) and len(sides) >= 2 and all(
                             isinstance(x, list) and x and all(isinstance(i, int) and not isinstance(i, bool)
                                                               for i in x) for x in sides)):
-                        sec.fail("sides", f"expected a list of at least two lists of aircraft ids, got {sides!r}")
+                        sec.fail("sides", f"expected a list of at least two lists of aircraft ids, got {quote(sides)}")
                     side_ids = tuple(tuple(int(i) for i in x) for x in sides)
                     flat = [i for x in side_ids for i in x]
                     if len(set(flat)) != len(flat):
@@ -964,7 +970,7 @@ def _parse_launch(file: str, table, aircraft) -> LaunchSpec:
     s = _Section(file, "launch", table, LAUNCH_KEYS)
     vals = {k: s.get(k) for k in LAUNCH_KEYS}
     if vals["homes"] not in HOME_LAYOUTS:
-        s.fail("homes", f"expected one of {', '.join(HOME_LAYOUTS)}, got {vals['homes']!r}")
+        s.fail("homes", f"expected one of {', '.join(HOME_LAYOUTS)}, got {quote(vals['homes'])}")
     if vals["join_alt_m"] > vals["takeoff_alt_m"]:
         s.fail("join_alt_m", f"must not exceed takeoff_alt_m ({vals['takeoff_alt_m']:g} m): the aircraft "
                              f"would never get there in TAKEOFF, got {vals['join_alt_m']:g}")

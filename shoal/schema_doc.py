@@ -53,7 +53,29 @@ def render() -> str:
             doc = spec.doc.replace("|", "\\|")
             out.append(f"| `{key}` | {spec.expected()} | {default} | {doc} |")
         out.append("")
+    out += _limits()
     return "\n".join(out)
+
+
+def _limits() -> list[str]:
+    from shoal import resources as r
+
+    return ["## Limits of a run", "",
+            f"Checked by `shoal check` (which prints the estimate) and before `shoal run` starts "
+            f"(`shoal.resources`); a file beyond them is refused with the keys named:", "",
+            f"* `dt_s` >= {s.MIN_DT_S:g} s, `duration_s` <= {s.MAX_DURATION_S:g} s, and at most "
+            f"{r.MAX_TICKS:,} ticks (`duration_s / dt_s`);",
+            f"* at most {r.MAX_AIRCRAFT:,} robots (the groups' `count` summed);",
+            f"* the estimated memory (robots x logged ticks x columns, the aircraft's simulators, one "
+            f"tick's pairs) at most {r.MEMORY_SHARE:.0%} of the memory available (MemAvailable, and the "
+            f"address-space limit when one is set);",
+            "* with `--max-cpu-s S`, the estimated CPU time at most S seconds.", "",
+            "## summary.json", "",
+            "Always valid JSON: a number that is not finite (an infinite real-time factor, the minimum "
+            "separation of a run with fewer than two robots in the air, a NaN) is written as `null`. "
+            "A run stopped by SIGINT or SIGTERM has `\"interrupted\": \"SIGINT\"` (or `\"SIGTERM\"`) "
+            "and `ticks_done`, the last tick logged; otherwise `interrupted` is `null`. Its metrics "
+            "cover every row of trajectory.parquet.", ""]
 
 
 def _fmt(v) -> str:

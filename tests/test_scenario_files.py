@@ -54,7 +54,7 @@ def test_good_file_loads_into_typed_values(tmp_path):
     (("radius = 5.0", "a = 5.0"), "path.radius", "missing"),
     (("speeds = [1.0, 2.0]", "speeds = [1.0]"), "group[0].speeds", "has 1 values"),
     (("speeds = [1.0, 2.0]", "speeds = [1.0, -2.0]"), "group[0].speeds", "expected a list"),
-    (("dt_s = 0.1", "dt_s = 5.0"), "scenario.dt_s", "in (0, 1] (s)"),
+    (("dt_s = 0.1", "dt_s = 5.0"), "scenario.dt_s", "in [0.0001, 1] (s)"),
     (('name = "a"', 'name = "a"\ndirection = "sideways"'), "group[0].direction", "unknown direction"),
     (('name = "a"', 'name = "a"\navoid = { b = "static" }'), "group[0].avoid.b", "no group named"),
     (('name = "a"', 'name = "a"\navoid = { a = "dodge" }'), "group[0].avoid.a", "expected one of"),
