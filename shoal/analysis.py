@@ -10,6 +10,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import pyarrow.parquet as pq
 
 from fdm.unicycle import arc_step
 from guidance.gvf import omega_ref
@@ -39,11 +40,22 @@ class Grid:
 FREE_RECOVERY = 3.0
 
 
-def load_grid(path: str | Path) -> Grid:
-    """Read trajectory.parquet into (T, N) arrays, checking every tick holds all robots."""
+def load_grid(path: str | Path, n: int | None = None, pad: bool = False) -> Grid:
+    """Read trajectory.parquet into (T, N) arrays, checking every tick holds all robots.
+
+    ``pad``: a log some of whose robots stop early (a lost SITL host) is accepted: every
+    tick any robot logged becomes a row of the grid, a robot without a row at a tick is
+    inactive there (``active`` false, numbers NaN, counts 0), so metrics over active
+    robots cover exactly the rows logged. ``n``: the number of robots (default the
+    largest id + 1)."""
     tab = read_table(path)
     ids = tab["id"]
-    n = int(ids.max()) + 1
+    if not len(ids):
+        raise ValueError(f"{path}: no rows")
+    n = int(ids.max()) + 1 if n is None else int(n)
+    if pad:
+        tab = _padded(tab, n)
+        ids = tab["id"]
     order = np.lexsort((ids, tab["t"]))
     rows = len(order)
     if rows % n:
@@ -54,11 +66,43 @@ def load_grid(path: str | Path) -> Grid:
     return Grid(t=cols["t"][:, 0], cols=cols)
 
 
+def _padded(tab: dict, n: int) -> dict:
+    """``tab`` with a row for every (logged tick, robot id < n) pair (see load_grid)."""
+    t_all, t_idx = np.unique(tab["t"], return_inverse=True)
+    ids = tab["id"].astype(np.int64)
+    keep = (ids >= 0) & (ids < n)
+    T = len(t_all)
+    have = np.zeros((T, n), dtype=bool)
+    have[t_idx[keep], ids[keep]] = True
+    if have.all() and keep.all():
+        return tab
+    miss_t, miss_id = np.nonzero(~have)
+    out = {}
+    for k, v in tab.items():
+        v = v[keep]
+        if k == "t":
+            fill = t_all[miss_t]
+        elif k == "id":
+            fill = miss_id.astype(v.dtype)
+        elif v.dtype == bool:
+            fill = np.zeros(len(miss_t), dtype=bool)
+        elif np.issubdtype(v.dtype, np.integer):
+            fill = np.zeros(len(miss_t), dtype=v.dtype)
+        elif np.issubdtype(v.dtype, np.floating):
+            fill = np.full(len(miss_t), np.nan, dtype=v.dtype)
+        else:
+            fill = np.full(len(miss_t), None, dtype=object)
+        out[k] = np.concatenate([v, fill])
+    return out
+
+
 def pair_separation(x: np.ndarray, y: np.ndarray, active: np.ndarray, r_pair: np.ndarray,
                     chunk: int = 256, z: np.ndarray | None = None) -> tuple[np.ndarray, int]:
     """Minimum distance between active robots per tick (inf with < 2 active) and the number
     of pair-ticks closer than r_pair (N, N). x, y, active (and z for 3D distance): (T, N)."""
     T, n = x.shape
+    # a chunk of ticks holds at most ~4e6 pairs per array (a large swarm: fewer ticks at once)
+    chunk = max(1, min(chunk, int(8e6 // max(1, n * n))))
     iu = np.triu_indices(n, 1)
     rmin = r_pair[iu]
     min_d = np.full(T, np.inf)
@@ -80,6 +124,10 @@ def pair_separation(x: np.ndarray, y: np.ndarray, active: np.ndarray, r_pair: np
     return min_d, violations
 
 
+#: the lone-orbit band is flown in at most this many steps
+LONE_ORBIT_MAX_STEPS = 50_000
+
+
 def lone_orbit_band(sc: Scenario, spec: SwarmSpec, path: GPath, laps: float = 3.0
                     ) -> tuple[np.ndarray, np.ndarray]:
     """phi range [lo, hi] (N,) of each robot's own orbit when it flies alone.
@@ -87,7 +135,9 @@ def lone_orbit_band(sc: Scenario, spec: SwarmSpec, path: GPath, laps: float = 3.
     Each robot starts on the path and flies ``laps`` laps with the scenario's GVF law,
     gains and turn-rate limit and no neighbours; the band is phi over its last lap.
     With the correct law it is ~[0, 0]; with the published one it sits outside the path
-    by an amount that grows with speed.
+    by an amount that grows with speed. The steps are the run's dt_s, but at most
+    :data:`LONE_ORBIT_MAX_STEPS` of them (a longer step beyond that: a slow robot or a
+    tiny dt_s cannot make the summary take hours; every shipped scenario is far below).
     """
     n = spec.n
     p, h = level_set_start(path, n, 0.0, 0.0, 1)
@@ -99,7 +149,8 @@ def lone_orbit_band(sc: Scenario, spec: SwarmSpec, path: GPath, laps: float = 3.
     dt = sc.dt_s
     lap_s = perim / spec.speed
     total = laps * lap_s.max()
-    steps = int(np.ceil(total / dt))
+    steps = int(min(np.ceil(total / dt), LONE_ORBIT_MAX_STEPS))
+    dt = max(dt, total / steps)
     lo = np.full(n, np.inf)
     hi = np.full(n, -np.inf)
     g = sc.guidance
@@ -119,8 +170,9 @@ def lone_orbit_band(sc: Scenario, spec: SwarmSpec, path: GPath, laps: float = 3.
 def summarize(out_dir: str | Path, sc: Scenario) -> dict:
     """Safety, path-following and effort metrics of a run, from its logs."""
     out = Path(out_dir)
-    grid = load_grid(out / "trajectory.parquet")
     spec = SwarmSpec.from_scenario(sc)
+    grid = load_grid(out / "trajectory.parquet", n=spec.n, pad=True)
+    rows_logged = pq.ParquetFile(out / "trajectory.parquet").metadata.num_rows
     path = sc.path.build()
     r_pair = np.maximum(spec.r[:, None], spec.r[None, :])
     active = grid["active"].astype(bool)
@@ -141,6 +193,10 @@ def summarize(out_dir: str | Path, sc: Scenario) -> dict:
         "n_robots": spec.n,
         "n_launched": int(active[-1].sum()),
         "log_ticks": int(len(grid.t)),
+        # the metrics cover every row of the log; rows_missing: (tick, robot) pairs with no row
+        # (a lost SITL host's aircraft after it was lost), counted as not active
+        "rows_logged": int(rows_logged),
+        "rows_missing": int(len(grid.t) * spec.n - rows_logged),
         "r": float(spec.r.min()) if np.all(spec.r == spec.r[0]) else spec.r.tolist(),
         "min_separation": float(min_d.min()),
         "separation_violations": violations,

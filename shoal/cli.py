@@ -115,6 +115,8 @@ def build_parser() -> argparse.ArgumentParser:
     w.add_argument("sweep", type=Path, help="sweep TOML file (see README, 'Sweeps')")
     w.add_argument("--out", type=Path, required=True,
                    help="output directory: results.csv, report.md, plots, runs/ (resumed if present)")
+    w.add_argument("--force", action="store_true",
+                   help="use --out even if it holds a single run (summary.json, trajectory.parquet, telemetry.csv)")
     w.add_argument("--jobs", type=int, default=None, help="worker processes (default: os.cpu_count())")
     w.add_argument("--duration", type=float, default=None, help="override every run's duration_s (s)")
     w.add_argument("--seeds", type=int, default=None, help="override the number of seeds (0..N-1)")
@@ -258,6 +260,9 @@ def main_sweep(args: argparse.Namespace) -> int:
         sw = load_sweep(args.sweep, seeds=args.seeds, duration_s=args.duration)
         failed = 0
         if not args.report_only:
+            from shoal.outdir import prepare
+
+            prepare(args.out, force=args.force, resume=("results.csv",))  # a sweep resumes its own results
             res = run_sweep(sw, args.out, jobs=args.jobs, keep_logs=args.keep_logs,
                             progress=None if args.quiet else _sweep_progress)
             failed = res.errors

@@ -43,6 +43,7 @@ from pathlib import Path
 
 import numpy as np
 
+from shoal import outdir
 from shoal.errors import ShoalError
 
 RECORD_HZ = 10.0
@@ -221,10 +222,7 @@ def run_swarm(sc, out_dir: str | Path, opts: SwarmOptions) -> dict:
     for f in opts.faults:
         if not 0 <= f.aid < n:
             raise SwarmError(f"fault on aircraft {f.aid}: the scenario has aircraft 0..{n - 1}")
-    out = Path(out_dir)
-    if (out / "summary.json").exists():
-        raise SwarmError(f"{out} already holds a run (summary.json): choose another --out")
-    out.mkdir(parents=True, exist_ok=True)
+    out = outdir.prepare(out_dir, force=getattr(opts, "force", False))  # no earlier run, no planted links
     fly_dir = out / "fly"
     fly_dir.mkdir(exist_ok=True)
     la = sc.launch

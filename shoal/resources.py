@@ -31,12 +31,12 @@ import resource
 from dataclasses import dataclass
 
 from shoal.errors import ScenarioError
-from shoal.scenario import Backend, Mode, Scenario
+from shoal.scenario import MAX_ROBOTS, Backend, Mode, Scenario
 
 #: at most this many guidance ticks per run (duration_s / dt_s)
 MAX_TICKS = 10_000_000
 #: at most this many aircraft / robots in one run (sum of the groups' count)
-MAX_AIRCRAFT = 100_000
+MAX_AIRCRAFT = MAX_ROBOTS
 BASE_BYTES = 400e6
 VIRTUAL_BASE_BYTES = 2.2e9
 PER_ROBOT_BYTES = {Backend.UNICYCLE: 4e3, Backend.JSBSIM: 3e6}
@@ -45,14 +45,16 @@ PER_SITL_HOST_BYTES = 250e6
 PER_PAIR_BYTES = 400.0  # the swarm law's per-pair blocks (terms, flags, indices), one tick
 BYTES_PER_LOG_VALUE = 24.0  # float64, read, then sorted copy, then the grid
 # CPU seconds
-TICK_S = 1e-4
-AGENT_S = {Backend.UNICYCLE: 3e-6, Backend.JSBSIM: 3e-5}
-FDM_STEP_S = 3e-5
+TICK_S = 2e-4
+AGENT_S = {Backend.UNICYCLE: 3e-6, Backend.JSBSIM: 1e-4}
+FDM_STEP_S = 4e-5
 SITL_AGENT_S = 3e-3
 SITL_TICK_S = 3e-2
 PAIR_S = 1.5e-7
 LOG_VALUE_S = 5e-8
 SEPARATION_PAIR_S = 1e-8
+ORBIT_STEP_S = 1.5e-4
+ORBIT_AGENT_S = 2e-6
 #: the share of the available memory a run may plan to use
 MEMORY_SHARE = 0.8
 
@@ -149,8 +151,18 @@ def estimate(sc: Scenario, hosts: int = 1) -> Estimate:
     if sc.backend is Backend.JSBSIM and sc.aircraft is not None:
         per_tick += n * sc.aircraft.fdm_rate_hz * sc.dt_s * FDM_STEP_S
     cpu = ticks * per_tick + log_rows * cols * LOG_VALUE_S + (ticks // sc.log_every + 1) * pairs / 2 * SEPARATION_PAIR_S
+    # the summary's lone-orbit band (shoal.analysis.lone_orbit_band): at most 5e4 steps
+    cpu += min(5e4, _lone_orbit_steps(sc)) * (ORBIT_STEP_S + n * ORBIT_AGENT_S)
     return Estimate(ticks=ticks, robots=n, log_rows=log_rows, pairs_per_tick=pairs, memory_bytes=mem,
                     cpu_s=cpu, available_bytes=available_bytes())
+
+
+def _lone_orbit_steps(sc: Scenario) -> float:
+    try:
+        speeds = [v for g in sc.groups for v in g.speeds]
+        return 3.0 * _perimeter(sc) / min(speeds) / sc.dt_s
+    except (ValueError, ZeroDivisionError, OverflowError):
+        return math.inf
 
 
 def _perimeter(sc: Scenario) -> float:

@@ -63,6 +63,11 @@ class _Key:
     unit: str = ""
     doc: str = ""
 
+    @property
+    def allows_inf(self) -> bool:
+        """A number key takes +inf only where it means 'no limit' (its default is inf)."""
+        return isinstance(self.default, float) and self.default == math.inf
+
     def expected(self) -> str:
         if self.kind == "enum":
             return "one of " + ", ".join(repr(e.value) for e in self.enum)
@@ -74,7 +79,10 @@ class _Key:
         if self.lo is not None or self.hi is not None:
             lo = "-inf" if self.lo is None else f"{self.lo:g}"
             hi = "inf" if self.hi is None else f"{self.hi:g}"
-            text += f" in {'(' if self.lo_open else '['}{lo}, {hi}]"
+            close = ")" if self.hi is None and not (self.kind == "float" and self.allows_inf) else "]"
+            text += f" in {'(' if self.lo_open or self.lo is None else '['}{lo}, {hi}{close}"
+        elif self.kind == "float":
+            text = "a finite number"
         if self.unit:
             text += f" ({self.unit})"
         return text
@@ -109,7 +117,7 @@ class _Section:
             if isinstance(value, bool) or not isinstance(value, (int, float)):
                 bad()
             value = float(value)
-            if math.isnan(value):
+            if math.isnan(value) or (math.isinf(value) and not (spec.allows_inf and value > 0)):
                 bad()
             self._range(key, spec, value, bad)
         elif k == "int":
@@ -188,6 +196,13 @@ def _pos(unit: str = "", doc: str = "", **kw) -> _Key:
 #: bounds of the run's clock: the shortest guidance step and the longest run
 MIN_DT_S = 1e-4
 MAX_DURATION_S = 1e6
+#: the path's sizes (a, b, radius): from a millimetre to 10,000 km, in the path's unit
+MIN_LENGTH = 1e-3
+MAX_LENGTH = 1e7
+#: at most this many robots in a scenario (every group's count summed)
+MAX_ROBOTS = 100_000
+#: random seeds are 32-bit (numpy's generators)
+MAX_SEED = 2**32 - 1
 
 SCENARIO_KEYS = {
     "name": _Key("str", required=True, doc="scenario name, copied into summary.json"),
@@ -216,7 +231,9 @@ SCENARIO_KEYS = {
 
 PATH_KEYS = {
     "kind": _Key("str", required=True, doc="ellipse, circle or superellipse"),
-    "a": _pos("L or m"), "b": _pos("L or m"), "radius": _pos("L or m"),
+    "a": _Key("float", lo=MIN_LENGTH, hi=MAX_LENGTH, unit="L or m"),
+    "b": _Key("float", lo=MIN_LENGTH, hi=MAX_LENGTH, unit="L or m"),
+    "radius": _Key("float", lo=MIN_LENGTH, hi=MAX_LENGTH, unit="L or m"),
     "n": _Key("float", default=4.0, lo=2.0, doc="superellipse exponent"),
     "center": _Key("vec2", default=(0.0, 0.0), unit="L or m"),
     "rotation_rad": _Key("float", default=0.0, unit="rad, counter-clockwise"),
@@ -245,14 +262,14 @@ GUIDANCE_KEYS = {
 
 SPEED_KEYS = {
     "linspace": _Key("vec2", required=True, doc="[lo, hi] speeds over all robots in group order"),
-    "shuffle_seed": _Key("int", default=None, lo=0),
+    "shuffle_seed": _Key("int", default=None, lo=0, hi=MAX_SEED),
     "boost_last": _Key("int", default=0, lo=0, doc="add `boost` to the last this many after shuffling"),
     "boost": _Key("float", default=0.0),
 }
 
 GROUP_KEYS = {
     "name": _Key("str", required=True),
-    "count": _Key("int", required=True, lo=1, hi=1_000_000),
+    "count": _Key("int", required=True, lo=1, hi=MAX_ROBOTS),
     "direction": _Key("str", default="clockwise", doc="clockwise or counter_clockwise"),
     "r": _pos("L or m", required=True, doc="safety radius"),
     "d": _Key("float", required=True, lo=0.0, hi=1.0, doc="adaptive-radius exponent"),
@@ -276,7 +293,7 @@ INIT_KEYS = {
                         doc="launch when farther than this many r from every launched robot"),
     "level_min": _Key("float", default=None, lo=-0.99, doc="band: lowest phi level"),
     "level_max": _Key("float", default=None, lo=-0.99, doc="band: highest phi level"),
-    "seed": _Key("int", default=0, lo=0, doc="band: placement seed"),
+    "seed": _Key("int", default=0, lo=0, hi=MAX_SEED, doc="band: placement seed"),
     "require_safe_set": _Key("bool", default=True,
                              doc="also wait until h >= 0 with every launched robot, both ways"),
 }
@@ -410,7 +427,12 @@ def load(path: str | FsPath) -> Scenario:
         raise ScenarioError(f"{file}: not UTF-8 text ({exc.reason} at byte {exc.start})") from None
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"{file}: not valid TOML: {exc}") from None
-    return parse(data, file)
+    except RecursionError:
+        raise ScenarioError(f"{file}: not a scenario: arrays or tables nested too deeply") from None
+    try:
+        return parse(data, file)
+    except RecursionError:
+        raise ScenarioError(f"{file}: not a scenario: values nested too deeply") from None
 
 
 def parse(data: dict, file: str = "<memory>") -> Scenario:
@@ -439,9 +461,12 @@ def parse(data: dict, file: str = "<memory>") -> Scenario:
     speeds_all = None
     total = 0
     for g in groups_raw:
-        if isinstance(g, dict) and isinstance(g.get("count"), int):
-            total += g["count"]
-    if "speeds" in data:
+        c = g.get("count") if isinstance(g, dict) else None
+        if isinstance(c, int) and not isinstance(c, bool) and 1 <= c <= MAX_ROBOTS:
+            total += c
+    if total > MAX_ROBOTS:
+        raise ScenarioError(f"{file}: [group.count] the groups hold {total:,} robots: at most {MAX_ROBOTS:,}")
+    if "speeds" in data and total > 0:
         sp = _Section(file, "speeds", data["speeds"], SPEED_KEYS)
         lo, hi = sp.get("linspace")
         if not (0 < lo <= hi):
@@ -460,7 +485,7 @@ def parse(data: dict, file: str = "<memory>") -> Scenario:
             sp.fail("boost", "makes a speed <= 0")
     groups = []
     offset = 0
-    names = [g.get("name") if isinstance(g, dict) else None for g in groups_raw]
+    names = [g.get("name") if isinstance(g, dict) and isinstance(g.get("name"), str) else None for g in groups_raw]
     for gi, g in enumerate(groups_raw):
         groups.append(_parse_group(file, f"group[{gi}]", g, names, speeds_all, offset, path))
         offset += groups[-1].count
@@ -574,7 +599,7 @@ TURBULENCE_KEYS = {
     "windspeed_20ft_m_s": _Key("float", default=5.0, lo=0.0, hi=40.0, unit="m/s",
                                doc="MIL-F-8785C wind speed 20 ft above ground (sets the intensity)"),
     "severity": _Key("int", default=3, lo=0, hi=7, doc="JSBSim probability-of-exceedance index; 0 = off"),
-    "seed": _Key("int", default=1, lo=0, doc="random seed; aircraft i uses seed + i"),
+    "seed": _Key("int", default=1, lo=0, hi=MAX_SEED - MAX_ROBOTS, doc="random seed; aircraft i uses seed + i"),
 }
 
 VERTICAL_KEYS = {
@@ -743,7 +768,7 @@ SCOPE_KEYS = {
 }
 
 FAULT_KEYS = {
-    "seed": _Key("int", default=0, lo=0, doc="seed of every fault decision (the sweep's seed key)"),
+    "seed": _Key("int", default=0, lo=0, hi=MAX_SEED, doc="seed of every fault decision (the sweep's seed key)"),
     "loss": _Key("tables", default=None, doc="independent loss: p, plus scope keys"),
     "burst_loss": _Key("tables", default=None,
                        doc="Gilbert-Elliott loss: p_enter, p_exit, loss_good, loss_bad, plus scope keys"),

@@ -58,6 +58,7 @@ import numpy as np
 
 from comms.zenoh_link import ZenohConfig
 from shoal.errors import ShoalError
+from shoal.outdir import write_json
 from shoal.scenario import Backend, Scenario
 
 #: a companion fetches a tick-k state it has not been delivered after this long (s)
@@ -251,7 +252,7 @@ def decide_from_pairs(core, aid: int, own: OwnState, pairs) -> CompanionDecision
 def run_sitl(sc: Scenario, out_dir: str | Path, *, hosts: int = 2, tick_timeout_s: float = 60.0,
              progress=None, on_tick=None, router_endpoint: str | None = None,
              host_prefixes: list[list[str]] | None = None, realtime: bool = False,
-             exchange: str = "all", cell_m: float | None = None) -> dict:
+             exchange: str = "all", cell_m: float | None = None, stop=None) -> dict:
     """Run ``sc`` as K host processes in lockstep; returns the summary (also written).
 
     ``on_tick(k, processes)`` is called before each tick (tests use it to kill a host).
@@ -265,8 +266,16 @@ def run_sitl(sc: Scenario, out_dir: str | Path, *, hosts: int = 2, tick_timeout_
     ``exchange``: ``"all"`` (every companion subscribes to every state) or
     ``"spatial"`` (cells of ``cell_m``, default the sensing range; each companion
     subscribes to its 3 x 3 cells and waits only for the aircraft in them).
-    A host that dies is reported in ``summary['lost_hosts']``; the others fly on and
-    every tick any host finished stays in the merged log.
+    A host that dies, or does not finish a tick within ``tick_timeout_s`` (stopped,
+    say), is reported in ``summary['lost_hosts']`` and dropped from the roster; the others
+    fly on and every tick any host finished stays in the merged log. A dropped host that
+    comes back finds the clock ahead of its aircraft and stops without logging another
+    row (:func:`host_main`); the launcher also keeps no row of a host past the tick after
+    the last one it finished, so no row is ever labelled with a tick its aircraft did not
+    fly. ``stop``: a :class:`shoal.interrupt.StopOnSignal`; on its signal the run ends
+    after the current tick: hosts told to stop, logs merged, summary ``interrupted``.
+    The hosts end with the launcher: each asks the kernel for SIGTERM when its parent
+    dies (Linux ``PR_SET_PDEATHSIG``) and watches its parent's pid as well.
     """
     from comms.lockstep import LockstepCoordinator
     from shoal import analysis
@@ -299,6 +308,12 @@ def run_sitl(sc: Scenario, out_dir: str | Path, *, hosts: int = 2, tick_timeout_
     n_ticks = int(round(sc.duration_s / sc.dt_s))
     procs: list[subprocess.Popen] = []
     lost_hosts: set[str] = set()
+    last_done = {nm: -1 for nm in names}  # the last tick each host finished
+    owner = {int(a): nm for nm, ids in zip(names, groups) for a in ids}
+    interrupted = error = None
+    ticks_done = -1
+    t_start = t_end = None
+    setup_s = 0.0
     launches: list[tuple[float, int]] = []
     pos = np.zeros((n, 2))
     vel = np.zeros((n, 2))
@@ -314,7 +329,8 @@ def run_sitl(sc: Scenario, out_dir: str | Path, *, hosts: int = 2, tick_timeout_
                          "gvf_law": sc.guidance.gvf_law.value, "ids": ids.tolist(), "name": names[h],
                          "router": router, "prefix": prefix, "out": str(out / f"host_{names[h]}.arrows"),
                          "stats": str(out / f"host_{names[h]}.stats.json"), "exchange": exchange,
-                         "cell_m": cell_m, "wait_s": 0.8 * tick_timeout_s}
+                         "cell_m": cell_m, "wait_s": 0.8 * tick_timeout_s, "launcher_pid": os.getpid(),
+                         "tick_wait_s": max(120.0, 4.0 * tick_timeout_s)}
                 pre = list(host_prefixes[h]) if host_prefixes and h < len(host_prefixes) else []
                 procs.append(subprocess.Popen(pre + [sys.executable, "-m", "shoal.sitl", json.dumps(hspec)],
                                               env=dict(os.environ, PYTHONPATH=os.getcwd())))
@@ -329,12 +345,18 @@ def run_sitl(sc: Scenario, out_dir: str | Path, *, hosts: int = 2, tick_timeout_
             t_start = time.perf_counter()
             setup_s = t_start - wall0
             for k in range(n_ticks + 1):
+                if stop is not None and stop.signal is not None:
+                    interrupted = stop.signal  # between ticks: every tick released so far is done
+                    break
                 t_s = k * sc.dt_s
-                # tick-k states, as the hosts reported them (what their neighbours receive)
+                # tick-k states, as the hosts reported them (what their neighbours receive):
+                # only a live host's, only its own aircraft's and only of tick k
                 present = np.zeros(n, dtype=bool)
-                for rep in reports.values():
+                for hname, rep in reports.items():
+                    if hname in lost_hosts:
+                        continue
                     for s in _decode_states(rep):
-                        if 0 <= s.aircraft_id < n and s.seq == k:
+                        if 0 <= s.aircraft_id < n and s.seq == k and owner.get(s.aircraft_id) == hname:
                             present[s.aircraft_id] = True
                             pos[s.aircraft_id] = (s.x_m, s.y_m)
                             vel[s.aircraft_id] = s.ground_speed_m_s * np.array(
@@ -365,51 +387,86 @@ def run_sitl(sc: Scenario, out_dir: str | Path, *, hosts: int = 2, tick_timeout_
                 res = coord.advance(k, t_s, timeout_s=tick_timeout_s, body=encode_plan(plan))
                 lost_hosts |= res.lost
                 if res.late:
-                    raise ShoalError(f"tick {k}: hosts {sorted(res.late)} did not answer in "
-                                     f"{tick_timeout_s:g} s")
+                    # alive but silent for tick_timeout_s (stopped, overloaded): dropped like a
+                    # dead host, so the swarm flies on; the coordinator stops waiting for it
+                    # (LockstepCoordinator.lost is the set advance() leaves out)
+                    sys.stderr.write(f"shoal sitl: tick {k}: hosts {sorted(res.late)} did not answer in "
+                                     f"{tick_timeout_s:g} s: dropped\n")
+                    lost_hosts |= res.late
+                    coord.lost |= res.late
+                for hname in res.done:
+                    if hname not in lost_hosts:
+                        last_done[hname] = k
+                ticks_done = k
                 if len(lost_hosts) == hosts:
                     raise ShoalError("every SITL host is gone")
-                reports = res.reports
+                reports = {h: r for h, r in res.reports.items() if h not in lost_hosts}
                 now = time.perf_counter()
                 if progress is not None and now - last_report > 1.0:
                     progress(k * sc.dt_s, sc.duration_s, now - wall0)
                     last_report = now
             t_end = time.perf_counter()
+        except ShoalError as exc:
+            if t_start is None:
+                raise
+            error = exc  # the logs so far are still merged and summarised below
+            t_end = time.perf_counter()
+        finally:
             coord.stop()
-            for p in procs:
+            for p, nm in zip(procs, names):  # a host told to stop closes its log; one that does not is killed
                 try:
-                    p.wait(timeout=60)
+                    p.wait(timeout=2.0 if nm in lost_hosts else 30.0)
                 except subprocess.TimeoutExpired:
                     p.kill()
-        finally:
             for p in procs:
                 if p.poll() is None:
                     p.kill()
                     p.wait(timeout=10)
     wall = time.perf_counter() - wall0
-    # merge the hosts' logs (every host logged every tick of its own aircraft)
-    parts = [p for p in (read_stream_log(out / f"host_{nm}.arrows") for nm in names) if p is not None]
-    if not parts:
+    # merge the hosts' logs (every host logged every tick of its own aircraft). A host's
+    # rows are kept up to the tick after the last it finished (the row of the tick it was
+    # lost in is its state at that tick) and for its own aircraft only: a host that came
+    # back out of step cannot add a row under a tick its aircraft did not fly.
+    parts, dropped_rows = [], 0
+    for nm in names:
+        p = read_stream_log(out / f"host_{nm}.arrows")
+        if p is None:
+            continue
+        last = n_ticks if nm not in lost_hosts else last_done[nm] + 1
+        ok = (p["t"] <= last * sc.dt_s + 1e-9 * max(1.0, sc.duration_s)) & np.array(
+            [owner.get(int(a)) == nm for a in p["id"]], dtype=bool)
+        dropped_rows += int(np.sum(~ok))
+        parts.append({k: v[ok] for k, v in p.items()})
+    if not parts or not sum(len(p["t"]) for p in parts):
+        if error is not None:
+            raise error
         raise ShoalError("no SITL host wrote a log")
     cols = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
     order = np.lexsort((cols["id"], cols["t"]))
     with TableWriter(out / "trajectory.parquet", trajectory_schema(True, exchange=sc.exchange)) as w:
         w.append({k: v[order] for k, v in cols.items()})
+    flight_s = (t_end - t_start) if t_start is not None and t_end is not None else math.nan
     summary = {"scenario": sc.name, "source": sc.source, "mode": "sitl", "backend": sc.backend.value,
                "clock": "realtime" if realtime else "lockstep",
                "n": n, "hosts": hosts, "ticks": n_ticks, "wall_time_s": wall,
+               "interrupted": interrupted, "ticks_done": ticks_done,
+               "error": None if error is None else str(error),
                "real_time_factor": sc.duration_s / wall, "setup_s": setup_s,
-               "flight_real_time_factor": sc.duration_s / max(t_end - t_start, 1e-9),
+               "flight_real_time_factor": sc.duration_s / max(flight_s, 1e-9),
                "lost_hosts": sorted(lost_hosts),
+               "last_tick_done": {nm: last_done[nm] for nm in names},
+               "rows_dropped_out_of_step": dropped_rows,
                "launches": [[t, rid] for t, rid in launches]}
     summary["rows"] = int(len(cols["t"]))
     summary["sitl"] = _merge_stats([out / f"host_{nm}.stats.json" for nm in names], wall, exchange, cell_m)
-    if not lost_hosts:
-        summary.update(analysis.summarize(out, sc))
-    else:
+    # the metrics cover every row logged: a lost host's aircraft count until they were lost
+    summary.update(analysis.summarize(out, sc))
+    if lost_hosts:
         sys.stderr.write(f"shoal sitl: hosts lost during the run: {sorted(lost_hosts)}; "
-                         f"their aircraft's log ends where they died\n")
-    (out / "summary.json").write_text(json.dumps(summary, indent=2, default=str))
+                         f"their aircraft's log ends where they were lost\n")
+    write_json(out / "summary.json", summary)
+    if error is not None:
+        raise error
     return summary
 
 
@@ -684,14 +741,63 @@ def _wait_for_states(k: int, want: list, signal: _Signal, wait_s: float,
             signal.wait_for(lambda: signal.count != seen, timeout=min(0.05, max(1e-3, soonest - now)))
 
 
+#: exit status of a host that found the clock ahead of its aircraft (dropped, then back)
+OUT_OF_STEP = 4
+#: a host whose launcher is gone stops its aircraft within this long (s) of noticing
+PARENT_GRACE_S = 2.0
+
+
+def _end_with_launcher(launcher_pid: int | None) -> None:
+    """Make this host end with its launcher (no orphan process holding sockets and
+    hundreds of MB): SIGTERM when the parent dies (Linux prctl PR_SET_PDEATHSIG, through
+    ctypes), and, everywhere, a thread that watches the parent's pid: when it changes
+    (the launcher died; the host was re-parented) it sends SIGTERM to this process and,
+    if the host has not ended PARENT_GRACE_S later (stuck in native code), exits at once.
+    SIGTERM ends the host through its ``finally`` (log closed); SIGINT is ignored: the
+    launcher stops the hosts (a terminal's Ctrl-C reaches the whole process group)."""
+    import signal as sig
+
+    def _terminate(signum, frame):
+        raise SystemExit(128 + signum)
+
+    sig.signal(sig.SIGTERM, _terminate)
+    sig.signal(sig.SIGINT, sig.SIG_IGN)
+    if sys.platform.startswith("linux"):
+        try:
+            import ctypes
+
+            libc = ctypes.CDLL(None, use_errno=True)
+            PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
+            libc.prctl(PR_SET_PDEATHSIG, int(sig.SIGTERM), 0, 0, 0)
+        except (OSError, AttributeError):
+            pass  # the pid watch below still ends the host
+    parent = os.getppid() if launcher_pid is None else int(launcher_pid)
+    if os.getppid() != parent:  # started under a prefix (ssh, ...): watch whoever started us
+        parent = os.getppid()
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(0.2)
+        os.kill(os.getpid(), sig.SIGTERM)
+        time.sleep(PARENT_GRACE_S)
+        os._exit(128 + int(sig.SIGTERM))
+
+    threading.Thread(target=watch, name="shoal-parent-watch", daemon=True).start()
+
+
 def host_main(spec: dict) -> int:
-    """One SITL host: fly ``spec['ids']`` on the lockstep clock until told to stop."""
+    """One SITL host: fly ``spec['ids']`` on the lockstep clock until told to stop.
+
+    Returns 0 at the end of the run, :data:`OUT_OF_STEP` when the clock's next tick is not
+    the one after the tick its aircraft flew (the launcher dropped this host while it was
+    stopped or stalled): it then logs nothing more."""
     from comms.lockstep import STOP_TICK, LockstepParticipant
     from guidance import GvfLaw
     from shoal import scenario
     from shoal.log import trajectory_schema
     from shoal.swarm import SwarmSpec, initial_states
 
+    _end_with_launcher(spec.get("launcher_pid"))
     sc = scenario.load(spec["scenario"]).with_gvf_law(GvfLaw(spec["gvf_law"]))
     sc = sc.with_duration(spec["duration_s"])
     _check(sc)
@@ -735,9 +841,17 @@ def host_main(spec: dict) -> int:
         got = part.announce_ready(report, timeout_s=600.0)
         dt = sc.dt_s
         last_tick = int(round(sc.duration_s / dt))
+        tick_wait_s = float(spec.get("tick_wait_s", 600.0))
         prev_plan = None
+        expect = 0  # the tick this host's aircraft are at
         while got is not None and got.tick != STOP_TICK:
             k, t_s = got.tick, got.t_s
+            if k != expect or not abs(t_s - k * dt) <= 1e-9 * max(1.0, k * dt):
+                # the clock went on without us (we were dropped): our aircraft are at tick
+                # `expect`; flying them on under tick k would mislabel every row from here
+                sys.stderr.write(f"shoal sitl {spec['name']}: out of step: the clock is at tick {k}, "
+                                 f"this host's aircraft at tick {expect}; stopping, nothing more logged\n")
+                return OUT_OF_STEP
             plan = decode_plan(got.body, n)
             for j, a in enumerate(acs):
                 if a.aid in plan.launches:
@@ -802,7 +916,12 @@ def host_main(spec: dict) -> int:
                 prof["publish_s"] += time.perf_counter() - t4
                 published += len(acs)
                 part.done(k, report)
-            got = part.wait(k, timeout_s=600.0)
+            expect = k + 1
+            got = part.wait(k, timeout_s=tick_wait_s)
+        if got is None:
+            sys.stderr.write(f"shoal sitl {spec['name']}: no tick from the launcher in {tick_wait_s:g} s: "
+                             f"stopping\n")
+            return 1
         if late_ticks:
             sys.stderr.write(f"shoal sitl {spec['name']}: {late_ticks} ticks decided without every "
                              f"neighbour's state (waited {wait_s:g} s)\n")

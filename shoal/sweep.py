@@ -56,11 +56,16 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
-from shoal.errors import ShoalError
+from shoal.errors import ShoalError, quote
+from shoal.outdir import write_json
+from shoal.scenario import MAX_DURATION_S
 
 SWEEP_KEYS = {"scenario", "seeds", "seed_key", "duration_s", "name", "description"}
 REPORT_KEYS = {"x", "title"}
 TOP_KEYS = {"sweep", "grid", "variants", "report"}
+#: at most this many runs in one sweep (grid points x variants x seeds)
+MAX_RUNS = 100_000
+
 _VARIANT_NAME = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.-]*$")
 _SEGMENT = re.compile(r"^([^\[\]]+)((?:\[\d+\])*)$")
 
@@ -91,7 +96,7 @@ def _split_key(key: str) -> list[str | int]:
     for seg in key.split("."):
         m = _SEGMENT.match(seg)
         if not m:
-            raise ValueError(f"bad segment {seg!r}")
+            raise ValueError(f"bad segment {quote(seg)}")
         head, idx = m.group(1), m.group(2)
         parts.append(int(head) if head.isdigit() else head)
         parts.extend(int(i) for i in re.findall(r"\[(\d+)\]", idx))
@@ -116,7 +121,7 @@ def set_dotted(data: dict, key: str, value: Any) -> None:
             else:
                 names = [t.get("name") if isinstance(t, dict) else None for t in node]
                 if part not in names:
-                    raise ValueError(f"{here} has no entry named {part!r} (names: {names})")
+                    raise ValueError(f"{here} has no entry named {quote(part)} (names: {names})")
                 idx = names.index(part)
             if last:
                 node[idx] = value
@@ -132,7 +137,7 @@ def set_dotted(data: dict, key: str, value: Any) -> None:
                 node[part] = {}
             node = node[part]
         else:
-            raise ValueError(f"{here} is a value ({node!r}), not a table")
+            raise ValueError(f"{here} is a value ({quote(node)}), not a table")
 
 
 def _flatten(table: dict, prefix: str = "") -> dict[str, Any]:
@@ -241,6 +246,8 @@ def load_sweep(path: str | Path, *, seeds: int | None = None, duration_s: float 
         raise SweepError(f"{file}: not UTF-8 text ({exc.reason} at byte {exc.start})") from None
     except tomllib.TOMLDecodeError as exc:
         raise SweepError(f"{file}: not valid TOML: {exc}") from None
+    except RecursionError:
+        raise SweepError(f"{file}: not a sweep: arrays or tables nested too deeply") from None
     _only(file, "", doc, TOP_KEYS, "section")
     sw = doc.get("sweep")
     if not isinstance(sw, dict):
@@ -250,7 +257,7 @@ def load_sweep(path: str | Path, *, seeds: int | None = None, duration_s: float 
     # base scenario
     scen = sw.get("scenario")
     if not isinstance(scen, str) or not scen:
-        _fail(file, "sweep.scenario", f"expected the path of a scenario file, got {scen!r}")
+        _fail(file, "sweep.scenario", f"expected the path of a scenario file, got {quote(scen)}")
     scen_path = Path(scen) if Path(scen).is_absolute() else Path(path).parent / scen
     scen_path = Path(os.path.normpath(scen_path))
     try:
@@ -263,27 +270,31 @@ def load_sweep(path: str | Path, *, seeds: int | None = None, duration_s: float 
     # seeds
     seed_key = sw.get("seed_key")
     if seed_key is not None and not isinstance(seed_key, str):
-        _fail(file, "sweep.seed_key", f"expected a dotted key such as 'faults.seed', got {seed_key!r}")
+        _fail(file, "sweep.seed_key", f"expected a dotted key such as 'faults.seed', got {quote(seed_key)}")
     raw_seeds = seeds if seeds is not None else sw.get("seeds", 1)
     where = "--seeds" if seeds is not None else "sweep.seeds"
     if isinstance(raw_seeds, dict):
         # a range: {first = 30000, count = 1000} is 30000..30999
         if set(raw_seeds) != {"first", "count"} or not all(
                 isinstance(raw_seeds[k], int) and not isinstance(raw_seeds[k], bool) for k in ("first", "count")):
-            _fail(file, where, f"a seed range is {{first = N, count = M}} with integers, got {raw_seeds!r}")
+            _fail(file, where, f"a seed range is {{first = N, count = M}} with integers, got {quote(raw_seeds)}")
         if raw_seeds["count"] < 1 or raw_seeds["first"] < 0:
-            _fail(file, where, f"a seed range needs first >= 0 and count >= 1, got {raw_seeds!r}")
+            _fail(file, where, f"a seed range needs first >= 0 and count >= 1, got {quote(raw_seeds)}")
+        if raw_seeds["count"] > MAX_RUNS:
+            _fail(file, where, f"a seed range of {raw_seeds['count']:,} seeds: at most {MAX_RUNS:,} runs per sweep")
         raw_seeds = list(range(raw_seeds["first"], raw_seeds["first"] + raw_seeds["count"]))
     if isinstance(raw_seeds, bool) or not isinstance(raw_seeds, (int, list)):
         _fail(file, where, f"expected a count >= 1, a list of integer seeds or {{first = N, count = M}}, "
-                           f"got {raw_seeds!r}")
+                           f"got {quote(raw_seeds)}")
     if isinstance(raw_seeds, int):
         if raw_seeds < 1:
             _fail(file, where, f"expected a count >= 1, got {raw_seeds}")
+        if raw_seeds > MAX_RUNS:
+            _fail(file, where, f"{raw_seeds:,} seeds: at most {MAX_RUNS:,} runs per sweep")
         seed_list = list(range(raw_seeds))
     else:
         if not raw_seeds or not all(isinstance(s, int) and not isinstance(s, bool) for s in raw_seeds):
-            _fail(file, where, f"expected a non-empty list of integers, got {raw_seeds!r}")
+            _fail(file, where, f"expected a non-empty list of integers, got {quote(raw_seeds)}")
         if len(set(raw_seeds)) != len(raw_seeds):
             _fail(file, where, f"repeats a seed: {raw_seeds}")
         seed_list = list(raw_seeds)
@@ -295,9 +306,9 @@ def load_sweep(path: str | Path, *, seeds: int | None = None, duration_s: float 
     # duration
     dur = duration_s if duration_s is not None else sw.get("duration_s")
     if dur is not None:
-        if isinstance(dur, bool) or not isinstance(dur, (int, float)) or not (dur > 0 and math.isfinite(dur)):
+        if isinstance(dur, bool) or not isinstance(dur, (int, float)) or not (0 < dur <= MAX_DURATION_S):
             _fail(file, "--duration" if duration_s is not None else "sweep.duration_s",
-                  f"expected a number of seconds > 0, got {dur!r}")
+                  f"expected a number of seconds in (0, {MAX_DURATION_S:g}], got {quote(dur)}")
         dur = float(dur)
 
     # grid
@@ -311,12 +322,16 @@ def load_sweep(path: str | Path, *, seeds: int | None = None, duration_s: float 
         except ValueError as exc:
             _fail(file, f"grid.{key}", str(exc))
         if not isinstance(vals, list) or not vals:
-            _fail(file, f"grid.{key}", f"expected a non-empty list of values, got {vals!r}")
+            _fail(file, f"grid.{key}", f"expected a non-empty list of values, got {quote(vals)}")
         if len({json.dumps(v, sort_keys=True, default=str) for v in vals}) != len(vals):
             _fail(file, f"grid.{key}", f"repeats a value: {vals}")
         if key == seed_key:
             _fail(file, f"grid.{key}", "is the seed key; give the seeds in [sweep] seeds")
         grid.append((key, vals))
+    n_runs = math.prod(len(v) for _, v in grid) * len(seed_list)
+    if n_runs > MAX_RUNS:
+        _fail(file, "grid", f"{' x '.join(str(len(v)) for _, v in grid)} values x {len(seed_list)} seed(s) = "
+                            f"{n_runs:,} runs: at most {MAX_RUNS:,} per sweep")
 
     # variants
     var_t = doc.get("variants")
@@ -330,7 +345,7 @@ def load_sweep(path: str | Path, *, seeds: int | None = None, duration_s: float 
             if not _VARIANT_NAME.match(name):
                 _fail(file, f"variants.{name}", "variant names may hold letters, digits, '_', '-', '.'")
             if not isinstance(ov, dict) or not ov:
-                _fail(file, f"variants.{name}", f"expected a table of overrides, got {ov!r}")
+                _fail(file, f"variants.{name}", f"expected a table of overrides, got {quote(ov)}")
             flat = _flatten(ov)
             for key in flat:
                 try:
@@ -350,13 +365,13 @@ def load_sweep(path: str | Path, *, seeds: int | None = None, duration_s: float 
     _only(file, "report.", rep, REPORT_KEYS)
     x = rep.get("x")
     if x is not None and x not in dict(grid):
-        _fail(file, "report.x", f"{x!r} is not a grid key; grid keys are {[k for k, _ in grid]}")
+        _fail(file, "report.x", f"{quote(x)} is not a grid key; grid keys are {[k for k, _ in grid]}")
     title = rep.get("title")
     if title is not None and not isinstance(title, str):
-        _fail(file, "report.title", f"expected a string, got {title!r}")
+        _fail(file, "report.title", f"expected a string, got {quote(title)}")
     name = sw.get("name", Path(file).stem)
     if not isinstance(name, str):
-        _fail(file, "sweep.name", f"expected a string, got {name!r}")
+        _fail(file, "sweep.name", f"expected a string, got {quote(name)}")
 
     sweep = Sweep(file=file, scenario_file=str(scen_path), base=base, grid=grid, variants=variants,
                   seeds=tuple(seed_list), seed_key=seed_key, duration_s=dur, name=name,
@@ -484,10 +499,13 @@ def run_one(task: dict) -> dict:
     try:
         from shoal import batch, scenario
 
+        from shoal import resources
+
         sc = scenario.parse(task["data"], task["label"])
         if task.get("duration_s") is not None:
             sc = sc.with_duration(task["duration_s"])
         row["duration_s"] = sc.duration_s
+        resources.check(sc)
         if run_dir.exists():
             shutil.rmtree(run_dir)
         res = batch.run(sc, run_dir, write_summary=False)
@@ -512,7 +530,7 @@ def run_one(task: dict) -> dict:
             "sim_wall_time_s": s.get("wall_time_s"), "real_time_factor": s.get("real_time_factor"),
         })
         s["sweep_overrides"] = task.get("overrides", {})
-        (run_dir / "summary.json").write_text(json.dumps(s, indent=2, default=_json_default))
+        write_json(run_dir / "summary.json", s)
         if not task.get("keep_logs"):
             for name in ("trajectory.parquet", "constraints.parquet"):
                 (run_dir / name).unlink(missing_ok=True)
@@ -526,13 +544,6 @@ def run_one(task: dict) -> dict:
             pass
     row["wall_time_s"] = time.perf_counter() - t0
     return row
-
-
-def _json_default(x):
-    try:
-        return x.item()  # numpy scalars
-    except AttributeError:
-        return str(x)
 
 
 # --------------------------------------------------------------------------- results.csv
@@ -635,7 +646,7 @@ def _brief(row: dict) -> str:
 def run_sweep(sweep: Sweep, out_dir: str | Path, *, jobs: int | None = None, keep_logs: bool = False,
               progress: ProgressFn | None = _stderr) -> SweepOutcome:
     """Run every run of ``sweep`` not yet ok in ``out_dir/results.csv``, ``jobs`` at a time."""
-    from shoal import scenario
+    from shoal import resources, scenario
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -673,7 +684,8 @@ def run_sweep(sweep: Sweep, out_dir: str | Path, *, jobs: int | None = None, kee
         try:
             sc = scenario.parse(copy.deepcopy(run.data), sweep.label())
             if sweep.duration_s is not None:
-                sc.with_duration(sweep.duration_s)
+                sc = sc.with_duration(sweep.duration_s)
+            resources.check(sc)  # a run beyond the bounds (ticks, memory) fails alone, at once
         except Exception as exc:
             msg = str(exc) if isinstance(exc, ShoalError) else f"{type(exc).__name__}: {exc}"
             record(run, {"status": "error", "error": " ".join(msg.split()), "wall_time_s": 0.0,
