@@ -268,11 +268,12 @@ def run_sitl(sc: Scenario, out_dir: str | Path, *, hosts: int = 2, tick_timeout_
     subscribes to its 3 x 3 cells and waits only for the aircraft in them).
     A host that dies, or does not finish a tick within ``tick_timeout_s`` (stopped,
     say), is reported in ``summary['lost_hosts']`` and dropped from the roster; the others
-    fly on and every tick any host finished stays in the merged log. A dropped host that
-    comes back finds the clock ahead of its aircraft and stops without logging another
-    row (:func:`host_main`); the launcher also keeps no row of a host past the tick after
-    the last one it finished, so no row is ever labelled with a tick its aircraft did not
-    fly. ``stop``: a :class:`shoal.interrupt.StopOnSignal`; on its signal the run ends
+    fly on and every tick any host finished stays in the merged log. A dropped host is sent
+    SIGTERM (a stopped one ends when continued, closing its log); one that comes back all
+    the same (a remote host the signal does not reach) finds the clock ahead of its
+    aircraft and stops without logging another row (:func:`host_main`); the launcher also
+    ignores a lost host's reports and keeps no row of it past the tick after the last one
+    it finished, so no row is ever labelled with a tick its aircraft did not fly. ``stop``: a :class:`shoal.interrupt.StopOnSignal`; on its signal the run ends
     after the current tick: hosts told to stop, logs merged, summary ``interrupted``.
     The hosts end with the launcher: each asks the kernel for SIGTERM when its parent
     dies (Linux ``PR_SET_PDEATHSIG``) and watches its parent's pid as well.
@@ -309,6 +310,7 @@ def run_sitl(sc: Scenario, out_dir: str | Path, *, hosts: int = 2, tick_timeout_
     procs: list[subprocess.Popen] = []
     lost_hosts: set[str] = set()
     last_done = {nm: -1 for nm in names}  # the last tick each host finished
+    terminated: set[str] = set()
     owner = {int(a): nm for nm, ids in zip(names, groups) for a in ids}
     interrupted = error = None
     ticks_done = -1
@@ -394,6 +396,10 @@ def run_sitl(sc: Scenario, out_dir: str | Path, *, hosts: int = 2, tick_timeout_
                                      f"{tick_timeout_s:g} s: dropped\n")
                     lost_hosts |= res.late
                     coord.lost |= res.late
+                for p, nm in zip(procs, names):  # a lost host is out of the run: ended (a stopped one
+                    if nm in lost_hosts and p.poll() is None and nm not in terminated:  # when continued)
+                        p.terminate()
+                        terminated.add(nm)
                 for hname in res.done:
                     if hname not in lost_hosts:
                         last_done[hname] = k
@@ -747,6 +753,12 @@ OUT_OF_STEP = 4
 PARENT_GRACE_S = 2.0
 
 
+def _exit_after(delay_s: float, status: int) -> None:
+    time.sleep(delay_s)
+    sys.stderr.flush()
+    os._exit(status)
+
+
 def _end_with_launcher(launcher_pid: int | None) -> None:
     """Make this host end with its launcher (no orphan process holding sockets and
     hundreds of MB): SIGTERM when the parent dies (Linux prctl PR_SET_PDEATHSIG, through
@@ -758,6 +770,9 @@ def _end_with_launcher(launcher_pid: int | None) -> None:
     import signal as sig
 
     def _terminate(signum, frame):
+        # the finally clauses close the log first; closing Zenoh sessions whose router is
+        # gone can block, so the process ends PARENT_GRACE_S later in any case
+        threading.Thread(target=_exit_after, args=(PARENT_GRACE_S, 128 + signum), daemon=True).start()
         raise SystemExit(128 + signum)
 
     sig.signal(sig.SIGTERM, _terminate)
@@ -779,8 +794,7 @@ def _end_with_launcher(launcher_pid: int | None) -> None:
         while os.getppid() == parent:
             time.sleep(0.2)
         os.kill(os.getpid(), sig.SIGTERM)
-        time.sleep(PARENT_GRACE_S)
-        os._exit(128 + int(sig.SIGTERM))
+        _exit_after(PARENT_GRACE_S, 128 + int(sig.SIGTERM))
 
     threading.Thread(target=watch, name="shoal-parent-watch", daemon=True).start()
 

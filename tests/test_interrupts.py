@@ -156,22 +156,34 @@ def test_a_sitl_launcher_killed_with_sigkill_leaves_no_host_within_5_s(tmp_path)
 
 def test_a_stopped_host_is_dropped_makes_the_status_non_zero_and_logs_no_mislabelled_row(tmp_path):
     """SIGSTOP a host for 3 s at tick 20, then SIGCONT: the launcher drops it (no answer
-    within the tick timeout, or its liveliness lease expired), the others fly on, and the
-    host, back, finds the clock ahead of its aircraft and stops with OUT_OF_STEP instead of
-    flying on under the wrong tick numbers."""
+    within the tick timeout, or its liveliness lease expired) and ends it, the others fly
+    on, and none of its rows is labelled with a tick its aircraft did not fly."""
     sc = scenario.load(_small_fw(tmp_path, DURATION_STOPPED_S))
     seen = {}
+
+    continued = threading.Event()
+
+    def cont(pid):
+        os.kill(pid, signal.SIGCONT)
+        continued.set()
 
     def stop_host_at_20(k, procs):
         if k == 20 and "pid" not in seen:
             seen["pid"], seen["procs"] = procs[1].pid, procs
             os.kill(procs[1].pid, signal.SIGSTOP)
-            threading.Timer(3.0, os.kill, (procs[1].pid, signal.SIGCONT)).start()
+            threading.Timer(3.0, cont, (procs[1].pid,)).start()
+        elif k == 30:  # the one host left flies fast: hold the clock until host1 is back and has ended
+            assert continued.wait(10.0)
+            t0 = time.monotonic()
+            while procs[1].poll() is None and time.monotonic() - t0 < 8.0:
+                time.sleep(0.05)
 
     s = run_sitl(sc, tmp_path / "out", hosts=2, on_tick=stop_host_at_20, tick_timeout_s=2.0)
     assert s["lost_hosts"] == ["host1"]
     assert cli.run_status(s) == 1  # the command's exit status: the run is incomplete
-    assert seen["procs"][1].returncode == OUT_OF_STEP
+    # dropped, it was sent SIGTERM and ended on SIGCONT (or, had it seen a tick first, found
+    # itself out of step): either way it flew no further
+    assert seen["procs"][1].returncode in (143, OUT_OF_STEP)
     assert s["rows_dropped_out_of_step"] == 0  # the host itself logged nothing past its tick
     t = pq.read_table(tmp_path / "out" / "trajectory.parquet")
     ids, ts = t.column("id").to_numpy(), t.column("t").to_numpy()
