@@ -1,8 +1,11 @@
 """The ``shoal`` command line.
 
-    shoal run SCENARIO.toml --out DIR [--mode batch] [--gvf-law correct|published]
-              [--duration S] [--plots] [--quiet]
-    shoal check SCENARIO.toml        validate a scenario file and print what it holds
+    shoal run SCENARIO.toml --out DIR [--force] [--mode batch] [--gvf-law correct|published]
+              [--duration S] [--max-cpu-s S] [--plots] [--quiet]
+              exit status: 0, 1 (a SITL host lost), 2 (refused), 130 / 143 (SIGINT / SIGTERM:
+              stopped at a tick, every finished tick logged, summary "interrupted")
+    shoal check SCENARIO.toml [--max-cpu-s S]   validate a scenario file, print what it holds
+              and what it will cost (shoal.resources)
     shoal sweep SWEEP.toml --out DIR [--jobs N] [--duration S] [--seeds N] [--keep-logs]
                 [--report-only] [--quiet]   a parameter grid x seeds in parallel (shoal.sweep)
     shoal fly SCENARIO.toml --id K --autopilot URL [--zenoh ENDPOINT ...] [--takeoff]
@@ -16,7 +19,6 @@ Argument parsing is kept apart from :func:`main_run`, which tests call directly.
 from __future__ import annotations
 
 import argparse
-import json
 import signal
 import sys
 import threading
