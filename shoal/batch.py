@@ -55,6 +55,9 @@ def run(sc: Scenario, out_dir: str | Path | None, *, progress: ProgressFn | None
     signal the run ends after the tick it is on, closes its logs (every finished tick in
     them) and its summary says ``interrupted`` (the signal's name) and ``ticks_done``.
     """
+    from shoal import resources
+
+    resources.check(sc)  # ticks, robots, memory: refused before anything is built
     spec = SwarmSpec.from_scenario(sc)
     core = GuidanceCore.from_scenario(sc, spec)
     pos0, heading0, active, ships = initial_states(sc, spec, core.path)

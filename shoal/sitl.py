@@ -288,6 +288,9 @@ def run_sitl(sc: Scenario, out_dir: str | Path, *, hosts: int = 2, tick_timeout_
                          f"companions have no altitude command path yet)")
 
     _check(sc)
+    from shoal import resources
+
+    resources.check(sc, hosts=hosts)  # ticks, aircraft, memory: refused before a host starts
     if exchange not in EXCHANGES:
         raise ShoalError(f"SITL exchange must be one of {EXCHANGES}, got {exchange!r}")
     spatial = exchange == "spatial"
