@@ -22,7 +22,7 @@ from guidance.stale import LOST_RULES, PREDICTIONS, StaleSpec
 from guidance.vertical import VerticalSpec
 from comms import faults as fm
 from comms.faults import FaultSpec
-from shoal.errors import ScenarioError
+from shoal.errors import ScenarioError, quote
 
 
 class Backend(enum.Enum):
@@ -63,6 +63,11 @@ class _Key:
     unit: str = ""
     doc: str = ""
 
+    @property
+    def allows_inf(self) -> bool:
+        """A number key takes +inf only where it means 'no limit' (its default is inf)."""
+        return isinstance(self.default, float) and self.default == math.inf
+
     def expected(self) -> str:
         if self.kind == "enum":
             return "one of " + ", ".join(repr(e.value) for e in self.enum)
@@ -74,7 +79,10 @@ class _Key:
         if self.lo is not None or self.hi is not None:
             lo = "-inf" if self.lo is None else f"{self.lo:g}"
             hi = "inf" if self.hi is None else f"{self.hi:g}"
-            text += f" in {'(' if self.lo_open else '['}{lo}, {hi}]"
+            close = ")" if self.hi is None and not (self.kind == "float" and self.allows_inf) else "]"
+            text += f" in {'(' if self.lo_open or self.lo is None else '['}{lo}, {hi}{close}"
+        elif self.kind == "float":
+            text = "a finite number"
         if self.unit:
             text += f" ({self.unit})"
         return text
@@ -103,13 +111,13 @@ class _Section:
                 self.fail(key, f"missing; expected {spec.expected()}")
             return spec.default
         value = self.table[key]
-        bad = lambda: self.fail(key, f"expected {spec.expected()}, got {value!r}")  # noqa: E731
+        bad = lambda: self.fail(key, f"expected {spec.expected()}, got {quote(value)}")  # noqa: E731
         k = spec.kind
         if k == "float":
             if isinstance(value, bool) or not isinstance(value, (int, float)):
                 bad()
             value = float(value)
-            if math.isnan(value):
+            if math.isnan(value) or (math.isinf(value) and not (spec.allows_inf and value > 0)):
                 bad()
             self._range(key, spec, value, bad)
         elif k == "int":
@@ -185,11 +193,23 @@ def _pos(unit: str = "", doc: str = "", **kw) -> _Key:
     return _Key("float", lo=0.0, lo_open=True, unit=unit, doc=doc, **kw)
 
 
+#: bounds of the run's clock: the shortest guidance step and the longest run
+MIN_DT_S = 1e-4
+MAX_DURATION_S = 1e6
+#: the path's sizes (a, b, radius): from a millimetre to 10,000 km, in the path's unit
+MIN_LENGTH = 1e-3
+MAX_LENGTH = 1e7
+#: at most this many robots in a scenario (every group's count summed)
+MAX_ROBOTS = 100_000
+#: random seeds are 32-bit (numpy's generators)
+MAX_SEED = 2**32 - 1
+
 SCENARIO_KEYS = {
     "name": _Key("str", required=True, doc="scenario name, copied into summary.json"),
     "description": _Key("str", default=""),
-    "duration_s": _pos("s", required=True),
-    "dt_s": _Key("float", required=True, lo=0.0, lo_open=True, hi=1.0, unit="s",
+    "duration_s": _pos("s", required=True, hi=MAX_DURATION_S,
+                       doc="with dt_s at most 10,000,000 ticks (shoal.resources, also checked for memory)"),
+    "dt_s": _Key("float", required=True, lo=MIN_DT_S, hi=1.0, unit="s",
                  doc="guidance (and unicycle) step"),
     "log_every": _Key("int", default=1, lo=1, doc="log one tick out of this many"),
     "settle_s": _Key("float", default=None, lo=0.0, unit="s",
@@ -211,7 +231,9 @@ SCENARIO_KEYS = {
 
 PATH_KEYS = {
     "kind": _Key("str", required=True, doc="ellipse, circle or superellipse"),
-    "a": _pos("L or m"), "b": _pos("L or m"), "radius": _pos("L or m"),
+    "a": _Key("float", lo=MIN_LENGTH, hi=MAX_LENGTH, unit="L or m"),
+    "b": _Key("float", lo=MIN_LENGTH, hi=MAX_LENGTH, unit="L or m"),
+    "radius": _Key("float", lo=MIN_LENGTH, hi=MAX_LENGTH, unit="L or m"),
     "n": _Key("float", default=4.0, lo=2.0, doc="superellipse exponent"),
     "center": _Key("vec2", default=(0.0, 0.0), unit="L or m"),
     "rotation_rad": _Key("float", default=0.0, unit="rad, counter-clockwise"),
@@ -240,14 +262,14 @@ GUIDANCE_KEYS = {
 
 SPEED_KEYS = {
     "linspace": _Key("vec2", required=True, doc="[lo, hi] speeds over all robots in group order"),
-    "shuffle_seed": _Key("int", default=None, lo=0),
+    "shuffle_seed": _Key("int", default=None, lo=0, hi=MAX_SEED),
     "boost_last": _Key("int", default=0, lo=0, doc="add `boost` to the last this many after shuffling"),
     "boost": _Key("float", default=0.0),
 }
 
 GROUP_KEYS = {
     "name": _Key("str", required=True),
-    "count": _Key("int", required=True, lo=1, hi=1_000_000),
+    "count": _Key("int", required=True, lo=1, hi=MAX_ROBOTS),
     "direction": _Key("str", default="clockwise", doc="clockwise or counter_clockwise"),
     "r": _pos("L or m", required=True, doc="safety radius"),
     "d": _Key("float", required=True, lo=0.0, hi=1.0, doc="adaptive-radius exponent"),
@@ -271,7 +293,7 @@ INIT_KEYS = {
                         doc="launch when farther than this many r from every launched robot"),
     "level_min": _Key("float", default=None, lo=-0.99, doc="band: lowest phi level"),
     "level_max": _Key("float", default=None, lo=-0.99, doc="band: highest phi level"),
-    "seed": _Key("int", default=0, lo=0, doc="band: placement seed"),
+    "seed": _Key("int", default=0, lo=0, hi=MAX_SEED, doc="band: placement seed"),
     "require_safe_set": _Key("bool", default=True,
                              doc="also wait until h >= 0 with every launched robot, both ways"),
 }
@@ -383,8 +405,9 @@ class Scenario:
         return replace(self, guidance=replace(self.guidance, gvf_law=law))
 
     def with_duration(self, duration_s: float) -> "Scenario":
-        if not duration_s > 0:
-            raise ScenarioError(f"{self.source}: duration override must be > 0, got {duration_s!r}")
+        if not 0 < duration_s <= MAX_DURATION_S:
+            raise ScenarioError(f"{self.source}: duration override must be in (0, {MAX_DURATION_S:g}] s, "
+                                f"got {quote(duration_s)}")
         return replace(self, duration_s=float(duration_s), settle_s=min(self.settle_s, duration_s))
 
 
@@ -404,7 +427,12 @@ def load(path: str | FsPath) -> Scenario:
         raise ScenarioError(f"{file}: not UTF-8 text ({exc.reason} at byte {exc.start})") from None
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"{file}: not valid TOML: {exc}") from None
-    return parse(data, file)
+    except RecursionError:
+        raise ScenarioError(f"{file}: not a scenario: arrays or tables nested too deeply") from None
+    try:
+        return parse(data, file)
+    except RecursionError:
+        raise ScenarioError(f"{file}: not a scenario: values nested too deeply") from None
 
 
 def parse(data: dict, file: str = "<memory>") -> Scenario:
@@ -433,9 +461,12 @@ def parse(data: dict, file: str = "<memory>") -> Scenario:
     speeds_all = None
     total = 0
     for g in groups_raw:
-        if isinstance(g, dict) and isinstance(g.get("count"), int):
-            total += g["count"]
-    if "speeds" in data:
+        c = g.get("count") if isinstance(g, dict) else None
+        if isinstance(c, int) and not isinstance(c, bool) and 1 <= c <= MAX_ROBOTS:
+            total += c
+    if total > MAX_ROBOTS:
+        raise ScenarioError(f"{file}: [group.count] the groups hold {total:,} robots: at most {MAX_ROBOTS:,}")
+    if "speeds" in data and total > 0:
         sp = _Section(file, "speeds", data["speeds"], SPEED_KEYS)
         lo, hi = sp.get("linspace")
         if not (0 < lo <= hi):
@@ -454,7 +485,7 @@ def parse(data: dict, file: str = "<memory>") -> Scenario:
             sp.fail("boost", "makes a speed <= 0")
     groups = []
     offset = 0
-    names = [g.get("name") if isinstance(g, dict) else None for g in groups_raw]
+    names = [g.get("name") if isinstance(g, dict) and isinstance(g.get("name"), str) else None for g in groups_raw]
     for gi, g in enumerate(groups_raw):
         groups.append(_parse_group(file, f"group[{gi}]", g, names, speeds_all, offset, path))
         offset += groups[-1].count
@@ -473,7 +504,7 @@ def _parse_path(file: str, table) -> PathSpec:
     kind = s.get("kind")
     need = {"circle": ("radius",), "ellipse": ("a", "b"), "superellipse": ("a", "b")}
     if kind not in need:
-        s.fail("kind", f"expected one of 'circle', 'ellipse', 'superellipse', got {kind!r}")
+        s.fail("kind", f"expected one of 'circle', 'ellipse', 'superellipse', got {quote(kind)}")
     vals = {k: s.get(k) for k in PATH_KEYS}
     for k in need[kind]:
         if vals[k] is None:
@@ -511,11 +542,11 @@ def _parse_group(file, where, table, names, speeds_all, offset, path_spec) -> Gr
     avoid: dict[str, Relation] = {n: Relation.OVERTAKE for n in names}
     for other, rel in (vals["avoid"] or {}).items():
         if other not in names:
-            s.fail(f"avoid.{other}", f"no group named {other!r}; groups are {names}")
+            s.fail(f"avoid.{other}", f"no group named {quote(other)}; groups are {names}")
         try:
             avoid[other] = Relation(rel)
         except ValueError:
-            s.fail(f"avoid.{other}", f"expected one of 'overtake', 'static', 'ignore', got {rel!r}")
+            s.fail(f"avoid.{other}", f"expected one of 'overtake', 'static', 'ignore', got {quote(rel)}")
     init = _parse_init(file, f"{where}.init", vals["init"], count)
     return GroupSpec(name=vals["name"], count=count, direction=direction, r=vals["r"], d=vals["d"],
                      gamma=vals["gamma"], omega_max_rad_s=vals["omega_max_rad_s"], speeds=speeds,
@@ -568,7 +599,7 @@ TURBULENCE_KEYS = {
     "windspeed_20ft_m_s": _Key("float", default=5.0, lo=0.0, hi=40.0, unit="m/s",
                                doc="MIL-F-8785C wind speed 20 ft above ground (sets the intensity)"),
     "severity": _Key("int", default=3, lo=0, hi=7, doc="JSBSim probability-of-exceedance index; 0 = off"),
-    "seed": _Key("int", default=1, lo=0, doc="random seed; aircraft i uses seed + i"),
+    "seed": _Key("int", default=1, lo=0, hi=MAX_SEED - MAX_ROBOTS, doc="random seed; aircraft i uses seed + i"),
 }
 
 VERTICAL_KEYS = {
@@ -694,9 +725,9 @@ def _parse_aircraft(file: str, table, backend: Backend, dt_s: float,
     margins = []
     for name, m in (vals["group_r_margin_m"] or {}).items():
         if name not in names:
-            s.fail(f"group_r_margin_m.{name}", f"no group named {name!r}; groups are {names}")
+            s.fail(f"group_r_margin_m.{name}", f"no group named {quote(name)}; groups are {names}")
         if isinstance(m, bool) or not isinstance(m, (int, float)) or not (0.0 <= m < math.inf):
-            s.fail(f"group_r_margin_m.{name}", f"expected a number >= 0 (m), got {m!r}")
+            s.fail(f"group_r_margin_m.{name}", f"expected a number >= 0 (m), got {quote(m)}")
         margins.append((name, float(m)))
     turb = None
     if vals["turbulence"] is not None:
@@ -737,7 +768,7 @@ SCOPE_KEYS = {
 }
 
 FAULT_KEYS = {
-    "seed": _Key("int", default=0, lo=0, doc="seed of every fault decision (the sweep's seed key)"),
+    "seed": _Key("int", default=0, lo=0, hi=MAX_SEED, doc="seed of every fault decision (the sweep's seed key)"),
     "loss": _Key("tables", default=None, doc="independent loss: p, plus scope keys"),
     "burst_loss": _Key("tables", default=None,
                        doc="Gilbert-Elliott loss: p_enter, p_exit, loss_good, loss_bad, plus scope keys"),
@@ -804,9 +835,9 @@ def _parse_stale(file: str, table) -> StaleSpec:
     s = _Section(file, "stale", table, STALE_KEYS)
     vals = {k: s.get(k) for k in STALE_KEYS}
     if vals["predict"] not in PREDICTIONS:
-        s.fail("predict", f"expected one of {', '.join(PREDICTIONS)}, got {vals['predict']!r}")
+        s.fail("predict", f"expected one of {', '.join(PREDICTIONS)}, got {quote(vals['predict'])}")
     if vals["lost"] not in LOST_RULES:
-        s.fail("lost", f"expected one of {', '.join(LOST_RULES)}, got {vals['lost']!r}")
+        s.fail("lost", f"expected one of {', '.join(LOST_RULES)}, got {quote(vals['lost'])}")
     if vals["forget_after_s"] < vals["lost_after_s"]:
         s.fail("forget_after_s", f"must not be below lost_after_s ({vals['lost_after_s']:g} s)")
     return StaleSpec(**vals)
@@ -857,7 +888,7 @@ def _parse_faults(file: str, table, groups: tuple[GroupSpec, ...]) -> FaultSpec:
                 sec = _Section(file, where, entry, DELAY_KEYS)
                 dist = sec.get("distribution")
                 if dist not in ("uniform", "normal"):
-                    sec.fail("distribution", f"expected 'uniform' or 'normal', got {dist!r}")
+                    sec.fail("distribution", f"expected 'uniform' or 'normal', got {quote(dist)}")
                 rules.append(fm.Delay(delay_s=sec.get("delay_s"), jitter_s=sec.get("jitter_s"),
                                       distribution=dist, reorder=sec.get("reorder"), scope=scope(sec)))
             elif kind == "rate_limit":
@@ -871,10 +902,10 @@ def _parse_faults(file: str, table, groups: tuple[GroupSpec, ...]) -> FaultSpec:
                     sec.fail(None, "give either groups (group names) or sides (lists of aircraft ids)")
                 if gr is not None:
                     if not (isinstance(gr, list) and len(gr) >= 2 and all(isinstance(g, str) for g in gr)):
-                        sec.fail("groups", f"expected a list of at least two group names, got {gr!r}")
+                        sec.fail("groups", f"expected a list of at least two group names, got {quote(gr)}")
                     for g in gr:
                         if g not in names:
-                            sec.fail("groups", f"no group named {g!r}; groups are {sorted(names)}")
+                            sec.fail("groups", f"no group named {quote(g)}; groups are {sorted(names)}")
                     offs = {}
                     off = 0
                     for g in groups:
@@ -885,7 +916,7 @@ def _parse_faults(file: str, table, groups: tuple[GroupSpec, ...]) -> FaultSpec:
                     if not (isinstance(sides, list) and len(sides) >= 2 and all(
                             isinstance(x, list) and x and all(isinstance(i, int) and not isinstance(i, bool)
                                                               for i in x) for x in sides)):
-                        sec.fail("sides", f"expected a list of at least two lists of aircraft ids, got {sides!r}")
+                        sec.fail("sides", f"expected a list of at least two lists of aircraft ids, got {quote(sides)}")
                     side_ids = tuple(tuple(int(i) for i in x) for x in sides)
                     flat = [i for x in side_ids for i in x]
                     if len(set(flat)) != len(flat):
@@ -964,7 +995,7 @@ def _parse_launch(file: str, table, aircraft) -> LaunchSpec:
     s = _Section(file, "launch", table, LAUNCH_KEYS)
     vals = {k: s.get(k) for k in LAUNCH_KEYS}
     if vals["homes"] not in HOME_LAYOUTS:
-        s.fail("homes", f"expected one of {', '.join(HOME_LAYOUTS)}, got {vals['homes']!r}")
+        s.fail("homes", f"expected one of {', '.join(HOME_LAYOUTS)}, got {quote(vals['homes'])}")
     if vals["join_alt_m"] > vals["takeoff_alt_m"]:
         s.fail("join_alt_m", f"must not exceed takeoff_alt_m ({vals['takeoff_alt_m']:g} m): the aircraft "
                              f"would never get there in TAKEOFF, got {vals['join_alt_m']:g}")
