@@ -193,6 +193,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="key directory made by `shoal keys` (default: a new one in OUT/keys)")
     s.add_argument("--insecure", action="store_true",
                    help="lab use only: plain TCP Zenoh without authentication or access control, unsigned MAVLink")
+    s.add_argument("--force", action="store_true", help="replace an earlier run in --out")
     s.add_argument("--quiet", action="store_true", help="no progress lines")
     k = sub.add_parser("keys", help="make a swarm's key directory: MAVLink signing passphrases and Zenoh "
                        "TLS identities (one per aircraft and one for the launcher)")
@@ -309,7 +310,8 @@ def main_swarm(args: argparse.Namespace) -> int:
             parse_fault(x, "cut_zenoh") for x in args.cut_zenoh)
         opts = SwarmOptions(vehicles=args.vehicles, arduplane=args.arduplane or os.environ.get("SHOAL_ARDUPLANE"),
                             speedup=args.speedup, duration_s=args.duration, plots=args.plots, faults=faults,
-                            progress=not args.quiet, keys=args.keys, insecure=args.insecure)
+                            progress=not args.quiet, keys=args.keys, insecure=args.insecure,
+                            force=args.force)
         if args.insecure:
             if args.keys is not None:
                 raise ShoalError("--insecure with --keys: choose one")

@@ -112,6 +112,7 @@ class SwarmOptions:
     boot_timeout_s: float = 120.0
     keys: Path | None = None  # a key directory made by `shoal keys`; None: one is made in OUT/keys
     insecure: bool = False  # lab use: no Zenoh TLS/ACL and no MAVLink signing
+    force: bool = False  # --out may hold an earlier run, replaced
 
 
 def _free_port(kind: int = socket.SOCK_STREAM) -> int:
@@ -244,15 +245,16 @@ def run_swarm(sc, out_dir: str | Path, opts: SwarmOptions) -> dict:
     for f in opts.faults:
         if not 0 <= f.aid < n:
             raise SwarmError(f"fault on aircraft {f.aid}: the scenario has aircraft 0..{n - 1}")
-    out = outdir.prepare(out_dir, force=getattr(opts, "force", False))  # no earlier run, no planted links
+    out = outdir.prepare(out_dir, force=opts.force)  # no earlier run (unless --force), no planted links
     fly_dir = out / "fly"
     fly_dir.mkdir(exist_ok=True)
     keystore = None
     if not opts.insecure:
         from shoal.keys import create_keys, open_keys
 
+        # the run's own keys: made afresh for every run (--force replaces an earlier run's)
         keystore = (open_keys(opts.keys, range(n)) if opts.keys is not None
-                    else create_keys(out / "keys", range(n)))
+                    else create_keys(out / "keys", range(n), force=(out / "keys").exists()))
     la = sc.launch
     ac = sc.aircraft
     origin = GeoOrigin(ac.origin_lat_deg, ac.origin_lon_deg, ac.origin_h_m)

@@ -385,7 +385,9 @@ def run_sitl(sc: Scenario, out_dir: str | Path, *, hosts: int = 2, tick_timeout_
                          "stats": str(out / f"host_{names[h]}.stats.json"), "exchange": exchange,
                          "cell_m": cell_m, "wait_s": 0.8 * tick_timeout_s, "launcher_pid": os.getpid(),
                          "tick_wait_s": max(120.0, 4.0 * tick_timeout_s),
-                         "tls": None if keystore is None else _host_tls(keystore, ids.tolist())}
+                         "tls": None if keystore is None else _host_tls(keystore, ids.tolist()),
+                         "signing": None if keystore is None else {
+                             str(a): str(keystore.passphrase_file(a)) for a in ids.tolist()}}
                 pre = list(host_prefixes[h]) if host_prefixes and h < len(host_prefixes) else []
                 procs.append(subprocess.Popen(pre + [sys.executable, "-m", "shoal.sitl", json.dumps(hspec)],
                                               env=dict(os.environ, PYTHONPATH=os.getcwd())))
@@ -514,6 +516,7 @@ def run_sitl(sc: Scenario, out_dir: str | Path, *, hosts: int = 2, tick_timeout_
                "flight_real_time_factor": sc.duration_s / max(flight_s, 1e-9),
                "lost_hosts": sorted(lost_hosts),
                "zenoh_security": "insecure" if keystore is None else "mtls+acl",
+               "mavlink_signing": "unsigned" if keystore is None else "signed",
                "last_tick_done": {nm: last_done[nm] for nm in names},
                "rows_dropped_out_of_step": dropped_rows,
                "launches": [[t, rid] for t, rid in launches]}
@@ -536,7 +539,7 @@ def _merge_stats(paths, wall_s: float, exchange: str, cell_m) -> dict:
 
     tot = {"exchange": exchange, "cell_m": cell_m, "hosts_reporting": 0, "deliveries": 0,
            "fetch_requests": 0, "fetched_states": 0, "late_ticks": 0, "stale_telemetry": 0,
-           "published": 0, "dropped": {}}
+           "published": 0, "dropped": {}, "mavlink_signed_rx": 0, "mavlink_unsigned_refused": 0}
     hist = [0] * LAT_BINS
     tot["hosts"] = []
     for p in paths:
@@ -547,7 +550,7 @@ def _merge_stats(paths, wall_s: float, exchange: str, cell_m) -> dict:
         tot["hosts_reporting"] += 1
         tot["hosts"].append({k: st.get(k) for k in ("aircraft", "cpu_s", "max_rss_mb", "time_in")})
         for k in ("deliveries", "fetch_requests", "fetched_states", "late_ticks", "stale_telemetry",
-                  "published"):
+                  "published", "mavlink_signed_rx", "mavlink_unsigned_refused"):
             tot[k] += int(st.get(k, 0))
         for k, v in st.get("dropped", {}).items():
             tot["dropped"][k] = tot["dropped"].get(k, 0) + int(v)
@@ -629,7 +632,8 @@ class _Aircraft:
     companion (from launch on), Zenoh link and table, and its own guidance core."""
 
     def __init__(self, aid: int, sc: Scenario, sspec, pos0, head0, parked: bool, ship, client: ZenohConfig,
-                 cell_m: float | None, signal: _Signal, clock=time.monotonic, plausibility=None) -> None:
+                 cell_m: float | None, signal: _Signal, clock=time.monotonic, plausibility=None,
+                 signing_file: str | None = None) -> None:
         from comms.neighbour_table import NeighbourTable
         from comms.zenoh_link import NeighbourLink, cell_of
         from fdm.jsbsim_fleet import JsbsimFleet, Turbulence
@@ -662,6 +666,7 @@ class _Aircraft:
         self.link = NeighbourLink(client, aid, self.table, cell_m=cell_m, initial_cell=cell0,
                                   deliver=DELIVER, clock=clock)
         self.vehicle = self.companion = None
+        self.signing_file = signing_file  # MAVLink signing passphrase of this aircraft (None: unsigned)
         self.omega_last = 0.0
         self.stale_telemetry = 0
         self._gpi = 0
@@ -677,8 +682,22 @@ class _Aircraft:
         sysid = self.aid + 1
         if sysid > 255:
             raise ShoalError(f"MAVLink system ids run to 255: aircraft {self.aid} has none")
-        self.vehicle = Vehicle(vehicle_config(self.ac, sysid, self.speed_sp, self.rates), fleet=self.fleet, index=0)
-        self.companion = Companion(companion_config(self.ac, self.vehicle.address, sysid, self.rates))
+        vcfg = vehicle_config(self.ac, sysid, self.speed_sp, self.rates)
+        key = None
+        if self.signing_file is not None:  # vehicle and companion sign, and accept only signed frames
+            from dataclasses import replace
+
+            from comms.mavlink_signing import key_from_file
+
+            vcfg = replace(vcfg, signing_key_file=Path(self.signing_file))
+            key = key_from_file(self.signing_file)
+        self.vehicle = Vehicle(vcfg, fleet=self.fleet, index=0)
+        ccfg = companion_config(self.ac, self.vehicle.address, sysid, self.rates)
+        if key is not None:
+            from dataclasses import replace
+
+            ccfg = replace(ccfg, signing_key=key)
+        self.companion = Companion(ccfg)
         attach_guided(self.companion, self.vehicle, t_s, 50, f"aircraft {self.aid}")
         self._gpi = self.companion.counters.rx_by_type.get("GlobalPositionInt", 0)
         self._fresh = True  # the handshake just brought the launch state in
@@ -878,6 +897,7 @@ def host_main(spec: dict) -> int:
         pos0[ship.members] = ship.position(0.0)
     client = ZenohConfig(prefix=spec["prefix"], mode="client", connect=(spec["router"],))
     tls = spec.get("tls")
+    signing = spec.get("signing") or {}
 
     def client_of(aid: int) -> ZenohConfig:  # secured: aircraft aid's own identity
         if not tls:
@@ -905,7 +925,8 @@ def host_main(spec: dict) -> int:
     try:
         for aid in ids:
             acs.append(_Aircraft(aid, sc, sspec, pos0[aid], head0[aid], not bool(active0[aid]), ship_of.get(aid),
-                                 client_of(aid), cell_m, signal, clock=lambda: sim_now[0], plausibility=plaus))
+                                 client_of(aid), cell_m, signal, clock=lambda: sim_now[0], plausibility=plaus,
+                                 signing_file=signing.get(str(aid))))
         writer = _StreamLog(spec["out"], trajectory_schema(True, exchange=sc.exchange))
         exch = None
         if sc.exchange:  # comms faults / stale-state measures: the batch runner's Exchange
@@ -1078,7 +1099,10 @@ def _write_stats(path: str, acs, late_ticks: int, fetches: int, published: int, 
           "fetched_states": sum(a.link.fetched for a in acs), "late_ticks": late_ticks,
           "stale_telemetry": sum(a.stale_telemetry for a in acs), "published": published,
           "dropped": dropped, "latency_hist": {str(b): c for b, c in enumerate(hist) if c},
-          "aircraft": len(acs), "max_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0}
+          "aircraft": len(acs), "max_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
+          # MAVLink signing, as the vehicles counted it (a vehicle's counters outlive nothing: read here)
+          "mavlink_signed_rx": sum(a.vehicle.counters.signed_rx for a in acs if a.vehicle is not None),
+          "mavlink_unsigned_refused": sum(a.vehicle.counters.unsigned_refused for a in acs if a.vehicle is not None)}
     ru = resource.getrusage(resource.RUSAGE_SELF)
     st["cpu_s"] = ru.ru_utime + ru.ru_stime
     st["time_in"] = {k: round(v, 3) for k, v in prof.items()}

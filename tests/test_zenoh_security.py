@@ -315,6 +315,10 @@ def test_a_short_secured_sitl_run_flies_with_nothing_dropped(tmp_path):
     assert s["zenoh_security"] == "mtls+acl" and s["lost_hosts"] == []
     assert s["rows"] == s["n"] * (s["ticks"] + 1)
     assert s["sitl"]["late_ticks"] == 0 and not s["sitl"]["dropped"], s["sitl"]
+    # each aircraft's MAVLink link inside its host is signed too: the vehicles accepted
+    # signed frames from their companions and refused none
+    assert s["mavlink_signing"] == "signed"
+    assert s["sitl"]["mavlink_signed_rx"] > 10 * s["n"] and s["sitl"]["mavlink_unsigned_refused"] == 0, s["sitl"]
     assert (tmp_path / "keys" / "zenoh" / "launcher.pem").is_file()
     assert (tmp_path / "keys").stat().st_mode & 0o077 == 0
 
