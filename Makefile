@@ -1,5 +1,5 @@
 # Two entry points, each creating the virtual environment it needs:
-#   make demo   run the mother-ship scenario, writing runs/mother_ship/ (log, summary, plots)
+#   make demo   run the mother-ship scenario, writing runs/mother_ship/ (log, summary, plots; replaced each time)
 #   make test   run the whole test suite
 PYTHON ?= python3
 VENV   ?= .venv
@@ -16,7 +16,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 demo: $(STAMP)
-	$(VENV)/bin/shoal run scenarios/mother_ship.toml --out runs/mother_ship --plots
+	$(VENV)/bin/shoal run scenarios/mother_ship.toml --out runs/mother_ship --plots --force
 
 # nftables for tests/test_wire_faults_netns.py (real packet loss between network namespaces):
 # installed when missing and running as root; never fails the build (the test then skips, saying why)

@@ -526,7 +526,10 @@ class UdpLink:
             rec = Received(dom, m.get_srcSystem(), m.get_srcComponent(), addr, m.get_signed())
             authenticated = authenticated or rec.signed
             out.append(rec)
-        if self._learn:
+        signing = self._parser.signing
+        if self._learn and (authenticated or signing is None or not signing.require_signed):
+            # under signing only a verified frame makes (or refreshes) a peer: RADIO_STATUS,
+            # which ArduPilot's rules let in unsigned, gets no telemetry and no budget
             self._admit(addr, authenticated)
         return True
 
@@ -549,6 +552,9 @@ class UdpLink:
                     break
             if victim is None and authenticated:
                 victim = next((a for a, q in self._learned.items() if not q.authenticated), None)
+            if victim is None and authenticated:  # a restarted companion on a new port
+                victim = next((a for a, q in self._learned.items()
+                               if now - q.last_heard_s > self._peer_idle_s), None)
             if victim is None:
                 self.counters.peers_refused += 1
                 return

@@ -96,21 +96,33 @@ def read_passphrase_file(path: Path | str) -> str:
     Refused (:class:`SigningError`) if the file is missing, empty, or readable or writable by
     group or others (it holds a secret: ``chmod 600``)."""
     p = Path(path)
+    # opened without following a symbolic link, then checked on the open file (no race
+    # between the check and the read)
     try:
-        st = p.stat()
+        fd = os.open(p, os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_NONBLOCK", 0))
     except OSError as exc:
-        raise SigningError(f"signing key file {p}: {exc.strerror}") from None
-    if not stat.S_ISREG(st.st_mode):
-        raise SigningError(f"signing key file {p}: not a regular file")
-    if st.st_mode & 0o077:
-        raise SigningError(f"signing key file {p}: mode {stat.S_IMODE(st.st_mode):04o} lets group or others "
-                           f"read it; chmod 600 {p}")
-    if st.st_size > 4096:
-        raise SigningError(f"signing key file {p}: {st.st_size} bytes, expected one line with the passphrase")
-    lines = p.read_text(encoding="ascii", errors="replace").splitlines()
-    text = lines[0].strip() if lines else ""
+        why = "is a symbolic link; key files must be regular files" if p.is_symlink() else exc.strerror
+        raise SigningError(f"signing key file {p}: {why}") from None
+    try:
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode):
+            raise SigningError(f"signing key file {p}: not a regular file")
+        if st.st_mode & 0o077:
+            raise SigningError(f"signing key file {p}: mode {stat.S_IMODE(st.st_mode):04o} lets group or others "
+                               f"read it; chmod 600 {p}")
+        if st.st_size > 1024:
+            raise SigningError(f"signing key file {p}: {st.st_size} bytes, expected one line with the passphrase")
+        data = os.read(fd, 1025)
+    finally:
+        os.close(fd)
+    try:
+        text = data.decode("ascii").strip()
+    except UnicodeDecodeError:
+        raise SigningError(f"signing key file {p}: not ASCII text (MAVProxy encodes passphrases as ASCII)") from None
     if not text:
-        raise SigningError(f"signing key file {p}: empty (expected the passphrase on its first line)")
+        raise SigningError(f"signing key file {p}: empty (expected the passphrase on one line)")
+    if "\n" in text:
+        raise SigningError(f"signing key file {p}: more than one line (expected the passphrase alone)")
     return text
 
 
@@ -279,7 +291,8 @@ class SigningState:
         from dataclasses import replace
 
         self.configure(replace(self.config, key=bytes(key)))
-        self._ts = max(self._ts, int(initial_timestamp))
+        with self._lock:
+            self._ts = max(self._ts, min(int(initial_timestamp), TIMESTAMP_MAX))
 
     @property
     def key(self) -> bytes:
@@ -297,8 +310,9 @@ class SigningState:
 
     # ------------------------------------------------------------------ time
     def _catch_up(self) -> int:
-        self._ts = max(self._ts, timestamp_from_unix(self._clock()))
-        return self._ts
+        with self._lock:
+            self._ts = min(TIMESTAMP_MAX, max(self._ts, timestamp_from_unix(self._clock())))
+            return self._ts
 
     @property
     def timestamp(self) -> int:
@@ -308,7 +322,7 @@ class SigningState:
     def next_timestamp(self) -> int:
         """The timestamp of the next signed frame: later than every one before, never behind the clock."""
         with self._lock:
-            self._ts = max(self._ts + 1, timestamp_from_unix(self._clock()))
+            self._ts = min(TIMESTAMP_MAX, max(self._ts + 1, timestamp_from_unix(self._clock())))
             return self._ts
 
     @property
@@ -320,7 +334,9 @@ class SigningState:
     def sign(self, frame: bytes) -> bytes:
         """``frame`` (an unsigned MAVLink 2 frame) signed with the next timestamp."""
         with self._lock:
-            self._ts = ts = max(self._ts + 1, timestamp_from_unix(self._clock()))
+            # 48 bits on the wire: held at the maximum rather than wrapped (a wrapped
+            # timestamp would make every peer refuse this link's frames as replays)
+            self._ts = ts = min(TIMESTAMP_MAX, max(self._ts + 1, timestamp_from_unix(self._clock())))
             out = sign_frame(frame, self._key, self.config.link_id, ts)
             self.counters.signed_sent += 1
         return out
@@ -359,5 +375,6 @@ class SigningState:
         elif ts <= last:
             return Verdict.REPLAY
         self._streams[stream] = ts
-        self._ts = max(self._ts, ts)
+        with self._lock:
+            self._ts = max(self._ts, ts)
         return Verdict.SIGNED

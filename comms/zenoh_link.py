@@ -207,7 +207,7 @@ class Keys:
     @staticmethod
     def id_of(key: str) -> int | None:
         tail = key.rsplit("/", 1)[-1]
-        return int(tail) if tail.isdigit() else None
+        return int(tail) if tail.isascii() and tail.isdigit() else None
 
 
 def cell_of(x_m: float, y_m: float, cell_m: float) -> tuple[int, int]:

@@ -450,16 +450,8 @@ def run_swarm(sc, out_dir: str | Path, opts: SwarmOptions) -> dict:
     summary["zenoh_security"] = "insecure" if keystore is None else "mtls+acl"
     if opts.plots:
         summary["plots"] = [str(p) for p in plot_swarm(sc, out)]
-    tmp = out / "summary.json.tmp"
-    tmp.write_text(json.dumps(summary, indent=2, allow_nan=False, default=_json_default))
-    os.replace(tmp, out / "summary.json")
+    outdir.write_json(out / "summary.json", summary)  # atomic, never through a link; NaN as null
     return summary
-
-
-def _json_default(v):
-    if isinstance(v, (np.floating, np.integer)):
-        return v.item()
-    raise TypeError(f"not JSON: {type(v).__name__}")
 
 
 def _speeds(sc) -> np.ndarray:

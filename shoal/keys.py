@@ -16,9 +16,11 @@ Layout of DIR (mode 0700; every secret 0600)::
                                     the only publisher of the clock and launch keys) and
                                     ``aircraft-K`` (aircraft K's companion or SITL host)
 
-Each certificate is signed by the CA, valid for both ends of a TLS link (server and
-client authentication), with subject alternative names ``localhost``, ``127.0.0.1`` and
-any ``--host`` given (the names the router is reached by). Keys are ECDSA P-256.
+Each certificate is signed by the CA. The launcher's is valid for both ends of a TLS link
+(server and client authentication) with subject alternative names ``localhost``,
+``127.0.0.1`` and any ``--host`` given (the names the router is reached by); an
+aircraft's is for client authentication only and names no host, so an aircraft's key
+cannot serve as the router (the companions check the router's name). Keys are ECDSA P-256.
 
 What goes on aircraft K: ``ca.pem``, ``aircraft-K.pem``, ``aircraft-K.key`` and its
 passphrase; nothing else (see docs/security.md).
@@ -97,26 +99,23 @@ class KeyStore:
         ids = []
         for p in (self.root / "mavlink").glob("aircraft-*.passphrase"):
             stem = p.name[len("aircraft-"):-len(".passphrase")]
-            if stem.isdigit():
+            if stem.isascii() and stem.isdigit():
                 ids.append(int(stem))
         return sorted(ids)
 
 
 def read_passphrase(path: Path) -> str:
-    """A passphrase file's one line (surrounding whitespace stripped); refuses a file others
-    can read, an empty one, or one longer than 1 kB."""
-    path = Path(path)
-    _check_private(path)
-    data = path.read_bytes()
-    if len(data) > 1024:
-        raise KeyMaterialError(f"{path}: {len(data)} bytes; a passphrase file holds one line (<= 1024 bytes)")
+    """A passphrase file's one line (surrounding whitespace stripped): the one reader of
+    :func:`comms.mavlink_signing.read_passphrase_file` (opened without following links,
+    checked on the open file: private to its owner, one ASCII line, at most 1 kB)."""
+    from comms.mavlink_signing import SigningError, read_passphrase_file
+
+    if not os.path.lexists(path):
+        raise KeyMaterialError(f"{path}: missing (make the keys with `shoal keys`)")
     try:
-        text = data.decode("utf-8").strip()
-    except UnicodeDecodeError:
-        raise KeyMaterialError(f"{path}: not UTF-8 text") from None
-    if not text or "\n" in text:
-        raise KeyMaterialError(f"{path}: must hold exactly one non-empty line")
-    return text
+        return read_passphrase_file(path)
+    except SigningError as exc:
+        raise KeyMaterialError(str(exc)) from None
 
 
 def _write_private(path: Path, data: bytes, force: bool) -> None:
@@ -133,10 +132,29 @@ def _write_private(path: Path, data: bytes, force: bool) -> None:
 
 
 def _private_dir(path: Path) -> None:
+    """``path`` as a directory private to its owner (0700), never through a symbolic link:
+    created, or opened with O_NOFOLLOW and its mode set on the open directory."""
     if path.is_symlink():
         raise KeyMaterialError(f"{path}: is a symbolic link; refusing to write keys through it")
-    path.mkdir(mode=0o700, parents=True, exist_ok=True)
-    os.chmod(path, 0o700)
+    try:
+        path.mkdir(mode=0o700, parents=True, exist_ok=True)
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0) | getattr(os, "O_NOFOLLOW", 0))
+    except OSError as exc:
+        raise KeyMaterialError(f"{path}: cannot make the key directory: {exc.strerror or exc}") from None
+    try:
+        if os.fstat(fd).st_uid != os.getuid():
+            raise KeyMaterialError(f"{path}: owned by another user; refusing to keep keys in it")
+        os.fchmod(fd, 0o700)
+    finally:
+        os.close(fd)
+
+
+def _clear(path: Path) -> None:
+    """Remove the key files of an earlier ``shoal keys`` from ``path`` (links removed, never
+    followed), so ``--force`` leaves no identity of an aircraft no longer listed."""
+    for p in path.iterdir():
+        if p.suffix in (".passphrase", ".pem", ".key", ".tmp"):
+            p.unlink()
 
 
 def _names(ids) -> list[str]:
@@ -163,6 +181,9 @@ def create_keys(root: Path, aircraft_ids, *, hosts=(), force: bool = False) -> K
     _private_dir(root)
     _private_dir(root / "mavlink")
     _private_dir(root / "zenoh")
+    if force:
+        _clear(root / "mavlink")
+        _clear(root / "zenoh")
 
     for i in ids:
         _write_private(ks.passphrase_file(i), (secrets.token_urlsafe(_PASSPHRASE_BYTES) + "\n").encode(), force)
@@ -194,17 +215,20 @@ def create_keys(root: Path, aircraft_ids, *, hosts=(), force: bool = False) -> K
             sans.append(x509.DNSName(str(h)))
     for name in _names(ids):
         key = ec.generate_private_key(ec.SECP256R1())
-        cert = (x509.CertificateBuilder()
-                .subject_name(x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, name)]))
-                .issuer_name(ca_name).public_key(key.public_key())
-                .serial_number(x509.random_serial_number()).not_valid_before(now).not_valid_after(until)
-                .add_extension(x509.BasicConstraints(ca=False, path_length=None), critical=True)
-                .add_extension(x509.SubjectAlternativeName(sans), critical=False)
-                .add_extension(x509.ExtendedKeyUsage([ExtendedKeyUsageOID.SERVER_AUTH,
-                                                      ExtendedKeyUsageOID.CLIENT_AUTH]), critical=False)
-                .add_extension(x509.AuthorityKeyIdentifier.from_issuer_public_key(ca_key.public_key()),
-                               critical=False)
-                .sign(ca_key, hashes.SHA256()))
+        b = (x509.CertificateBuilder()
+             .subject_name(x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, name)]))
+             .issuer_name(ca_name).public_key(key.public_key())
+             .serial_number(x509.random_serial_number()).not_valid_before(now).not_valid_after(until)
+             .add_extension(x509.BasicConstraints(ca=False, path_length=None), critical=True)
+             .add_extension(x509.AuthorityKeyIdentifier.from_issuer_public_key(ca_key.public_key()),
+                            critical=False))
+        if name == LAUNCHER:  # the router: a TLS server under the names it is reached by, and a client
+            b = (b.add_extension(x509.SubjectAlternativeName(sans), critical=False)
+                 .add_extension(x509.ExtendedKeyUsage([ExtendedKeyUsageOID.SERVER_AUTH,
+                                                       ExtendedKeyUsageOID.CLIENT_AUTH]), critical=False))
+        else:  # an aircraft: a client only, with no host names, so it cannot pose as the router
+            b = b.add_extension(x509.ExtendedKeyUsage([ExtendedKeyUsageOID.CLIENT_AUTH]), critical=False)
+        cert = b.sign(ca_key, hashes.SHA256())
         _write_private(root / "zenoh" / f"{name}.key", key.private_bytes(**pem_key), force)
         _write_public(ks.zenoh_cert(name), cert.public_bytes(serialization.Encoding.PEM))
     return ks
@@ -263,7 +287,10 @@ def parse_ids(text: str) -> list[int]:
 
 def main_keys(root: Path, ids, hosts=(), force: bool = False) -> int:
     """``shoal keys``: create the directory and say what goes where."""
-    ks = create_keys(root, ids, hosts=hosts, force=force)
+    try:
+        ks = create_keys(root, ids, hosts=hosts, force=force)
+    except OSError as exc:  # a file system that refuses (permissions, a full disk): named, not a traceback
+        raise KeyMaterialError(f"{root}: cannot write the keys: {exc.strerror or exc}") from None
     print(f"keys for {len(ids)} aircraft (ids {ids[0]}..{ids[-1]}) and the launcher in {ks.root}")
     print(f"  MAVLink signing passphrases: {ks.root / 'mavlink'}/aircraft-K.passphrase (mode 0600)")
     print(f"  Zenoh TLS: CA {ks.zenoh_ca()}, identities {ks.root / 'zenoh'}/NAME.pem + NAME.key")

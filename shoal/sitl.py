@@ -315,7 +315,7 @@ def run_sitl(sc: Scenario, out_dir: str | Path, *, hosts: int = 2, tick_timeout_
     The hosts end with the launcher: each asks the kernel for SIGTERM when its parent
     dies (Linux ``PR_SET_PDEATHSIG``) and watches its parent's pid as well.
     """
-    from comms.lockstep import LockstepCoordinator
+    from comms.lockstep import LockstepCoordinator, LockstepError
     from shoal import analysis
     from shoal.log import TableWriter, trajectory_schema
     from shoal.swarm import SwarmSpec, initial_states
@@ -325,6 +325,8 @@ def run_sitl(sc: Scenario, out_dir: str | Path, *, hosts: int = 2, tick_timeout_
                          f"companions have no altitude command path yet)")
 
     _check(sc)
+    if not (isinstance(tick_timeout_s, (int, float)) and 0.1 <= tick_timeout_s <= 3600.0):
+        raise ShoalError(f"tick timeout must be 0.1..3600 s, got {tick_timeout_s!r}")
     from shoal import resources
 
     resources.check(sc, hosts=hosts)  # ticks, aircraft, memory: refused before a host starts
@@ -441,7 +443,11 @@ def run_sitl(sc: Scenario, out_dir: str | Path, *, hosts: int = 2, tick_timeout_
                 for p, name in zip(procs, names):
                     if p.poll() not in (None, 0) and name not in lost_hosts:
                         lost_hosts.add(name)
-                res = coord.advance(k, t_s, timeout_s=tick_timeout_s, body=encode_plan(plan))
+                try:
+                    res = coord.advance(k, t_s, timeout_s=tick_timeout_s, body=encode_plan(plan))
+                except LockstepError as exc:  # no host answered the tick at all: the run ends here
+                    lost_hosts |= set(names)  # every host still in the run was silent
+                    raise ShoalError(f"tick {k}: {exc}") from None
                 lost_hosts |= res.lost
                 if res.late:
                     # alive but silent for tick_timeout_s (stopped, overloaded): dropped like a

@@ -200,3 +200,43 @@ def test_a_stopped_host_is_dropped_makes_the_status_non_zero_and_logs_no_mislabe
     # the safety metrics cover every row logged, the lost host's included
     assert s["rows_logged"] == t.num_rows and s["rows_missing"] == 4 * (n_ticks + 1) - t.num_rows > 0
     assert s["min_separation"] > 0 and s["separation_violations"] == 0
+
+
+def test_when_every_host_goes_silent_the_run_ends_with_an_error_a_merged_log_and_no_host(tmp_path):
+    """One host, stopped at tick 10 and never continued: the clock has no one to wait for.
+    The run ends with a ShoalError naming the tick (no traceback from the lockstep layer),
+    the ticks flown are merged into a readable log, and the stopped host is ended."""
+    from shoal.errors import ShoalError
+
+    sc = scenario.load(_small_fw(tmp_path, DURATION_STOPPED_S))
+    seen = {}
+
+    def stop_at_10(k, procs):
+        if k == 10 and "p" not in seen:
+            seen["p"] = procs[0]
+            os.kill(procs[0].pid, signal.SIGSTOP)
+
+    try:
+        with pytest.raises(ShoalError, match="tick 10"):
+            run_sitl(sc, tmp_path / "out", hosts=1, on_tick=stop_at_10, tick_timeout_s=1.0)
+    finally:
+        p = seen.get("p")
+        if p is not None and p.poll() is None:
+            os.kill(p.pid, signal.SIGCONT)
+    t = pq.read_table(tmp_path / "out" / "trajectory.parquet")
+    ts = t.column("t").to_numpy()
+    assert t.num_rows > 0 and ts.max() <= 10 * sc.dt_s + 1e-9
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert summary["lost_hosts"] == ["host0"] and summary["rows_logged"] == t.num_rows
+    p = seen["p"]
+    p.wait(timeout=10.0)
+    assert p.returncode is not None
+
+
+@pytest.mark.parametrize("bad", [float("nan"), float("inf"), 0.0, -1.0])
+def test_a_tick_timeout_that_is_not_a_sensible_number_is_refused(tmp_path, bad):
+    from shoal.errors import ShoalError
+
+    sc = scenario.load(_small_fw(tmp_path, DURATION_STOPPED_S))
+    with pytest.raises(ShoalError, match="tick timeout"):
+        run_sitl(sc, tmp_path / "out", hosts=1, tick_timeout_s=bad)

@@ -50,10 +50,16 @@ def test_each_certificate_is_signed_by_the_ca_with_its_own_common_name(tmp_path)
         # the signature really is the CA's (raises InvalidSignature otherwise)
         ca.public_key().verify(cert.signature, cert.tbs_certificate_bytes, ec.ECDSA(cert.signature_hash_algorithm))
         eku = cert.extensions.get_extension_for_class(x509.ExtendedKeyUsage).value
-        assert ExtendedKeyUsageOID.SERVER_AUTH in eku and ExtendedKeyUsageOID.CLIENT_AUTH in eku
-        san = cert.extensions.get_extension_for_class(x509.SubjectAlternativeName).value
-        assert {"localhost", "gcs.local"} <= set(san.get_values_for_type(x509.DNSName))
-        assert {"127.0.0.1", "10.0.0.7"} <= {str(a) for a in san.get_values_for_type(x509.IPAddress)}
+        assert ExtendedKeyUsageOID.CLIENT_AUTH in eku
+        if name == "launcher":  # the router: a server under the names it is reached by
+            assert ExtendedKeyUsageOID.SERVER_AUTH in eku
+            san = cert.extensions.get_extension_for_class(x509.SubjectAlternativeName).value
+            assert {"localhost", "gcs.local"} <= set(san.get_values_for_type(x509.DNSName))
+            assert {"127.0.0.1", "10.0.0.7"} <= {str(a) for a in san.get_values_for_type(x509.IPAddress)}
+        else:  # an aircraft cannot pose as the router
+            assert ExtendedKeyUsageOID.SERVER_AUTH not in eku
+            with pytest.raises(x509.ExtensionNotFound):
+                cert.extensions.get_extension_for_class(x509.SubjectAlternativeName)
 
 
 def test_openssl_agrees_that_the_chain_verifies(tmp_path):
@@ -129,3 +135,18 @@ def test_shoal_fly_without_keys_or_insecure_is_refused_before_it_touches_anythin
                         str(Path(__file__).parents[1] / "scenarios" / "arduplane_ellipse.toml"), "--id", "0",
                         "--autopilot", "udpout:127.0.0.1:9"], capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and "--keys DIR" in r.stderr and "--insecure" in r.stderr
+
+
+def test_force_removes_the_identities_of_aircraft_no_longer_listed(tmp_path):
+    create_keys(tmp_path / "k", range(5))
+    ks = create_keys(tmp_path / "k", [0, 1], force=True)
+    assert ks.aircraft_ids() == [0, 1]
+    assert not ks.zenoh_cert("aircraft-4").exists() and not ks.passphrase_file(4).exists()
+
+
+def test_a_key_directory_that_is_a_symlink_is_refused(tmp_path):
+    (tmp_path / "elsewhere").mkdir()
+    (tmp_path / "k").symlink_to(tmp_path / "elsewhere")
+    with pytest.raises(KeyMaterialError, match="symbolic link"):
+        create_keys(tmp_path / "k", [0])
+    assert list((tmp_path / "elsewhere").iterdir()) == []

@@ -296,6 +296,22 @@ def test_refused_senders_do_not_become_peers(tmp_path):
             rogue.close()
 
 
+def test_a_radio_status_let_in_unsigned_does_not_make_its_sender_a_peer(tmp_path):
+    """RADIO_STATUS passes ArduPilot's rules unsigned (a radio's own report); it must not
+    buy its sender a peer slot, telemetry or the known peers' budget."""
+    with signed_vehicle(tmp_path) as v:
+        rogue = RawGcs(v.address)
+        try:
+            for _ in range(20):
+                rogue.send(mavlink2.MAVLink_radio_status_message(200, 190, 100, 10, 5, 0, 0))
+                run(v, rogue, 0.05)
+            run(v, rogue, 1.0)
+            assert v.link.peers == () and rogue.received == []
+            assert v.link.signing.counters.let_in >= 20  # they were let in, as ArduPilot does
+        finally:
+            rogue.close()
+
+
 # ------------------------------------------------------------------------ SETUP_SIGNING
 def setup_msg(key, ts, target=3):
     return mavlink2.MAVLink_setup_signing_message(target, 1, list(key), ts)
@@ -643,3 +659,19 @@ def test_shoal_fly_sets_up_signing_on_arduplane_flies_signed_and_an_unsigned_mod
             ap.kill()
         log_f.close()
     assert f.handback_accepted and f.handback_mode == "RTL"  # the signed hand-back was accepted
+
+
+def test_a_timestamp_beyond_48_bits_is_held_at_the_maximum_not_wrapped():
+    """SETUP_SIGNING may carry any 64-bit initial timestamp; the wire has 48 bits. The own
+    timestamp is held at the largest one (a wrapped one would make every peer refuse the
+    link's frames as replays) and signing never raises."""
+    from comms.mavlink_signing import TIMESTAMP_MAX, SigningState
+
+    st = SigningState(SigningConfig(b"k" * 32))
+    for ts in (TIMESTAMP_MAX + 6, 2**63, 2**64 - 1):
+        st.set_key(b"k" * 32, ts)
+        assert st.next_timestamp() == TIMESTAMP_MAX
+        mav = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
+        frame = mav.heartbeat_encode(6, 8, 0, 0, 0).pack(mav)
+        signed = st.sign(frame)
+        assert int.from_bytes(signed[-12:-6], "little") == TIMESTAMP_MAX

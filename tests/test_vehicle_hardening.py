@@ -395,7 +395,7 @@ def test_peer_table_policy_authenticated_never_evicted_idle_ones_give_way():
     frame whose Received has ``signed`` True, from the signing layer): a full table refuses an
     unauthenticated newcomer; an authenticated newcomer takes the least recently heard
     unauthenticated peer's slot, never an authenticated one's; a peer silent for
-    ``peer_idle_s`` gives way to any newcomer."""
+    ``peer_idle_s`` gives way to any newcomer, a silent authenticated one to an authenticated newcomer."""
     from comms.mavlink_link import RxBudget, UdpLink
 
     with UdpLink(("127.0.0.1", 0), max_peers=3, rx_budget=RxBudget(peer_idle_s=0.3)) as link:
@@ -418,6 +418,18 @@ def test_peer_table_policy_authenticated_never_evicted_idle_ones_give_way():
         link._admit(("127.0.0.1", 2), False)  # heard again: stays
         link._admit(("127.0.0.1", 3), False)  # 1 has been silent 0.3 s > 0.2 s: gives way
         assert set(link.peers) == {("127.0.0.1", 2), ("127.0.0.1", 3)}
+    # a companion restarted on a new port (udpout): its old, authenticated entry falls silent
+    # and gives way to the new authenticated one; an unauthenticated newcomer still waits
+    with UdpLink(("127.0.0.1", 0), max_peers=2, rx_budget=RxBudget(peer_idle_s=0.2)) as link:
+        old_port, gcs, new_port = (("127.0.0.1", 41000 + i) for i in range(3))
+        link._admit(old_port, True)
+        link._admit(gcs, True)
+        time.sleep(0.3)
+        link._admit(gcs, True)  # the ground station is still heard
+        link._admit(("127.0.0.1", 41009), False)
+        assert ("127.0.0.1", 41009) not in link.peers
+        link._admit(new_port, True)
+        assert set(link.peers) == {gcs, new_port}
 
 
 def test_every_message_packs_with_non_finite_fields():

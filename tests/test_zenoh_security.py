@@ -366,3 +366,19 @@ def test_shoal_router_refuses_a_plain_endpoint_and_missing_keys(tmp_path):
     r = subprocess.run([sys.executable, "-m", "shoal.cli", "router", "--keys", str(keys.root), "--listen",
                         "tcp/127.0.0.1:7447"], capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and "tls/HOST:PORT" in r.stderr
+
+
+def test_an_aircraft_certificate_cannot_pose_as_the_router(tmp_path):
+    """An insider holding aircraft-1's files runs a router with them: aircraft-2's companion
+    refuses to connect (the certificate is for clients only and names no host), while the
+    launcher's identity on the same port is accepted."""
+    keys = create_keys(tmp_path / "k", IDS)
+    ep = f"tls/127.0.0.1:{free_port()}"
+    fake = ZenohConfig(prefix=P, mode="router", listen=(ep,), tls=TlsIdentity.from_store(keys, aircraft_name(1)))
+    with zenoh.open(fake.to_zenoh()):
+        why = _open_fails(_client(keys, ep, aircraft_name(2)).to_zenoh())
+    assert why, "aircraft-2 connected to a router serving aircraft-1's certificate"
+    ep2 = f"tls/127.0.0.1:{free_port()}"
+    real = ZenohConfig(prefix=P, mode="router", listen=(ep2,), tls=TlsIdentity.from_store(keys, "launcher"))
+    with zenoh.open(real.to_zenoh()):
+        assert _open_fails(_client(keys, ep2, aircraft_name(2)).to_zenoh()) == ""
