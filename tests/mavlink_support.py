@@ -6,6 +6,7 @@ station script would.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import time
 
@@ -87,3 +88,17 @@ class Lockstep:
 
     def of_type(self, mtype: str) -> list:
         return [(t, m) for t, m in self.received if m.get_type() == mtype]
+
+
+@contextlib.contextmanager
+def lockstep_vehicle(sysid: int = 3, dt_s: float = 1.0 / 60.0, **config):
+    """A simulated vehicle (system id ``sysid``, any free port, ``config`` on top) and a
+    plain client in lockstep (:class:`Lockstep`), closed on exit."""
+    from aircraft.vehicle import Vehicle, VehicleConfig
+
+    with Vehicle(VehicleConfig(port=0, sysid=sysid, **config)) as v:
+        conn = plain_client(v.address)
+        try:
+            yield Lockstep(v, conn, dt_s)
+        finally:
+            conn.close()

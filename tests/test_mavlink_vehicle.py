@@ -7,7 +7,6 @@ Each test steps the vehicle by 1/60 s and drains the client after every step, so
 below are simulated seconds, exact to one step (1/60 s) unless stated otherwise.
 """
 
-import contextlib
 import dataclasses
 import math
 
@@ -27,22 +26,15 @@ from aircraft.vehicle import (
 from comms.ardupilot import PlaneMode
 from comms.frames import course_enu_to_ned
 from fdm.geo import GeoOrigin, enu_to_geodetic
-from mavlink_support import BANK_30_RAD, Lockstep, plain_client, send_bank
+from mavlink_support import BANK_30_RAD, Lockstep, lockstep_vehicle, plain_client, send_bank
 
 ML = mavutil.mavlink
 DT = 1.0 / 60.0
 ORIGIN = GeoOrigin(47.0, 8.0, 0.0)  # VehicleConfig's default origin
 
 
-@contextlib.contextmanager
 def lockstep(**config):
-    """A vehicle (system id 3, any free port, ``config`` on top) and a plain client in lockstep."""
-    with Vehicle(VehicleConfig(port=0, sysid=3, **config)) as v:
-        conn = plain_client(v.address)
-        try:
-            yield Lockstep(v, conn, DT)
-        finally:
-            conn.close()
+    return lockstep_vehicle(3, DT, **config)
 
 
 @pytest.fixture

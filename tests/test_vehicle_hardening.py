@@ -8,14 +8,12 @@ measure the simulated clock against the wall clock and the telemetry a real grou
 (a plain pymavlink client) receives.
 """
 
-import contextlib
 import dataclasses
 import math
 import socket
 import subprocess
 import sys
 import textwrap
-import threading
 import time
 
 import pytest
@@ -24,22 +22,15 @@ from pymavlink import mavutil
 from aircraft import param_ranges as pr
 from aircraft.flight_controller import ControllerGains, ControllerInputError
 from aircraft.vehicle import CONTROLLER_GAIN_PARAMS, RealtimeThread, Vehicle, VehicleConfig
-from comms.ardupilot import PlaneMode
-from mavlink_support import Lockstep, plain_client, send_bank
+from mavlink_support import lockstep_vehicle, plain_client, send_bank
 
 ML = mavutil.mavlink
 DT = 1.0 / 60.0
 SYSID = 3
 
 
-@contextlib.contextmanager
 def lockstep(**config):
-    with Vehicle(VehicleConfig(port=0, sysid=SYSID, **config)) as v:
-        conn = plain_client(v.address)
-        try:
-            yield Lockstep(v, conn, DT)
-        finally:
-            conn.close()
+    return lockstep_vehicle(SYSID, DT, **config)
 
 
 @pytest.fixture
