@@ -36,9 +36,10 @@ import stat
 from dataclasses import dataclass
 from pathlib import Path
 
+from comms import zenoh_acl
+from comms.zenoh_acl import LAUNCHER  # the identities' names: one home, the ACL's
 from shoal.errors import ShoalError
 
-LAUNCHER = "launcher"
 CA = "ca"
 #: certificates' validity, days
 VALID_DAYS = 3 * 365
@@ -53,7 +54,7 @@ def aircraft_name(aid: int) -> str:
     """The identity (certificate common name, file stem) of aircraft ``aid``."""
     if not isinstance(aid, int) or aid < 0:
         raise KeyMaterialError(f"aircraft id must be an integer >= 0, got {aid!r}")
-    return f"aircraft-{aid}"
+    return zenoh_acl.aircraft_name(aid)
 
 
 def _check_private(path: Path) -> None:
