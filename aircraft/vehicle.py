@@ -126,11 +126,21 @@ from comms.mavlink_messages import (
     CommandAck,
     CommandInt,
     CommandLong,
+    ExtendedSysState,
     GlobalPositionInt,
     GpsRawInt,
     Heartbeat,
+    HomePosition,
     LocalPositionNed,
     MessageInterval,
+    MissionAck,
+    MissionCount,
+    MissionCurrent,
+    MissionItem,
+    MissionItemInt,
+    MissionRequest,
+    MissionRequestInt,
+    MissionRequestList,
     ParamRequestList,
     ParamRequestRead,
     ParamSet,
@@ -151,7 +161,7 @@ from comms.mavlink_signing import (
     SigningState,
     key_from_file,
 )
-from fdm.geo import GeoOrigin, geodetic_to_enu
+from fdm.geo import GeoOrigin, enu_to_geodetic, geodetic_to_enu
 from guidance import gvf, wind
 from guidance.fixedwing import G0_M_S2, bank_for_turn_rate
 from guidance.paths import Circle
@@ -171,23 +181,20 @@ DEFAULT_STREAM_RATES_HZ: tuple[tuple[int, float], ...] = (
     (M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 5.0),
     (M.MAVLINK_MSG_ID_VFR_HUD, 4.0),
     (M.MAVLINK_MSG_ID_GPS_RAW_INT, 2.0),
+    (M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, 1.0),
+    (M.MAVLINK_MSG_ID_MISSION_CURRENT, 1.0),
+    (M.MAVLINK_MSG_ID_HOME_POSITION, 0.0),  # on request (ArduPilot sends it when asked or home moves)
 )
 STREAMABLE = frozenset(m for m, _ in DEFAULT_STREAM_RATES_HZ)
 MAX_STREAM_RATE_HZ = 100.0
 #: STATUSTEXT rate limit, simulated clock: a burst of this many, then this rate
 STATUSTEXT_BURST = 10
 STATUSTEXT_RATE_HZ = 5.0
+#: distinct (client, text) refusal explanations remembered, so that each is told a client once
+REFUSALS_TOLD_MAX = 1024
 
-_SENSORS = (M.MAV_SYS_STATUS_SENSOR_3D_GYRO | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL | M.MAV_SYS_STATUS_SENSOR_3D_MAG
-            | M.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE | M.MAV_SYS_STATUS_SENSOR_DIFFERENTIAL_PRESSURE
-            | M.MAV_SYS_STATUS_SENSOR_GPS | M.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL
-            | M.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION | M.MAV_SYS_STATUS_SENSOR_YAW_POSITION
-            | M.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL | M.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
-            | M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS | M.MAV_SYS_STATUS_AHRS)
-
-_CAPABILITIES = (M.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | M.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
-                 | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT | M.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
-                 | M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST)
+#: flight software version in AUTOPILOT_VERSION (major, minor, patch), FIRMWARE_VERSION_TYPE_DEV
+FLIGHT_SW_VERSION = (0, 1, 0)
 
 #: FlightController gain -> parameter name (at most 16 characters; units as the field's name says).
 #: Setting one replaces the controller's gains, which writes the changed JSBSim property
@@ -260,6 +267,17 @@ class GuidedPoint:
     north_m: float
     radius_m: float | None = None
 
+
+#: MIN_GROUNDSPEED's range, m/s (ArduPlane's MIN_GROUNDSPEED: 0..? as a whole number; shoal
+#: bounds it by the airframe's envelope: a ground speed above the fastest airspeed cannot be
+#: reached in still air)
+_MIN_GROUNDSPEED_RANGE = pr.ParamRange(0.0, 40.0, "m/s", "ArduPlane MIN_GROUNDSPEED; shoal: 0..40 m/s")
+#: ARMING_CHECK's range (ArduPlane: a bitmask of checks, 1 = all)
+_ARMING_CHECK_RANGE = pr.ParamRange(0.0, float(2**31 - 1), "bitmask", "ArduPlane ARMING_CHECK", integer=True)
+#: RTL_ALTITUDE's range, m above home (-1 = keep the altitude RTL is entered at)
+_RTL_ALTITUDE_RANGE = pr.ParamRange(-1.0, 1000.0, "m", "ArduPlane RTL_ALTITUDE (-1 = current)")
+#: RTL_RADIUS's range, m (0 = WP_LOITER_RAD; ArduPlane: -32767..32767)
+_RTL_RADIUS_RANGE = pr.ParamRange(-32767.0, 32767.0, "m", "ArduPlane RTL_RADIUS", integer=True)
 
 #: GVF gains of the vehicle's own lateral law: the fixed-wing scenarios' ke (1) and kd (1/s)
 GUIDED_POINT_KE = 1.0
@@ -337,7 +355,7 @@ class VehicleConfig:
         clock (``time.time()``) when the vehicle is constructed (less the simulated time a
         shared fleet has already flown), so that vehicles run in real time on one machine
         agree. Give a fixed value where a run must be deterministic.
-    start_mode : ArduPlane mode at start (one of :data:`comms.ardupilot.SIMULATED_MODES`).
+    start_mode : ArduPlane mode at start (one of :data:`comms.ardupilot.FLOWN_MODES`).
     start_armed : the simulation starts in the air, so armed by default; a disarmed
         vehicle's motor is off (throttle held at zero).
     stream_rates_hz : ``(message id, Hz)`` of the streamed messages (0 = off).
@@ -416,8 +434,8 @@ class VehicleConfig:
             bad("rx_budget", "must be a comms.mavlink_link.RxBudget")
         if self.fallback_mode not in (FlightMode.LOITER, FlightMode.WINGS_LEVEL):
             bad("fallback_mode", "must be FlightMode.LOITER or FlightMode.WINGS_LEVEL")
-        if PlaneMode(self.start_mode) not in ap.SIMULATED_MODES:
-            bad("start_mode", f"must be one of {[m.name for m in ap.SIMULATED_MODES]}")
+        if PlaneMode(self.start_mode) not in ap.FLOWN_MODES:
+            bad("start_mode", f"must be one of {[m.name for m in ap.FLOWN_MODES]}")
         for msg_id, hz in self.stream_rates_hz:
             if msg_id not in STREAMABLE:
                 bad("stream_rates_hz", f"message id {msg_id} is not streamed by the vehicle")
@@ -440,7 +458,9 @@ class VehicleCounters:
     ``publish_errors``: telemetry that could not be built or sent (likewise).
     ``controller_refused``: a non-finite command the controller refused.
     ``nonfinite_recoveries``: steps after which the aircraft's state was not finite and the
-    last finite one was restored. ``statustexts_suppressed``: over the STATUSTEXT rate.
+    last finite one was restored. ``statustexts_suppressed``: over the STATUSTEXT rate;
+    ``statustexts_repeated``: a refusal already explained to that client, not told again.
+    ``missions_refused``: mission uploads (MISSION_COUNT) answered MAV_MISSION_DENIED.
     ``stream_losses``: times the guided timeout acted (GUIDED without an attitude target for
     ``guided_timeout_s``, either :class:`StreamLoss`); ``fallbacks``: the mode changes it made
     (MODE_CHANGE).
@@ -470,6 +490,8 @@ class VehicleCounters:
     fallbacks: int = 0
     statustexts_sent: int = 0
     statustexts_suppressed: int = 0
+    statustexts_repeated: int = 0
+    missions_refused: int = 0
     handler_errors: int = 0
     signed_rx: int = 0
     unsigned_refused: int = 0
@@ -487,7 +509,24 @@ class VehicleCounters:
 
 #: messages a vehicle acts on that carry target_system / target_component
 _TARGETED = (SetAttitudeTarget, CommandLong, CommandInt, ParamRequestList, ParamRequestRead, ParamSet,
-             RequestDataStream)
+             RequestDataStream, MissionRequestList, MissionRequestInt, MissionRequest, MissionCount)
+
+
+@dataclass(frozen=True)
+class Home:
+    """The vehicle's home: where it started, at the origin's height (so GLOBAL_POSITION_INT's
+    ``relative_alt`` is the height above it, as ArduPlane's is above home).
+
+    ``lat_deg``, ``lon_deg``, ``alt_msl_m``: geodetic; ``east_m``, ``north_m``, ``up_m``: the same
+    point in the vehicle's local ENU frame (about the origin; ``up_m`` is 0).
+    """
+
+    lat_deg: float
+    lon_deg: float
+    alt_msl_m: float
+    east_m: float
+    north_m: float
+    up_m: float = 0.0
 
 
 @dataclass
@@ -571,7 +610,24 @@ class Vehicle:
         self.loiter_radius_m = float(config.loiter_radius_m)
         self.gcs_sysid = int(config.gcs_sysid)
         self._airspeed_default = float(config.airspeed_m_s)
+        #: the airspeed asked for (AIRSPEED_CRUISE, DO_CHANGE_SPEED type 0); the controller's
+        #: setpoint is this, raised by a minimum ground speed (:meth:`_update_speed_target`)
+        self.cruise_airspeed_m_s = float(config.airspeed_m_s)
+        #: MIN_GROUNDSPEED (m/s, 0 = off), set by DO_CHANGE_SPEED type 1 as ArduPlane does
+        self.min_groundspeed_m_s = 0.0
+        #: ARMING_CHECK (ArduPlane's bitmask; 1 = all checks, 0 = none)
+        self.arming_check = ap.ARMING_CHECK_ALL
+        #: RTL_ALTITUDE (m above home, -1 = keep the altitude) and RTL_RADIUS (m, 0 = WP_LOITER_RAD)
+        self.rtl_altitude_m = ap.RTL_ALTITUDE_DEFAULT_M
+        self.rtl_radius_m = 0.0
         self._origin = GeoOrigin(config.origin_lat_deg, config.origin_lon_deg, config.origin_h_m)
+        st0 = fleet.state()
+        e0, n0 = (float(v) for v in st0.pos_m[self.index])
+        lat0, lon0, _ = enu_to_geodetic(e0, n0, 0.0, self._origin)
+        #: home: where the aircraft was when the vehicle was made, at the origin's height
+        self.home = Home(float(lat0), float(lon0), float(config.origin_h_m), e0, n0)
+        #: (client address, text) of refusals already explained to that client
+        self._refusals_told: set[tuple] = set()
 
         self._intervals: dict[int, float | None] = {}
         self._next_due: dict[int, float] = {}
@@ -686,6 +742,7 @@ class Vehicle:
         self.link.charge(time.perf_counter() - t0)
         try:
             self._update_guided(now_s)
+            self._update_speed_target()
         except ControllerInputError:
             self.counters.controller_refused += 1
 
@@ -817,11 +874,17 @@ class Vehicle:
 
     # ---------------------------------------------------------- mode / arming
     def _enter_mode(self, mode: PlaneMode, failsafe: bool, announce: bool = True) -> None:
-        fm = ap.SIMULATED_MODES[mode]
+        fm = ap.FLOWN_MODES[mode]
         changed = mode != self.plane_mode
         self.plane_mode = mode
         self.failsafe = failsafe
-        if fm is FlightMode.GUIDED and (changed or self._ctrl.mode is not FlightMode.GUIDED):
+        if mode is PlaneMode.RTL:
+            # ArduPlane's ModeRTL::_enter / Plane::do_RTL: home, at RTL_ALTITUDE (-1: as is),
+            # circled at RTL_RADIUS (0: WP_LOITER_RAD)
+            self.navigating = True
+            if self.rtl_altitude_m >= 0.0:
+                self._set_hold_altitude(self.home.up_m + self.rtl_altitude_m)
+        elif mode is PlaneMode.GUIDED and (changed or self._ctrl.mode is not FlightMode.GUIDED):
             # entering GUIDED (ArduPlane: ModeGuided::_enter): the guided point is here, at
             # WP_LOITER_RAD; no attitude target yet
             self._guided_since_s = self.time_s
@@ -831,9 +894,11 @@ class Vehicle:
             # ArduPlane navigates until the first target; MODE_CHANGE flies wings level
             self.navigating = self.stream_loss is StreamLoss.GUIDED_POINT
             self._ctrl.set_bank_command(0.0)
-        elif fm is not FlightMode.GUIDED:
+        elif mode is not PlaneMode.GUIDED:
             self.navigating = False
         self.fleet.set_mode(fm, self.index)
+        if mode is PlaneMode.RTL:
+            self._ctrl.set_bank_command(self._rtl_bank())
         if changed and announce:  # a change after the start: counted, and told at once
             self.counters.mode_changes += 1
             self._send_message(M.MAVLINK_MSG_ID_HEARTBEAT, self.time_s)
@@ -848,7 +913,11 @@ class Vehicle:
 
     def _update_guided(self, now_s: float) -> None:
         """In GUIDED: act on an attitude stream silent for ``guided_timeout_s`` (see
-        :class:`StreamLoss`), and while navigating set the bank for the guided point."""
+        :class:`StreamLoss`), and while navigating set the bank for the guided point; in RTL
+        set the bank that flies home and circles it."""
+        if self.plane_mode is PlaneMode.RTL:
+            self._ctrl.set_bank_command(self._rtl_bank())
+            return
         if self.plane_mode is not PlaneMode.GUIDED:
             return
         if self.stream_loss is StreamLoss.MODE_CHANGE:
@@ -872,12 +941,37 @@ class Vehicle:
             self._ctrl.set_bank_command(self._guided_point_bank())
 
     def _guided_point_bank(self) -> float:
-        st = self.fleet.state()
-        i = self.index
         gp = self.guided_point
         radius = self.loiter_radius_m if gp.radius_m is None else gp.radius_m
-        return guided_point_bank_rad(st.pos_m[i], st.vel_m_s[i], float(st.airspeed_m_s[i]), (gp.east_m, gp.north_m),
-                                     radius, float(self._ctrl.bank_limit_rad), self.fleet.wind_enu_m_s)
+        return self._bank_about(gp.east_m, gp.north_m, radius)
+
+    @property
+    def rtl_loiter_radius_m(self) -> float:
+        """The radius RTL circles home at: RTL_RADIUS, or WP_LOITER_RAD when it is 0 (positive = clockwise)."""
+        return self.rtl_radius_m if self.rtl_radius_m != 0.0 else self.loiter_radius_m
+
+    def _rtl_bank(self) -> float:
+        return self._bank_about(self.home.east_m, self.home.north_m, self.rtl_loiter_radius_m)
+
+    def _bank_about(self, east_m: float, north_m: float, radius_m: float) -> float:
+        st = self.fleet.state()
+        i = self.index
+        return guided_point_bank_rad(st.pos_m[i], st.vel_m_s[i], float(st.airspeed_m_s[i]), (east_m, north_m),
+                                     radius_m, float(self._ctrl.bank_limit_rad), self.fleet.wind_enu_m_s)
+
+    def _update_speed_target(self) -> None:
+        """The controller's airspeed setpoint: the cruise airspeed, raised by the ground-speed
+        undershoot while a minimum ground speed is set and not reached, at most AIRSPEED_MAX
+        (ArduPlane's ``calc_gndspeed_undershoot`` / ``calc_airspeed_errors``: target = max(cruise,
+        measured airspeed + (MIN_GROUNDSPEED - ground speed)))."""
+        target = self.cruise_airspeed_m_s
+        if self.min_groundspeed_m_s > 0.0:
+            st = self.fleet.state()
+            undershoot = self.min_groundspeed_m_s - float(st.ground_speed_m_s[self.index])
+            if undershoot > 0.0:
+                target = min(max(target, float(st.airspeed_m_s[self.index]) + undershoot), self.airspeed_max_m_s)
+        if target != self._ctrl.airspeed_sp_m_s:
+            self._ctrl.airspeed_sp_m_s = target
 
     # ---------------------------------------------------------------- receive
     def _addressed_to_me(self, system: int, component: int | None) -> bool:
@@ -933,9 +1027,11 @@ class Vehicle:
             else:
                 self._send_param(i, r.address)
         elif isinstance(m, ParamSet):
-            self._handle_param_set(m)
+            self._handle_param_set(m, r)
         elif isinstance(m, RequestDataStream):
             self._handle_data_stream(m)
+        elif isinstance(m, (MissionRequestList, MissionRequestInt, MissionRequest, MissionCount)):
+            self._handle_mission(m, r)
 
     # ---------------------------------------------------------------- signing
     @property
@@ -1005,9 +1101,24 @@ class Vehicle:
             self.counters.commands_accepted += 1
         else:
             self.counters.commands_rejected += 1
-            if why:
-                self._statustext(M.MAV_SEVERITY_WARNING, why)
         self.link.send(CommandAck(command, result, r.src_system, r.src_component), r.address)
+        if result != M.MAV_RESULT_ACCEPTED and why:
+            self._explain_refusal(why, r)
+
+    def _explain_refusal(self, why: str, r: Received) -> None:
+        """Say why something was refused, in a STATUSTEXT to the client that asked, once per
+        (client, text): a client repeating a refused request (MAVSDK asks again every few
+        seconds) gets the COMMAND_ACK or PARAM_VALUE each time, the text only the first time.
+        ArduPilot itself sends no text for most refusals; one is kept here because a bare
+        result code does not say which limit was hit."""
+        key = (r.address, why)
+        if key in self._refusals_told:
+            self.counters.statustexts_repeated += 1
+            return
+        if len(self._refusals_told) >= REFUSALS_TOLD_MAX:
+            self._refusals_told.clear()
+        self._refusals_told.add(key)
+        self._statustext(M.MAV_SEVERITY_WARNING, why, r.address)
 
     def _command(self, command: int, p: tuple[float, ...], r: Received,
                  frame: int | None = None) -> tuple[int, str | None]:
@@ -1039,7 +1150,13 @@ class Vehicle:
             if msg_id in STREAMABLE or msg_id == M.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
                 self._send_message(msg_id, self.time_s, address=r.address)
                 return M.MAV_RESULT_ACCEPTED, None
-            return M.MAV_RESULT_DENIED, f"REQUEST_MESSAGE: cannot send message {p[0]}"
+            return M.MAV_RESULT_DENIED, f"REQUEST_MESSAGE: cannot send message {p[0]:g}"
+        if command == M.MAV_CMD_GET_HOME_POSITION:  # deprecated for REQUEST_MESSAGE(242); ArduPilot answers both
+            self._send_message(M.MAVLINK_MSG_ID_HOME_POSITION, self.time_s, address=r.address)
+            return M.MAV_RESULT_ACCEPTED, None
+        if command == M.MAV_CMD_NAV_RETURN_TO_LAUNCH:
+            self._enter_mode(PlaneMode.RTL, failsafe=False)
+            return M.MAV_RESULT_ACCEPTED, None
         if command == M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
             if p[0] != 1.0:
                 return M.MAV_RESULT_DENIED, "REQUEST_AUTOPILOT_CAPABILITIES: param1 must be 1"
@@ -1057,7 +1174,7 @@ class Vehicle:
         mode = ap.plane_mode_of(num)
         if mode is None:
             return M.MAV_RESULT_DENIED, f"Set mode: unknown mode {num}"
-        if mode not in ap.SIMULATED_MODES:
+        if mode not in ap.FLOWN_MODES:
             return M.MAV_RESULT_FAILED, f"Set mode: {mode.name} not simulated"
         self._enter_mode(mode, failsafe=False)
         return M.MAV_RESULT_ACCEPTED, None
@@ -1078,17 +1195,30 @@ class Vehicle:
         return M.MAV_RESULT_DENIED, f"Arm/disarm: param1 must be 0 or 1, got {p1}"
 
     def _do_change_speed(self, speed_type: float, speed: float) -> tuple[int, str | None]:
+        """MAV_CMD_DO_CHANGE_SPEED as ArduPlane's ``Plane::do_change_speed`` (:mod:`comms.ardupilot`):
+        type 0 the airspeed (AIRSPEED_MIN..MAX; -2 = the default), type 1 the *minimum ground
+        speed* (MIN_GROUNDSPEED; the airspeed target is raised while the ground speed is below
+        it); -1 = no change."""
         kind = _as_int(speed_type)
-        if kind != M.SPEED_TYPE_AIRSPEED:
-            return M.MAV_RESULT_DENIED, f"Change speed: only airspeed (type 0), got {speed_type}"
+        if kind not in (M.SPEED_TYPE_AIRSPEED, M.SPEED_TYPE_GROUNDSPEED):
+            return M.MAV_RESULT_DENIED, f"Change speed: type {speed_type:g} not supported (0 air, 1 ground)"
         if speed == -1.0:  # "no change"
+            return M.MAV_RESULT_ACCEPTED, None
+        if kind == M.SPEED_TYPE_GROUNDSPEED:
+            err = _MIN_GROUNDSPEED_RANGE.error(speed) if math.isfinite(speed) else "not finite"
+            if err is not None:
+                return M.MAV_RESULT_DENIED, f"Change speed: ground speed {speed:g} {err}"
+            self.min_groundspeed_m_s = float(speed)
+            self._statustext(M.MAV_SEVERITY_INFO, f"Set groundspeed {int(speed)}")
+            self._update_speed_target()
             return M.MAV_RESULT_ACCEPTED, None
         if speed == -2.0:  # "return to default"
             speed = self._airspeed_default
         if not (math.isfinite(speed) and self.airspeed_min_m_s <= speed <= self.airspeed_max_m_s):
-            return M.MAV_RESULT_DENIED, (f"Change speed: {speed} outside "
+            return M.MAV_RESULT_DENIED, (f"Change speed: {speed:g} outside "
                                          f"{self.airspeed_min_m_s:g}..{self.airspeed_max_m_s:g} m/s")
-        self._ctrl.airspeed_sp_m_s = float(speed)
+        self.cruise_airspeed_m_s = float(speed)
+        self._update_speed_target()
         return M.MAV_RESULT_ACCEPTED, None
 
     def _do_change_altitude(self, alt: float, frame_f: float) -> tuple[int, str | None]:
@@ -1162,6 +1292,45 @@ class Vehicle:
         for msg_id in group:
             self._set_interval(msg_id, iv)
 
+    # ---------------------------------------------------------------- missions
+    def mission_items(self, mission_type: int = M.MAV_MISSION_TYPE_MISSION) -> tuple[MissionItemInt, ...]:
+        """The vehicle's mission as it answers a download: like an ArduPlane with no mission
+        loaded, the mission holds home alone (item 0: MAV_CMD_NAV_WAYPOINT at home, frame GLOBAL,
+        altitude above sea level; ``AP_Mission`` keeps home as item 0); no fence, no rally points.
+        The swarm's path is the companion's, not the autopilot's: it is not a mission here.
+        (The items' target ids are filled in per request.)"""
+        if mission_type != M.MAV_MISSION_TYPE_MISSION:
+            return ()
+        h = self.home
+        return (MissionItemInt(0, 0, 0, M.MAV_FRAME_GLOBAL, M.MAV_CMD_NAV_WAYPOINT, h.lat_deg, h.lon_deg,
+                               h.alt_msl_m, current=0, autocontinue=1),)
+
+    def _handle_mission(self, m, r: Received) -> None:
+        """The mission protocol, download side (MISSION_REQUEST_LIST -> MISSION_COUNT;
+        MISSION_REQUEST_INT -> MISSION_ITEM_INT; MISSION_REQUEST -> MISSION_ITEM; a sequence
+        number out of range -> MISSION_ACK MAV_MISSION_INVALID_SEQUENCE). An upload
+        (MISSION_COUNT) is refused with MISSION_ACK MAV_MISSION_DENIED: the vehicle flies no
+        AUTO missions."""
+        src, comp, addr = r.src_system, r.src_component, r.address
+        if isinstance(m, MissionRequestList):
+            self.link.send(MissionCount(src, comp, len(self.mission_items(m.mission_type)), m.mission_type), addr)
+            return
+        if isinstance(m, MissionCount):
+            self.counters.missions_refused += 1
+            self.link.send(MissionAck(src, comp, M.MAV_MISSION_DENIED, m.mission_type), addr)
+            self._explain_refusal("Mission upload refused: no AUTO missions here", r)
+            return
+        items = self.mission_items(m.mission_type)
+        if not 0 <= m.seq < len(items):
+            self.link.send(MissionAck(src, comp, M.MAV_MISSION_INVALID_SEQUENCE, m.mission_type), addr)
+            return
+        it = dataclasses.replace(items[m.seq], target_system=src, target_component=comp, seq=m.seq,
+                                 mission_type=m.mission_type)
+        if isinstance(m, MissionRequest):
+            it = MissionItem(src, comp, it.seq, it.frame, it.command, it.lat_deg, it.lon_deg, it.z, it.params,
+                             it.current, it.autocontinue, it.mission_type)
+        self.link.send(it, addr)
+
     # ------------------------------------------------------------- parameters
     def _build_params(self) -> list[_Param]:
         # the controller is read through self._ctrl each time: a recovery replaces it
@@ -1179,14 +1348,15 @@ class Vehicle:
         def set_cruise(v: float):
             if not self.airspeed_min_m_s <= v <= self.airspeed_max_m_s:
                 return f"must be {self.airspeed_min_m_s:g}..{self.airspeed_max_m_s:g} m/s"
-            self._ctrl.airspeed_sp_m_s = v
+            self.cruise_airspeed_m_s = v
+            self._update_speed_target()
             return None
 
         def set_min(v: float):
             err = pr.AIRSPEED_ENVELOPE.error(v)
             if err is not None:
                 return err
-            if not v <= min(self._ctrl.airspeed_sp_m_s, self.airspeed_max_m_s):
+            if not v <= min(self.cruise_airspeed_m_s, self.airspeed_max_m_s):
                 return "must be <= AIRSPEED_CRUISE"
             self.airspeed_min_m_s = v
             return None
@@ -1195,7 +1365,7 @@ class Vehicle:
             err = pr.AIRSPEED_ENVELOPE.error(v)
             if err is not None:
                 return err
-            if not v >= max(self._ctrl.airspeed_sp_m_s, self.airspeed_min_m_s):
+            if not v >= max(self.cruise_airspeed_m_s, self.airspeed_min_m_s):
                 return "must be >= AIRSPEED_CRUISE"
             self.airspeed_max_m_s = v
             return None
@@ -1231,6 +1401,35 @@ class Vehicle:
             self.loiter_radius_m = v
             return None
 
+        def set_arming_check(v: float):
+            err = _ARMING_CHECK_RANGE.error(v)
+            if err is None:
+                self.arming_check = int(v)
+            return err
+
+        def set_min_groundspeed(v: float):
+            err = _MIN_GROUNDSPEED_RANGE.error(v)
+            if err is None:
+                self.min_groundspeed_m_s = v
+                self._update_speed_target()
+            return err
+
+        def set_rtl_altitude(v: float):
+            err = _RTL_ALTITUDE_RANGE.error(v)
+            if err is None and v != -1.0:
+                if v < 0.0:
+                    return "must be -1 (keep the altitude) or an altitude above home"
+                err = self._altitude_error(self.home.up_m + v)
+            if err is None:
+                self.rtl_altitude_m = v
+            return err
+
+        def set_rtl_radius(v: float):
+            err = _RTL_RADIUS_RANGE.error(v)
+            if err is None:
+                self.rtl_radius_m = v
+            return err
+
         def set_fs_mode(v: float):
             mode = ap.plane_mode_of(int(v)) if v == int(v) else None
             fm = ap.SIMULATED_MODES.get(mode) if mode is not None else None
@@ -1246,10 +1445,14 @@ class Vehicle:
                    for name, _ in ap.MAV_GCS_SYSID.names]
         params += [
             _Param(ap.ROLL_LIMIT.name, lambda: deg(self._ctrl.bank_limit_rad), set_roll_limit),
-            _Param(ap.AIRSPEED_CRUISE.name, lambda: self._ctrl.airspeed_sp_m_s, set_cruise),
+            _Param(ap.AIRSPEED_CRUISE.name, lambda: self.cruise_airspeed_m_s, set_cruise),
             _Param(ap.AIRSPEED_MIN.name, lambda: self.airspeed_min_m_s, set_min),
             _Param(ap.AIRSPEED_MAX.name, lambda: self.airspeed_max_m_s, set_max),
             _Param(ap.WP_LOITER_RAD.name, lambda: self.loiter_radius_m, set_loiter_radius, M.MAV_PARAM_TYPE_INT16),
+            _Param(ap.ARMING_CHECK.name, lambda: float(self.arming_check), set_arming_check, M.MAV_PARAM_TYPE_INT32),
+            _Param(ap.MIN_GROUNDSPEED.name, lambda: self.min_groundspeed_m_s, set_min_groundspeed),
+            _Param(ap.RTL_ALTITUDE.name, lambda: self.rtl_altitude_m, set_rtl_altitude),
+            _Param(ap.RTL_RADIUS.name, lambda: self.rtl_radius_m, set_rtl_radius, M.MAV_PARAM_TYPE_INT16),
             _Param("SH_GUIDED_TMO", lambda: self.guided_timeout_s, set_timeout),
             _Param("SH_FS_MODE", lambda: float(ap.REPORTED_MODE[self.fallback_mode]), set_fs_mode,
                    M.MAV_PARAM_TYPE_INT8),
@@ -1288,11 +1491,15 @@ class Vehicle:
         self.link.send(ParamValue(p.name, float(p.get()), p.param_type, len(self._params), i), address)
         self.counters.param_values_sent += 1
 
-    def _handle_param_set(self, m: ParamSet) -> None:
+    def _handle_param_set(self, m: ParamSet, r: Received) -> None:
+        """PARAM_SET as ArduPilot answers it: a PARAM_VALUE with the value now in force, to
+        everyone -- the new value, or the old one when the set is refused (then also a
+        STATUSTEXT saying why, once per client and reason). MAVSDK reads a PARAM_VALUE that
+        does not match as a failed set (:mod:`comms.ardupilot`)."""
         i = self._param_index.get(m.param_id)
         if i is None:
             self.counters.param_unknown += 1
-            self._statustext(M.MAV_SEVERITY_WARNING, f"Unknown parameter {m.param_id}")
+            self._explain_refusal(f"Unknown parameter {m.param_id}", r)
             return
         p = self._params[i]
         if p.set is None:
@@ -1308,8 +1515,9 @@ class Vehicle:
             self.counters.param_sets_applied += 1
         else:
             self.counters.param_sets_rejected += 1
-            self._statustext(M.MAV_SEVERITY_WARNING, f"{p.name} {err}")
         self._send_param(i)  # the value now in force, to everyone (as ArduPilot does)
+        if err is not None:
+            self._explain_refusal(f"{p.name} {err}", r)
 
     # -------------------------------------------------------------- telemetry
     def _attach_jsbsim(self, fdm) -> None:
@@ -1324,8 +1532,8 @@ class Vehicle:
                                      for a in ("north", "east", "down"))
         self._rd_throttle = node("fcs/throttle-cmd-norm").get_double_value
 
-    def _statustext(self, severity: int, text: str) -> None:
-        """Send a STATUSTEXT to every peer, within the rate limit (simulated clock)."""
+    def _statustext(self, severity: int, text: str, address=None) -> None:
+        """Send a STATUSTEXT to every peer (or to ``address``), within the rate limit (simulated clock)."""
         now = self.time_s
         self._st_tokens = min(float(STATUSTEXT_BURST),
                               self._st_tokens + max(0.0, now - self._st_time_s) * STATUSTEXT_RATE_HZ)
@@ -1335,7 +1543,7 @@ class Vehicle:
             return
         self._st_tokens -= 1.0
         self.counters.statustexts_sent += 1
-        self.link.send(StatusText(severity, text))
+        self.link.send(StatusText(severity, text), address)
 
     def _send_message(self, msg_id: int, now_s: float, address=None) -> None:
         msg = self._build(msg_id, now_s)
@@ -1349,15 +1557,26 @@ class Vehicle:
             return Heartbeat(ap.MAV_TYPE, ap.MAV_AUTOPILOT, ap.base_mode_for(self.plane_mode, self.armed),
                              int(self.plane_mode), status)
         if msg_id == M.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
-            return AutopilotVersion(_CAPABILITIES, flight_sw_version=(0 << 24) | (1 << 16) | (0 << 8)
+            major, minor, patch = FLIGHT_SW_VERSION
+            return AutopilotVersion(ap.CAPABILITIES, flight_sw_version=(major << 24) | (minor << 16) | (patch << 8)
                                     | M.FIRMWARE_VERSION_TYPE_DEV, uid=self.sysid)
+        if msg_id == M.MAVLINK_MSG_ID_HOME_POSITION:
+            h = self.home
+            return HomePosition(h.lat_deg, h.lon_deg, h.alt_msl_m,
+                                tuple(float(v) for v in enu_to_ned((h.east_m, h.north_m, h.up_m))), time_s=now_s)
+        if msg_id == M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE:
+            return ExtendedSysState(ap.VTOL_STATE, ap.LANDED_STATE_FLYING)
+        if msg_id == M.MAVLINK_MSG_ID_MISSION_CURRENT:
+            return MissionCurrent(0, 0, ap.MISSION_STATE_EMPTY, 0)
         if msg_id == M.MAVLINK_MSG_ID_SYSTEM_TIME:
             return SystemTime(self.epoch_unix_s + now_s, now_s)
         if msg_id == M.MAVLINK_MSG_ID_SYS_STATUS:
             lc = self.link.counters
             dropped = lc.frames_dropped
             total = dropped + lc.frames_rx
-            return SysStatus(_SENSORS, _SENSORS, _SENSORS, load_frac=self._load_frac,
+            # the simulated sensors are always healthy and the pre-arm checks always pass; no fence
+            f = ap.sensor_flags(self.arming_check, self.armed, prearm_ok=True)
+            return SysStatus(f.present, f.enabled, f.health, load_frac=self._load_frac,
                              drop_rate_comm_frac=dropped / total if total else 0.0, errors_comm=dropped)
         st = self.fleet.state()
         i = self.index

@@ -48,6 +48,56 @@ Sources (public ArduPilot code and the MAVLink definitions):
   ``SYSID_MYGCS`` -> ``MAV_GCS_SYSID``: the "PARAMETER_CONVERSION - Added: Mar-2025" block of
   ``convert_old_parameters`` in the vehicles' ``Parameters.cpp``; the 4.7.0-dev SITL answers
   the new names only).
+
+Ground-station-facing behaviour (issue 15), each from the file named:
+
+* SYS_STATUS health bits: ``GCS::update_sensor_status_flags`` (``libraries/GCS_MAVLink/GCS_Common.cpp``):
+  MAV_SYS_STATUS_PREARM_CHECK is always *present*, *enabled* while any arming check is on
+  (``ARMING_CHECK`` non-zero) and *healthy* while armed or the pre-arm checks pass;
+  MAV_SYS_STATUS_GEOFENCE is *present* only when a fence is (``AC_Fence::sys_status_present``
+  = ``present()``: a circle or altitude fence enabled in ``FENCE_TYPE``, or a polygon fence
+  uploaded), *enabled* when present, not report-only and enabled, and *healthy* whenever it
+  has not failed -- and a fence that is not present has not failed (``sys_status_failed``), so
+  an ArduPlane without a fence reports the geofence bit healthy (MAVProxy's fence module
+  prints "fence breach" when that bit goes from healthy to unhealthy, ``mavproxy_fence.py``);
+* what MAVSDK needs for ``health_all_ok`` (``TelemetryImpl::process_sys_status`` in MAVSDK's
+  ``telemetry_impl.cpp``): gyro, accel and mag calibration = the sensor's present and health
+  bits; global and local position = GPS present and healthy; armable = the PREARM_CHECK
+  health bit; home position = a HOME_POSITION received;
+* HOME_POSITION: ``GCS_MAVLINK::send_home_position`` (GCS_Common.cpp): lat/lon/alt of home,
+  x/y/z = home in the local frame (NEU from the EKF origin turned to NED), q = identity,
+  approach = 0, time = boot time; answered to MAV_CMD_GET_HOME_POSITION and to
+  MAV_CMD_REQUEST_MESSAGE(242);
+* EXTENDED_SYS_STATE: ``GCS_MAVLINK_Plane::landed_state`` (``ArduPlane/GCS_Mavlink.cpp``) is
+  IN_AIR while flying; ``vtol_state`` UNDEFINED for a plane without a quadplane;
+* AUTOPILOT_VERSION capabilities: ``GCS_MAVLINK_Plane::capabilities`` (MISSION_FLOAT,
+  COMMAND_INT, MISSION_INT, SET_POSITION_TARGET_GLOBAL_INT, SET_ATTITUDE_TARGET, plus the
+  common ones of ``GCS_MAVLINK::capabilities``: PARAM_ENCODE_C_CAST, MAVLINK2, FTP, fence and
+  rally missions, COMPASS_CALIBRATION, FLIGHT_TERMINATION ...); shoal claims only those of
+  them it implements (:data:`CAPABILITIES`);
+* MAV_CMD_DO_CHANGE_SPEED: ``Plane::do_change_speed`` (``ArduPlane/commands_logic.cpp``): type 0
+  (airspeed) sets the target within AIRSPEED_MIN..MAX (-2 = back to the default), type 1
+  (ground speed) *sets the minimum ground speed* (``MIN_GROUNDSPEED``, m/s since 4.5; it was
+  ``MIN_GNDSPD_CM``) and is always accepted, each with an INFO STATUSTEXT ("Set airspeed %u
+  m/s", "Set groundspeed %u"); the minimum ground speed then raises the airspeed target by the
+  ground-speed undershoot, up to AIRSPEED_MAX (``Plane::calc_airspeed_errors``,
+  ``calc_gndspeed_undershoot`` in ``ArduPlane/Attitude.cpp``/``ArduPlane.cpp``);
+* RTL: ``ModeRTL`` / ``Plane::do_RTL`` (``ArduPlane/mode_rtl.cpp``, ``commands_logic.cpp``): fly to
+  home at ``RTL_ALTITUDE`` (m above home, default 100, -1 = the current altitude; it was
+  ``ALT_HOLD_RTL`` in cm), then loiter about it at ``RTL_RADIUS`` (0 = ``WP_LOITER_RAD``;
+  negative = counter-clockwise); MAV_CMD_NAV_RETURN_TO_LAUNCH switches to RTL
+  (``GCS_MAVLINK_Plane::handle_command_int_packet``);
+* the mission protocol: ArduPlane's mission always holds home as item 0
+  (``AP_Mission``: "command 0 is home"), so a vehicle with no mission answers
+  MISSION_REQUEST_LIST with MISSION_COUNT 1 and item 0 = home (MAV_CMD_NAV_WAYPOINT, frame
+  GLOBAL, altitude above sea level); MISSION_CURRENT is in the EXTENDED_STATUS stream group
+  (``STREAM_EXTENDED_STATUS_msgs``: MSG_CURRENT_WAYPOINT);
+* a refused PARAM_SET: ArduPilot answers a PARAM_SET only with PARAM_VALUE (the value now in
+  force); MAVSDK's ``MavlinkParameterClient::process_param_value`` re-sends a set whose
+  PARAM_VALUE does not match, and after its retries reports ``Result::Timeout`` -- the
+  classic parameter protocol has no "refused" answer. shoal answers every try at once, so
+  MAVSDK's result comes within its retries' round trips, not after a timeout, with a
+  STATUSTEXT saying why (once per client and parameter).
 """
 
 from __future__ import annotations
@@ -127,6 +177,14 @@ SIMULATED_MODES: dict[PlaneMode, FlightMode] = {
     PlaneMode.FLY_BY_WIRE_B: FlightMode.WINGS_LEVEL,
     PlaneMode.CRUISE: FlightMode.WINGS_LEVEL,
 }
+
+#: ArduPlane modes in which the simulated vehicle navigates by itself (its own bank command
+#: through the controller's GUIDED law): RTL flies home and loiters about it
+SELF_NAVIGATED_MODES: dict[PlaneMode, FlightMode] = {
+    PlaneMode.RTL: FlightMode.GUIDED,
+}
+#: every ArduPlane mode the simulated vehicle flies
+FLOWN_MODES: dict[PlaneMode, FlightMode] = {**SIMULATED_MODES, **SELF_NAVIGATED_MODES}
 
 #: the ArduPlane mode reported for a FlightMode the vehicle entered by itself (fallback)
 REPORTED_MODE: dict[FlightMode, PlaneMode] = {
@@ -244,9 +302,13 @@ ALTITUDE_FRAME_RELATIVE: dict[int, bool] = {
 #: ArduPlane's default WP_LOITER_RAD (m; positive = clockwise)
 LOITER_RADIUS_DEFAULT_M = 60.0
 
-#: REQUEST_DATA_STREAM groups (ArduPilot's STREAM_*_msgs), restricted to the messages shoal sends
+#: REQUEST_DATA_STREAM groups (ArduPilot's STREAM_*_msgs), restricted to the messages shoal sends.
+#: EXTENDED_SYS_STATE: its place in ArduPlane's tables was not confirmed from the source at hand;
+#: shoal puts it with SYS_STATUS (both state messages at 1 Hz)
 DATA_STREAM_GROUPS: dict[int, tuple[int, ...]] = {
-    mavlink2.MAV_DATA_STREAM_EXTENDED_STATUS: (mavlink2.MAVLINK_MSG_ID_SYS_STATUS, mavlink2.MAVLINK_MSG_ID_GPS_RAW_INT),
+    mavlink2.MAV_DATA_STREAM_EXTENDED_STATUS: (mavlink2.MAVLINK_MSG_ID_SYS_STATUS, mavlink2.MAVLINK_MSG_ID_GPS_RAW_INT,
+                                               mavlink2.MAVLINK_MSG_ID_MISSION_CURRENT,
+                                               mavlink2.MAVLINK_MSG_ID_EXTENDED_SYS_STATE),
     mavlink2.MAV_DATA_STREAM_POSITION: (mavlink2.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
                                         mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED),
     mavlink2.MAV_DATA_STREAM_EXTRA1: (mavlink2.MAVLINK_MSG_ID_ATTITUDE,),
@@ -255,6 +317,73 @@ DATA_STREAM_GROUPS: dict[int, tuple[int, ...]] = {
 }
 DATA_STREAM_GROUPS[mavlink2.MAV_DATA_STREAM_ALL] = tuple(
     m for group in list(DATA_STREAM_GROUPS.values()) for m in group)
+
+
+# ------------------------------------------------------------------- health, identity
+#: AUTOPILOT_VERSION capabilities: ArduPlane's (``GCS_MAVLINK_Plane::capabilities`` and the
+#: common ``GCS_MAVLINK::capabilities``) that the simulated vehicle implements. Left out on
+#: purpose: FTP, MISSION_FENCE, MISSION_RALLY, COMPASS_CALIBRATION, FLIGHT_TERMINATION,
+#: SET_POSITION_TARGET_GLOBAL_INT (not implemented; a client would try them and wait). ArduPilot
+#: encodes parameters by C cast (PARAM_ENCODE_C_CAST), not bytewise (PARAM_ENCODE_BYTEWISE)
+CAPABILITIES = (mavlink2.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT | mavlink2.MAV_PROTOCOL_CAPABILITY_MISSION_INT
+                | mavlink2.MAV_PROTOCOL_CAPABILITY_COMMAND_INT | mavlink2.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
+                | mavlink2.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST | mavlink2.MAV_PROTOCOL_CAPABILITY_MAVLINK2)
+
+#: the sensors and controllers a flying ArduPlane with GPS, compass, barometer and airspeed
+#: sensor reports present, enabled and healthy (``GCS::update_sensor_status_flags`` and
+#: ``GCS_MAVLINK_Plane``'s ``update_vehicle_sensor_status_flags``)
+SENSORS_ALL_HEALTHY = (
+    mavlink2.MAV_SYS_STATUS_SENSOR_3D_GYRO | mavlink2.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+    | mavlink2.MAV_SYS_STATUS_SENSOR_3D_MAG | mavlink2.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
+    | mavlink2.MAV_SYS_STATUS_SENSOR_DIFFERENTIAL_PRESSURE | mavlink2.MAV_SYS_STATUS_SENSOR_GPS
+    | mavlink2.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL | mavlink2.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
+    | mavlink2.MAV_SYS_STATUS_SENSOR_YAW_POSITION | mavlink2.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL
+    | mavlink2.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL | mavlink2.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+    | mavlink2.MAV_SYS_STATUS_AHRS)
+
+#: ArduPlane's default ARMING_CHECK: 1 = all checks
+ARMING_CHECK_ALL = 1
+
+
+@dataclass(frozen=True)
+class SensorFlags:
+    """SYS_STATUS's three sensor bitmasks (MAV_SYS_STATUS_SENSOR bits)."""
+
+    present: int
+    enabled: int
+    health: int
+
+
+def sensor_flags(arming_check: int, armed: bool, prearm_ok: bool, fence_present: bool = False,
+                 fence_enabled: bool = False, fence_breached: bool = False) -> SensorFlags:
+    """SYS_STATUS bits as ArduPilot's ``GCS::update_sensor_status_flags`` sets them (module
+    docstring): :data:`SENSORS_ALL_HEALTHY` all three; PREARM_CHECK present, enabled if
+    ``arming_check`` is non-zero, healthy (when enabled) if armed or ``prearm_ok``; GEOFENCE
+    present if ``fence_present``, enabled if also ``fence_enabled``, healthy unless a present
+    fence is breached."""
+    present = enabled = health = SENSORS_ALL_HEALTHY
+    prearm = mavlink2.MAV_SYS_STATUS_PREARM_CHECK
+    present |= prearm
+    if arming_check:
+        enabled |= prearm
+        if armed or prearm_ok:
+            health |= prearm
+    fence = mavlink2.MAV_SYS_STATUS_GEOFENCE
+    if fence_present:
+        present |= fence
+        if fence_enabled:
+            enabled |= fence
+    if not (fence_present and fence_breached):
+        health |= fence
+    return SensorFlags(present, enabled, health)
+
+
+#: EXTENDED_SYS_STATE of a flying fixed wing (``GCS_MAVLINK_Plane::landed_state``)
+VTOL_STATE = mavlink2.MAV_VTOL_STATE_UNDEFINED
+LANDED_STATE_FLYING = mavlink2.MAV_LANDED_STATE_IN_AIR
+
+#: MISSION_CURRENT of an ArduPlane whose mission holds home only
+MISSION_STATE_EMPTY = mavlink2.MISSION_STATE_NO_MISSION
 
 
 # ---------------------------------------------------------------------- parameters
@@ -284,3 +413,11 @@ ROLL_LIMIT = ParamName((("ROLL_LIMIT_DEG", math.radians(1.0)), ("LIM_ROLL_CD", m
 AIRSPEED_CRUISE = ParamName((("AIRSPEED_CRUISE", 1.0), ("TRIM_ARSPD_CM", 0.01)))
 AIRSPEED_MIN = ParamName((("AIRSPEED_MIN", 1.0), ("ARSPD_FBW_MIN", 1.0)))
 AIRSPEED_MAX = ParamName((("AIRSPEED_MAX", 1.0), ("ARSPD_FBW_MAX", 1.0)))
+ARMING_CHECK = ParamName((("ARMING_CHECK", 1.0),))
+#: minimum ground speed, m/s (MAV_CMD_DO_CHANGE_SPEED type 1 sets it); 0 = off
+MIN_GROUNDSPEED = ParamName((("MIN_GROUNDSPEED", 1.0), ("MIN_GNDSPD_CM", 0.01)))
+#: RTL altitude above home, m (-1 = the altitude when RTL was entered); ArduPlane's default 100 m
+RTL_ALTITUDE = ParamName((("RTL_ALTITUDE", 1.0), ("ALT_HOLD_RTL", 0.01)))
+RTL_ALTITUDE_DEFAULT_M = 100.0
+#: RTL loiter radius, m (0 = WP_LOITER_RAD; negative = counter-clockwise)
+RTL_RADIUS = ParamName((("RTL_RADIUS", 1.0),))

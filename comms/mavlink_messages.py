@@ -641,13 +641,251 @@ class SetupSigning:
                    int(m.initial_timestamp))
 
 
+
+@dataclass(frozen=True)
+class HomePosition:
+    """HOME_POSITION (id 242): the home location.
+
+    ``lat_deg``/``lon_deg``/``alt_msl_m`` geodetic (wire: 1e-7 deg, mm); ``pos_ned_m`` home in
+    the local NED frame of LOCAL_POSITION_NED (m); ``q`` (w, x, y, z) the surface's orientation
+    and ``approach_ned_m`` the approach vector, both as ArduPilot fills them (identity, zero:
+    ``GCS_MAVLINK::send_home_position`` in ``GCS_Common.cpp``); ``time_s`` the sender's boot
+    time (wire: microseconds).
+    """
+
+    lat_deg: float
+    lon_deg: float
+    alt_msl_m: float
+    pos_ned_m: tuple[float, float, float]
+    q: tuple[float, float, float, float] = (1.0, 0.0, 0.0, 0.0)
+    approach_ned_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    time_s: float = 0.0
+
+    msg_id: ClassVar[int] = mavlink2.MAVLINK_MSG_ID_HOME_POSITION
+
+    def to_wire(self):
+        return mavlink2.MAVLink_home_position_message(
+            _i32(self.lat_deg * 1e7), _i32(self.lon_deg * 1e7), _i32(self.alt_msl_m * 1000.0),
+            *(float(v) for v in self.pos_ned_m), [float(c) for c in self.q],
+            *(float(v) for v in self.approach_ned_m), _clip_int(self.time_s * 1e6, 0, 2**63 - 1))
+
+    @classmethod
+    def from_wire(cls, m) -> "HomePosition":
+        return cls(m.latitude * 1e-7, m.longitude * 1e-7, m.altitude / 1000.0, (m.x, m.y, m.z),
+                   tuple(float(c) for c in m.q), (m.approach_x, m.approach_y, m.approach_z), m.time_usec / 1e6)
+
+
+@dataclass(frozen=True)
+class ExtendedSysState:
+    """EXTENDED_SYS_STATE (id 245): ``vtol_state`` a MAV_VTOL_STATE, ``landed_state`` a MAV_LANDED_STATE."""
+
+    vtol_state: int
+    landed_state: int
+
+    msg_id: ClassVar[int] = mavlink2.MAVLINK_MSG_ID_EXTENDED_SYS_STATE
+
+    def to_wire(self):
+        return mavlink2.MAVLink_extended_sys_state_message(_u8(self.vtol_state), _u8(self.landed_state))
+
+    @classmethod
+    def from_wire(cls, m) -> "ExtendedSysState":
+        return cls(int(m.vtol_state), int(m.landed_state))
+
+
+@dataclass(frozen=True)
+class MissionRequestList:
+    """MISSION_REQUEST_LIST (id 43): start a download of the items of ``mission_type`` (a MAV_MISSION_TYPE)."""
+
+    target_system: int
+    target_component: int
+    mission_type: int = mavlink2.MAV_MISSION_TYPE_MISSION
+
+    msg_id: ClassVar[int] = mavlink2.MAVLINK_MSG_ID_MISSION_REQUEST_LIST
+
+    def to_wire(self):
+        return mavlink2.MAVLink_mission_request_list_message(
+            _u8(self.target_system), _u8(self.target_component), _u8(self.mission_type))
+
+    @classmethod
+    def from_wire(cls, m) -> "MissionRequestList":
+        return cls(int(m.target_system), int(m.target_component), int(m.mission_type))
+
+
+@dataclass(frozen=True)
+class MissionCount:
+    """MISSION_COUNT (id 44): how many items a download has, or an upload will have."""
+
+    target_system: int
+    target_component: int
+    count: int
+    mission_type: int = mavlink2.MAV_MISSION_TYPE_MISSION
+
+    msg_id: ClassVar[int] = mavlink2.MAVLINK_MSG_ID_MISSION_COUNT
+
+    def to_wire(self):
+        return mavlink2.MAVLink_mission_count_message(
+            _u8(self.target_system), _u8(self.target_component), _u16(self.count), _u8(self.mission_type))
+
+    @classmethod
+    def from_wire(cls, m) -> "MissionCount":
+        return cls(int(m.target_system), int(m.target_component), int(m.count), int(m.mission_type))
+
+
+@dataclass(frozen=True)
+class MissionRequestInt:
+    """MISSION_REQUEST_INT (id 51): ask for item ``seq``, to be sent as MISSION_ITEM_INT."""
+
+    target_system: int
+    target_component: int
+    seq: int
+    mission_type: int = mavlink2.MAV_MISSION_TYPE_MISSION
+
+    msg_id: ClassVar[int] = mavlink2.MAVLINK_MSG_ID_MISSION_REQUEST_INT
+
+    def to_wire(self):
+        return mavlink2.MAVLink_mission_request_int_message(
+            _u8(self.target_system), _u8(self.target_component), _u16(self.seq), _u8(self.mission_type))
+
+    @classmethod
+    def from_wire(cls, m) -> "MissionRequestInt":
+        return cls(int(m.target_system), int(m.target_component), int(m.seq), int(m.mission_type))
+
+
+@dataclass(frozen=True)
+class MissionRequest:
+    """MISSION_REQUEST (id 40, deprecated): ask for item ``seq``, to be sent as MISSION_ITEM."""
+
+    target_system: int
+    target_component: int
+    seq: int
+    mission_type: int = mavlink2.MAV_MISSION_TYPE_MISSION
+
+    msg_id: ClassVar[int] = mavlink2.MAVLINK_MSG_ID_MISSION_REQUEST
+
+    def to_wire(self):
+        return mavlink2.MAVLink_mission_request_message(
+            _u8(self.target_system), _u8(self.target_component), _u16(self.seq), _u8(self.mission_type))
+
+    @classmethod
+    def from_wire(cls, m) -> "MissionRequest":
+        return cls(int(m.target_system), int(m.target_component), int(m.seq), int(m.mission_type))
+
+
+@dataclass(frozen=True)
+class MissionItemInt:
+    """MISSION_ITEM_INT (id 73): one mission item; ``lat_deg``/``lon_deg`` (wire: 1e-7 deg) and
+    ``z`` (m) in ``frame`` (a MAV_FRAME); ``params`` are param1..4 of ``command`` (a MAV_CMD)."""
+
+    target_system: int
+    target_component: int
+    seq: int
+    frame: int
+    command: int
+    lat_deg: float
+    lon_deg: float
+    z: float
+    params: tuple[float, float, float, float] = (0.0,) * 4
+    current: int = 0
+    autocontinue: int = 1
+    mission_type: int = mavlink2.MAV_MISSION_TYPE_MISSION
+
+    msg_id: ClassVar[int] = mavlink2.MAVLINK_MSG_ID_MISSION_ITEM_INT
+
+    def to_wire(self):
+        return mavlink2.MAVLink_mission_item_int_message(
+            _u8(self.target_system), _u8(self.target_component), _u16(self.seq), _u8(self.frame),
+            _u16(self.command), _u8(self.current), _u8(self.autocontinue), *(float(p) for p in self.params),
+            _i32(self.lat_deg * 1e7), _i32(self.lon_deg * 1e7), float(self.z), _u8(self.mission_type))
+
+    @classmethod
+    def from_wire(cls, m) -> "MissionItemInt":
+        return cls(int(m.target_system), int(m.target_component), int(m.seq), int(m.frame), int(m.command),
+                   m.x * 1e-7, m.y * 1e-7, m.z, (m.param1, m.param2, m.param3, m.param4), int(m.current),
+                   int(m.autocontinue), int(m.mission_type))
+
+
+@dataclass(frozen=True)
+class MissionItem:
+    """MISSION_ITEM (id 39, deprecated): one mission item with float latitude/longitude (deg)
+    and ``z`` (m) in ``frame``; otherwise as :class:`MissionItemInt`."""
+
+    target_system: int
+    target_component: int
+    seq: int
+    frame: int
+    command: int
+    lat_deg: float
+    lon_deg: float
+    z: float
+    params: tuple[float, float, float, float] = (0.0,) * 4
+    current: int = 0
+    autocontinue: int = 1
+    mission_type: int = mavlink2.MAV_MISSION_TYPE_MISSION
+
+    msg_id: ClassVar[int] = mavlink2.MAVLINK_MSG_ID_MISSION_ITEM
+
+    def to_wire(self):
+        return mavlink2.MAVLink_mission_item_message(
+            _u8(self.target_system), _u8(self.target_component), _u16(self.seq), _u8(self.frame),
+            _u16(self.command), _u8(self.current), _u8(self.autocontinue), *(float(p) for p in self.params),
+            float(self.lat_deg), float(self.lon_deg), float(self.z), _u8(self.mission_type))
+
+    @classmethod
+    def from_wire(cls, m) -> "MissionItem":
+        return cls(int(m.target_system), int(m.target_component), int(m.seq), int(m.frame), int(m.command),
+                   m.x, m.y, m.z, (m.param1, m.param2, m.param3, m.param4), int(m.current),
+                   int(m.autocontinue), int(m.mission_type))
+
+
+@dataclass(frozen=True)
+class MissionAck:
+    """MISSION_ACK (id 47): the end of a mission transfer; ``type`` a MAV_MISSION_RESULT."""
+
+    target_system: int
+    target_component: int
+    type: int
+    mission_type: int = mavlink2.MAV_MISSION_TYPE_MISSION
+
+    msg_id: ClassVar[int] = mavlink2.MAVLINK_MSG_ID_MISSION_ACK
+
+    def to_wire(self):
+        return mavlink2.MAVLink_mission_ack_message(
+            _u8(self.target_system), _u8(self.target_component), _u8(self.type), _u8(self.mission_type))
+
+    @classmethod
+    def from_wire(cls, m) -> "MissionAck":
+        return cls(int(m.target_system), int(m.target_component), int(m.type), int(m.mission_type))
+
+
+@dataclass(frozen=True)
+class MissionCurrent:
+    """MISSION_CURRENT (id 42): the current item ``seq`` of ``total`` (UINT16_MAX = unknown),
+    ``mission_state`` a MISSION_STATE, ``mission_mode`` 1 while in a mission mode."""
+
+    seq: int
+    total: int = UINT16_MAX
+    mission_state: int = 0
+    mission_mode: int = 0
+
+    msg_id: ClassVar[int] = mavlink2.MAVLINK_MSG_ID_MISSION_CURRENT
+
+    def to_wire(self):
+        return mavlink2.MAVLink_mission_current_message(
+            _u16(self.seq), _u16(self.total), _u8(self.mission_state), _u8(self.mission_mode))
+
+    @classmethod
+    def from_wire(cls, m) -> "MissionCurrent":
+        return cls(int(m.seq), int(m.total), int(m.mission_state), int(m.mission_mode))
+
 #: every domain message type, by MAVLink message id
 MESSAGE_TYPES: dict[int, type] = {
     cls.msg_id: cls
     for cls in (Heartbeat, SysStatus, SystemTime, Attitude, GlobalPositionInt, LocalPositionNed, VfrHud,
                 GpsRawInt, StatusText, CommandLong, CommandInt, CommandAck, SetMode, SetAttitudeTarget,
                 ParamRequestList, ParamRequestRead, ParamValue, ParamSet, RequestDataStream,
-                MessageInterval, AutopilotVersion, SetupSigning)
+                MessageInterval, AutopilotVersion, SetupSigning, HomePosition, ExtendedSysState,
+                MissionRequestList, MissionCount, MissionRequestInt, MissionRequest, MissionItemInt, MissionItem,
+                MissionAck, MissionCurrent)
 }
 
 

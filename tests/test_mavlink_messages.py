@@ -47,6 +47,16 @@ EXAMPLES = [
     mm.MessageInterval(30, None),
     mm.AutopilotVersion(0x2204A, 0x000100FF, 0, 0, 0, 0, 0, 7),
     mm.SetupSigning(3, 1, bytes(range(1, 31)) + b"\0\0", 37744528100129),  # trailing zero key bytes trimmed, refilled
+    mm.HomePosition(47.0001234, 8.0004321, 412.5, (13.75, -2.5, 0.0), (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 12.5),
+    mm.ExtendedSysState(0, 2),
+    mm.MissionRequestList(1, 1, 0),
+    mm.MissionCount(255, 190, 1, 0),
+    mm.MissionRequestInt(1, 1, 0, 0),
+    mm.MissionRequest(1, 0, 3, 1),
+    mm.MissionItemInt(255, 190, 0, 0, 16, 47.0001234, 8.0004321, 412.5, (0.0, 0.0, 0.0, 0.0), 1, 1, 0),
+    mm.MissionItem(255, 190, 0, 0, 16, 47.0001234, 8.0004321, 412.5, (0.0, 0.0, 0.0, 0.0), 0, 1, 0),
+    mm.MissionAck(255, 190, 14, 0),
+    mm.MissionCurrent(0, 0, 1, 0),
 ]
 
 

@@ -503,7 +503,7 @@ def test_do_change_speed(ls):
     ls.step(int(20.0 / DT))
     assert ls.vehicle.fleet.state().airspeed_m_s[0] == pytest.approx(25.0, abs=0.5)
     assert command(ls, ML.MAV_CMD_DO_CHANGE_SPEED, 0, 99.0, -1).result == ML.MAV_RESULT_DENIED
-    assert command(ls, ML.MAV_CMD_DO_CHANGE_SPEED, 1, 20.0, -1).result == ML.MAV_RESULT_DENIED
+    assert command(ls, ML.MAV_CMD_DO_CHANGE_SPEED, ML.SPEED_TYPE_CLIMB_SPEED, 2.0, -1).result == ML.MAV_RESULT_DENIED
     assert ls.vehicle.param_value("AIRSPEED_CRUISE") == 25.0
 
 
