@@ -280,7 +280,13 @@ def test_mavsdk_connects_and_reads_health_home_in_air_position_attitude_mode():
                 and h.is_home_position_ok and h.is_armable), h
         assert await first(drone.telemetry.armed(), "armed()") is v.armed is True
 
-        # home is the vehicle's start point: its origin (start at ENU (0, 0)), on the ground
+        # home is the vehicle's start point: its origin (start at ENU (0, 0)), on the ground.
+        # MAVSDK asks for HOME_POSITION (REQUEST_MESSAGE) every 2 s until it has one
+        # (is_home_position_ok above), then stops (telemetry_impl.cpp,
+        # request_home_position_again); a home() subscription made after that sees only new
+        # HOME_POSITIONs, which ArduPilot sends when asked or when home moves. So, as a MAVSDK
+        # user would, ask for it to be streamed (SET_MESSAGE_INTERVAL 242)
+        await bounded(drone.telemetry.set_rate_home(1.0), "set_rate_home(1 Hz) result")
         home = await first(drone.telemetry.home(), "home()")
         cfg = v.config
         assert _ground_m(cfg.origin_lat_deg, cfg.origin_lon_deg, home.latitude_deg, home.longitude_deg) < LATLON_TOL_M, home
