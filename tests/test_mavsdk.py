@@ -348,6 +348,13 @@ def test_mavsdk_hold_params_and_speed():
         assert await bounded(drone.param.get_param_float("ROLL_LIMIT_DEG"), "ROLL_LIMIT_DEG") == pytest.approx(40.0)
         assert v.param_value("ROLL_LIMIT_DEG") == pytest.approx(40.0)
         assert math.degrees(v.fleet.controllers[v.index].bank_limit_rad) == pytest.approx(40.0)
+        # set_current_speed: MAVSDK sends DO_CHANGE_SPEED with speed type 1 (ground speed),
+        # which ArduPlane takes as its minimum ground speed (Plane::do_change_speed)
+        accepted = v.counters.commands_accepted
+        await bounded(drone.action.set_current_speed(20.0), "set_current_speed() result")
+        assert v.counters.commands_accepted == accepted + 1
+        assert v.param_value("MIN_GROUNDSPEED") == pytest.approx(20.0)
+        assert await bounded(drone.param.get_param_float("MIN_GROUNDSPEED"), "MIN_GROUNDSPEED") == pytest.approx(20.0)
         t0 = time.monotonic()
         with pytest.raises(ParamError) as err:
             await bounded(drone.param.set_param_float("ROLL_LIMIT_DEG", 400.0), "refusal of ROLL_LIMIT_DEG 400")
@@ -358,10 +365,6 @@ def test_mavsdk_hold_params_and_speed():
             f"refused PARAM_SET surfaced as {err.value._result.result} after {time.monotonic() - t0:.2f} s")
         assert v.param_value("ROLL_LIMIT_DEG") == pytest.approx(40.0)
 
-        # set_current_speed: MAVSDK sends DO_CHANGE_SPEED with speed type 1 (ground speed)
-        accepted = v.counters.commands_accepted
-        await bounded(drone.action.set_current_speed(20.0), "set_current_speed() result")
-        assert v.counters.commands_accepted == accepted + 1
         assert statustexts(v) <= STATUSTEXT_BUDGET, f"{statustexts(v)} STATUSTEXTs sent to a MAVSDK session"
 
     run(scenario, config())
