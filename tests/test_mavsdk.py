@@ -33,7 +33,6 @@ from __future__ import annotations
 import asyncio
 import collections
 import math
-import os
 import queue
 import re
 import subprocess
@@ -289,7 +288,8 @@ def test_mavsdk_connects_and_reads_health_home_in_air_position_attitude_mode():
         await bounded(drone.telemetry.set_rate_home(1.0), "set_rate_home(1 Hz) result")
         home = await first(drone.telemetry.home(), "home()")
         cfg = v.config
-        assert _ground_m(cfg.origin_lat_deg, cfg.origin_lon_deg, home.latitude_deg, home.longitude_deg) < LATLON_TOL_M, home
+        d_home = _ground_m(cfg.origin_lat_deg, cfg.origin_lon_deg, home.latitude_deg, home.longitude_deg)
+        assert d_home < LATLON_TOL_M, home
         assert abs(home.absolute_altitude_m - cfg.origin_h_m) < ALT_TOL_M, home
         assert abs(home.relative_altitude_m) < ALT_TOL_M, home
 

@@ -4,7 +4,6 @@ status line each second while it flies (in place on a terminal, plain lines in a
 
 from __future__ import annotations
 
-import math
 import os
 import re
 import subprocess
