@@ -56,6 +56,7 @@ with warnings.catch_warnings():
         import mavsdk
         from mavsdk import System
         from mavsdk.offboard import Attitude as OffboardAttitude
+        from mavsdk.offboard import OffboardError, OffboardResult
         from mavsdk.param import ParamError, ParamResult
         from mavsdk.telemetry import FlightMode, LandedState
     except ImportError as exc:  # it is in the test extra: a missing MAVSDK is a broken install, not a skip
@@ -371,7 +372,8 @@ def test_mavsdk_hold_params_and_speed():
 
 
 def test_mavsdk_offboard_attitude_is_guided_roll():
-    """MAVSDK's offboard attitude on ArduPlane: offboard.start() switches the vehicle to
+    """MAVSDK's offboard attitude on ArduPlane: refused by MAVSDK itself before a setpoint is
+    set (NO_SETPOINT_SET, nothing sent); then offboard.start() switches the vehicle to
     GUIDED (MAVSDK's offboard mode for ArduPilot) and streams SET_ATTITUDE_TARGET (attitude
     and thrust, body rates ignored); the vehicle follows the roll, as ArduPlane's GUIDED
     does, and keeps its own height and speed loops (so the pitch asked for is not flown);
@@ -379,6 +381,11 @@ def test_mavsdk_offboard_attitude_is_guided_roll():
 
     async def scenario(drone, v: TruthVehicle):
         roll_deg, pitch_deg = 25.0, 8.0
+        # MAVSDK starts offboard only with a setpoint to stream (offboard_impl.cpp: NO_SETPOINT_SET)
+        with pytest.raises(OffboardError) as err:
+            await bounded(drone.offboard.start(), "offboard.start() refusal without a setpoint")
+        assert err.value._result.result == OffboardResult.Result.NO_SETPOINT_SET
+        assert v.plane_mode is PlaneMode.FLY_BY_WIRE_B  # and nothing was sent
         await bounded(drone.offboard.set_attitude(OffboardAttitude(roll_deg, pitch_deg, 0.0, 0.6)),
                       "offboard.set_attitude()")
         await bounded(drone.offboard.start(), "offboard.start() result")
