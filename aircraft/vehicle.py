@@ -127,6 +127,7 @@ from comms.mavlink_messages import (
     CommandInt,
     CommandLong,
     ExtendedSysState,
+    FileTransferProtocol,
     GlobalPositionInt,
     GpsRawInt,
     Heartbeat,
@@ -509,7 +510,18 @@ class VehicleCounters:
 
 #: messages a vehicle acts on that carry target_system / target_component
 _TARGETED = (SetAttitudeTarget, CommandLong, CommandInt, ParamRequestList, ParamRequestRead, ParamSet,
-             RequestDataStream, MissionRequestList, MissionRequestInt, MissionRequest, MissionCount)
+             RequestDataStream, MissionRequestList, MissionRequestInt, MissionRequest, MissionCount,
+             FileTransferProtocol)
+
+#: MAVLink FTP opcodes and error codes (MAVLink's FTP specification, "mavlink.io/en/services/ftp"):
+#: the vehicle has no file system, so it answers every operation with a NAK "unknown command",
+#: except ending or resetting sessions (ACK); a client (MAVProxy fetches parameters by FTP
+#: first) then falls back at once to the parameter protocol instead of timing out
+FTP_TERMINATE_SESSION = 1
+FTP_RESET_SESSIONS = 2
+FTP_ACK = 128
+FTP_NAK = 129
+FTP_ERR_UNKNOWN_COMMAND = 7
 
 
 @dataclass(frozen=True)
@@ -1032,6 +1044,8 @@ class Vehicle:
             self._handle_data_stream(m)
         elif isinstance(m, (MissionRequestList, MissionRequestInt, MissionRequest, MissionCount)):
             self._handle_mission(m, r)
+        elif isinstance(m, FileTransferProtocol):
+            self._handle_ftp(m, r)
 
     # ---------------------------------------------------------------- signing
     @property
@@ -1291,6 +1305,16 @@ class Vehicle:
         iv = 1.0 / min(float(m.rate_hz), MAX_STREAM_RATE_HZ) if (m.start and m.rate_hz > 0) else None
         for msg_id in group:
             self._set_interval(msg_id, iv)
+
+    def _handle_ftp(self, m: FileTransferProtocol, r: Received) -> None:
+        """MAVLink FTP: no files here -- a NAK (unknown command) to each operation, an ACK to
+        the end or reset of a session; the reply's ``seq`` is the request's + 1 (the FTP spec)."""
+        if m.opcode in (FTP_TERMINATE_SESSION, FTP_RESET_SESSIONS):
+            opcode, data = FTP_ACK, b""
+        else:
+            opcode, data = FTP_NAK, bytes([FTP_ERR_UNKNOWN_COMMAND])
+        self.link.send(FileTransferProtocol(0, r.src_system, r.src_component, (m.seq + 1) & 0xFFFF, m.session,
+                                            opcode, m.opcode, 0, data), r.address)
 
     # ---------------------------------------------------------------- missions
     def mission_items(self, mission_type: int = M.MAV_MISSION_TYPE_MISSION) -> tuple[MissionItemInt, ...]:

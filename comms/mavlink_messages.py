@@ -22,6 +22,7 @@ its dataclass (None for a message type shoal does not use).
 from __future__ import annotations
 
 import math
+import struct
 from dataclasses import dataclass, field
 from typing import ClassVar
 
@@ -877,6 +878,44 @@ class MissionCurrent:
     def from_wire(cls, m) -> "MissionCurrent":
         return cls(int(m.seq), int(m.total), int(m.mission_state), int(m.mission_mode))
 
+
+@dataclass(frozen=True)
+class FileTransferProtocol:
+    """FILE_TRANSFER_PROTOCOL (id 110): one MAVLink FTP operation. The 251-byte payload is
+    the FTP header (``seq`` uint16, ``session``, ``opcode``, ``size``, ``req_opcode``,
+    ``burst_complete``, a pad byte, ``offset`` uint32; little-endian, MAVLink's FTP
+    specification) followed by ``data`` (``size`` bytes of it)."""
+
+    target_network: int
+    target_system: int
+    target_component: int
+    seq: int
+    session: int
+    opcode: int
+    req_opcode: int = 0
+    offset: int = 0
+    data: bytes = b""
+    burst_complete: int = 0
+
+    msg_id: ClassVar[int] = mavlink2.MAVLINK_MSG_ID_FILE_TRANSFER_PROTOCOL
+    HEADER: ClassVar[struct.Struct] = struct.Struct("<HBBBBBBI")
+    MAX_DATA: ClassVar[int] = 251 - 12
+
+    def to_wire(self):
+        data = bytes(self.data)[:self.MAX_DATA]
+        head = self.HEADER.pack(_u16(self.seq), _u8(self.session), _u8(self.opcode), len(data),
+                                _u8(self.req_opcode), _u8(self.burst_complete), 0, _u32(self.offset))
+        return mavlink2.MAVLink_file_transfer_protocol_message(
+            _u8(self.target_network), _u8(self.target_system), _u8(self.target_component),
+            list((head + data).ljust(251, b"\0")))
+
+    @classmethod
+    def from_wire(cls, m) -> "FileTransferProtocol":
+        raw = bytes(bytearray(m.payload)).ljust(251, b"\0")
+        seq, session, opcode, size, req_opcode, burst, _, offset = cls.HEADER.unpack(raw[:12])
+        return cls(int(m.target_network), int(m.target_system), int(m.target_component), seq, session, opcode,
+                   req_opcode, offset, raw[12:12 + min(size, cls.MAX_DATA)], burst)
+
 #: every domain message type, by MAVLink message id
 MESSAGE_TYPES: dict[int, type] = {
     cls.msg_id: cls
@@ -885,7 +924,7 @@ MESSAGE_TYPES: dict[int, type] = {
                 ParamRequestList, ParamRequestRead, ParamValue, ParamSet, RequestDataStream,
                 MessageInterval, AutopilotVersion, SetupSigning, HomePosition, ExtendedSysState,
                 MissionRequestList, MissionCount, MissionRequestInt, MissionRequest, MissionItemInt, MissionItem,
-                MissionAck, MissionCurrent)
+                MissionAck, MissionCurrent, FileTransferProtocol)
 }
 
 
