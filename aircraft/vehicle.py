@@ -9,18 +9,33 @@ like ArduPlane (the ArduPlane specifics are in :mod:`comms.ardupilot`):
   ArduPlane mode number, ``base_mode`` as ArduPlane computes it (custom mode enabled,
   armed flag), ``system_status`` STANDBY / ACTIVE / CRITICAL (mode-change fallback active);
 * SYS_STATUS, SYSTEM_TIME, ATTITUDE, GLOBAL_POSITION_INT, LOCAL_POSITION_NED, VFR_HUD,
-  GPS_RAW_INT at configurable rates, changed by MAV_CMD_SET_MESSAGE_INTERVAL or
-  REQUEST_DATA_STREAM; SYSTEM_TIME's unix time is ``epoch_unix_s`` + the simulated time
-  (by default the wall clock at the vehicle's start, so vehicles started on one machine
-  and run in real time share one time base);
+  GPS_RAW_INT, EXTENDED_SYS_STATE (in air), MISSION_CURRENT at configurable rates, changed by
+  MAV_CMD_SET_MESSAGE_INTERVAL or REQUEST_DATA_STREAM; SYSTEM_TIME's unix time is
+  ``epoch_unix_s`` + the simulated time (by default the wall clock at the vehicle's start, so
+  vehicles started on one machine and run in real time share one time base);
+* what a ground station looks for (issue 15; the ArduPlane sources in :mod:`comms.ardupilot`):
+  SYS_STATUS health bits as ArduPlane sets them (pre-arm present/enabled/healthy, the
+  geofence bit healthy with no fence, so MAVProxy sees no breach and MAVSDK's
+  ``health_all_ok`` holds); :attr:`Vehicle.home` -- where the vehicle started, at the origin's
+  height -- as HOME_POSITION on MAV_CMD_REQUEST_MESSAGE(242), MAV_CMD_GET_HOME_POSITION or a
+  message interval (like ArduPlane it does not stream it unasked); AUTOPILOT_VERSION with
+  ArduPlane's capabilities (those implemented); the ``ARMING_CHECK``, ``MIN_GROUNDSPEED``,
+  ``RTL_ALTITUDE`` and ``RTL_RADIUS`` parameters; the mission protocol (download: home as
+  item 0; uploads refused with MAV_MISSION_DENIED); MAVLink FTP refused at once with a NAK;
 * COMMAND_LONG / COMMAND_INT always answered by a COMMAND_ACK (UNSUPPORTED for a command
   it does not know, DENIED for bad parameters, FAILED when it cannot do it), SET_MODE
-  answered like ArduPilot does (a COMMAND_ACK for "command" 11);
+  answered like ArduPilot does (a COMMAND_ACK for "command" 11); a refusal is explained by a
+  STATUSTEXT to the client that asked, once per client and reason (a client that asks again
+  every few seconds gets an ACK each time, not a flood of texts);
 * modes: GUIDED (bank from SET_ATTITUDE_TARGET), LOITER / CIRCLE (constant-bank circle),
-  FBWA / FBWB / CRUISE (wings level), all holding height and airspeed;
+  FBWA / FBWB / CRUISE (wings level), RTL (flies home at RTL_ALTITUDE and circles it at
+  RTL_RADIUS, or WP_LOITER_RAD; also on MAV_CMD_NAV_RETURN_TO_LAUNCH), all holding height and
+  airspeed;
 * in GUIDED, SET_ATTITUDE_TARGET's roll (read from ``q`` the way ArduPlane reads it)
   becomes the bank command; pitch, yaw and thrust stay with the vehicle's own height and
-  speed loops. MAV_CMD_DO_CHANGE_SPEED changes the airspeed setpoint,
+  speed loops. MAV_CMD_DO_CHANGE_SPEED changes the airspeed setpoint (type 0) or, as
+  ArduPlane does, the minimum ground speed (type 1: the airspeed is raised while the ground
+  speed is below it),
   MAV_CMD_DO_CHANGE_ALTITUDE the altitude held (in every mode), MAV_CMD_DO_REPOSITION the
   guided point (in GUIDED, or switching to it with MAV_DO_REPOSITION_FLAGS_CHANGE_MODE);
 * the attitude stream stopping in GUIDED (no target for ``guided_timeout_s``, 3 s, like

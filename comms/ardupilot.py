@@ -67,7 +67,10 @@ Ground-station-facing behaviour (issue 15), each from the file named:
 * HOME_POSITION: ``GCS_MAVLINK::send_home_position`` (GCS_Common.cpp): lat/lon/alt of home,
   x/y/z = home in the local frame (NEU from the EKF origin turned to NED), q = identity,
   approach = 0, time = boot time; answered to MAV_CMD_GET_HOME_POSITION and to
-  MAV_CMD_REQUEST_MESSAGE(242);
+  MAV_CMD_REQUEST_MESSAGE(242); ArduPilot streams it in no SRn group (it is sent when home is
+  set, when asked, or at a rate set by SET_MESSAGE_INTERVAL: QGroundControl's "Stream
+  HOME_POSITION on ArduPilot", mavlink/qgroundcontrol#7831), so MAVSDK's ``telemetry.home()``
+  stream needs ``set_rate_home`` (MAVSDK asks for it once, until ``is_home_position_ok``);
 * EXTENDED_SYS_STATE: ``GCS_MAVLINK_Plane::landed_state`` (``ArduPlane/GCS_Mavlink.cpp``) is
   IN_AIR while flying; ``vtol_state`` UNDEFINED for a plane without a quadplane;
 * AUTOPILOT_VERSION capabilities: ``GCS_MAVLINK_Plane::capabilities`` (MISSION_FLOAT,
