@@ -909,8 +909,9 @@ class Vehicle:
             # ArduPlane's ModeRTL::_enter / Plane::do_RTL: home, at RTL_ALTITUDE (-1: as is),
             # circled at RTL_RADIUS (0: WP_LOITER_RAD)
             self.navigating = True
-            if self.rtl_altitude_m >= 0.0:
-                self._set_hold_altitude(self.home.up_m + self.rtl_altitude_m)
+            up = self.home.up_m + self.rtl_altitude_m
+            if self.rtl_altitude_m >= 0.0 and self._altitude_error(up) is None:
+                self._set_hold_altitude(up)
         elif mode is PlaneMode.GUIDED and (changed or self._ctrl.mode is not FlightMode.GUIDED):
             # entering GUIDED (ArduPlane: ModeGuided::_enter): the guided point is here, at
             # WP_LOITER_RAD; no attitude target yet

@@ -347,3 +347,27 @@ def test_mavlink_ftp_is_refused_at_once_with_a_nak():
         seq, session, opcode, size, req_opcode = int.from_bytes(raw[0:2], "little"), raw[2], raw[3], raw[4], raw[5]
         assert (seq, session, opcode, size, req_opcode, raw[12]) == (8, 3, 129, 1, 4, 7)
         assert m.target_system == 255 and m.target_component == 250
+
+
+def test_hostile_mission_ftp_and_speed_messages_are_answered_without_errors(ls_gcs):
+    """Extreme field values in the new handlers: each answered or refused, none raising."""
+    ls = ls_gcs
+    v = ls.vehicle
+    rng = np.random.default_rng(15)
+    for _ in range(200):
+        seq, mt = int(rng.integers(0, 65536)), int(rng.integers(0, 256))
+        ls.conn.mav.mission_request_list_send(SYSID, 1, mt)
+        ls.conn.mav.mission_request_int_send(SYSID, 1, seq, mt)
+        ls.conn.mav.mission_request_send(SYSID, 1, seq, mt)
+        ls.conn.mav.mission_count_send(SYSID, 1, seq, mt)
+        ls.conn.mav.file_transfer_protocol_send(0, SYSID, 1, [int(b) for b in rng.integers(0, 256, 251)])
+        x = float(rng.choice([math.nan, math.inf, -math.inf, -1e30, 1e30, -2.0, -1.0, 0.0, 1e6]))
+        ls.conn.mav.command_long_send(SYSID, 1, ML.MAV_CMD_DO_CHANGE_SPEED, 0, float(rng.integers(0, 4)), x, x,
+                                      0, 0, 0, 0)
+        for name in (b"RTL_ALTITUDE", b"RTL_RADIUS", b"MIN_GROUNDSPEED", b"ARMING_CHECK"):
+            ls.conn.mav.param_set_send(SYSID, 1, name, x, ML.MAV_PARAM_TYPE_REAL32)
+        ls.step()
+    ls.step(int(2.0 / DT))
+    assert v.counters.handler_errors == 0 and v.counters.publish_errors == 0 and v.state_finite()
+    assert v.min_groundspeed_m_s <= 40.0 and -1.0 <= v.rtl_altitude_m <= 1000.0
+    assert ls.vehicle.fleet.state().airspeed_m_s[0] <= v.airspeed_max_m_s + 1.0
