@@ -150,6 +150,7 @@ from comms.mavlink_messages import (
     LocalPositionNed,
     MessageInterval,
     MissionAck,
+    MissionClearAll,
     MissionCount,
     MissionCurrent,
     MissionItem,
@@ -349,8 +350,9 @@ class VehicleConfig:
     host, port : UDP address the vehicle binds (port 0 = any free port).
     gcs : fixed addresses that always get the telemetry (like SITL's ``--out``); anyone
         who sends the vehicle a valid MAVLink frame gets it too.
-    origin_lat_deg, origin_lon_deg, origin_h_m : geodetic origin of the local ENU frame
-        (also the vehicle's "home": ``relative_alt`` is height above it).
+    origin_lat_deg, origin_lon_deg, origin_h_m : geodetic origin of the local ENU frame; the
+        vehicle's home (:class:`Home`) is the start position at the origin's height, so
+        ``relative_alt`` is the height above the origin.
     pos_enu_m : initial position, ENU metres (x east, y north).
     course_rad : initial course, counter-clockwise from east.
     alt_m : altitude held at the start, metres above the origin.
@@ -526,7 +528,7 @@ class VehicleCounters:
 #: messages a vehicle acts on that carry target_system / target_component
 _TARGETED = (SetAttitudeTarget, CommandLong, CommandInt, ParamRequestList, ParamRequestRead, ParamSet,
              RequestDataStream, MissionRequestList, MissionRequestInt, MissionRequest, MissionCount,
-             FileTransferProtocol)
+             MissionClearAll, FileTransferProtocol)
 
 #: MAVLink FTP opcodes and error codes (MAVLink's FTP specification, "mavlink.io/en/services/ftp"):
 #: the vehicle has no file system, so it answers every operation with a NAK "unknown command",
@@ -1058,7 +1060,7 @@ class Vehicle:
             self._handle_param_set(m, r)
         elif isinstance(m, RequestDataStream):
             self._handle_data_stream(m)
-        elif isinstance(m, (MissionRequestList, MissionRequestInt, MissionRequest, MissionCount)):
+        elif isinstance(m, (MissionRequestList, MissionRequestInt, MissionRequest, MissionCount, MissionClearAll)):
             self._handle_mission(m, r)
         elif isinstance(m, FileTransferProtocol):
             self._handle_ftp(m, r)
@@ -1249,6 +1251,7 @@ class Vehicle:
                                          f"{self.airspeed_min_m_s:g}..{self.airspeed_max_m_s:g} m/s")
         self.cruise_airspeed_m_s = float(speed)
         self._update_speed_target()
+        self._statustext(M.MAV_SEVERITY_INFO, f"Set airspeed {int(speed)} m/s")
         return M.MAV_RESULT_ACCEPTED, None
 
     def _do_change_altitude(self, alt: float, frame_f: float) -> tuple[int, str | None]:
@@ -1350,10 +1353,14 @@ class Vehicle:
         MISSION_REQUEST_INT -> MISSION_ITEM_INT; MISSION_REQUEST -> MISSION_ITEM; a sequence
         number out of range -> MISSION_ACK MAV_MISSION_INVALID_SEQUENCE). An upload
         (MISSION_COUNT) is refused with MISSION_ACK MAV_MISSION_DENIED: the vehicle flies no
-        AUTO missions."""
+        AUTO missions; an empty upload or MISSION_CLEAR_ALL leaves it as it is (home only,
+        as a cleared ArduPlane mission) and is ACCEPTED."""
         src, comp, addr = r.src_system, r.src_component, r.address
         if isinstance(m, MissionRequestList):
             self.link.send(MissionCount(src, comp, len(self.mission_items(m.mission_type)), m.mission_type), addr)
+            return
+        if isinstance(m, MissionClearAll) or (isinstance(m, MissionCount) and m.count == 0):
+            self.link.send(MissionAck(src, comp, M.MAV_MISSION_ACCEPTED, m.mission_type), addr)
             return
         if isinstance(m, MissionCount):
             self.counters.missions_refused += 1

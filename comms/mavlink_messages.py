@@ -733,6 +733,24 @@ class MissionCount:
 
 
 @dataclass(frozen=True)
+class MissionClearAll:
+    """MISSION_CLEAR_ALL (id 45): delete the items of ``mission_type``; answered by MISSION_ACK."""
+
+    target_system: int
+    target_component: int
+    mission_type: int = mavlink2.MAV_MISSION_TYPE_MISSION
+
+    msg_id: ClassVar[int] = mavlink2.MAVLINK_MSG_ID_MISSION_CLEAR_ALL
+
+    def to_wire(self):
+        return mavlink2.MAVLink_mission_clear_all_message(
+            _u8(self.target_system), _u8(self.target_component), _u8(self.mission_type))
+
+    @classmethod
+    def from_wire(cls, m) -> "MissionClearAll":
+        return cls(int(m.target_system), int(m.target_component), int(m.mission_type))
+
+@dataclass(frozen=True)
 class MissionRequestInt:
     """MISSION_REQUEST_INT (id 51): ask for item ``seq``, to be sent as MISSION_ITEM_INT."""
 
@@ -924,7 +942,7 @@ MESSAGE_TYPES: dict[int, type] = {
                 ParamRequestList, ParamRequestRead, ParamValue, ParamSet, RequestDataStream,
                 MessageInterval, AutopilotVersion, SetupSigning, HomePosition, ExtendedSysState,
                 MissionRequestList, MissionCount, MissionRequestInt, MissionRequest, MissionItemInt, MissionItem,
-                MissionAck, MissionCurrent, FileTransferProtocol)
+                MissionAck, MissionCurrent, MissionClearAll, FileTransferProtocol)
 }
 
 

@@ -57,6 +57,7 @@ EXAMPLES = [
     mm.MissionItem(255, 190, 0, 0, 16, 47.0001234, 8.0004321, 412.5, (0.0, 0.0, 0.0, 0.0), 0, 1, 0),
     mm.MissionAck(255, 190, 14, 0),
     mm.MissionCurrent(0, 0, 1, 0),
+    mm.MissionClearAll(1, 1, 0),
     mm.FileTransferProtocol(0, 1, 1, 7, 3, 4, 0, 0, b"@PARAM/param.pck"),
     mm.FileTransferProtocol(0, 255, 190, 8, 3, 129, 4, 0, bytes([7])),  # a NAK, UnknownCommand
 ]

@@ -272,6 +272,13 @@ def test_mission_download_is_home_as_item_0_and_uploads_are_refused(ls_gcs):
     (_, ack) = ls.run_until(lambda m: m.get_type() == "MISSION_ACK", 1.0)
     assert ack.type == ML.MAV_MISSION_DENIED and not ls.of_type("MISSION_REQUEST_INT")
     assert v.counters.missions_refused == 1 and v.counters.handler_errors == 0
+    # clearing (MISSION_CLEAR_ALL, or an upload of nothing) is accepted and leaves home
+    ls.conn.mav.mission_clear_all_send(SYSID, 1, ML.MAV_MISSION_TYPE_MISSION)
+    (_, ack) = ls.run_until(lambda m: m.get_type() == "MISSION_ACK", 1.0)
+    assert ack.type == ML.MAV_MISSION_ACCEPTED
+    ls.conn.mav.mission_count_send(SYSID, 1, 0, ML.MAV_MISSION_TYPE_MISSION)
+    (_, ack) = ls.run_until(lambda m: m.get_type() == "MISSION_ACK", 1.0)
+    assert ack.type == ML.MAV_MISSION_ACCEPTED and len(v.mission_items()) == 1
     # MISSION_CURRENT streamed, as ArduPlane's EXTENDED_STATUS group: nothing to fly
     ls.step(int(1.5 / DT))
     cur = ls.of_type("MISSION_CURRENT")[-1][1]
