@@ -285,9 +285,9 @@ class GuidedPoint:
     radius_m: float | None = None
 
 
-#: MIN_GROUNDSPEED's range, m/s (ArduPlane's MIN_GROUNDSPEED: 0..? as a whole number; shoal
-#: bounds it by the airframe's envelope: a ground speed above the fastest airspeed cannot be
-#: reached in still air)
+#: MIN_GROUNDSPEED's range, m/s: ArduPlane's parameter (m/s since 4.5) has no bound that means
+#: anything for this airframe, so shoal bounds it at 40 m/s, well above AIRSPEED_MAX: the
+#: airspeed target it raises is limited to AIRSPEED_MAX anyway
 _MIN_GROUNDSPEED_RANGE = pr.ParamRange(0.0, 40.0, "m/s", "ArduPlane MIN_GROUNDSPEED; shoal: 0..40 m/s")
 #: ARMING_CHECK's range (ArduPlane: a bitmask of checks, 1 = all)
 _ARMING_CHECK_RANGE = pr.ParamRange(0.0, float(2**31 - 1), "bitmask", "ArduPlane ARMING_CHECK", integer=True)
@@ -674,7 +674,8 @@ class Vehicle:
         self._last_target_s: float | None = None
         #: where GUIDED flies without attitude targets (set on entering GUIDED and by DO_REPOSITION)
         self.guided_point = GuidedPoint(*(float(v) for v in config.pos_enu_m))
-        #: True while, in GUIDED, the vehicle flies its own bank to and around the guided point
+        #: True while the vehicle flies its own bank: in GUIDED to and around the guided point,
+        #: in RTL to and around home
         self.navigating = False
         self._load_frac = 0.0
         self.realtime_overruns = 0
