@@ -1054,7 +1054,7 @@ class Vehicle:
             i = m.param_index if m.param_index >= 0 else self._param_index.get(m.param_id)
             if i is None or not 0 <= i < len(self._params):
                 self.counters.param_unknown += 1
-                self._statustext(M.MAV_SEVERITY_WARNING, f"Unknown parameter {m.param_id or m.param_index}")
+                self._explain_refusal(f"Unknown parameter {m.param_id or m.param_index}", r)
             else:
                 self._send_param(i, r.address)
         elif isinstance(m, ParamSet):
