@@ -15,9 +15,10 @@ import numpy as np
 import pytest
 from pymavlink import mavutil
 
+from aircraft.vehicle import FLIGHT_SW_VERSION
 from comms import ardupilot as ap
 from comms.ardupilot import PlaneMode
-from fdm.geo import GeoOrigin, enu_to_geodetic, geodetic_to_enu
+from fdm.geo import GeoOrigin, enu_to_geodetic
 from mavlink_support import lockstep_vehicle, plain_client
 
 ML = mavutil.mavlink
@@ -150,7 +151,9 @@ def test_autopilot_version_has_arduplane_s_capabilities_that_are_implemented(ls_
                 ML.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE, ML.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT):
         assert not caps & bit, bit
     assert caps == ap.CAPABILITIES
-    assert av.flight_sw_version >> 8 == (0 << 16) | (1 << 8) | 0 and av.flight_sw_version & 0xFF == ML.FIRMWARE_VERSION_TYPE_DEV
+    major, minor, patch = FLIGHT_SW_VERSION
+    assert av.flight_sw_version == (major << 24) | (minor << 16) | (patch << 8) | ML.FIRMWARE_VERSION_TYPE_DEV
+    assert av.flight_sw_version != 0
     assert av.uid == SYSID
 
 
