@@ -150,6 +150,7 @@ from comms.mavlink_messages import (
     LocalPositionNed,
     MessageInterval,
     MissionAck,
+    MissionClearAll,
     MissionCount,
     MissionCurrent,
     MissionItem,
@@ -284,9 +285,9 @@ class GuidedPoint:
     radius_m: float | None = None
 
 
-#: MIN_GROUNDSPEED's range, m/s (ArduPlane's MIN_GROUNDSPEED: 0..? as a whole number; shoal
-#: bounds it by the airframe's envelope: a ground speed above the fastest airspeed cannot be
-#: reached in still air)
+#: MIN_GROUNDSPEED's range, m/s: ArduPlane's parameter (m/s since 4.5) has no bound that means
+#: anything for this airframe, so shoal bounds it at 40 m/s, well above AIRSPEED_MAX: the
+#: airspeed target it raises is limited to AIRSPEED_MAX anyway
 _MIN_GROUNDSPEED_RANGE = pr.ParamRange(0.0, 40.0, "m/s", "ArduPlane MIN_GROUNDSPEED; shoal: 0..40 m/s")
 #: ARMING_CHECK's range (ArduPlane: a bitmask of checks, 1 = all)
 _ARMING_CHECK_RANGE = pr.ParamRange(0.0, float(2**31 - 1), "bitmask", "ArduPlane ARMING_CHECK", integer=True)
@@ -349,8 +350,9 @@ class VehicleConfig:
     host, port : UDP address the vehicle binds (port 0 = any free port).
     gcs : fixed addresses that always get the telemetry (like SITL's ``--out``); anyone
         who sends the vehicle a valid MAVLink frame gets it too.
-    origin_lat_deg, origin_lon_deg, origin_h_m : geodetic origin of the local ENU frame
-        (also the vehicle's "home": ``relative_alt`` is height above it).
+    origin_lat_deg, origin_lon_deg, origin_h_m : geodetic origin of the local ENU frame; the
+        vehicle's home (:class:`Home`) is the start position at the origin's height, so
+        ``relative_alt`` is the height above the origin.
     pos_enu_m : initial position, ENU metres (x east, y north).
     course_rad : initial course, counter-clockwise from east.
     alt_m : altitude held at the start, metres above the origin.
@@ -526,7 +528,7 @@ class VehicleCounters:
 #: messages a vehicle acts on that carry target_system / target_component
 _TARGETED = (SetAttitudeTarget, CommandLong, CommandInt, ParamRequestList, ParamRequestRead, ParamSet,
              RequestDataStream, MissionRequestList, MissionRequestInt, MissionRequest, MissionCount,
-             FileTransferProtocol)
+             MissionClearAll, FileTransferProtocol)
 
 #: MAVLink FTP opcodes and error codes (MAVLink's FTP specification, "mavlink.io/en/services/ftp"):
 #: the vehicle has no file system, so it answers every operation with a NAK "unknown command",
@@ -672,7 +674,8 @@ class Vehicle:
         self._last_target_s: float | None = None
         #: where GUIDED flies without attitude targets (set on entering GUIDED and by DO_REPOSITION)
         self.guided_point = GuidedPoint(*(float(v) for v in config.pos_enu_m))
-        #: True while, in GUIDED, the vehicle flies its own bank to and around the guided point
+        #: True while the vehicle flies its own bank: in GUIDED to and around the guided point,
+        #: in RTL to and around home
         self.navigating = False
         self._load_frac = 0.0
         self.realtime_overruns = 0
@@ -1051,14 +1054,14 @@ class Vehicle:
             i = m.param_index if m.param_index >= 0 else self._param_index.get(m.param_id)
             if i is None or not 0 <= i < len(self._params):
                 self.counters.param_unknown += 1
-                self._statustext(M.MAV_SEVERITY_WARNING, f"Unknown parameter {m.param_id or m.param_index}")
+                self._explain_refusal(f"Unknown parameter {m.param_id or m.param_index}", r)
             else:
                 self._send_param(i, r.address)
         elif isinstance(m, ParamSet):
             self._handle_param_set(m, r)
         elif isinstance(m, RequestDataStream):
             self._handle_data_stream(m)
-        elif isinstance(m, (MissionRequestList, MissionRequestInt, MissionRequest, MissionCount)):
+        elif isinstance(m, (MissionRequestList, MissionRequestInt, MissionRequest, MissionCount, MissionClearAll)):
             self._handle_mission(m, r)
         elif isinstance(m, FileTransferProtocol):
             self._handle_ftp(m, r)
@@ -1249,6 +1252,7 @@ class Vehicle:
                                          f"{self.airspeed_min_m_s:g}..{self.airspeed_max_m_s:g} m/s")
         self.cruise_airspeed_m_s = float(speed)
         self._update_speed_target()
+        self._statustext(M.MAV_SEVERITY_INFO, f"Set airspeed {int(speed)} m/s")
         return M.MAV_RESULT_ACCEPTED, None
 
     def _do_change_altitude(self, alt: float, frame_f: float) -> tuple[int, str | None]:
@@ -1350,10 +1354,14 @@ class Vehicle:
         MISSION_REQUEST_INT -> MISSION_ITEM_INT; MISSION_REQUEST -> MISSION_ITEM; a sequence
         number out of range -> MISSION_ACK MAV_MISSION_INVALID_SEQUENCE). An upload
         (MISSION_COUNT) is refused with MISSION_ACK MAV_MISSION_DENIED: the vehicle flies no
-        AUTO missions."""
+        AUTO missions; an empty upload or MISSION_CLEAR_ALL leaves it as it is (home only,
+        as a cleared ArduPlane mission) and is ACCEPTED."""
         src, comp, addr = r.src_system, r.src_component, r.address
         if isinstance(m, MissionRequestList):
             self.link.send(MissionCount(src, comp, len(self.mission_items(m.mission_type)), m.mission_type), addr)
+            return
+        if isinstance(m, MissionClearAll) or (isinstance(m, MissionCount) and m.count == 0):
+            self.link.send(MissionAck(src, comp, M.MAV_MISSION_ACCEPTED, m.mission_type), addr)
             return
         if isinstance(m, MissionCount):
             self.counters.missions_refused += 1

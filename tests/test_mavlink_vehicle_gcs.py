@@ -15,9 +15,10 @@ import numpy as np
 import pytest
 from pymavlink import mavutil
 
+from aircraft.vehicle import FLIGHT_SW_VERSION
 from comms import ardupilot as ap
 from comms.ardupilot import PlaneMode
-from fdm.geo import GeoOrigin, enu_to_geodetic, geodetic_to_enu
+from fdm.geo import GeoOrigin, enu_to_geodetic
 from mavlink_support import lockstep_vehicle, plain_client
 
 ML = mavutil.mavlink
@@ -150,7 +151,9 @@ def test_autopilot_version_has_arduplane_s_capabilities_that_are_implemented(ls_
                 ML.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE, ML.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT):
         assert not caps & bit, bit
     assert caps == ap.CAPABILITIES
-    assert av.flight_sw_version >> 8 == (0 << 16) | (1 << 8) | 0 and av.flight_sw_version & 0xFF == ML.FIRMWARE_VERSION_TYPE_DEV
+    major, minor, patch = FLIGHT_SW_VERSION
+    assert av.flight_sw_version == (major << 24) | (minor << 16) | (patch << 8) | ML.FIRMWARE_VERSION_TYPE_DEV
+    assert av.flight_sw_version != 0
     assert av.uid == SYSID
 
 
@@ -272,6 +275,13 @@ def test_mission_download_is_home_as_item_0_and_uploads_are_refused(ls_gcs):
     (_, ack) = ls.run_until(lambda m: m.get_type() == "MISSION_ACK", 1.0)
     assert ack.type == ML.MAV_MISSION_DENIED and not ls.of_type("MISSION_REQUEST_INT")
     assert v.counters.missions_refused == 1 and v.counters.handler_errors == 0
+    # clearing (MISSION_CLEAR_ALL, or an upload of nothing) is accepted and leaves home
+    ls.conn.mav.mission_clear_all_send(SYSID, 1, ML.MAV_MISSION_TYPE_MISSION)
+    (_, ack) = ls.run_until(lambda m: m.get_type() == "MISSION_ACK", 1.0)
+    assert ack.type == ML.MAV_MISSION_ACCEPTED
+    ls.conn.mav.mission_count_send(SYSID, 1, 0, ML.MAV_MISSION_TYPE_MISSION)
+    (_, ack) = ls.run_until(lambda m: m.get_type() == "MISSION_ACK", 1.0)
+    assert ack.type == ML.MAV_MISSION_ACCEPTED and len(v.mission_items()) == 1
     # MISSION_CURRENT streamed, as ArduPlane's EXTENDED_STATUS group: nothing to fly
     ls.step(int(1.5 / DT))
     cur = ls.of_type("MISSION_CURRENT")[-1][1]
