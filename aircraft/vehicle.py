@@ -160,6 +160,7 @@ from comms.mavlink_messages import (
     MissionRequestList,
     ParamRequestList,
     ParamRequestRead,
+    ParamError,
     ParamSet,
     ParamValue,
     Received,
@@ -500,6 +501,7 @@ class VehicleCounters:
     attitude_targets_ignored: int = 0
     attitude_targets_malformed: int = 0
     param_values_sent: int = 0
+    param_errors_sent: int = 0
     param_sets_applied: int = 0
     param_sets_rejected: int = 0
     param_unknown: int = 0
@@ -1547,11 +1549,13 @@ class Vehicle:
         i = self._param_index.get(m.param_id)
         if i is None:
             self.counters.param_unknown += 1
+            self._param_error(m.param_id, -1, M.MAV_PARAM_ERROR_DOES_NOT_EXIST, r)
             self._explain_refusal(f"Unknown parameter {m.param_id}", r)
             return
         p = self._params[i]
+        code = M.MAV_PARAM_ERROR_VALUE_OUT_OF_RANGE
         if p.set is None:
-            err = "read-only"
+            err, code = "read-only", M.MAV_PARAM_ERROR_READ_ONLY
         elif not math.isfinite(m.value):
             err = "not finite"
         else:
@@ -1565,7 +1569,15 @@ class Vehicle:
             self.counters.param_sets_rejected += 1
         self._send_param(i)  # the value now in force, to everyone (as ArduPilot does)
         if err is not None:
+            self._param_error(p.name, i, code, r)
             self._explain_refusal(f"{p.name} {err}", r)
+
+    def _param_error(self, name: str, index: int, error: int, r: Received) -> None:
+        """PARAM_ERROR to the client whose PARAM_SET failed, beside the PARAM_VALUE ArduPilot
+        sends: MAVSDK then reports the refusal itself rather than a timeout (clients that do
+        not know the message, MAVProxy and QGroundControl among them, ignore it)."""
+        self.link.send(ParamError(r.src_system, r.src_component, name, index, error), r.address)
+        self.counters.param_errors_sent += 1
 
     # -------------------------------------------------------------- telemetry
     def _attach_jsbsim(self, fdm) -> None:

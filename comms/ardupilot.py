@@ -97,10 +97,11 @@ Ground-station-facing behaviour (issue 15), each from the file named:
   (``STREAM_EXTENDED_STATUS_msgs``: MSG_CURRENT_WAYPOINT);
 * a refused PARAM_SET: ArduPilot answers a PARAM_SET only with PARAM_VALUE (the value now in
   force); MAVSDK's ``MavlinkParameterClient::process_param_value`` re-sends a set whose
-  PARAM_VALUE does not match, and after its retries reports ``Result::Timeout`` -- the
-  classic parameter protocol has no "refused" answer. shoal answers every try at once, so
-  MAVSDK's result comes within its retries' round trips, not after a timeout, with a
-  STATUSTEXT saying why (once per client and parameter).
+  PARAM_VALUE does not match, and after its retries reports ``Result::Timeout``. MAVSDK 3.x
+  also reads PARAM_ERROR (id 345, development.xml), which ArduPilot does not send: shoal sends
+  it to the asking client beside the PARAM_VALUE, so MAVSDK reports the refusal
+  (``VALUE_OUT_OF_RANGE``, ``READ_ONLY``, ``DOES_NOT_EXIST``), with one STATUSTEXT saying why
+  (once per client and parameter). Clients that do not know PARAM_ERROR ignore it.
 """
 
 from __future__ import annotations

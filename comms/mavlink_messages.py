@@ -523,6 +523,35 @@ class ParamValue:
 
 
 @dataclass(frozen=True)
+class ParamError:
+    """PARAM_ERROR (id 345): a parameter read or set failed, and why (``error``, a MAV_PARAM_ERROR).
+
+    A MAVLink development message (message_definitions/v1.0/development.xml); ArduPlane does
+    not send it. MAVSDK (3.x, ``MavlinkParameterClient``) reads it and reports the refusal
+    (e.g. VALUE_OUT_OF_RANGE) instead of retrying a PARAM_SET whose PARAM_VALUE answer does
+    not match and then calling it a timeout. ``param_index`` -1: the request named the
+    parameter by id."""
+
+    target_system: int
+    target_component: int
+    param_id: str
+    param_index: int
+    error: int
+
+    msg_id: ClassVar[int] = mavlink2.MAVLINK_MSG_ID_PARAM_ERROR
+
+    def to_wire(self):
+        return mavlink2.MAVLink_param_error_message(
+            _u8(self.target_system), _u8(self.target_component), _chars(self.param_id, 16),
+            _i16(self.param_index), _u8(self.error))
+
+    @classmethod
+    def from_wire(cls, m) -> "ParamError":
+        return cls(int(m.target_system), int(m.target_component), str(m.param_id), int(m.param_index),
+                   int(m.error))
+
+
+@dataclass(frozen=True)
 class ParamSet:
     """PARAM_SET (id 23): set one parameter; the answer is a PARAM_VALUE with the value now in force."""
 
@@ -939,7 +968,7 @@ MESSAGE_TYPES: dict[int, type] = {
     cls.msg_id: cls
     for cls in (Heartbeat, SysStatus, SystemTime, Attitude, GlobalPositionInt, LocalPositionNed, VfrHud,
                 GpsRawInt, StatusText, CommandLong, CommandInt, CommandAck, SetMode, SetAttitudeTarget,
-                ParamRequestList, ParamRequestRead, ParamValue, ParamSet, RequestDataStream,
+                ParamRequestList, ParamRequestRead, ParamValue, ParamSet, ParamError, RequestDataStream,
                 MessageInterval, AutopilotVersion, SetupSigning, HomePosition, ExtendedSysState,
                 MissionRequestList, MissionCount, MissionRequestInt, MissionRequest, MissionItemInt, MissionItem,
                 MissionAck, MissionCurrent, MissionClearAll, FileTransferProtocol)

@@ -42,6 +42,7 @@ EXAMPLES = [
     mm.ParamRequestRead(1, 1, "", 7),
     mm.ParamValue("SH_RLL_RATE_MAX", 1.6, 9, 38, 10),
     mm.ParamSet(1, 1, "AIRSPEED_CRUISE", 24.0, 9),
+    mm.ParamError(255, 190, "ROLL_LIMIT_DEG", -1, 2),
     mm.RequestDataStream(1, 1, 10, 4, True),
     mm.MessageInterval(30, 0.05),
     mm.MessageInterval(30, None),

@@ -343,6 +343,12 @@ def test_a_refused_param_set_is_answered_with_the_old_value_every_time_and_expla
     assert v.counters.param_sets_rejected == 4
     texts = [m.text for _, m in ls.of_type("STATUSTEXT")]
     assert len(texts) == 1 and texts[0].startswith("WP_LOITER_RAD ")
+    # and PARAM_ERROR (MAVSDK's refusal) to the asking client, each try, naming the error
+    ls.run_until(lambda m: False, 0.1)
+    errors = [m for _, m in ls.of_type("PARAM_ERROR")]
+    assert len(errors) == 4 and v.counters.param_errors_sent == 4
+    assert {(m.param_id, m.error, m.target_system) for m in errors} == {
+        ("WP_LOITER_RAD", ML.MAV_PARAM_ERROR_VALUE_OUT_OF_RANGE, ls.conn.mav.srcSystem)}
 
 
 def test_mavlink_ftp_is_refused_at_once_with_a_nak():
