@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from functools import cached_property
+from functools import cached_property, lru_cache
 
 import numpy as np
 from numba import guvectorize, njit
@@ -70,16 +70,23 @@ def east_north(lat_deg, lon_deg, lat0_deg, lon0_deg, k_east, k_north):
     return math.radians(dlon) * k_east, math.radians(lat_deg - lat0_deg) * k_north
 
 
-@guvectorize(["void(float64, float64, float64, float64, float64, float64, float64[:], float64[:])"],
-             "(),(),(),(),(),()->(),()", nopython=True, cache=True)
-def _east_north_ufunc(lat_deg, lon_deg, lat0_deg, lon0_deg, k_east, k_north, east, north):
+def _east_north_into(lat_deg, lon_deg, lat0_deg, lon0_deg, k_east, k_north, east, north):
     east[0], north[0] = east_north(lat_deg, lon_deg, lat0_deg, lon0_deg, k_east, k_north)
+
+
+@lru_cache(maxsize=None)
+def _east_north_ufunc():
+    """:func:`east_north` as a broadcasting ufunc, compiled (or loaded from numba's cache) on
+    first use rather than on import: an eager signature costs ~0.2 s at import, paid by every
+    command that imports this module without converting a coordinate."""
+    return guvectorize(["void(float64, float64, float64, float64, float64, float64, float64[:], float64[:])"],
+                       "(),(),(),(),(),()->(),()", nopython=True, cache=True)(_east_north_into)
 
 
 def geodetic_to_enu(lat_deg, lon_deg, h_m, origin: GeoOrigin):
     """(lat, lon, h) -> (east, north, up) in metres about ``origin``."""
     k_east, k_north = origin.metres_per_rad
-    east, north = _east_north_ufunc(np.asarray(lat_deg, dtype=float), np.asarray(lon_deg, dtype=float),
+    east, north = _east_north_ufunc()(np.asarray(lat_deg, dtype=float), np.asarray(lon_deg, dtype=float),
                                     origin.lat_deg, origin.lon_deg, k_east, k_north)
     return east, north, np.asarray(h_m, dtype=float) - origin.h_m
 

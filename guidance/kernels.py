@@ -12,8 +12,9 @@ operations and as many temporaries; for a fleet of ten that is the difference be
 guidance costing about as much as JSBSim's stepping and a fraction of it
 (benchmarks/bench_jsbsim.py).
 
-Compiled once and cached next to this file (``cache=True``): the first import on a
-machine takes a few seconds, later ones load the cache.
+Compiled once and cached next to this file (``cache=True``): the first use on a machine
+takes a few seconds, later ones load the cache. Each generalized ufunc is built when first
+used (module ``__getattr__``), not when this module is imported.
 """
 
 from __future__ import annotations
@@ -25,6 +26,32 @@ from numba import guvectorize, njit
 
 _EPS = 1e-12
 _F8 = "float64"
+
+# The generalized ufuncs are compiled (or loaded from numba's cache) on first use, not on
+# import: each eager signature costs ~0.1 s at import, paid by every command that imports a
+# guidance module without evaluating these (shoal check, a fixed-wing run's tick loop).
+# ``kernels.gvf_field`` etc. resolve through the module's ``__getattr__`` below, once.
+_GUFUNCS: dict = {}
+
+
+def _gufunc(name: str, signatures: list, layout: str):
+    """Register the decorated function as the generalized ufunc ``name`` (numba's
+    ``guvectorize(signatures, layout, nopython=True, cache=True)``), built on first access."""
+    def register(fn):
+        fn.__name__ = fn.__qualname__ = name  # the ufunc's name in numpy's messages
+        _GUFUNCS[name] = (fn, signatures, layout)
+        return fn
+    return register
+
+
+def __getattr__(name: str):
+    try:
+        fn, signatures, layout = _GUFUNCS[name]
+    except KeyError:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}") from None
+    built = guvectorize(signatures, layout, nopython=True, cache=True)(fn)
+    globals()[name] = built
+    return built
 
 
 @njit(cache=True, inline="always")
@@ -44,9 +71,9 @@ def _md_dot(e, nx, ny, hxx, hxy, hyx, hyy, sigma, k, pdx, pdy):
     return sigma * hpy - ke * hpx - kn * nx, -sigma * hpx - ke * hpy - kn * ny
 
 
-@guvectorize([f"void({', '.join([_F8] * 11)}, {', '.join([_F8 + '[:]'] * 4)})"],
-             "(),(),(),(),(),(),(),(),(),(),()->(),(),(),()", nopython=True, cache=True)
-def gvf_field(e, nx, ny, hxx, hxy, hyx, hyy, sigma, k, pdx, pdy, mdx, mdy, ddx, ddy):
+@_gufunc("gvf_field", [f"void({', '.join([_F8] * 11)}, {', '.join([_F8 + '[:]'] * 4)})"],
+         "(),(),(),(),(),(),(),(),(),(),()->(),(),(),()")
+def _gvf_field_elementwise(e, nx, ny, hxx, hxy, hyx, hyy, sigma, k, pdx, pdy, mdx, mdy, ddx, ddy):
     """m_d and its rate along p_dot = (pdx, pdy), from the path's terms."""
     mdx[0], mdy[0] = _md(e, nx, ny, sigma, k)
     ddx[0], ddy[0] = _md_dot(e, nx, ny, hxx, hxy, hyx, hyy, sigma, k, pdx, pdy)
@@ -68,9 +95,9 @@ def _omega(e, nx, ny, hxx, hxy, hyx, hyy, sigma, k, kd, heading, speed, publishe
     return (mdx * ddy - mdy * ddx) / norm2 + kd * (c * mdy - s * mdx) / math.sqrt(norm2)
 
 
-@guvectorize([f"void({', '.join([_F8] * 12)}, boolean, {_F8}[:])"],
-             "(),(),(),(),(),(),(),(),(),(),(),(),()->()", nopython=True, cache=True)
-def gvf_omega(e, nx, ny, hxx, hxy, hyx, hyy, sigma, k, kd, heading, speed, published, out):
+@_gufunc("gvf_omega", [f"void({', '.join([_F8] * 12)}, boolean, {_F8}[:])"],
+         "(),(),(),(),(),(),(),(),(),(),(),(),()->()")
+def _gvf_omega_elementwise(e, nx, ny, hxx, hxy, hyx, hyy, sigma, k, kd, heading, speed, published, out):
     """:func:`_omega` element-wise (broadcasting), from the path's terms."""
     out[0] = _omega(e, nx, ny, hxx, hxy, hyx, hyy, sigma, k, kd, heading, speed, published)
 
@@ -126,19 +153,19 @@ def _rule(lf, lg_i, lg_j, h, omega_ref_i, omega_j, known, spread, omega_max_j, g
     return psi, (-psi / lg_i if active else 0.0), in_ni, active, guarded
 
 
-@guvectorize([f"void({', '.join([_F8] * 10)}, {', '.join([_F8 + '[:]'] * 7)}, boolean[:])"],
-             "(),(),(),(),(),(),(),(),(),()->(),(),(),(),(),(),(),()", nopython=True, cache=True)
-def c3bf_terms(px, py, vix, viy, vjx, vjy, r, d, wx, wy, rho, q, h, lf, lg_i, lg_j, dist, inside):
+@_gufunc("c3bf_terms", [f"void({', '.join([_F8] * 10)}, {', '.join([_F8 + '[:]'] * 7)}, boolean[:])"],
+         "(),(),(),(),(),(),(),(),(),()->(),(),(),(),(),(),(),()")
+def _c3bf_terms_elementwise(px, py, vix, viy, vjx, vjy, r, d, wx, wy, rho, q, h, lf, lg_i, lg_j, dist, inside):
     """:func:`_terms` element-wise (broadcasting)."""
     rho[0], q[0], h[0], lf[0], lg_i[0], lg_j[0], dist[0], inside[0] = _terms(px, py, vix, viy, vjx, vjy, r, d,
                                                                              wx, wy)
 
 
-@guvectorize([f"void({', '.join([_F8] * 5)}, {_F8}, boolean, {', '.join([_F8] * 5)}, "
-              f"{_F8}[:], {_F8}[:], boolean[:], boolean[:], boolean[:])"],
-             "(),(),(),(),(),(),(),(),(),(),(),()->(),(),(),(),()", nopython=True, cache=True)
-def overtaking_rule(lf, lg_i, lg_j, h, omega_ref_i, omega_j, known, spread, omega_max_j, gamma, sigma_i,
-                    lg_guard, psi, u_ij, in_ni, active, guarded):
+@_gufunc("overtaking_rule", [f"void({', '.join([_F8] * 5)}, {_F8}, boolean, {', '.join([_F8] * 5)}, "
+                             f"{_F8}[:], {_F8}[:], boolean[:], boolean[:], boolean[:])"],
+         "(),(),(),(),(),(),(),(),(),(),(),()->(),(),(),(),()")
+def _overtaking_rule_elementwise(lf, lg_i, lg_j, h, omega_ref_i, omega_j, known, spread, omega_max_j, gamma,
+                                 sigma_i, lg_guard, psi, u_ij, in_ni, active, guarded):
     """:func:`_rule` element-wise (broadcasting)."""
     psi[0], u_ij[0], in_ni[0], active[0], guarded[0] = _rule(
         lf, lg_i, lg_j, h, omega_ref_i, omega_j, known, spread, omega_max_j, gamma, sigma_i, lg_guard)
@@ -208,9 +235,9 @@ def _ellipse(px, py, cx, cy, r00, r01, r10, r11, ia2, ib2):
     return qx * qx * ia2 + qy * qy * ib2 - 1.0, r00 * lx + r01 * ly, r10 * lx + r11 * ly
 
 
-@guvectorize([f"void({', '.join([_F8] * 10)}, {_F8}[:], {_F8}[:], {_F8}[:])"],
-             "(),(),(),(),(),(),(),(),(),()->(),(),()", nopython=True, cache=True)
-def ellipse_terms(px, py, cx, cy, r00, r01, r10, r11, ia2, ib2, e, gx, gy):
+@_gufunc("ellipse_terms", [f"void({', '.join([_F8] * 10)}, {_F8}[:], {_F8}[:], {_F8}[:])"],
+         "(),(),(),(),(),(),(),(),(),()->(),(),()")
+def _ellipse_terms_elementwise(px, py, cx, cy, r00, r01, r10, r11, ia2, ib2, e, gx, gy):
     """:func:`_ellipse` element-wise (broadcasting)."""
     e[0], gx[0], gy[0] = _ellipse(px, py, cx, cy, r00, r01, r10, r11, ia2, ib2)
 

@@ -18,8 +18,6 @@ from typing import Callable, Protocol, runtime_checkable
 
 import numpy as np
 
-from guidance import kernels
-
 
 @runtime_checkable
 class Path(Protocol):
@@ -85,6 +83,8 @@ class Ellipse(_Framed):
     def terms(self, p: np.ndarray) -> tuple:
         """(phi, grad_x, grad_y, H_xx, H_xy, H_yx, H_yy) at p (..., 2) in one frame change
         (see :func:`guidance.gvf.path_terms`); the Hessian entries are constants."""
+        from guidance import kernels  # numba is imported when a path is first evaluated, not on import
+
         p = np.asarray(p, dtype=float)
         k = self.kernel_consts.tolist()
         e, gx, gy = kernels.ellipse_terms(p[..., 0], p[..., 1], *k[:8])

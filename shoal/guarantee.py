@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -57,13 +58,24 @@ class Assessment:
     envelope_source: str | None = None  # what the measured envelope is (None: no envelope file)
 
 
+def cache_dir() -> Path | None:
+    """Where measurements of the airframe are remembered between commands
+    (fdm.roll_response.measured_step): ``$SHOAL_CACHE_DIR``, else ``$XDG_CACHE_HOME/shoal``,
+    else ``~/.cache/shoal``; ``SHOAL_CACHE_DIR=`` (empty) measures every time."""
+    env = os.environ.get("SHOAL_CACHE_DIR")
+    if env is not None:
+        return Path(env) if env else None
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(base) / "shoal"
+
+
 def assess(sc: Scenario) -> Assessment | None:
     """The assessment of a JSBSim scenario (None for the kinematic backend: the seed's
     theorem applies as published there, up to the turn-rate limit)."""
     ac = sc.aircraft
     if ac is None:
         return None
-    from fdm.roll_response import measure_step
+    from fdm.roll_response import measured_step
 
     speeds = [v for g in sc.groups for v in g.speeds]
     v_min, v_max = float(min(speeds)), float(max(speeds))
@@ -78,10 +90,10 @@ def assess(sc: Scenario) -> Assessment | None:
     design_bank = 0.5 * lim
     rates = dict(fdm_rate_hz=ac.fdm_rate_hz, controller_rate_hz=ac.controller_rate_hz,
                  bank_limit_rad=ac.bank_limit_rad, altitude_m=ac.altitude_m, origin_lat_deg=ac.origin_lat_deg,
-                 origin_lon_deg=ac.origin_lon_deg, origin_h_m=ac.origin_h_m)
+                 origin_lon_deg=ac.origin_lon_deg, origin_h_m=ac.origin_h_m, cache_dir=cache_dir())
     try:
-        t_design = measure_step(v_min, 0.0, design_bank, **rates).delay_s
-        t_rev = measure_step(v_min, -lim, lim, **rates).delay_s
+        t_design = measured_step(v_min, 0.0, design_bank, **rates).delay_s
+        t_rev = measured_step(v_min, -lim, lim, **rates).delay_s
     except (RuntimeError, ValueError) as exc:
         raise ShoalError(f"{sc.source}: could not measure the airframe's roll response at {v_min:g} m/s "
                          f"on JSBSim: {exc}") from None

@@ -23,16 +23,7 @@ from guidance.vertical import VerticalSpec
 from comms import faults as fm
 from comms.faults import FaultSpec
 from shoal.errors import ScenarioError, quote
-
-
-class Backend(enum.Enum):
-    UNICYCLE = "unicycle"
-    JSBSIM = "jsbsim"
-
-
-class Mode(enum.Enum):
-    BATCH = "batch"
-    SITL = "sitl"
+from shoal.modes import Backend, Mode  # noqa: F401  (re-exported: shoal.scenario.Mode, .Backend)
 
 
 class InitKind(enum.Enum):
