@@ -26,18 +26,63 @@ import signal
 import sys
 import threading
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from guidance import GvfLaw
 from shoal.errors import ShoalError
+from shoal.modes import Mode
 from shoal.outdir import write_json
-from shoal.scenario import Mode, Scenario, load
+
+if TYPE_CHECKING:
+    from shoal.scenario import Scenario
+
+# Start-up: this module imports only the standard library and small shoal modules, so that
+# `shoal --help` and `shoal check` start in a fraction of a second (benchmarks/bench_cli.py).
+# numpy, numba's compiled kernels, JSBSim, Zenoh, pyarrow, matplotlib and pymavlink are
+# imported inside the command that needs them.
 
 
-def _progress(t_s: float, duration_s: float, wall_s: float) -> None:
-    rtf = t_s / wall_s if wall_s > 0 else float("inf")
-    sys.stderr.write(f"\r  t = {t_s:7.2f} / {duration_s:.2f} s  ({100 * t_s / duration_s:5.1f} %)"
-                     f"  wall {wall_s:6.1f} s  x{rtf:5.1f} real time")
-    sys.stderr.flush()
+class Progress:
+    """A run's progress on ``stream`` (default stderr), called as ``progress(t_s, duration_s,
+    wall_s)`` (simulated time, its end and wall time so far, s).
+
+    On a terminal: one line redrawn in place (carriage return) with a bar; :meth:`finish`
+    ends it with a newline. Anywhere else (a file, a pipe, a CI log): one plain line per
+    report, each ended by a newline, never a carriage return."""
+
+    BAR_CHARS = 24
+
+    def __init__(self, stream=None) -> None:
+        self.stream = sys.stderr if stream is None else stream
+        try:
+            self.tty = bool(self.stream.isatty())
+        except (AttributeError, ValueError):  # no isatty, or a closed stream
+            self.tty = False
+        self.drawn = False
+
+    def line(self, t_s: float, duration_s: float, wall_s: float) -> str:
+        """The report without line control: fraction, simulated and wall time, speed."""
+        frac = min(1.0, max(0.0, t_s / duration_s)) if duration_s > 0 else 1.0
+        rtf = f"x{t_s / wall_s:.1f}" if wall_s > 0 else "x-"
+        text = (f"t = {t_s:7.2f} / {duration_s:.2f} s ({100 * frac:5.1f} %)  wall {wall_s:6.1f} s  "
+                f"{rtf} real time")
+        if not self.tty:
+            return "  " + text
+        full = int(round(frac * self.BAR_CHARS))
+        return f"  [{'#' * full}{'.' * (self.BAR_CHARS - full)}] {text}"
+
+    def __call__(self, t_s: float, duration_s: float, wall_s: float) -> None:
+        text = self.line(t_s, duration_s, wall_s)
+        self.stream.write(f"\r{text}\x1b[K" if self.tty else text + "\n")  # ESC[K: clear the rest
+        self.stream.flush()
+        self.drawn = True
+
+    def finish(self) -> None:
+        """End the redrawn line (terminal only; plain lines are already whole)."""
+        if self.tty and self.drawn:
+            self.stream.write("\n")
+            self.stream.flush()
+        self.drawn = False
 
 
 def main_run(sc: Scenario, out_dir: Path, *, plots: bool = False, quiet: bool = False,
@@ -50,18 +95,17 @@ def main_run(sc: Scenario, out_dir: Path, *, plots: bool = False, quiet: bool = 
     tick, logs whole, summary ``interrupted``)."""
     from shoal import batch
 
-    if sc.mode is Mode.SITL:
-        from shoal.sitl import run_sitl
+    progress = None if quiet else Progress()
+    try:
+        if sc.mode is Mode.SITL:
+            from shoal.sitl import run_sitl
 
-        summary = run_sitl(sc, out_dir, hosts=hosts, progress=None if quiet else _progress,
-                           realtime=realtime, keys=keys, insecure=insecure, stop=stop,
-                           tick_timeout_s=tick_timeout_s)
-        if not quiet:
-            sys.stderr.write("\n")
-        return summary
-    res = batch.run(sc, out_dir, progress=None if quiet else _progress, mavlink=mavlink, stop=stop)
-    if not quiet:
-        sys.stderr.write("\n")
+            return run_sitl(sc, out_dir, hosts=hosts, progress=progress, realtime=realtime, keys=keys,
+                            insecure=insecure, stop=stop, tick_timeout_s=tick_timeout_s)
+        res = batch.run(sc, out_dir, progress=progress, mavlink=mavlink, stop=stop)
+    finally:
+        if progress is not None:
+            progress.finish()
     if plots:
         from shoal.plots import plot_run
 
@@ -106,7 +150,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--mavlink", action="store_true",
                    help="fly every aircraft through its own MAVLink endpoint (JSBSim scenarios)")
     r.add_argument("--tlog", action="store_true",
-                   help="with --mavlink: record each aircraft's link as DIR/tlogs/aircraft_NNN.tlog")
+                   help="with --mavlink (refused without it): record each aircraft's link as "
+                        "DIR/tlogs/aircraft_NNN.tlog")
     r.add_argument("--quiet", action="store_true", help="no progress line")
     r.add_argument("--hosts", type=int, default=2,
                    help="--mode sitl: number of host processes the aircraft are spread over")
@@ -316,6 +361,8 @@ def main_swarm(args: argparse.Namespace) -> int:
             if args.keys is not None:
                 raise ShoalError("--insecure with --keys: choose one")
             print(_INSECURE_WARNING, file=sys.stderr)
+        from shoal.scenario import load
+
         sc = load(args.scenario)
         s = run_swarm(sc, args.out, opts)
     except ShoalError as exc:
@@ -412,7 +459,14 @@ def main(argv: list[str] | None = None) -> int:
     from shoal import resources
     from shoal.interrupt import StopOnSignal
     from shoal.outdir import prepare
+    from shoal.scenario import load
 
+    if args.cmd == "run" and args.tlog and not args.mavlink:
+        # a .tlog records the MAVLink links that --mavlink opens; without them there is nothing to
+        # record, and turning MAVLink on behind the user's back changes what is simulated
+        print("shoal: error: --tlog needs --mavlink: a .tlog records each aircraft's MAVLink link, which "
+              "only --mavlink opens (add --mavlink, or drop --tlog)", file=sys.stderr)
+        return 2
     try:
         sc = load(args.scenario)
         if args.cmd == "check":
@@ -436,7 +490,7 @@ def main(argv: list[str] | None = None) -> int:
             sc = sc.with_duration(args.duration)
         resources.check(sc, max_cpu_s=args.max_cpu_s, hosts=args.hosts if sc.mode is Mode.SITL else 1)
         mav = None
-        if args.mavlink or args.tlog:
+        if args.mavlink:
             from shoal.mavlink_loop import MavlinkOptions
 
             mav = MavlinkOptions(tlog=args.tlog)

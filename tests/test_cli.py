@@ -97,3 +97,112 @@ def _small_flush_writer():
             super().__init__(path, schema, flush_rows=100, derive=derive)
 
     return Small
+
+
+ROOT = __import__("pathlib").Path(__file__).resolve().parent.parent
+
+
+def _shoal(args, **kw):
+    """``python -m shoal.cli ARGS`` in a subprocess with this checkout first on the path."""
+    import os
+    import subprocess
+    import sys
+
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    return subprocess.run([sys.executable, "-m", "shoal.cli", *args], cwd=ROOT, env=env, text=True,
+                          capture_output=True, timeout=600, **kw)
+
+
+def test_progress_into_a_file_is_plain_lines(tmp_path):
+    """stderr to a file (not a terminal): whole lines, no carriage return, no terminal codes."""
+    err_file = tmp_path / "err.txt"
+    with open(err_file, "w") as err:
+        import os
+        import subprocess
+        import sys
+
+        env = dict(os.environ, PYTHONPATH=str(ROOT))
+        rc = subprocess.run([sys.executable, "-m", "shoal.cli", "run", "scenarios/mother_ship.toml",
+                             "--out", str(tmp_path / "o"), "--duration", "40"], cwd=ROOT, env=env,
+                            stdout=subprocess.DEVNULL, stderr=err, timeout=600).returncode
+    assert rc == 0
+    text = err_file.read_text()
+    assert "\r" not in text and "\x1b" not in text
+    lines = text.split("\n")
+    assert lines[-1] == "", "the last line is ended"
+    reports = [ln for ln in lines[:-1] if ln.startswith("  t = ")]
+    assert reports, f"no progress line in {text!r}"
+    assert len(reports) == len(lines) - 1, f"only progress lines, none empty: {lines!r}"
+    import re
+
+    pat = re.compile(r"^  t = +(\d+\.\d\d) / 40\.00 s \( *(\d+\.\d) %\)  wall +\d+\.\d s  x\d+\.\d real time$")
+    times = []
+    for ln in reports:
+        m = pat.match(ln)
+        assert m, f"malformed progress line {ln!r}"
+        times.append(float(m.group(1)))
+        assert abs(float(m.group(2)) - 100 * float(m.group(1)) / 40) < 0.06
+    assert times == sorted(times) and 0 < times[0] <= 40
+
+
+def test_progress_on_a_terminal_redraws_one_line_with_a_bar():
+    import io
+
+    class Tty(io.StringIO):
+        def isatty(self):
+            return True
+
+    out = Tty()
+    p = cli.Progress(out)
+    p(2.5, 10.0, 1.0)
+    p(10.0, 10.0, 2.0)
+    p.finish()
+    text = out.getvalue()
+    assert text.count("\r") == 2 and text.endswith("\n") and text.count("\n") == 1
+    first, second = text[1:-1].split("\r")
+    assert first.startswith("  [" + "#" * 6 + "." * 18 + "] t =    2.50 / 10.00 s ( 25.0 %)")
+    assert second.startswith("  [" + "#" * 24 + "] t =   10.00 / 10.00 s (100.0 %)")
+    assert "x2.5 real time" in first and "x5.0 real time" in second
+    quiet = Tty()
+    cli.Progress(quiet).finish()  # nothing drawn: no stray newline
+    assert quiet.getvalue() == ""
+
+
+def test_tlog_without_mavlink_is_refused_naming_both_flags(tmp_path, capsys):
+    out = tmp_path / "o"
+    rc = cli.main(["run", "scenarios/fw_mother_ship.toml", "--out", str(out), "--duration", "1", "--tlog"])
+    err = capsys.readouterr().err
+    assert rc == 2
+    assert "--tlog" in err and "--mavlink" in err and "error" in err
+    assert not out.exists(), "nothing runs"
+
+
+def test_help_and_check_import_no_compiled_kernels(tmp_path):
+    """`shoal --help` imports neither numpy nor numba; `shoal check` of a fixed-wing scenario
+    whose roll response is known imports no numba, JSBSim, pyarrow or matplotlib (speed:
+    benchmarks/bench_cli.py)."""
+    probe = ("import sys, runpy; sys.argv = ['shoal'] + sys.argv[1:]\n"
+             "try:\n    runpy.run_module('shoal.cli', run_name='__main__')\n"
+             "except SystemExit as e:\n    code = e.code\n"
+             "heavy = sorted(m for m in ('numpy', 'numba', 'jsbsim', 'pyarrow', 'matplotlib', 'zenoh', "
+             "'pymavlink', 'guidance.kernels') if m in sys.modules)\n"
+             "print('HEAVY', ','.join(heavy), 'CODE', code, file=sys.stderr)\n")
+    import os
+    import subprocess
+    import sys
+
+    env = dict(os.environ, PYTHONPATH=str(ROOT), SHOAL_CACHE_DIR=str(tmp_path / "cache"))
+
+    def heavy(args):
+        r = subprocess.run([sys.executable, "-c", probe, *args], cwd=ROOT, env=env, text=True,
+                           capture_output=True, timeout=300)
+        line = [ln for ln in r.stderr.splitlines() if ln.startswith("HEAVY")][-1]
+        _, mods, _, code = line.split(" ")
+        return mods, code, r.stdout
+
+    mods, code, out = heavy(["--help"])
+    assert code == "0" and mods == "" and "check" in out
+    heavy(["check", "scenarios/fw_mother_ship.toml"])  # measures the roll response once, if not known
+    mods, code, out = heavy(["check", "scenarios/fw_mother_ship.toml"])
+    assert code == "0" and "reversal margin" in out
+    assert set(mods.split(",")) <= {"numpy"}, mods
