@@ -16,7 +16,7 @@ import numpy as np
 from guidance.gvf import field
 from shoal.analysis import Grid, load_grid
 from shoal.log import read_table
-from shoal.scenario import Scenario
+from shoal.scenario import Backend, Scenario
 from shoal.swarm import SwarmSpec
 
 
@@ -34,19 +34,68 @@ def plot_run(out_dir: str | Path, sc: Scenario) -> list[Path]:
     out = Path(out_dir)
     grid = load_grid(out / "trajectory.parquet")
     cons = read_table(out / "constraints.parquet") if (out / "constraints.parquet").exists() else None
-    files = [_trajectories(out, sc, grid), _panels(out, sc, grid, cons)]
+    plt = _plt()
+    files = []
+    for fig, name, dpi in ((trajectories_figure(sc, grid), "trajectories.png", 110),
+                           (panels_figure(sc, grid, cons), "panels.png", 100)):
+        f = out / name
+        fig.savefig(f, dpi=dpi)
+        plt.close(fig)
+        files.append(f)
     return files
 
 
 _GROUP_COLOURS = ["tab:blue", "tab:red", "tab:green", "tab:purple", "tab:orange"]
 
 
-def _trajectories(out: Path, sc: Scenario, grid: Grid) -> Path:
+def path_outline(path, n: int = 721) -> np.ndarray:
+    """(n, 2) points on the closed path phi = 0, first == last, in the path's frame and unit.
+
+    Found along n - 1 rays from the path's centre (a convex closed path is crossed once by
+    each): the radius doubled until phi > 0, then bisected to a relative 1e-12. The whole
+    path, whatever part of it a run flew."""
+    c = np.asarray(getattr(path, "center", (0.0, 0.0)), dtype=float)
+    if not float(path.phi(c)) < 0.0:
+        raise ValueError(f"path outline: the centre {tuple(c)} is not inside the path")
+    ang = np.linspace(0.0, 2.0 * np.pi, n)
+    u = np.stack((np.cos(ang), np.sin(ang)), -1)
+    lo = np.zeros(n)
+    hi = np.ones(n)
+    for _ in range(200):
+        out = path.phi(c + hi[:, None] * u) > 0.0
+        if out.all():
+            break
+        lo = np.where(out, lo, hi)
+        hi = np.where(out, hi, 2.0 * hi)
+    for _ in range(200):
+        if np.all(hi - lo <= 1e-12 * hi):
+            break
+        mid = 0.5 * (lo + hi)
+        out = path.phi(c + mid[:, None] * u) > 0.0
+        hi = np.where(out, mid, hi)
+        lo = np.where(out, lo, mid)
+    pts = c + (0.5 * (lo + hi))[:, None] * u
+    pts[-1] = pts[0]
+    return pts
+
+
+def units(sc: Scenario) -> tuple[str, str]:
+    """(length, time) units of a run's logs: metres for JSBSim aircraft, the seed's length
+    unit L for the kinematic backend (docs/scenarios.md); seconds for both."""
+    return ("m" if sc.backend is Backend.JSBSIM else "L"), "s"
+
+
+def trajectories_figure(sc: Scenario, grid: Grid):
+    """The paths flown (one line per robot, a dot where it ended) over the field's direction
+    (arrows) and the whole path (grey dashed line, ``gid="path"``); a matplotlib Figure."""
     plt = _plt()
     spec = SwarmSpec.from_scenario(sc)
     path = sc.path.build()
+    length, _ = units(sc)
+    outline = path_outline(path)
     x, y, act = grid["x"], grid["y"], grid["active"].astype(bool)
-    xs, ys = x[act], y[act]
+    # the window holds the whole path and everything flown (a short run flies a part of it)
+    xs, ys = np.concatenate((x[act], outline[:, 0])), np.concatenate((y[act], outline[:, 1]))
     pad = 0.1 * max(np.ptp(xs), np.ptp(ys), 1e-9)
     x0, x1, y0, y1 = xs.min() - pad, xs.max() + pad, ys.min() - pad, ys.max() + pad
     fig, ax = plt.subplots(figsize=(8, 7))
@@ -56,9 +105,8 @@ def _trajectories(out: Path, sc: Scenario, grid: Grid) -> Path:
     m, _, _ = field(path, pts, sc.guidance.ke, sigma0)
     mn = m / np.maximum(np.linalg.norm(m, axis=-1, keepdims=True), 1e-12)
     ax.quiver(gx, gy, mn[..., 0], mn[..., 1], color="0.75", width=0.002, scale=40)
-    fx, fy = np.meshgrid(np.linspace(x0, x1, 300), np.linspace(y0, y1, 300))
-    ax.contour(fx, fy, path.phi(np.stack((fx, fy), -1)), levels=[0.0], colors="k",
-               linewidths=1.2, linestyles="--")
+    ax.plot(outline[:, 0], outline[:, 1], color="0.55", lw=1.4, ls="--", zorder=1, label="path (phi = 0)",
+            gid="path")
     for i in range(spec.n):
         a = act[:, i]
         col = _GROUP_COLOURS[spec.group[i] % len(_GROUP_COLOURS)]
@@ -68,23 +116,23 @@ def _trajectories(out: Path, sc: Scenario, grid: Grid) -> Path:
             ax.plot(x[k, i], y[k, i], "o", ms=3, color=col)
     handles = [plt.Line2D([], [], color=_GROUP_COLOURS[k % 5], label=f"{nm} ({'cw' if spec.sigma[spec.group == k][0] > 0 else 'ccw'})")
                for k, nm in enumerate(spec.group_names)]
+    handles.append(plt.Line2D([], [], color="0.55", lw=1.4, ls="--", label="path (phi = 0)"))
     ax.legend(handles=handles, loc="upper right", fontsize=8)
     ax.set_aspect("equal")
     ax.set_xlim(x0, x1)
     ax.set_ylim(y0, y1)
-    ax.set_xlabel("x (east)")
-    ax.set_ylabel("y (north)")
+    ax.set_xlabel(f"x, east ({length})")
+    ax.set_ylabel(f"y, north ({length})")
     ax.set_title(f"{sc.name}: trajectories over the GVF ({sc.guidance.gvf_law.value} law)")
-    f = out / "trajectories.png"
     fig.tight_layout()
-    fig.savefig(f, dpi=110)
-    plt.close(fig)
-    return f
+    return fig
 
 
-def _panels(out: Path, sc: Scenario, grid: Grid, cons) -> Path:
+def panels_figure(sc: Scenario, grid: Grid, cons):
+    """The seed paper's four panels against time (module docstring); a matplotlib Figure."""
     plt = _plt()
     spec = SwarmSpec.from_scenario(sc)
+    length, time_unit = units(sc)
     t = grid.t
     x, y, act = grid["x"], grid["y"], grid["active"].astype(bool)
     n = spec.n
@@ -111,7 +159,7 @@ def _panels(out: Path, sc: Scenario, grid: Grid, cons) -> Path:
     r = float(spec.r.max())
     ax.axhline(r, color="k", ls="--", lw=1, label="r")
     ax.set_ylim(0, max(4 * r, 1e-9) if n > 2 else None)
-    ax.set_ylabel("distance")
+    ax.set_ylabel(f"distance ({length})")
     ax.set_title("(a) pairwise distances and the safety radius r (dashed)")
     # (b) Lg h^i while Psi < 0, overtaking pairs
     ax = axs[1]
@@ -126,7 +174,7 @@ def _panels(out: Path, sc: Scenario, grid: Grid, cons) -> Path:
                        label="sigma Lg h^i, j not in N_i (not overtaking)")
         ax.axhline(0, color="k", lw=0.8)
         ax.legend(fontsize=8, loc="upper right", markerscale=6)
-    ax.set_ylabel("sigma Lg h^i")
+    ax.set_ylabel(f"sigma Lg h^i ({length}^2/{time_unit})")  # c . E v_i: length x speed
     ax.set_title("(b) Lg h^i while Psi < 0")
     # (c) omega
     ax = axs[2]
@@ -147,11 +195,8 @@ def _panels(out: Path, sc: Scenario, grid: Grid, cons) -> Path:
             ax.plot(cons["t"], stage, ".", ms=1, color="tab:green", label="v_hat_j . E v_hat_i (stage)")
             ax.legend(fontsize=8, loc="lower right", markerscale=6)
     ax.axhline(0, color="k", lw=0.8)
-    ax.set_ylabel("p_hat . E v_hat_i")
-    ax.set_xlabel("t")
+    ax.set_ylabel("p_hat . E v_hat_i (dimensionless)")
+    ax.set_xlabel(f"t ({time_unit})")
     ax.set_title("(d) cases of p_hat . E v_hat_i <= 0 (Assumption 1) among active constraints")
-    f = out / "panels.png"
     fig.tight_layout()
-    fig.savefig(f, dpi=100)
-    plt.close(fig)
-    return f
+    return fig

@@ -206,3 +206,58 @@ def test_help_and_check_import_no_compiled_kernels(tmp_path):
     mods, code, out = heavy(["check", "scenarios/fw_mother_ship.toml"])
     assert code == "0" and "reversal margin" in out
     assert set(mods.split(",")) <= {"numpy"}, mods
+
+
+@pytest.mark.parametrize("name, length", [("fw_mother_ship.toml", "m"), ("pair_overtaking.toml", "L")])
+def test_plots_of_a_short_run_carry_units_and_the_whole_path(tmp_path, name, length):
+    """A run far shorter than a lap: every axis label has a unit in parentheses (metres for
+    JSBSim aircraft, the seed's L for the kinematic backend), and the path drawn is the
+    whole closed path, not the part flown (its points on phi = 0, around every angle)."""
+    import re
+
+    from shoal.analysis import load_grid
+    from shoal.log import read_table
+    from shoal.plots import panels_figure, plot_run, trajectories_figure
+
+    sc = scenario.load(f"scenarios/{name}").with_duration(2.0)
+    out = tmp_path / "o"
+    batch.run(sc, out)
+    grid = load_grid(out / "trajectory.parquet")
+    cons = read_table(out / "constraints.parquet") if (out / "constraints.parquet").exists() else None
+    figs = [trajectories_figure(sc, grid), panels_figure(sc, grid, cons)]
+    unit = re.compile(r"\((m|L|s|rad/s|m\^2/s|L\^2/s|dimensionless)\)$")
+    labels = []
+    for fig in figs:
+        for ax in fig.axes:
+            ys = ax.get_ylabel()
+            assert ys, f"an axis without a y label: {ax.get_title()!r}"
+            labels.append(ys)
+            if ax.get_xlabel() or ax is fig.axes[-1]:
+                labels.append(ax.get_xlabel())
+    assert len(labels) == 2 + 4 + 1
+    for lab in labels:
+        assert unit.search(lab), f"no unit in the axis label {lab!r}"
+    assert f"({length})" in figs[0].axes[0].get_xlabel() and figs[1].axes[-1].get_xlabel() == "t (s)"
+    # the path: one line around the whole of phi = 0, wider than anything flown in 2 s
+    ax = figs[0].axes[0]
+    (line,) = [ln for ln in ax.get_lines() if ln.get_gid() == "path"]
+    xy = line.get_xydata()
+    path = sc.path.build()
+    assert np.max(np.abs(path.phi(xy))) < 1e-9
+    assert np.array_equal(xy[0], xy[-1]), "closed"
+    c = np.asarray(path.center)
+    ang = np.sort(np.arctan2(xy[:, 1] - c[1], xy[:, 0] - c[0]))
+    assert np.max(np.diff(np.concatenate((ang, [ang[0] + 2 * np.pi])))) < np.radians(1.0), "all the way round"
+    act = grid["active"].astype(bool)
+    flown = np.ptp(grid["x"][act]) * np.ptp(grid["y"][act])
+    assert np.ptp(xy[:, 0]) * np.ptp(xy[:, 1]) > 2 * flown, "the run flew a small part of the path"
+    x0, x1 = ax.get_xlim()
+    y0, y1 = ax.get_ylim()
+    assert x0 < xy[:, 0].min() and xy[:, 0].max() < x1 and y0 < xy[:, 1].min() and xy[:, 1].max() < y1
+    import matplotlib.pyplot as plt
+
+    for fig in figs:
+        plt.close(fig)
+    files = plot_run(out, sc)
+    assert [f.name for f in files] == ["trajectories.png", "panels.png"]
+    assert all(f.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" for f in files)
