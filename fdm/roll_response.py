@@ -11,23 +11,13 @@ turn-rate command acts, on average, T_d after it is sent (docs/fixed_wing.md, it
 The overshoot is the flown bank's largest excursion past ``bank_to``.
 
 Cheap enough to run from ``shoal check``: one aircraft, ~10 s simulated at 120 Hz, a few
-milliseconds of JSBSim per step measured. What costs is starting JSBSim and numba (about a
-second), so :func:`measured_step` keeps each measurement in a small JSON file keyed on
-everything the result depends on (its arguments, the JSBSim and numba versions, the bytes
-of fdm/*.py, aircraft/flight_controller.py and the aircraft model files): the same question
-on the same code and airframe is answered from the file, bit for bit what
-:func:`measure_step` returns, and anything that could change the answer measures afresh.
+milliseconds of JSBSim per step measured.
 """
 
 from __future__ import annotations
 
-import hashlib
-import json
 import math
-import os
-from dataclasses import asdict, dataclass
-from importlib import metadata
-from pathlib import Path
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -78,52 +68,3 @@ def measure_step(airspeed_m_s: float, bank_from_rad: float, bank_to_rad: float, 
     sign = 1.0 if bank_to_rad > bank_from_rad else -1.0
     overshoot = max(0.0, float(np.max(sign * (bank - bank_to_rad))))
     return RollStep(float(airspeed_m_s), float(bank_from_rad), float(bank_to_rad), delay, overshoot)
-
-
-_ROOT = Path(__file__).resolve().parent.parent
-_MODEL_DIR = _ROOT / "aircraft" / "models"  # fdm.jsbsim_fleet.MODEL_ROOT_DIR
-
-
-def _code_fingerprint() -> str:
-    """sha256 over the versions and files a roll-response measurement depends on."""
-    h = hashlib.sha256()
-    for dist in ("jsbsim", "numba", "numpy"):
-        try:
-            h.update(f"{dist}={metadata.version(dist)};".encode())
-        except metadata.PackageNotFoundError:
-            h.update(f"{dist}=?;".encode())
-    files = sorted((_ROOT / "fdm").glob("*.py")) + [_ROOT / "aircraft" / "flight_controller.py"]
-    files += sorted(p for p in _MODEL_DIR.rglob("*") if p.is_file())
-    for f in files:
-        h.update(str(f.relative_to(_ROOT)).encode() + b"\0" + f.read_bytes() + b"\0")
-    return h.hexdigest()
-
-
-def measured_step(airspeed_m_s: float, bank_from_rad: float, bank_to_rad: float, *, cache_dir: Path | None,
-                  **kwargs) -> RollStep:
-    """:func:`measure_step`, remembered in ``cache_dir`` (None: always measured).
-
-    The file name is a sha256 of the arguments (floats by their exact ``repr``) and of
-    :func:`_code_fingerprint`; an unreadable or foreign file is measured over. A cache
-    that cannot be written is not an error: the measurement is returned all the same."""
-    if cache_dir is None:
-        return measure_step(airspeed_m_s, bank_from_rad, bank_to_rad, **kwargs)
-    args = {"airspeed_m_s": airspeed_m_s, "bank_from_rad": bank_from_rad, "bank_to_rad": bank_to_rad, **kwargs}
-    question = json.dumps({k: repr(float(v)) for k, v in sorted(args.items())}, sort_keys=True)
-    key = hashlib.sha256((question + _code_fingerprint()).encode()).hexdigest()
-    file = Path(cache_dir) / f"roll_step_{key[:32]}.json"
-    try:
-        got = json.loads(file.read_text())
-        if got.get("question") == question:
-            return RollStep(**got["answer"])
-    except (OSError, ValueError, TypeError, KeyError, AttributeError):
-        pass
-    step = measure_step(airspeed_m_s, bank_from_rad, bank_to_rad, **kwargs)
-    try:
-        Path(cache_dir).mkdir(parents=True, exist_ok=True)
-        tmp = file.with_suffix(f".{os.getpid()}.tmp")
-        tmp.write_text(json.dumps({"question": question, "answer": asdict(step)}))
-        os.replace(tmp, file)  # atomic: a concurrent check reads the old file or the new one
-    except OSError:
-        pass
-    return step

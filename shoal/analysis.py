@@ -167,6 +167,33 @@ def lone_orbit_band(sc: Scenario, spec: SwarmSpec, path: GPath, laps: float = 3.
     return lo, hi
 
 
+#: what the lone-orbit band depends on besides its arguments (shoal.cache)
+LONE_ORBIT_FILES = ("guidance/*.py", "fdm/unicycle.py", "shoal/analysis.py", "shoal/swarm.py")
+LONE_ORBIT_DISTS = ("numpy", "numba")
+
+
+def remembered_lone_orbit_band(sc: Scenario, spec: SwarmSpec, path: GPath) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`lone_orbit_band`, remembered between runs (shoal.cache): a short run's summary
+    does not fly three laps of every robot again for a path, speeds and gains already flown.
+    Computed every time for a path that is not one of guidance.paths' shapes."""
+    from guidance.paths import Circle, Ellipse, Superellipse
+    from shoal.cache import exact, remember
+
+    def fly() -> dict:
+        lo, hi = lone_orbit_band(sc, spec, path)
+        return {"lo": lo.tolist(), "hi": hi.tolist()}
+
+    if type(path) not in (Ellipse, Circle, Superellipse):
+        got = fly()
+    else:
+        g = sc.guidance
+        question = {"path": repr(path), "dt_s": exact(sc.dt_s), "ke": exact(g.ke), "kd": exact(g.kd),
+                    "gvf_law": g.gvf_law.value, "max_steps": LONE_ORBIT_MAX_STEPS,
+                    **{k: [exact(v) for v in getattr(spec, k)] for k in ("speed", "sigma", "omega_max")}}
+        got = remember("lone_orbit", question, LONE_ORBIT_FILES, LONE_ORBIT_DISTS, fly)
+    return np.asarray(got["lo"], dtype=float), np.asarray(got["hi"], dtype=float)
+
+
 def summarize(out_dir: str | Path, sc: Scenario) -> dict:
     """Safety, path-following and effort metrics of a run, from its logs."""
     out = Path(out_dir)
@@ -184,7 +211,7 @@ def summarize(out_dir: str | Path, sc: Scenario) -> dict:
     final = grid.t >= grid.t[-1] - sc.final_window_s
     e = np.abs(grid["path_error"])
     ea = np.where(active, e, 0.0)
-    lo, hi = lone_orbit_band(sc, spec, path)
+    lo, hi = remembered_lone_orbit_band(sc, spec, path)
     phi = grid["path_error"]
     orbit_err = np.maximum(0.0, np.maximum(phi - hi, lo - phi))
     orbit_err = np.where(active, orbit_err, 0.0)

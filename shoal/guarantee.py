@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -58,15 +57,24 @@ class Assessment:
     envelope_source: str | None = None  # what the measured envelope is (None: no envelope file)
 
 
-def cache_dir() -> Path | None:
-    """Where measurements of the airframe are remembered between commands
-    (fdm.roll_response.measured_step): ``$SHOAL_CACHE_DIR``, else ``$XDG_CACHE_HOME/shoal``,
-    else ``~/.cache/shoal``; ``SHOAL_CACHE_DIR=`` (empty) measures every time."""
-    env = os.environ.get("SHOAL_CACHE_DIR")
-    if env is not None:
-        return Path(env) if env else None
-    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
-    return Path(base) / "shoal"
+#: what a roll-response measurement depends on besides its arguments (shoal.cache)
+ROLL_RESPONSE_FILES = ("fdm/*.py", "aircraft/flight_controller.py", "aircraft/models/**/*")
+ROLL_RESPONSE_DISTS = ("jsbsim", "numba", "numpy")
+
+
+def roll_delay_s(airspeed_m_s: float, bank_from_rad: float, bank_to_rad: float, **rates) -> float:
+    """T_d (s) of fdm.roll_response.measure_step, remembered between commands (shoal.cache):
+    ``shoal check`` starts neither JSBSim nor numba for an airframe and speed it has measured."""
+    from shoal.cache import exact, remember
+
+    def measure() -> dict:
+        from fdm.roll_response import measure_step
+
+        return {"delay_s": measure_step(airspeed_m_s, bank_from_rad, bank_to_rad, **rates).delay_s}
+
+    question = {"airspeed_m_s": exact(airspeed_m_s), "bank_from_rad": exact(bank_from_rad),
+                "bank_to_rad": exact(bank_to_rad), **{k: exact(v) for k, v in rates.items()}}
+    return remember("roll_step", question, ROLL_RESPONSE_FILES, ROLL_RESPONSE_DISTS, measure)["delay_s"]
 
 
 def assess(sc: Scenario) -> Assessment | None:
@@ -75,8 +83,6 @@ def assess(sc: Scenario) -> Assessment | None:
     ac = sc.aircraft
     if ac is None:
         return None
-    from fdm.roll_response import measured_step
-
     speeds = [v for g in sc.groups for v in g.speeds]
     v_min, v_max = float(min(speeds)), float(max(speeds))
     wind = math.hypot(ac.wind_enu_m_s[0], ac.wind_enu_m_s[1])
@@ -90,10 +96,10 @@ def assess(sc: Scenario) -> Assessment | None:
     design_bank = 0.5 * lim
     rates = dict(fdm_rate_hz=ac.fdm_rate_hz, controller_rate_hz=ac.controller_rate_hz,
                  bank_limit_rad=ac.bank_limit_rad, altitude_m=ac.altitude_m, origin_lat_deg=ac.origin_lat_deg,
-                 origin_lon_deg=ac.origin_lon_deg, origin_h_m=ac.origin_h_m, cache_dir=cache_dir())
+                 origin_lon_deg=ac.origin_lon_deg, origin_h_m=ac.origin_h_m)
     try:
-        t_design = measured_step(v_min, 0.0, design_bank, **rates).delay_s
-        t_rev = measured_step(v_min, -lim, lim, **rates).delay_s
+        t_design = roll_delay_s(v_min, 0.0, design_bank, **rates)
+        t_rev = roll_delay_s(v_min, -lim, lim, **rates)
     except (RuntimeError, ValueError) as exc:
         raise ShoalError(f"{sc.source}: could not measure the airframe's roll response at {v_min:g} m/s "
                          f"on JSBSim: {exc}") from None

@@ -80,33 +80,6 @@ def test_roll_response_matches_the_documented_table():
     assert rev.overshoot_rad < math.radians(1.0)
 
 
-def test_remembered_roll_response_is_the_measured_one(tmp_path, monkeypatch):
-    """fdm.roll_response.measured_step: the first call measures and writes a file, a second
-    answers from it bit for bit (JSBSim not started: measure_step made to fail), another
-    question or a corrupt file measures again."""
-    import fdm.roll_response as rr
-
-    bank = math.radians(20.0)
-    fresh = measure_step(15.0, 0.0, bank, altitude_m=120.0)
-    first = rr.measured_step(15.0, 0.0, bank, altitude_m=120.0, cache_dir=tmp_path)
-    assert first == fresh
-    files = list(tmp_path.glob("roll_step_*.json"))
-    assert len(files) == 1
-
-    def no_jsbsim(*a, **k):
-        raise AssertionError("measured again")
-
-    monkeypatch.setattr(rr, "measure_step", no_jsbsim)
-    assert rr.measured_step(15.0, 0.0, bank, altitude_m=120.0, cache_dir=tmp_path) == fresh
-    with pytest.raises(AssertionError, match="measured again"):
-        rr.measured_step(15.0, 0.0, bank, altitude_m=121.0, cache_dir=tmp_path)
-    files[0].write_text("{not json")
-    with pytest.raises(AssertionError, match="measured again"):
-        rr.measured_step(15.0, 0.0, bank, altitude_m=120.0, cache_dir=tmp_path)
-    monkeypatch.undo()
-    assert rr.measured_step(15.0, 0.0, bank, altitude_m=120.0, cache_dir=tmp_path) == fresh  # rewritten
-
-
 def _scenario(tmp_path, extra_aircraft="", extra=""):
     text = (ROOT / "scenarios" / "fw_mother_ship.toml").read_text()
     text = text.replace('r_margin_m = 6.0 ', f'r_margin_m = 6.0\n{extra_aircraft}\n# ')
