@@ -235,16 +235,18 @@ def _plots(sweep: Sweep, cells: list[Cell], out: Path) -> list[Path]:
 
     files = []
     n_seeds = len(sweep.seeds)
+    # lengths: metres for JSBSim aircraft, the seed's unit L for the kinematic backend (docs/scenarios.md)
+    length = "m" if str(sweep.base.get("scenario", {}).get("backend", "unicycle")) == "jsbsim" else "L"
     # violations
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(7.5, 7), sharex=True)
     draw(a1, lambda c: c.with_violations / c.runs if c.runs else math.nan)
-    a1.set_ylabel(f"runs with a violation (fraction of {n_seeds} seed{'s' * (n_seeds > 1)})")
+    a1.set_ylabel(f"runs with a violation\n(fraction of {n_seeds} seed{'s' * (n_seeds > 1)}, dimensionless)")
     a1.set_ylim(-0.05, 1.05)
     draw(a2, lambda c: c.violations / c.runs if c.runs else math.nan)
     a2.set_yscale("symlog", linthresh=1.0)
     top = max([c.violations / c.runs for c in cells if c.runs] + [0.0])
     a2.set_ylim(0.0, max(10.0, 3.0 * top))
-    a2.set_ylabel("pair-ticks closer than r, mean per run")
+    a2.set_ylabel("pair-ticks closer than r\n(mean count per run)")
     a1.set_title(f"{sweep.name}: separation violations")
     legend(a1)
     files.append(_save(plt, fig, out / "violations.png"))
@@ -255,11 +257,11 @@ def _plots(sweep: Sweep, cells: list[Cell], out: Path) -> list[Path]:
         ax.axhline(rs[0], color="r", linewidth=1.2, linestyle=(0, (1, 1)))
         ax.annotate(f"r = {rs[0]:g}", xy=(0.01, rs[0]), xycoords=("axes fraction", "data"),
                     color="r", fontsize=8, va="bottom")
-        ax.set_ylabel(f"min separation (smallest over {n_seeds} seed{'s' * (n_seeds > 1)})")
+        ax.set_ylabel(f"min separation ({length}; smallest over {n_seeds} seed{'s' * (n_seeds > 1)})")
     else:  # r varies over the sweep: separation in units of each run's r
         draw(ax, lambda c: c.min_separation / min(c.r) if c.r else math.nan)
         ax.axhline(1.0, color="r", linewidth=1.2, linestyle=(0, (1, 1)))
-        ax.set_ylabel(f"min separation / r (smallest over {n_seeds} seed{'s' * (n_seeds > 1)})")
+        ax.set_ylabel(f"min separation / r (dimensionless; smallest over {n_seeds} seed{'s' * (n_seeds > 1)})")
     ax.set_title(f"{sweep.name}: closest approach")
     legend(ax)
     files.append(_save(plt, fig, out / "min_separation.png"))
@@ -277,15 +279,15 @@ def _plots(sweep: Sweep, cells: list[Cell], out: Path) -> list[Path]:
                         label=f"{label or 'runs'} ({len(xs)})")
         for rr in rs:
             ax.axvline(rr, color="r", linewidth=1.2, linestyle=(0, (1, 1)))
-        ax.set_xlabel("run's min separation")
-        ax.set_ylabel("runs")
+        ax.set_xlabel(f"run's min separation ({length})")
+        ax.set_ylabel("runs (count)")
         ax.set_title(f"{sweep.name}: distribution of min separation (r dotted)")
         ax.legend(fontsize=8, loc="upper left")
         files.append(_save(plt, fig, out / "min_separation.hist.png"))
     # path error and effort
     fig, (a1, a2, a3) = plt.subplots(3, 1, figsize=(7.5, 9), sharex=True)
     draw(a1, lambda c: _mean(c.path_error))
-    a1.set_ylabel("final max |phi|\nmean over seeds")
+    a1.set_ylabel("final max |phi| (dimensionless)\nmean over seeds")
     draw(a2, lambda c: _mean(c.omega_sq))
     a2.set_ylabel("mean omega^2 (rad^2/s^2)\nmean over seeds")
     draw(a3, lambda c: _mean(c.effort))  # unclipped C3BF correction: spikes near Lg h = 0
