@@ -51,6 +51,43 @@ COMMANDS = [
 ]
 
 
+# where a short run's time goes: each phase timed in one fresh process, in the order a run
+# meets them (each line pays only for what the lines above have not already loaded)
+PHASES = r"""
+import sys, time, json
+t = [time.perf_counter()]
+out = []
+def mark(name):
+    now = time.perf_counter(); out.append((name, now - t[0])); t[0] = now
+import numpy as np; mark("import numpy")
+import pyarrow as pa, pyarrow.parquet; mark("import pyarrow")
+pa.array(np.zeros(3)); mark("first pyarrow.array of a numpy array (imports pandas when installed)")
+import numba; mark("import numba")
+from guidance import kernels; kernels.gvf_omega; mark("numba's start and its first cached kernel")
+from fdm.jsbsim_fleet import make_trimmed_fdm; mark("import JSBSim and the fleet")
+make_trimmed_fdm(47.0, 8.0, 100.0, 0.0, 20.0); mark("one trimmed JSBSim aircraft")
+from shoal.scenario import load; from shoal import batch; mark("import shoal's scenario and runner")
+batch.run(load(sys.argv[1]).with_duration(1.0), sys.argv[2]); mark("shoal.batch.run of 1 s, all loaded")
+print(json.dumps(out))
+"""
+
+
+def phases(root: Path, scenario: str, out: Path) -> list[tuple[str, float]]:
+    """[(phase, s)] of :data:`PHASES` in a fresh process."""
+    import json
+    import shutil
+
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+    env["PYTHONPATH"] = str(root)
+    env.setdefault("SHOAL_CACHE_DIR", str(out.parent / "cache"))
+    shutil.rmtree(out, ignore_errors=True)
+    r = subprocess.run([sys.executable, "-c", PHASES, scenario, str(out)], cwd=root, env=env, text=True,
+                       capture_output=True, timeout=600)
+    if r.returncode != 0:
+        raise SystemExit(f"phases in {root}: exit {r.returncode}\n{r.stderr[-2000:]}")
+    return [tuple(x) for x in json.loads(r.stdout.strip().splitlines()[-1])]
+
+
 def run_once(root: Path, args: list[str], out: Path) -> tuple[float, float]:
     """(wall s, peak RSS MB) of ``python ARGS`` started in ``root`` with it first on the path."""
     env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
@@ -91,6 +128,9 @@ def main() -> int:
                     if k:
                         res[(label, name)].append(got)
             print(f"round {k}/{args.repeats} done", file=sys.stderr)
+        scen = "scenarios/fw_mother_ship.toml"
+        # the same cache directory as this checkout's rounds (their warm-up filled it)
+        breakdown = [phases(ROOT, scen, Path(tmp) / "this_checkout" / "phases_run") for _ in range(args.repeats)]
     lines = ["| command | " + " | ".join(f"{lab}: median (min-max) s | less `python -c pass` s | peak RSS MB"
                                          for lab, _ in roots) + " |",
              "|---|" + "---|---|---|" * len(roots)]
@@ -103,6 +143,12 @@ def main() -> int:
             med = statistics.median(walls)
             cells.append(f"{med:.3f} ({min(walls):.3f}-{max(walls):.3f}) | {med - floor:+.3f} | {rss:.0f}")
         lines.append(f"| `{name}` | " + " | ".join(cells) + " |")
+    names = [name for name, _ in breakdown[0]]
+    total = statistics.median(sum(x for _, x in b) for b in breakdown)
+    lines += ["", f"Where a 1 s `{scen}` run's time goes (this checkout; each phase timed inside one "
+              f"fresh process, in the order a run meets them, median of {args.repeats}; in all "
+              f"{total:.3f} s after the interpreter's start):", "", "| phase | median s |", "|---|---|"]
+    lines += [f"| {name} | {statistics.median(b[k][1] for b in breakdown):.3f} |" for k, name in enumerate(names)]
     print("\n".join(lines))
     if args.doc:
         body = ["Each command is a fresh process, `python -m shoal.cli ...` (what the `shoal` script runs) "
