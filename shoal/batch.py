@@ -184,6 +184,8 @@ def run(sc: Scenario, out_dir: str | Path | None, *, progress: ProgressFn | None
         link = fleet.counters() if hasattr(fleet, "counters") else None
         fleet.close()
     wall = time.perf_counter() - wall0
+    if progress is not None:  # the last word, however short the run: where it ended
+        progress(ticks_done * sc.dt_s, sc.duration_s, wall)
     summary = {
         "scenario": sc.name, "source": sc.source, "mode": "batch", "backend": sc.backend.value,
         "n": spec.n, "ticks": n_ticks, "wall_time_s": wall,

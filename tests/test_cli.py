@@ -143,6 +143,7 @@ def test_progress_into_a_file_is_plain_lines(tmp_path):
         times.append(float(m.group(1)))
         assert abs(float(m.group(2)) - 100 * float(m.group(1)) / 40) < 0.06
     assert times == sorted(times) and 0 < times[0] <= 40
+    assert times[-1] == 40.0, "the last line says where the run ended"
 
 
 def test_progress_on_a_terminal_redraws_one_line_with_a_bar():
