@@ -61,6 +61,7 @@ from comms.mavlink_messages import (
     CommandLong,
     GlobalPositionInt,
     Heartbeat,
+    ParamRequestList,
     ParamRequestRead,
     ParamValue,
     Received,
@@ -384,6 +385,11 @@ class Companion:
     def request_param(self, name: str) -> None:
         """Ask for one parameter; its value lands in :attr:`params`."""
         self._send(ParamRequestRead(self._target(), self.target_component, name, -1))
+
+    def request_param_list(self) -> None:
+        """Ask for every parameter (PARAM_REQUEST_LIST); the values land in :attr:`params`
+        (and, with a recorder, in the .tlog: what pymavlink's ``mavparms.py`` reads)."""
+        self._send(ParamRequestList(self._target(), self.target_component))
 
     def command(self, command: int, params: tuple[float, ...] = ()) -> PendingCommand:
         """Send COMMAND_LONG ``command`` (params padded with zeros to 7); resent until ACKed."""

@@ -83,6 +83,19 @@ def _brief(s: dict) -> str:
     return "\n".join(lines)
 
 
+def _utc_time(text: str) -> float:
+    """``--tlog-start``: an ISO-8601 time (no offset = UTC) as Unix seconds."""
+    from datetime import datetime, timezone
+
+    try:
+        when = datetime.fromisoformat(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not an ISO-8601 time: {text!r} (e.g. 2026-05-01T12:00:00Z)") from None
+    if when.tzinfo is None:
+        when = when.replace(tzinfo=timezone.utc)
+    return when.timestamp()
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="shoal", description="Fixed-wing swarm flight on a convex "
                                 "closed path: GVF path following and C3BF overtaking.")
@@ -107,6 +120,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="fly every aircraft through its own MAVLink endpoint (JSBSim scenarios)")
     r.add_argument("--tlog", action="store_true",
                    help="with --mavlink: record each aircraft's link as DIR/tlogs/aircraft_NNN.tlog")
+    r.add_argument("--tlog-start", type=_utc_time, default=None, metavar="ISO-8601",
+                   help="UTC time of the run's start in the .tlogs and the vehicles' SYSTEM_TIME, e.g. "
+                        "2026-05-01T12:00:00Z (no offset = UTC; default: the wall clock at the start)")
     r.add_argument("--quiet", action="store_true", help="no progress line")
     r.add_argument("--hosts", type=int, default=2,
                    help="--mode sitl: number of host processes the aircraft are spread over")
@@ -439,7 +455,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.mavlink or args.tlog:
             from shoal.mavlink_loop import MavlinkOptions
 
-            mav = MavlinkOptions(tlog=args.tlog)
+            mav = MavlinkOptions(tlog=args.tlog, start_unix_s=args.tlog_start)
         if args.insecure and sc.mode is Mode.SITL:
             print(_INSECURE_WARNING, file=sys.stderr)
         prepare(args.out, force=args.force)

@@ -14,6 +14,17 @@ One tick, in simulated time (lockstep: nothing blocks, nothing sleeps):
   4. vehicles read their sockets and apply the targets (the latency is measured here);
   5. the fleet steps; 6. vehicles send their telemetry.
 
+With ``tlog`` each aircraft's link is recorded, companion side, as
+``DIR/tlogs/aircraft_NNN.tlog`` for pymavlink's and the ground stations' log tools: the
+companion also asks its vehicle for GPS_RAW_INT (2 Hz), SYS_STATUS and SYSTEM_TIME
+(1 Hz each) and, in the start handshake, for every parameter (PARAM_REQUEST_LIST), and
+the log opens with a STATUSTEXT naming the run. None of that reaches guidance (the
+companion's view takes nothing from those messages), so a run's trajectory.parquet is the
+same with and without ``tlog`` (tests/test_logs_for_tools.py). The .tlog stamps are the
+run's start time (:attr:`MavlinkOptions.start_unix_s`: the wall clock at the start, or
+one configured) plus the simulated time; the vehicles' SYSTEM_TIME uses the same start.
+trajectory.parquet itself holds simulated time only.
+
 Command latency is logged per aircraft: ``cmd_latency_s`` is the wall-clock time from
 the guidance decision to the autopilot applying it (the MAVLink path's own cost:
 encode, UDP on loopback, decode), and ``cmd_age_s`` the simulated age of the command
@@ -32,8 +43,10 @@ import numpy as np
 from fdm.base import FleetState
 from shoal.errors import ShoalError
 
-#: fixed epoch of .tlog timestamps (2026-01-01T00:00:00Z) + simulated time: deterministic logs
-TLOG_EPOCH_S = 1767225600.0
+#: what the companion also asks of its vehicle when recording a .tlog, (message id, Hz):
+#: GPS_RAW_INT (24: the GPS track pymavlink's mavsummarize / mavflighttime / mavtogpx read),
+#: SYS_STATUS (1) and SYSTEM_TIME (2: the vehicle's UTC clock)
+RECORDING_TELEMETRY_HZ: tuple[tuple[int, float], ...] = ((24, 2.0), (1, 1.0), (2, 1.0))
 
 
 @dataclass(frozen=True)
@@ -45,16 +58,24 @@ class MavlinkOptions:
         (default: the guidance rate).
     tlog : write one .tlog per aircraft (companion side) into ``DIR/tlogs/``.
     handshake_rounds : bound on the zero-time exchanges that set GUIDED at start/launch.
+    start_unix_s : Unix time (s, UTC) of the run's simulated time 0: the .tlogs' stamps and
+        the vehicles' SYSTEM_TIME start there. None = the wall clock when the run starts
+        (``shoal run --tlog-start`` sets it). trajectory.parquet does not depend on it.
     """
 
     command_rate_hz: float = 20.0
     telemetry_hz: float | None = None
     tlog: bool = False
     handshake_rounds: int = 50
+    start_unix_s: float | None = None
 
     def __post_init__(self) -> None:
         if not 10.0 <= self.command_rate_hz <= 25.0:
             raise ShoalError(f"MAVLink command rate must be 10..25 Hz, got {self.command_rate_hz}")
+        if self.start_unix_s is not None and not (math.isfinite(self.start_unix_s) and
+                                                  0.0 <= self.start_unix_s < 2.0 ** 63 / 1e6 - 1e7):
+            raise ShoalError(f"MAVLink start time must be a finite Unix time >= 0 (1970-01-01T00:00:00Z or "
+                             f"later), got {self.start_unix_s}")
 
 
 def telemetry_rates(tel: float) -> tuple[tuple[int, float], ...]:
@@ -66,7 +87,7 @@ def telemetry_rates(tel: float) -> tuple[tuple[int, float], ...]:
             (M.MAVLINK_MSG_ID_VFR_HUD, min(tel, 10.0)), (M.MAVLINK_MSG_ID_HEARTBEAT, 1.0))
 
 
-def vehicle_config(ac, sysid: int, airspeed_m_s: float, rates):
+def vehicle_config(ac, sysid: int, airspeed_m_s: float, rates, epoch_unix_s: float):
     """The simulated autopilot of one aircraft of a scenario's ``[aircraft]`` section.
 
     Its stream loss is :attr:`aircraft.vehicle.StreamLoss.MODE_CHANGE` (LOITER, reported as
@@ -78,8 +99,8 @@ def vehicle_config(ac, sysid: int, airspeed_m_s: float, rates):
     docs/dropout.md). ArduPlane's behaviour would instead fly it back, unannounced, to its
     guided point -- where GUIDED was entered, at launch -- across the swarm, with nothing
     for the swarm to see. Runs without a cut never reach the timeout, so for them the
-    choice changes nothing. Its SYSTEM_TIME epoch is the .tlogs' (:data:`TLOG_EPOCH_S`):
-    runs on the simulated clock get one deterministic time base.
+    choice changes nothing. Its SYSTEM_TIME epoch is ``epoch_unix_s``, the run's start
+    (:attr:`MavlinkOptions.start_unix_s`), the .tlogs' time base too.
     """
     from aircraft.vehicle import StreamLoss, VehicleConfig
 
@@ -89,7 +110,7 @@ def vehicle_config(ac, sysid: int, airspeed_m_s: float, rates):
                          airspeed_min_m_s=min(airspeed_m_s, 10.0), airspeed_max_m_s=max(airspeed_m_s, 35.0),
                          bank_limit_rad=ac.bank_limit_rad, fdm_rate_hz=ac.fdm_rate_hz,
                          stream_rates_hz=rates, loiter_bank_rad=min(math.radians(20.0), ac.bank_limit_rad),
-                         stream_loss=StreamLoss.MODE_CHANGE, epoch_unix_s=TLOG_EPOCH_S)
+                         stream_loss=StreamLoss.MODE_CHANGE, epoch_unix_s=epoch_unix_s)
 
 
 def companion_config(ac, vehicle_address, sysid: int, rates, command_rate_hz: float = 20.0):
@@ -105,10 +126,11 @@ def companion_config(ac, vehicle_address, sysid: int, rates, command_rate_hz: fl
 _HEARTBEAT_ID = 0  # MAVLINK_MSG_ID_HEARTBEAT
 
 
-def attach_guided(c, v, now_s: float, rounds: int = 50, who: str = "aircraft") -> None:
+def attach_guided(c, v, now_s: float, rounds: int = 50, who: str = "aircraft", params: bool = False) -> None:
     """Zero-time handshake between a companion and its (stepped) vehicle: heartbeats
-    both ways, GUIDED accepted, first telemetry in, attitude stream on. Bounded by
-    ``rounds`` exchanges; raises ShoalError if the autopilot refuses GUIDED."""
+    both ways, (with ``params``) every parameter asked for, GUIDED accepted, first
+    telemetry in, attitude stream on. Bounded by ``rounds`` exchanges; raises ShoalError
+    if the autopilot refuses GUIDED."""
     from comms import ardupilot as ap
 
     for _ in range(rounds):
@@ -118,6 +140,8 @@ def attach_guided(c, v, now_s: float, rounds: int = 50, who: str = "aircraft") -
         c.pump()
         if c.view.heard:
             break
+    if params:
+        c.request_param_list()  # answered in the vehicle's next service, before GUIDED
     pending = c.set_mode(ap.PlaneMode.GUIDED)
     for _ in range(rounds):
         v.service(now_s)
@@ -129,6 +153,16 @@ def attach_guided(c, v, now_s: float, rounds: int = 50, who: str = "aircraft") -
         raise ShoalError(f"{who}: the autopilot did not accept GUIDED over MAVLink")
     c.set_bank(0.0)
     c.start_streaming()
+
+
+def _statustext_frame(src_system: int, src_component: int, text: str) -> bytes:
+    """A STATUSTEXT (INFO) frame from the companion's ids, for the .tlog only (not sent)."""
+    from pymavlink.dialects.v20 import ardupilotmega as M
+
+    from comms.mavlink_messages import StatusText
+
+    mav = M.MAVLink(None, srcSystem=src_system, srcComponent=src_component)
+    return bytes(StatusText(M.MAV_SEVERITY_INFO, text).to_wire().pack(mav))
 
 
 class MavlinkAdapter:
@@ -144,6 +178,8 @@ class MavlinkAdapter:
         n = self.fleet.n
         self._t = 0.0
         self._telemetry = telemetry_rates(options.telemetry_hz or min(50.0, 1.0 / sc.dt_s))
+        #: Unix time of simulated time 0 (the .tlogs' and SYSTEM_TIME's start)
+        self.start_unix_s = float(time.time() if options.start_unix_s is None else options.start_unix_s)
         self.vehicles: dict[int, object] = {}
         self.companions: dict[int, object] = {}
         self.tlogs: dict[int, object] = {}
@@ -179,18 +215,25 @@ class MavlinkAdapter:
         if sysid > 255:
             raise ShoalError(f"MAVLink system ids run to 255: aircraft {i} has none")
         airspeed = float(self.inner.airspeed_m_s[i])
-        v = Vehicle(vehicle_config(ac, sysid, airspeed, self._telemetry), fleet=self.fleet, index=i)
+        v = Vehicle(vehicle_config(ac, sysid, airspeed, self._telemetry, self.start_unix_s), fleet=self.fleet,
+                    index=i)
         v.on_attitude_target = lambda bank, now_s, i=i: self._applied(i, now_s)
         self.vehicles[i] = v
         rec = None
+        telemetry = self._telemetry
         if self._tlog_dir is not None:
+            cfg = companion_config(ac, v.address, sysid, telemetry)
             rec = TlogWriter(self._tlog_dir / f"aircraft_{i:03d}.tlog",
-                             lambda: int((TLOG_EPOCH_S + self._t) * 1e6))
+                             lambda: int(round((self.start_unix_s + self._t) * 1e6)),
+                             omit_heartbeats_of=cfg.own_system)
             self.tlogs[i] = rec
-        c = Companion(companion_config(ac, v.address, sysid, self._telemetry, self.options.command_rate_hz),
+            rec(_statustext_frame(cfg.own_system, cfg.own_component,
+                                  f"shoal {self.sc.name}: aircraft {i} sysid {sysid}"))
+            telemetry = telemetry + RECORDING_TELEMETRY_HZ
+        c = Companion(companion_config(ac, v.address, sysid, telemetry, self.options.command_rate_hz),
                       recorder=rec)
         self.companions[i] = c
-        attach_guided(c, v, self._t, self.options.handshake_rounds, f"aircraft {i}")
+        attach_guided(c, v, self._t, self.options.handshake_rounds, f"aircraft {i}", params=rec is not None)
 
     def _applied(self, i: int, now_s: float) -> None:
         lat = time.perf_counter() - self._decided_wall[i]
@@ -314,6 +357,7 @@ class MavlinkAdapter:
             out["cmd_latency_max_s"] = float(lat.max())
         if self.tlogs:
             out["tlogs"] = {int(i): str(t.path) for i, t in self.tlogs.items()}
+            out["tlog_start_unix_s"] = self.start_unix_s
         return out
 
     def close(self) -> None:
