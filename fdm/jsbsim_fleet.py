@@ -484,6 +484,18 @@ class JsbsimFleet:
         self._runs = [self._fdms[i].run for i in self._flying_idx]
         self._bank_setters = [self._controllers[i].bank_setter for i in self._flying_idx]
         self._getters = [g for i in self._flying_idx for g in self._reader_of[i]]
+        self._psi_getters = [self._fdms[i].get_property_manager().get_node("attitude/psi-rad").get_double_value
+                             for i in self._flying_idx]
+
+    def heading_rad(self) -> np.ndarray:
+        """(N,) airframe headings (JSBSim's yaw ``attitude/psi-rad``), ENU: counter-clockwise
+        from east, in (-pi, pi]; a parked aircraft's is its park course. Unlike the course
+        (from the ground velocity) it includes the sideslip and, in wind, the crab angle."""
+        out = self._park_course.astype(float, copy=True)
+        if self._flying_idx.size:
+            psi = np.fromiter(map(operator.call, self._psi_getters), float, len(self._psi_getters))
+            out[self._flying_idx] = np.pi / 2.0 - psi
+        return np.arctan2(np.sin(out), np.cos(out))
 
     def _read(self, prev_course=None, dt_s: float = 0.0, keep_turn=None) -> None:
         """Read the flying aircraft's properties into a new state (block, position, velocity).

@@ -21,7 +21,8 @@ import pyarrow as pa
 from guidance.gvf import unit
 from guidance.swarm import assumption_margin, stage_indicator
 from shoal import analysis
-from shoal.log import CONSTRAINT_ROW, CONSTRAINT_SCHEMA, TableWriter, constraint_rows, trajectory_schema
+from shoal.log import (CONSTRAINT_ROW, CONSTRAINT_SCHEMA, TableWriter, constraint_rows, inactive_nulls, tick_columns,
+                       trajectory_schema)
 from shoal.errors import ShoalError
 from shoal.outdir import write_json
 from shoal.fast_tick import FastTick
@@ -110,9 +111,10 @@ def run(sc: Scenario, out_dir: str | Path | None, *, progress: ProgressFn | None
         if out is not None:
             traj = _TrajectoryLog(out / "trajectory.parquet",
                                   trajectory_schema(fleet.fixed_wing, mavlink is not None, exchange is not None),
-                                  core.path, group_name)
+                                  core.path, group_name, sc.dt_s)
             if sc.constraint_log is not ConstraintLog.NONE:
-                cons = TableWriter(out / "constraints.parquet", CONSTRAINT_SCHEMA, derive=_CONSTRAINT_DERIVED)
+                cons = TableWriter(out / "constraints.parquet", CONSTRAINT_SCHEMA,
+                                   derive={**_CONSTRAINT_DERIVED, "t": tick_columns(sc.dt_s)["t"]})
         fast = (FastTick.build(core, fleet, traj, cons, sc.constraint_log is ConstraintLog.OVERTAKING, exchange)
                 if fast_tick and vertical is None else None)
         everyone = bool(active.all())  # every robot in the swarm (changes with launches only)
@@ -225,37 +227,43 @@ class _TrajectoryLog:
 
     Per tick the numeric columns go into the writer as one float64 block (robots x
     columns: the base ones, then the fleet's and the exchange's in schema order), x and y
-    as the positions; id and group repeat every tick and are filled in at flush, with the
-    path error and the block's columns. An append is three copies rather than twenty:
-    the tick's arrays are copied while they are still in the caches."""
+    as the positions, the airframe headings apart (``_heading``: the fleet's, which the
+    compiled fast tick does not compute); tick, id and group are filled in at flush, with
+    the path error and the block's columns, and the positions of robots not active made
+    null (shoal.log). An append is a few copies rather than twenty: the tick's arrays are
+    copied while they are still in the caches."""
 
-    _BASE = ("heading", "speed", "omega", "omega_ref", "u_safe", "active", "n_constraints")
+    _BASE = ("course", "speed", "omega", "omega_ref", "u_safe", "active", "n_constraints")
 
-    def __init__(self, path, schema, guide_path, group_name: np.ndarray) -> None:
+    def __init__(self, path, schema, guide_path, group_name: np.ndarray, dt_s: float) -> None:
         n = len(group_name)
         ids = np.arange(n, dtype=np.int32)
         derive = {"x": lambda c: c["_pos"][:, 0], "y": lambda c: c["_pos"][:, 1],
                   "path_error": lambda c: guide_path.phi(c["_pos"]),
+                  "heading": lambda c: c["_heading"],
                   "id": lambda c: np.tile(ids, len(c["t"]) // n),
-                  "group": lambda c: np.tile(group_name, len(c["t"]) // n)}
-        packed = [f for f in schema if f.name not in derive and f.name != "t"]
+                  "group": lambda c: np.tile(group_name, len(c["t"]) // n),
+                  **tick_columns(dt_s)}
+        packed = [f for f in schema if f.name not in derive]
         # the columns the fleet and the exchange give (extra_columns), in schema order
         self._extra = [f.name for f in packed if f.name not in self._BASE]
-        self._extra_set = set(self._extra)
+        self._extra_set = set(self._extra) | {"heading"}
         order = [*self._BASE, *self._extra]
         self.columns = tuple(order)  # the block's columns, in order
         for f in packed:
             derive[f.name] = _from_block("_f", order.index(f.name), f.type)
-        self.writer = TableWriter(path, schema, derive=derive)
+        # "active" is derived from the block before the masks are taken (dict order)
+        self.writer = TableWriter(path, schema, derive=derive, nulls=inactive_nulls())
 
     def append(self, t: float, st, dec: Decision, active: np.ndarray, extra: dict) -> None:
         if extra.keys() != self._extra_set:
             raise ValueError(f"trajectory.parquet: the tick gives the extra columns {sorted(extra)}, "
-                             f"the schema wants {sorted(self._extra)}")
+                             f"the schema wants {sorted(self._extra_set)}")
         vals = [st.course_rad, st.ground_speed_m_s, dec.omega, dec.omega_ref, dec.u_safe, active, dec.n_active]
         vals.extend(map(extra.__getitem__, self._extra))
         # the block first: the writer counts an append's rows from its first column
-        self.writer.append({"_f": np.array(vals, dtype=float).T, "_pos": st.pos_m, "t": t})
+        self.writer.append({"_f": np.array(vals, dtype=float).T, "_pos": st.pos_m, "_heading": extra["heading"],
+                            "t": t})
 
     def close(self) -> None:
         self.writer.close()

@@ -32,8 +32,8 @@ from shoal.log import CONSTRAINT_ROW, constraint_rows
 
 # the trajectory block's columns the kernel writes, in _TrajectoryLog's order (checked when
 # a FastTick is built: a schema change that moves them turns the fast tick off, not wrong)
-TRAJECTORY_BLOCK = ("heading", "speed", "omega", "omega_ref", "u_safe", "active", "n_constraints",
-                    "z", "airspeed", "bank", "bank_cmd", "lat", "lon")
+TRAJECTORY_BLOCK = ("course", "speed", "omega", "omega_ref", "u_safe", "active", "n_constraints",
+                    "z", "airspeed", "bank", "bank_cmd", "lat_deg", "lon_deg")
 _BANK_CMD = TRAJECTORY_BLOCK.index("bank_cmd")
 
 
@@ -122,7 +122,8 @@ class FastTick:
         self._neg_va = -np.ascontiguousarray(adapter.airspeed_m_s, dtype=float)  # as bank_for has it
         self._lim = adapter.bank_limit_rad
         # the writers' first appends fix their buffers' shapes: these say what they are
-        self._traj_like = {"_f": np.empty((1, len(TRAJECTORY_BLOCK))), "_pos": np.empty((1, 2)), "t": 0.0}
+        self._traj_like = {"_f": np.empty((1, len(TRAJECTORY_BLOCK))), "_pos": np.empty((1, 2)),
+                           "_heading": np.empty(1), "t": 0.0}
         self._cons_like = {"_rows": np.empty((1, len(CONSTRAINT_ROW))), "t": 0.0}
         self._none_f, self._none_1 = np.empty((0, 1)), np.empty(0)
         self.ticks = 0  # ticks taken through here (the run's summary reports it)
@@ -177,6 +178,9 @@ class FastTick:
         np.arctan(x, out=x)
         limit_bank(x, self._lim, tf, t_row)
         if traj is not None:
+            # the airframe headings: read from JSBSim here, not in the kernel (the buffers
+            # are taken again: a rebuild in with_fresh_list may have replaced them)
+            traj.reserve(n, self._traj_like)[0]["_heading"][t_row:t_row + n] = self.fleet.heading_rad()
             traj.commit(n)
         if cons is not None:
             cons.commit(written)

@@ -47,7 +47,7 @@ class UnicycleAdapter:
         return omega
 
     def extra_columns(self, state: FleetState, command: np.ndarray) -> dict[str, np.ndarray]:
-        return {}
+        return {"heading": state.course_rad}  # a unicycle points where it goes
 
     def close(self) -> None:
         self.fleet.close()
@@ -128,9 +128,9 @@ class JsbsimAdapter:
                              f"{exc}") from None
 
     def extra_columns(self, state: FleetState, command: np.ndarray) -> dict[str, np.ndarray]:
-        return {"z": state.alt_m, "airspeed": state.airspeed_m_s, "bank": state.bank_rad,
-                "bank_cmd": np.asarray(command, dtype=float), "lat": state.lat_deg,
-                "lon": state.lon_deg}
+        return {"heading": self.fleet.heading_rad(), "z": state.alt_m, "airspeed": state.airspeed_m_s,
+                "bank": state.bank_rad, "bank_cmd": np.asarray(command, dtype=float), "lat_deg": state.lat_deg,
+                "lon_deg": state.lon_deg}
 
     def close(self) -> None:
         self.fleet.close()

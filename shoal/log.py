@@ -6,13 +6,18 @@ that fails part-way keeps everything logged up to the failure. The file is writt
 a temporary name (created new, never through a link: :mod:`shoal.outdir`) and renamed to
 its own when closed, so the name only ever holds a complete, readable Parquet file.
 
-trajectory.parquet columns (DESIGN contract): t, id, group, x, y, heading, speed,
-omega, omega_ref, u_safe, path_error, active, plus n_constraints (active C3BF
-constraints of the robot); JSBSim runs add z, airspeed, bank, bank_cmd, lat, lon; MAVLink-in-the-loop runs add
-cmd_latency_s (wall-clock, guidance decision to autopilot receipt) and cmd_age_s; runs
-through the modelled neighbour exchange ([faults] / [stale]) add nbr_age_max (age of the
-oldest neighbour state the aircraft holds, s), nbr_lost (neighbours it holds as lost) and
-cooperating (false once the aircraft's autopilot has fallen back from GUIDED).
+trajectory.parquet columns (docs/log_format.md: every column with its unit and frame; the
+unit and a description are in each Parquet field's metadata, keys ``unit`` and
+``description``, from :data:`COLUMNS`): tick, t, id, group, x, y, course, heading, speed,
+omega, omega_ref, u_safe, path_error, active, n_constraints; JSBSim runs add z, airspeed,
+bank, bank_cmd, lat_deg, lon_deg; MAVLink-in-the-loop runs add cmd_latency_s (wall-clock,
+guidance decision to autopilot receipt) and cmd_age_s; runs through the modelled neighbour
+exchange ([faults] / [stale]) add nbr_age_max (age of the oldest neighbour state the
+aircraft holds, s), nbr_lost (neighbours it holds as lost) and cooperating (false once the
+aircraft's autopilot has fallen back from GUIDED). ``tick`` is the guidance step k and
+``t`` = k dt_s rounded to 1e-9 s (so ``t = 4.1`` matches exactly). A robot not in the swarm
+(``active`` false: parked aboard the mother ship, or a lost SITL host's) has null
+positions (x, y, z, lat_deg, lon_deg) and path_error.
 
 constraints.parquet: one row per logged directed pair (i considers j) with
 t, i, j, psi, h, lg_i, lg_j, dist, in_ni, active, guarded, stage (v_hat_j . E v_hat_i),
@@ -28,23 +33,97 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 from numba import njit
 
-TRAJECTORY_SCHEMA = pa.schema([
-    ("t", pa.float64()), ("id", pa.int32()), ("group", pa.string()),
-    ("x", pa.float64()), ("y", pa.float64()), ("heading", pa.float64()),
+#: unit and description of every logged column (the Parquet field metadata, keys b"unit"
+#: and b"description"; docs/log_format.md). Positions are ENU about the scenario's origin
+#: (x east, y north, z up); angles counter-clockwise from east (ENU), radians, unless named.
+COLUMNS: dict[str, tuple[str, str]] = {
+    "tick": ("1", "guidance step k (t = k dt_s)"),
+    "t": ("s", "simulated time k dt_s, rounded to 1e-9 s"),
+    "id": ("1", "robot id, 0..N-1"),
+    "group": ("1", "the robot's group name"),
+    "x": ("m", "position east of the origin (ENU); null while not active"),
+    "y": ("m", "position north of the origin (ENU); null while not active"),
+    "course": ("rad", "course over ground, atan2(v_north, v_east): counter-clockwise from east"),
+    "heading": ("rad", "airframe heading (yaw), counter-clockwise from east; the course for a unicycle"),
+    "speed": ("m/s", "ground speed"),
+    "omega": ("rad/s", "commanded turn rate, counter-clockwise positive"),
+    "omega_ref": ("rad/s", "the GVF's turn rate before the safety filter"),
+    "u_safe": ("rad/s", "the C3BF safety correction (omega - omega_ref)"),
+    "path_error": ("m", "GVF level-set value phi of the position (0 on the path); null while not active"),
+    "active": ("1", "in the swarm (false: parked aboard the mother ship, or a lost host's aircraft)"),
+    "n_constraints": ("1", "active C3BF constraints of the robot"),
+    "z": ("m", "height above the origin (up); null while not active"),
+    "airspeed": ("m/s", "true airspeed"),
+    "bank": ("rad", "bank (roll) angle, right wing down positive"),
+    "bank_cmd": ("rad", "commanded bank, right wing down positive"),
+    "lat_deg": ("deg", "WGS-84 latitude, north positive; null while not active"),
+    "lon_deg": ("deg", "WGS-84 longitude, east positive; null while not active"),
+    "cmd_latency_s": ("s", "wall-clock time from the guidance decision to the autopilot applying it"),
+    "cmd_age_s": ("s", "simulated age of the command the autopilot holds"),
+    "nbr_age_max": ("s", "age of the oldest neighbour state the robot holds"),
+    "nbr_lost": ("1", "neighbours the robot holds as lost"),
+    "cooperating": ("1", "false once the aircraft's autopilot has left GUIDED"),
+    # constraints.parquet
+    "i": ("1", "robot that considers the constraint"),
+    "j": ("1", "its neighbour"),
+    "psi": ("rad/s", "C3BF constraint value (< 0: active)"),
+    "h": ("m", "C3BF barrier value"),
+    "lg_i": ("m/s", "Lie derivative term of robot i"),
+    "lg_j": ("m/s", "Lie derivative term of robot j"),
+    "dist": ("m", "distance between i and j"),
+    "in_ni": ("1", "j is in i's overtaking set N_i"),
+    "guarded": ("1", "the constraint's guard applied"),
+    "stage": ("1", "v_hat_j . E v_hat_i"),
+    "assumption": ("1", "p_hat_ij . E v_hat_i"),
+}
+
+#: trajectory columns written as null on rows whose robot is not active (parked, lost)
+NULL_WHEN_INACTIVE = ("x", "y", "path_error", "z", "lat_deg", "lon_deg")
+
+
+def _field(name: str, typ: pa.DataType) -> pa.Field:
+    unit, desc = COLUMNS[name]
+    return pa.field(name, typ, metadata={b"unit": unit.encode(), b"description": desc.encode()})
+
+
+def _schema(fields) -> pa.Schema:
+    return pa.schema([_field(n, t) for n, t in fields])
+
+
+TRAJECTORY_SCHEMA = _schema([
+    ("tick", pa.int64()), ("t", pa.float64()), ("id", pa.int32()), ("group", pa.string()),
+    ("x", pa.float64()), ("y", pa.float64()), ("course", pa.float64()), ("heading", pa.float64()),
     ("speed", pa.float64()), ("omega", pa.float64()), ("omega_ref", pa.float64()),
     ("u_safe", pa.float64()), ("path_error", pa.float64()), ("active", pa.bool_()),
     ("n_constraints", pa.int32()),
 ])
 
 FIXED_WING_FIELDS = [("z", pa.float64()), ("airspeed", pa.float64()), ("bank", pa.float64()),
-                     ("bank_cmd", pa.float64()), ("lat", pa.float64()), ("lon", pa.float64())]
+                     ("bank_cmd", pa.float64()), ("lat_deg", pa.float64()), ("lon_deg", pa.float64())]
 
-CONSTRAINT_SCHEMA = pa.schema([
+CONSTRAINT_SCHEMA = _schema([
     ("t", pa.float64()), ("i", pa.int32()), ("j", pa.int32()), ("psi", pa.float64()),
     ("h", pa.float64()), ("lg_i", pa.float64()), ("lg_j", pa.float64()), ("dist", pa.float64()),
     ("in_ni", pa.bool_()), ("active", pa.bool_()), ("guarded", pa.bool_()),
     ("stage", pa.float64()), ("assumption", pa.float64()),
 ])
+
+#: the resolution ``t`` is rounded to (s): k dt_s in floating point is 4.1000000000000005 at
+#: k = 41, dt_s = 0.1; rounded, it is the double nearest 4.1, so ``WHERE t = 4.1`` finds it
+T_RESOLUTION_S = 1e-9
+
+
+def tick_columns(dt_s: float) -> dict:
+    """``derive`` entries for the ``tick`` and ``t`` columns from the appended times ``t``
+    (k dt_s): tick = round(t / dt_s), t rounded to :data:`T_RESOLUTION_S`."""
+    dt = float(dt_s)
+    return {"tick": lambda c: np.rint(np.asarray(c["t"], dtype=float) / dt).astype(np.int64),
+            "t": lambda c: np.round(np.asarray(c["t"], dtype=float), 9)}
+
+
+def inactive_nulls() -> dict:
+    """``nulls`` entries: the position columns and path_error are null where ``active`` is false."""
+    return {name: (lambda c: ~np.asarray(c["active"], dtype=bool)) for name in NULL_WHEN_INACTIVE}
 
 
 # the columns of the block constraint_rows returns (one float64 block: a single array to
@@ -94,7 +173,7 @@ def trajectory_schema(fixed_wing: bool, mavlink: bool = False, exchange: bool = 
     extra = ((FIXED_WING_FIELDS if fixed_wing else []) + (MAVLINK_FIELDS if mavlink else [])
              + (EXCHANGE_FIELDS if exchange else []))
     for name, typ in extra:
-        schema = schema.append(pa.field(name, typ))
+        schema = schema.append(_field(name, typ))
     return schema
 
 
@@ -111,14 +190,18 @@ class TableWriter:
     Every append copies its columns into per-column buffers at once, while the arrays are
     fresh in the caches: gathering a few hundred small arrays per column at flush time
     instead costs a cache miss per array and dominated the cost of a small run's log.
-    Every append must give the keys of the first one."""
+    Every append must give the keys of the first one. ``nulls`` maps column names to
+    functions of the flushed columns giving a boolean mask of the rows written as null
+    there (the positions of parked robots, :func:`inactive_nulls`); a column of ``nulls``
+    missing from the schema is left alone."""
 
     def __init__(self, path: str | Path, schema: pa.Schema, flush_rows: int = 200_000,
-                 derive: dict | None = None) -> None:
+                 derive: dict | None = None, nulls: dict | None = None) -> None:
         self.path = Path(path)
         self.schema = schema
         self.flush_rows = int(flush_rows)
         self.derive = dict(derive or {})
+        self.nulls = {k: v for k, v in (nulls or {}).items() if k in schema.names}
         unknown = set(self.derive) - set(schema.names)
         if unknown:
             raise ValueError(f"{self.path.name}: derived columns {sorted(unknown)} are not in the schema")
@@ -208,8 +291,9 @@ class TableWriter:
         cols = {name: buf[:self._fill] for name, buf in self._cols.items()}
         for name, fn in self.derive.items():
             cols[name] = fn(cols)
-        self._writer.write_table(pa.table({f.name: pa.array(cols[f.name], type=f.type) for f in self.schema},
-                                          schema=self.schema))
+        masks = {name: np.asarray(fn(cols), dtype=bool) for name, fn in self.nulls.items()}
+        self._writer.write_table(pa.table({f.name: pa.array(cols[f.name], type=f.type, mask=masks.get(f.name))
+                                           for f in self.schema}, schema=self.schema))
         # the buffers are reused: write_table has written them out (a string column's
         # buffer holds references only, released with the next rows)
         self.rows += self._fill

@@ -317,7 +317,7 @@ def run_sitl(sc: Scenario, out_dir: str | Path, *, hosts: int = 2, tick_timeout_
     """
     from comms.lockstep import LockstepCoordinator, LockstepError
     from shoal import analysis
-    from shoal.log import TableWriter, trajectory_schema
+    from shoal.log import TableWriter, inactive_nulls, trajectory_schema
     from shoal.swarm import SwarmSpec, initial_states
 
     if sc.aircraft is not None and sc.aircraft.vertical is not None:
@@ -510,7 +510,8 @@ def run_sitl(sc: Scenario, out_dir: str | Path, *, hosts: int = 2, tick_timeout_
         raise ShoalError("no SITL host wrote a log")
     cols = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
     order = np.lexsort((cols["id"], cols["t"]))
-    with TableWriter(out / "trajectory.parquet", trajectory_schema(True, exchange=sc.exchange)) as w:
+    with TableWriter(out / "trajectory.parquet", trajectory_schema(True, exchange=sc.exchange),
+                     nulls=inactive_nulls()) as w:
         w.append({k: v[order] for k, v in cols.items()})
     flight_s = (t_end - t_start) if t_start is not None and t_end is not None else math.nan
     summary = {"scenario": sc.name, "source": sc.source, "mode": "sitl", "backend": sc.backend.value,
@@ -571,6 +572,15 @@ def _merge_stats(paths, wall_s: float, exchange: str, cell_m) -> dict:
 
 
 # ---------------------------------------------------------------------- host logs
+
+def _airframe_heading(a, own: OwnState) -> float:
+    """The trajectory's ``heading`` of one aircraft: its ATTITUDE yaw (NED, clockwise from
+    north) as ENU, counter-clockwise from east; the course while parked or before any ATTITUDE."""
+    h = a.companion.view.heading_ned_rad if not a.parked and a.companion is not None else math.nan
+    if not math.isfinite(h):
+        return float(own.course)
+    return math.atan2(math.cos(h), math.sin(h))  # pi/2 - h, wrapped to (-pi, pi]
+
 
 class _StreamLog:
     """A host's log as an Arrow IPC stream, one record batch per tick, flushed at once:
@@ -998,9 +1008,12 @@ def host_main(spec: dict) -> int:
             prof["decide_s"] += t2 - t1
             m = len(acs)
             col = lambda f: np.array([f(r) for r in rows], dtype=float)  # noqa: E731
-            writer.append({"t": np.full(m, t_s), "id": np.array(ids, dtype=np.int32),
+            writer.append({"tick": np.full(m, k, dtype=np.int64), "t": np.full(m, round(k * dt, 9)),
+                           "id": np.array(ids, dtype=np.int32),
                            "group": group_name[ids], "x": col(lambda r: r[0].x), "y": col(lambda r: r[0].y),
-                           "heading": col(lambda r: r[0].course), "speed": col(lambda r: r[0].speed),
+                           "course": col(lambda r: r[0].course),
+                           "heading": np.array([_airframe_heading(a, o) for a, o in zip(acs, own)]),
+                           "speed": col(lambda r: r[0].speed),
                            "omega": col(lambda r: r[1].omega), "omega_ref": col(lambda r: r[1].omega_ref),
                            "u_safe": col(lambda r: r[1].u_safe),
                            "path_error": np.array([float(a.core.path.phi(np.array([[o.x, o.y]]))[0])
@@ -1009,7 +1022,7 @@ def host_main(spec: dict) -> int:
                            "n_constraints": np.array([r[1].n_constraints for r in rows], dtype=np.int32),
                            "z": col(lambda r: r[0].z), "airspeed": col(lambda r: r[0].airspeed),
                            "bank": col(lambda r: r[0].bank), "bank_cmd": col(lambda r: r[2]),
-                           "lat": col(lambda r: r[0].lat), "lon": col(lambda r: r[0].lon)}
+                           "lat_deg": col(lambda r: r[0].lat), "lon_deg": col(lambda r: r[0].lon)}
                           | ({} if exch is None else {
                               "nbr_age_max": exch.max_age(t_s),
                               "nbr_lost": np.array([int(np.sum(pairs.lost[pairs.i == a.aid])) for a in acs],

@@ -18,9 +18,10 @@ from fdm.geo import GeoOrigin, geodetic_to_enu
 from shoal import cli, scenario
 
 SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios"
-DESIGN_COLUMNS = {"t", "id", "group", "x", "y", "heading", "speed", "omega", "omega_ref", "u_safe",
-                  "path_error", "active"}
-JSBSIM_COLUMNS = {"z", "airspeed", "bank", "bank_cmd", "lat", "lon"}
+DESIGN_COLUMNS = {"tick", "t", "id", "group", "x", "y", "course", "heading", "speed", "omega", "omega_ref",
+                  "u_safe", "path_error", "active"}
+JSBSIM_COLUMNS = {"z", "airspeed", "bank", "bank_cmd", "lat_deg", "lon_deg"}
+POSITIONS = {"x", "y", "z", "lat_deg", "lon_deg", "path_error"}  # null on parked (not active) rows
 
 pytestmark = pytest.mark.slow
 
@@ -59,8 +60,11 @@ def _pairs(n):
 
 def test_log_carries_the_design_and_jsbsim_columns(flown):
     assert DESIGN_COLUMNS | JSBSIM_COLUMNS <= set(flown.columns)
-    for k in JSBSIM_COLUMNS | {"x", "y", "heading", "speed", "omega"}:
-        assert np.all(np.isfinite(flown[k])), k
+    active = flown["active"].astype(bool)
+    for k in JSBSIM_COLUMNS | {"x", "y", "course", "heading", "speed", "omega"}:
+        assert np.all(np.isfinite(flown[k][active])), k
+        if k in POSITIONS:
+            assert np.all(np.isnan(flown[k][~active])), k
     assert flown.sc.n == 50 and flown["x"].shape[1] == 50
     assert np.allclose(np.diff(flown.t), flown.sc.dt_s * flown.sc.log_every)
 
@@ -131,23 +135,24 @@ def test_constant_airspeed_and_common_altitude(flown):
 def test_lat_lon_are_the_enu_position(flown):
     ac = flown.sc.aircraft
     origin = GeoOrigin(ac.origin_lat_deg, ac.origin_lon_deg, ac.origin_h_m)
-    e, n, u = geodetic_to_enu(flown["lat"], flown["lon"], flown["z"] + ac.origin_h_m, origin)
-    assert np.abs(e - flown["x"]).max() < 0.01
-    assert np.abs(n - flown["y"]).max() < 0.01
-    assert 45.0 < flown["lat"].min() and flown["lat"].max() < 49.0  # a few hundred m around 47 N
+    a = flown["active"].astype(bool)
+    e, n, u = geodetic_to_enu(flown["lat_deg"][a], flown["lon_deg"][a], flown["z"][a] + ac.origin_h_m, origin)
+    assert np.abs(e - flown["x"][a]).max() < 0.01
+    assert np.abs(n - flown["y"][a]).max() < 0.01
+    assert 45.0 < flown["lat_deg"][a].min() and flown["lat_deg"][a].max() < 49.0  # a few hundred m around 47 N
 
 
-def test_heading_is_the_ground_track_and_bank_sign_turns_right(flown):
-    """heading = course over ground (ENU, counter-clockwise from east); a right bank
+def test_course_is_the_ground_track_and_bank_sign_turns_right(flown):
+    """course = course over ground (ENU, counter-clockwise from east); a right bank
     (positive) turns the aircraft clockwise (course decreasing)."""
     active = flown["active"].astype(bool)
     both = active[:-1] & active[1:]
     dx, dy = np.diff(flown["x"], axis=0), np.diff(flown["y"], axis=0)
     track = np.arctan2(dy, dx)
-    mid = flown["heading"][:-1] + 0.5 * np.angle(np.exp(1j * np.diff(flown["heading"], axis=0)))
+    mid = flown["course"][:-1] + 0.5 * np.angle(np.exp(1j * np.diff(flown["course"], axis=0)))
     err = np.angle(np.exp(1j * (track - mid)))[both]
     assert np.abs(err).max() < math.radians(2.0)
-    rate = np.angle(np.exp(1j * np.diff(flown["heading"], axis=0))) / np.diff(flown.t)[:, None]
+    rate = np.angle(np.exp(1j * np.diff(flown["course"], axis=0))) / np.diff(flown.t)[:, None]
     bank = flown["bank"][:-1]
     steady = both & (np.abs(bank) > math.radians(10.0)) & (np.abs(np.diff(flown["bank"], axis=0)) < 0.01)
     assert steady.sum() > 100
