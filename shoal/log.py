@@ -71,8 +71,8 @@ COLUMNS: dict[str, tuple[str, str]] = {
     "lg_i": ("m/s", "Lie derivative term of robot i"),
     "lg_j": ("m/s", "Lie derivative term of robot j"),
     "dist": ("m", "distance between i and j"),
-    "in_ni": ("1", "j is in i's overtaking set N_i"),
-    "guarded": ("1", "the constraint's guard applied"),
+    "in_ni": ("1", "sigma_i Lg h^i > 0: j is in i's overtaking set N_i"),
+    "guarded": ("1", "in N_i with Psi < 0 but |Lg h^i| below the guard, hence ignored"),
     "stage": ("1", "v_hat_j . E v_hat_i"),
     "assumption": ("1", "p_hat_ij . E v_hat_i"),
 }
@@ -81,13 +81,18 @@ COLUMNS: dict[str, tuple[str, str]] = {
 NULL_WHEN_INACTIVE = ("x", "y", "path_error", "z", "lat_deg", "lon_deg")
 
 
-def _field(name: str, typ: pa.DataType) -> pa.Field:
-    unit, desc = COLUMNS[name]
+#: constraints.parquet's own meaning of a name the trajectory uses too
+CONSTRAINT_COLUMNS = {"t": ("s", "simulated time, rounded to 1e-9 s"),
+                      "active": ("1", "in N_i, Psi < 0 and not guarded: enforced by the safety filter")}
+
+
+def _field(name: str, typ: pa.DataType, own: dict | None = None) -> pa.Field:
+    unit, desc = (own or {}).get(name) or COLUMNS[name]
     return pa.field(name, typ, metadata={b"unit": unit.encode(), b"description": desc.encode()})
 
 
-def _schema(fields) -> pa.Schema:
-    return pa.schema([_field(n, t) for n, t in fields])
+def _schema(fields, own: dict | None = None) -> pa.Schema:
+    return pa.schema([_field(n, t, own) for n, t in fields])
 
 
 TRAJECTORY_SCHEMA = _schema([
@@ -106,7 +111,7 @@ CONSTRAINT_SCHEMA = _schema([
     ("h", pa.float64()), ("lg_i", pa.float64()), ("lg_j", pa.float64()), ("dist", pa.float64()),
     ("in_ni", pa.bool_()), ("active", pa.bool_()), ("guarded", pa.bool_()),
     ("stage", pa.float64()), ("assumption", pa.float64()),
-])
+], CONSTRAINT_COLUMNS)
 
 #: the resolution ``t`` is rounded to (s): k dt_s in floating point is 4.1000000000000005 at
 #: k = 41, dt_s = 0.1; rounded, it is the double nearest 4.1, so ``WHERE t = 4.1`` finds it
