@@ -87,7 +87,7 @@ def telemetry_rates(tel: float) -> tuple[tuple[int, float], ...]:
             (M.MAVLINK_MSG_ID_VFR_HUD, min(tel, 10.0)), (M.MAVLINK_MSG_ID_HEARTBEAT, 1.0))
 
 
-def vehicle_config(ac, sysid: int, airspeed_m_s: float, rates, epoch_unix_s: float):
+def vehicle_config(ac, sysid: int, airspeed_m_s: float, rates, epoch_unix_s: float | None = None):
     """The simulated autopilot of one aircraft of a scenario's ``[aircraft]`` section.
 
     Its stream loss is :attr:`aircraft.vehicle.StreamLoss.MODE_CHANGE` (LOITER, reported as
@@ -99,8 +99,9 @@ def vehicle_config(ac, sysid: int, airspeed_m_s: float, rates, epoch_unix_s: flo
     docs/dropout.md). ArduPlane's behaviour would instead fly it back, unannounced, to its
     guided point -- where GUIDED was entered, at launch -- across the swarm, with nothing
     for the swarm to see. Runs without a cut never reach the timeout, so for them the
-    choice changes nothing. Its SYSTEM_TIME epoch is ``epoch_unix_s``, the run's start
-    (:attr:`MavlinkOptions.start_unix_s`), the .tlogs' time base too.
+    choice changes nothing. Its SYSTEM_TIME epoch is ``epoch_unix_s``: in a batch run the
+    run's start (:attr:`MavlinkOptions.start_unix_s`), the .tlogs' time base too; None =
+    the wall clock when the vehicle is made (the SITL hosts, which do not stream SYSTEM_TIME).
     """
     from aircraft.vehicle import StreamLoss, VehicleConfig
 
