@@ -49,8 +49,8 @@ def test_exchange_without_faults_is_the_perfect_comms_run(tmp_path):
     a = batch.run(build("mother_ship.toml", 12.0), tmp_path / "a")
     b = batch.run(build("mother_ship.toml", 12.0, stale={}), tmp_path / "b")
     ga, gb = load_grid(tmp_path / "a" / "trajectory.parquet"), load_grid(tmp_path / "b" / "trajectory.parquet")
-    for col in ("x", "y", "heading", "omega", "u_safe", "active"):
-        assert np.array_equal(ga[col], gb[col]), col
+    for col in ("x", "y", "course", "heading", "omega", "u_safe", "active"):
+        assert np.array_equal(ga[col], gb[col], equal_nan=col in ("x", "y")), col  # parked: null (NaN)
     assert b.summary["exchange"]["loss_rate"] == 0.0
     assert np.all(gb["nbr_age_max"] == 0.0)
 

@@ -173,13 +173,9 @@ def test_mother_ship_launches_in_sitl_as_in_batch(mother_ship):
         np.fill_diagonal(dd, np.inf)
         assert dd.min() > r
     assert s["separation_violations"] == 0
-    # parked aircraft ride the ship: logged at its position, inactive
-    init = sc.groups[0].init
-    ship = np.array(init.ship_position) + init.ship_speed * g.t[:, None] * np.array(
-        [np.cos(init.ship_heading_rad), np.sin(init.ship_heading_rad)])
+    # parked aircraft ride the ship: inactive, logged without a position (null: docs/log_format.md)
     waiting = ~act
-    assert np.allclose(x[waiting], np.broadcast_to(ship[:, :1], x.shape)[waiting], atol=0.05)
-    assert np.allclose(y[waiting], np.broadcast_to(ship[:, 1:], y.shape)[waiting], atol=0.05)
+    assert waiting.any() and np.isnan(x[waiting]).all() and np.isnan(y[waiting]).all()
     diff = np.where(act, np.hypot(x - gd["x"], y - gd["y"]), 0.0)
     assert diff.max() < MS_TOLERANCE_M
 
