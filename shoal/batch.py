@@ -253,7 +253,8 @@ class _TrajectoryLog:
         for f in packed:
             derive[f.name] = _from_block("_f", order.index(f.name), f.type)
         # "active" is derived from the block before the masks are taken (dict order)
-        self.writer = TableWriter(path, schema, derive=derive, nulls=inactive_nulls())
+        self.writer = TableWriter(path, schema, derive=derive)
+        self.writer.set_nulls(inactive_nulls())
 
     def append(self, t: float, st, dec: Decision, active: np.ndarray, extra: dict) -> None:
         if extra.keys() != self._extra_set:

@@ -206,7 +206,8 @@ class TableWriter:
         self.schema = schema
         self.flush_rows = int(flush_rows)
         self.derive = dict(derive or {})
-        self.nulls = {k: v for k, v in (nulls or {}).items() if k in schema.names}
+        self.nulls: dict = {}
+        self.set_nulls(nulls or {})
         unknown = set(self.derive) - set(schema.names)
         if unknown:
             raise ValueError(f"{self.path.name}: derived columns {sorted(unknown)} are not in the schema")
@@ -228,6 +229,10 @@ class TableWriter:
             self._file.close()
             self._tmp.unlink(missing_ok=True)
             raise
+
+    def set_nulls(self, nulls: dict) -> None:
+        """Set the ``nulls`` rule (see the class docstring) for the rows flushed from now on."""
+        self.nulls = {k: v for k, v in nulls.items() if k in self.schema.names}
 
     def append(self, columns: dict) -> None:
         n = _rows(columns)

@@ -278,9 +278,9 @@ def test_shoal_run_in_wind_and_turbulence(tmp_path):
     assert cli.main(["run", str(_write(tmp_path, text)), "--out", str(out), "--quiet"]) == 0
     import pyarrow.parquet as pq
     t = pq.read_table(out / "trajectory.parquet").to_pydict()
-    for k in ("z", "airspeed", "bank", "bank_cmd", "lat", "lon"):
+    for k in ("z", "airspeed", "bank", "bank_cmd", "lat_deg", "lon_deg"):
         assert k in t
-    gs, va, hd = (np.array(t[k]) for k in ("speed", "airspeed", "heading"))
+    gs, va, hd = (np.array(t[k]) for k in ("speed", "airspeed", "course"))
     # ground speed ~ airspeed + the wind's component along the track (a few m/s either way)
     assert np.abs(gs - va).max() > 3.0
     assert np.abs(gs - (va + 5.0 * np.cos(hd))).max() < 2.5
