@@ -182,6 +182,47 @@ def trajectory_schema(fixed_wing: bool, mavlink: bool = False, exchange: bool = 
     return schema
 
 
+_NUMPY_TYPE = {pa.int8(): np.int8, pa.int16(): np.int16, pa.int32(): np.int32, pa.int64(): np.int64,
+               pa.uint8(): np.uint8, pa.uint16(): np.uint16, pa.uint32(): np.uint32, pa.uint64(): np.uint64,
+               pa.float32(): np.float32, pa.float64(): np.float64}
+
+
+def arrow_array(name: str, values, typ: pa.DataType, mask=None) -> pa.Array:
+    """``values`` (one column's buffer) as an Arrow array of ``typ``, null where ``mask``
+    is True: equal to ``pa.array(values, type=typ, mask=mask)``, built from the buffers
+    here because ``pa.array`` imports pandas whenever it is installed (about 0.4 s of every
+    run, benchmarks/bench_cli.py). Integers are range-checked as ``pa.array`` would;
+    strings, booleans and numbers are the only types the logs use."""
+    values = np.asarray(values)
+    n = len(values)
+    validity, nulls = None, 0
+    if mask is not None:
+        mask = np.asarray(mask, dtype=bool)
+        nulls = int(mask.sum())
+        if nulls:
+            validity = pa.py_buffer(np.packbits(~mask, bitorder="little"))
+    if pa.types.is_boolean(typ):
+        data = pa.py_buffer(np.packbits(values.astype(bool), bitorder="little"))
+        return pa.Array.from_buffers(typ, n, [validity, data], null_count=nulls)
+    if pa.types.is_string(typ):
+        encoded = [str(v).encode("utf-8") for v in values]
+        offsets = np.zeros(n + 1, dtype=np.int32)
+        np.cumsum([len(e) for e in encoded], out=offsets[1:])
+        return pa.Array.from_buffers(typ, n, [validity, pa.py_buffer(offsets), pa.py_buffer(b"".join(encoded))],
+                                     null_count=nulls)
+    dtype = _NUMPY_TYPE.get(typ)
+    if dtype is None:
+        raise TypeError(f"column {name}: no log column has the type {typ}")
+    if np.issubdtype(dtype, np.integer) and n:
+        live = values[~mask] if nulls else values
+        info = np.iinfo(dtype)
+        if live.size and (live.min() < info.min or live.max() > info.max):
+            raise pa.ArrowInvalid(f"column {name}: values outside {typ}'s range "
+                                  f"({live.min()} .. {live.max()})")
+    data = np.ascontiguousarray(values, dtype=dtype)
+    return pa.Array.from_buffers(typ, n, [validity, pa.py_buffer(data)], null_count=nulls)
+
+
 class TableWriter:
     """Append column dicts of equal-length arrays; flushed to Parquet in row groups.
 
@@ -302,7 +343,7 @@ class TableWriter:
         for name, fn in self.derive.items():
             cols[name] = fn(cols)
         masks = {name: np.asarray(fn(cols), dtype=bool) for name, fn in self.nulls.items()}
-        self._writer.write_table(pa.table({f.name: pa.array(cols[f.name], type=f.type, mask=masks.get(f.name))
+        self._writer.write_table(pa.table({f.name: arrow_array(f.name, cols[f.name], f.type, masks.get(f.name))
                                            for f in self.schema}, schema=self.schema))
         # the buffers are reused: write_table has written them out (a string column's
         # buffer holds references only, released with the next rows)

@@ -83,3 +83,51 @@ def test_reserve_and_commit_for_callers_that_fill_the_buffers(tmp_path):
     got = pq.read_table(tmp_path / "r.parquet")
     np.testing.assert_array_equal(got.column("v").to_numpy(), [1.0, 2.0, 4.0, 5.0, 6.0, 7.0])
     np.testing.assert_array_equal(got.column("t").to_numpy(), [0.5, 0.5, 1.0, 1.0, 1.0, 1.0])
+
+
+@pytest.mark.parametrize("typ", [pa.float64(), pa.int32(), pa.int64(), pa.bool_(), pa.string()])
+@pytest.mark.parametrize("n", [0, 1, 7, 8, 9, 1000])
+def test_columns_built_from_buffers_equal_pyarrows_own(typ, n):
+    """arrow_array (which spares every run pandas' import) equals pa.array, nulls included."""
+    from shoal.log import arrow_array
+
+    rng = np.random.default_rng(n)
+    for mask in (None, rng.random(n) < 0.3, np.ones(n, bool)):
+        if pa.types.is_string(typ):
+            v = np.array([str(rng.choice(["a", "mother", "bé", ""])) for _ in range(n)], dtype=object)
+        elif pa.types.is_boolean(typ):
+            v = rng.random(n) < 0.5
+        elif pa.types.is_floating(typ):
+            v = np.where(rng.random(n) < 0.1, np.nan, rng.normal(size=n))
+        else:
+            v = rng.integers(-2**31, 2**31, n)
+        got = arrow_array("c", v, typ, mask)
+        got.validate(full=True)
+        want = pa.array(v, type=typ, mask=mask)
+
+        def cells(a):  # NaN is a value, not a null, and equal to itself here
+            return ["nan" if isinstance(x, float) and x != x else x for x in a.to_pylist()]
+
+        assert got.type == want.type and got.null_count == want.null_count and cells(got) == cells(want)
+
+
+def test_writing_a_log_does_not_import_pandas(tmp_path):
+    import subprocess
+    import sys
+
+    code = ("import sys, numpy as np\n"
+            "from tests.test_log import SCHEMA\n"
+            "from shoal.log import TableWriter\n"
+            "w = TableWriter(sys.argv[1], SCHEMA, derive={'norm': lambda c: c['v']})\n"
+            "w.append({'t': 0.0, 'id': np.arange(3), 'name': np.array(['a', 'b', 'c'], dtype=object),"
+            " 'v': np.zeros(3), 'ok': np.ones(3, bool)})\n"
+            "w.close()\n"
+            "print('pandas' in sys.modules)\n")
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parent.parent
+    out = subprocess.run([sys.executable, "-c", code, str(tmp_path / "x.parquet")], cwd=root, text=True,
+                         capture_output=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "False"
+    assert pq.read_table(tmp_path / "x.parquet").num_rows == 3
