@@ -385,5 +385,36 @@ def _rows(columns: dict) -> int:
 
 def read_table(path: str | Path) -> dict[str, np.ndarray]:
     """Read a Parquet log into a dict of numpy arrays (strings as object arrays)."""
-    t = pq.read_table(path)
-    return {name: t.column(name).to_numpy(zero_copy_only=False) for name in t.column_names}
+    t = pq.ParquetFile(path).read()  # not pq.read_table: its dataset layer imports pandas when installed
+    return {name: numpy_column(t.column(name)) for name in t.column_names}
+
+
+def numpy_column(col: pa.ChunkedArray) -> np.ndarray:
+    """One column as numpy, equal to ``col.to_numpy(zero_copy_only=False)`` (nulls as NaN
+    in float columns, integers with nulls as float, strings and booleans with nulls as
+    objects), read from the Arrow buffers because ``to_numpy`` imports pandas whenever it
+    is installed (:func:`arrow_array`)."""
+    typ, parts = col.type, []
+    for ch in col.chunks:
+        n, off = len(ch), ch.offset
+        nulls = ch.null_count
+        if pa.types.is_string(typ) or (nulls and pa.types.is_boolean(typ)):
+            parts.append(np.array(ch.to_pylist(), dtype=object))
+            continue
+        data = ch.buffers()[1]
+        if pa.types.is_boolean(typ):
+            bits = np.unpackbits(np.frombuffer(data, dtype=np.uint8), bitorder="little")
+            parts.append(bits[off:off + n].astype(bool))
+            continue
+        dtype = _NUMPY_TYPE.get(typ)
+        if dtype is None:
+            raise TypeError(f"no log column has the type {typ}")
+        a = np.frombuffer(data, dtype=dtype, count=off + n)[off:].copy()
+        if nulls:
+            valid = np.unpackbits(np.frombuffer(ch.buffers()[0], dtype=np.uint8), bitorder="little")
+            a = a.astype(np.float64)
+            a[~valid[off:off + n].astype(bool)] = np.nan
+        parts.append(a)
+    if not parts:
+        return np.array([], dtype=object if pa.types.is_string(typ) else _NUMPY_TYPE.get(typ, bool))
+    return parts[0] if len(parts) == 1 else np.concatenate(parts)

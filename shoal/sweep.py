@@ -482,7 +482,7 @@ def trajectory_effort(traj_path: str | Path) -> dict[str, float]:
     import numpy as np
     import pyarrow.parquet as pq
 
-    t = pq.read_table(traj_path, columns=["active", "u_safe", "omega"])
+    t = pq.ParquetFile(traj_path).read(columns=["active", "u_safe", "omega"])
     act = t.column("active").to_numpy(zero_copy_only=False).astype(bool)
     if not act.any():
         return {"mean_abs_u_safe": 0.0, "mean_omega_sq": 0.0}

@@ -111,7 +111,7 @@ def test_columns_built_from_buffers_equal_pyarrows_own(typ, n):
         assert got.type == want.type and got.null_count == want.null_count and cells(got) == cells(want)
 
 
-def test_writing_a_log_does_not_import_pandas(tmp_path):
+def test_writing_and_reading_a_log_does_not_import_pandas(tmp_path):
     import subprocess
     import sys
 
@@ -122,6 +122,8 @@ def test_writing_a_log_does_not_import_pandas(tmp_path):
             "w.append({'t': 0.0, 'id': np.arange(3), 'name': np.array(['a', 'b', 'c'], dtype=object),"
             " 'v': np.zeros(3), 'ok': np.ones(3, bool)})\n"
             "w.close()\n"
+            "from shoal.log import read_table\n"
+            "assert list(read_table(sys.argv[1])['name']) == ['a', 'b', 'c']\n"
             "print('pandas' in sys.modules)\n")
     from pathlib import Path
 
@@ -131,3 +133,28 @@ def test_writing_a_log_does_not_import_pandas(tmp_path):
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "False"
     assert pq.read_table(tmp_path / "x.parquet").num_rows == 3
+
+
+def test_columns_read_from_buffers_equal_pyarrows_to_numpy():
+    """read_table's numpy_column equals to_numpy over several chunks, with
+    nulls in float, integer, boolean and string columns and sliced chunks."""
+    from shoal.log import numpy_column
+
+    rng = np.random.default_rng(3)
+    chunks = []
+    for n in (5, 17, 64):
+        m = rng.random(n) < 0.3
+        chunks.append(pa.table({
+            "f": pa.array(rng.normal(size=n), mask=m), "i": pa.array(rng.integers(0, 9, n), type=pa.int32(), mask=m),
+            "i_full": pa.array(rng.integers(0, 9, n)), "b": pa.array(rng.random(n) < 0.5),
+            "b_null": pa.array(rng.random(n) < 0.5, mask=m), "s": pa.array([f"g{k}" for k in range(n)], mask=m)}))
+    t = pa.concat_tables(chunks)
+    assert t.column("f").num_chunks == 3
+    for name in t.column_names:
+        for col in (t.column(name), t.column(name).slice(4, 60)):
+            got, want = numpy_column(col), col.to_numpy(zero_copy_only=False)
+            assert got.dtype == want.dtype and got.shape == want.shape, name
+            if got.dtype.kind == "f":
+                assert np.array_equal(got, want, equal_nan=True), name
+            else:
+                assert list(got) == list(want), name
