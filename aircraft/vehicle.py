@@ -502,6 +502,7 @@ class VehicleCounters:
     attitude_targets_malformed: int = 0
     param_values_sent: int = 0
     param_errors_sent: int = 0
+    ftp_replies_ignored: int = 0
     param_sets_applied: int = 0
     param_sets_rejected: int = 0
     param_unknown: int = 0
@@ -653,6 +654,10 @@ class Vehicle:
         self.rtl_radius_m = 0.0
         self._origin = GeoOrigin(config.origin_lat_deg, config.origin_lon_deg, config.origin_h_m)
         st0 = fleet.state()
+        #: the fleet's state as of the last publish, set by the thread flying the vehicle: what
+        #: another thread reads (the command line's status line), never the fleet itself,
+        #: whose state is rebuilt lazily by the flying thread
+        self.last_state = st0
         e0, n0 = (float(v) for v in st0.pos_m[self.index])
         lat0, lon0, _ = enu_to_geodetic(e0, n0, 0.0, self._origin)
         #: home: where the aircraft was when the vehicle was made, at the origin's height
@@ -782,6 +787,7 @@ class Vehicle:
         """Check the aircraft's state (restoring the last finite one should it not be finite),
         then send every streamed message that is due at ``now_s``."""
         self._check_finite()
+        self.last_state = self.fleet.state()
         eps = 1e-9
         for msg_id, iv in self._intervals.items():
             if iv is None:
@@ -1330,7 +1336,12 @@ class Vehicle:
 
     def _handle_ftp(self, m: FileTransferProtocol, r: Received) -> None:
         """MAVLink FTP: no files here -- a NAK (unknown command) to each operation, an ACK to
-        the end or reset of a session; the reply's ``seq`` is the request's + 1 (the FTP spec)."""
+        the end or reset of a session; the reply's ``seq`` is the request's + 1 (the FTP spec).
+        A reply (ACK 128, NAK 129) is never answered: a server answers requests only, and two
+        vehicles answering each other's replies would loop for ever on one spoofed frame."""
+        if m.opcode >= FTP_ACK:
+            self.counters.ftp_replies_ignored += 1
+            return
         if m.opcode in (FTP_TERMINATE_SESSION, FTP_RESET_SESSIONS):
             opcode, data = FTP_ACK, b""
         else:
@@ -1706,8 +1717,9 @@ def status_text(v: Vehicle) -> str:
     """One line of the vehicle's state for the command line: simulated time, mode, armed,
     position (lat/lon deg, altitude above home and above sea level), airspeed, bank, the
     peers its telemetry goes to. Read from another thread than the one flying the vehicle
-    (each value is one read of an attribute or of the fleet's latest state)."""
-    st = v.fleet.state()
+    (each value is one read of an attribute or of :attr:`Vehicle.last_state`, which the
+    flying thread replaces whole after each step: the fleet itself is never touched here)."""
+    st = v.last_state
     i = v.index
     up = float(st.alt_m[i])
     try:

@@ -61,7 +61,7 @@ def mark(name):
     now = time.perf_counter(); out.append((name, now - t[0])); t[0] = now
 import numpy as np; mark("import numpy")
 import pyarrow as pa, pyarrow.parquet; mark("import pyarrow")
-pa.array(np.zeros(3)); mark("first pyarrow.array of a numpy array (imports pandas when installed)")
+from shoal.log import arrow_array; arrow_array("x", np.zeros(3), pa.float64()); mark("first log column (shoal.log: no pandas)")
 import numba; mark("import numba")
 from guidance import kernels; kernels.gvf_omega; mark("numba's start and its first cached kernel")
 from fdm.jsbsim_fleet import make_trimmed_fdm; mark("import JSBSim and the fleet")

@@ -84,7 +84,11 @@ Ground-station-facing behaviour (issue 15), each from the file named:
   ``MIN_GNDSPD_CM``) and is always accepted, each with an INFO STATUSTEXT ("Set airspeed %u
   m/s", "Set groundspeed %u"); the minimum ground speed then raises the airspeed target by the
   ground-speed undershoot, up to AIRSPEED_MAX (``Plane::calc_airspeed_errors``,
-  ``calc_gndspeed_undershoot`` in ``ArduPlane/Attitude.cpp``/``ArduPlane.cpp``);
+  ``calc_gndspeed_undershoot`` in ``ArduPlane/Attitude.cpp``/``ArduPlane.cpp``). Departure:
+  ArduPlane applies the undershoot only in its auto-throttle modes (not CIRCLE) and measures
+  ground speed along the yaw (``gs . cos(course - heading)``); shoal's vehicle applies it in
+  every mode and uses the ground-speed magnitude, which understates the undershoot in a
+  crosswind and in turns;
 * RTL: ``ModeRTL`` / ``Plane::do_RTL`` (``ArduPlane/mode_rtl.cpp``, ``commands_logic.cpp``): fly to
   home at ``RTL_ALTITUDE`` (m above home, default 100, -1 = the current altitude; it was
   ``ALT_HOLD_RTL`` in cm), then loiter about it at ``RTL_RADIUS`` (0 = ``WP_LOITER_RAD``;

@@ -209,8 +209,7 @@ def summarize(out_dir: str | Path, sc: Scenario) -> dict:
                                         z=grid["z"] if vertical else None)
     settled = grid.t >= sc.settle_s
     final = grid.t >= grid.t[-1] - sc.final_window_s
-    e = np.abs(grid["path_error"])
-    ea = np.where(active, e, 0.0)
+    ea = np.where(active, np.abs(grid["path_error"]), 0.0)  # null (NaN) for robots not yet active
     lo, hi = remembered_lone_orbit_band(sc, spec, path)
     phi = grid["path_error"]
     orbit_err = np.maximum(0.0, np.maximum(phi - hi, lo - phi))
@@ -260,7 +259,7 @@ def summarize(out_dir: str | Path, sc: Scenario) -> dict:
     recent = grid.t >= grid.t[-1] - sc.final_window_s - FREE_RECOVERY
     free = (grid["n_constraints"][recent].max(axis=0) == 0) & active[-1]
     res["n_free_at_end"] = int(free.sum())
-    res["final_max_abs_path_error_free"] = float(e[final][:, free].max()) if free.any() else 0.0
+    res["final_max_abs_path_error_free"] = float(ea[final][:, free].max()) if free.any() else 0.0
     res["final_max_abs_orbit_error_free"] = float(orbit_err[final][:, free].max()) if free.any() else 0.0
     if sc.max_path_error_free is not None:
         res["path_error_free_within_band"] = bool(res["final_max_abs_path_error_free"] <= sc.max_path_error_free)

@@ -483,6 +483,10 @@ def main(argv: list[str] | None = None) -> int:
         print("shoal: error: --tlog needs --mavlink: a .tlog records each aircraft's MAVLink link, which "
               "only --mavlink opens (add --mavlink, or drop --tlog)", file=sys.stderr)
         return 2
+    if args.cmd == "run" and args.tlog_start is not None and not args.mavlink:
+        print("shoal: error: --tlog-start needs --mavlink: it sets the start time of the .tlogs and of the "
+              "vehicles' SYSTEM_TIME, which only --mavlink runs have", file=sys.stderr)
+        return 2
     try:
         sc = load(args.scenario)
         if args.cmd == "check":

@@ -176,6 +176,11 @@ def test_tlog_without_mavlink_is_refused_naming_both_flags(tmp_path, capsys):
     assert rc == 2
     assert "--tlog" in err and "--mavlink" in err and "error" in err
     assert not out.exists(), "nothing runs"
+    rc = cli.main(["run", "scenarios/fw_mother_ship.toml", "--out", str(out), "--duration", "1",
+                   "--tlog-start", "2026-05-01T12:00:00Z"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "--tlog-start needs --mavlink" in err
+    assert not out.exists(), "nothing runs"
 
 
 def test_help_and_check_import_no_compiled_kernels(tmp_path):

@@ -23,12 +23,16 @@ DOC = ROOT / "docs" / "log_format.md"
 #: every column shoal writes and its unit (written out here, not taken from shoal.log)
 UNITS = {
     "tick": "1", "t": "s", "id": "1", "group": "1", "x": "m", "y": "m", "course": "rad", "heading": "rad",
-    "speed": "m/s", "omega": "rad/s", "omega_ref": "rad/s", "u_safe": "rad/s", "path_error": "m",
+    "speed": "m/s", "omega": "rad/s", "omega_ref": "rad/s", "u_safe": "rad/s", "path_error": "1",
     "active": "1", "n_constraints": "1", "z": "m", "airspeed": "m/s", "bank": "rad", "bank_cmd": "rad",
     "lat_deg": "deg", "lon_deg": "deg", "cmd_latency_s": "s", "cmd_age_s": "s", "nbr_age_max": "s",
     "nbr_lost": "1", "cooperating": "1",
 }
-CONSTRAINT_UNITS = {"t": "s", "i": "1", "j": "1", "psi": "rad/s", "h": "m", "lg_i": "m/s", "lg_j": "m/s",
+#: the C3BF's units from its formulas (guidance/c3bf.py): p in m, v in m/s, so h = p . v + |v| q
+#: is m^2/s; Psi = dh/dt + gamma h^3 is m^2/s^2; Lg h^i = c . E v_i multiplies a turn rate
+#: (rad/s) into m^2/s^2, so it is m^2/s. phi of the shipped paths ((x/a)^2 + (y/b)^2 - 1, ...)
+#: is dimensionless.
+CONSTRAINT_UNITS = {"t": "s", "i": "1", "j": "1", "psi": "m^2/s^2", "h": "m^2/s", "lg_i": "m^2/s", "lg_j": "m^2/s",
                     "dist": "m", "in_ni": "1", "active": "1", "guarded": "1", "stage": "1", "assumption": "1"}
 POSITIONS = ("x", "y", "z", "lat_deg", "lon_deg", "path_error")
 

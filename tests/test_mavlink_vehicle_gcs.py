@@ -365,6 +365,17 @@ def test_mavlink_ftp_is_refused_at_once_with_a_nak():
         assert m.target_system == 255 and m.target_component == 250
 
 
+def test_an_ftp_reply_is_never_answered():
+    """ACK and NAK are replies: answering them would let one spoofed frame start an endless
+    NAK exchange between two vehicles."""
+    with lockstep_vehicle(SYSID, DT) as ls:
+        for opcode in (128, 129):
+            header = (7).to_bytes(2, "little") + bytes([3, opcode, 1, 4, 0, 0]) + (0).to_bytes(4, "little")
+            ls.conn.mav.file_transfer_protocol_send(0, SYSID, 1, list(header + bytes([7]) + bytes(251 - 13)))
+        assert ls.run_until(lambda m: m.get_type() == "FILE_TRANSFER_PROTOCOL", 1.0) is None
+        assert ls.vehicle.counters.ftp_replies_ignored == 2
+
+
 def test_hostile_mission_ftp_and_speed_messages_are_answered_without_errors(ls_gcs):
     """Extreme field values in the new handlers: each answered or refused, none raising."""
     ls = ls_gcs
