@@ -47,7 +47,6 @@ from typing import Callable, TextIO
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from aircraft.flight_controller import FlightMode
 from comms import ardupilot as ap
 from comms.ardupilot import PlaneMode
 from comms.errors import CommsError
@@ -71,6 +70,7 @@ from comms.mavlink_messages import (
     SystemTime,
     VfrHud,
 )
+from fdm.flight_controller import FlightMode
 from fdm.geo import GeoOrigin, geodetic_to_enu
 
 M = mavlink2

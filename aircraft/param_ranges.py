@@ -41,7 +41,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from aircraft.flight_controller import ControllerGains
+from fdm.flight_controller import ControllerGains
 
 
 @dataclass(frozen=True)

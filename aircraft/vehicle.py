@@ -72,7 +72,7 @@ STATUSTEXTs are rate-limited on the simulated clock (a burst of
 :data:`STATUSTEXT_BURST`, then :data:`STATUSTEXT_RATE_HZ`; the rest counted in
 ``statustexts_suppressed``), so a flood of refused commands cannot become a flood of
 answers. No input reaches a NaN flight state: the controller refuses non-finite
-setpoints, commands and gains (:class:`aircraft.flight_controller.ControllerInputError`);
+setpoints, commands and gains (:class:`fdm.flight_controller.ControllerInputError`);
 after every step the vehicle checks its aircraft's state and, should it ever be
 non-finite, restores the last finite one (a fresh trimmed JSBSim instance there, the
 default gains, wings level), says so in a STATUSTEXT and counts it
@@ -121,7 +121,6 @@ import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from aircraft import param_ranges as pr
-from aircraft.flight_controller import ControllerGains, ControllerInputError, FlightMode
 from comms import ardupilot as ap
 from comms.ardupilot import PlaneMode
 from comms.errors import CommsError
@@ -179,6 +178,7 @@ from comms.mavlink_signing import (
     SigningState,
     key_from_file,
 )
+from fdm.flight_controller import ControllerGains, ControllerInputError, FlightMode
 from fdm.geo import GeoOrigin, enu_to_geodetic, geodetic_to_enu
 from guidance import gvf, wind
 from guidance.fixedwing import G0_M_S2, bank_for_turn_rate
@@ -216,7 +216,7 @@ FLIGHT_SW_VERSION = (0, 1, 0)
 
 #: FlightController gain -> parameter name (at most 16 characters; units as the field's name says).
 #: Setting one replaces the controller's gains, which writes the changed JSBSim property
-#: ``ap/gain/<field>`` of the autopilot system (aircraft/flight_controller.py).
+#: ``ap/gain/<field>`` of the autopilot system (fdm/flight_controller.py).
 CONTROLLER_GAIN_PARAMS: dict[str, str] = {
     "roll_angle_p_1_s": "SH_RLL_ANG_P",
     "roll_rate_max_rad_s": "SH_RLL_RATE_MAX",

@@ -116,9 +116,9 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from aircraft.flight_controller import FlightMode
 from comms.frames import quat_from_euler
 from comms.mavlink_messages import SetAttitudeTarget
+from fdm.flight_controller import FlightMode
 
 # ---------------------------------------------------------------------------- identity
 MAV_TYPE = mavlink2.MAV_TYPE_FIXED_WING

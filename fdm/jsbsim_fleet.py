@@ -3,7 +3,7 @@
 One ``jsbsim.FGFDMExec`` per aircraft, each flying the project's
 ``shoal_uav`` model (``aircraft/models``), whose autopilot system
 (``Systems/shoal_autopilot.xml``) tracks the bank command and holds altitude and
-airspeed inside JSBSim; an :class:`aircraft.flight_controller.FlightController`
+airspeed inside JSBSim; an :class:`fdm.flight_controller.FlightController`
 per aircraft is its Python face (setpoints, mode, gains as properties).
 
 Frames.  The fleet talks ENU (x east, y north, metres; course counter-clockwise
@@ -38,9 +38,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from aircraft.flight_controller import ControllerGains, FlightController, FlightMode
 from fdm import kernels
 from fdm.base import CommandKind, FleetState
+from fdm.flight_controller import ControllerGains, FlightController, FlightMode
 from fdm.geo import GeoOrigin, enu_to_geodetic
 from fdm.kernels import COURSE, FT_TO_M, GS, H_SL, LAT, LON, PARKED_VE, PARKED_VN, PHI, TURN, VT
 

@@ -10,8 +10,8 @@ import math
 import numpy as np
 import pytest
 
-from aircraft.flight_controller import GAIN_FIELDS, ControllerGains, FlightController, FlightMode, gain_property
 from fdm.base import CommandKind, Fleet
+from fdm.flight_controller import GAIN_FIELDS, ControllerGains, FlightController, FlightMode, gain_property
 from fdm.jsbsim_fleet import JsbsimFleet, Turbulence, bare_step_throughput, make_trimmed_fdm
 
 G = 9.80665

@@ -9,11 +9,11 @@ import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from aircraft.companion import Companion, CompanionConfig, CompanionError, main
-from aircraft.flight_controller import FlightMode
 from aircraft.vehicle import RealtimeThread, StreamLoss, Vehicle, VehicleConfig
 from comms import mavlink_messages as mm
 from comms.ardupilot import ATTITUDE_TARGET_ROLL_ONLY, PlaneMode
 from comms.mavlink_link import UdpLink
+from fdm.flight_controller import FlightMode
 from guidance.fixedwing import turn_rate_for_bank
 
 ML = mavlink2

@@ -10,11 +10,11 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from aircraft.flight_controller import FlightMode
 from comms import ardupilot as ap
 from comms import mavlink_messages as mm
 from comms.ardupilot import PlaneMode
 from comms.mavlink_link import FrameParser
+from fdm.flight_controller import FlightMode
 
 F32 = 1e-6  # relative float32 tolerance
 EXAMPLES = [

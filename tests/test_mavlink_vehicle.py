@@ -14,7 +14,6 @@ import numpy as np
 import pytest
 from pymavlink import mavutil
 
-from aircraft.flight_controller import ControllerGains, FlightMode
 from aircraft.vehicle import (
     CONTROLLER_GAIN_PARAMS,
     StreamLoss,
@@ -25,6 +24,7 @@ from aircraft.vehicle import (
 )
 from comms.ardupilot import PlaneMode
 from comms.frames import course_enu_to_ned
+from fdm.flight_controller import ControllerGains, FlightMode
 from fdm.geo import GeoOrigin, enu_to_geodetic
 from mavlink_support import BANK_30_RAD, Lockstep, lockstep_vehicle, plain_client, send_bank
 

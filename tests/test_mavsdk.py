@@ -45,9 +45,9 @@ from pathlib import Path
 
 import pytest
 
-from aircraft.flight_controller import FlightMode as VehicleFlightMode
 from aircraft.vehicle import RealtimeThread, Vehicle, VehicleConfig
 from comms.ardupilot import PlaneMode
+from fdm.flight_controller import FlightMode as VehicleFlightMode
 
 with warnings.catch_warnings():
     # mavsdk 3.17.4 warns on import that the gRPC API moves to 'mavsdk-grpc' for v4; we pin mavsdk<4

@@ -20,8 +20,8 @@ import pytest
 from pymavlink import mavutil
 
 from aircraft import param_ranges as pr
-from aircraft.flight_controller import ControllerGains, ControllerInputError
 from aircraft.vehicle import CONTROLLER_GAIN_PARAMS, RealtimeThread, Vehicle, VehicleConfig
+from fdm.flight_controller import ControllerGains, ControllerInputError
 from mavlink_support import lockstep_vehicle, plain_client, send_bank
 
 ML = mavutil.mavlink

@@ -179,7 +179,7 @@
     The autopilot (bank, altitude and airspeed hold, turn coordination, modes) runs
     inside JSBSim: Systems/shoal_autopilot.xml, loaded before the servo channels
     below so that its commands reach the servos in the same frame. It stays off
-    (ap/engaged = 0) until aircraft/flight_controller.py engages it after the trim.
+    (ap/engaged = 0) until fdm/flight_controller.py engages it after the trim.
   -->
   <system file="shoal_autopilot"/>
 

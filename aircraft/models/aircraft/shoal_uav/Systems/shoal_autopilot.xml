@@ -3,7 +3,7 @@
   shoal_autopilot: the shoal_uav's simulated autopilot, run by JSBSim inside
   FGFDMExec::Run() (FGFCS, before the servo channels of shoal_uav.xml).
 
-  Loops (ArduPlane-like, see aircraft/flight_controller.py for the design notes):
+  Loops (ArduPlane-like, see fdm/flight_controller.py for the design notes):
     roll   bank demand (mode: GUIDED = ap/bank-cmd-rad, LOITER = ap/loiter-bank-rad,
            WINGS_LEVEL = 0; limited to +-ap/bank-limit-rad) -> roll-rate demand
            (limited) minus the body roll rate of a steady turn -> aileron by rate P +
@@ -19,7 +19,7 @@
            of the error
   Rate-loop terms are multiplied by ap/scaler = scaling_speed / V (limited).
 
-  Interface (every property below is written by aircraft/flight_controller.py
+  Interface (every property below is written by fdm/flight_controller.py
   through node handles held once; nothing here is looked up by name per step):
     ap/engaged         0 while loading, spinning up and trimming; 1 afterwards
     ap/every           the loops run on every ap/every-th FDM frame (FDM rate /
@@ -34,7 +34,7 @@
     ap/mode            0 GUIDED, 1 WINGS_LEVEL, 2 LOITER
     ap/bank-cmd-rad, ap/loiter-bank-rad, ap/bank-limit-rad, ap/airspeed-sp-mps,
     ap/altitude-sp-m (above mean sea level), ap/theta-trim-rad, ap/throttle-trim-norm
-    ap/gain/<field>    one property per aircraft.flight_controller.ControllerGains
+    ap/gain/<field>    one property per fdm.flight_controller.ControllerGains
                        field, same name and unit; the defaults below are that
                        class's defaults (tests/test_jsbsim_model.py checks it)
     ap/roll/i, ap/yaw/i, ap/alt/i, ap/pitch/i, ap/speed/i: integrator states
