@@ -110,6 +110,7 @@ import enum
 import logging
 import math
 import select
+import signal
 import sys
 import threading
 import time
@@ -1760,11 +1761,14 @@ class StatusLine:
 
 def main(config: VehicleConfig, duration_s: float | None = None, stop: threading.Event | None = None,
          status_period_s: float | None = STATUS_PERIOD_S, out=None) -> int:
-    """Run one vehicle in real time until ``duration_s`` passes, ``stop`` is set or Ctrl-C.
+    """Run one vehicle in real time until ``duration_s`` passes, ``stop`` is set, or SIGINT
+    (Ctrl-C) or SIGTERM arrives.
 
     The vehicle flies in a thread (:meth:`Vehicle.serve_realtime`); this one writes a status
     line (:func:`status_text`) to ``out`` (default standard error) every ``status_period_s``
-    (None: none) and takes Ctrl-C."""
+    (None: none) and takes the signals. Their handlers are installed here (main thread
+    only), not left to Python's KeyboardInterrupt: a process started in the background of a
+    non-interactive shell inherits SIGINT ignored, and Python then installs no handler."""
     out = sys.stderr if out is None else out
     with Vehicle(config) as v:
         host, port = v.address
@@ -1786,6 +1790,10 @@ def main(config: VehicleConfig, duration_s: float | None = None, stop: threading
         flyer = threading.Thread(target=fly, name=f"vehicle-{v.sysid}", daemon=True)
         status = StatusLine(out)
         next_status = time.monotonic() + (status_period_s or 0.0)
+        previous = {}
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                previous[sig] = signal.signal(sig, lambda signum, frame: halt.set())
         flyer.start()
         try:
             while not halt.wait(0.05):
@@ -1800,6 +1808,8 @@ def main(config: VehicleConfig, duration_s: float | None = None, stop: threading
             halt.set()
             flyer.join()
             status.end()
+            for sig, handler in previous.items():
+                signal.signal(sig, handler)
         if failed:
             raise failed[0]
         lc = v.link_counters

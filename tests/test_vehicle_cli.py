@@ -150,3 +150,31 @@ def test_status_line_is_rewritten_in_place_on_a_terminal():
         assert "\n" not in piece and piece.endswith("\x1b[K"), repr(piece)
     assert STATUS.search("t=" + shown[-1].split("\x1b[K")[0]), repr(shown[-1])
     assert "shoal vehicle: stopped at t=" in shown[-1]
+
+
+@pytest.mark.parametrize("sig", ["SIGINT", "SIGTERM"])
+def test_the_vehicle_stops_on_sigint_and_sigterm_even_started_with_sigint_ignored(tmp_path, sig):
+    """A process started in the background of a non-interactive shell (``cmd &``, CI
+    runners, service managers) inherits SIGINT ignored, and Python then raises no
+    KeyboardInterrupt: the vehicle installs its own handlers, so either signal stops it at
+    once, with its closing line, well before its 60 s duration."""
+    import signal
+
+    err_path = tmp_path / "vehicle.err"
+    with open(err_path, "w") as err:
+        proc = subprocess.Popen([sys.executable, "-m", "aircraft.vehicle", "--port", "0", "--duration", "60"],
+                                stdout=subprocess.DEVNULL, stderr=err, stdin=subprocess.DEVNULL,
+                                env=dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path)),
+                                preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
+    try:
+        t_end = time.monotonic() + 20.0
+        while "on udp" not in err_path.read_text() and time.monotonic() < t_end and proc.poll() is None:
+            time.sleep(0.05)
+        assert "on udp" in err_path.read_text(), f"the vehicle did not start:\n{err_path.read_text()}"
+        proc.send_signal(getattr(signal, sig))
+        assert proc.wait(timeout=15) == 0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert err_path.read_text().rstrip().splitlines()[-1].startswith("shoal vehicle: stopped at t=")
