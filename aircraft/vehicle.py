@@ -1766,7 +1766,8 @@ def main(config: VehicleConfig, duration_s: float | None = None, stop: threading
 
     The vehicle flies in a thread (:meth:`Vehicle.serve_realtime`); this one writes a status
     line (:func:`status_text`) to ``out`` (default standard error) every ``status_period_s``
-    (None: none) and takes the signals. Their handlers are installed here (main thread
+    (None: none, and with no ``stop`` either the vehicle flies in this thread, as the
+    swarm launcher's vehicles do) and takes the signals. Their handlers are installed here (main thread
     only), not left to Python's KeyboardInterrupt: a process started in the background of a
     non-interactive shell inherits SIGINT ignored, and Python then installs no handler."""
     out = sys.stderr if out is None else out
@@ -1794,9 +1795,12 @@ def main(config: VehicleConfig, duration_s: float | None = None, stop: threading
         if threading.current_thread() is threading.main_thread():
             for sig in (signal.SIGINT, signal.SIGTERM):
                 previous[sig] = signal.signal(sig, lambda signum, frame: halt.set())
-        flyer.start()
+        if status_period_s is None and stop is None:  # nothing to watch: fly in this thread
+            flyer.run()
+        else:
+            flyer.start()
         try:
-            while not halt.wait(0.05):
+            while flyer.is_alive() and not halt.wait(0.05):
                 if stop is not None and stop.is_set():
                     break
                 if status_period_s is not None and time.monotonic() >= next_status:
@@ -1806,7 +1810,8 @@ def main(config: VehicleConfig, duration_s: float | None = None, stop: threading
             pass
         finally:
             halt.set()
-            flyer.join()
+            if flyer.is_alive():
+                flyer.join()
             status.end()
             for sig, handler in previous.items():
                 signal.signal(sig, handler)

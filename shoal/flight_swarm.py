@@ -800,8 +800,7 @@ def vehicle_main(spec: dict) -> int:
                         airspeed_min_m_s=min(16.0, spec["airspeed"]), airspeed_max_m_s=max(28.0, spec["airspeed"]),
                         start_mode=PlaneMode.FLY_BY_WIRE_B,
                         signing_key_file=Path(spec["signing_key_file"]) if spec.get("signing_key_file") else None)
-    signal.signal(signal.SIGTERM, lambda *_: (_ for _ in ()).throw(KeyboardInterrupt()))
-    return main(cfg)
+    return main(cfg, status_period_s=None)  # flies in this thread; SIGTERM/SIGINT end it (main)
 
 
 if __name__ == "__main__":
