@@ -61,8 +61,8 @@ def mark(name):
     now = time.perf_counter(); out.append((name, now - t[0])); t[0] = now
 import numpy as np; mark("import numpy")
 import pyarrow as pa, pyarrow.parquet; mark("import pyarrow")
-from shoal.log import arrow_array; arrow_array("x", np.zeros(3), pa.float64()); mark("first log column (shoal.log: no pandas)")
 import numba; mark("import numba")
+from shoal.log import arrow_array; arrow_array("x", np.zeros(3), pa.float64()); mark("import shoal.log, a first log column (no pandas)")
 from guidance import kernels; kernels.gvf_omega; mark("numba's start and its first cached kernel")
 from fdm.jsbsim_fleet import make_trimmed_fdm; mark("import JSBSim and the fleet")
 make_trimmed_fdm(47.0, 8.0, 100.0, 0.0, 20.0); mark("one trimmed JSBSim aircraft")
