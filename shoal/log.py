@@ -115,7 +115,8 @@ CONSTRAINT_SCHEMA = _schema([
 
 #: the resolution ``t`` is rounded to (s): k dt_s in floating point is 4.1000000000000005 at
 #: k = 41, dt_s = 0.1; rounded, it is the double nearest 4.1, so ``WHERE t = 4.1`` finds it
-T_RESOLUTION_S = 1e-9
+T_DECIMALS = 9
+T_RESOLUTION_S = 10.0 ** -T_DECIMALS  # 1e-9 s
 
 
 def tick_columns(dt_s: float) -> dict:
@@ -123,7 +124,7 @@ def tick_columns(dt_s: float) -> dict:
     (k dt_s): tick = round(t / dt_s), t rounded to :data:`T_RESOLUTION_S`."""
     dt = float(dt_s)
     return {"tick": lambda c: np.rint(np.asarray(c["t"], dtype=float) / dt).astype(np.int64),
-            "t": lambda c: np.round(np.asarray(c["t"], dtype=float), 9)}
+            "t": lambda c: np.round(np.asarray(c["t"], dtype=float), T_DECIMALS)}
 
 
 def inactive_nulls() -> dict:

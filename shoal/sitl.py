@@ -897,7 +897,7 @@ def host_main(spec: dict) -> int:
     from comms.lockstep import STOP_TICK, LockstepParticipant
     from guidance import GvfLaw
     from shoal import scenario
-    from shoal.log import trajectory_schema
+    from shoal.log import T_DECIMALS, trajectory_schema
     from shoal.swarm import SwarmSpec, initial_states
 
     _end_with_launcher(spec.get("launcher_pid"))
@@ -1008,7 +1008,7 @@ def host_main(spec: dict) -> int:
             prof["decide_s"] += t2 - t1
             m = len(acs)
             col = lambda f: np.array([f(r) for r in rows], dtype=float)  # noqa: E731
-            writer.append({"tick": np.full(m, k, dtype=np.int64), "t": np.full(m, round(k * dt, 9)),
+            writer.append({"tick": np.full(m, k, dtype=np.int64), "t": np.full(m, round(k * dt, T_DECIMALS)),
                            "id": np.array(ids, dtype=np.int32),
                            "group": group_name[ids], "x": col(lambda r: r[0].x), "y": col(lambda r: r[0].y),
                            "course": col(lambda r: r[0].course),
