@@ -33,16 +33,23 @@ CASES: tuple[tuple[str, str, tuple[str, ...]], ...] = (
     ("counter_rotating", "scenarios/counter_rotating.toml", ()),
     ("fw_mother_ship", "scenarios/fw_mother_ship.toml", ()),
     ("fw_counter_rotating", "scenarios/fw_counter_rotating.toml", ()),
-    ("fw_link_cut", "scenarios/fw_link_cut.toml", ()),
+    ("fw_link_cut", "scenarios/fw_link_cut.toml", ("--mavlink",)),  # its fault cuts the MAVLink link
     ("fw_mother_ship_mavlink_30s", "scenarios/fw_mother_ship.toml",
      ("--mavlink", "--duration", "30", "--tlog", "--tlog-start", "2026-01-01T00:00:00Z")),
     ("fw_mother_ship_sitl_20s", "scenarios/fw_mother_ship.toml",
      ("--mode", "sitl", "--duration", "20", "--insecure")),
 )
 
-# Columns and summary keys that measure the wall clock or the host, not the flight.
-WALL_CLOCK = {"cmd_latency_s", "wall_s", "cpu_s", "elapsed_s", "realtime_factor", "wall_clock_s",
-              "started_utc", "finished_utc", "host", "python", "versions"}
+# Columns, summary keys and files that measure the wall clock or the host, not the flight: they
+# differ between two runs of the same code (base against base, measured), so they are skipped and
+# listed. `source` is the scenario's path (the tree's), run paths are normalised to <out>.
+WALL_CLOCK = {"cmd_latency_s", "cmd_age_s", "wall_s", "cpu_s", "elapsed_s", "wall_time_s", "real_time_factor",
+              "agent_steps_per_s", "fdm_step_wall_s", "cmd_latency_max_s", "cmd_latency_median_s",
+              "cmd_latency_p99_s", "flight_real_time_factor", "setup_s", "deliveries_per_s", "hosts",
+              "latency_median_ms", "latency_p99_ms", "dropped", "fetch_requests", "fetched_states", "started_utc", "finished_utc", "host", "python", "versions", "source"}
+# the lockstep SITL hosts' exchange counters (summed in summary.json's sitl section too:
+# sitl.dropped, fetch_requests, fetched_states, hosts' CPU and time split) (fetches, duplicates, latency histogram) follow the wall clock
+WALL_CLOCK_FILES = (".stats.json",)
 
 
 def record(out: Path, tree: Path, only: list[str] | None) -> None:
@@ -87,6 +94,9 @@ def compare_dirs(base: Path, new: Path) -> tuple[list[str], list[str], int]:
         a, b = base / rel, new / rel
         if rel.startswith("keys/") or rel.endswith((".png", ".log", ".key", ".pub")):
             continue
+        if rel.endswith(WALL_CLOCK_FILES):
+            skipped.add(f"{rel}:*")
+            continue
         if not a.exists() or not b.exists():
             diffs.append(f"{rel}: only in {'new' if not a.exists() else 'base'}")
             continue
@@ -110,7 +120,8 @@ def compare_dirs(base: Path, new: Path) -> tuple[list[str], list[str], int]:
                     for c in ta.schema.names if c in tb.schema.names):
                 diffs.append(f"{rel}: metadata differs")
         elif rel.endswith(".json"):
-            fa, fb = dict(_flat(json.loads(a.read_text()))), dict(_flat(json.loads(b.read_text())))
+            fa = dict(_flat(json.loads(a.read_text().replace(str(base), "<out>"))))
+            fb = dict(_flat(json.loads(b.read_text().replace(str(new), "<out>"))))
             for k in sorted(set(fa) | set(fb)):
                 if _wall(k):
                     skipped.add(f"{rel}:{k}")
