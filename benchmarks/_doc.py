@@ -1,5 +1,6 @@
 """Write measured figures into docs/ (the benchmarks, sweeps/seed_report.py): the table, with the
-date, the machine, its load and the command."""
+date, the machine, its load and the command. A page docs/results.md collects is collected
+again (benchmarks/results.py)."""
 
 from __future__ import annotations
 
@@ -41,3 +42,14 @@ def write_doc(path: Path, title: str, body: list[str], load_at_start: str) -> No
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text("\n".join(text))
     print(f"wrote {path}")
+    _update_results(path)
+
+
+def _update_results(path: Path) -> None:
+    """After a page docs/results.md is assembled from (benchmarks/results.py), rewrite it too."""
+    try:
+        from benchmarks import results
+    except ImportError:  # a script run as benchmarks/x.py has benchmarks/, not the root, on sys.path
+        import results
+    if path.resolve().parent == results.DOCS and path.name in dict(results.SOURCES):
+        print(f"wrote {results.write()}")
