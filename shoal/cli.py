@@ -8,6 +8,7 @@
               and what it will cost (shoal.resources)
     shoal sweep SWEEP.toml --out DIR [--jobs N] [--duration S] [--seeds N] [--keep-logs]
                 [--report-only] [--quiet]   a parameter grid x seeds in parallel (shoal.sweep)
+                [--scheduler local|tcp://HOST:8786 [--workers N] [--shared-dir DIR]]   on Dask
     shoal fly SCENARIO.toml --id K --autopilot URL [--zenoh ENDPOINT ...] [--takeoff]
               one aircraft's real-time companion (shoal.fly)
     shoal swarm SCENARIO.toml --out DIR (--arduplane BIN | --vehicles shoal) [--speedup K]
@@ -195,6 +196,14 @@ def build_parser() -> argparse.ArgumentParser:
                    help="keep each run's trajectory.parquet and constraints.parquet in runs/<run_id>/")
     w.add_argument("--report-only", action="store_true",
                    help="run nothing; rewrite report.md and the plots from results.csv")
+    w.add_argument("--scheduler", default=None, metavar="ADDR",
+                   help="run on Dask (pip install shoal[dask]): 'local' starts a LocalCluster here, "
+                        "tcp://HOST:8786 uses a running cluster (default: local worker processes)")
+    w.add_argument("--workers", type=int, default=None, metavar="N",
+                   help="--scheduler local: worker processes (default: os.cpu_count())")
+    w.add_argument("--shared-dir", type=Path, default=None, metavar="DIR",
+                   help="--scheduler: workers write runs/<run_id>/ under DIR, a path every worker and this "
+                        "machine see (default: --out for local; else the run directories are sent back)")
     w.add_argument("--quiet", action="store_true", help="no progress lines")
     f = sub.add_parser("fly", help="one aircraft's companion in real time: its autopilot over MAVLink, "
                        "its neighbours over Zenoh")
@@ -425,6 +434,17 @@ def main_sweep(args: argparse.Namespace) -> int:
     if args.jobs is not None and args.jobs < 1:
         print(f"shoal: error: --jobs must be >= 1, got {args.jobs}", file=sys.stderr)
         return 2
+    dask_flags = [f for f, v in (("--workers", args.workers), ("--shared-dir", args.shared_dir)) if v is not None]
+    if args.scheduler is None and dask_flags:
+        print(f"shoal: error: {dask_flags[0]} is for --scheduler (a Dask cluster)", file=sys.stderr)
+        return 2
+    if args.scheduler is not None and args.jobs is not None:
+        print("shoal: error: --jobs is for the local worker processes; with --scheduler local give --workers",
+              file=sys.stderr)
+        return 2
+    if args.workers is not None and args.workers < 1:
+        print(f"shoal: error: --workers must be >= 1, got {args.workers}", file=sys.stderr)
+        return 2
     previous = _interrupt_on_sigterm()
     try:
         sw = load_sweep(args.sweep, seeds=args.seeds, duration_s=args.duration)
@@ -433,8 +453,15 @@ def main_sweep(args: argparse.Namespace) -> int:
             from shoal.outdir import prepare
 
             prepare(args.out, force=args.force, resume=("results.csv",))  # a sweep resumes its own results
-            res = run_sweep(sw, args.out, jobs=args.jobs, keep_logs=args.keep_logs,
-                            progress=None if args.quiet else _sweep_progress)
+            if args.scheduler is None:
+                res = run_sweep(sw, args.out, jobs=args.jobs, keep_logs=args.keep_logs,
+                                progress=None if args.quiet else _sweep_progress)
+            else:
+                from shoal.sweep_dask import DaskEngine  # imported only here: distributed is slow to import
+
+                with DaskEngine(args.scheduler, workers=args.workers, shared_dir=args.shared_dir) as engine:
+                    res = run_sweep(sw, args.out, keep_logs=args.keep_logs, engine=engine,
+                                    progress=None if args.quiet else _sweep_progress)
             failed = res.errors
             print(f"{sw.name}: {res.total} runs: {res.skipped} already done, {res.ok} ok, "
                   f"{res.errors} failed in {res.wall_time_s:.1f} s -> {res.results}")

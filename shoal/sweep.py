@@ -643,14 +643,53 @@ def _brief(row: dict) -> str:
             f"  |u_safe| {row['mean_abs_u_safe']:.3f}  {row['wall_time_s']:.1f} s")
 
 
+#: one task of an engine: the run and the dict :func:`run_one` takes
+Task = tuple[RunSpec, dict]
+#: how an engine hands back a finished run: ``record(run, row)``, row as :func:`run_one` returns it
+RecordFn = Callable[[RunSpec, dict], None]
+
+
+class Engine:
+    """What runs a sweep's tasks: the local process pool (:class:`LocalPool`) or a Dask cluster
+    (:class:`shoal.sweep_dask.DaskEngine`). :func:`run_sweep` writes results.csv from the rows an
+    engine hands to ``record``, the same code whichever engine flew the run."""
+
+    def prepare(self, out: Path) -> None:
+        """Get ready to fly runs whose directories go under ``out/runs/`` (called once, when
+        there is something to run, before :meth:`describe`)."""
+
+    def describe(self, n_tasks: int) -> str:
+        """Where the runs fly, for the progress line 'sweep NAME: N runs on ...'."""
+        raise NotImplementedError
+
+    def run(self, tasks: list[Task], record: RecordFn) -> None:
+        """Fly every task and call ``record(run, row)`` once per task as each finishes, in the
+        calling thread; on KeyboardInterrupt (Ctrl-C, SIGTERM) stop what is in flight and re-raise."""
+        raise NotImplementedError
+
+
+class LocalPool(Engine):
+    """``jobs`` worker processes on this machine ('spawn'); a worker that dies makes its run an error row."""
+
+    def __init__(self, jobs: int | None = None) -> None:
+        self.jobs = max(1, int(jobs or os.cpu_count() or 1))
+
+    def describe(self, n_tasks: int) -> str:
+        return f"{min(self.jobs, n_tasks)} worker process(es)"
+
+    def run(self, tasks: list[Task], record: RecordFn) -> None:
+        _run_pool(tasks, self.jobs, record)
+
+
 def run_sweep(sweep: Sweep, out_dir: str | Path, *, jobs: int | None = None, keep_logs: bool = False,
-              progress: ProgressFn | None = _stderr) -> SweepOutcome:
-    """Run every run of ``sweep`` not yet ok in ``out_dir/results.csv``, ``jobs`` at a time."""
+              progress: ProgressFn | None = _stderr, engine: Engine | None = None) -> SweepOutcome:
+    """Run every run of ``sweep`` not yet ok in ``out_dir/results.csv``, ``jobs`` at a time
+    on this machine, or on ``engine`` when given (``jobs`` is then the engine's business)."""
     from shoal import resources, scenario
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    jobs = max(1, int(jobs or os.cpu_count() or 1))
+    engine = engine or LocalPool(jobs)
     results_path = out / "results.csv"
     rf = ResultsFile(results_path, sweep.columns)
     _, old = read_results(results_path)
@@ -695,11 +734,12 @@ def run_sweep(sweep: Sweep, out_dir: str | Path, *, jobs: int | None = None, kee
                             "duration_s": sweep.duration_s, "run_dir": str(out / "runs" / run.run_id),
                             "keep_logs": keep_logs,
                             "overrides": {k: v for k, v in run.overrides.items()}}))
-    if progress and tasks:
-        progress(f"sweep {sweep.name}: {len(tasks)} runs on {min(jobs, len(tasks))} worker process(es)")
     try:
         if tasks:
-            _run_pool(tasks, jobs, record)
+            engine.prepare(out)
+            if progress:
+                progress(f"sweep {sweep.name}: {len(tasks)} runs on {engine.describe(len(tasks))}")
+            engine.run(tasks, record)
     finally:
         rf.close()
     return SweepOutcome(total=total, skipped=skipped, ran=counts["ran"], ok=counts["ok"],
@@ -725,7 +765,7 @@ def _worker_init(parent_pid: int) -> None:
 _SINGLE_THREAD = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 
 
-def _run_pool(tasks: list[tuple[RunSpec, dict]], jobs: int, record) -> None:
+def _run_pool(tasks: list[Task], jobs: int, record: RecordFn) -> None:
     import multiprocessing
 
     # one BLAS thread per worker: the workers already fill the cores
