@@ -89,6 +89,7 @@ def main() -> int:
     ap.add_argument("--quiet", action="store_true", help="no per-run progress lines")
     args = ap.parse_args()
     load0 = load()
+    load_start = os.getloadavg()[0] if hasattr(os, "getloadavg") else 0.0
     engines = [e.strip() for e in args.engines.split(",") if e.strip()]
     if not engines or set(engines) - {"local", "dask"}:
         print(f"bench_sweep: --engines: expected local and/or dask, got {args.engines!r}", file=sys.stderr)
@@ -152,6 +153,11 @@ def main() -> int:
                  "run costs beyond flying it (shipping the task and its row, idle workers at the tail).",
                  "* Both engines' runs pay the same imports and numba compilation in each worker's first run "
                  "(inside the mean run time)."]
+        busy = os.getloadavg()[0] if hasattr(os, "getloadavg") else 0.0
+        if load_start >= 3.0 or busy >= 3.0:
+            body.append(f"* Measured on a shared machine (1-min load average {load_start:.1f} at the start, "
+                        f"{busy:.1f} at the end, on {os.cpu_count()} cores): the times are inflated, the start-up "
+                        "most; rerun on an idle machine for clean figures.")
         write_doc(args.doc, "Benchmark: shoal sweep on the local pool and on Dask", body, load0)
     return 0 if all(r["errors"] == 0 for r in results) and same is not False else 1
 

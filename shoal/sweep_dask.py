@@ -93,7 +93,7 @@ class DaskEngine(Engine):
     to run starts nothing."""
 
     def __init__(self, scheduler: str, *, workers: int | None = None, shared_dir: str | Path | None = None,
-                 retries: int = DEFAULT_RETRIES, dashboard_address: str | None = ":8787") -> None:
+                 retries: int | None = DEFAULT_RETRIES, dashboard_address: str | None = ":8787") -> None:
         if scheduler != "local" and "://" not in scheduler:
             raise SweepError(f"--scheduler: expected 'local' or a scheduler address such as tcp://HOST:8786, "
                              f"got {scheduler!r}")
@@ -149,7 +149,10 @@ class DaskEngine(Engine):
                 self.client = Client(self.scheduler, timeout="20s")
             except (OSError, TimeoutError) as exc:
                 raise SweepError(f"--scheduler {self.scheduler}: cannot reach the Dask scheduler: {exc}") from None
-            self.retries = self.client.run_on_scheduler(_allowed_failures)
+            try:  # a lambda travels by value: the scheduler need not have shoal
+                self.retries = int(self.client.run_on_scheduler(lambda dask_scheduler: dask_scheduler.allowed_failures))
+            except Exception:
+                self.retries = None
         self._check_workers()
 
     def _check_workers(self) -> None:
@@ -192,8 +195,13 @@ class DaskEngine(Engine):
         threads = sum(w.get("nthreads", 1) for w in info["workers"].values())
         kind = "a LocalCluster" if self.cluster is not None else "the Dask cluster"
         link = self.dashboard_link()
+        retried = "per the scheduler's allowed-failures" if self.retries is None else f"up to {self.retries} time(s)"
         return (f"{kind} at {self.client.scheduler.address} ({n} worker(s), {threads} thread(s); a run whose "
-                f"worker dies is retried up to {self.retries} time(s))" + (f"; dashboard {link}" if link else ""))
+                f"worker dies is retried {retried})" + (f"; dashboard {link}" if link else ""))
+
+    def _deaths(self) -> str:
+        return "more times than the scheduler's allowed-failures" if self.retries is None else \
+            f"{self.retries + 1} time(s)"
 
     def dashboard_link(self) -> str | None:
         if self.client is None:
@@ -228,7 +236,7 @@ class DaskEngine(Engine):
                     res = fut.result()
                 except KilledWorker as exc:
                     res = {"row": {"status": "error", "wall_time_s": 0.0, "error":
-                                   f"worker process died {self.retries + 1} time(s) flying this run "
+                                   f"worker process died {self._deaths()} flying this run "
                                    f"(the last: {getattr(exc.last_worker, 'address', '?')})"},
                            "files": None}
                 except Exception as exc:  # the task did not run (could not be sent or unpickled)
@@ -254,10 +262,6 @@ def _worker_address() -> str:
         return get_worker().address
     except (ImportError, ValueError):  # not in a Dask worker
         return f"pid {os.getpid()}"
-
-
-def _allowed_failures(dask_scheduler) -> int:
-    return int(dask_scheduler.allowed_failures)
 
 
 def _write_run_dir(run_dir: Path, files: dict[str, bytes]) -> None:
