@@ -159,7 +159,11 @@ class DaskEngine(Engine):
         """Every worker runs the same versions as this process and sees the shared directory."""
         assert self.client is not None
         if not self.client.scheduler_info(n_workers=-1)["workers"]:
-            self.client.wait_for_workers(1, timeout=60)
+            try:
+                self.client.wait_for_workers(1, timeout=60)
+            except TimeoutError:
+                raise SweepError(f"--scheduler {self.scheduler}: no worker joined the cluster within 60 s "
+                                 f"(start some: dask worker {self.client.scheduler.address} --nthreads 1)") from None
         here = _worker_versions()
         try:
             theirs = self.client.run(_worker_versions)
