@@ -91,6 +91,9 @@ HOW = {
                "the cut comes at t = 40 s: the tests fly the whole scenario with MAVLink in the loop"),
     "shoal sweep sweeps/mother_ship_gains.toml --out runs/gains":
         Run("--duration 2 --seeds 1", r"\[18/18\]", ("runs/gains/results.csv", "runs/gains/report.md")),
+    "shoal sweep sweeps/mother_ship_gains.toml --out runs/gains_dask --scheduler local --workers 2":
+        Run("--duration 2 --seeds 1", r"\[18/18\](.*\n)*.*dashboard|dashboard(.*\n)*.*\[18/18\]",
+            ("runs/gains_dask/results.csv", "runs/gains_dask/report.md")),
 }
 
 
