@@ -31,7 +31,8 @@ import resource
 from dataclasses import dataclass
 
 from shoal.errors import ScenarioError
-from shoal.scenario import MAX_ROBOTS, Backend, Mode, Scenario
+from shoal.scenario import Backend, Mode, Scenario
+from shoal.schema import MAX_ROBOTS
 
 #: at most this many guidance ticks per run (duration_s / dt_s)
 MAX_TICKS = 10_000_000

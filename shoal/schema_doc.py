@@ -1,5 +1,8 @@
 """Write docs/scenarios.md from the scenario schema, so the reference never drifts.
 
+Each section's table is rendered from its :class:`~shoal.schema.Key` table in
+shoal/scenario.py, shoal/scenario_aircraft.py or shoal/scenario_comms.py.
+
     python -m shoal.schema_doc > docs/scenarios.md
 
 tests/test_scenario_files.py checks the committed file equals this output.
@@ -9,50 +12,44 @@ from __future__ import annotations
 
 import sys
 
-from shoal import scenario as s
+from shoal import scenario as s, scenario_aircraft as air, scenario_comms as comms
+from shoal.schema import MAX_DURATION_S, MIN_DT_S, reference_rows
 
 SECTIONS = [
-    ("[scenario]", "SCENARIO_KEYS", "run length, step, logging, documented bands"),
-    ("[path]", "PATH_KEYS", "the closed convex path (phi = 0)"),
-    ("[guidance]", "GUIDANCE_KEYS", "GVF gains and law, sensing, neighbour model"),
-    ("[speeds]", "SPEED_KEYS", "optional generator of every robot's speed, in group order"),
-    ("[[group]]", "GROUP_KEYS", "one table per group of robots"),
-    ("[group.init]", "INIT_KEYS", "how a group starts: explicit, level_set, band or mother_ship"),
-    ("[aircraft]", "AIRCRAFT_KEYS", "fixed-wing (JSBSim) runs only"),
-    ("[aircraft.turbulence]", "TURBULENCE_KEYS", "fixed-wing turbulence"),
-    ("[aircraft.vertical]", "VERTICAL_KEYS", "last-resort vertical separation (guidance.vertical); "
+    ("[scenario]", s.SCENARIO_KEYS, "run length, step, logging, documented bands"),
+    ("[path]", s.PATH_KEYS, "the closed convex path (phi = 0)"),
+    ("[guidance]", s.GUIDANCE_KEYS, "GVF gains and law, sensing, neighbour model"),
+    ("[speeds]", s.SPEED_KEYS, "optional generator of every robot's speed, in group order"),
+    ("[[group]]", s.GROUP_KEYS, "one table per group of robots"),
+    ("[group.init]", s.INIT_KEYS, "how a group starts: explicit, level_set, band or mother_ship"),
+    ("[aircraft]", air.AIRCRAFT_KEYS, "fixed-wing (JSBSim) runs only"),
+    ("[aircraft.turbulence]", air.TURBULENCE_KEYS, "fixed-wing turbulence"),
+    ("[aircraft.vertical]", air.VERTICAL_KEYS, "last-resort vertical separation (guidance.vertical); "
      "safety is then judged on 3D distance"),
-    ("[faults]", "FAULT_KEYS", "comms faults on the neighbour-state exchange (docs/dropout.md); "
+    ("[faults]", comms.FAULT_KEYS, "comms faults on the neighbour-state exchange (docs/dropout.md); "
      "each fault is a table or an array of tables"),
-    ("scope keys", "SCOPE_KEYS", "which links and when: allowed in loss, burst_loss, delay and rate_limit"),
-    ("[faults.loss]", "LOSS_KEYS", "independent loss"),
-    ("[faults.burst_loss]", "BURST_KEYS", "Gilbert-Elliott bursty loss, one chain per link"),
-    ("[faults.delay]", "DELAY_KEYS", "delay and jitter; several delay rules add up"),
-    ("[faults.rate_limit]", "RATE_KEYS", "at most hz messages per second per link"),
-    ("[faults.partition]", "PARTITION_KEYS", "no message between sides"),
-    ("[faults.silent]", "SILENT_KEYS", "aircraft that publish nothing"),
-    ("[faults.mavlink_cut]", "CUT_KEYS", "companion-autopilot link cut (MAVLink in the loop)"),
-    ("[launch]", "LAUNCH_KEYS", "real aircraft's homes and launch queue (shoal swarm, shoal fly)"),
-    ("[stale]", "STALE_KEYS", "guidance on stale neighbour states (docs/dropout.md); "
+    ("scope keys", comms.SCOPE_KEYS, "which links and when: allowed in loss, burst_loss, delay and rate_limit"),
+    ("[faults.loss]", comms.LOSS_KEYS, "independent loss"),
+    ("[faults.burst_loss]", comms.BURST_KEYS, "Gilbert-Elliott bursty loss, one chain per link"),
+    ("[faults.delay]", comms.DELAY_KEYS, "delay and jitter; several delay rules add up"),
+    ("[faults.rate_limit]", comms.RATE_KEYS, "at most hz messages per second per link"),
+    ("[faults.partition]", comms.PARTITION_KEYS, "no message between sides"),
+    ("[faults.silent]", comms.SILENT_KEYS, "aircraft that publish nothing"),
+    ("[faults.mavlink_cut]", comms.CUT_KEYS, "companion-autopilot link cut (MAVLink in the loop)"),
+    ("[launch]", air.LAUNCH_KEYS, "real aircraft's homes and launch queue (shoal swarm, shoal fly)"),
+    ("[stale]", comms.STALE_KEYS, "guidance on stale neighbour states (docs/dropout.md); "
      "giving [faults] or [stale] routes neighbour states through the modelled exchange"),
 ]
 
 
 def render() -> str:
     out = ["# Scenario file reference", "",
-           "Generated from `shoal/scenario.py` by `python -m shoal.schema_doc`; do not edit by hand.",
+           "Generated from the scenario schema (`shoal/scenario*.py`) by `python -m shoal.schema_doc`; "
+           "do not edit by hand.",
            "A key not listed here is an error; so is a value of the wrong type or out of range.",
            "Lengths are in the path's unit (the seed's L, or metres for fixed-wing runs).", ""]
-    for title, name, what in SECTIONS:
-        keys = getattr(s, name, None)
-        if keys is None:
-            continue
-        out += [f"## {title}", "", what, "", "| key | expected | default | meaning |", "|---|---|---|---|"]
-        for key, spec in keys.items():
-            default = "required" if spec.required else ("-" if spec.default is None else _fmt(spec.default))
-            doc = spec.doc.replace("|", "\\|")
-            out.append(f"| `{key}` | {spec.expected()} | {default} | {doc} |")
-        out.append("")
+    for title, keys, what in SECTIONS:
+        out += [f"## {title}", "", what, ""] + reference_rows(keys) + [""]
     out += _limits()
     return "\n".join(out)
 
@@ -63,7 +60,7 @@ def _limits() -> list[str]:
     return ["## Limits of a run", "",
             f"Checked by `shoal check` (which prints the estimate) and before `shoal run` starts "
             f"(`shoal.resources`); a file beyond them is refused with the keys named:", "",
-            f"* `dt_s` >= {s.MIN_DT_S:g} s, `duration_s` <= {s.MAX_DURATION_S:g} s, and at most "
+            f"* `dt_s` >= {MIN_DT_S:g} s, `duration_s` <= {MAX_DURATION_S:g} s, and at most "
             f"{r.MAX_TICKS:,} ticks (`duration_s / dt_s`);",
             f"* at most {r.MAX_AIRCRAFT:,} robots (the groups' `count` summed);",
             f"* the estimated memory (robots x logged ticks x columns, the aircraft's simulators, one "
@@ -76,12 +73,6 @@ def _limits() -> list[str]:
             "A run stopped by SIGINT or SIGTERM has `\"interrupted\": \"SIGINT\"` (or `\"SIGTERM\"`) "
             "and `ticks_done`, the last tick logged; otherwise `interrupted` is `null`. Its metrics "
             "cover every row of trajectory.parquet.", ""]
-
-
-def _fmt(v) -> str:
-    if hasattr(v, "value"):
-        return f"`{v.value!r}`"
-    return f"`{v!r}`"
 
 
 if __name__ == "__main__":
