@@ -58,10 +58,23 @@ from typing import Any, Callable
 
 from shoal.errors import ShoalError, quote
 from shoal.outdir import write_json
-from shoal.scenario import MAX_DURATION_S
+from shoal.schema import MAX_DURATION_S, Key, Section, check_sections, positive, read_toml
 
-SWEEP_KEYS = {"scenario", "seeds", "seed_key", "duration_s", "name", "description"}
-REPORT_KEYS = {"x", "title"}
+# the sweep file's schema: read by the scenario's engine (shoal.schema), same messages
+SWEEP_KEYS = {
+    "scenario": Key("str", required=True, what="the path of a scenario file",
+                    doc="the base scenario, relative to the sweep file"),
+    "seeds": Key("value", default=1, doc="a count N (seeds 0..N-1), a list of seeds or {first = N, count = M}"),
+    "seed_key": Key("str", default=None, what="a dotted key such as 'faults.seed'",
+                    doc="the scenario key receiving each run's seed"),
+    "duration_s": positive("s", default=None, hi=MAX_DURATION_S, doc="cut every run to this"),
+    "name": Key("str", default=None, doc="the sweep's name (default: the file's stem)"),
+    "description": Key("str", default=""),
+}
+REPORT_KEYS = {
+    "x": Key("str", default=None, doc="the plots' x axis, a grid key (default: the first)"),
+    "title": Key("str", default=None),
+}
 TOP_KEYS = {"sweep", "grid", "variants", "report"}
 #: at most this many runs in one sweep (grid points x variants x seeds)
 MAX_RUNS = 100_000
@@ -222,13 +235,6 @@ def _fail(file: str, where: str, msg: str):
     raise SweepError(f"{file}: [{where}] {msg}")
 
 
-def _only(file: str, where: str, table: dict, allowed, what: str = "key") -> None:
-    """Fail on the first key of ``table`` not in ``allowed``, naming it (``where`` + key)."""
-    unknown = sorted(set(table) - set(allowed))
-    if unknown:
-        _fail(file, f"{where}{unknown[0]}", f"unknown {what}; expected one of {', '.join(sorted(allowed))}")
-
-
 def load_sweep(path: str | Path, *, seeds: int | None = None, duration_s: float | None = None,
                validate: bool = True) -> Sweep:
     """Read a sweep file, expand its runs, and check every key against the scenario.
@@ -238,26 +244,16 @@ def load_sweep(path: str | Path, *, seeds: int | None = None, duration_s: float 
     scenario refuses only in some runs (out of range, say) makes those runs fail alone.
     """
     file = str(path)
-    try:
-        doc = tomllib.loads(Path(path).read_bytes().decode("utf-8"))
-    except OSError as exc:
-        raise SweepError(f"{file}: cannot read sweep file: {exc.strerror or exc}") from None
-    except UnicodeDecodeError as exc:
-        raise SweepError(f"{file}: not UTF-8 text ({exc.reason} at byte {exc.start})") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise SweepError(f"{file}: not valid TOML: {exc}") from None
-    except RecursionError:
-        raise SweepError(f"{file}: not a sweep: arrays or tables nested too deeply") from None
-    _only(file, "", doc, TOP_KEYS, "section")
-    sw = doc.get("sweep")
-    if not isinstance(sw, dict):
+    doc = read_toml(path, "sweep", SweepError)
+    check_sections(file, doc, TOP_KEYS, SweepError)
+    if not isinstance(doc.get("sweep"), dict):
         _fail(file, "sweep", "missing section (it names the scenario: scenario = \"...\")")
-    _only(file, "sweep.", sw, SWEEP_KEYS)
+    sw = Section(file, "sweep", doc["sweep"], SWEEP_KEYS, SweepError)
 
     # base scenario
     scen = sw.get("scenario")
-    if not isinstance(scen, str) or not scen:
-        _fail(file, "sweep.scenario", f"expected the path of a scenario file, got {quote(scen)}")
+    if not scen:
+        sw.fail("scenario", f"expected {SWEEP_KEYS['scenario'].expected()}, got {quote(scen)}")
     scen_path = Path(scen) if Path(scen).is_absolute() else Path(path).parent / scen
     scen_path = Path(os.path.normpath(scen_path))
     try:
@@ -269,9 +265,7 @@ def load_sweep(path: str | Path, *, seeds: int | None = None, duration_s: float 
 
     # seeds
     seed_key = sw.get("seed_key")
-    if seed_key is not None and not isinstance(seed_key, str):
-        _fail(file, "sweep.seed_key", f"expected a dotted key such as 'faults.seed', got {quote(seed_key)}")
-    raw_seeds = seeds if seeds is not None else sw.get("seeds", 1)
+    raw_seeds = seeds if seeds is not None else sw.get("seeds")
     where = "--seeds" if seeds is not None else "sweep.seeds"
     if isinstance(raw_seeds, dict):
         # a range: {first = 30000, count = 1000} is 30000..30999
@@ -303,12 +297,12 @@ def load_sweep(path: str | Path, *, seeds: int | None = None, duration_s: float 
             _fail(file, "sweep.seed_key", f"missing: {len(seed_list)} seed(s) given but no key to receive them")
         seed_list = [None]
 
-    # duration
-    dur = duration_s if duration_s is not None else sw.get("duration_s")
-    if dur is not None:
+    # duration: --duration is checked as the file's key would be
+    dur = sw.get("duration_s")
+    if duration_s is not None:
+        dur = duration_s
         if isinstance(dur, bool) or not isinstance(dur, (int, float)) or not (0 < dur <= MAX_DURATION_S):
-            _fail(file, "--duration" if duration_s is not None else "sweep.duration_s",
-                  f"expected a number of seconds in (0, {MAX_DURATION_S:g}], got {quote(dur)}")
+            _fail(file, "--duration", f"expected {SWEEP_KEYS['duration_s'].expected()}, got {quote(dur)}")
         dur = float(dur)
 
     # grid
@@ -359,19 +353,15 @@ def load_sweep(path: str | Path, *, seeds: int | None = None, duration_s: float 
             variants[name] = flat
 
     # report
-    rep = doc.get("report", {})
-    if not isinstance(rep, dict):
-        _fail(file, "report", "must be a table")
-    _only(file, "report.", rep, REPORT_KEYS)
+    rep = Section(file, "report", doc.get("report", {}), REPORT_KEYS, SweepError)
     x = rep.get("x")
     if x is not None and x not in dict(grid):
-        _fail(file, "report.x", f"{quote(x)} is not a grid key; grid keys are {[k for k, _ in grid]}")
+        rep.fail("x", f"{quote(x)} is not a grid key; grid keys are {[k for k, _ in grid]}")
     title = rep.get("title")
-    if title is not None and not isinstance(title, str):
-        _fail(file, "report.title", f"expected a string, got {quote(title)}")
-    name = sw.get("name", Path(file).stem)
-    if not isinstance(name, str):
-        _fail(file, "sweep.name", f"expected a string, got {quote(name)}")
+    sw.get("description")
+    name = sw.get("name")
+    if name is None:
+        name = Path(file).stem
 
     sweep = Sweep(file=file, scenario_file=str(scen_path), base=base, grid=grid, variants=variants,
                   seeds=tuple(seed_list), seed_key=seed_key, duration_s=dur, name=name,

@@ -2,6 +2,7 @@
 
 import csv
 import json
+import tomllib
 from pathlib import Path
 
 import numpy as np
@@ -209,6 +210,35 @@ def test_bad_sweep_files_name_the_key(tmp_path, body, where, capsys):
     assert cli.main(["sweep", str(f), "--out", str(tmp_path / "o")]) == 2
     assert where in capsys.readouterr().err
     assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize("key, value", [("duration_s", "-1.0"), ("duration_s", "nan"), ("description", "3"),
+                                        ("name", "[1]")])
+def test_a_sweep_key_and_the_scenario_key_it_mirrors_fail_with_one_message(tmp_path, key, value):
+    """Both files are read by one schema engine (shoal.schema): the same fault, the same words."""
+    sweep_file = tmp_path / "s.toml"
+    sweep_file.write_text(f'[sweep]\nscenario = "{MOTHER_SHIP}"\n{key} = {value}\n')
+    with pytest.raises(SweepError) as sweep_err:
+        load_sweep(sweep_file)
+    doc = tomllib.loads(MOTHER_SHIP.read_text())
+    doc["scenario"][key] = tomllib.loads(f"v = {value}")["v"]
+    with pytest.raises(scenario.ScenarioError) as scen_err:
+        scenario.parse(doc, "sc.toml")
+    sweep_msg = str(sweep_err.value).split(f"[sweep.{key}] ", 1)[1]
+    scen_msg = str(scen_err.value).split(f"[scenario.{key}] ", 1)[1]
+    assert sweep_msg == scen_msg and sweep_msg.startswith("expected "), (sweep_msg, scen_msg)
+
+
+def test_sweep_file_errors_have_the_scenario_shape(tmp_path):
+    f = tmp_path / "s.toml"
+    f.write_text("[sweep]\nseeds = 2\n")
+    with pytest.raises(SweepError, match=r": \[sweep.scenario\] missing; expected the path of a scenario file$"):
+        load_sweep(f)
+    f.write_text(f'[sweep]\nscenario = "{MOTHER_SHIP}"\n[report]\ncolour = "red"\n')
+    with pytest.raises(SweepError, match=r": \[report.colour\] unknown key; expected one of title, x$"):
+        load_sweep(f)
+    with pytest.raises(SweepError, match=r"\[--duration\] expected a number in \(0, 1e\+06\] \(s\), got -2"):
+        load_sweep(_write(tmp_path, ""), duration_s=-2.0)
 
 
 def test_missing_scenario_and_report_without_results(tmp_path, capsys):
