@@ -63,7 +63,6 @@ from __future__ import annotations
 
 import csv
 import enum
-import json
 import math
 import os
 import resource
@@ -82,6 +81,7 @@ from comms.zenoh_link import ZenohConfig
 from guidance.fixedwing import bank_for_turn_rate, turn_rate_for_bank
 from shoal.errors import ShoalError
 from shoal.keys import KeyStore
+from shoal.outdir import write_json
 
 BANK_FOR_GAIN_RAD = math.radians(10.0)
 BANK_STEADY_RAD = math.radians(2.0)
@@ -960,9 +960,7 @@ class Flight:
         self.summary = summary
         self.log.close()
         if self.out is not None:
-            tmp = self.out / f"fly_{self.aid}.json.tmp"
-            tmp.write_text(json.dumps(summary, indent=2))
-            os.replace(tmp, self.out / f"fly_{self.aid}.json")
+            write_json(self.out / f"fly_{self.aid}.json", summary)  # shoal's one summary writer
         try:
             if self.link is not None:
                 self.link.close()

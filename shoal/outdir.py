@@ -12,6 +12,9 @@
   :func:`commit` renames it into place when it is complete.
 * :func:`dumps` writes JSON that is always valid: NaN and +-Infinity (which Python's
   ``json`` would write as the invalid tokens ``NaN`` / ``Infinity``) become ``null``.
+* :func:`write_json` is shoal's one writer of summaries: every ``summary.json`` (``shoal
+  run``, ``shoal swarm``, a sweep's runs, SITL) and every companion's ``fly_K.json`` go
+  through it (atomic, indent 2, NaN as null, a final newline).
 """
 
 from __future__ import annotations

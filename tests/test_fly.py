@@ -26,7 +26,7 @@ from comms.ardupilot import PlaneMode
 from comms.frames import course_ned_to_enu
 from comms.zenoh_link import ZenohConfig
 from guidance.fixedwing import bank_for_turn_rate, turn_rate_for_bank
-from shoal import scenario
+from shoal import outdir, scenario
 from shoal.flight_swarm import SwarmOptions, load_telemetry, parse_fault, run_swarm
 from shoal.fly import FlyConfig, Flight, Phase, park_point
 
@@ -184,8 +184,10 @@ def test_sigterm_makes_shoal_fly_hand_the_aircraft_back(tmp_path):
                 p.kill()
         assert p.returncode == 143, out
         assert rt.vehicle.plane_mode is PlaneMode.LOITER
-    s = json.loads((tmp_path / "fly_0.json").read_text())
+    text = (tmp_path / "fly_0.json").read_text()
+    s = json.loads(text)
     assert "SIGTERM" in s["reason"] and s["handback_accepted"] and s["handback_mode"] == "LOITER"
+    assert text == outdir.dumps(s) + "\n"  # written by shoal's one summary writer (NaN as null)
 
 
 def _check_swarm(s: dict, out: Path, n: int) -> dict:
@@ -202,6 +204,9 @@ def test_three_shoal_vehicles_fly_as_a_swarm_of_three_fly_processes_in_real_time
     out = tmp_path / "run"
     s = run_swarm(sc, out, SwarmOptions(vehicles="shoal", duration_s=60.0, progress=False))
     _check_swarm(s, out, 3)
+    for name in ["summary.json"] + [f"fly/fly_{i}.json" for i in range(3)]:  # one writer, one format
+        text = (out / name).read_text()
+        assert text == outdir.dumps(json.loads(text)) + "\n", name
     assert s["zenoh_security"] == "mtls+acl"  # secured by default: tls router, mTLS, ACL
     assert s["pair_ticks_below_r_3d"] == 0, s["closest_pair"]
     for a in s["aircraft"]:
