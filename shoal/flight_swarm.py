@@ -536,10 +536,11 @@ def analyse(sc, out: Path, *, n: int, wall_s: float, cpu: dict, opts: SwarmOptio
     # a common 10 Hz grid over the time every airborne aircraft reported
     sep = separation(tel, r)
     fly = _fly_logs(out, n)
+    fly_rows = {i: _fly_rows(out, i) for i in range(n)}  # each fly_K.csv read once
     per = []
     lat_all, err_all = [], []
     for i in range(n):
-        fr = _fly_rows(out, i)
+        fr = fly_rows[i]
         flying = [x for x in fr if x["phase"] == "flying" and x["omega_cmd_rad_s"]]
         lat_all += [float(x["latency_s"]) for x in flying if x["latency_s"]]
         oc = np.array([float(x["omega_cmd_rad_s"]) for x in flying])
@@ -573,7 +574,7 @@ def analyse(sc, out: Path, *, n: int, wall_s: float, cpu: dict, opts: SwarmOptio
                     "turn_error_p95_deg_s": j.get("turn_error_p95_deg_s"),
                     "median_path_distance_end_m": joined, "join_time_s": join_s,
                     "mavlink_signing": j.get("mavlink_signing")})
-    ov = overtakes(tel, sc, out, n)
+    ov = overtakes(tel, sc, fly_rows)
     # the autopilots' own clocks against the recorder's: do they keep up (speedup x real time)?
     rtf = []
     for d in tel.values():
@@ -663,15 +664,15 @@ def separation(tel: dict, r: float) -> dict:
             "unobserved_aircraft_ticks": unobserved, "closest_pair": worst}
 
 
-def overtakes(tel: dict, sc, out: Path, n: int) -> dict:
-    """Passes between aircraft that both fly under shoal (their companions' logs say so):
-    a pass is a change of order in the angle about the path's centre; the overtaker is
-    outside if its path distance (phi / |grad phi|) exceeds the overtaken one's then."""
+def overtakes(tel: dict, sc, fly_rows: dict[int, list[dict]]) -> dict:
+    """Passes between aircraft that both fly under shoal (their companions' logs, the rows
+    of each fly_K.csv by aircraft, say so): a pass is a change of order in the angle about
+    the path's centre; the overtaker is outside if its path distance (phi / |grad phi|)
+    exceeds the overtaken one's then."""
     path = sc.path.build()
     cx, cy = sc.path.center
     flying = {}
-    for i in range(n):
-        rows = _fly_rows(out, i)
+    for i, rows in sorted(fly_rows.items()):
         ts = [float(x["wall_s"]) for x in rows if x["phase"] == "flying" and x["wall_s"]]
         if ts:
             flying[i] = (min(ts), max(ts))
