@@ -382,10 +382,10 @@ def main_swarm(args: argparse.Namespace) -> int:
         sc = load(args.scenario)
         s = run_swarm(sc, args.out, opts)
     except ShoalError as exc:
-        print(f"shoal swarm: error: {exc}", file=sys.stderr)
+        print(f"shoal: error: {exc}", file=sys.stderr)  # the shape of every shoal run / sweep error
         return 2
     except KeyboardInterrupt as exc:
-        print(f"\nshoal swarm: {'terminated' if isinstance(exc, _Terminated) else 'interrupted'}; autopilots "
+        print(f"\nshoal: {'terminated' if isinstance(exc, _Terminated) else 'interrupted'}; autopilots "
               f"and companions stopped, logs so far in {args.out}", file=sys.stderr)
         return 143 if isinstance(exc, _Terminated) else 130
     finally:

@@ -51,6 +51,24 @@ def test_bad_scenario_is_a_clear_error_not_a_traceback(tmp_path, capsys):
     assert not (tmp_path / "o").exists(), "nothing runs on a bad file"
 
 
+def test_run_swarm_and_sweep_refuse_in_one_shape(tmp_path, capsys):
+    """`shoal run`, `shoal swarm` and `shoal sweep` report a refusal as 'shoal: error: FILE: [key] ...'
+    on stderr with exit status 2, nothing started and nothing written."""
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[scenario]\nname = 1\n")
+    sweep = tmp_path / "sweep.toml"
+    sweep.write_text("[sweep]\nscenario = 3\n")
+    errs = {}
+    for cmd in (["run", str(bad)], ["swarm", str(bad), "--vehicles", "shoal", "--insecure"], ["sweep", str(sweep)]):
+        out = tmp_path / f"out_{cmd[0]}"
+        assert cli.main(cmd + ["--out", str(out), "--quiet"]) == 2, cmd
+        err = capsys.readouterr().err
+        errs[cmd[0]] = err.splitlines()[-1]
+        assert "Traceback" not in err and not out.exists(), err
+    assert errs["run"] == errs["swarm"] == f"shoal: error: {bad}: [path] missing section"
+    assert errs["sweep"] == f"shoal: error: {sweep}: [sweep.scenario] expected the path of a scenario file, got 3"
+
+
 def test_check_command(capsys):
     assert cli.main(["check", "scenarios/mother_ship.toml"]) == 0
     assert "50 robots" in capsys.readouterr().out
