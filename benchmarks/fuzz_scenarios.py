@@ -1,24 +1,36 @@
-"""Hostile scenario files through ``shoal check`` and a bounded ``shoal run``.
+"""Fuzz shoal's scenario input: hundreds of hostile scenario files through ``shoal check``
+and a bounded ``shoal run``, counting every way the command line could fail badly.
+
+Run it from the repository root (docs/fuzz.md, "Hostile scenario files", has a run: 520 files in
+46 s on 2 cores)::
 
     python benchmarks/fuzz_scenarios.py [--files 520] [--seed 0] [--timeout 60] [--memory-gb 4]
                                         [--max-cpu-s 5] [--doc FILE]
 
-The files are generated from the shipped scenarios (:func:`hostile_files`): every leaf
-key given wrong types, NaN / infinities, huge and tiny numbers, huge arrays, deep nesting
-and long strings; keys and sections removed and added; the run's cost pushed up (counts,
-steps, durations); and files that are not TOML at all (binary junk, truncations, NUL bytes,
-other encodings). Each goes through ``shoal check`` and ``shoal run --max-cpu-s S`` in a
-worker process with an address-space limit (``resource.setrlimit(RLIMIT_AS)``) and a
-wall-clock timeout per file. Counted:
+What it does. :func:`hostile_files` makes ``--files`` files from the shipped scenarios
+(:data:`BASES`), the same files for the same ``--seed``: first a fixed part (the run's cost
+pushed up: counts, steps, durations; sections and keys removed and added; files that are
+not TOML at all: binary junk, truncations, NUL bytes, other encodings), then random
+mutations of one leaf key each (wrong types, NaN and infinities, huge and tiny numbers,
+huge arrays, deep nesting, long strings: :data:`HOSTILE_VALUES`). Each file goes through
+``shoal check FILE`` and, if that accepts it, ``shoal run FILE --max-cpu-s S`` (the CPU
+estimate refuses what would run long), both called in one worker process whose address
+space is limited to ``--memory-gb`` (``resource.setrlimit(RLIMIT_AS)``), with ``--timeout``
+seconds per file; a worker that hangs or dies is replaced. Each command's outcome is:
 
-* traceback: an exception that is not one of shoal's own errors left the command (the
-  command line printed a Python traceback), or the worker died of a signal;
-* hang: a file's check or run did not end within the timeout (the worker is killed);
-* blow-up: MemoryError, or the worker's peak memory went past the limit;
-* clean: refused with shoal's error (exit status 2) or ran to its end (0, or 1 for a run
-  whose safety metrics failed).
+* traceback: an exception that is not one of shoal's own errors left ``shoal.cli.main``
+  (the command line would print a Python traceback), or the worker died of a signal;
+* hang: the file's check or run did not end within the timeout (the worker is killed);
+* blow-up: MemoryError, or the worker was killed for its memory (SIGKILL);
+* clean: anything else, tallied by exit status (2: refused with a ``shoal: error:`` line;
+  0: ran to its end).
 
-All three counts must be 0. ``--doc FILE`` writes the figures as a markdown section.
+What it asserts: the exit status is 0 only when tracebacks, hangs and blow-ups are all 0
+(1 otherwise, with the first 20 bad files and their tracebacks printed). It prints the
+table of outcomes, the longest error output and the slowest file; ``--doc FILE`` writes
+them as a markdown section with the date, machine and command. tests/test_hostile_scenarios.py
+puts a sample of the same :func:`hostile_files` through the command line on every test run
+(and bounds the error output's length there).
 """
 
 from __future__ import annotations
