@@ -590,6 +590,7 @@ def analyse(sc, out: Path, *, n: int, wall_s: float, cpu: dict, opts: SwarmOptio
         "speedup": opts.speedup, "duration_after_last_launch_s": duration_s, "launch_interval_s": sc.launch.interval_s,
         "wall_time_s": wall_s, "r": r, **sep,
         "overtakes": ov["count"], "overtakes_outside": ov["outside"], "overtake_events": ov["events"],
+        "passes_while_joining": ov["while_joining"],  # order changes before both had joined: not counted
         "turn_error_median_deg_s": float(np.median(err_all)) if err_all.size else None,
         "turn_error_p95_deg_s": float(np.percentile(err_all, 95)) if err_all.size else None,
         "latency_p50_ms": float(np.percentile(lat_all, 50) * 1e3) if lat_all.size else None,
@@ -668,7 +669,10 @@ def overtakes(tel: dict, sc, fly_rows: dict[int, list[dict]]) -> dict:
     """Passes between aircraft that both fly under shoal (their companions' logs, the rows
     of each fly_K.csv by aircraft, say so): a pass is a change of order in the angle about
     the path's centre; the overtaker is outside if its path distance (phi / |grad phi|)
-    exceeds the overtaken one's then."""
+    exceeds the overtaken one's then. Only passes that begin once both aircraft have joined
+    the path (first within JOIN_TOL_M of it under shoal) count: while one still converges
+    from inside or outside, a change of order says nothing about the C3BF's side, and such
+    passes are counted apart ("while_joining")."""
     path = sc.path.build()
     cx, cy = sc.path.center
     flying = {}
@@ -676,7 +680,7 @@ def overtakes(tel: dict, sc, fly_rows: dict[int, list[dict]]) -> dict:
         ts = [float(x["wall_s"]) for x in rows if x["phase"] == "flying" and x["wall_s"]]
         if ts:
             flying[i] = (min(ts), max(ts))
-    tracks = {}
+    tracks, joined_at = {}, {}
     for a, d in tel.items():
         if a not in flying:
             continue
@@ -685,7 +689,10 @@ def overtakes(tel: dict, sc, fly_rows: dict[int, list[dict]]) -> dict:
         if m.sum() < 10:
             continue
         tracks[a] = (t[m], d["x_m"][m], d["y_m"][m])
-    events = []
+        xy = np.stack((d["x_m"][m], d["y_m"][m]), -1)
+        on = np.flatnonzero(np.abs(path.phi(xy)) / np.maximum(np.hypot(*path.grad(xy).T), 1e-9) < JOIN_TOL_M)
+        joined_at[a] = float(t[m][on[0]]) if on.size else np.inf
+    events, while_joining = [], 0
     keys = sorted(tracks)
     for ii in range(len(keys)):
         for jj in range(ii + 1, len(keys)):
@@ -717,10 +724,14 @@ def overtakes(tel: dict, sc, fly_rows: dict[int, list[dict]]) -> dict:
                 sigma = int(sc.groups[0].direction)
                 a_ahead_after = sigma * dth[k1] < 0
                 over, under, lo_, lu = (a, b, la, lb) if a_ahead_after else (b, a, lb, la)
+                if g[k0] < max(joined_at[a], joined_at[b]):
+                    while_joining += 1
+                    continue
                 events.append({"t_s": float(g[km] - min(v[0] for v in flying.values())),
                                "overtaker": over, "overtaken": under, "overtaker_path_m": lo_,
                                "overtaken_path_m": lu, "outside": bool(lo_ > lu)})
-    return {"count": len(events), "outside": sum(e["outside"] for e in events), "events": events}
+    return {"count": len(events), "outside": sum(e["outside"] for e in events), "events": events,
+            "while_joining": while_joining}
 
 
 def _path_distance(path, p) -> float:
