@@ -134,6 +134,16 @@ WP_LOITER_RAD = ParamRange(-32767.0, 32767.0, "m", _ap("WP_LOITER_RAD", -32767, 
 GCS_SYSID = ParamRange(1.0, 255.0, "", _ap("MAV_GCS_SYSID (SYSID_MYGCS)", 1, 255), integer=True)
 GUIDED_TIMEOUT_S = ParamRange(0.1, 60.0, "s", "argued: ArduPlane's is a fixed 3 s; under 0.1 s a 10 Hz stream "
                               "times out between targets, over 60 s an aircraft flies a dead stream for a minute")
+#: MIN_GROUNDSPEED's range, m/s: ArduPlane's parameter (m/s since 4.5) has no bound that means
+#: anything for this airframe, so shoal bounds it at 40 m/s, well above AIRSPEED_MAX: the
+#: airspeed target it raises is limited to AIRSPEED_MAX anyway
+MIN_GROUNDSPEED_M_S = ParamRange(0.0, 40.0, "m/s", "ArduPlane MIN_GROUNDSPEED; shoal: 0..40 m/s")
+#: ARMING_CHECK's range (ArduPlane: a bitmask of checks, 1 = all)
+ARMING_CHECK = ParamRange(0.0, float(2**31 - 1), "bitmask", "ArduPlane ARMING_CHECK", integer=True)
+#: RTL_ALTITUDE's range, m above home (-1 = keep the altitude RTL is entered at)
+RTL_ALTITUDE_M = ParamRange(-1.0, 1000.0, "m", "ArduPlane RTL_ALTITUDE (-1 = current)")
+#: RTL_RADIUS's range, m (0 = WP_LOITER_RAD; ArduPlane: -32767..32767)
+RTL_RADIUS_M = ParamRange(-32767.0, 32767.0, "m", "ArduPlane RTL_RADIUS", integer=True)
 
 
 def gain_combination_error(g: ControllerGains) -> str | None:

@@ -28,6 +28,7 @@ import threading
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from comms.terminal import StatusLine
 from guidance import GvfLaw
 from shoal.errors import ShoalError
 from shoal.modes import Mode
@@ -54,11 +55,8 @@ class Progress:
 
     def __init__(self, stream=None) -> None:
         self.stream = sys.stderr if stream is None else stream
-        try:
-            self.tty = bool(self.stream.isatty())
-        except (AttributeError, ValueError):  # no isatty, or a closed stream
-            self.tty = False
-        self.drawn = False
+        self._status = StatusLine(self.stream)  # the terminal logic (comms/terminal.py)
+        self.tty = self._status.in_place
 
     def line(self, t_s: float, duration_s: float, wall_s: float) -> str:
         """The report without line control: fraction, simulated and wall time, speed."""
@@ -72,17 +70,11 @@ class Progress:
         return f"  [{'#' * full}{'.' * (self.BAR_CHARS - full)}] {text}"
 
     def __call__(self, t_s: float, duration_s: float, wall_s: float) -> None:
-        text = self.line(t_s, duration_s, wall_s)
-        self.stream.write(f"\r{text}\x1b[K" if self.tty else text + "\n")  # ESC[K: clear the rest
-        self.stream.flush()
-        self.drawn = True
+        self._status.show(self.line(t_s, duration_s, wall_s))
 
     def finish(self) -> None:
         """End the redrawn line (terminal only; plain lines are already whole)."""
-        if self.tty and self.drawn:
-            self.stream.write("\n")
-            self.stream.flush()
-        self.drawn = False
+        self._status.end()
 
 
 def main_run(sc: Scenario, out_dir: Path, *, plots: bool = False, quiet: bool = False,
