@@ -59,11 +59,13 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+sys.path.insert(1, str(Path(__file__).resolve().parent.parent))  # the repository root: tools/ is not installed
 from _doc import load, write_doc  # noqa: E402
-from fdm.jsbsim_fleet import MODEL_NAME, MODEL_ROOT_DIR, engage_fixed_autopilot, make_trimmed_fdm
+from fdm.jsbsim_fleet import MODEL_NAME, MODEL_ROOT_DIR, make_trimmed_fdm
 from fdm.geo import GeoOrigin, enu_to_geodetic
 from shoal import analysis, batch, scenario
 from shoal.swarm import GuidanceCore, SwarmSpec, initial_states
+from tools.jsbsim_bench import engage_fixed_autopilot
 
 
 def bench_scenario(n: int, duration_s: float) -> scenario.Scenario:

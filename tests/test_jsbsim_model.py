@@ -12,7 +12,8 @@ import pytest
 
 from fdm.base import CommandKind, Fleet
 from fdm.flight_controller import GAIN_FIELDS, ControllerGains, FlightController, FlightMode, gain_property
-from fdm.jsbsim_fleet import JsbsimFleet, Turbulence, bare_step_throughput, make_trimmed_fdm
+from fdm.jsbsim_fleet import JsbsimFleet, Turbulence, make_trimmed_fdm
+from tools.jsbsim_bench import bare_step_throughput
 
 G = 9.80665
 RATE_HZ = 120.0

@@ -9,11 +9,11 @@ records the sequence number and ``time.time() - t_s`` of every state it receives
 namespaces share the kernel's clock, so that is the one-way latency).
 
 * loss: an nftables rule in namespace a drops 30 % of the datagrams into the Zenoh port
-  that are long enough to carry a state (comms/netem.NftDrop; keepalives pass, so the
+  that are long enough to carry a state (tools/netem.NftDrop; keepalives pass, so the
   session survives), added only once both sessions have declared everything;
-* delay: the sender connects through a userspace UDP relay (comms/netem.UdpRelay, a
+* delay: the sender connects through a userspace UDP relay (tools/netem.UdpRelay, a
   process in namespace b, SCHED_FIFO) that delays every datagram by 0.1 s + U(0, 0.02) s,
-  first in first out: Zenoh's UDP link does not survive reordering (see comms/netem.py),
+  first in first out: Zenoh's UDP link does not survive reordering (see tools/netem.py),
   so the model it is compared with is ``Delay(0.1, 0.02, reorder=False)``.
 
 Each measurement is compared with the model (comms.faults.Channel with the same Loss /
@@ -38,7 +38,7 @@ import pytest
 from netns_support import run as _run, veth_namespaces
 
 from comms import faults as fm
-from comms import netem
+from tools import netem
 
 HZ = 20.0
 PORT_LOSS, PORT_DELAY, PORT_RELAY = 7447, 7457, 7458
@@ -221,7 +221,7 @@ def test_wire_delay_matches_the_delay_model(netns_pair):
     a, b = netns_pair
     delay, jitter, n = 0.1, 0.02, 100  # 5 s at 20 Hz
     env = dict(os.environ, PYTHONPATH=os.getcwd())
-    relay = subprocess.Popen(["ip", "netns", "exec", b, sys.executable, "-m", "comms.netem", "relay",
+    relay = subprocess.Popen(["ip", "netns", "exec", b, sys.executable, "-m", "tools.netem", "relay",
                               "--listen", f"{B_ADDR}:{PORT_RELAY}", "--target", f"{A_ADDR}:{PORT_DELAY}",
                               "--delay", str(delay), "--jitter", str(jitter), "--seed", "7",
                               "--fifo", "--realtime"],

@@ -1,5 +1,7 @@
 """Real packet loss and delay on the wire, to check the simulated faults (comms/faults.py).
 
+A test tool (tests/test_wire_faults_netns.py), not part of the installed packages (tools/__init__.py).
+
 The kernel's netem qdisc is not always there (``tc qdisc ... netem`` needs
 CONFIG_NET_SCH_NETEM), so shoal impairs a link with two tools that need nothing but
 nftables and Python:
@@ -38,7 +40,7 @@ nftables and Python:
   publications under load). It runs in a thread (:meth:`UdpRelay.start`) or as its own
   process, typically inside a network namespace::
 
-      ip netns exec NS python -m comms.netem relay --listen 198.18.78.2:7458 \\
+      ip netns exec NS python -m tools.netem relay --listen 198.18.78.2:7458 \\
           --target 198.18.78.1:7457 --delay 0.1 --jitter 0.02 --seed 7 --fifo --realtime
 
   which prints ``ready`` once bound and, on SIGTERM / SIGINT, one JSON line of
@@ -352,7 +354,7 @@ class UdpRelay:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m comms.netem", description=__doc__.split("\n")[0])
+    ap = argparse.ArgumentParser(prog="python -m tools.netem", description=__doc__.split("\n")[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
     r = sub.add_parser("relay", help="delaying UDP relay (until SIGTERM/SIGINT)")
     r.add_argument("--listen", required=True, help="HOST:PORT the clients send to")
