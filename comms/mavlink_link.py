@@ -62,6 +62,7 @@ import socket
 import struct
 import time
 from dataclasses import dataclass, fields
+from typing import Self
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
@@ -300,7 +301,59 @@ class _Peer:
         self.authenticated = False
 
 
-class UdpLink:
+class LinkBase:
+    """What every MAVLink link shares (:class:`UdpLink`, :class:`comms.mavlink_url.StreamLink`).
+
+    A domain message becomes one MAVLink 2 frame with the link's ids and next sequence number,
+    signed when the link signs (:meth:`pack`), handed to the ``recorder`` before it is sent;
+    the bytes sent are counted; the link closes once, also as a context manager. A subclass
+    sets ``_mav`` (its pymavlink encoder), ``_closed``, ``counters``, ``recorder`` and a
+    ``signing`` attribute or property, and defines :meth:`close`.
+    """
+
+    _mav: mavlink2.MAVLink
+    _closed: bool
+    counters: LinkCounters
+    signing: SigningState | None
+
+    @property
+    def src_system(self) -> int:
+        return self._mav.srcSystem
+
+    def pack(self, msg) -> bytes:
+        """One MAVLink 2 frame for domain message ``msg`` (advances the sequence number;
+        signed when the link signs)."""
+        buf = msg.to_wire().pack(self._mav)
+        self._mav.seq = (self._mav.seq + 1) % 256
+        if self.signing is not None:
+            buf = self.signing.sign(buf)
+        return buf
+
+    def _pack_and_record(self, msg) -> bytes:
+        buf = self.pack(msg)
+        if self.recorder is not None:
+            self.recorder(buf)
+        return buf
+
+    def _count_tx(self, n_bytes: int) -> None:
+        self.counters.datagrams_tx += 1
+        self.counters.bytes_tx += n_bytes
+
+    def close(self) -> None:
+        raise NotImplementedError
+
+    @property
+    def closed(self) -> bool:
+        return self._closed
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+class UdpLink(LinkBase):
     """One MAVLink endpoint on a UDP socket bound to ``bind`` (``(host, port)``; port 0 = any free port).
 
     Parameters
@@ -386,10 +439,6 @@ class UdpLink:
     def address(self) -> tuple[str, int]:
         """The bound local ``(host, port)``."""
         return self._sock.getsockname()
-
-    @property
-    def src_system(self) -> int:
-        return self._mav.srcSystem
 
     @property
     def signing(self) -> SigningState | None:
@@ -578,15 +627,6 @@ class UdpLink:
         self.counters.answers_rate_limited += 1
         return False
 
-    def pack(self, msg) -> bytes:
-        """One MAVLink 2 frame for domain message ``msg`` (advances the sequence number;
-        signed when the link signs)."""
-        buf = msg.to_wire().pack(self._mav)
-        self._mav.seq = (self._mav.seq + 1) % 256
-        if self._parser.signing is not None:
-            buf = self._parser.signing.sign(buf)
-        return buf
-
     def send(self, msg, address: tuple[str, int] | None = None) -> None:
         """Send domain message ``msg`` to ``address``, or to every peer when it is None."""
         if self._closed:
@@ -596,9 +636,7 @@ class UdpLink:
         targets = (address,) if address is not None else self.peers
         if not targets:
             return
-        buf = self.pack(msg)
-        if self.recorder is not None:
-            self.recorder(buf)
+        buf = self._pack_and_record(msg)
         for addr in targets:
             self.send_bytes(buf, addr)
 
@@ -612,24 +650,13 @@ class UdpLink:
         except OSError:
             self.counters.send_errors += 1
             return
-        self.counters.datagrams_tx += 1
-        self.counters.bytes_tx += len(data)
+        self._count_tx(len(data))
 
     # ------------------------------------------------------------- lifetime
     def close(self) -> None:
         if not self._closed:
             self._closed = True
             self._sock.close()
-
-    @property
-    def closed(self) -> bool:
-        return self._closed
-
-    def __enter__(self) -> "UdpLink":
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()
 
 
 def parse_host_port(text: str) -> tuple[str, int]:

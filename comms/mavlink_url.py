@@ -37,7 +37,7 @@ from dataclasses import dataclass
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from comms.errors import CommsError
-from comms.mavlink_link import LinkCounters, UdpLink
+from comms.mavlink_link import LinkBase, LinkCounters, UdpLink
 from comms.mavlink_messages import Received, decode
 from comms.mavlink_signing import SigningState, Verdict
 
@@ -126,7 +126,7 @@ def _baud_constant(baud: int) -> int:
     return getattr(termios, name)
 
 
-class StreamLink:
+class StreamLink(LinkBase):
     """MAVLink over a byte stream: a TCP connection (reconnected when it drops) or a serial line."""
 
     def __init__(self, url: LinkUrl, src_system: int = 255, src_component: int = 191, recorder=None,
@@ -189,10 +189,6 @@ class StreamLink:
     @property
     def connected(self) -> bool:
         return self._fd is not None or self._sock is not None
-
-    @property
-    def src_system(self) -> int:
-        return self._mav.srcSystem
 
     @property
     def address(self) -> tuple[str, int]:
@@ -279,20 +275,11 @@ class StreamLink:
                 out.append(Received(dom, m.get_srcSystem(), m.get_srcComponent(), self.address, signed))
         return out
 
-    def pack(self, msg) -> bytes:
-        buf = msg.to_wire().pack(self._mav)
-        self._mav.seq = (self._mav.seq + 1) % 256
-        if self.signing is not None:
-            buf = self.signing.sign(buf)
-        return buf
-
     def send(self, msg, address=None) -> None:
         """Send one domain message (dropped and counted while disconnected or cut)."""
         if self._closed:
             return
-        buf = self.pack(msg)
-        if self.recorder is not None:
-            self.recorder(buf)
+        buf = self._pack_and_record(msg)
         if self.cut:
             self.counters.datagrams_cut += 1
             return
@@ -311,8 +298,7 @@ class StreamLink:
             self.counters.send_errors += 1
             self._drop_connection()
             return
-        self.counters.datagrams_tx += 1
-        self.counters.bytes_tx += len(buf)
+        self._count_tx(len(buf))
 
     # ---------------------------------------------------------------- lifetime
     def close(self) -> None:
@@ -325,16 +311,6 @@ class StreamLink:
         if self._fd is not None:
             os.close(self._fd)
             self._fd = None
-
-    @property
-    def closed(self) -> bool:
-        return self._closed
-
-    def __enter__(self) -> "StreamLink":
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()
 
 
 def _fresh_parser(old) -> "mavlink2.MAVLink":
