@@ -57,6 +57,7 @@ from typing import Callable
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from comms.errors import CommsError
+from comms.private_file import write_private_file
 
 #: Unix time of the MAVLink signing epoch, 2015-01-01 00:00:00 UTC (GCS_Signing.cpp, mavproxy_signing.py)
 SIGNING_EPOCH_UNIX_S = 1420070400
@@ -134,12 +135,7 @@ def key_from_file(path: Path | str) -> bytes:
 def write_passphrase_file(path: Path | str, passphrase: str) -> Path:
     """Write ``passphrase`` to ``path``, mode 0600 (for tests and tools; ``shoal keys`` makes the real ones)."""
     key_from_passphrase(passphrase)  # checks it
-    p = Path(path)
-    fd = os.open(p, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
-    with os.fdopen(fd, "w") as f:
-        f.write(passphrase + "\n")
-    os.chmod(p, 0o600)
-    return p
+    return write_private_file(path, (passphrase + "\n").encode(), replace=True)
 
 
 def timestamp_from_unix(unix_s: float) -> int:

@@ -37,6 +37,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from comms import zenoh_acl
+from comms.private_file import write_private_file
 from comms.zenoh_acl import LAUNCHER  # the identities' names: one home, the ACL's
 from shoal.errors import ShoalError
 
@@ -120,16 +121,12 @@ def read_passphrase(path: Path) -> str:
 
 
 def _write_private(path: Path, data: bytes, force: bool) -> None:
-    flags = os.O_WRONLY | os.O_CREAT | os.O_NOFOLLOW | (os.O_TRUNC if force else os.O_EXCL)
+    """One secret of the key store, mode 0600 (:func:`comms.private_file.write_private_file`);
+    an existing one is replaced only with ``force``."""
     try:
-        fd = os.open(path, flags, 0o600)
+        write_private_file(path, data, replace=force)
     except FileExistsError:
         raise KeyMaterialError(f"{path}: exists (use --force to replace every key in {path.parent.parent})") from None
-    try:
-        os.fchmod(fd, 0o600)
-        os.write(fd, data)
-    finally:
-        os.close(fd)
 
 
 def _private_dir(path: Path) -> None:
