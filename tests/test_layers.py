@@ -18,6 +18,10 @@ import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
 PACKAGES = ("guidance", "fdm", "comms", "aircraft", "shoal")
+#: top-level directories of the tests' and benchmarks' tools, not installed (tools/__init__.py):
+#: they may import every package, and no package may import them
+NOT_INSTALLED = ("tools",)
+PROJECT = PACKAGES + NOT_INSTALLED
 BOTTOM = frozenset({"guidance", "fdm", "comms"})
 #: the packages each package may import (its own included)
 ALLOWED: dict[str, frozenset[str]] = {
@@ -26,6 +30,7 @@ ALLOWED: dict[str, frozenset[str]] = {
     "comms": BOTTOM,
     "aircraft": BOTTOM | {"aircraft"},
     "shoal": frozenset(PACKAGES),
+    "tools": frozenset(PROJECT),
 }
 
 
@@ -73,7 +78,7 @@ def imports_in(source: str, rel_path: str) -> list[ImportEdge]:
     found: list[ImportEdge] = []
 
     def add(node: ast.AST, target: str | None) -> None:
-        if target and target.split(".")[0] in PACKAGES:
+        if target and target.split(".")[0] in PROJECT:
             text = lines[node.lineno - 1].strip() if node.lineno <= len(lines) else "?"
             found.append(ImportEdge(rel_path, node.lineno, text, src_pkg, target))
 
@@ -141,7 +146,7 @@ def cycle_in(edges: list[ImportEdge]) -> list[str] | None:
 
 def project_imports() -> list[ImportEdge]:
     edges: list[ImportEdge] = []
-    for pkg in PACKAGES:
+    for pkg in PROJECT:
         files = sorted((ROOT / pkg).rglob("*.py"))
         assert files, f"no .py file under {pkg}/"
         for path in files:
@@ -187,6 +192,7 @@ def test_the_scan_sees_the_imports_it_should(edges):
      "from ..shoal import log"),
     ("comms/tlog.py", "import importlib\nm = importlib.import_module('aircraft.companion')\n", 2,
      "m = importlib.import_module('aircraft.companion')"),
+    ("shoal/sitl/host.py", "from tools.netem import UdpRelay\n", 1, "from tools.netem import UdpRelay"),
 ])
 def test_an_upward_import_is_caught_with_file_line_and_text(path, source, line, text):
     bad = violations(imports_in(source, path))
@@ -209,3 +215,20 @@ def test_a_cycle_between_bottom_layers_is_caught():
     assert not violations(edges)  # each edge alone is allowed
     assert cycle_in(edges) in (["comms", "fdm", "comms"], ["fdm", "comms", "fdm"])
     assert cycle_in(edges[:1]) is None
+
+
+def test_the_wheel_ships_every_package_and_no_tool():
+    """pyproject's package list is every directory with an ``__init__.py`` under the five packages
+    (subpackages such as aircraft.vehicle included: setuptools installs only what it names) and
+    none of the tools' directories."""
+    import tomllib
+
+    pyproject = tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))
+    listed = set(pyproject["tool"]["setuptools"]["packages"])
+    on_disk = {init.parent.relative_to(ROOT).as_posix().replace("/", ".")
+               for pkg in PACKAGES for init in (ROOT / pkg).rglob("__init__.py")
+               if "models" not in init.relative_to(ROOT).parts}
+    assert listed == on_disk, f"pyproject lists {sorted(listed - on_disk)} not on disk, misses {sorted(on_disk - listed)}"
+    for tool in NOT_INSTALLED:
+        assert (ROOT / tool / "__init__.py").is_file()
+        assert not any(name == tool or name.startswith(tool + ".") for name in listed)
