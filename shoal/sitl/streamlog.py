@@ -17,13 +17,11 @@ class StreamLog:
     a host killed mid-run leaves every tick it finished readable (Parquet would not)."""
 
     def __init__(self, path: str, schema) -> None:
-        self._pa = pa
         self.schema = schema
         self._f = open(path, "wb")
         self._w = pa.ipc.new_stream(self._f, schema)
 
     def append(self, columns: dict) -> None:
-        pa = self._pa
         arrays = [pa.array(np.asarray(columns[f.name], dtype=object) if pa.types.is_string(f.type)
                            else columns[f.name], type=f.type) for f in self.schema]
         self._w.write_batch(pa.record_batch(arrays, schema=self.schema))
