@@ -18,7 +18,7 @@ from shoal.analysis import load_grid, pair_separation, read_table
 from shoal.mavlink_loop import MavlinkOptions
 
 CUT_ID, CUT_AT = 6, 40.0
-GUIDED_TIMEOUT_S = 3.0  # aircraft/vehicle.py default, ArduPlane's GUID_TIMEOUT class
+GUIDED_TIMEOUT_S = 3.0  # aircraft/vehicle/config.py default, ArduPlane's GUID_TIMEOUT class
 LOITER_BANK_DEG = 20.0
 
 
