@@ -43,7 +43,7 @@ CASES: tuple[tuple[str, str, tuple[str, ...]], ...] = (
 # Columns, summary keys and files that measure the wall clock or the host, not the flight: they
 # differ between two runs of the same code (base against base, measured), so they are skipped and
 # listed. `source` is the scenario's path (the tree's), run paths are normalised to <out>.
-WALL_CLOCK = {"cmd_latency_s", "cmd_age_s", "wall_s", "cpu_s", "elapsed_s", "wall_time_s", "real_time_factor",
+WALL_CLOCK = {"cmd_latency_s", "wall_s", "cpu_s", "elapsed_s", "wall_time_s", "real_time_factor",
               "agent_steps_per_s", "fdm_step_wall_s", "cmd_latency_max_s", "cmd_latency_median_s",
               "cmd_latency_p99_s", "flight_real_time_factor", "setup_s", "deliveries_per_s", "hosts",
               "latency_median_ms", "latency_p99_ms", "dropped", "fetch_requests", "fetched_states", "started_utc", "finished_utc", "host", "python", "versions", "source"}
@@ -81,6 +81,22 @@ def _wall(key: str) -> bool:
     return any(part in WALL_CLOCK for part in key.split("."))
 
 
+def _same(a, b) -> bool:
+    """Bit for bit: floats by their bits (Arrow's equals has NaN != NaN), nulls where they are."""
+    import numpy as np
+    import pyarrow as pa
+
+    a, b = a.combine_chunks(), b.combine_chunks()
+    if len(a) != len(b) or a.null_count != b.null_count:
+        return False
+    if not pa.types.is_floating(a.type):
+        return a.equals(b)
+    if a.null_count and not a.is_null().equals(b.is_null()):
+        return False
+    x, y = a.fill_null(0.0).to_numpy(), b.fill_null(0.0).to_numpy()
+    return x.view(np.uint8).tobytes() == y.view(np.uint8).tobytes()
+
+
 def compare_dirs(base: Path, new: Path) -> tuple[list[str], list[str], int]:
     """(differences, skipped wall-clock fields, number of values compared) for one case."""
     import pyarrow.parquet as pq
@@ -113,7 +129,7 @@ def compare_dirs(base: Path, new: Path) -> tuple[list[str], list[str], int]:
                 n += ta.num_rows
                 if ta.schema.field(col).type != tb.schema.field(col).type:
                     diffs.append(f"{rel}:{col}: type {ta.schema.field(col).type} != {tb.schema.field(col).type}")
-                elif not ta.column(col).equals(tb.column(col)):
+                elif not _same(ta.column(col), tb.column(col)):
                     diffs.append(f"{rel}:{col}: values differ")
             if ta.schema.metadata != tb.schema.metadata or any(
                     ta.schema.field(c).metadata != tb.schema.field(c).metadata
