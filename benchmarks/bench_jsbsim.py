@@ -63,7 +63,7 @@ from _doc import load, write_doc  # noqa: E402
 from fdm.jsbsim_fleet import MODEL_NAME, MODEL_ROOT_DIR, engage_fixed_autopilot, make_trimmed_fdm
 from fdm.geo import GeoOrigin, enu_to_geodetic
 from shoal import analysis, batch, scenario
-from shoal.swarm import GuidanceCore, SwarmSpec, initial_states
+from shoal.swarm import core_from_scenario, initial_states, spec_from_scenario
 
 
 def bench_scenario(n: int, duration_s: float) -> scenario.Scenario:
@@ -105,8 +105,8 @@ def bare_rtf(sc: scenario.Scenario, root_dir: str | None = None) -> dict:
 
     ``root_dir`` None: the shipped model, its autopilot engaged at the scenario's rate with
     fixed setpoints; otherwise a model directory without the autopilot system."""
-    spec = SwarmSpec.from_scenario(sc)
-    core = GuidanceCore.from_scenario(sc, spec)
+    spec = spec_from_scenario(sc)
+    core = core_from_scenario(sc, spec)
     pos, heading, _, _ = initial_states(sc, spec, core.path)
     ac = sc.aircraft
     origin = GeoOrigin(ac.origin_lat_deg, ac.origin_lon_deg, ac.origin_h_m)
@@ -115,10 +115,10 @@ def bare_rtf(sc: scenario.Scenario, root_dir: str | None = None) -> dict:
     fdms = []
     for i in range(spec.n):
         f = make_trimmed_fdm(float(lat[i]), float(lon[i]), float(h[i]), float(heading[i]),
-                             float(spec.speed[i]), fdm_rate_hz=ac.fdm_rate_hz, terrain_m=ac.origin_h_m,
+                             float(spec.airspeed_m_s[i]), fdm_rate_hz=ac.fdm_rate_hz, terrain_m=ac.origin_h_m,
                              root_dir=MODEL_ROOT_DIR if root_dir is None else root_dir)
         if root_dir is None:
-            engage_fixed_autopilot(f, float(spec.speed[i]), bank_rad=0.0, every=every)
+            engage_fixed_autopilot(f, float(spec.airspeed_m_s[i]), bank_rad=0.0, every=every)
         fdms.append(f)
     runs = [f.run for f in fdms]
     n_sub = int(round(sc.dt_s * ac.fdm_rate_hz))

@@ -45,7 +45,8 @@ class PairTerms:
     """C3BF terms of pairs (i overtakes j), each of shape (...,).
 
     rho : adaptive radius; q : sqrt(|p|^2 - rho^2); h : barrier value;
-    lf : Lf h; lg_i : Lg h^i; lg_j : Lg h^j; dist : |p|; inside : |p| <= r.
+    lf : Lf h; lg_i : Lg h^i; lg_j : Lg h^j; dist : |p|; inside : |p| <= r (the radius the terms were
+    computed with).
     """
 
     rho: np.ndarray
@@ -68,31 +69,32 @@ class PairTerms:
 
 
 def pair_terms(p_i: np.ndarray, v_i: np.ndarray, p_j: np.ndarray, v_j: np.ndarray,
-               r: float | np.ndarray, d: float | np.ndarray, wind=(0.0, 0.0)) -> PairTerms:
+               r_c3bf_m: float | np.ndarray, d: float | np.ndarray, wind=(0.0, 0.0)) -> PairTerms:
     """C3BF terms for robot i overtaking obstacle j.
 
     Parameters
     ----------
     p_i, p_j : (..., 2) positions; v_i, v_j : (..., 2) velocities (ground velocity for
         aircraft); all broadcast against each other.
-    r : safety radius (> 0), broadcasts over (...,).
+    r_c3bf_m : the C3BF's working radius (m, > 0): the declared safety radius, or it widened
+        by a margin (guidance.core); broadcasts over (...,).
     d : adaptive-radius exponent in [0, 1], broadcasts.
     wind : constant wind (east, north), m/s; the Lg terms are then per unit heading rate.
     """
     p_i, v_i, p_j, v_j = np.broadcast_arrays(*(np.asarray(a, dtype=float) for a in (p_i, v_i, p_j, v_j)))
     return terms_xy(p_j[..., 0] - p_i[..., 0], p_j[..., 1] - p_i[..., 1],
-                    v_i[..., 0], v_i[..., 1], v_j[..., 0], v_j[..., 1], r, d, wind)
+                    v_i[..., 0], v_i[..., 1], v_j[..., 0], v_j[..., 1], r_c3bf_m, d, wind)
 
 
 def terms_xy(px: np.ndarray, py: np.ndarray, vix: np.ndarray, viy: np.ndarray,
-             vjx: np.ndarray, vjy: np.ndarray, r, d, wind=(0.0, 0.0)) -> PairTerms:
+             vjx: np.ndarray, vjy: np.ndarray, r_c3bf_m, d, wind=(0.0, 0.0)) -> PairTerms:
     """:func:`pair_terms` on separate components: relative position p = p_j - p_i
     (px, py) and the two velocities. Same broadcasting; the hot path of the swarm law."""
-    rho, q, h, lf, lg_i, lg_j, dist, inside = kernels.c3bf_terms(px, py, vix, viy, vjx, vjy, r, d,
+    rho, q, h, lf, lg_i, lg_j, dist, inside = kernels.c3bf_terms(px, py, vix, viy, vjx, vjy, r_c3bf_m, d,
                                                                  float(wind[0]), float(wind[1]))
     return PairTerms(rho=rho, q=q, h=h, lf=lf, lg_i=lg_i, lg_j=lg_j, dist=dist, inside=inside)
 
 
-def barrier(p_i, v_i, p_j, v_j, r, d) -> np.ndarray:
+def barrier(p_i, v_i, p_j, v_j, r_c3bf_m, d) -> np.ndarray:
     """h alone (for finite-difference checks and analysis), shape (...,)."""
-    return pair_terms(p_i, v_i, p_j, v_j, r, d).h
+    return pair_terms(p_i, v_i, p_j, v_j, r_c3bf_m, d).h

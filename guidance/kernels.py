@@ -1,7 +1,7 @@
 """The swarm law's per-robot and per-pair arithmetic, compiled with numba.
 
 These are the only implementation of the GVF field and turn rate, the C3BF terms and
-the overtaking rule: :mod:`guidance.gvf`, :mod:`guidance.c3bf`, :mod:`guidance.swarm`
+the overtaking rule: :mod:`guidance.gvf`, :mod:`guidance.c3bf`, :mod:`guidance.swarm_law`
 and :mod:`guidance.neighbours` call them and document the formulas. The maths is
 written once, as scalar functions inlined into two kinds of driver: element-wise
 generalized ufuncs (``gvf_field``, ``gvf_omega``, ``c3bf_terms``, ``overtaking_rule``,
@@ -19,6 +19,7 @@ used (module ``__getattr__``), not when this module is imported.
 
 from __future__ import annotations
 
+import enum
 import math
 
 import numpy as np
@@ -26,6 +27,39 @@ from numba import guvectorize, njit
 
 _EPS = 1e-12
 _F8 = "float64"
+
+
+class Term(enum.IntEnum):
+    """Rows of the (N_TERMS, P) float block the swarm law's compiled pass fills, column k
+    for pair k (:func:`swarm_pairs`, :func:`decide_all`; read by guidance.swarm_law.SwarmStep
+    and shoal.log.constraint_rows)."""
+
+    RHO = 0  # the adaptive radius rho = r_c3bf (|p| / r_c3bf)^d, m
+    Q = 1  # sqrt(|p|^2 - rho^2), m
+    H = 2  # the barrier h, m^2/s
+    LF = 3  # Lf h
+    LG_I = 4  # Lg h^i
+    LG_J = 5  # Lg h^j
+    DIST = 6  # |p|, m
+    PSI = 7  # Psi
+    U_IJ = 8  # u_safe^ij, rad/s
+
+
+class Flag(enum.IntEnum):
+    """Rows of the (N_FLAGS, P) bool block beside :class:`Term`'s."""
+
+    INSIDE = 0  # |p| <= r_c3bf (so |p| <= rho): already a collision, q clipped at 0
+    IN_NI = 1  # sigma_i Lg h^i > 0: j is in N_i
+    ACTIVE = 2  # in N_i, Psi < 0 and not guarded
+    GUARDED = 3  # in N_i with Psi < 0 but |Lg h^i| below the guard: ignored
+
+
+N_TERMS = len(Term)
+N_FLAGS = len(Flag)
+# the rows as plain ints for the compiled code (numba freezes module-level ints as constants)
+_RHO, _Q, _H, _LF, _LG_I = Term.RHO.value, Term.Q.value, Term.H.value, Term.LF.value, Term.LG_I.value
+_LG_J, _DIST, _PSI, _U_IJ = Term.LG_J.value, Term.DIST.value, Term.PSI.value, Term.U_IJ.value
+_INSIDE, _IN_NI, _ACTIVE, _GUARDED = Flag.INSIDE.value, Flag.IN_NI.value, Flag.ACTIVE.value, Flag.GUARDED.value
 
 # The generalized ufuncs are compiled (or loaded from numba's cache) on first use, not on
 # import: each eager signature costs ~0.1 s at import, paid by every command that imports a
@@ -103,7 +137,7 @@ def _gvf_omega_elementwise(e, nx, ny, hxx, hxy, hyx, hyy, sigma, k, kd, heading,
 
 
 @njit(cache=True, inline="always")
-def _terms(px, py, vix, viy, vjx, vjy, r, d, wx, wy):
+def _terms(px, py, vix, viy, vjx, vjy, r_c3bf_m, d, wx, wy):
     """(rho, q, h, Lf h, Lg h^i, Lg h^j, |p|, inside) of a pair from p = p_j - p_i, the two
     ground velocities and the wind (wx, wy) (guidance.c3bf; 0, 0 in still air)."""
     vx = vjx - vix
@@ -112,13 +146,13 @@ def _terms(px, py, vix, viy, vjx, vjy, r, d, wx, wy):
     dn = math.sqrt(dist2)
     vnorm = math.sqrt(vx * vx + vy * vy)
     pv = px * vx + py * vy
-    ratio = dn / r
+    ratio = dn / r_c3bf_m
     ratio_dm1 = ratio ** (d - 1.0)
-    rh = r * ratio_dm1 * ratio  # r (|p|/r)^d
-    q2 = dist2 - rh * rh
+    rho = r_c3bf_m * ratio_dm1 * ratio  # the adaptive radius r_c3bf (|p|/r_c3bf)^d
+    q2 = dist2 - rho * rho
     qq = math.sqrt(max(q2, 0.0))
     rho_dot = d * ratio_dm1 * pv / max(dn, _EPS)
-    lf = vnorm * vnorm + vnorm * (pv - rh * rho_dot) / max(qq, _EPS)
+    lf = vnorm * vnorm + vnorm * (pv - rho * rho_dot) / max(qq, _EPS)
     scale = qq / max(vnorm, _EPS) if vnorm > _EPS else 0.0
     cx = px + vx * scale
     cy = py + vy * scale
@@ -126,12 +160,12 @@ def _terms(px, py, vix, viy, vjx, vjy, r, d, wx, wy):
     # the air velocity (in still air w = 0 and these are the seed's c . E v_i, -c . E v_j)
     lg_i = cx * (viy - wy) - cy * (vix - wx)
     lg_j = cy * (vjx - wx) - cx * (vjy - wy)
-    return rh, qq, pv + vnorm * qq, lf, lg_i, lg_j, dn, q2 <= 0.0
+    return rho, qq, pv + vnorm * qq, lf, lg_i, lg_j, dn, q2 <= 0.0
 
 
 @njit(cache=True, inline="always")
 def _rule(lf, lg_i, lg_j, h, omega_ref_i, omega_j, known, spread, omega_max_j, gamma, sigma_i, lg_guard):
-    """(Psi, u_safe^ij, in N_i, active, guarded) of a pair (guidance.swarm).
+    """(Psi, u_safe^ij, in N_i, active, guarded) of a pair (guidance.swarm_law).
 
     The Lg h^j omega_j term: with the rate known, Lg h^j omega_j, or with ``spread``
     (not NaN) its worst case over [omega_j - spread, omega_j + spread] within
@@ -155,10 +189,11 @@ def _rule(lf, lg_i, lg_j, h, omega_ref_i, omega_j, known, spread, omega_max_j, g
 
 @_gufunc("c3bf_terms", [f"void({', '.join([_F8] * 10)}, {', '.join([_F8 + '[:]'] * 7)}, boolean[:])"],
          "(),(),(),(),(),(),(),(),(),()->(),(),(),(),(),(),(),()")
-def _c3bf_terms_elementwise(px, py, vix, viy, vjx, vjy, r, d, wx, wy, rho, q, h, lf, lg_i, lg_j, dist, inside):
+def _c3bf_terms_elementwise(px, py, vix, viy, vjx, vjy, r_c3bf_m, d, wx, wy, rho, q, h, lf, lg_i, lg_j, dist,
+                            inside):
     """:func:`_terms` element-wise (broadcasting)."""
-    rho[0], q[0], h[0], lf[0], lg_i[0], lg_j[0], dist[0], inside[0] = _terms(px, py, vix, viy, vjx, vjy, r, d,
-                                                                             wx, wy)
+    rho[0], q[0], h[0], lf[0], lg_i[0], lg_j[0], dist[0], inside[0] = _terms(px, py, vix, viy, vjx, vjy, r_c3bf_m,
+                                                                             d, wx, wy)
 
 
 @_gufunc("overtaking_rule", [f"void({', '.join([_F8] * 5)}, {_F8}, boolean, {', '.join([_F8] * 5)}, "
@@ -173,13 +208,13 @@ def _overtaking_rule_elementwise(lf, lg_i, lg_j, h, omega_ref_i, omega_j, known,
 
 @njit(cache=True)
 def swarm_pairs(pos, vel, omega_ref, pair_i, pair_j, omega_last, omega_known, static_pair, unknown_pair,
-                omega_max, r, d, gamma, sigma, lg_guard, wx, wy, terms, flags, u_safe, omega, n_active):
-    """The swarm law from true states in one pass over the pairs (guidance.swarm.swarm_law).
+                omega_max, r_c3bf_m, d, gamma, sigma, lg_guard, wx, wy, terms, flags, u_safe, omega, n_active):
+    """The swarm law from true states in one pass over the pairs (guidance.swarm_law.swarm_law).
 
     Per pair k (i = pair_i[k] considers j = pair_j[k]): a static j (static_pair[k]) has
     v_j = 0 and a known rate 0; an unknown_pair j's rate is never trusted. Writes
-    terms[:, k] = (rho, q, h, Lf h, Lg h^i, Lg h^j, |p|, Psi, u_safe^ij) and
-    flags[:, k] = (inside, in N_i, active, guarded), with the wind (wx, wy) in the Lg terms
+    the pair's column of ``terms`` (rows :class:`Term`) and of
+    ``flags`` (rows :class:`Flag`), with the wind (wx, wy) in the Lg terms
     (omega, omega_ref, omega_last are then air-relative heading rates); per robot u_safe = sigma_i
     max_j (sigma_i u_safe^ij) over active pairs, omega = omega_ref + u_safe within
     +/- omega_max, and the active-constraint count. ``static_pair`` / ``unknown_pair``
@@ -204,13 +239,13 @@ def swarm_pairs(pos, vel, omega_ref, pair_i, pair_j, omega_last, omega_known, st
             known = True
         if has_unknown and unknown_pair[k]:
             known = False
-        rh, qq, h, lf, lg_i, lg_j, dn, inside = _terms(pos[j, 0] - pos[i, 0], pos[j, 1] - pos[i, 1],
-                                                      vel[i, 0], vel[i, 1], vjx, vjy, r[i], d[i], wx, wy)
+        rho, qq, h, lf, lg_i, lg_j, dn, inside = _terms(pos[j, 0] - pos[i, 0], pos[j, 1] - pos[i, 1],
+                                                       vel[i, 0], vel[i, 1], vjx, vjy, r_c3bf_m[i], d[i], wx, wy)
         psi, u_ij, in_ni, active, guarded = _rule(lf, lg_i, lg_j, h, omega_ref[i], wj, known, math.nan,
                                                   omega_max[j], gamma[i], sigma[i], lg_guard)
-        terms[0, k], terms[1, k], terms[2, k], terms[3, k], terms[4, k] = rh, qq, h, lf, lg_i
-        terms[5, k], terms[6, k], terms[7, k], terms[8, k] = lg_j, dn, psi, u_ij
-        flags[0, k], flags[1, k], flags[2, k], flags[3, k] = inside, in_ni, active, guarded
+        terms[_RHO, k], terms[_Q, k], terms[_H, k], terms[_LF, k], terms[_LG_I, k] = rho, qq, h, lf, lg_i
+        terms[_LG_J, k], terms[_DIST, k], terms[_PSI, k], terms[_U_IJ, k] = lg_j, dn, psi, u_ij
+        flags[_INSIDE, k], flags[_IN_NI, k], flags[_ACTIVE, k], flags[_GUARDED, k] = inside, in_ni, active, guarded
         if active:
             n_active[i] += 1
             su = sigma[i] * u_ij
@@ -312,7 +347,7 @@ def pairs_all(pos, idx, radius2):
 
 @njit(cache=True)
 def decide_all(pos, heading, speed, pos_c, vel_c, omega_last, ref, ci, cj, omega_known, members, half_skin2,
-               radius2, sigma, k, kd, published, c, omega_max, r, d, gamma, lg_guard):
+               radius2, sigma, k, kd, published, c, omega_max, r_c3bf_m, d, gamma, lg_guard):
     """One guidance tick of a fleet whose robots are all active, on an ellipse, every pair
     overtaking, in still air (shoal.swarm.GuidanceCore.decide's usual case), in one call: the Verlet
     check, the GVF turn rates (:func:`gvf_omega_ellipse`, at the true states pos, heading,
@@ -327,18 +362,18 @@ def decide_all(pos, heading, speed, pos_c, vel_c, omega_last, ref, ci, cj, omega
     n = pos.shape[0]
     if max_displacement2(pos, ref, members) > half_skin2:
         e = np.empty(0, dtype=np.int64)
-        return (False, np.empty(0), e, e, np.empty((9, 0)), np.empty((4, 0), dtype=np.bool_), np.empty(0),
+        return (False, np.empty(0), e, e, np.empty((N_TERMS, 0)), np.empty((N_FLAGS, 0), dtype=np.bool_), np.empty(0),
                 np.empty(0), e)
     omega_ref = np.empty(n)
     gvf_omega_ellipse(pos, heading, speed, sigma, k, kd, published, c, omega_ref)
     pi, pj = pairs_closer(pos, ci, cj, radius2)
     p = pi.shape[0]
-    terms = np.empty((9, p))
-    flags = np.empty((4, p), dtype=np.bool_)
+    terms = np.empty((N_TERMS, p))
+    flags = np.empty((N_FLAGS, p), dtype=np.bool_)
     u_safe = np.empty(n)
     omega = np.empty(n)
     n_active = np.empty(n, dtype=np.int64)
     none = np.empty(0, dtype=np.bool_)
-    swarm_pairs(pos_c, vel_c, omega_ref, pi, pj, omega_last, omega_known, none, none, omega_max, r, d, gamma,
+    swarm_pairs(pos_c, vel_c, omega_ref, pi, pj, omega_last, omega_known, none, none, omega_max, r_c3bf_m, d, gamma,
                 sigma, lg_guard, 0.0, 0.0, terms, flags, u_safe, omega, n_active)
     return True, omega_ref, pi, pj, terms, flags, u_safe, omega, n_active

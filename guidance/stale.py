@@ -38,7 +38,8 @@ class StaleSpec:
         rate_change_max x age of its last value: the C3BF takes the worst case over that
         band (growing continuously with the age) rather than switching to the full
         worst case at rate_trust_s.
-    margin : widen the radius by the prediction's error bound, at most margin_cap_r x r.
+    margin : widen the C3BF's working radius r_c3bf (guidance.core) by the prediction's error
+        bound, by at most margin_cap_r x r_c3bf (the working radius, not the declared r).
         The bound is taken at the link's *persistent* age: a floor that follows the age
         down at once but rises at most margin_rise s per s. A fixed delay or a silent
         neighbour gets its full margin within a second or two; independent loss, whose
@@ -56,7 +57,7 @@ class StaleSpec:
     rate_trust_s: float = 0.5
     rate_change_max: float = float("inf")
     margin: bool = True
-    margin_cap_r: float = 2.0
+    margin_cap_r: float = 2.0  # multiplies the C3BF's working radius r_c3bf (the TOML key's name)
     margin_rise: float = 0.5
     lost_after_s: float = 1.0
     lost: str = "obstacle"
@@ -101,7 +102,8 @@ def prediction_error_bound(speed: np.ndarray, omega_assumed: np.ndarray, omega_m
 @dataclass(frozen=True)
 class PairView:
     """What receiver i uses of neighbour j, per pair: predicted position/velocity, the
-    turn rate and whether it may be used, the C3BF radius, and whether j is lost."""
+    turn rate and whether it may be used, i's C3BF working radius towards j (m, widened
+    for the prediction's error), and whether j is lost."""
 
     x: np.ndarray
     y: np.ndarray
@@ -109,18 +111,18 @@ class PairView:
     vy: np.ndarray
     omega: np.ndarray
     known: np.ndarray
-    r: np.ndarray
+    r_c3bf_m: np.ndarray
     lost: np.ndarray
     keep: np.ndarray  # pairs to use at all (False: forgotten)
     spread: np.ndarray | None = None  # (P,) where known: omega_j within omega +/- spread
 
 
 def apply(spec: StaleSpec, x, y, course, speed, omega, omega_known, age, omega_max_j,
-          r_i, own_x, own_y, margin_age=None) -> PairView:
+          r_c3bf_m, own_x, own_y, margin_age=None) -> PairView:
     """Turn received neighbour states (per pair) into what the swarm law should use.
 
     omega_known : j flagged its rate as the applied one (and j cooperates).
-    r_i : the receiver's C3BF radius per pair; own_x/own_y : receiver positions (to keep
+    r_c3bf_m : the receiver's C3BF working radius per pair (m, guidance.core); own_x/own_y : receiver positions (to keep
     the widened radius below the predicted distance). margin_age : the age the margin is
     computed at instead of the age (default the age itself), e.g. the link's persistent age.
     """
@@ -128,7 +130,7 @@ def apply(spec: StaleSpec, x, y, course, speed, omega, omega_known, age, omega_m
     if not spec.enabled:
         keep = age <= spec.forget_after_s
         return PairView(x=x, y=y, vx=speed * np.cos(course), vy=speed * np.sin(course), omega=omega,
-                        known=omega_known, r=np.broadcast_to(r_i, age.shape).astype(float),
+                        known=omega_known, r_c3bf_m=np.broadcast_to(r_c3bf_m, age.shape).astype(float),
                         lost=np.zeros(age.shape, bool), keep=keep)
     lost = age > spec.lost_after_s
     keep = ~lost if spec.lost == "forget" else age <= spec.forget_after_s
@@ -144,7 +146,7 @@ def apply(spec: StaleSpec, x, y, course, speed, omega, omega_known, age, omega_m
         turning = trusted if spec.predict == "constant_turn" else np.zeros(age.shape, bool)
         px, py, pc = predict(x, y, course, speed, omega, age, turning)
     err_age = age if margin_age is None else np.asarray(margin_age, dtype=float)
-    r = np.broadcast_to(r_i, age.shape).astype(float)
+    r = np.broadcast_to(r_c3bf_m, age.shape).astype(float)
     if spec.margin:
         if spec.predict == "none":
             # no prediction: the state can be off by the whole path flown since
@@ -155,4 +157,4 @@ def apply(spec: StaleSpec, x, y, course, speed, omega, omega_known, age, omega_m
         dist = np.hypot(px - own_x, py - own_y)
         r = np.maximum(r, np.minimum(r + m, 0.98 * dist))
     return PairView(x=px, y=py, vx=speed * np.cos(pc), vy=speed * np.sin(pc), omega=omega,
-                    known=trusted, r=r, lost=lost, keep=keep, spread=spread)
+                    known=trusted, r_c3bf_m=r, lost=lost, keep=keep, spread=spread)

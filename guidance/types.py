@@ -49,3 +49,18 @@ class Relation(enum.Enum):
     STATIC = "static"  # j as a fixed obstacle: v_j = 0, omega_j = 0 (seed, counter-rotating)
     OBSTACLE = "obstacle"  # j moves but does not cooperate: its velocity, worst-case omega_j
     IGNORE = "ignore"  # no constraint at all
+
+    @property
+    def code(self) -> "RelationCode":
+        """The relation as the int the per-tick arrays hold (guidance.core.SwarmSpec.relation)."""
+        return RelationCode[self.name]
+
+
+class RelationCode(enum.IntEnum):
+    """A :class:`Relation` as an int: the entries of ``SwarmSpec.relation`` and of the arrays
+    gathered from it, compared against these members (numba kernels: their ``.value``)."""
+
+    OVERTAKE = 0
+    STATIC = 1
+    IGNORE = 2
+    OBSTACLE = 3

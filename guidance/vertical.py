@@ -1,7 +1,7 @@
 """Last-resort vertical separation: when the planar barrier has failed, two aircraft part in height.
 
 The swarm law is planar, and on a fixed wing its guarantee can be void: the combined
-constraint may ask for more turn than the bank limit allows (guidance.swarm.infeasible),
+constraint may ask for more turn than the bank limit allows (guidance.swarm_law.infeasible),
 and the roll response applies it late. Real fixed-wing swarms keep altitude separation for
 exactly this (TCAS resolves in the vertical for the same reason). This layer watches every
 pair the law considers and, when the planar barrier of radius r_c = r + margin has failed,

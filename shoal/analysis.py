@@ -15,11 +15,12 @@ import pyarrow.parquet as pq
 from fdm.unicycle import arc_step
 from guidance.gvf import omega_ref
 from guidance.paths import Path as GPath
-from guidance.swarm import infeasible
+from guidance.swarm_law import infeasible
 from shoal.guarantee import age_bound_s
 from shoal.log import read_table
 from shoal.scenario import Scenario
-from shoal.swarm import SwarmSpec, level_set_start
+from guidance.core import SwarmSpec
+from shoal.swarm import level_set_start, spec_from_scenario
 
 
 @dataclass(frozen=True)
@@ -147,7 +148,7 @@ def lone_orbit_band(sc: Scenario, spec: SwarmSpec, path: GPath, laps: float = 3.
     h = np.where(sig > 0, h[0], h[0] + np.pi)
     perim = path.perimeter() if hasattr(path, "perimeter") else 2 * np.pi * np.max(np.abs(p[0]))
     dt = sc.dt_s
-    lap_s = perim / spec.speed
+    lap_s = perim / spec.airspeed_m_s
     total = laps * lap_s.max()
     steps = int(min(np.ceil(total / dt), LONE_ORBIT_MAX_STEPS))
     dt = max(dt, total / steps)
@@ -155,9 +156,9 @@ def lone_orbit_band(sc: Scenario, spec: SwarmSpec, path: GPath, laps: float = 3.
     hi = np.full(n, -np.inf)
     g = sc.guidance
     for k in range(steps):
-        w = omega_ref(path, p, h, spec.speed, g.ke, g.kd, sig, g.gvf_law)
-        w = np.clip(w, -spec.omega_max, spec.omega_max)
-        p, h = arc_step(p, h, spec.speed, w, dt)
+        w = omega_ref(path, p, h, spec.airspeed_m_s, g.ke, g.kd, sig, g.gvf_law)
+        w = np.clip(w, -spec.omega_max_rad_s, spec.omega_max_rad_s)
+        p, h = arc_step(p, h, spec.airspeed_m_s, w, dt)
         t = (k + 1) * dt
         last = t >= laps * lap_s - lap_s  # robot's final lap
         if last.any():
@@ -189,7 +190,8 @@ def remembered_lone_orbit_band(sc: Scenario, spec: SwarmSpec, path: GPath) -> tu
         g = sc.guidance
         question = {"path": repr(path), "dt_s": exact(sc.dt_s), "ke": exact(g.ke), "kd": exact(g.kd),
                     "gvf_law": g.gvf_law.value, "max_steps": LONE_ORBIT_MAX_STEPS,
-                    **{k: [exact(v) for v in getattr(spec, k)] for k in ("speed", "sigma", "omega_max")}}
+                    **{k: [exact(v) for v in getattr(spec, a)] for k, a in
+                       (("speed", "airspeed_m_s"), ("sigma", "sigma"), ("omega_max", "omega_max_rad_s"))}}
         got = remember("lone_orbit", question, LONE_ORBIT_FILES, LONE_ORBIT_DISTS, fly)
     return np.asarray(got["lo"], dtype=float), np.asarray(got["hi"], dtype=float)
 
@@ -197,11 +199,11 @@ def remembered_lone_orbit_band(sc: Scenario, spec: SwarmSpec, path: GPath) -> tu
 def summarize(out_dir: str | Path, sc: Scenario) -> dict:
     """Safety, path-following and effort metrics of a run, from its logs."""
     out = Path(out_dir)
-    spec = SwarmSpec.from_scenario(sc)
+    spec = spec_from_scenario(sc)
     grid = load_grid(out / "trajectory.parquet", n=spec.n, pad=True)
     rows_logged = pq.ParquetFile(out / "trajectory.parquet").metadata.num_rows
     path = sc.path.build()
-    r_pair = np.maximum(spec.r[:, None], spec.r[None, :])
+    r_pair = np.maximum(spec.r_safety_m[:, None], spec.r_safety_m[None, :])
     active = grid["active"].astype(bool)
     vertical = sc.aircraft is not None and sc.aircraft.vertical is not None
     # with the vertical layer, safety is judged on the 3D distance (guidance.vertical)
@@ -223,7 +225,7 @@ def summarize(out_dir: str | Path, sc: Scenario) -> dict:
         # (a lost SITL host's aircraft after it was lost), counted as not active
         "rows_logged": int(rows_logged),
         "rows_missing": int(len(grid.t) * spec.n - rows_logged),
-        "r": float(spec.r.min()) if np.all(spec.r == spec.r[0]) else spec.r.tolist(),
+        "r": float(spec.r_safety_m.min()) if np.all(spec.r_safety_m == spec.r_safety_m[0]) else spec.r_safety_m.tolist(),
         "min_separation": float(min_d.min()),
         "separation_violations": violations,
         "max_abs_path_error": float(ea[settled].max()) if settled.any() else None,
@@ -232,8 +234,8 @@ def summarize(out_dir: str | Path, sc: Scenario) -> dict:
         "final_max_abs_orbit_error": float(orbit_err[final].max()),
         "lone_orbit_band_max": float(np.max(np.maximum(np.abs(lo), np.abs(hi)))),
         "max_abs_omega": float(omega.max()),
-        "omega_limit": float(spec.omega_max.max()),
-        "omega_within_limit": bool(np.all(omega <= spec.omega_max[None, :] + 1e-9)),
+        "omega_limit": float(spec.omega_max_rad_s.max()),
+        "omega_within_limit": bool(np.all(omega <= spec.omega_max_rad_s[None, :] + 1e-9)),
         "settle_s": sc.settle_s,
         "parameters": _parameters(sc),
     }
@@ -244,9 +246,9 @@ def summarize(out_dir: str | Path, sc: Scenario) -> dict:
         res["horizontal_separation_violations"] = viol_h
         res["max_abs_layer_offset_m"] = float(np.max(np.abs(np.where(active, grid["z"] - sc.aircraft.altitude_m,
                                                                           0.0))))
-    # the barrier's assumption of a feasible combined constraint (guidance.swarm.infeasible)
+    # the barrier's assumption of a feasible combined constraint (guidance.swarm_law.infeasible)
     inf = infeasible(grid["omega_ref"], grid["u_safe"], np.where(active, grid["n_constraints"], 0),
-                     spec.sigma[None, :], spec.omega_max[None, :])
+                     spec.sigma[None, :], spec.omega_max_rad_s[None, :])
     constrained = int(np.sum(active & (grid["n_constraints"] > 0)))
     res["infeasible_robot_ticks"] = int(inf.sum())
     res["infeasible_fraction_of_constrained"] = float(inf.sum() / constrained) if constrained else 0.0
@@ -292,7 +294,7 @@ def fixed_wing_metrics(grid: Grid, sc: Scenario, spec: SwarmSpec, active: np.nda
     bank = np.where(active, np.abs(grid["bank"]), 0.0)
     cmd = np.where(active, np.abs(grid["bank_cmd"]), 0.0)
     alt_err = np.where(active, np.abs(grid["z"] - (ac.altitude_m if ac is not None else 0.0)), 0.0)
-    v_err = np.where(active, np.abs(grid["airspeed"] - spec.speed[None, :]), 0.0)
+    v_err = np.where(active, np.abs(grid["airspeed"] - spec.airspeed_m_s[None, :]), 0.0)
     return {
         "max_abs_bank_rad": float(bank.max()),
         "max_abs_bank_deg": float(np.degrees(bank.max())),

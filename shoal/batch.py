@@ -18,8 +18,9 @@ from typing import Callable
 import numpy as np
 import pyarrow as pa
 
+from guidance.core import Decision
 from guidance.gvf import unit
-from guidance.swarm import assumption_margin, stage_indicator
+from guidance.swarm_law import assumption_margin, stage_indicator
 from shoal import analysis
 from shoal.log import (CONSTRAINT_ROW, CONSTRAINT_SCHEMA, TableWriter, constraint_rows, inactive_nulls, tick_columns,
                        trajectory_schema)
@@ -28,7 +29,7 @@ from shoal.outdir import write_json
 from shoal.fast_tick import FastTick
 from shoal.fleets import make_fleet
 from shoal.scenario import ConstraintLog, Scenario
-from shoal.swarm import Decision, GuidanceCore, SwarmSpec, initial_states
+from shoal.swarm import core_from_scenario, initial_states, spec_from_scenario
 
 ProgressFn = Callable[[float, float, float], None]  # (t_sim_s, duration_s, wall_s)
 
@@ -59,8 +60,8 @@ def run(sc: Scenario, out_dir: str | Path | None, *, progress: ProgressFn | None
     from shoal import resources
 
     resources.check(sc)  # ticks, robots, memory: refused before anything is built
-    spec = SwarmSpec.from_scenario(sc)
-    core = GuidanceCore.from_scenario(sc, spec)
+    spec = spec_from_scenario(sc)
+    core = core_from_scenario(sc, spec)
     pos0, heading0, active, ships = initial_states(sc, spec, core.path)
     out = Path(out_dir) if out_dir is not None else None
     if out is not None:
@@ -96,7 +97,7 @@ def run(sc: Scenario, out_dir: str | Path | None, *, progress: ProgressFn | None
                              f"--mavlink only): the altitude commands have no MAVLink path in shoal")
         from guidance.vertical import VerticalLayers
 
-        vertical = VerticalLayers(spec.n, sc.aircraft.vertical, spec.c3bf_r, spec.wind_m_s)
+        vertical = VerticalLayers(spec.n, sc.aircraft.vertical, spec.r_c3bf_m, spec.wind_m_s)
         offsets = np.zeros(spec.n)
     n_ticks = int(round(sc.duration_s / sc.dt_s))
     group_name = np.asarray(spec.group_names, dtype=object)[spec.group]
@@ -146,10 +147,10 @@ def run(sc: Scenario, out_dir: str | Path | None, *, progress: ProgressFn | None
                                               omega_last, np.ones(spec.n), coop.astype(float)))
                     exchange.publish(k, t, states, active)
                     exchange.deliver(t)
-                    pairs = exchange.pairs(t, st.pos_m, active, spec.omega_max, spec.c3bf_r,
+                    pairs = exchange.pairs(t, st.pos_m, active, spec.omega_max_rad_s, spec.r_c3bf_m,
                                            sc.guidance.sensing_range)
                     dec = core.decide_pairs(st.pos_m, vel, st.course_rad, st.ground_speed_m_s, active, pairs,
-                                            omega_own=omega_last)
+                                            omega_own_rad_s=omega_last)
                 cmd = fleet.command_turn_rate(dec.omega, st)
                 if vertical is not None:
                     new = vertical.update(t, st.pos_m, vel, active, dec.pair_i, dec.pair_j, omega_last)

@@ -36,7 +36,7 @@ class PairSet:
     vel: np.ndarray  # (P, 2)
     omega: np.ndarray
     known: np.ndarray
-    r: np.ndarray
+    r_c3bf_m: np.ndarray  # (P,) i's C3BF working radius towards j, m (widened for staleness)
     age: np.ndarray
     lost: np.ndarray
     spread: np.ndarray | None = None  # omega_j known within +/- spread (guidance.stale)
@@ -79,12 +79,12 @@ class Exchange:
         self.held_t[r, j] = self.hist_t[slot]
 
     def pairs(self, t_s: float, own_pos: np.ndarray, active: np.ndarray, omega_max: np.ndarray,
-              r_cbf: np.ndarray, sensing_range: float) -> PairSet:
+              r_c3bf_m: np.ndarray, sensing_range: float) -> PairSet:
         """Pairs for the receivers that are ``active`` ((R,) bool), from what they hold at t.
 
         own_pos : (R, 2) the receivers' own positions (their own state is always fresh).
         omega_max : (N,) every aircraft's turn-rate limit (the worst case others assume);
-        r_cbf : (R,) each receiver's C3BF radius.
+        r_c3bf_m : (R,) each receiver's C3BF working radius, m (guidance.core.SwarmSpec).
         """
         R = len(self.receivers)
         heard = np.isfinite(self.held_t) & active[:, None]
@@ -98,13 +98,13 @@ class Exchange:
         self.env_t[ri, j] = t_s
         known = (h[:, KNOWN] > 0.5) & (h[:, COOP] > 0.5)
         v = st.apply(self.stale, h[:, X], h[:, Y], h[:, COURSE], h[:, SPEED], h[:, OMEGA], known, age,
-                     omega_max[j], r_cbf[ri], own_pos[ri, 0], own_pos[ri, 1], margin_age=env)
+                     omega_max[j], r_c3bf_m[ri], own_pos[ri, 0], own_pos[ri, 1], margin_age=env)
         keep = v.keep & (np.hypot(v.x - own_pos[ri, 0], v.y - own_pos[ri, 1]) < sensing_range)
         # a lost neighbour or one that does not cooperate: its turn rate is never trusted
         k = np.flatnonzero(keep)
         return PairSet(i=self.receivers[ri[k]], j=j[k], pos=np.stack((v.x[k], v.y[k]), -1),
                        vel=np.stack((v.vx[k], v.vy[k]), -1), omega=v.omega[k],
-                       known=v.known[k] & ~v.lost[k], r=v.r[k], age=age[k], lost=v.lost[k],
+                       known=v.known[k] & ~v.lost[k], r_c3bf_m=v.r_c3bf_m[k], age=age[k], lost=v.lost[k],
                        spread=None if v.spread is None else v.spread[k])
 
     @property

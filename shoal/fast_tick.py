@@ -151,7 +151,7 @@ class FastTick:
         nb = core.neighbours
         block, pos, vel = self.fleet.arrays()
         heading, speed = block[COURSE], block[GS]
-        pos_c, vel_c = core._lead(pos, heading, speed, omega_last, vel)
+        pos_c, vel_c = core.lead(pos, heading, speed, omega_last, vel)
         omega, x = np.empty(n), np.empty(n)
         traj = self.traj if log else None
         cons = self.cons if log else None
@@ -169,7 +169,7 @@ class FastTick:
             else:
                 cf, ct, c_row = self._none_f, self._none_1, -1
             fresh, written = fixed_wing_tick(pos, heading, speed, pos_c, vel_c, omega_last, nb.ref, nb.ci, nb.cj,
-                                             *core._fused_consts, self._neg_va, block, float(t), omega, x,
+                                             *core.fused_args, self._neg_va, block, float(t), omega, x,
                                              tf, tp, tt, t_row, cf, ct, c_row, self.overtaking_only)
             return fresh, written, tf, t_row
 

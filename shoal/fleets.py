@@ -12,10 +12,10 @@ import numpy as np
 from fdm.base import Fleet, FleetState
 from fdm.kernels import TURN
 from fdm.unicycle import UnicycleFleet
+from guidance.core import SwarmSpec
 from guidance.fixedwing import G0_M_S2, bank_for_turn_rate
 from shoal.errors import ShoalError
 from shoal.scenario import Backend, Scenario
-from shoal.swarm import SwarmSpec
 
 
 class UnicycleAdapter:
@@ -143,7 +143,7 @@ def make_fleet(sc: Scenario, spec: SwarmSpec, pos0: np.ndarray, heading0: np.nda
     ``parked`` (N,) bool marks aircraft that wait on a mother ship (JSBSim: not created
     until launched)."""
     if sc.backend is Backend.UNICYCLE:
-        return UnicycleAdapter(UnicycleFleet(pos0, heading0, spec.speed))
+        return UnicycleAdapter(UnicycleFleet(pos0, heading0, spec.airspeed_m_s))
     if sc.backend is Backend.JSBSIM:
         from fdm.jsbsim_fleet import JsbsimFleet, Turbulence  # jsbsim is imported only when used
 
@@ -154,14 +154,14 @@ def make_fleet(sc: Scenario, spec: SwarmSpec, pos0: np.ndarray, heading0: np.nda
         turb = (None if ac.turbulence is None else
                 Turbulence(ac.turbulence.windspeed_20ft_m_s, ac.turbulence.severity, ac.turbulence.seed))
         try:
-            fleet = JsbsimFleet(ac.origin_lat_deg, ac.origin_lon_deg, pos0, heading0, spec.speed,
+            fleet = JsbsimFleet(ac.origin_lat_deg, ac.origin_lon_deg, pos0, heading0, spec.airspeed_m_s,
                                 ac.altitude_m, bank_limit_rad=ac.bank_limit_rad,
                                 fdm_rate_hz=ac.fdm_rate_hz, wind_enu_m_s=ac.wind_enu_m_s,
                                 turbulence=turb, origin_h_m=ac.origin_h_m,
                                 controller_rate_hz=ac.controller_rate_hz, parked=parked)
         except (RuntimeError, ValueError) as exc:
             raise ShoalError(f"{sc.source}: JSBSim could not start the fleet: {exc}") from None
-        return JsbsimAdapter(fleet, spec.speed, ac.bank_cmd_limit_rad, ac.wind_enu_m_s, sc.source)
+        return JsbsimAdapter(fleet, spec.airspeed_m_s, ac.bank_cmd_limit_rad, ac.wind_enu_m_s, sc.source)
     raise ShoalError(f"{sc.source}: backend {sc.backend.value!r} is not available in this build")
 
 

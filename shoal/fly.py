@@ -277,19 +277,19 @@ class Flight:
         from comms.neighbour_table import NeighbourTable, Plausibility
         from comms.zenoh_link import NeighbourLink
         from guidance.stale import StaleSpec
-        from shoal.swarm import GuidanceCore, SwarmSpec
+        from shoal.swarm import core_from_scenario, spec_from_scenario
 
         if sc.aircraft is None:
             raise FlyError(f"{sc.source}: shoal fly flies fixed-wing scenarios (backend = \"jsbsim\" with [aircraft])")
         self.sc, self.cfg = sc, config
-        self.spec = SwarmSpec.from_scenario(sc)
+        self.spec = spec_from_scenario(sc)
         n = self.spec.n
         if not 0 <= config.aid < n:
             raise FlyError(f"--id {config.aid}: the scenario has aircraft 0..{n - 1}")
         self.aid, self.n = config.aid, n
-        self.core = GuidanceCore.from_scenario(sc, self.spec)
+        self.core = core_from_scenario(sc, self.spec)
         self.stale = sc.stale or StaleSpec()
-        self.airspeed = float(self.spec.speed[self.aid])
+        self.airspeed = float(self.spec.airspeed_m_s[self.aid])
         self.group = int(self.spec.group[self.aid])
         ac = sc.aircraft
         self.bank_cmd_limit = float(ac.bank_cmd_limit_rad)
@@ -707,7 +707,7 @@ class Flight:
         the wall time by which the climb is given up waiting for. Every aircraft parks on a
         different layer, so their straight flights to the park points cannot meet."""
         ac = self.sc.aircraft
-        r = float(self.spec.r.max())
+        r = float(self.spec.r_safety_m.max())
         self._leave_alt = float(ac.altitude_m) + max(r + 5.0, LEAVE_STEP_M) * (self.aid + 1)
         self._set_phase(Phase.LEAVING)
         c = self.companion
@@ -837,14 +837,14 @@ class Flight:
         age = np.where(np.isin(j, list(lost_ids)), np.maximum(age, self.stale.lost_after_s + 1e-3), age)
         known = np.array([s.omega_known for s in nb], dtype=bool)
         f = lambda a: np.array([getattr(s, a) for s in nb], dtype=float)  # noqa: E731
-        r_i = np.full(m, float(self.spec.c3bf_r[self.aid]))
+        r_c3bf_m = np.full(m, float(self.spec.r_c3bf_m[self.aid]))
         v = st.apply(self.stale, f("x_m"), f("y_m"), f("course_rad"), f("ground_speed_m_s"), f("omega_rad_s"),
-                     known, age, self.spec.omega_max[j], r_i, np.full(m, own.x), np.full(m, own.y))
+                     known, age, self.spec.omega_max_rad_s[j], r_c3bf_m, np.full(m, own.x), np.full(m, own.y))
         keep = v.keep & (np.hypot(v.x - own.x, v.y - own.y) < self.core.neighbours.radius)
         k = np.flatnonzero(keep)
         ps = PairSet(i=np.full(k.size, self.aid, np.int64), j=j[k], pos=np.stack((v.x[k], v.y[k]), -1),
                      vel=np.stack((v.vx[k], v.vy[k]), -1), omega=v.omega[k], known=v.known[k] & ~v.lost[k],
-                     r=v.r[k], age=age[k], lost=v.lost[k], spread=None if v.spread is None else v.spread[k])
+                     r_c3bf_m=v.r_c3bf_m[k], age=age[k], lost=v.lost[k], spread=None if v.spread is None else v.spread[k])
         return ps, float(age[k].max()) if k.size else 0.0
 
     def bank_for(self, omega: float, ground_speed: float) -> float:

@@ -33,6 +33,8 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 from numba import njit
 
+from guidance.kernels import Flag, Term
+
 #: unit and description of every logged column (the Parquet field metadata, keys b"unit"
 #: and b"description"; docs/log_format.md). Positions are ENU about the scenario's origin
 #: (x east, y north, z up); angles counter-clockwise from east (ENU), radians, unless named.
@@ -138,14 +140,19 @@ CONSTRAINT_ROW = ("i", "j", "psi", "h", "lg_i", "lg_j", "dist", "in_ni", "active
                   "course_i", "course_j", "xi", "yi", "xj", "yj")
 
 
+# the swarm law's block rows constraint_rows reads, as ints for the compiled code
+_H, _LG_I, _LG_J, _DIST, _PSI = Term.H.value, Term.LG_I.value, Term.LG_J.value, Term.DIST.value, Term.PSI.value
+_IN_NI, _ACTIVE, _GUARDED = Flag.IN_NI.value, Flag.ACTIVE.value, Flag.GUARDED.value
+
+
 @njit(cache=True)
 def constraint_rows(pair_i, pair_j, terms, flags, course, pos, overtaking_only):
     """One tick's constraints.parquet rows in one pass: the pairs with Psi < 0 (and, with
     ``overtaking_only``, j in N_i), as a (K, 16) block with the columns ``CONSTRAINT_ROW``
     (the two courses and positions give the stage and assumption columns, derived when
-    the log is flushed). ``terms``, ``flags``: the swarm law's per-pair blocks
-    (guidance.swarm.SwarmStep)."""
-    psi, in_ni = terms[7], flags[1]
+    the log is flushed). ``terms``, ``flags``: the swarm law's per-pair blocks,
+    rows guidance.kernels.Term and Flag (guidance.swarm_law.SwarmStep)."""
+    psi, in_ni = terms[_PSI], flags[_IN_NI]
     count = 0
     for k in range(psi.shape[0]):
         if psi[k] < 0.0 and (in_ni[k] or not overtaking_only):
@@ -158,10 +165,9 @@ def constraint_rows(pair_i, pair_j, terms, flags, course, pos, overtaking_only):
         i = pair_i[k]
         j = pair_j[k]
         row = out[w]
-        # psi, h, lg_i, lg_j, dist are terms rows 7, 2, 4, 5, 6; in N_i, active, guarded flags rows 1-3
-        row[0], row[1], row[2], row[3], row[4], row[5], row[6] = i, j, psi[k], terms[2, k], terms[4, k], \
-            terms[5, k], terms[6, k]
-        row[7], row[8], row[9] = in_ni[k], flags[2, k], flags[3, k]
+        row[0], row[1], row[2], row[3], row[4], row[5], row[6] = i, j, psi[k], terms[_H, k], terms[_LG_I, k], \
+            terms[_LG_J, k], terms[_DIST, k]
+        row[7], row[8], row[9] = in_ni[k], flags[_ACTIVE, k], flags[_GUARDED, k]
         row[10], row[11], row[12], row[13], row[14], row[15] = course[i], course[j], pos[i, 0], pos[i, 1], \
             pos[j, 0], pos[j, 1]
         w += 1

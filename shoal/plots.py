@@ -17,7 +17,7 @@ from guidance.gvf import field
 from shoal.analysis import Grid, load_grid
 from shoal.log import read_table
 from shoal.scenario import Backend, Scenario
-from shoal.swarm import SwarmSpec
+from shoal.swarm import spec_from_scenario
 
 
 def _plt():
@@ -89,7 +89,7 @@ def trajectories_figure(sc: Scenario, grid: Grid):
     """The paths flown (one line per robot, a dot where it ended) over the field's direction
     (arrows) and the whole path (grey dashed line, ``gid="path"``); a matplotlib Figure."""
     plt = _plt()
-    spec = SwarmSpec.from_scenario(sc)
+    spec = spec_from_scenario(sc)
     path = sc.path.build()
     length, _ = units(sc)
     outline = path_outline(path)
@@ -131,7 +131,7 @@ def trajectories_figure(sc: Scenario, grid: Grid):
 def panels_figure(sc: Scenario, grid: Grid, cons):
     """The seed paper's four panels against time (module docstring); a matplotlib Figure."""
     plt = _plt()
-    spec = SwarmSpec.from_scenario(sc)
+    spec = spec_from_scenario(sc)
     length, time_unit = units(sc)
     t = grid.t
     x, y, act = grid["x"], grid["y"], grid["active"].astype(bool)
@@ -156,7 +156,7 @@ def panels_figure(sc: Scenario, grid: Grid, cons):
             ax.fill_between(ts, np.nanmin(d, axis=1), np.nanpercentile(d, 5, axis=1), alpha=0.3,
                             label="closest 5% of pairs")
         ax.legend(fontsize=8, loc="upper right")
-    r = float(spec.r.max())
+    r = float(spec.r_safety_m.max())
     ax.axhline(r, color="k", ls="--", lw=1, label="r")
     ax.set_ylim(0, max(4 * r, 1e-9) if n > 2 else None)
     ax.set_ylabel(f"distance ({length})")

@@ -189,7 +189,7 @@ def decide_companion(core, aid: int, own: OwnState, neighbours, launched_now=())
     ``neighbours``: the neighbour states (:class:`comms.neighbour_msg.NeighbourState`)
     the companion holds for tick k, in any order (they are taken sorted by id); parked
     ones are not neighbours unless launched at this tick (``launched_now``). ``core``:
-    the scenario's :class:`shoal.swarm.GuidanceCore`, used read-only.
+    the scenario's :class:`guidance.core.GuidanceCore`, used read-only.
 
     The law is ``GuidanceCore.decide_pairs`` (the batch runner's law from each robot's
     own view of its neighbours: GVF, C3BF over the pairs (aid, j) with j within the
@@ -221,7 +221,7 @@ def decide_companion(core, aid: int, own: OwnState, neighbours, launched_now=())
     m = jid.size
     vj = (spd[:, None] * np.stack((np.cos(crs), np.sin(crs)), -1)).reshape(m, 2)
     pairs = PairSet(i=np.full(m, aid, dtype=np.int64), j=jid, pos=pj, vel=vj, omega=wj,
-                    known=np.ones(m, dtype=bool), r=np.full(m, sp.c3bf_r[aid]), age=np.zeros(m),
+                    known=np.ones(m, dtype=bool), r_c3bf_m=np.full(m, sp.r_c3bf_m[aid]), age=np.zeros(m),
                     lost=np.zeros(m, dtype=bool))
     return decide_from_pairs(core, aid, own, pairs)
 
@@ -242,7 +242,7 @@ def decide_from_pairs(core, aid: int, own: OwnState, pairs) -> CompanionDecision
     vel = speed[:, None] * np.stack((np.cos(heading), np.sin(heading)), -1)
     omega_own = np.zeros(n)
     omega_own[aid] = own.omega_last
-    dec = core.decide_pairs(pos, vel, heading, speed, active, pairs, omega_own=omega_own)
+    dec = core.decide_pairs(pos, vel, heading, speed, active, pairs, omega_own_rad_s=omega_own)
     return CompanionDecision(float(dec.omega[aid]), float(dec.omega_ref[aid]), float(dec.u_safe[aid]),
                              int(dec.n_active[aid]))
 
@@ -318,7 +318,7 @@ def run_sitl(sc: Scenario, out_dir: str | Path, *, hosts: int = 2, tick_timeout_
     from comms.lockstep import LockstepCoordinator, LockstepError
     from shoal import analysis
     from shoal.log import TableWriter, inactive_nulls, trajectory_schema
-    from shoal.swarm import SwarmSpec, initial_states
+    from shoal.swarm import initial_states, spec_from_scenario
 
     if sc.aircraft is not None and sc.aircraft.vertical is not None:
         raise ShoalError(f"{sc.source}: [aircraft.vertical] is flown in batch mode only for now (the SITL "
@@ -340,7 +340,7 @@ def run_sitl(sc: Scenario, out_dir: str | Path, *, hosts: int = 2, tick_timeout_
                              f"({sc.guidance.sensing_range:g} m), got {cell_m:g}")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    spec = SwarmSpec.from_scenario(sc)
+    spec = spec_from_scenario(sc)
     n = spec.n
     _, _, active, ships = initial_states(sc, spec, sc.path.build())
     hosts = max(1, min(int(hosts), n))
@@ -655,12 +655,12 @@ class _Aircraft:
         from fdm.jsbsim_fleet import JsbsimFleet, Turbulence
         from shoal.fleets import JsbsimAdapter
         from shoal.mavlink_loop import telemetry_rates
-        from shoal.swarm import GuidanceCore
+        from shoal.swarm import core_from_scenario
 
         ac = sc.aircraft
         self.aid, self.sc, self.ac = aid, sc, ac
         self.group = int(sspec.group[aid])
-        self.speed_sp = float(sspec.speed[aid])
+        self.speed_sp = float(sspec.airspeed_m_s[aid])
         self.ship = ship
         self.parked = parked
         turb = None
@@ -674,7 +674,7 @@ class _Aircraft:
                                  controller_rate_hz=ac.controller_rate_hz, parked=[parked])
         self.adapter = JsbsimAdapter(self.fleet, np.array([self.speed_sp]), ac.bank_cmd_limit_rad,
                                      ac.wind_enu_m_s, sc.source)
-        self.core = GuidanceCore.from_scenario(sc, sspec)  # read only (decide_companion)
+        self.core = core_from_scenario(sc, sspec)  # read only (decide_companion)
         self.rates = telemetry_rates(min(50.0, 1.0 / sc.dt_s))
         self.fresh_every_tick = 1.0 / sc.dt_s <= 50.0 + 1e-9  # telemetry at least once per tick
         self.table = NeighbourTable(aid, notify=signal, plausibility=plausibility)
@@ -898,14 +898,14 @@ def host_main(spec: dict) -> int:
     from guidance import GvfLaw
     from shoal import scenario
     from shoal.log import T_DECIMALS, trajectory_schema
-    from shoal.swarm import SwarmSpec, initial_states
+    from shoal.swarm import initial_states, spec_from_scenario
 
     _end_with_launcher(spec.get("launcher_pid"))
     sc = scenario.load(spec["scenario"]).with_gvf_law(GvfLaw(spec["gvf_law"]))
     sc = sc.with_duration(spec["duration_s"])
     _check(sc)
     ids = [int(a) for a in spec["ids"]]
-    sspec = SwarmSpec.from_scenario(sc)
+    sspec = spec_from_scenario(sc)
     n = sspec.n
     pos0, head0, active0, ships = initial_states(sc, sspec, sc.path.build())
     ship_of = {int(m): ship for ship in ships for m in ship.members}
@@ -1091,7 +1091,7 @@ def _exchange_pairs(exch, acs, own, plan, k: int, t_s: float, sspec, sc):
     exch.deliver(t_s)
     own_pos = np.array([(o.x, o.y) for o in own]).reshape(-1, 2)
     active = np.array([not a.parked for a in acs])
-    return exch.pairs(t_s, own_pos, active, sspec.omega_max, sspec.c3bf_r[np.asarray([a.aid for a in acs])],
+    return exch.pairs(t_s, own_pos, active, sspec.omega_max_rad_s, sspec.r_c3bf_m[np.asarray([a.aid for a in acs])],
                       sc.guidance.sensing_range)
 
 

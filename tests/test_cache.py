@@ -11,7 +11,7 @@ from fdm.roll_response import measure_step
 from guidance import GvfLaw
 from shoal import analysis, cache, guarantee
 from shoal.scenario import load
-from shoal.swarm import SwarmSpec
+from shoal.swarm import spec_from_scenario
 
 
 class Asked(AssertionError):
@@ -48,7 +48,7 @@ def test_the_roll_response_is_measured_once_then_read_back(tmp_path, monkeypatch
 def test_the_lone_orbit_band_is_remembered_bit_for_bit(tmp_path, monkeypatch):
     monkeypatch.setenv("SHOAL_CACHE_DIR", str(tmp_path))
     sc = load("scenarios/mother_ship.toml")
-    spec = SwarmSpec.from_scenario(sc)
+    spec = spec_from_scenario(sc)
     path = sc.path.build()
     lo, hi = analysis.lone_orbit_band(sc, spec, path)
     a = analysis.remembered_lone_orbit_band(sc, spec, path)

@@ -69,7 +69,7 @@ def test_runs_are_deterministic(tmp_path):
 def test_a_run_that_fails_midway_keeps_its_log(tmp_path, monkeypatch):
     """Rows flushed before a failure survive it (row groups are written as the run goes)."""
     sc = scenario.load("scenarios/pair_overtaking.toml").with_duration(20.0)
-    import shoal.swarm as sw
+    import guidance.core as sw
 
     real = sw.GuidanceCore.decide
     calls = {"n": 0}

@@ -45,10 +45,10 @@ def _small_mother_ship():
 def _core_and_fleet(sc):
     """The guidance core and the JSBSim fleet (adapter) of ``sc``, as batch.run makes them."""
     from shoal.fleets import make_fleet
-    from shoal.swarm import GuidanceCore, SwarmSpec, initial_states
+    from shoal.swarm import core_from_scenario, initial_states, spec_from_scenario
 
-    spec = SwarmSpec.from_scenario(sc)
-    core = GuidanceCore.from_scenario(sc, spec)
+    spec = spec_from_scenario(sc)
+    core = core_from_scenario(sc, spec)
     pos, heading, active, _ = initial_states(sc, spec, core.path)
     return core, make_fleet(sc, spec, pos, heading, parked=~active)
 

@@ -13,7 +13,7 @@ from guidance.fixedwing import G0_M_S2, bank_for_turn_rate
 from shoal import scenario
 from shoal.errors import ScenarioError, ShoalError
 from shoal.fleets import JsbsimAdapter
-from shoal.swarm import SwarmSpec
+from shoal.swarm import spec_from_scenario
 
 SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios"
 
@@ -123,17 +123,17 @@ def test_aircraft_section_needs_the_jsbsim_backend(tmp_path):
 
 def test_swarm_spec_limits_come_from_the_bank_limit(tmp_path):
     sc = scenario.load(_write(tmp_path, GOOD))
-    spec = SwarmSpec.from_scenario(sc)
+    spec = spec_from_scenario(sc)
     # omega_max = g tan(bank command limit) / V, per aircraft
-    np.testing.assert_allclose(spec.omega_max, G0_M_S2 * math.tan(math.radians(38.0)) / np.array([16.0, 24.0]))
-    np.testing.assert_allclose(spec.r, 12.0)  # safety is judged against r ...
-    np.testing.assert_allclose(spec.c3bf_r, 17.0)  # ... the C3BF works with r + margin
+    np.testing.assert_allclose(spec.omega_max_rad_s, G0_M_S2 * math.tan(math.radians(38.0)) / np.array([16.0, 24.0]))
+    np.testing.assert_allclose(spec.r_safety_m, 12.0)  # safety is judged against r ...
+    np.testing.assert_allclose(spec.r_c3bf_m, 17.0)  # ... the C3BF works with r + margin
     per_group = _edit(GOOD, "r_margin_m = 5.0", "r_margin_m = 5.0\ngroup_r_margin_m = { a = 9.0 }")
-    np.testing.assert_allclose(SwarmSpec.from_scenario(scenario.load(_write(tmp_path, per_group, "g.toml"))).c3bf_r,
+    np.testing.assert_allclose(spec_from_scenario(scenario.load(_write(tmp_path, per_group, "g.toml"))).r_c3bf_m,
                                21.0)
-    uni = SwarmSpec.from_scenario(scenario.load(SCENARIOS / "mother_ship.toml"))
+    uni = spec_from_scenario(scenario.load(SCENARIOS / "mother_ship.toml"))
     # kinematic: no airframe margin, only the one-step margin (guidance.margins.step_margin)
-    np.testing.assert_allclose(uni.c3bf_r - uni.r, uni.speed.max() * 6.0 / 3600.0)
+    np.testing.assert_allclose(uni.r_c3bf_m - uni.r_safety_m, uni.airspeed_m_s.max() * 6.0 / 3600.0)
 
 
 def _state(vel, speed_air=None):

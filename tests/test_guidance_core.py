@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from shoal import scenario
-from shoal.swarm import GuidanceCore, SwarmSpec, initial_states
+from shoal.swarm import core_from_scenario, initial_states, spec_from_scenario
 
 
 def _scenario(lead_s: float) -> scenario.Scenario:
@@ -27,7 +27,7 @@ def _fly(sc, spec, core, ticks):
     """The swarm flown as unicycles along exact arcs with ``core.decide``'s turn rates:
     yields (pos, vel, heading, omega_last, decision) every tick."""
     pos, heading, active, _ = initial_states(sc, spec, core.path)
-    speed = spec.speed
+    speed = spec.airspeed_m_s
     omega_last = np.zeros(spec.n)
     for _ in range(ticks):
         vel = speed[:, None] * np.column_stack((np.cos(heading), np.sin(heading)))
@@ -46,14 +46,14 @@ def test_fused_tick_is_the_general_decide_bit_for_bit(lead_s):
     neighbour list is rebuilt many times), the one-call tick returns exactly what the
     general path (Verlet pairs, GVF, swarm law, as separate calls) returns."""
     sc = _scenario(lead_s)
-    spec = SwarmSpec.from_scenario(sc)
-    fused, general = GuidanceCore.from_scenario(sc, spec), GuidanceCore.from_scenario(sc, spec)
+    spec = spec_from_scenario(sc)
+    fused, general = core_from_scenario(sc, spec), core_from_scenario(sc, spec)
     assert fused.fused
     general.fused = False
     active = np.ones(spec.n, bool)
     active_pairs = 0
     for pos, vel, heading, omega_last, a in _fly(sc, spec, fused, 300):
-        b = general.decide(pos, vel, heading, spec.speed, active, omega_last)
+        b = general.decide(pos, vel, heading, spec.airspeed_m_s, active, omega_last)
         for name in ("omega", "omega_ref", "u_safe", "n_active", "pair_i", "pair_j"):
             np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
         ca, cb = a.step.constraints, b.step.constraints
@@ -69,12 +69,12 @@ def test_fused_tick_is_the_general_decide_bit_for_bit(lead_s):
 def test_fused_tick_is_not_used_for_a_partly_active_fleet():
     """Inactive robots (on a ship) take the general path, which gives them omega = 0."""
     sc = _scenario(0.0)
-    spec = SwarmSpec.from_scenario(sc)
-    core = GuidanceCore.from_scenario(sc, spec)
+    spec = spec_from_scenario(sc)
+    core = core_from_scenario(sc, spec)
     pos, heading, active, _ = initial_states(sc, spec, core.path)
     active[:4] = False
-    vel = spec.speed[:, None] * np.column_stack((np.cos(heading), np.sin(heading)))
-    d = core.decide(pos, vel, heading, spec.speed, active, np.zeros(spec.n))
+    vel = spec.airspeed_m_s[:, None] * np.column_stack((np.cos(heading), np.sin(heading)))
+    d = core.decide(pos, vel, heading, spec.airspeed_m_s, active, np.zeros(spec.n))
     assert np.all(d.omega[:4] == 0.0) and np.all(d.omega_ref[:4] == 0.0)
     assert not np.isin(d.pair_i, np.arange(4)).any() and not np.isin(d.pair_j, np.arange(4)).any()
 
@@ -82,13 +82,13 @@ def test_fused_tick_is_not_used_for_a_partly_active_fleet():
 def test_fused_tick_takes_lists_and_integer_arrays():
     """Inputs that are not float64 arrays are converted, as on the general path."""
     sc = _scenario(0.0)
-    spec = SwarmSpec.from_scenario(sc)
-    core = GuidanceCore.from_scenario(sc, spec)
+    spec = spec_from_scenario(sc)
+    core = core_from_scenario(sc, spec)
     pos, heading, active, _ = initial_states(sc, spec, core.path)
-    vel = spec.speed[:, None] * np.column_stack((np.cos(heading), np.sin(heading)))
-    want = core.decide(pos, vel, heading, spec.speed, active, np.zeros(spec.n))
-    got = GuidanceCore.from_scenario(sc, spec).decide(pos.tolist(), vel.tolist(), heading.tolist(),
-                                                      spec.speed.tolist(), active, np.zeros(spec.n, dtype=int))
+    vel = spec.airspeed_m_s[:, None] * np.column_stack((np.cos(heading), np.sin(heading)))
+    want = core.decide(pos, vel, heading, spec.airspeed_m_s, active, np.zeros(spec.n))
+    got = core_from_scenario(sc, spec).decide(pos.tolist(), vel.tolist(), heading.tolist(),
+                                                      spec.airspeed_m_s.tolist(), active, np.zeros(spec.n, dtype=int))
     np.testing.assert_array_equal(got.omega, want.omega)
 
 
@@ -102,18 +102,18 @@ def test_exchange_path_with_perfect_pairs_is_decide_with_lead_and_outward_guard(
 
     base = _scenario(0.3)
     sc = replace(base, guidance=replace(base.guidance, max_outward_deg=25.0))
-    spec = SwarmSpec.from_scenario(sc)
-    core = GuidanceCore.from_scenario(sc, spec)
-    unguarded = GuidanceCore.from_scenario(replace(base, guidance=replace(base.guidance, max_outward_deg=180.0)), spec)
+    spec = spec_from_scenario(sc)
+    core = core_from_scenario(sc, spec)
+    unguarded = core_from_scenario(replace(base, guidance=replace(base.guidance, max_outward_deg=180.0)), spec)
     active = np.ones(spec.n, bool)
     guard_acted = 0
     for pos, vel, heading, omega_last, a in _fly(sc, spec, core, 200):
         i, j = a.pair_i, a.pair_j
         pairs = PairSet(i=i, j=j, pos=pos[j], vel=vel[j], omega=omega_last[j], known=np.ones(len(i), bool),
-                        r=spec.c3bf_r[i], age=np.zeros(len(i)), lost=np.zeros(len(i), bool))
-        b = core.decide_pairs(pos, vel, heading, spec.speed, active, pairs, omega_own=omega_last)
+                        r_c3bf_m=spec.r_c3bf_m[i], age=np.zeros(len(i)), lost=np.zeros(len(i), bool))
+        b = core.decide_pairs(pos, vel, heading, spec.airspeed_m_s, active, pairs, omega_own_rad_s=omega_last)
         np.testing.assert_allclose(b.u_safe, a.u_safe, rtol=1e-9, atol=1e-12)
         np.testing.assert_allclose(b.omega, a.omega, rtol=1e-9, atol=1e-12)
-        free = unguarded.decide(pos, vel, heading, spec.speed, active, omega_last)
+        free = unguarded.decide(pos, vel, heading, spec.airspeed_m_s, active, omega_last)
         guard_acted += int(np.any(free.u_safe != a.u_safe))
     assert guard_acted > 0

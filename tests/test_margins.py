@@ -152,21 +152,21 @@ def test_the_step_margin_is_the_hand_derivation_for_the_mother_ship():
     # each at most v omega dt^2 / 2 off its tangent)
     sc = load(ROOT / "scenarios" / "mother_ship.toml")
     assert step_margin(21.0, 6.0, 1 / 60) == pytest.approx(0.035, rel=1e-12)
-    from shoal.swarm import SwarmSpec
+    from shoal.swarm import spec_from_scenario
 
-    spec = SwarmSpec.from_scenario(sc)
-    assert spec.speed.max() == pytest.approx(6 + 5 * 32 / 49 + 10)
-    assert np.allclose(spec.c3bf_r, spec.r + (6 + 5 * 32 / 49 + 10) * 6 / 3600)
+    spec = spec_from_scenario(sc)
+    assert spec.airspeed_m_s.max() == pytest.approx(6 + 5 * 32 / 49 + 10)
+    assert np.allclose(spec.r_c3bf_m, spec.r_safety_m + (6 + 5 * 32 / 49 + 10) * 6 / 3600)
     off = parse({**_raw(ROOT / "scenarios" / "mother_ship.toml"), "guidance": {"ke": 0.3, "kd": 2.0,
                                                                             "step_margin": False}})
-    assert np.array_equal(SwarmSpec.from_scenario(off).c3bf_r, spec.r)  # the seed's law
+    assert np.array_equal(spec_from_scenario(off).r_c3bf_m, spec.r_safety_m)  # the seed's law
     with pytest.raises(ValueError, match="dt"):
         step_margin(1.0, 1.0, -0.1)
     # no turn-rate limit: the bound of two chords, 4 v_max dt (a scenario may leave omega_max out)
     assert step_margin(2.0, float("inf"), 0.1) == pytest.approx(0.8)
     no_limit = _raw(ROOT / "scenarios" / "mother_ship.toml")
     del no_limit["group"][0]["omega_max_rad_s"]
-    assert np.allclose(SwarmSpec.from_scenario(parse(no_limit)).c3bf_r - spec.r, spec.speed.max() * 4 / 60)
+    assert np.allclose(spec_from_scenario(parse(no_limit)).r_c3bf_m - spec.r_safety_m, spec.airspeed_m_s.max() * 4 / 60)
 
 
 def test_two_held_arcs_leave_straight_line_motion_by_at_most_the_step_margin():

@@ -14,7 +14,7 @@ from guidance.c3bf import pair_terms
 from guidance.gvf import unit
 from shoal import batch, scenario
 from shoal.analysis import FREE_RECOVERY, load_grid, lone_orbit_band
-from shoal.swarm import SwarmSpec
+from shoal.swarm import spec_from_scenario
 
 RUNS = [
     ("pair_overtaking", GvfLaw.CORRECT), ("pair_overtaking", GvfLaw.PUBLISHED),
@@ -78,9 +78,9 @@ def test_no_two_active_robots_closer_than_r(run):
 
 def test_turn_rate_within_documented_limit(run):
     sc, out, summary, g = run
-    spec = SwarmSpec.from_scenario(sc)
+    spec = spec_from_scenario(sc)
     om = np.abs(np.where(g["active"].astype(bool), g["omega"], 0.0))
-    assert np.all(om <= spec.omega_max[None, :] + 1e-12)
+    assert np.all(om <= spec.omega_max_rad_s[None, :] + 1e-12)
     # and the logged turn rate is the one flown: heading differences agree with omega
     dt = np.diff(g.t)[:, None]
     act = g["active"].astype(bool)
@@ -91,7 +91,7 @@ def test_turn_rate_within_documented_limit(run):
 
 def test_every_robot_ends_within_its_documented_band(run):
     sc, out, summary, g = run
-    spec = SwarmSpec.from_scenario(sc)
+    spec = spec_from_scenario(sc)
     final = g.t >= g.t[-1] - sc.final_window_s
     phi = g["path_error"][final]
     assert np.allclose(phi, sc.path.build().phi(np.stack((g["x"][final], g["y"][final]), -1)))
@@ -115,9 +115,9 @@ def test_lone_orbits_show_the_published_law_bias(swarm_run_published):
     """With the published feed-forward a lone robot's orbit lies outside the path, the
     further the faster it flies; with the correct law it is the path itself."""
     sc, out, summary, g = swarm_run_published
-    spec = SwarmSpec.from_scenario(sc)
+    spec = spec_from_scenario(sc)
     lo, hi = lone_orbit_band(sc, spec, sc.path.build())
-    order = np.argsort(spec.speed, kind="stable")
+    order = np.argsort(spec.airspeed_m_s, kind="stable")
     assert np.all(lo > 0)
     assert np.all(np.diff(lo[order]) >= -1e-3) and np.all(np.diff(hi[order]) >= -1e-3)
     assert hi[order[-1]] > 2 * hi[order[0]]

@@ -101,21 +101,21 @@ def test_the_decision_is_the_swarm_law_and_ignores_arrival_order(name):
     swarm, from the same states (group relations, U-turn guard and all); shuffling the
     neighbour states changes no bit."""
     from comms.neighbour_msg import NeighbourState
-    from shoal.swarm import GuidanceCore, SwarmSpec, initial_states
+    from shoal.swarm import core_from_scenario, initial_states, spec_from_scenario
 
     sc = scenario.load(f"scenarios/{name}.toml")
-    sp = SwarmSpec.from_scenario(sc)
-    core = GuidanceCore.from_scenario(sc, sp)
+    sp = spec_from_scenario(sc)
+    core = core_from_scenario(sc, sp)
     cr = scenario.load("scenarios/fw_counter_rotating.toml")  # a start with everyone flying
-    cr_sp = SwarmSpec.from_scenario(cr)
-    pos, head, act, _ = initial_states(cr, cr_sp, GuidanceCore.from_scenario(cr, cr_sp).path)
+    cr_sp = spec_from_scenario(cr)
+    pos, head, act, _ = initial_states(cr, cr_sp, core_from_scenario(cr, cr_sp).path)
     assert len(pos) == sp.n
     rng = np.random.default_rng(4)
     w = rng.uniform(-0.1, 0.1, sp.n)
     # states as they go on the wire (f32) so both sides see the same numbers
     f = lambda v: float(np.float32(v))  # noqa: E731
     nb = [NeighbourState(j, int(sp.group[j]), 7, 0.7, f(pos[j, 0]), f(pos[j, 1]), 100.0, f(head[j]),
-                         f(sp.speed[j]), f(w[j]), f(sp.speed[j])) for j in range(sp.n)]
+                         f(sp.airspeed_m_s[j]), f(w[j]), f(sp.airspeed_m_s[j])) for j in range(sp.n)]
     P = np.array([(s.x_m, s.y_m) for s in nb])
     C = np.array([s.course_rad for s in nb])
     S = np.array([s.ground_speed_m_s for s in nb])

@@ -71,7 +71,7 @@ def _apply(spec, age, known=True, own=(0.0, -100.0), omega=0.3):
 
 def test_fresh_state_is_used_as_is():
     v = _apply(st.StaleSpec(), 0.0)
-    assert v.x[0] == 0.0 and v.y[0] == 0.0 and v.r[0] == 12.0 and v.known[0] and v.keep[0]
+    assert v.x[0] == 0.0 and v.y[0] == 0.0 and v.r_c3bf_m[0] == 12.0 and v.known[0] and v.keep[0]
 
 
 def test_old_rate_is_not_trusted_and_radius_widens_capped():
@@ -79,20 +79,20 @@ def test_old_rate_is_not_trusted_and_radius_widens_capped():
     v = _apply(spec, 0.4)
     assert v.known[0]
     grow = st.prediction_error_bound(np.array([20.0]), np.array([0.3]), np.array([0.6]), np.array([0.4]))[0]
-    assert abs(v.r[0] - (12.0 + grow)) < 1e-12
+    assert abs(v.r_c3bf_m[0] - (12.0 + grow)) < 1e-12
     v = _apply(spec, 0.8)
     assert not v.known[0]  # worst case from now on; and predicted straight
     assert abs(v.x[0]) < 1e-12 and abs(v.y[0] - 16.0) < 1e-12
     v = _apply(spec, 0.95)
-    assert abs(v.r[0] - (12.0 + 0.5 * 20.0 * 0.6 * 0.95 ** 2)) < 1e-12  # straight: assumed rate 0
+    assert abs(v.r_c3bf_m[0] - (12.0 + 0.5 * 20.0 * 0.6 * 0.95 ** 2)) < 1e-12  # straight: assumed rate 0
     v = _apply(st.StaleSpec(margin_cap_r=2.0, lost_after_s=5.0), 3.0)
-    assert v.r[0] == 12.0 + 24.0  # capped at 2 r
+    assert v.r_c3bf_m[0] == 12.0 + 24.0  # capped at 2 r
 
 
 def test_widened_radius_stays_below_the_predicted_distance():
     v = _apply(st.StaleSpec(margin_cap_r=5.0), 0.9, own=(0.0, 40.0))  # predicted 18 m ahead, 22 m away
     d = np.hypot(v.x[0] - 0.0, v.y[0] - 40.0)
-    assert v.r[0] <= 0.98 * d + 1e-12 and v.r[0] > 12.0
+    assert v.r_c3bf_m[0] <= 0.98 * d + 1e-12 and v.r_c3bf_m[0] > 12.0
 
 
 def test_lost_neighbour_rules():
@@ -104,7 +104,7 @@ def test_lost_neighbour_rules():
 
 def test_disabled_measures_fly_on_the_raw_state():
     v = _apply(st.StaleSpec(enabled=False), 3.0)
-    assert v.x[0] == 0.0 and v.y[0] == 0.0 and v.r[0] == 12.0 and v.known[0] and not v.lost[0]
+    assert v.x[0] == 0.0 and v.y[0] == 0.0 and v.r_c3bf_m[0] == 12.0 and v.known[0] and not v.lost[0]
 
 
 def test_margin_is_taken_at_the_given_margin_age():
@@ -114,9 +114,9 @@ def test_margin_is_taken_at_the_given_margin_age():
     fresh = st.apply(spec, *args, one(0.1), one(0.6), one(12.0), one(0.0), one(-100.0))
     held = st.apply(spec, *args, one(0.1), one(0.6), one(12.0), one(0.0), one(-100.0), margin_age=one(0.6))
     later = st.apply(spec, *args, one(0.6), one(0.6), one(12.0), one(0.0), one(-100.0))
-    assert fresh.r[0] < held.r[0]
+    assert fresh.r_c3bf_m[0] < held.r_c3bf_m[0]
     # the margin held at the envelope equals the margin of a state that old (straight, rate not trusted
     # there, so compare the bound directly); the prediction itself still uses the true age
     bound = st.prediction_error_bound(np.array([20.0]), np.array([0.3]), np.array([0.6]), np.array([0.6]))[0]
-    assert abs(held.r[0] - (12.0 + bound)) < 1e-12
+    assert abs(held.r_c3bf_m[0] - (12.0 + bound)) < 1e-12
     assert held.y[0] == fresh.y[0] and later.y[0] != fresh.y[0]

@@ -5,7 +5,7 @@ import pytest
 from hypothesis import given, settings, strategies as st
 
 from guidance.c3bf import pair_terms
-from guidance.swarm import combine, pair_constraints, swarm_law
+from guidance.swarm_law import combine, pair_constraints, swarm_law
 
 M = np.diag([-1.0, 1.0])  # mirror x -> -x
 
@@ -26,7 +26,7 @@ def _law(pos, vel, w_ref, w_last, i, j, sigma, known=True, guard=0.1, wmax=np.in
     n = len(pos)
     ones = np.ones(n)
     return swarm_law(pos, vel, w_ref, i, j, omega_last=w_last, omega_known=np.full(n, known),
-                     omega_max=wmax * ones, r=0.6 * ones, d=0.6 * ones, gamma=ones,
+                     omega_max=wmax * ones, r_c3bf_m=0.6 * ones, d=0.6 * ones, gamma=ones,
                      sigma=sigma * ones, lg_guard=guard)
 
 
@@ -96,7 +96,7 @@ def test_static_obstacle_has_no_lg_j_and_no_rate():
     i, j = np.array([0, 1]), np.array([1, 0])
     ones = np.ones(2)
     out = swarm_law(pos, vel, np.zeros(2), i, j, omega_last=np.array([5.0, 5.0]),
-                    omega_known=np.array([True, True]), omega_max=ones, r=0.6 * ones,
+                    omega_known=np.array([True, True]), omega_max=ones, r_c3bf_m=0.6 * ones,
                     d=0.6 * ones, gamma=ones, sigma=ones, lg_guard=0.1,
                     static_pair=np.array([True, False]))
     t0 = pair_terms(pos[0], vel[0], pos[1], np.zeros(2), 0.6, 0.6)
@@ -120,7 +120,7 @@ def test_combine_takes_the_largest_push_per_robot():
 
 
 def test_outward_guard_drops_only_the_outward_push_of_robots_heading_far_outward():
-    from guidance.swarm import outward_guard
+    from guidance.swarm_law import outward_guard
 
     field_dir = np.array([[1.0, 0.0]] * 4)  # m_d points east for all
     sigma = np.array([1.0, 1.0, -1.0, 1.0])  # clockwise: outward is counter-clockwise
@@ -147,7 +147,7 @@ def test_fused_swarm_law_is_the_per_pair_rule_combined(seed):
     static = rng.random(len(i)) < 0.2
     unknown = rng.random(len(i)) < 0.2
     wmax, r, d, gamma = rng.uniform(0.5, 3.0, n), rng.uniform(0.3, 0.9, n), rng.uniform(0.3, 1.0, n), rng.uniform(0.5, 2.0, n)
-    got = swarm_law(pos, vel, w_ref, i, j, omega_last=w_last, omega_known=known, omega_max=wmax, r=r, d=d,
+    got = swarm_law(pos, vel, w_ref, i, j, omega_last=w_last, omega_known=known, omega_max=wmax, r_c3bf_m=r, d=d,
                     gamma=gamma, sigma=sigma, lg_guard=0.1, static_pair=static, unknown_rate_pair=unknown)
     vj = np.where(static[:, None], 0.0, vel[j])
     c = pair_constraints(pos[i], vel[i], w_ref[i], pos[j], vj, np.where(static, 0.0, w_last[j]),
@@ -185,12 +185,12 @@ def _closing_pair(wmax):
     i, j = np.array([0]), np.array([1])
     ones = np.ones(2)
     return swarm_law(pos, vel, np.zeros(2), i, j, omega_last=np.zeros(2), omega_known=np.ones(2, bool),
-                     omega_max=wmax * ones, r=18.0 * ones, d=0.6 * ones, gamma=7e-5 * ones, sigma=ones,
+                     omega_max=wmax * ones, r_c3bf_m=18.0 * ones, d=0.6 * ones, gamma=7e-5 * ones, sigma=ones,
                      lg_guard=5.0), pos, vel
 
 
 def test_an_encounter_infeasible_under_omega_max_is_detected_and_flown_at_the_outward_limit():
-    from guidance.swarm import infeasible
+    from guidance.swarm_law import infeasible
 
     wmax = 0.3
     out, pos, vel = _closing_pair(wmax)
@@ -212,7 +212,7 @@ def test_an_encounter_infeasible_under_omega_max_is_detected_and_flown_at_the_ou
 
 
 def test_infeasible_flags_only_constrained_robots_beyond_their_limit():
-    from guidance.swarm import infeasible
+    from guidance.swarm_law import infeasible
 
     sigma = np.array([1.0, -1.0, 1.0, 1.0])
     w_ref = np.array([0.1, -0.1, 0.5, 0.1])

@@ -166,7 +166,7 @@ def test_decide_and_decide_pairs_agree_in_wind():
 
     from guidance import GvfLaw, NeighbourRate
     from guidance.paths import Circle
-    from shoal.swarm import GuidanceCore, SwarmSpec
+    from guidance.core import GuidanceCore, SwarmSpec
 
     n = 6
     rng = np.random.default_rng(11)
@@ -177,9 +177,9 @@ def test_decide_and_decide_pairs_agree_in_wind():
     psi = ang - np.pi / 2 + rng.normal(size=n) * 0.2
     vel = va[:, None] * unit(psi) + w
     ones = np.ones(n)
-    spec = SwarmSpec(group_names=("a",), group=np.zeros(n, int), sigma=ones, r=12 * ones, d=0.6 * ones,
-                     gamma=7e-5 * ones, omega_max=0.6 * ones, speed=va, relation=np.zeros((1, 1), np.int8),
-                     r_cbf=18 * ones, wind_m_s=(5.0, -3.0))
+    spec = SwarmSpec(group_names=("a",), group=np.zeros(n, int), sigma=ones, r_safety_m=12 * ones, d=0.6 * ones,
+                     gamma=7e-5 * ones, omega_max_rad_s=0.6 * ones, airspeed_m_s=va,
+                     relation=np.zeros((1, 1), np.int8), r_c3bf_m=18 * ones, wind_m_s=(5.0, -3.0))
     core = GuidanceCore(spec, Circle(300.0), 1.0, 1.0, GvfLaw.CORRECT, 400.0, 5.0, NeighbourRate.KNOWN, 50.0,
                         lead_s=0.3)
     course, gs = _course(vel), np.hypot(vel[:, 0], vel[:, 1])
@@ -187,8 +187,8 @@ def test_decide_and_decide_pairs_agree_in_wind():
     active = np.ones(n, bool)
     a = core.decide(pos, vel, course, gs, active, omega_last)
     pairs = SimpleNamespace(i=a.pair_i, j=a.pair_j, pos=pos[a.pair_j], vel=vel[a.pair_j], omega=omega_last[a.pair_j],
-                            known=np.ones(len(a.pair_i), bool), r=spec.c3bf_r[a.pair_i])
-    b = core.decide_pairs(pos, vel, course, gs, active, pairs, omega_own=omega_last)
+                            known=np.ones(len(a.pair_i), bool), r_c3bf_m=spec.r_c3bf_m[a.pair_i])
+    b = core.decide_pairs(pos, vel, course, gs, active, pairs, omega_own_rad_s=omega_last)
     assert len(a.pair_i) > 0 and np.any(a.n_active > 0)
     np.testing.assert_allclose(b.omega, a.omega, rtol=1e-9, atol=1e-12)
     np.testing.assert_allclose(b.omega_ref, a.omega_ref, rtol=1e-12)

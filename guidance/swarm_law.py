@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from guidance import kernels
+from guidance.kernels import N_FLAGS, N_TERMS, Flag, Term
 from guidance.c3bf import PairTerms, pair_terms, terms_xy
 from guidance.gvf import rot_e
 
@@ -43,16 +44,17 @@ class Constraints:
 def pair_constraints(p_i: np.ndarray, v_i: np.ndarray, omega_ref_i: np.ndarray,
                      p_j: np.ndarray, v_j: np.ndarray, omega_j: np.ndarray,
                      omega_j_known: np.ndarray, omega_max_j: np.ndarray,
-                     r: np.ndarray, d: np.ndarray, gamma: np.ndarray, sigma_i: np.ndarray,
+                     r_c3bf_m: np.ndarray, d: np.ndarray, gamma: np.ndarray, sigma_i: np.ndarray,
                      lg_guard: float) -> Constraints:
     """Evaluate the overtaking rule and u_safe^ij for P directed pairs.
 
     All array arguments are per pair: positions/velocities (P, 2), the rest (P,)
     (scalars broadcast). ``omega_j_known`` is a bool mask; where False the worst case
     -|Lg h^j| omega_max_j is used. Pass v_j = 0 and omega_j = 0 for static obstacles.
-    ``r``, ``d``, ``gamma`` are robot i's (the overtaker's) parameters.
+    ``r_c3bf_m`` (the C3BF's working radius, m), ``d``, ``gamma`` are robot i's (the
+    overtaker's) parameters.
     """
-    t = pair_terms(p_i, v_i, p_j, v_j, r, d)
+    t = pair_terms(p_i, v_i, p_j, v_j, r_c3bf_m, d)
     return _rule(t, omega_ref_i, omega_j, omega_j_known, omega_max_j, gamma, sigma_i, lg_guard)
 
 
@@ -80,8 +82,9 @@ class SwarmStep:
     plus the per-pair :class:`Constraints` for diagnostics.
 
     The compiled pass (:func:`swarm_law`, ``kernels.decide_all``) fills two blocks, ``terms``
-    (9, P): rho, q, h, Lf h, Lg h^i, Lg h^j, |p|, Psi, u_safe^ij, and ``flags`` (4, P):
-    inside, in N_i, active, guarded; :attr:`constraints` views them on first use (the
+    (N_TERMS, P), rows :class:`guidance.kernels.Term` (rho, q, h, Lf h, Lg h^i, Lg h^j, |p|, Psi,
+    u_safe^ij), and ``flags`` (N_FLAGS, P), rows :class:`guidance.kernels.Flag` (inside, in N_i,
+    active, guarded); :attr:`constraints` views them on first use (the
     batch log reads the blocks themselves). :attr:`blocks` stacks them from
     ``constraints`` when the step was built from separate arrays."""
 
@@ -98,26 +101,36 @@ class SwarmStep:
     def constraints(self) -> Constraints:
         if self._constraints is None:
             terms, flags = self._blocks
-            t = PairTerms(rho=terms[0], q=terms[1], h=terms[2], lf=terms[3], lg_i=terms[4], lg_j=terms[5],
-                          dist=terms[6], inside=flags[0])
-            self._constraints = Constraints(terms=t, psi=terms[7], u_ij=terms[8], in_ni=flags[1],
-                                            active=flags[2], guarded=flags[3])
+            t = PairTerms(rho=terms[Term.RHO], q=terms[Term.Q], h=terms[Term.H], lf=terms[Term.LF],
+                          lg_i=terms[Term.LG_I], lg_j=terms[Term.LG_J], dist=terms[Term.DIST],
+                          inside=flags[Flag.INSIDE])
+            self._constraints = Constraints(terms=t, psi=terms[Term.PSI], u_ij=terms[Term.U_IJ],
+                                            in_ni=flags[Flag.IN_NI], active=flags[Flag.ACTIVE],
+                                            guarded=flags[Flag.GUARDED])
         return self._constraints
 
     @property
     def blocks(self) -> tuple[np.ndarray, np.ndarray]:
-        """(terms (9, P), flags (4, P)) as described above."""
+        """(terms (N_TERMS, P), flags (N_FLAGS, P)) as described above."""
         if self._blocks is None:
             c = self._constraints
             t = c.terms
-            self._blocks = (np.array([t.rho, t.q, t.h, t.lf, t.lg_i, t.lg_j, t.dist, c.psi, c.u_ij], dtype=float),
-                            np.array([t.inside, c.in_ni, c.active, c.guarded], dtype=bool))
+            terms = np.empty((N_TERMS, len(c.psi)))
+            flags = np.empty((N_FLAGS, len(c.psi)), dtype=bool)
+            for row, value in ((Term.RHO, t.rho), (Term.Q, t.q), (Term.H, t.h), (Term.LF, t.lf),
+                               (Term.LG_I, t.lg_i), (Term.LG_J, t.lg_j), (Term.DIST, t.dist), (Term.PSI, c.psi),
+                               (Term.U_IJ, c.u_ij)):
+                terms[row] = value
+            for row, value in ((Flag.INSIDE, t.inside), (Flag.IN_NI, c.in_ni), (Flag.ACTIVE, c.active),
+                               (Flag.GUARDED, c.guarded)):
+                flags[row] = value
+            self._blocks = (terms, flags)
         return self._blocks
 
 
 def swarm_law(pos: np.ndarray, vel: np.ndarray, omega_ref: np.ndarray,
               pair_i: np.ndarray, pair_j: np.ndarray, *, omega_last: np.ndarray,
-              omega_known: np.ndarray, omega_max: np.ndarray, r: np.ndarray, d: np.ndarray,
+              omega_known: np.ndarray, omega_max: np.ndarray, r_c3bf_m: np.ndarray, d: np.ndarray,
               gamma: np.ndarray, sigma: np.ndarray, lg_guard: float,
               static_pair: np.ndarray | None = None,
               unknown_rate_pair: np.ndarray | None = None, wind=(0.0, 0.0)) -> SwarmStep:
@@ -130,7 +143,8 @@ def swarm_law(pos: np.ndarray, vel: np.ndarray, omega_ref: np.ndarray,
     pair_i, pair_j : (P,) directed candidate pairs (i considers j).
     omega_last : (N,) each robot's last applied turn rate; omega_known : (N,) bool,
         whether the others may use it (False: worst case).
-    omega_max, r, d, gamma, sigma : (N,) per-robot limits and C3BF parameters.
+    omega_max, r_c3bf_m, d, gamma, sigma : (N,) per-robot limits and C3BF parameters
+        (r_c3bf_m: the C3BF's working radius, m).
     lg_guard : singularity guard on |Lg h^i|.
     static_pair : optional (P,) bool, pairs where j is treated as a static obstacle.
     unknown_rate_pair : optional (P,) bool, pairs where j's turn rate is never trusted
@@ -140,8 +154,8 @@ def swarm_law(pos: np.ndarray, vel: np.ndarray, omega_ref: np.ndarray,
     """
     n = len(pos)
     p = len(pair_i)
-    terms = np.empty((9, p))
-    flags = np.empty((4, p), dtype=bool)
+    terms = np.empty((N_TERMS, p))
+    flags = np.empty((N_FLAGS, p), dtype=bool)
     u_safe, omega = np.empty(n), np.empty(n)
     n_active = np.empty(n, dtype=np.int64)
     f8 = lambda x: np.ascontiguousarray(x, dtype=float)  # noqa: E731
@@ -149,7 +163,7 @@ def swarm_law(pos: np.ndarray, vel: np.ndarray, omega_ref: np.ndarray,
                         np.asarray(pair_j, dtype=np.int64), f8(omega_last), np.asarray(omega_known, dtype=bool),
                         _NONE if static_pair is None else np.asarray(static_pair, dtype=bool),
                         _NONE if unknown_rate_pair is None else np.asarray(unknown_rate_pair, dtype=bool),
-                        _per_robot(omega_max, n), _per_robot(r, n), _per_robot(d, n), _per_robot(gamma, n),
+                        _per_robot(omega_max, n), _per_robot(r_c3bf_m, n), _per_robot(d, n), _per_robot(gamma, n),
                         _per_robot(sigma, n), float(lg_guard), float(wind[0]), float(wind[1]), terms, flags,
                         u_safe, omega, n_active)
     return SwarmStep(omega, u_safe, n_active, blocks=(terms, flags))
@@ -166,20 +180,20 @@ def _per_robot(x, n: int) -> np.ndarray:
 
 def swarm_law_pairs(pos: np.ndarray, vel: np.ndarray, omega_ref: np.ndarray, pair_i: np.ndarray,
                     pj_pos: np.ndarray, pj_vel: np.ndarray, pj_omega: np.ndarray,
-                    pj_known: np.ndarray, pj_omega_max: np.ndarray, r_pair: np.ndarray, *,
+                    pj_known: np.ndarray, pj_omega_max: np.ndarray, r_c3bf_m: np.ndarray, *,
                     omega_max: np.ndarray, d: np.ndarray, gamma: np.ndarray, sigma: np.ndarray,
                     lg_guard: float, pj_spread: np.ndarray | None = None, wind=(0.0, 0.0)) -> SwarmStep:
     """The swarm law from each robot's own view of its neighbours (received, maybe stale).
 
     Same law as :func:`swarm_law`, but neighbour j's state is given per pair (P, 2) /
-    (P,), as robot i holds it, and so is the C3BF radius ``r_pair`` (widened for stale
-    states, guidance.stale). Static obstacles: pass v_j = 0, omega_j = 0, known True.
+    (P,), as robot i holds it, and so is the C3BF's working radius ``r_c3bf_m`` (m, i's
+    towards j, widened for stale states, guidance.stale). Static obstacles: pass v_j = 0, omega_j = 0, known True.
     """
     n = len(pos)
     px = pj_pos[:, 0] - pos[:, 0][pair_i]
     py = pj_pos[:, 1] - pos[:, 1][pair_i]
     t = terms_xy(px, py, vel[:, 0][pair_i], vel[:, 1][pair_i], pj_vel[:, 0], pj_vel[:, 1],
-                 r_pair, _gather(d, pair_i), wind)
+                 r_c3bf_m, _gather(d, pair_i), wind)
     c = _rule(t, omega_ref[pair_i], pj_omega, pj_known, pj_omega_max, _gather(gamma, pair_i),
               _gather(sigma, pair_i), lg_guard, pj_spread)
     u_safe = combine(n, pair_i, c, sigma)
