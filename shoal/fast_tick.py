@@ -26,7 +26,7 @@ import numpy as np
 from numba import njit
 
 from fdm.kernels import COURSE, GS, LAT, LON, PHI, UP, VT
-from guidance.fixedwing import G0_M_S2
+from guidance.fixedwing import clip_bank, tan_bank_cmd
 from guidance.kernels import decide_all
 from shoal.log import CONSTRAINT_ROW, constraint_rows
 
@@ -62,8 +62,7 @@ def fixed_wing_tick(pos, heading, speed, pos_c, vel_c, omega_last, ref, ci, cj, 
     n = pos.shape[0]
     for a in range(n):
         omega[a] = om[a]
-        b = neg_va[a] * om[a]
-        x[a] = b / G0_M_S2
+        x[a] = tan_bank_cmd(neg_va[a], om[a])
     # the buffers' sizes are the caller's promise; compiled code does not check its indices
     if traj_row >= 0 and (traj_row + n > traj_f.shape[0] or traj_row + n > traj_pos.shape[0]
                           or traj_row + n > traj_t.shape[0] or traj_f.shape[1] != len(TRAJECTORY_BLOCK)):
@@ -92,17 +91,13 @@ def fixed_wing_tick(pos, heading, speed, pos_c, vel_c, omega_last, ref, ci, cj, 
 
 @njit(cache=True)
 def limit_bank(x, lim, traj_f, traj_row):
-    """``bank_for``'s limits on x (N,) in place, as np.maximum then np.minimum do them (a
-    NaN stays NaN), and x into the trajectory buffer's bank_cmd column from ``traj_row``
-    (< 0: no log this tick)."""
+    """``bank_for``'s limits on x (N,) in place (guidance.fixedwing.clip_bank: as np.maximum
+    then np.minimum do them, a NaN stays NaN), and x into the trajectory buffer's bank_cmd
+    column from ``traj_row`` (< 0: no log this tick)."""
     if traj_row >= 0 and traj_row + x.shape[0] > traj_f.shape[0]:
         raise ValueError("limit_bank: the trajectory buffer has no room for the tick's rows")
     for a in range(x.shape[0]):
-        b = x[a]
-        if b < -lim:
-            b = -lim
-        if b > lim:
-            b = lim
+        b = clip_bank(x[a], lim)
         x[a] = b
         if traj_row >= 0:
             traj_f[traj_row + a, _BANK_CMD] = b
@@ -120,7 +115,7 @@ class FastTick:
         n = core.spec.n
         self.n = n
         self._neg_va = -np.ascontiguousarray(adapter.airspeed_m_s, dtype=float)  # as bank_for has it
-        self._lim = adapter.bank_limit_rad
+        self._lim = adapter.bank_cmd_limit_rad
         # the writers' first appends fix their buffers' shapes: these say what they are
         self._traj_like = {"_f": np.empty((1, len(TRAJECTORY_BLOCK))), "_pos": np.empty((1, 2)),
                            "_heading": np.empty(1), "t": 0.0}

@@ -13,7 +13,7 @@ from fdm.base import Fleet, FleetState
 from fdm.kernels import TURN
 from fdm.unicycle import UnicycleFleet
 from guidance.core import SwarmSpec
-from guidance.fixedwing import G0_M_S2, bank_for_turn_rate
+from guidance.fixedwing import bank_for_turn_rate, bank_for_turn_rate_fleet
 from shoal.errors import ShoalError
 from shoal.scenario import Backend, Scenario
 
@@ -60,7 +60,8 @@ class JsbsimAdapter:
     counter-clockwise; in still air it is the course rate over the ground): the guidance
     works in the control the bank sets (guidance.wind). It becomes a bank command through
     the coordinated turn (guidance.fixedwing): bank = atan(-V_a psi_dot / g), clipped to the
-    bank limit, with V_a the aircraft's airspeed setpoint.
+    bank command limit ``bank_cmd_limit_rad`` (below the fleet's own ``bank_limit_rad``), with
+    V_a the aircraft's airspeed setpoint.
 
     Aircraft waiting on a mother ship have no JSBSim instance: :meth:`place` parks them at
     the ship, :meth:`launch` creates and trims them there, flying the ship's heading.
@@ -68,11 +69,11 @@ class JsbsimAdapter:
 
     fixed_wing = True
 
-    def __init__(self, fleet, airspeed_m_s: np.ndarray, bank_limit_rad: float,
+    def __init__(self, fleet, airspeed_m_s: np.ndarray, bank_cmd_limit_rad: float,
                  wind_enu_m_s=(0.0, 0.0, 0.0), source: str = "<memory>") -> None:
         self.fleet = fleet
         self.airspeed_m_s = np.asarray(airspeed_m_s, dtype=float)
-        self.bank_limit_rad = float(bank_limit_rad)
+        self.bank_cmd_limit_rad = float(bank_cmd_limit_rad)
         self.wind_h_m_s = np.asarray(wind_enu_m_s[:2], dtype=float)
         self._windy = bool(np.any(self.wind_h_m_s != 0.0))
         self._neg_va = -self.airspeed_m_s
@@ -86,14 +87,10 @@ class JsbsimAdapter:
     def bank_for(self, omega: np.ndarray, state: FleetState) -> np.ndarray:
         """Bank commands (rad, limited) that fly heading rates ``omega`` (N,)."""
         if type(omega) is not np.ndarray or omega.shape != self._neg_va.shape:
-            return bank_for_turn_rate(omega, self.airspeed_m_s, self.bank_limit_rad)
+            return bank_for_turn_rate(omega, self.airspeed_m_s, self.bank_cmd_limit_rad)
         # the guidance tick's call: bank_for_turn_rate's arithmetic, in the order it does it,
         # in one buffer (tests/test_fixedwing_config.py holds the two equal)
-        bank = self._neg_va * omega
-        bank /= G0_M_S2
-        np.arctan(bank, out=bank)
-        np.maximum(bank, -self.bank_limit_rad, out=bank)
-        return np.minimum(bank, self.bank_limit_rad, out=bank)
+        return bank_for_turn_rate_fleet(omega, self._neg_va, self.bank_cmd_limit_rad)
 
     def command_turn_rate(self, omega: np.ndarray, state: FleetState) -> np.ndarray:
         """Command bank angles for heading rates ``omega`` (N,); returns the bank commands (rad)."""

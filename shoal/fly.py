@@ -292,7 +292,7 @@ class Flight:
         self.airspeed = float(self.spec.airspeed_m_s[self.aid])
         self.group = int(self.spec.group[self.aid])
         ac = sc.aircraft
-        self.bank_cmd_limit = float(ac.bank_cmd_limit_rad)
+        self.bank_cmd_limit_rad = float(ac.bank_cmd_limit_rad)
         self.gain = float(ac.turn_gain)
         sysid = config.target_system if config.target_system is not None else self.aid + 1
         self.signing_key = signing_key_of(config)
@@ -850,7 +850,7 @@ class Flight:
     def bank_for(self, omega: float, ground_speed: float) -> float:
         """Bank (right wing down positive) for course rate ``omega`` (counter-clockwise
         positive) at ``ground_speed``, with the measured turn gain."""
-        return float(bank_for_turn_rate(omega, max(ground_speed, 1.0), self.bank_cmd_limit, self.gain))
+        return float(bank_for_turn_rate(omega, max(ground_speed, 1.0), self.bank_cmd_limit_rad, self.gain))
 
     def _decide_and_send(self) -> None:
         from shoal.sitl import decide_from_pairs

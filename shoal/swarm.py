@@ -42,9 +42,8 @@ def spec_from_scenario(sc: Scenario) -> SwarmSpec:
         wind = (float(sc.aircraft.wind_enu_m_s[0]), float(sc.aircraft.wind_enu_m_s[1]))
         # fixed wing: the turn rate the bank command limit allows at each airspeed, g tan(bank) / V,
         # and the C3BF radius widened by the margin for the roll response (docs/fixed_wing.md)
-        w_bank = max_turn_rate(sc.aircraft.bank_cmd_limit_rad, airspeed_m_s)
-        if sc.aircraft.turn_gain != 1.0:  # an autopilot that turns less than coordinated
-            w_bank = w_bank * sc.aircraft.turn_gain
+        # (times the turn gain for an autopilot that turns less than coordinated)
+        w_bank = max_turn_rate(sc.aircraft.bank_cmd_limit_rad, airspeed_m_s, sc.aircraft.turn_gain)
         omega_max_rad_s = np.minimum(omega_max_rad_s, w_bank)
         r_c3bf_m = rep(lambda g: g.r + sc.aircraft.margin_for(g.name))
     elif sc.guidance.step_margin:

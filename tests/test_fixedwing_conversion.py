@@ -28,3 +28,20 @@ def test_bank_limit_and_omega_max():
     wmax = max_turn_rate(lim, 20.0)
     assert abs(bank_for_turn_rate(wmax, 20.0, lim)) == pytest.approx(lim)
     assert abs(bank_for_turn_rate(0.99 * wmax, 20.0, lim)) < lim
+
+
+def test_the_fleet_and_compiled_forms_are_bit_for_bit_the_numpy_form():
+    """The batch tick's one-buffer form and fast_tick's compiled pieces (with numpy's
+    arctangent between them) give exactly bank_for_turn_rate's bits, limits and NaN included."""
+    from guidance.fixedwing import bank_for_turn_rate_fleet, clip_bank, tan_bank_cmd
+
+    rng = np.random.default_rng(7)
+    va = rng.uniform(15.0, 30.0, 400)
+    omega = np.concatenate((rng.normal(0.0, 0.6, 397), [np.nan, 5.0, -5.0]))
+    lim = np.radians(40.0)
+    want = bank_for_turn_rate(omega, va, lim)
+    assert np.sum(np.abs(want) == lim) >= 2 and np.isnan(want[-3])  # the limits and a NaN are exercised
+    np.testing.assert_array_equal(bank_for_turn_rate_fleet(omega, -va, lim), want)
+    x = np.array([tan_bank_cmd(-v, w) for v, w in zip(va, omega)])
+    got = np.array([clip_bank(b, lim) for b in np.arctan(x)])
+    np.testing.assert_array_equal(got, want)
