@@ -50,7 +50,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 from comms import ardupilot as ap
 from comms.ardupilot import PlaneMode
 from comms.errors import CommsError
-from comms.frames import ned_to_enu, wrap_2pi
+from comms.frames import ned_to_enu
 from comms.mavlink_link import LinkCounters, UdpLink, parse_host_port
 from comms.mavlink_signing import SigningConfig, SigningState
 from comms.mavlink_messages import (
@@ -72,6 +72,7 @@ from comms.mavlink_messages import (
 )
 from fdm.flight_controller import FlightMode
 from fdm.geo import GeoOrigin, geodetic_to_enu
+from guidance.angles import wrap_2pi
 
 M = mavlink2
 

@@ -131,8 +131,6 @@ from comms.frames import (
     enu_to_ned,
     euler_from_quat,
     ned_to_enu,
-    wrap_2pi,
-    wrap_pi,
 )
 from comms.mavlink_link import LinkCounters, RxBudget, UdpLink, parse_host_port
 from comms.mavlink_messages import (
@@ -182,12 +180,13 @@ from comms.mavlink_signing import (
 from fdm.flight_controller import ControllerGains, ControllerInputError, FlightMode
 from fdm.geo import GeoOrigin, enu_to_geodetic, geodetic_to_enu
 from guidance import gvf, wind
-from guidance.fixedwing import G0_M_S2, bank_for_turn_rate
+from guidance.angles import wrap_2pi, wrap_pi
+from guidance.fixedwing import bank_for_turn_rate
+from guidance.units import FT_TO_M, G0_M_S2
 from guidance.paths import Circle
 
 log = logging.getLogger(__name__)
 
-FT_TO_M = 0.3048
 M = mavlink2
 
 #: messages the vehicle streams, and their default rates (Hz); HEARTBEAT is 1 Hz like ArduPilot

@@ -26,24 +26,7 @@ import math
 
 import numpy as np
 
-TWO_PI = 2.0 * math.pi
-
-
-def _scalar_or_array(a: np.ndarray):
-    return float(a) if a.ndim == 0 else a
-
-
-def wrap_2pi(angle_rad):
-    """Angle wrapped into [0, 2 pi) (float for a scalar, array otherwise)."""
-    a = np.mod(np.asarray(angle_rad, dtype=float), TWO_PI)
-    # np.mod can round up to exactly 2 pi for tiny negative inputs
-    return _scalar_or_array(np.where(a >= TWO_PI, 0.0, a))
-
-
-def wrap_pi(angle_rad):
-    """Angle wrapped into [-pi, pi) (float for a scalar, array otherwise)."""
-    a = np.mod(np.asarray(angle_rad, dtype=float) + math.pi, TWO_PI)
-    return _scalar_or_array(np.where(a >= TWO_PI, 0.0, a) - math.pi)
+from guidance.angles import wrap_2pi, wrap_pi
 
 
 def enu_to_ned(vec_enu):

@@ -63,9 +63,6 @@ import enum
 import math
 from dataclasses import dataclass
 
-FT_TO_M = 0.3048
-G_M_S2 = 9.80665
-
 
 class ControllerInputError(ValueError):
     """A setpoint, limit, command or gain the controller refuses (non-finite)."""

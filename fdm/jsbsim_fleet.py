@@ -42,11 +42,13 @@ from fdm import kernels
 from fdm.base import CommandKind, FleetState
 from fdm.flight_controller import ControllerGains, FlightController, FlightMode
 from fdm.geo import GeoOrigin, enu_to_geodetic
-from fdm.kernels import COURSE, FT_TO_M, GS, H_SL, LAT, LON, PARKED_VE, PARKED_VN, PHI, TURN, VT
+from fdm.kernels import COURSE, GS, H_SL, LAT, LON, PARKED_VE, PARKED_VN, PHI, TURN, VT
+from guidance.fixedwing import turn_rate_for_bank
+from guidance.wind import heading_for_course
+from guidance.units import FT_TO_M, M_TO_FT
 
 import jsbsim
 
-M_TO_FT = 1.0 / FT_TO_M
 
 MODEL_NAME = "shoal_uav"
 MODEL_ROOT_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "aircraft", "models")
@@ -116,11 +118,7 @@ def make_trimmed_fdm(
     fdm.set_dt(1.0 / fdm_rate_hz)
 
     we, wn, wu = (float(w) for w in wind_enu_m_s)
-    # wind triangle: heading such that air velocity + wind lies along the course
-    cross = -we * math.sin(course_rad) + wn * math.cos(course_rad)
-    if abs(cross) >= airspeed_m_s:
-        raise ValueError(f"crosswind {cross:.1f} m/s exceeds airspeed {airspeed_m_s} m/s")
-    heading_rad = course_rad + math.asin(-cross / airspeed_m_s)
+    heading_rad = heading_for_course(course_rad, airspeed_m_s, we, wn)  # the wind triangle
 
     fdm["ic/terrain-elevation-ft"] = terrain_m * M_TO_FT
     fdm["ic/lat-geod-deg"] = lat_deg
@@ -519,7 +517,7 @@ class JsbsimFleet:
             block[TURN] = keep_turn
             block[TURN, self._parked_idx] = 0.0
         else:
-            block[TURN] = -9.80665 * np.tan(block[PHI]) / np.maximum(block[GS], 1.0)
+            block[TURN] = turn_rate_for_bank(block[PHI], np.maximum(block[GS], 1.0))
             block[TURN, self._parked_idx] = 0.0
         block.setflags(write=False)
         pos.setflags(write=False)

@@ -22,8 +22,7 @@ import math
 from numba import njit
 
 from fdm.geo import east_north
-
-FT_TO_M = 0.3048
+from guidance.units import FT_TO_M  # frozen into the compiled kernels as a constant
 
 # the properties read per aircraft, in this order (jsbsim_fleet holds their node handles)
 READ_PROPERTIES = (

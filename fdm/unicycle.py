@@ -12,11 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from fdm.base import CommandKind, FleetState
-
-
-def wrap_pi(angle_rad: np.ndarray) -> np.ndarray:
-    """Wrap angles to (-pi, pi]."""
-    return np.pi - np.mod(np.pi - np.asarray(angle_rad, dtype=float), 2 * np.pi)
+from guidance.angles import wrap_pi_incl_pi
 
 
 def arc_step(pos: np.ndarray, heading: np.ndarray, speed: np.ndarray, omega: np.ndarray,
@@ -33,7 +29,7 @@ def arc_step(pos: np.ndarray, heading: np.ndarray, speed: np.ndarray, omega: np.
                   speed / safe_w * (np.sin(h1) - np.sin(heading)))
     ay = np.where(small, speed * dt_s * np.sin(heading + 0.5 * dth),
                   -speed / safe_w * (np.cos(h1) - np.cos(heading)))
-    return pos + np.stack((ax, ay), axis=-1), wrap_pi(h1)
+    return pos + np.stack((ax, ay), axis=-1), wrap_pi_incl_pi(h1)
 
 
 class UnicycleFleet:
@@ -50,7 +46,7 @@ class UnicycleFleet:
     def __init__(self, pos: np.ndarray, heading_rad: np.ndarray, speed: np.ndarray) -> None:
         self.pos = np.array(pos, dtype=float).reshape(-1, 2)
         n = len(self.pos)
-        self.heading = wrap_pi(np.broadcast_to(np.asarray(heading_rad, dtype=float), (n,)).copy())
+        self.heading = wrap_pi_incl_pi(np.broadcast_to(np.asarray(heading_rad, dtype=float), (n,)).copy())
         self.speed = np.broadcast_to(np.asarray(speed, dtype=float), (n,)).copy()
         if np.any(~np.isfinite(self.pos)) or np.any(~np.isfinite(self.heading)):
             raise ValueError("unicycle initial state must be finite")

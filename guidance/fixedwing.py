@@ -31,7 +31,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-G0_M_S2 = 9.80665  # standard gravity, m/s^2 (ISO 80000-3)
+from guidance.units import G0_M_S2
 
 
 def bank_for_turn_rate(omega_rad_s: np.ndarray, airspeed_m_s: np.ndarray,

@@ -45,14 +45,14 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-FT_PER_M = 1.0 / 0.3048
+from guidance.units import M_TO_FT
 
 
 def gust_sigma_h(w20_m_s: float, altitude_m: float) -> float:
     """Horizontal gust intensity sigma_u = sigma_v (m/s) of the MIL-F-8785C low-altitude
     model (below 1000 ft): sigma_w = 0.1 W20 and sigma_u / sigma_w = 1 / (0.177 + 0.000823 h)^0.4
     with h in feet (MIL-F-8785C, 3.7.4.3; MIL-HDBK-1797, Dryden form). W20: wind at 20 ft."""
-    h_ft = min(max(altitude_m * FT_PER_M, 10.0), 1000.0)
+    h_ft = min(max(altitude_m * M_TO_FT, 10.0), 1000.0)
     return 0.1 * w20_m_s / (0.177 + 0.000823 * h_ft) ** 0.4
 
 
@@ -78,7 +78,7 @@ def stale_age_bound(cap_m: float, bank_cmd_limit_rad: float, ground_over_air: fl
     prediction, V (omega_max + |omega|) age^2 / 2 <= V omega_max age^2, with V omega_max =
     g tan(bank) in still air and up to ``ground_over_air`` = V_g / V_a times that in wind)
     before the cap ``cap_m`` stops it: age = sqrt(cap / (g tan bank V_g / V_a))."""
-    from guidance.fixedwing import G0_M_S2
+    from guidance.units import G0_M_S2
 
     return math.sqrt(cap_m / (G0_M_S2 * math.tan(bank_cmd_limit_rad) * ground_over_air))
 

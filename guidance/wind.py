@@ -35,6 +35,8 @@ still-air runs stay bit-identical to the seed's arithmetic.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from guidance.stale import predict as predict_arc
@@ -43,6 +45,17 @@ from guidance.stale import predict as predict_arc
 def air_velocity(vel_g: np.ndarray, wind: np.ndarray) -> np.ndarray:
     """v_a = v_g - w for ground velocities (..., 2)."""
     return np.asarray(vel_g, dtype=float) - np.asarray(wind, dtype=float)
+
+
+def heading_for_course(course_rad: float, airspeed_m_s: float, wind_e_m_s: float, wind_n_m_s: float) -> float:
+    """The wind triangle: the air-relative heading (rad, ENU, counter-clockwise from east)
+    whose air velocity plus the wind (east, north; m/s) lies along ``course_rad``,
+    psi = chi + asin(-w_cross / V_a) with w_cross the wind across the course (positive to
+    its left). Raises ValueError when the crosswind is not below the airspeed."""
+    cross = -wind_e_m_s * math.sin(course_rad) + wind_n_m_s * math.cos(course_rad)
+    if abs(cross) >= airspeed_m_s:
+        raise ValueError(f"crosswind {cross:.1f} m/s exceeds airspeed {airspeed_m_s} m/s")
+    return course_rad + math.asin(-cross / airspeed_m_s)
 
 
 def _ratio(vel_g: np.ndarray, wind: np.ndarray) -> np.ndarray:

@@ -9,7 +9,8 @@ import pytest
 
 from fdm.base import FleetState
 from fdm.jsbsim_fleet import JsbsimFleet
-from guidance.fixedwing import G0_M_S2, bank_for_turn_rate
+from guidance.fixedwing import bank_for_turn_rate
+from guidance.units import G0_M_S2
 from shoal import scenario
 from shoal.errors import ScenarioError, ShoalError
 from shoal.fleets import JsbsimAdapter

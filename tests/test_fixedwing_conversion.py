@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from guidance.fixedwing import G0_M_S2, bank_for_turn_rate, max_turn_rate, turn_rate_for_bank
+from guidance.fixedwing import bank_for_turn_rate, max_turn_rate, turn_rate_for_bank
+from guidance.units import G0_M_S2
 
 
 @settings(max_examples=200, deadline=None)

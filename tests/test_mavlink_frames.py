@@ -15,9 +15,8 @@ from comms.frames import (
     euler_from_quat,
     ned_to_enu,
     quat_from_euler,
-    wrap_2pi,
-    wrap_pi,
 )
+from guidance.angles import wrap_2pi, wrap_pi
 
 finite = st.floats(-1e4, 1e4, allow_nan=False)
 angle = st.floats(-20.0, 20.0, allow_nan=False)

@@ -8,7 +8,7 @@ each scenario file.
 import numpy as np
 import pytest
 
-from fdm.unicycle import wrap_pi
+from guidance.angles import wrap_pi_incl_pi
 from guidance import GvfLaw
 from guidance.c3bf import pair_terms
 from guidance.gvf import unit
@@ -85,7 +85,7 @@ def test_turn_rate_within_documented_limit(run):
     dt = np.diff(g.t)[:, None]
     act = g["active"].astype(bool)
     both = act[1:] & act[:-1]
-    rate = wrap_pi(np.diff(g["heading"], axis=0)) / dt
+    rate = wrap_pi_incl_pi(np.diff(g["heading"], axis=0)) / dt
     assert np.allclose(rate[both], g["omega"][:-1][both], atol=1e-6)
 
 

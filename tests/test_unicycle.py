@@ -3,7 +3,8 @@
 import numpy as np
 import pytest
 
-from fdm.unicycle import UnicycleFleet, arc_step, wrap_pi
+from fdm.unicycle import UnicycleFleet, arc_step
+from guidance.angles import wrap_pi_incl_pi
 
 
 def test_full_circle_returns_to_start_and_radius_is_s_over_omega():
@@ -35,8 +36,8 @@ def test_straight_line_limit():
 
 
 def test_wrap():
-    assert wrap_pi(np.array([3 * np.pi]))[0] == pytest.approx(np.pi)
-    assert wrap_pi(np.array([-np.pi / 2 - 2 * np.pi]))[0] == pytest.approx(-np.pi / 2)
+    assert wrap_pi_incl_pi(np.array([3 * np.pi]))[0] == pytest.approx(np.pi)
+    assert wrap_pi_incl_pi(np.array([-np.pi / 2 - 2 * np.pi]))[0] == pytest.approx(-np.pi / 2)
 
 
 def test_bad_speeds_are_rejected():

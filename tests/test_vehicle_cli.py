@@ -14,9 +14,9 @@ import pytest
 
 from aircraft import vehicle as av
 from aircraft.vehicle import Vehicle, VehicleConfig, build_parser, config_from_args
+from guidance.units import FT_TO_M
 from mavlink_support import plain_client, wait_message
 
-FT_TO_M = 0.3048
 STATUS = re.compile(r"t=\s*(\d+\.\d) s  (\w+) (armed|disarmed)  lat (-?\d+\.\d{7}) lon (-?\d+\.\d{7})  "
                     r"alt (-?\d+\.\d) m \((-?\d+\.\d) m MSL\)  airspeed (\d+\.\d) m/s  bank ([+-]\d+\.\d) deg  "
                     r"peers (\d+|\?)")
