@@ -35,9 +35,9 @@ def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
 
 
-def unit(heading_rad: np.ndarray) -> np.ndarray:
-    """(cos, sin) of a heading (...,) -> (..., 2)."""
-    h = np.asarray(heading_rad, dtype=float)
+def unit(angle_rad: np.ndarray) -> np.ndarray:
+    """(cos, sin) of an angle (a course, a heading) (...,) -> (..., 2)."""
+    h = np.asarray(angle_rad, dtype=float)
     return np.stack((np.cos(h), np.sin(h)), axis=-1)
 
 
@@ -80,7 +80,7 @@ def _field(path, p, ke, direction, pdx, pdy):
     return vec(mdx, mdy), np.broadcast_to(t[0], np.shape(mdx)), vec(t[1], t[2]), vec(ddx, ddy)
 
 
-def omega_ref(path: Path, p: np.ndarray, heading: np.ndarray, speed: np.ndarray,
+def omega_ref(path: Path, p: np.ndarray, course_rad: np.ndarray, ground_speed_m_s: np.ndarray,
               ke: float | np.ndarray, kd: float | np.ndarray, direction: float | np.ndarray = 1,
               law: GvfLaw = GvfLaw.CORRECT) -> np.ndarray:
     """Turn rate (rad/s, counter-clockwise positive) that aligns the velocity with the GVF.
@@ -89,8 +89,8 @@ def omega_ref(path: Path, p: np.ndarray, heading: np.ndarray, speed: np.ndarray,
     ----------
     path : the path (phi, grad, hess).
     p : (..., 2) positions.
-    heading : (...,) course, rad, counter-clockwise from +x.
-    speed : (...,) ground speed (length/time).
+    course_rad : (...,) course, rad, counter-clockwise from +x.
+    ground_speed_m_s : (...,) ground speed (m/s, or any length per second).
     ke, kd : GVF convergence gain and heading gain (> 0); broadcast over leading axes.
     direction : sigma, +1 clockwise, -1 counter-clockwise; broadcasts.
     law : GvfLaw.CORRECT differentiates m_d along the actual velocity,
@@ -105,20 +105,22 @@ def omega_ref(path: Path, p: np.ndarray, heading: np.ndarray, speed: np.ndarray,
     """
     if law is not GvfLaw.CORRECT and law is not GvfLaw.PUBLISHED:  # pragma: no cover - enum exhausted
         raise ValueError(f"unknown GVF law {law!r}")
-    return kernels.gvf_omega(*path_terms(path, p), direction, ke, kd, heading, speed, law is GvfLaw.PUBLISHED)
+    return kernels.gvf_omega(*path_terms(path, p), direction, ke, kd, course_rad, ground_speed_m_s,
+                             law is GvfLaw.PUBLISHED)
 
 
-def omega_ref_fleet(path: Path, pos: np.ndarray, heading: np.ndarray, speed: np.ndarray, ke: float,
-                    kd: float, sigma: np.ndarray, law: GvfLaw = GvfLaw.CORRECT) -> np.ndarray:
-    """:func:`omega_ref` for a fleet: pos (N, 2), heading, speed, sigma (N,), scalar gains.
+def omega_ref_fleet(path: Path, pos: np.ndarray, course_rad: np.ndarray, ground_speed_m_s: np.ndarray,
+                    ke: float, kd: float, sigma: np.ndarray, law: GvfLaw = GvfLaw.CORRECT) -> np.ndarray:
+    """:func:`omega_ref` for a fleet: pos (N, 2), course_rad, ground_speed_m_s, sigma (N,),
+    scalar gains.
 
     The guidance tick's call: on an ellipse (or circle) one compiled pass does the path
     terms and the turn rate together; other paths go through :func:`omega_ref`."""
     consts = getattr(path, "kernel_consts", None)
     if consts is None:
-        return omega_ref(path, pos, heading, speed, ke, kd, sigma, law)
+        return omega_ref(path, pos, course_rad, ground_speed_m_s, ke, kd, sigma, law)
     out = np.empty(len(pos))
-    kernels.gvf_omega_ellipse(np.ascontiguousarray(pos, dtype=float), np.ascontiguousarray(heading, dtype=float),
-                              np.ascontiguousarray(speed, dtype=float), np.ascontiguousarray(sigma, dtype=float),
+    f8 = lambda x: np.ascontiguousarray(x, dtype=float)  # noqa: E731
+    kernels.gvf_omega_ellipse(f8(pos), f8(course_rad), f8(ground_speed_m_s), f8(sigma),
                               float(ke), float(kd), law is GvfLaw.PUBLISHED, consts, out)
     return out

@@ -114,16 +114,16 @@ def _gvf_field_elementwise(e, nx, ny, hxx, hxy, hyx, hyy, sigma, k, pdx, pdy, md
 
 
 @njit(cache=True, inline="always")
-def _omega(e, nx, ny, hxx, hxy, hyx, hyy, sigma, k, kd, heading, speed, published):
-    """omega_ref = (m_d x m_d_dot) / |m_d|^2 + k_d (m x m_d / |m_d|), m = (cos, sin) heading;
-    p_dot is speed * m, or m_d itself when ``published`` (the seed's simulator)."""
+def _omega(e, nx, ny, hxx, hxy, hyx, hyy, sigma, k, kd, course, ground_speed, published):
+    """omega_ref = (m_d x m_d_dot) / |m_d|^2 + k_d (m x m_d / |m_d|), m = (cos, sin) course;
+    p_dot is ground_speed * m, or m_d itself when ``published`` (the seed's simulator)."""
     mdx, mdy = _md(e, nx, ny, sigma, k)
-    c = math.cos(heading)
-    s = math.sin(heading)
+    c = math.cos(course)
+    s = math.sin(course)
     if published:
         pdx, pdy = mdx, mdy
     else:
-        pdx, pdy = speed * c, speed * s
+        pdx, pdy = ground_speed * c, ground_speed * s
     ddx, ddy = _md_dot(e, nx, ny, hxx, hxy, hyx, hyy, sigma, k, pdx, pdy)
     norm2 = max(mdx * mdx + mdy * mdy, 1e-300)
     return (mdx * ddy - mdy * ddx) / norm2 + kd * (c * mdy - s * mdx) / math.sqrt(norm2)
@@ -131,9 +131,9 @@ def _omega(e, nx, ny, hxx, hxy, hyx, hyy, sigma, k, kd, heading, speed, publishe
 
 @_gufunc("gvf_omega", [f"void({', '.join([_F8] * 12)}, boolean, {_F8}[:])"],
          "(),(),(),(),(),(),(),(),(),(),(),(),()->()")
-def _gvf_omega_elementwise(e, nx, ny, hxx, hxy, hyx, hyy, sigma, k, kd, heading, speed, published, out):
+def _gvf_omega_elementwise(e, nx, ny, hxx, hxy, hyx, hyy, sigma, k, kd, course, ground_speed, published, out):
     """:func:`_omega` element-wise (broadcasting), from the path's terms."""
-    out[0] = _omega(e, nx, ny, hxx, hxy, hyx, hyy, sigma, k, kd, heading, speed, published)
+    out[0] = _omega(e, nx, ny, hxx, hxy, hyx, hyy, sigma, k, kd, course, ground_speed, published)
 
 
 @njit(cache=True, inline="always")
@@ -278,13 +278,14 @@ def _ellipse_terms_elementwise(px, py, cx, cy, r00, r01, r10, r11, ia2, ib2, e, 
 
 
 @njit(cache=True)
-def gvf_omega_ellipse(pos, heading, speed, sigma, k, kd, published, c, out):
-    """:func:`gvf_omega` for a fleet on an ellipse, in one pass: pos (N, 2), heading,
-    speed, sigma (N,); gains k, kd scalars; c = (cx, cy, r00, r01, r10, r11, 1/a^2, 1/b^2,
+def gvf_omega_ellipse(pos, course, ground_speed, sigma, k, kd, published, c, out):
+    """:func:`gvf_omega` for a fleet on an ellipse, in one pass: pos (N, 2), course (rad),
+    ground_speed, sigma (N,); gains k, kd scalars; c = (cx, cy, r00, r01, r10, r11, 1/a^2, 1/b^2,
     H_xx, H_xy, H_yx, H_yy), the ellipse's frame and its constant Hessian."""
     for a in range(pos.shape[0]):
         e, nx, ny = _ellipse(pos[a, 0], pos[a, 1], c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7])
-        out[a] = _omega(e, nx, ny, c[8], c[9], c[10], c[11], sigma[a], k, kd, heading[a], speed[a], published)
+        out[a] = _omega(e, nx, ny, c[8], c[9], c[10], c[11], sigma[a], k, kd, course[a], ground_speed[a],
+                        published)
 
 
 @njit(cache=True)
@@ -346,12 +347,12 @@ def pairs_all(pos, idx, radius2):
 
 
 @njit(cache=True)
-def decide_all(pos, heading, speed, pos_c, vel_c, omega_last, ref, ci, cj, omega_known, members, half_skin2,
-               radius2, sigma, k, kd, published, c, omega_max, r_c3bf_m, d, gamma, lg_guard):
+def decide_all(pos, course, ground_speed, pos_c, vel_c, omega_last, ref, ci, cj, omega_known, members,
+               half_skin2, radius2, sigma, k, kd, published, c, omega_max, r_c3bf_m, d, gamma, lg_guard):
     """One guidance tick of a fleet whose robots are all active, on an ellipse, every pair
     overtaking, in still air (shoal.swarm.GuidanceCore.decide's usual case), in one call: the Verlet
-    check, the GVF turn rates (:func:`gvf_omega_ellipse`, at the true states pos, heading,
-    speed), the pairs within range (:func:`pairs_closer` of the candidates ci, cj built
+    check, the GVF turn rates (:func:`gvf_omega_ellipse`, at the true states pos, course,
+    ground_speed), the pairs within range (:func:`pairs_closer` of the candidates ci, cj built
     at positions ``ref``) and the swarm law (:func:`swarm_pairs`, at the states pos_c,
     vel_c the C3BF looks at).
 
@@ -365,7 +366,7 @@ def decide_all(pos, heading, speed, pos_c, vel_c, omega_last, ref, ci, cj, omega
         return (False, np.empty(0), e, e, np.empty((N_TERMS, 0)), np.empty((N_FLAGS, 0), dtype=np.bool_), np.empty(0),
                 np.empty(0), e)
     omega_ref = np.empty(n)
-    gvf_omega_ellipse(pos, heading, speed, sigma, k, kd, published, c, omega_ref)
+    gvf_omega_ellipse(pos, course, ground_speed, sigma, k, kd, published, c, omega_ref)
     pi, pj = pairs_closer(pos, ci, cj, radius2)
     p = pi.shape[0]
     terms = np.empty((N_TERMS, p))

@@ -220,20 +220,20 @@ def infeasible(omega_ref: np.ndarray, u_safe: np.ndarray, n_active: np.ndarray, 
     return (np.asarray(n_active) > 0) & (need > om * (1.0 + 1e-12))
 
 
-def outward_guard(u_safe: np.ndarray, heading: np.ndarray, field_dir: np.ndarray, sigma: np.ndarray,
+def outward_guard(u_safe: np.ndarray, course_rad: np.ndarray, field_dir: np.ndarray, sigma: np.ndarray,
                   max_outward_rad: float) -> np.ndarray:
-    """U-turn guard: drop the outward push of robots already heading far outward.
+    """U-turn guard: drop the outward push of robots already flying far outward.
 
     The overtaking rule passes on the outside, and u_safe^i has the sign of sigma_i: it
     turns robot i outward. Held long enough (a crowd to pass, a widened radius) it
     turns i right round, into the traffic behind it. Where i's course is more than
     ``max_outward_rad`` outward of the field direction m_d (sigma_i * angle(m_d ->
-    heading) > limit), u_safe^i = 0: the GVF turns i back. pi disables the guard.
+    course) > limit), u_safe^i = 0: the GVF turns i back. pi disables the guard.
     field_dir : (N, 2) m_d (any length).
     """
     if max_outward_rad >= np.pi:
         return u_safe
-    dev = np.angle(np.exp(1j * (heading - np.arctan2(field_dir[:, 1], field_dir[:, 0]))))
+    dev = np.angle(np.exp(1j * (course_rad - np.arctan2(field_dir[:, 1], field_dir[:, 0]))))
     # outward is the sense of sigma_i u_safe > 0: counter-clockwise for a clockwise orbit
     out = sigma * dev > max_outward_rad
     return np.where(out & (sigma * u_safe > 0), 0.0, u_safe)

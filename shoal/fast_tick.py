@@ -38,15 +38,16 @@ _BANK_CMD = TRAJECTORY_BLOCK.index("bank_cmd")
 
 
 @njit(cache=True)
-def fixed_wing_tick(pos, heading, speed, pos_c, vel_c, omega_last, ref, ci, cj, omega_known, members, half_skin2,
-                    radius2, sigma, k, kd, published, c, omega_max, r, d, gamma, lg_guard,
+def fixed_wing_tick(pos, course, ground_speed, pos_c, vel_c, omega_last, ref, ci, cj, omega_known, members,
+                    half_skin2, radius2, sigma, k, kd, published, c, omega_max, r_c3bf_m, d, gamma, lg_guard,
                     neg_va, block, t, omega, x,
                     traj_f, traj_pos, traj_t, traj_row, cons_rows, cons_t, cons_row, overtaking_only):
     """One guidance tick: ``decide_all`` (its arguments first), then
 
-    omega (N,) out: the turn rates; x (N,) out: -V_a omega / g, the bank before its
-    arctangent (``JsbsimAdapter.bank_for``'s still-air arithmetic); block: the fleet
-    state's (9, N) block (altitude, airspeed, bank, lat, lon for the log).
+    omega (N,) out: the turn rates; x (N,) out: -V_a omega / g, the bank's tangent before
+    the arctangent (guidance.fixedwing.tan_bank_cmd, ``JsbsimAdapter.bank_for``'s still-air
+    arithmetic); block: the fleet state's (9, N) block (altitude, airspeed, bank, lat, lon
+    for the log).
     traj_f, traj_pos, traj_t: the trajectory writer's buffers, filled from row
     ``traj_row`` (N rows; the bank_cmd column is left to the caller), or skipped when
     ``traj_row`` < 0; cons_rows, cons_t: the constraint writer's, from ``cons_row`` (< 0:
@@ -55,8 +56,8 @@ def fixed_wing_tick(pos, heading, speed, pos_c, vel_c, omega_last, ref, ci, cj, 
     Returns (fresh, constraint rows written); nothing is computed or written when not
     fresh (the Verlet candidates must be rebuilt first, as in ``decide_all``)."""
     fresh, omega_ref, pi, pj, terms, flags, u_safe, om, n_active = decide_all(
-        pos, heading, speed, pos_c, vel_c, omega_last, ref, ci, cj, omega_known, members, half_skin2, radius2,
-        sigma, k, kd, published, c, omega_max, r, d, gamma, lg_guard)
+        pos, course, ground_speed, pos_c, vel_c, omega_last, ref, ci, cj, omega_known, members, half_skin2,
+        radius2, sigma, k, kd, published, c, omega_max, r_c3bf_m, d, gamma, lg_guard)
     if not fresh:
         return False, 0
     n = pos.shape[0]
@@ -70,7 +71,7 @@ def fixed_wing_tick(pos, heading, speed, pos_c, vel_c, omega_last, ref, ci, cj, 
     if traj_row >= 0:
         for a in range(n):
             row = traj_f[traj_row + a]
-            row[0], row[1], row[2], row[3], row[4] = heading[a], speed[a], om[a], omega_ref[a], u_safe[a]
+            row[0], row[1], row[2], row[3], row[4] = course[a], ground_speed[a], om[a], omega_ref[a], u_safe[a]
             row[5], row[6] = 1.0, n_active[a]
             row[7], row[8], row[9] = block[UP, a], block[VT, a], block[PHI, a]
             row[11], row[12] = block[LAT, a], block[LON, a]
@@ -79,7 +80,7 @@ def fixed_wing_tick(pos, heading, speed, pos_c, vel_c, omega_last, ref, ci, cj, 
             traj_t[traj_row + a] = t
     written = 0
     if cons_row >= 0:
-        rows = constraint_rows(pi, pj, terms, flags, heading, pos, overtaking_only)
+        rows = constraint_rows(pi, pj, terms, flags, course, pos, overtaking_only)
         written = rows.shape[0]
         if cons_row + written > cons_rows.shape[0] or cons_row + written > cons_t.shape[0]:
             raise ValueError("fixed_wing_tick: the constraint buffers have no room for the tick's rows")
@@ -145,8 +146,8 @@ class FastTick:
         core, n = self.core, self.n
         nb = core.neighbours
         block, pos, vel = self.fleet.arrays()
-        heading, speed = block[COURSE], block[GS]
-        pos_c, vel_c = core.lead(pos, heading, speed, omega_last, vel)
+        course, ground_speed = block[COURSE], block[GS]
+        pos_c, vel_c = core.lead(pos, course, ground_speed, omega_last, vel)
         omega, x = np.empty(n), np.empty(n)
         traj = self.traj if log else None
         cons = self.cons if log else None
@@ -163,7 +164,7 @@ class FastTick:
                 cf, ct = cb["_rows"], cb["t"]
             else:
                 cf, ct, c_row = self._none_f, self._none_1, -1
-            fresh, written = fixed_wing_tick(pos, heading, speed, pos_c, vel_c, omega_last, nb.ref, nb.ci, nb.cj,
+            fresh, written = fixed_wing_tick(pos, course, ground_speed, pos_c, vel_c, omega_last, nb.ref, nb.ci, nb.cj,
                                              *core.fused_args, self._neg_va, block, float(t), omega, x,
                                              tf, tp, tt, t_row, cf, ct, c_row, self.overtaking_only)
             return fresh, written, tf, t_row
