@@ -62,11 +62,11 @@ def run(sc: Scenario, out_dir: str | Path | None, *, progress: ProgressFn | None
     resources.check(sc)  # ticks, robots, memory: refused before anything is built
     spec = spec_from_scenario(sc)
     core = core_from_scenario(sc, spec)
-    pos0, heading0, active, ships = initial_states(sc, spec, core.path)
+    pos0, course0, active, ships = initial_states(sc, spec, core.path)
     out = Path(out_dir) if out_dir is not None else None
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
-    fleet = make_fleet(sc, spec, pos0, heading0, parked=~active)
+    fleet = make_fleet(sc, spec, pos0, course0, parked=~active)
     if mavlink is not None:
         if not fleet.fixed_wing:
             fleet.close()
@@ -125,7 +125,7 @@ def run(sc: Scenario, out_dir: str | Path | None, *, progress: ProgressFn | None
                 for ship in ships:
                     waiting = ship.waiting()
                     if waiting.size:
-                        fleet.place(waiting, ship.position(t), ship.heading_rad)
+                        fleet.place(waiting, ship.position(t), ship.course_rad)
                 st = fleet.state()
                 for ship in ships:
                     rid = ship.try_launch(t, st.pos_m, st.vel_m_s, active, spec)

@@ -36,8 +36,8 @@ class UnicycleAdapter:
     def step(self, dt_s: float) -> None:
         self.fleet.step(dt_s)
 
-    def place(self, ids: np.ndarray, pos: np.ndarray, heading_rad: float) -> None:
-        self.fleet.place(ids, pos, heading_rad)
+    def place(self, ids: np.ndarray, pos: np.ndarray, course_rad: float) -> None:
+        self.fleet.place(ids, pos, course_rad)
 
     def launch(self, ids: np.ndarray) -> None:
         """A unicycle riding a ship is already where place() put it: nothing to do."""
@@ -114,8 +114,8 @@ class JsbsimAdapter:
     def step(self, dt_s: float) -> None:
         self.fleet.step(dt_s)
 
-    def place(self, ids: np.ndarray, pos: np.ndarray, heading_rad: float) -> None:
-        self.fleet.park(ids, pos, heading_rad)
+    def place(self, ids: np.ndarray, pos: np.ndarray, course_rad: float) -> None:
+        self.fleet.park(ids, pos, course_rad)
 
     def launch(self, ids: np.ndarray) -> None:
         try:
@@ -133,14 +133,14 @@ class JsbsimAdapter:
         self.fleet.close()
 
 
-def make_fleet(sc: Scenario, spec: SwarmSpec, pos0: np.ndarray, heading0: np.ndarray,
+def make_fleet(sc: Scenario, spec: SwarmSpec, pos0: np.ndarray, course0_rad: np.ndarray,
                parked: np.ndarray | None = None):
-    """An adapter around the scenario's backend, with robots at pos0 (N, 2), heading0 (N,).
+    """An adapter around the scenario's backend, with robots at pos0 (N, 2), flying courses course0_rad (N,).
 
     ``parked`` (N,) bool marks aircraft that wait on a mother ship (JSBSim: not created
     until launched)."""
     if sc.backend is Backend.UNICYCLE:
-        return UnicycleAdapter(UnicycleFleet(pos0, heading0, spec.airspeed_m_s))
+        return UnicycleAdapter(UnicycleFleet(pos0, course0_rad, spec.airspeed_m_s))
     if sc.backend is Backend.JSBSIM:
         from fdm.jsbsim_fleet import JsbsimFleet, Turbulence  # jsbsim is imported only when used
 
@@ -151,7 +151,7 @@ def make_fleet(sc: Scenario, spec: SwarmSpec, pos0: np.ndarray, heading0: np.nda
         turb = (None if ac.turbulence is None else
                 Turbulence(ac.turbulence.windspeed_20ft_m_s, ac.turbulence.severity, ac.turbulence.seed))
         try:
-            fleet = JsbsimFleet(ac.origin_lat_deg, ac.origin_lon_deg, pos0, heading0, spec.airspeed_m_s,
+            fleet = JsbsimFleet(ac.origin_lat_deg, ac.origin_lon_deg, pos0, course0_rad, spec.airspeed_m_s,
                                 ac.altitude_m, bank_limit_rad=ac.bank_limit_rad,
                                 fdm_rate_hz=ac.fdm_rate_hz, wind_enu_m_s=ac.wind_enu_m_s,
                                 turbulence=turb, origin_h_m=ac.origin_h_m,

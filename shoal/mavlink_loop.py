@@ -329,8 +329,8 @@ class MavlinkAdapter:
     def applied_turn_rate(self, omega: np.ndarray) -> np.ndarray:
         return self.inner.applied_turn_rate(omega)
 
-    def place(self, ids, pos, heading_rad) -> None:
-        self.inner.place(ids, pos, heading_rad)
+    def place(self, ids, pos, course_rad) -> None:
+        self.inner.place(ids, pos, course_rad)
 
     def launch(self, ids) -> None:
         self.inner.launch(ids)

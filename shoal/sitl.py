@@ -772,7 +772,7 @@ class _Aircraft:
         """Send the bank target, fly one tick, read the aircraft's telemetry of t + dt."""
         if self.parked:
             self.fleet.step(dt_s)  # keeps the fleet's clock with the swarm's
-            self.fleet.park([0], self.ship.position(t_s + dt_s), self.ship.heading_rad)
+            self.fleet.park([0], self.ship.position(t_s + dt_s), self.ship.course_rad)
             self.omega_last = 0.0
             return
         c, v = self.companion, self.vehicle

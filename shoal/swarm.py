@@ -77,14 +77,14 @@ class MotherShip:
 
     members: np.ndarray  # robot ids carried, in launch order
     start: np.ndarray  # (2,)
-    heading_rad: float
-    speed: float
+    course_rad: float  # the ship's course (the TOML's ship_heading), ENU
+    speed_m_s: float  # the ship's ground speed
     clearance: np.ndarray  # (M,) clearance distance per member
     require_safe_set: bool = True
     next_index: int = 0
 
     def position(self, t_s: float) -> np.ndarray:
-        return self.start + self.speed * t_s * np.array([np.cos(self.heading_rad), np.sin(self.heading_rad)])
+        return self.start + self.speed_m_s * t_s * np.array([np.cos(self.course_rad), np.sin(self.course_rad)])
 
     def waiting(self) -> np.ndarray:
         return self.members[self.next_index:]
@@ -108,7 +108,7 @@ class MotherShip:
             if dist.min() <= self.clearance[self.next_index]:
                 return None
             if self.require_safe_set:
-                v_k = spec.airspeed_m_s[rid] * np.array([np.cos(self.heading_rad), np.sin(self.heading_rad)])
+                v_k = spec.airspeed_m_s[rid] * np.array([np.cos(self.course_rad), np.sin(self.course_rad)])
                 h_kj = barrier(ship, v_k, pos[flying], vel[flying], spec.r_c3bf_m[rid], spec.d[rid])
                 h_jk = barrier(pos[flying], vel[flying], ship, v_k, spec.r_c3bf_m[flying], spec.d[flying])
                 if min(h_kj.min(), h_jk.min()) < 0.0:
@@ -118,10 +118,10 @@ class MotherShip:
 
 
 def initial_states(sc: Scenario, spec: SwarmSpec, path: Path):
-    """Initial positions (N, 2), headings (N,), active mask (N,) and mother ships."""
+    """Initial positions (N, 2), courses (N,), active mask (N,) and mother ships."""
     n = spec.n
     pos = np.zeros((n, 2))
-    heading = np.zeros(n)
+    course = np.zeros(n)
     active = np.ones(n, dtype=bool)
     ships: list[MotherShip] = []
     placed = np.zeros(n, dtype=bool)  # robots already placed, for band deployment checks
@@ -131,31 +131,31 @@ def initial_states(sc: Scenario, spec: SwarmSpec, path: Path):
         init = g.init
         if init.kind is InitKind.EXPLICIT:
             pos[ids] = np.asarray(init.positions)
-            heading[ids] = np.asarray(init.headings_rad)
+            course[ids] = np.asarray(init.headings_rad)  # the TOML's headings: courses over the ground
         elif init.kind is InitKind.LEVEL_SET:
-            pos[ids], heading[ids] = level_set_start(path, g.count, init.level, init.phase_rad,
+            pos[ids], course[ids] = level_set_start(path, g.count, init.level, init.phase_rad,
                                                      int(g.direction))
         elif init.kind is InitKind.BAND:
-            band_start(path, spec, ids, init, pos, heading, placed)
+            band_start(path, spec, ids, init, pos, course, placed)
         else:
             active[ids] = False
             start = np.asarray(init.ship_position, dtype=float)
             pos[ids] = start
-            heading[ids] = init.ship_heading_rad
+            course[ids] = init.ship_heading_rad
             ships.append(MotherShip(ids, start, float(init.ship_heading_rad), float(init.ship_speed),
                                     np.full(g.count, init.clearance_r * g.r),
                                     require_safe_set=init.require_safe_set))
         placed[ids] = True
         off += g.count
-    return pos, heading, active, ships
+    return pos, course, active, ships
 
 
 def band_start(path: Path, spec: SwarmSpec, ids: np.ndarray, init, pos: np.ndarray,
-               heading: np.ndarray, placed: np.ndarray, max_tries: int = 20000) -> None:
-    """Place robots ``ids`` at random in the band level_min <= phi <= level_max, heading
+               course: np.ndarray, placed: np.ndarray, max_tries: int = 20000) -> None:
+    """Place robots ``ids`` at random in the band level_min <= phi <= level_max, course
     along their orbit, accepting a spot only if it is farther than clearance_r x r from
     every placed robot and every pair the swarm law will constrain starts in its safe set
-    (h >= 0 both ways, with v_j = 0 towards static obstacles). Writes into pos/heading."""
+    (h >= 0 both ways, with v_j = 0 towards static obstacles). Writes into pos/course."""
     from guidance.gvf import rot_e
 
     rng = np.random.default_rng(init.seed)
@@ -168,8 +168,8 @@ def band_start(path: Path, spec: SwarmSpec, ids: np.ndarray, init, pos: np.ndarr
             tan = sigma[rid] * rot_e(path.grad(p))
             hd = float(np.arctan2(tan[1], tan[0]))
             others = np.flatnonzero(placed)
-            if others.size == 0 or _clear(p, hd, rid, others, pos, heading, spec, init.clearance_r):
-                pos[rid], heading[rid] = p, hd
+            if others.size == 0 or _clear(p, hd, rid, others, pos, course, spec, init.clearance_r):
+                pos[rid], course[rid] = p, hd
                 placed[rid] = True
                 break
         else:
@@ -177,12 +177,12 @@ def band_start(path: Path, spec: SwarmSpec, ids: np.ndarray, init, pos: np.ndarr
                                 f"tries; widen the band or lower clearance_r")
 
 
-def _clear(p, hd, k, others, pos, heading, spec: SwarmSpec, clearance_r: float) -> bool:
+def _clear(p, hd, k, others, pos, course, spec: SwarmSpec, clearance_r: float) -> bool:
     dist = np.hypot(*(pos[others] - p).T)
     if dist.min() <= clearance_r * max(spec.r_safety_m[k], spec.r_safety_m[others].max()):
         return False
     v_k = spec.airspeed_m_s[k] * np.array([np.cos(hd), np.sin(hd)])
-    v_o = spec.airspeed_m_s[others, None] * np.stack((np.cos(heading[others]), np.sin(heading[others])), -1)
+    v_o = spec.airspeed_m_s[others, None] * np.stack((np.cos(course[others]), np.sin(course[others])), -1)
     rel_ko = spec.relation[spec.group[k], spec.group[others]]
     rel_ok = spec.relation[spec.group[others], spec.group[k]]
     # k considers the others (a non-cooperating obstacle is checked as static here)
@@ -203,7 +203,7 @@ def _clear(p, hd, k, others, pos, heading, spec: SwarmSpec, clearance_r: float) 
 
 
 def level_set_start(path: Path, count: int, level: float, phase_rad: float, sigma: int):
-    """``count`` points evenly spaced by arc length on phi = level, heading along the orbit."""
+    """``count`` points evenly spaced by arc length on phi = level, and their courses along the orbit."""
     from guidance.gvf import rot_e  # local: only needed at set-up
 
     if not hasattr(path, "point_at"):
