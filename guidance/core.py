@@ -308,6 +308,26 @@ class GuidanceCore:
                                lg_guard=self.lg_guard, pj_spread=spread, wind=self.wind)
         return self._finish(pos_m, course_rad, active, members, w_ref, step, pi, pj)
 
+    def decide_one(self, aid: int, x_m: float, y_m: float, course_rad: float, ground_speed_m_s: float,
+                   omega_own_rad_s: float, pairs) -> Decision:
+        """One companion's decision: :meth:`decide_pairs` with robot ``aid`` the only active
+        one, at its own state (ENU position, course, ground speed, measured turn rate), and
+        ``pairs`` its view of its neighbours (every pair's i = aid). The arrays' shapes and
+        contents depend only on the arguments (not on which host flies which aircraft), so
+        every companion decides as the batch runner would for it. Read ``[aid]`` of the
+        result's arrays."""
+        n = self.spec.n
+        pos = np.zeros((n, 2))
+        course = np.zeros(n)
+        ground_speed = np.ones(n)
+        active = np.zeros(n, dtype=bool)
+        pos[aid] = (x_m, y_m)
+        course[aid], ground_speed[aid], active[aid] = course_rad, ground_speed_m_s, True
+        vel = ground_speed[:, None] * np.stack((np.cos(course), np.sin(course)), -1)
+        omega_own = np.zeros(n)
+        omega_own[aid] = omega_own_rad_s
+        return self.decide_pairs(pos, vel, course, ground_speed, active, pairs, omega_own_rad_s=omega_own)
+
 
 def _idle(n: int) -> Decision:
     z = np.zeros(n)

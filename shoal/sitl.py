@@ -232,17 +232,7 @@ def decide_from_pairs(core, aid: int, own: OwnState, pairs) -> CompanionDecision
     the pairs come from :class:`shoal.exchange.Exchange`, as in a batch run)."""
     if own.parked:
         return CompanionDecision(0.0, 0.0, 0.0, 0)
-    n = core.spec.n
-    pos = np.zeros((n, 2))
-    heading = np.zeros(n)
-    speed = np.ones(n)
-    active = np.zeros(n, dtype=bool)
-    pos[aid] = (own.x, own.y)
-    heading[aid], speed[aid], active[aid] = own.course, own.speed, True
-    vel = speed[:, None] * np.stack((np.cos(heading), np.sin(heading)), -1)
-    omega_own = np.zeros(n)
-    omega_own[aid] = own.omega_last
-    dec = core.decide_pairs(pos, vel, heading, speed, active, pairs, omega_own_rad_s=omega_own)
+    dec = core.decide_one(aid, own.x, own.y, own.course, own.speed, own.omega_last, pairs)
     return CompanionDecision(float(dec.omega[aid]), float(dec.omega_ref[aid]), float(dec.u_safe[aid]),
                              int(dec.n_active[aid]))
 
