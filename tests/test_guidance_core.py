@@ -117,3 +117,17 @@ def test_exchange_path_with_perfect_pairs_is_decide_with_lead_and_outward_guard(
         free = unguarded.decide(pos, vel, heading, spec.airspeed_m_s, active, omega_last)
         guard_acted += int(np.any(free.u_safe != a.u_safe))
     assert guard_acted > 0
+
+
+def test_relations_are_held_as_relation_codes():
+    """SwarmSpec.relation holds each group pair's Relation as its RelationCode, one enum for the
+    scenario's words and the per-tick arrays."""
+    from guidance.types import Relation, RelationCode
+
+    assert [Relation[c.name].code for c in RelationCode] == list(RelationCode)
+    sc = scenario.load("scenarios/counter_rotating.toml")
+    spec = spec_from_scenario(sc)
+    for a, g in enumerate(sc.groups):
+        for b, other in enumerate(spec.group_names):
+            assert spec.relation[a, b] == g.avoid[other].code
+    assert RelationCode.STATIC in set(spec.relation.ravel().tolist())  # the shipped counter-rotating case

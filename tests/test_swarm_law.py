@@ -221,3 +221,33 @@ def test_infeasible_flags_only_constrained_robots_beyond_their_limit():
     # 0: 0.35 > 0.3; 1: counter-clockwise, the mirror image: -0.35 < -0.3; 2: no constraint (the GVF alone
     # saturating is not the barrier's business); 3: 0.25 within 0.3
     assert infeasible(w_ref, u, n_act, sigma, np.full(4, 0.3)).tolist() == [True, True, False, False]
+
+
+def test_the_named_block_rows_are_the_compiled_pass_s_results():
+    """The compiled pass's (N_TERMS, P) and (N_FLAGS, P) blocks, read by their named rows, are
+    the per-pair results of the numpy path (pair_constraints), and the blocks a step built
+    from those results stacks are the compiled ones, row for row."""
+    from guidance.kernels import N_FLAGS, N_TERMS, Flag, Term
+    from guidance.swarm_law import SwarmStep
+
+    pos, vel, w_ref, w_last, i, j = _random_swarm(2)  # a swarm with active constraints
+    n = len(pos)
+    ones = np.ones(n)
+    sigma = np.where(np.arange(n) % 2 == 0, 1.0, -1.0)
+    terms, flags = _law(pos, vel, w_ref, w_last, i, j, sigma, guard=0.05).blocks
+    assert terms.shape == (N_TERMS, len(i)) and flags.shape == (N_FLAGS, len(i))
+    c = pair_constraints(pos[i], vel[i], w_ref[i], pos[j], vel[j], w_last[j], np.ones(len(i), bool), ones[j],
+                         0.6, 0.6, 1.0, sigma[i], 0.05)
+    named = {Term.RHO: c.terms.rho, Term.Q: c.terms.q, Term.H: c.terms.h, Term.LF: c.terms.lf,
+             Term.LG_I: c.terms.lg_i, Term.LG_J: c.terms.lg_j, Term.DIST: c.terms.dist, Term.PSI: c.psi,
+             Term.U_IJ: c.u_ij}
+    assert set(named) == set(Term)
+    for row, want in named.items():
+        np.testing.assert_allclose(terms[row], want, rtol=1e-12, atol=1e-12, err_msg=row.name)
+    for row, want in {Flag.INSIDE: c.terms.inside, Flag.IN_NI: c.in_ni, Flag.ACTIVE: c.active,
+                      Flag.GUARDED: c.guarded}.items():
+        np.testing.assert_array_equal(flags[row], want, err_msg=row.name)
+    assert flags[Flag.ACTIVE].any() and (~flags[Flag.IN_NI]).any()  # both kinds of pair are exercised
+    restacked_terms, restacked_flags = SwarmStep(ones, ones, ones, constraints=c).blocks
+    np.testing.assert_allclose(restacked_terms, terms, rtol=1e-12, atol=1e-12)
+    np.testing.assert_array_equal(restacked_flags, flags)

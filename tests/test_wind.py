@@ -192,3 +192,21 @@ def test_decide_and_decide_pairs_agree_in_wind():
     assert len(a.pair_i) > 0 and np.any(a.n_active > 0)
     np.testing.assert_allclose(b.omega, a.omega, rtol=1e-9, atol=1e-12)
     np.testing.assert_allclose(b.omega_ref, a.omega_ref, rtol=1e-12)
+
+
+def test_the_wind_triangle_heading_flies_the_course():
+    """heading_for_course: V_a (cos psi, sin psi) + w points along the course asked for, and a
+    crosswind as fast as the airspeed is refused."""
+    from guidance.wind import heading_for_course
+
+    rng = np.random.default_rng(5)
+    for _ in range(200):
+        chi, va = rng.uniform(-np.pi, np.pi), rng.uniform(12.0, 30.0)
+        we, wn = rng.uniform(-8.0, 8.0, 2)
+        psi = heading_for_course(chi, va, we, wn)
+        ground = va * np.array([np.cos(psi), np.sin(psi)]) + (we, wn)
+        along = ground @ (np.cos(chi), np.sin(chi))
+        across = ground @ (-np.sin(chi), np.cos(chi))
+        assert along > 0.0 and abs(across) < 1e-9
+    with pytest.raises(ValueError, match="crosswind"):
+        heading_for_course(0.0, 10.0, 0.0, 10.0)
