@@ -77,15 +77,17 @@ def closest_approach(p: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarr
 
 
 class VerticalLayers:
-    """The layer assignment of N aircraft, updated once a guidance tick."""
+    """The layer assignment of N aircraft, updated once a guidance tick.
 
-    def __init__(self, n: int, spec: VerticalSpec, radius_m: np.ndarray, wind_m_s=(0.0, 0.0)) -> None:
+    r_c3bf_m : (N,) or scalar, the C3BF's working radius (guidance.core.SwarmSpec.r_c3bf_m)."""
+
+    def __init__(self, n: int, spec: VerticalSpec, r_c3bf_m: np.ndarray, wind_m_s=(0.0, 0.0)) -> None:
         self.spec = spec
         self.wind = np.array(wind_m_s, dtype=float)
         self.windy = bool(np.any(self.wind != 0.0))
         # the look-ahead's sample times along the turns (0.5 s apart, the horizon included)
         self._taus = np.linspace(0.0, spec.lookahead_s, int(np.ceil(spec.lookahead_s / 0.5)) + 1)[1:]
-        self.radius = np.broadcast_to(np.asarray(radius_m, dtype=float), (n,)).copy()
+        self.r_c3bf_m = np.broadcast_to(np.asarray(r_c3bf_m, dtype=float), (n,)).copy()
         self.layer = np.zeros(n, dtype=np.int64)
         self.hold_until = np.full(n, -np.inf)
         self.resolutions = 0  # aircraft moved off a layer by a trigger
@@ -110,7 +112,7 @@ class VerticalLayers:
         p = pos[j] - pos[i]
         v = vel[j] - vel[i]
         t, d = closest_approach(p, v)
-        rc = np.maximum(self.radius[i], self.radius[j])
+        rc = np.maximum(self.r_c3bf_m[i], self.r_c3bf_m[j])
         hit = (t <= self.spec.lookahead_s) & (d < rc)
         if ahead is not None:  # along the turns: two aircraft turning side by side converge
             dd = ahead[:, j, :] - ahead[:, i, :]
@@ -129,7 +131,7 @@ class VerticalLayers:
         hit = self._triggered(pos, vel, np.full(others.size, a), others, ahead)
         if near > 0.0:
             p = pos[others] - pos[a]
-            hit |= np.hypot(p[:, 0], p[:, 1]) < near * np.maximum(self.radius[a], self.radius[others])
+            hit |= np.hypot(p[:, 0], p[:, 1]) < near * np.maximum(self.r_c3bf_m[a], self.r_c3bf_m[others])
         return int(hit.sum())
 
     def update(self, t_s: float, pos: np.ndarray, vel: np.ndarray, active: np.ndarray,
