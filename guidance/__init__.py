@@ -9,6 +9,7 @@ No I/O, no clocks, no globals. Modules:
 * :mod:`guidance.swarm_law` -- overtaking rule and swarm law (u_safe, omega).
 * :mod:`guidance.neighbours` -- pairs within a sensing range (cell list).
 * :mod:`guidance.fixedwing` -- turn rate <-> bank angle.
+* :mod:`guidance.units`, :mod:`guidance.angles` -- unit constants and angle wrapping (one home each).
 * :mod:`guidance.wind` -- the law's control in a constant wind: heading rate, trochoid look-ahead.
 """
 

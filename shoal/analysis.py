@@ -97,15 +97,15 @@ def _padded(tab: dict, n: int) -> dict:
     return out
 
 
-def pair_separation(x: np.ndarray, y: np.ndarray, active: np.ndarray, r_pair: np.ndarray,
+def pair_separation(x: np.ndarray, y: np.ndarray, active: np.ndarray, r_safety_pair_m: np.ndarray,
                     chunk: int = 256, z: np.ndarray | None = None) -> tuple[np.ndarray, int]:
     """Minimum distance between active robots per tick (inf with < 2 active) and the number
-    of pair-ticks closer than r_pair (N, N). x, y, active (and z for 3D distance): (T, N)."""
+    of pair-ticks closer than r_safety_pair_m (N, N), the declared safety radii. x, y, active (and z for 3D distance): (T, N)."""
     T, n = x.shape
     # a chunk of ticks holds at most ~4e6 pairs per array (a large swarm: fewer ticks at once)
     chunk = max(1, min(chunk, int(8e6 // max(1, n * n))))
     iu = np.triu_indices(n, 1)
-    rmin = r_pair[iu]
+    rmin = r_safety_pair_m[iu]
     min_d = np.full(T, np.inf)
     violations = 0
     for s in range(0, T, chunk):
@@ -203,11 +203,11 @@ def summarize(out_dir: str | Path, sc: Scenario) -> dict:
     grid = load_grid(out / "trajectory.parquet", n=spec.n, pad=True)
     rows_logged = pq.ParquetFile(out / "trajectory.parquet").metadata.num_rows
     path = sc.path.build()
-    r_pair = np.maximum(spec.r_safety_m[:, None], spec.r_safety_m[None, :])
+    r_safety_pair_m = np.maximum(spec.r_safety_m[:, None], spec.r_safety_m[None, :])  # judged on the declared r
     active = grid["active"].astype(bool)
     vertical = sc.aircraft is not None and sc.aircraft.vertical is not None
     # with the vertical layer, safety is judged on the 3D distance (guidance.vertical)
-    min_d, violations = pair_separation(grid["x"], grid["y"], active, r_pair,
+    min_d, violations = pair_separation(grid["x"], grid["y"], active, r_safety_pair_m,
                                         z=grid["z"] if vertical else None)
     settled = grid.t >= sc.settle_s
     final = grid.t >= grid.t[-1] - sc.final_window_s
@@ -225,7 +225,8 @@ def summarize(out_dir: str | Path, sc: Scenario) -> dict:
         # (a lost SITL host's aircraft after it was lost), counted as not active
         "rows_logged": int(rows_logged),
         "rows_missing": int(len(grid.t) * spec.n - rows_logged),
-        "r": float(spec.r_safety_m.min()) if np.all(spec.r_safety_m == spec.r_safety_m[0]) else spec.r_safety_m.tolist(),
+        "r": (float(spec.r_safety_m.min()) if np.all(spec.r_safety_m == spec.r_safety_m[0])
+              else spec.r_safety_m.tolist()),
         "min_separation": float(min_d.min()),
         "separation_violations": violations,
         "max_abs_path_error": float(ea[settled].max()) if settled.any() else None,
@@ -240,7 +241,7 @@ def summarize(out_dir: str | Path, sc: Scenario) -> dict:
         "parameters": _parameters(sc),
     }
     if vertical:
-        min_h, viol_h = pair_separation(grid["x"], grid["y"], active, r_pair)
+        min_h, viol_h = pair_separation(grid["x"], grid["y"], active, r_safety_pair_m)
         res["separation_3d"] = True
         res["min_horizontal_separation"] = float(min_h.min())
         res["horizontal_separation_violations"] = viol_h
