@@ -827,7 +827,7 @@ class Flight:
         if m == 0:
             z = np.zeros(0)
             return PairSet(i=np.zeros(0, np.int64), j=np.zeros(0, np.int64), pos=np.zeros((0, 2)),
-                           vel=np.zeros((0, 2)), omega=z, known=np.zeros(0, bool), r=z, age=z,
+                           vel=np.zeros((0, 2)), omega=z, known=np.zeros(0, bool), r_c3bf_m=z, age=z,
                            lost=np.zeros(0, bool)), 0.0
         j = np.array([s.aircraft_id for s in nb], dtype=np.int64)
         # age on the sender's clock (GPS time on aircraft: includes the radio's delay), or on arrival by
