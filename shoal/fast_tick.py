@@ -26,7 +26,7 @@ import numpy as np
 from numba import njit
 
 from fdm.kernels import COURSE, GS, LAT, LON, PHI, UP, VT
-from guidance.fixedwing import G0_M_S2
+from guidance.fixedwing import clip_bank, tan_bank_cmd
 from guidance.kernels import decide_all
 from shoal.log import CONSTRAINT_ROW, constraint_rows
 
@@ -38,15 +38,16 @@ _BANK_CMD = TRAJECTORY_BLOCK.index("bank_cmd")
 
 
 @njit(cache=True)
-def fixed_wing_tick(pos, heading, speed, pos_c, vel_c, omega_last, ref, ci, cj, omega_known, members, half_skin2,
-                    radius2, sigma, k, kd, published, c, omega_max, r, d, gamma, lg_guard,
+def fixed_wing_tick(pos, course, ground_speed, pos_c, vel_c, omega_last, ref, ci, cj, omega_known, members,
+                    half_skin2, radius2, sigma, k, kd, published, c, omega_max, r_c3bf_m, d, gamma, lg_guard,
                     neg_va, block, t, omega, x,
                     traj_f, traj_pos, traj_t, traj_row, cons_rows, cons_t, cons_row, overtaking_only):
     """One guidance tick: ``decide_all`` (its arguments first), then
 
-    omega (N,) out: the turn rates; x (N,) out: -V_a omega / g, the bank before its
-    arctangent (``JsbsimAdapter.bank_for``'s still-air arithmetic); block: the fleet
-    state's (9, N) block (altitude, airspeed, bank, lat, lon for the log).
+    omega (N,) out: the turn rates; x (N,) out: -V_a omega / g, the bank's tangent before
+    the arctangent (guidance.fixedwing.tan_bank_cmd, ``JsbsimAdapter.bank_for``'s still-air
+    arithmetic); block: the fleet state's (9, N) block (altitude, airspeed, bank, lat, lon
+    for the log).
     traj_f, traj_pos, traj_t: the trajectory writer's buffers, filled from row
     ``traj_row`` (N rows; the bank_cmd column is left to the caller), or skipped when
     ``traj_row`` < 0; cons_rows, cons_t: the constraint writer's, from ``cons_row`` (< 0:
@@ -55,15 +56,14 @@ def fixed_wing_tick(pos, heading, speed, pos_c, vel_c, omega_last, ref, ci, cj, 
     Returns (fresh, constraint rows written); nothing is computed or written when not
     fresh (the Verlet candidates must be rebuilt first, as in ``decide_all``)."""
     fresh, omega_ref, pi, pj, terms, flags, u_safe, om, n_active = decide_all(
-        pos, heading, speed, pos_c, vel_c, omega_last, ref, ci, cj, omega_known, members, half_skin2, radius2,
-        sigma, k, kd, published, c, omega_max, r, d, gamma, lg_guard)
+        pos, course, ground_speed, pos_c, vel_c, omega_last, ref, ci, cj, omega_known, members, half_skin2,
+        radius2, sigma, k, kd, published, c, omega_max, r_c3bf_m, d, gamma, lg_guard)
     if not fresh:
         return False, 0
     n = pos.shape[0]
     for a in range(n):
         omega[a] = om[a]
-        b = neg_va[a] * om[a]
-        x[a] = b / G0_M_S2
+        x[a] = tan_bank_cmd(neg_va[a], om[a])
     # the buffers' sizes are the caller's promise; compiled code does not check its indices
     if traj_row >= 0 and (traj_row + n > traj_f.shape[0] or traj_row + n > traj_pos.shape[0]
                           or traj_row + n > traj_t.shape[0] or traj_f.shape[1] != len(TRAJECTORY_BLOCK)):
@@ -71,7 +71,7 @@ def fixed_wing_tick(pos, heading, speed, pos_c, vel_c, omega_last, ref, ci, cj, 
     if traj_row >= 0:
         for a in range(n):
             row = traj_f[traj_row + a]
-            row[0], row[1], row[2], row[3], row[4] = heading[a], speed[a], om[a], omega_ref[a], u_safe[a]
+            row[0], row[1], row[2], row[3], row[4] = course[a], ground_speed[a], om[a], omega_ref[a], u_safe[a]
             row[5], row[6] = 1.0, n_active[a]
             row[7], row[8], row[9] = block[UP, a], block[VT, a], block[PHI, a]
             row[11], row[12] = block[LAT, a], block[LON, a]
@@ -80,7 +80,7 @@ def fixed_wing_tick(pos, heading, speed, pos_c, vel_c, omega_last, ref, ci, cj, 
             traj_t[traj_row + a] = t
     written = 0
     if cons_row >= 0:
-        rows = constraint_rows(pi, pj, terms, flags, heading, pos, overtaking_only)
+        rows = constraint_rows(pi, pj, terms, flags, course, pos, overtaking_only)
         written = rows.shape[0]
         if cons_row + written > cons_rows.shape[0] or cons_row + written > cons_t.shape[0]:
             raise ValueError("fixed_wing_tick: the constraint buffers have no room for the tick's rows")
@@ -92,17 +92,13 @@ def fixed_wing_tick(pos, heading, speed, pos_c, vel_c, omega_last, ref, ci, cj, 
 
 @njit(cache=True)
 def limit_bank(x, lim, traj_f, traj_row):
-    """``bank_for``'s limits on x (N,) in place, as np.maximum then np.minimum do them (a
-    NaN stays NaN), and x into the trajectory buffer's bank_cmd column from ``traj_row``
-    (< 0: no log this tick)."""
+    """``bank_for``'s limits on x (N,) in place (guidance.fixedwing.clip_bank: as np.maximum
+    then np.minimum do them, a NaN stays NaN), and x into the trajectory buffer's bank_cmd
+    column from ``traj_row`` (< 0: no log this tick)."""
     if traj_row >= 0 and traj_row + x.shape[0] > traj_f.shape[0]:
         raise ValueError("limit_bank: the trajectory buffer has no room for the tick's rows")
     for a in range(x.shape[0]):
-        b = x[a]
-        if b < -lim:
-            b = -lim
-        if b > lim:
-            b = lim
+        b = clip_bank(x[a], lim)
         x[a] = b
         if traj_row >= 0:
             traj_f[traj_row + a, _BANK_CMD] = b
@@ -120,7 +116,7 @@ class FastTick:
         n = core.spec.n
         self.n = n
         self._neg_va = -np.ascontiguousarray(adapter.airspeed_m_s, dtype=float)  # as bank_for has it
-        self._lim = adapter.bank_limit_rad
+        self._lim = adapter.bank_cmd_limit_rad
         # the writers' first appends fix their buffers' shapes: these say what they are
         self._traj_like = {"_f": np.empty((1, len(TRAJECTORY_BLOCK))), "_pos": np.empty((1, 2)),
                            "_heading": np.empty(1), "t": 0.0}
@@ -150,8 +146,8 @@ class FastTick:
         core, n = self.core, self.n
         nb = core.neighbours
         block, pos, vel = self.fleet.arrays()
-        heading, speed = block[COURSE], block[GS]
-        pos_c, vel_c = core._lead(pos, heading, speed, omega_last, vel)
+        course, ground_speed = block[COURSE], block[GS]
+        pos_c, vel_c = core.lead(pos, course, ground_speed, omega_last, vel)
         omega, x = np.empty(n), np.empty(n)
         traj = self.traj if log else None
         cons = self.cons if log else None
@@ -168,8 +164,8 @@ class FastTick:
                 cf, ct = cb["_rows"], cb["t"]
             else:
                 cf, ct, c_row = self._none_f, self._none_1, -1
-            fresh, written = fixed_wing_tick(pos, heading, speed, pos_c, vel_c, omega_last, nb.ref, nb.ci, nb.cj,
-                                             *core._fused_consts, self._neg_va, block, float(t), omega, x,
+            fresh, written = fixed_wing_tick(pos, course, ground_speed, pos_c, vel_c, omega_last, nb.ref, nb.ci, nb.cj,
+                                             *core.fused_args, self._neg_va, block, float(t), omega, x,
                                              tf, tp, tt, t_row, cf, ct, c_row, self.overtaking_only)
             return fresh, written, tf, t_row
 

@@ -12,10 +12,10 @@ import numpy as np
 from fdm.base import Fleet, FleetState
 from fdm.kernels import TURN
 from fdm.unicycle import UnicycleFleet
-from guidance.fixedwing import G0_M_S2, bank_for_turn_rate
+from guidance.core import SwarmSpec
+from guidance.fixedwing import bank_for_turn_rate, bank_for_turn_rate_fleet
 from shoal.errors import ShoalError
 from shoal.scenario import Backend, Scenario
-from shoal.swarm import SwarmSpec
 
 
 class UnicycleAdapter:
@@ -36,8 +36,8 @@ class UnicycleAdapter:
     def step(self, dt_s: float) -> None:
         self.fleet.step(dt_s)
 
-    def place(self, ids: np.ndarray, pos: np.ndarray, heading_rad: float) -> None:
-        self.fleet.place(ids, pos, heading_rad)
+    def place(self, ids: np.ndarray, pos: np.ndarray, course_rad: float) -> None:
+        self.fleet.place(ids, pos, course_rad)
 
     def launch(self, ids: np.ndarray) -> None:
         """A unicycle riding a ship is already where place() put it: nothing to do."""
@@ -60,7 +60,8 @@ class JsbsimAdapter:
     counter-clockwise; in still air it is the course rate over the ground): the guidance
     works in the control the bank sets (guidance.wind). It becomes a bank command through
     the coordinated turn (guidance.fixedwing): bank = atan(-V_a psi_dot / g), clipped to the
-    bank limit, with V_a the aircraft's airspeed setpoint.
+    bank command limit ``bank_cmd_limit_rad`` (below the fleet's own ``bank_limit_rad``), with
+    V_a the aircraft's airspeed setpoint.
 
     Aircraft waiting on a mother ship have no JSBSim instance: :meth:`place` parks them at
     the ship, :meth:`launch` creates and trims them there, flying the ship's heading.
@@ -68,11 +69,11 @@ class JsbsimAdapter:
 
     fixed_wing = True
 
-    def __init__(self, fleet, airspeed_m_s: np.ndarray, bank_limit_rad: float,
+    def __init__(self, fleet, airspeed_m_s: np.ndarray, bank_cmd_limit_rad: float,
                  wind_enu_m_s=(0.0, 0.0, 0.0), source: str = "<memory>") -> None:
         self.fleet = fleet
         self.airspeed_m_s = np.asarray(airspeed_m_s, dtype=float)
-        self.bank_limit_rad = float(bank_limit_rad)
+        self.bank_cmd_limit_rad = float(bank_cmd_limit_rad)
         self.wind_h_m_s = np.asarray(wind_enu_m_s[:2], dtype=float)
         self._windy = bool(np.any(self.wind_h_m_s != 0.0))
         self._neg_va = -self.airspeed_m_s
@@ -86,14 +87,10 @@ class JsbsimAdapter:
     def bank_for(self, omega: np.ndarray, state: FleetState) -> np.ndarray:
         """Bank commands (rad, limited) that fly heading rates ``omega`` (N,)."""
         if type(omega) is not np.ndarray or omega.shape != self._neg_va.shape:
-            return bank_for_turn_rate(omega, self.airspeed_m_s, self.bank_limit_rad)
+            return bank_for_turn_rate(omega, self.airspeed_m_s, self.bank_cmd_limit_rad)
         # the guidance tick's call: bank_for_turn_rate's arithmetic, in the order it does it,
         # in one buffer (tests/test_fixedwing_config.py holds the two equal)
-        bank = self._neg_va * omega
-        bank /= G0_M_S2
-        np.arctan(bank, out=bank)
-        np.maximum(bank, -self.bank_limit_rad, out=bank)
-        return np.minimum(bank, self.bank_limit_rad, out=bank)
+        return bank_for_turn_rate_fleet(omega, self._neg_va, self.bank_cmd_limit_rad)
 
     def command_turn_rate(self, omega: np.ndarray, state: FleetState) -> np.ndarray:
         """Command bank angles for heading rates ``omega`` (N,); returns the bank commands (rad)."""
@@ -117,8 +114,8 @@ class JsbsimAdapter:
     def step(self, dt_s: float) -> None:
         self.fleet.step(dt_s)
 
-    def place(self, ids: np.ndarray, pos: np.ndarray, heading_rad: float) -> None:
-        self.fleet.park(ids, pos, heading_rad)
+    def place(self, ids: np.ndarray, pos: np.ndarray, course_rad: float) -> None:
+        self.fleet.park(ids, pos, course_rad)
 
     def launch(self, ids: np.ndarray) -> None:
         try:
@@ -136,14 +133,14 @@ class JsbsimAdapter:
         self.fleet.close()
 
 
-def make_fleet(sc: Scenario, spec: SwarmSpec, pos0: np.ndarray, heading0: np.ndarray,
+def make_fleet(sc: Scenario, spec: SwarmSpec, pos0: np.ndarray, course0_rad: np.ndarray,
                parked: np.ndarray | None = None):
-    """An adapter around the scenario's backend, with robots at pos0 (N, 2), heading0 (N,).
+    """An adapter around the scenario's backend, with robots at pos0 (N, 2), flying courses course0_rad (N,).
 
     ``parked`` (N,) bool marks aircraft that wait on a mother ship (JSBSim: not created
     until launched)."""
     if sc.backend is Backend.UNICYCLE:
-        return UnicycleAdapter(UnicycleFleet(pos0, heading0, spec.speed))
+        return UnicycleAdapter(UnicycleFleet(pos0, course0_rad, spec.airspeed_m_s))
     if sc.backend is Backend.JSBSIM:
         from fdm.jsbsim_fleet import JsbsimFleet, Turbulence  # jsbsim is imported only when used
 
@@ -154,14 +151,14 @@ def make_fleet(sc: Scenario, spec: SwarmSpec, pos0: np.ndarray, heading0: np.nda
         turb = (None if ac.turbulence is None else
                 Turbulence(ac.turbulence.windspeed_20ft_m_s, ac.turbulence.severity, ac.turbulence.seed))
         try:
-            fleet = JsbsimFleet(ac.origin_lat_deg, ac.origin_lon_deg, pos0, heading0, spec.speed,
+            fleet = JsbsimFleet(ac.origin_lat_deg, ac.origin_lon_deg, pos0, course0_rad, spec.airspeed_m_s,
                                 ac.altitude_m, bank_limit_rad=ac.bank_limit_rad,
                                 fdm_rate_hz=ac.fdm_rate_hz, wind_enu_m_s=ac.wind_enu_m_s,
                                 turbulence=turb, origin_h_m=ac.origin_h_m,
                                 controller_rate_hz=ac.controller_rate_hz, parked=parked)
         except (RuntimeError, ValueError) as exc:
             raise ShoalError(f"{sc.source}: JSBSim could not start the fleet: {exc}") from None
-        return JsbsimAdapter(fleet, spec.speed, ac.bank_cmd_limit_rad, ac.wind_enu_m_s, sc.source)
+        return JsbsimAdapter(fleet, spec.airspeed_m_s, ac.bank_cmd_limit_rad, ac.wind_enu_m_s, sc.source)
     raise ShoalError(f"{sc.source}: backend {sc.backend.value!r} is not available in this build")
 
 

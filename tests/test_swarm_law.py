@@ -5,7 +5,7 @@ import pytest
 from hypothesis import given, settings, strategies as st
 
 from guidance.c3bf import pair_terms
-from guidance.swarm import combine, pair_constraints, swarm_law
+from guidance.swarm_law import combine, pair_constraints, swarm_law
 
 M = np.diag([-1.0, 1.0])  # mirror x -> -x
 
@@ -26,7 +26,7 @@ def _law(pos, vel, w_ref, w_last, i, j, sigma, known=True, guard=0.1, wmax=np.in
     n = len(pos)
     ones = np.ones(n)
     return swarm_law(pos, vel, w_ref, i, j, omega_last=w_last, omega_known=np.full(n, known),
-                     omega_max=wmax * ones, r=0.6 * ones, d=0.6 * ones, gamma=ones,
+                     omega_max=wmax * ones, r_c3bf_m=0.6 * ones, d=0.6 * ones, gamma=ones,
                      sigma=sigma * ones, lg_guard=guard)
 
 
@@ -96,7 +96,7 @@ def test_static_obstacle_has_no_lg_j_and_no_rate():
     i, j = np.array([0, 1]), np.array([1, 0])
     ones = np.ones(2)
     out = swarm_law(pos, vel, np.zeros(2), i, j, omega_last=np.array([5.0, 5.0]),
-                    omega_known=np.array([True, True]), omega_max=ones, r=0.6 * ones,
+                    omega_known=np.array([True, True]), omega_max=ones, r_c3bf_m=0.6 * ones,
                     d=0.6 * ones, gamma=ones, sigma=ones, lg_guard=0.1,
                     static_pair=np.array([True, False]))
     t0 = pair_terms(pos[0], vel[0], pos[1], np.zeros(2), 0.6, 0.6)
@@ -120,7 +120,7 @@ def test_combine_takes_the_largest_push_per_robot():
 
 
 def test_outward_guard_drops_only_the_outward_push_of_robots_heading_far_outward():
-    from guidance.swarm import outward_guard
+    from guidance.swarm_law import outward_guard
 
     field_dir = np.array([[1.0, 0.0]] * 4)  # m_d points east for all
     sigma = np.array([1.0, 1.0, -1.0, 1.0])  # clockwise: outward is counter-clockwise
@@ -147,7 +147,7 @@ def test_fused_swarm_law_is_the_per_pair_rule_combined(seed):
     static = rng.random(len(i)) < 0.2
     unknown = rng.random(len(i)) < 0.2
     wmax, r, d, gamma = rng.uniform(0.5, 3.0, n), rng.uniform(0.3, 0.9, n), rng.uniform(0.3, 1.0, n), rng.uniform(0.5, 2.0, n)
-    got = swarm_law(pos, vel, w_ref, i, j, omega_last=w_last, omega_known=known, omega_max=wmax, r=r, d=d,
+    got = swarm_law(pos, vel, w_ref, i, j, omega_last=w_last, omega_known=known, omega_max=wmax, r_c3bf_m=r, d=d,
                     gamma=gamma, sigma=sigma, lg_guard=0.1, static_pair=static, unknown_rate_pair=unknown)
     vj = np.where(static[:, None], 0.0, vel[j])
     c = pair_constraints(pos[i], vel[i], w_ref[i], pos[j], vj, np.where(static, 0.0, w_last[j]),
@@ -185,12 +185,12 @@ def _closing_pair(wmax):
     i, j = np.array([0]), np.array([1])
     ones = np.ones(2)
     return swarm_law(pos, vel, np.zeros(2), i, j, omega_last=np.zeros(2), omega_known=np.ones(2, bool),
-                     omega_max=wmax * ones, r=18.0 * ones, d=0.6 * ones, gamma=7e-5 * ones, sigma=ones,
+                     omega_max=wmax * ones, r_c3bf_m=18.0 * ones, d=0.6 * ones, gamma=7e-5 * ones, sigma=ones,
                      lg_guard=5.0), pos, vel
 
 
 def test_an_encounter_infeasible_under_omega_max_is_detected_and_flown_at_the_outward_limit():
-    from guidance.swarm import infeasible
+    from guidance.swarm_law import infeasible
 
     wmax = 0.3
     out, pos, vel = _closing_pair(wmax)
@@ -212,7 +212,7 @@ def test_an_encounter_infeasible_under_omega_max_is_detected_and_flown_at_the_ou
 
 
 def test_infeasible_flags_only_constrained_robots_beyond_their_limit():
-    from guidance.swarm import infeasible
+    from guidance.swarm_law import infeasible
 
     sigma = np.array([1.0, -1.0, 1.0, 1.0])
     w_ref = np.array([0.1, -0.1, 0.5, 0.1])
@@ -221,3 +221,33 @@ def test_infeasible_flags_only_constrained_robots_beyond_their_limit():
     # 0: 0.35 > 0.3; 1: counter-clockwise, the mirror image: -0.35 < -0.3; 2: no constraint (the GVF alone
     # saturating is not the barrier's business); 3: 0.25 within 0.3
     assert infeasible(w_ref, u, n_act, sigma, np.full(4, 0.3)).tolist() == [True, True, False, False]
+
+
+def test_the_named_block_rows_are_the_compiled_pass_s_results():
+    """The compiled pass's (N_TERMS, P) and (N_FLAGS, P) blocks, read by their named rows, are
+    the per-pair results of the numpy path (pair_constraints), and the blocks a step built
+    from those results stacks are the compiled ones, row for row."""
+    from guidance.kernels import N_FLAGS, N_TERMS, Flag, Term
+    from guidance.swarm_law import SwarmStep
+
+    pos, vel, w_ref, w_last, i, j = _random_swarm(2)  # a swarm with active constraints
+    n = len(pos)
+    ones = np.ones(n)
+    sigma = np.where(np.arange(n) % 2 == 0, 1.0, -1.0)
+    terms, flags = _law(pos, vel, w_ref, w_last, i, j, sigma, guard=0.05).blocks
+    assert terms.shape == (N_TERMS, len(i)) and flags.shape == (N_FLAGS, len(i))
+    c = pair_constraints(pos[i], vel[i], w_ref[i], pos[j], vel[j], w_last[j], np.ones(len(i), bool), ones[j],
+                         0.6, 0.6, 1.0, sigma[i], 0.05)
+    named = {Term.RHO: c.terms.rho, Term.Q: c.terms.q, Term.H: c.terms.h, Term.LF: c.terms.lf,
+             Term.LG_I: c.terms.lg_i, Term.LG_J: c.terms.lg_j, Term.DIST: c.terms.dist, Term.PSI: c.psi,
+             Term.U_IJ: c.u_ij}
+    assert set(named) == set(Term)
+    for row, want in named.items():
+        np.testing.assert_allclose(terms[row], want, rtol=1e-12, atol=1e-12, err_msg=row.name)
+    for row, want in {Flag.INSIDE: c.terms.inside, Flag.IN_NI: c.in_ni, Flag.ACTIVE: c.active,
+                      Flag.GUARDED: c.guarded}.items():
+        np.testing.assert_array_equal(flags[row], want, err_msg=row.name)
+    assert flags[Flag.ACTIVE].any() and (~flags[Flag.IN_NI]).any()  # both kinds of pair are exercised
+    restacked_terms, restacked_flags = SwarmStep(ones, ones, ones, constraints=c).blocks
+    np.testing.assert_allclose(restacked_terms, terms, rtol=1e-12, atol=1e-12)
+    np.testing.assert_array_equal(restacked_flags, flags)

@@ -11,7 +11,8 @@ import math
 import numpy as np
 
 from guidance import gvf, wind
-from guidance.fixedwing import G0_M_S2, bank_for_turn_rate
+from guidance.fixedwing import bank_for_turn_rate
+from guidance.units import G0_M_S2
 from guidance.paths import Circle
 
 #: GVF gains of the vehicle's own lateral law: the fixed-wing scenarios' ke (1) and kd (1/s)

@@ -9,7 +9,9 @@ from __future__ import annotations
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from comms import ardupilot as ap
-from comms.frames import course_enu_to_ned, enu_to_ned, ned_to_enu, wrap_2pi, wrap_pi
+from comms.frames import course_enu_to_ned, enu_to_ned, ned_to_enu
+from guidance.angles import wrap_2pi, wrap_pi
+from guidance.units import FT_TO_M
 from comms.mavlink_messages import (
     Attitude,
     AutopilotVersion,
@@ -26,7 +28,6 @@ from comms.mavlink_messages import (
     VfrHud,
 )
 
-FT_TO_M = 0.3048
 M = mavlink2
 
 #: STATUSTEXT rate limit, simulated clock: a burst of this many, then this rate

@@ -46,7 +46,7 @@ def decide_companion(core, aid: int, own: OwnState, neighbours, launched_now=())
     ``neighbours``: the neighbour states (:class:`comms.neighbour_msg.NeighbourState`)
     the companion holds for tick k, in any order (they are taken sorted by id); parked
     ones are not neighbours unless launched at this tick (``launched_now``). ``core``:
-    the scenario's :class:`shoal.swarm.GuidanceCore`, used read-only.
+    the scenario's :class:`guidance.core.GuidanceCore`, used read-only.
 
     The law is ``GuidanceCore.decide_pairs`` (the batch runner's law from each robot's
     own view of its neighbours: GVF, C3BF over the pairs (aid, j) with j within the
@@ -76,7 +76,7 @@ def decide_companion(core, aid: int, own: OwnState, neighbours, launched_now=())
     m = jid.size
     vj = (spd[:, None] * np.stack((np.cos(crs), np.sin(crs)), -1)).reshape(m, 2)
     pairs = PairSet(i=np.full(m, aid, dtype=np.int64), j=jid, pos=pj, vel=vj, omega=wj,
-                    known=np.ones(m, dtype=bool), r=np.full(m, sp.c3bf_r[aid]), age=np.zeros(m),
+                    known=np.ones(m, dtype=bool), r_c3bf_m=np.full(m, sp.r_c3bf_m[aid]), age=np.zeros(m),
                     lost=np.zeros(m, dtype=bool))
     return decide_from_pairs(core, aid, own, pairs)
 
@@ -87,17 +87,7 @@ def decide_from_pairs(core, aid: int, own: OwnState, pairs) -> CompanionDecision
     the pairs come from :class:`shoal.exchange.Exchange`, as in a batch run)."""
     if own.parked:
         return CompanionDecision(0.0, 0.0, 0.0, 0)
-    n = core.spec.n
-    pos = np.zeros((n, 2))
-    heading = np.zeros(n)
-    speed = np.ones(n)
-    active = np.zeros(n, dtype=bool)
-    pos[aid] = (own.x, own.y)
-    heading[aid], speed[aid], active[aid] = own.course, own.speed, True
-    vel = speed[:, None] * np.stack((np.cos(heading), np.sin(heading)), -1)
-    omega_own = np.zeros(n)
-    omega_own[aid] = own.omega_last
-    dec = core.decide_pairs(pos, vel, heading, speed, active, pairs, omega_own=omega_own)
+    dec = core.decide_one(aid, own.x, own.y, own.course, own.speed, own.omega_last, pairs)
     return CompanionDecision(float(dec.omega[aid]), float(dec.omega_ref[aid]), float(dec.u_safe[aid]),
                              int(dec.n_active[aid]))
 

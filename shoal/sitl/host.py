@@ -33,7 +33,7 @@ from shoal.sitl.decision import decide_companion, decide_from_pairs
 from shoal.sitl.host_aircraft import DELIVER, Arrivals, HostAircraft, airframe_heading
 from shoal.sitl.plan import check_scenario, decode_plan
 from shoal.sitl.streamlog import StreamLog
-from shoal.swarm import SwarmSpec, initial_states
+from shoal.swarm import initial_states, spec_from_scenario
 
 #: a companion fetches a tick-k state it has not been delivered after this long (s)
 FETCH_AFTER_S = 0.2
@@ -150,7 +150,7 @@ def host_main(spec: dict) -> int:
     sc = sc.with_duration(spec["duration_s"])
     check_scenario(sc)
     ids = [int(a) for a in spec["ids"]]
-    sspec = SwarmSpec.from_scenario(sc)
+    sspec = spec_from_scenario(sc)
     n = sspec.n
     pos0, head0, active0, ships = initial_states(sc, sspec, sc.path.build())
     ship_of = {int(m): ship for ship in ships for m in ship.members}
@@ -328,7 +328,7 @@ def _exchange_pairs(exch, acs, own, plan, k: int, t_s: float, sspec, sc):
     exch.deliver(t_s)
     own_pos = np.array([(o.x, o.y) for o in own]).reshape(-1, 2)
     active = np.array([not a.parked for a in acs])
-    return exch.pairs(t_s, own_pos, active, sspec.omega_max, sspec.c3bf_r[np.asarray([a.aid for a in acs])],
+    return exch.pairs(t_s, own_pos, active, sspec.omega_max_rad_s, sspec.r_c3bf_m[np.asarray([a.aid for a in acs])],
                       sc.guidance.sensing_range)
 
 

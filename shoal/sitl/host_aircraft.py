@@ -28,7 +28,7 @@ from shoal.fleets import JsbsimAdapter
 from shoal.mavlink_loop import attach_guided, companion_config, telemetry_rates, vehicle_config
 from shoal.scenario import Scenario
 from shoal.sitl.decision import OwnState
-from shoal.swarm import GuidanceCore
+from shoal.swarm import core_from_scenario
 
 #: how a host's links hand samples over: "poll" (the host's loop drains Zenoh's queues:
 #: no Python on Zenoh's threads, no interpreter-lock contention with 25+ links in one
@@ -67,7 +67,7 @@ class HostAircraft:
         ac = sc.aircraft
         self.aid, self.sc, self.ac = aid, sc, ac
         self.group = int(sspec.group[aid])
-        self.speed_sp = float(sspec.speed[aid])
+        self.speed_sp = float(sspec.airspeed_m_s[aid])
         self.ship = ship
         self.parked = parked
         turb = None
@@ -81,7 +81,7 @@ class HostAircraft:
                                  controller_rate_hz=ac.controller_rate_hz, parked=[parked])
         self.adapter = JsbsimAdapter(self.fleet, np.array([self.speed_sp]), ac.bank_cmd_limit_rad,
                                      ac.wind_enu_m_s, sc.source)
-        self.core = GuidanceCore.from_scenario(sc, sspec)  # read only (decide_companion)
+        self.core = core_from_scenario(sc, sspec)  # read only (decide_companion)
         self.rates = telemetry_rates(min(50.0, 1.0 / sc.dt_s))
         self.fresh_every_tick = 1.0 / sc.dt_s <= 50.0 + 1e-9  # telemetry at least once per tick
         self.table = NeighbourTable(aid, notify=arrivals, plausibility=plausibility)
@@ -165,7 +165,7 @@ class HostAircraft:
         """Send the bank target, fly one tick, read the aircraft's telemetry of t + dt."""
         if self.parked:
             self.fleet.step(dt_s)  # keeps the fleet's clock with the swarm's
-            self.fleet.park([0], self.ship.position(t_s + dt_s), self.ship.heading_rad)
+            self.fleet.park([0], self.ship.position(t_s + dt_s), self.ship.course_rad)
             self.omega_last = 0.0
             return
         c, v = self.companion, self.vehicle

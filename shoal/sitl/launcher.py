@@ -28,7 +28,7 @@ from shoal.outdir import write_json
 from shoal.scenario import Scenario
 from shoal.sitl.plan import TickPlan, check_scenario, decode_states, encode_plan
 from shoal.sitl.streamlog import read_stream_log
-from shoal.swarm import SwarmSpec, initial_states
+from shoal.swarm import initial_states, spec_from_scenario
 
 EXCHANGES = ("all", "spatial")
 
@@ -122,7 +122,7 @@ def run_sitl(sc: Scenario, out_dir: str | Path, *, hosts: int = 2, tick_timeout_
                              f"({sc.guidance.sensing_range:g} m), got {cell_m:g}")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    spec = SwarmSpec.from_scenario(sc)
+    spec = spec_from_scenario(sc)
     n = spec.n
     _, _, active, ships = initial_states(sc, spec, sc.path.build())
     hosts = max(1, min(int(hosts), n))
