@@ -55,6 +55,8 @@ WALL_CLOCK_FILES = (".stats.json",)
 def record(out: Path, tree: Path, only: list[str] | None) -> None:
     out.mkdir(parents=True, exist_ok=True)
     env = dict(os.environ, PYTHONPATH=str(tree))
+    head = subprocess.run(["git", "-C", str(tree), "describe", "--always", "--dirty"], capture_output=True, text=True)
+    (out / "tree_commit.txt").write_text((head.stdout.strip() or "unknown") + "\n")
     for name, scenario, extra in CASES:
         if only and name not in only:
             continue
@@ -108,7 +110,7 @@ def compare_dirs(base: Path, new: Path) -> tuple[list[str], list[str], int]:
                    | {p.relative_to(new).as_posix() for p in new.rglob("*") if p.is_file()})
     for rel in names:
         a, b = base / rel, new / rel
-        if rel.startswith("keys/") or rel.endswith((".png", ".log", ".key", ".pub")):
+        if rel.startswith("keys/") or rel.endswith((".png", ".log", ".key", ".pub")) or rel == "tree_commit.txt":
             continue
         if rel.endswith(WALL_CLOCK_FILES):
             skipped.add(f"{rel}:*")
@@ -156,6 +158,11 @@ def compare_dirs(base: Path, new: Path) -> tuple[list[str], list[str], int]:
     return diffs, sorted(skipped), n
 
 
+def _commit(d: Path) -> str:
+    f = d / "tree_commit.txt"
+    return f.read_text().strip() if f.exists() else "not recorded"
+
+
 def compare(base: Path, new: Path, doc: Path | None) -> int:
     rows, bad = [], 0
     for name, scenario, extra in CASES:
@@ -175,6 +182,7 @@ def compare(base: Path, new: Path, doc: Path | None) -> int:
         body = ["Every case is flown by the code before and after a change; every Parquet column "
                 "(Arrow buffers compared exactly), CSV, .tlog and summary value must match. Fields "
                 "that measure the wall clock are listed as skipped.", "",
+                f"Before: `{_commit(base)}`; after: `{_commit(new)}`.", "",
                 "| case | command | compared | result | wall-clock fields skipped |", "|---|---|---|---|---|"]
         for name, scenario, extra, what, diffs, skipped in rows:
             cmd = " ".join(["shoal run", scenario, *extra])

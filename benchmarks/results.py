@@ -35,6 +35,8 @@ SOURCES: tuple[tuple[str, str], ...] = (
     ("bench_cli.md", "the command line's start-up"),
     ("arduplane_swarm.md", "ArduPlane SITL swarms flown by `shoal fly`"),
     ("fuzz.md", "fuzzing of every input"),
+    ("bench_sweep.md", "sweeps on the local process pool and on a Dask cluster"),
+    ("logs_identical.md", "the logs of the shipped scenarios before and after the last refactor"),
 )
 
 PROVENANCE = re.compile(r"^Written by `[^`]+` on \d{4}-\d{2}-\d{2} ")

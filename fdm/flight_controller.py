@@ -40,7 +40,7 @@ gains are attributes whose setters write the system's ``ap/...`` properties (thr
 node handles looked up once, in ``__init__``) only when the value changes, and whose
 getters read them back.  Nothing runs in Python per FDM step.  Every field of
 :class:`ControllerGains` is the property ``ap/gain/<field>`` (same name, same unit),
-so the gains stay settable at run time (``aircraft/vehicle.py`` exposes them as
+so the gains stay settable at run time (``aircraft/vehicle/`` exposes them as
 MAVLink parameters).
 
 Guards.  No non-finite number reaches the autopilot through this class: every setpoint,

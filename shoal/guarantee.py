@@ -238,6 +238,8 @@ def age_bound_s(sc: Scenario) -> float | None:
     ac = sc.aircraft
     v_min = min(min(g.speeds) for g in sc.groups)
     wind = math.hypot(ac.wind_enu_m_s[0], ac.wind_enu_m_s[1])
+    # the cap in force is margin_cap_r x r_c3bf (r plus the margin); the bound takes the smallest
+    # declared r instead, a smaller cap and so a shorter age it covers: conservative
     return stale_age_bound(sc.stale.margin_cap_r * min(g.r for g in sc.groups), ac.bank_cmd_limit_rad,
                            (v_min + wind) / v_min)
 
