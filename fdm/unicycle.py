@@ -20,6 +20,8 @@ def arc_step(pos: np.ndarray, heading: np.ndarray, speed: np.ndarray, omega: np.
     """Exact unicycle flow over dt_s for constant (speed, omega).
 
     pos (N, 2), heading/speed/omega (N,) -> (new pos (N, 2), new heading (N,), wrapped).
+    guidance.stale.predict is the same arc with its own arithmetic (docs/architecture.md,
+    design choice 17): the two are kept apart because merging them changes logged bits.
     """
     dth = omega * dt_s
     h1 = heading + dth

@@ -73,7 +73,8 @@ class StaleSpec:
 def predict(x: np.ndarray, y: np.ndarray, course: np.ndarray, speed: np.ndarray,
             omega: np.ndarray, age: np.ndarray, turning: np.ndarray):
     """Fly each state forward by ``age`` s: an exact arc of rate ``omega`` where
-    ``turning``, a straight line elsewhere. Returns (x, y, course)."""
+    ``turning``, a straight line elsewhere. Returns (x, y, course). fdm.unicycle.arc_step
+    is the same arc with its own arithmetic (docs/architecture.md, design choice 17)."""
     w = np.where(turning, omega, 0.0)
     dchi = w * age
     small = np.abs(dchi) < 1e-9
