@@ -323,6 +323,10 @@ class JsbsimFleet:
         if off.shape[0] != self._n or not np.all(np.isfinite(off)):
             raise ValueError(f"expected {self._n} finite altitude offsets, got {off!r}")
         self._alt_off = off
+        self._apply_altitude_offsets()
+
+    def _apply_altitude_offsets(self) -> None:
+        off = self._alt_off
         for i in np.flatnonzero(self._flying).tolist():
             self._controllers[i].altitude_sp_m = float(self._h_sl_base[i] + off[i])
 
@@ -346,8 +350,7 @@ class JsbsimFleet:
         self._fill_parked(idx)
         was_flying = self._flying[idx]
         if was_flying.any():
-            for i in idx[was_flying]:
-                self._fdms[i] = self._controllers[i] = self._reader_of[i] = None
+            self._drop(idx[was_flying])
             self._flying[idx] = False
             self._rebuild()
         # the flying aircraft keep their turn rates (the read is of the same FDM state)
@@ -360,11 +363,7 @@ class JsbsimFleet:
         todo = [int(i) for i in idx if not self._flying[i]]
         if not todo:
             return
-        for i in todo:
-            self._start(i, self._park_pos[i], float(self._park_course[i]))
-            self._controllers[i].bank_cmd_rad = float(self._bank_cmd[i])
-            self._flying[i] = True
-            self.launches += 1
+        self._launch(todo)
         self._rebuild()
         turn = self._block[TURN].copy()
         turn[todo] = 0.0
@@ -389,15 +388,11 @@ class JsbsimFleet:
         if n_sub < 1:
             raise ValueError(f"dt_s={dt_s} is shorter than one FDM step ({self.fdm_dt_s} s)")
         prev_course = self._block[COURSE]
-        sub = range(n_sub)
         t0 = time.perf_counter()
-        # JSBSim only: the autopilot runs inside run() on its own schedule
-        for run in self._runs:
-            for _ in sub:
-                run()
+        self._advance(n_sub)
         self.wall_time_in_step_s += time.perf_counter() - t0
         self._ctrl_phase = (self._ctrl_phase + n_sub) % self._ctrl_every
-        self.aircraft_fdm_steps += n_sub * len(self._runs)
+        self.aircraft_fdm_steps += n_sub * len(self._flying_idx)
         stepped_s = n_sub * self.fdm_dt_s
         self.sim_time_s += stepped_s
         self._read(prev_course=prev_course, dt_s=stepped_s)
@@ -444,6 +439,39 @@ class JsbsimFleet:
         self.close()
 
     # ------------------------------------------------------------- internals
+    # The JSBSim instances are reached only through _start, _launch, _drop, _advance,
+    # _apply_altitude_offsets, _raw_reads, _psi, command and set_mode: fdm.fleet_workers
+    # puts them in worker processes by overriding these and keeps the rest (parked
+    # columns, the state block, the turn rates) as it is here.
+    def _advance(self, n_sub: int) -> None:
+        """Run ``n_sub`` FDM steps on every flying aircraft, one aircraft after the other."""
+        sub = range(n_sub)
+        # JSBSim only: the autopilot runs inside run() on its own schedule
+        for run in self._runs:
+            for _ in sub:
+                run()
+
+    def _launch(self, todo: list[int]) -> None:
+        """Start aircraft ``todo`` at their parked positions, flying their last bank commands."""
+        for i in todo:
+            self._start(i, self._park_pos[i], float(self._park_course[i]))
+            self._controllers[i].bank_cmd_rad = float(self._bank_cmd[i])
+            self._flying[i] = True
+            self.launches += 1
+
+    def _drop(self, idx: np.ndarray) -> None:
+        """Free the JSBSim instances of flying aircraft ``idx`` (they are being parked)."""
+        for i in idx:
+            self._fdms[i] = self._controllers[i] = self._reader_of[i] = None
+
+    def _raw_reads(self) -> np.ndarray:
+        """(7 M,) the ``fdm.kernels.READ_PROPERTIES`` of the M flying aircraft, aircraft-major."""
+        return np.fromiter(map(operator.call, self._getters), float, len(self._getters))
+
+    def _psi(self) -> np.ndarray:
+        """(M,) JSBSim's yaw ``attitude/psi-rad`` of the flying aircraft, in id order."""
+        return np.fromiter(map(operator.call, self._psi_getters), float, len(self._psi_getters))
+
     def _start(self, i: int, pos_m, course_rad: float) -> None:
         """Create, trim and hook up the JSBSim instance and controller of aircraft ``i``."""
         lat, lon, h_sl = enu_to_geodetic(float(pos_m[0]), float(pos_m[1]), float(self._alt_sp[i]), self.origin)
@@ -491,8 +519,7 @@ class JsbsimFleet:
         (from the ground velocity) it includes the sideslip and, in wind, the crab angle."""
         out = self._park_course.astype(float, copy=True)
         if self._flying_idx.size:
-            psi = np.fromiter(map(operator.call, self._psi_getters), float, len(self._psi_getters))
-            out[self._flying_idx] = np.pi / 2.0 - psi
+            out[self._flying_idx] = np.pi / 2.0 - self._psi()
         return np.arctan2(np.sin(out), np.cos(out))
 
     def _read(self, prev_course=None, dt_s: float = 0.0, keep_turn=None) -> None:
@@ -503,7 +530,7 @@ class JsbsimFleet:
         current bank, -g tan(phi) / V. The parked aircraft's are 0 in every case."""
         n = self._n
         fly = self._flying_idx
-        raw = np.fromiter(map(operator.call, self._getters), float, len(self._getters))
+        raw = self._raw_reads()
         block, pos, vel = np.empty((kernels.BLOCK_ROWS, n)), np.empty((n, 2)), np.empty((n, 2))
         kernels.fleet_read(raw, fly, self._origin_row, self._parked_cols, block, pos, vel)
         # numpy's arctangent, not libm's (fdm.kernels says why)

@@ -45,7 +45,7 @@ class RunResult:
 
 def run(sc: Scenario, out_dir: str | Path | None, *, progress: ProgressFn | None = None,
         progress_every_s: float = 1.0, write_summary: bool = True,
-        mavlink=None, metrics: bool = True, fast_tick: bool = True, stop=None) -> RunResult:
+        mavlink=None, metrics: bool = True, fast_tick: bool = True, stop=None, workers: int = 1) -> RunResult:
     """Run a scenario in batch mode; write logs and summary to ``out_dir`` (None: no files).
 
     ``mavlink``: a :class:`shoal.mavlink_loop.MavlinkOptions` to fly every aircraft
@@ -56,6 +56,9 @@ def run(sc: Scenario, out_dir: str | Path | None, *, progress: ProgressFn | None
     ``stop``: a :class:`shoal.interrupt.StopOnSignal` the caller holds: when it has seen a
     signal the run ends after the tick it is on, closes its logs (every finished tick in
     them) and its summary says ``interrupted`` (the signal's name) and ``ticks_done``.
+    ``workers`` > 1: the JSBSim aircraft fly in that many worker processes, guidance in
+    this one in lockstep (fdm.fleet_workers): the same logs, bit for bit, whatever the
+    number; MAVLink in the loop stays in one process.
     """
     from shoal import resources
 
@@ -66,7 +69,10 @@ def run(sc: Scenario, out_dir: str | Path | None, *, progress: ProgressFn | None
     out = Path(out_dir) if out_dir is not None else None
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
-    fleet = make_fleet(sc, spec, pos0, course0, parked=~active)
+    if workers > 1 and mavlink is not None:
+        raise ShoalError(f"{sc.source}: MAVLink in the loop runs in one process: --workers {workers} "
+                         f"cannot be used with --mavlink (drop one of them)")
+    fleet = make_fleet(sc, spec, pos0, course0, parked=~active, workers=workers)
     if mavlink is not None:
         if not fleet.fixed_wing:
             fleet.close()

@@ -7,6 +7,8 @@ bank angle) and supplies the backend's extra log columns.
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from fdm.base import Fleet, FleetState
@@ -112,7 +114,14 @@ class JsbsimAdapter:
         return self.fleet.state()
 
     def step(self, dt_s: float) -> None:
-        self.fleet.step(dt_s)
+        try:
+            self.fleet.step(dt_s)
+        except RuntimeError as exc:
+            from fdm.fleet_workers import WorkerDied  # jsbsim is loaded by now
+
+            if isinstance(exc, WorkerDied):  # only a fleet split over processes raises it
+                raise ShoalError(f"{self.source}: {exc}") from None
+            raise
 
     def place(self, ids: np.ndarray, pos: np.ndarray, course_rad: float) -> None:
         self.fleet.park(ids, pos, course_rad)
@@ -134,11 +143,17 @@ class JsbsimAdapter:
 
 
 def make_fleet(sc: Scenario, spec: SwarmSpec, pos0: np.ndarray, course0_rad: np.ndarray,
-               parked: np.ndarray | None = None):
+               parked: np.ndarray | None = None, workers: int = 1):
     """An adapter around the scenario's backend, with robots at pos0 (N, 2), flying courses course0_rad (N,).
 
     ``parked`` (N,) bool marks aircraft that wait on a mother ship (JSBSim: not created
-    until launched)."""
+    until launched). ``workers`` > 1: the JSBSim aircraft fly in that many worker
+    processes (fdm.fleet_workers; the same logs, bit for bit); other backends refuse it."""
+    if workers < 1:
+        raise ShoalError(f"workers must be at least 1, got {workers}")
+    if workers > 1 and sc.backend is not Backend.JSBSIM:
+        raise ShoalError(f"{sc.source}: {workers} workers: worker processes fly JSBSim aircraft; "
+                         f"backend {sc.backend.value!r} runs in one process (drop --workers)")
     if sc.backend is Backend.UNICYCLE:
         return UnicycleAdapter(UnicycleFleet(pos0, course0_rad, spec.airspeed_m_s))
     if sc.backend is Backend.JSBSIM:
@@ -151,7 +166,13 @@ def make_fleet(sc: Scenario, spec: SwarmSpec, pos0: np.ndarray, course0_rad: np.
         turb = (None if ac.turbulence is None else
                 Turbulence(ac.turbulence.windspeed_20ft_m_s, ac.turbulence.severity, ac.turbulence.seed))
         try:
-            fleet = JsbsimFleet(ac.origin_lat_deg, ac.origin_lon_deg, pos0, course0_rad, spec.airspeed_m_s,
+            if workers > 1:
+                from fdm.fleet_workers import WorkerFleet
+
+                fleet_cls = functools.partial(WorkerFleet, workers=workers)
+            else:
+                fleet_cls = JsbsimFleet
+            fleet = fleet_cls(ac.origin_lat_deg, ac.origin_lon_deg, pos0, course0_rad, spec.airspeed_m_s,
                                 ac.altitude_m, bank_limit_rad=ac.bank_limit_rad,
                                 fdm_rate_hz=ac.fdm_rate_hz, wind_enu_m_s=ac.wind_enu_m_s,
                                 turbulence=turb, origin_h_m=ac.origin_h_m,
