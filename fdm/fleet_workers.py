@@ -401,9 +401,8 @@ class WorkerFleet(JsbsimFleet):
             how = f"exit status {code}"
         ids = np.flatnonzero(self._owner == w)
         flying = [int(i) for i in ids if self._flying[i]]
-        raise WorkerDied(f"JSBSim worker {w} (pid {p.pid}) died ({how}); it flew aircraft "
-                         f"{flying if flying else 'none yet'} (of its {ids.size}: ids {w}, {w} + "
-                         f"{self._n_workers}, ...)")
+        flew = f"it flew aircraft {flying}" if flying else f"it flew none yet (its share: aircraft {ids.tolist()})"
+        raise WorkerDied(f"JSBSim worker {w} (pid {p.pid}) died ({how}); {flew}")
 
 
 __all__ = ["RAW_COLS", "WorkerDied", "WorkerFleet", "default_workers"]

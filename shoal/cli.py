@@ -80,10 +80,11 @@ class Progress:
 
 def main_run(sc: Scenario, out_dir: Path, *, plots: bool = False, quiet: bool = False,
              mavlink=None, hosts: int = 2, realtime: bool = False, keys: Path | None = None,
-             insecure: bool = False, stop=None, tick_timeout_s: float = 60.0) -> dict:
+             insecure: bool = False, stop=None, tick_timeout_s: float = 60.0, workers: int = 1) -> dict:
     """Run a loaded scenario, write its outputs, return the summary.
 
     ``mavlink``: :class:`shoal.mavlink_loop.MavlinkOptions` for MAVLink in the loop.
+    ``workers``: JSBSim worker processes of a batch run (``shoal run --workers``).
     ``stop``: a :class:`shoal.interrupt.StopOnSignal` (SIGINT / SIGTERM end the run at a
     tick, logs whole, summary ``interrupted``)."""
     from shoal import batch
@@ -91,11 +92,14 @@ def main_run(sc: Scenario, out_dir: Path, *, plots: bool = False, quiet: bool = 
     progress = None if quiet else Progress()
     try:
         if sc.mode is Mode.SITL:
+            if workers > 1:
+                raise ShoalError(f"{sc.source}: --workers splits a batch run's JSBSim fleet; SITL spreads its "
+                                 f"aircraft over host processes with --hosts (drop --workers)")
             from shoal.sitl import run_sitl
 
             return run_sitl(sc, out_dir, hosts=hosts, progress=progress, realtime=realtime, keys=keys,
                             insecure=insecure, stop=stop, tick_timeout_s=tick_timeout_s)
-        res = batch.run(sc, out_dir, progress=progress, mavlink=mavlink, stop=stop)
+        res = batch.run(sc, out_dir, progress=progress, mavlink=mavlink, stop=stop, workers=workers)
     finally:
         if progress is not None:
             progress.finish()
@@ -118,6 +122,24 @@ def _brief(s: dict) -> str:
             continue
         lines.append(f"  {k:28s} {v:.4g}" if isinstance(v, float) else f"  {k:28s} {v}")
     return "\n".join(lines)
+
+
+def _workers(text: str) -> int:
+    """``--workers``: a whole number >= 1, or ``auto`` (one per core this process may use)."""
+    if text == "auto":
+        import os
+
+        try:
+            return len(os.sched_getaffinity(0))
+        except AttributeError:  # not Linux
+            return os.cpu_count() or 1
+    try:
+        n = int(text)
+    except ValueError:
+        n = 0
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 1 or 'auto', got {text!r}")
+    return n
 
 
 def _utc_time(text: str) -> float:
@@ -162,6 +184,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="UTC time of the run's start in the .tlogs and the vehicles' SYSTEM_TIME, e.g. "
                         "2026-05-01T12:00:00Z (no offset = UTC; default: the wall clock at the start)")
     r.add_argument("--quiet", action="store_true", help="no progress line")
+    r.add_argument("--workers", type=_workers, default=1, metavar="N|auto",
+                   help="fly the JSBSim aircraft in N worker processes, the guidance in this one in "
+                        "lockstep (auto: one per core); the logs are bit-identical whatever N. "
+                        "Default 1: one process. Batch runs of backend 'jsbsim' only: --mavlink and "
+                        "--mode sitl stay single-process and refuse it")
     r.add_argument("--hosts", type=int, default=2,
                    help="--mode sitl: number of host processes the aircraft are spread over")
     r.add_argument("--realtime", action="store_true",
@@ -539,7 +566,8 @@ def main(argv: list[str] | None = None) -> int:
         with StopOnSignal() as stop:
             summary = main_run(sc, args.out, plots=args.plots, quiet=args.quiet, mavlink=mav,
                                hosts=args.hosts, realtime=args.realtime, keys=args.keys,
-                               insecure=args.insecure, stop=stop, tick_timeout_s=args.tick_timeout)
+                               insecure=args.insecure, stop=stop, tick_timeout_s=args.tick_timeout,
+                               workers=args.workers)
     except ShoalError as exc:
         print(f"shoal: error: {exc}", file=sys.stderr)
         return 2

@@ -1,0 +1,257 @@
+"""The JSBSim fleet over worker processes (fdm.fleet_workers, ``shoal run --workers``).
+
+Bit-identical logs whatever the number of workers (the fast tick, turbulence, a mother
+ship's parking and launches, the vertical layers' altitude offsets), a dead worker ending
+the run with an error naming it and its aircraft, and no worker outliving its parent
+(SIGKILL, SIGTERM, an exception, Ctrl-C through the CLI)."""
+
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+
+from shoal import batch, scenario
+from shoal.errors import ShoalError
+from tests.fw_support import fw_scenario
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def _band(n=7, duration_s=15.0, turbulence=True):
+    doc = {
+        "scenario": {"name": "workers", "backend": "jsbsim", "duration_s": duration_s, "dt_s": 0.1,
+                     "settle_s": duration_s, "constraint_log": "all_negative"},
+        "aircraft": {"altitude_m": 100.0, "bank_limit_deg": 45.0, "bank_cmd_margin_deg": 2.0,
+                     "fdm_rate_hz": 120.0, "controller_rate_hz": 40.0, "r_margin_m": 6.0},
+        "path": {"kind": "ellipse", "a": 250.0, "b": 160.0, "rotation_rad": -0.7},
+        "guidance": {"ke": 1.0, "kd": 1.0, "sensing_range": 150.0, "verlet_skin": 30.0, "lg_guard": 5.0},
+        "speeds": {"linspace": [14.0, 26.0], "shuffle_seed": 5},
+        "group": [{"name": "swarm", "count": n, "r": 12.0, "d": 0.6, "gamma": 7e-5,
+                   "init": {"kind": "band", "level_min": -0.2, "level_max": 0.6, "seed": 3, "clearance_r": 2.0}}],
+    }
+    if turbulence:
+        doc["aircraft"]["turbulence"] = {"windspeed_20ft_m_s": 6.0, "severity": 3, "seed": 11}
+    return scenario.parse(doc, "<test workers: band>")
+
+
+def _mother_ship():
+    """fw_mother_ship.toml with 5 aircraft: parked on the ship, launched one by one (general path)."""
+    with open(ROOT / "scenarios" / "fw_mother_ship.toml", "rb") as f:
+        doc = tomllib.load(f)
+    doc["group"][0]["count"] = 5
+    doc["speeds"]["boost_last"] = 1
+    doc["scenario"]["duration_s"] = doc["scenario"]["settle_s"] = 40.0
+    return scenario.parse(doc, "<test workers: mother ship>")
+
+
+def _head_on_vertical(tmp_path):
+    text = fw_scenario(name="head-on", duration_s=12.0, speeds=[22.0, 22.0, 18.0],
+                       positions=[[-65.0, 1.0], [65.0, -1.0], [0.0, 300.0]], headings_rad=[0.0, np.pi, 0.0],
+                       aircraft="bank_limit_deg = 8.0\nvertical = { layer_m = 13.0 }",
+                       guidance="ke = 0.01\nlg_guard = 5.0", path='kind = "circle"\nradius = 2000.0')
+    f = tmp_path / "head_on.toml"
+    f.write_text(text)
+    return scenario.load(f)
+
+
+def _assert_same_logs(a_dir: Path, b_dir: Path) -> None:
+    names = sorted(p.name for p in a_dir.glob("*.parquet"))
+    assert names and names == sorted(p.name for p in b_dir.glob("*.parquet"))
+    for name in names:
+        a, b = pq.read_table(a_dir / name), pq.read_table(b_dir / name)
+        assert a.schema == b.schema and a.num_rows == b.num_rows > 0, name
+        for col in a.column_names:
+            x, y = a.column(col), b.column(col)
+            assert x.null_count == y.null_count, f"{name}: {col}: nulls differ"
+            x, y = x.to_numpy(zero_copy_only=False), y.to_numpy(zero_copy_only=False)
+            if x.dtype.kind == "f":  # by the bits: NaN is NaN, -0.0 is not 0.0
+                assert np.array_equal(x.view(np.uint64), y.view(np.uint64)), f"{name}: column {col} differs"
+            else:
+                assert np.array_equal(x, y), f"{name}: column {col} differs"
+
+
+@pytest.mark.parametrize("case", ["band-turbulence-fast-tick", "mother-ship", "vertical-layers"])
+def test_logs_are_bit_identical_whatever_the_number_of_workers(tmp_path, case):
+    sc = {"band-turbulence-fast-tick": _band, "mother-ship": _mother_ship,
+          "vertical-layers": lambda: _head_on_vertical(tmp_path)}[case]()
+    runs = {w: batch.run(sc, tmp_path / f"w{w}", write_summary=False, metrics=False, workers=w) for w in (1, 2, 3)}
+    for w in (2, 3):
+        _assert_same_logs(tmp_path / "w1", tmp_path / f"w{w}")
+        assert runs[w].summary["fast_ticks"] == runs[1].summary["fast_ticks"]
+    if case == "band-turbulence-fast-tick":
+        assert runs[1].summary["fast_ticks"] == round(sc.duration_s / sc.dt_s) + 1  # the compiled tick ran
+    if case == "vertical-layers":
+        assert runs[2].summary["vertical_triggers"] == runs[1].summary["vertical_triggers"] > 0
+        z = pq.read_table(tmp_path / "w2" / "trajectory.parquet").column("z").to_numpy()
+        assert np.ptp(z) > 5.0  # the altitude offsets reached the aircraft in the workers
+
+
+def test_a_fleet_of_workers_reads_what_a_single_process_fleet_reads():
+    from fdm.fleet_workers import WorkerFleet
+    from fdm.jsbsim_fleet import JsbsimFleet
+
+    pos = np.array([[0.0, 0.0], [80.0, 0.0], [0.0, 80.0], [80.0, 80.0]])
+    kw = dict(course_rad=[0.0, 0.5, 1.0, 1.5], airspeed_m_s=[18.0, 20.0, 22.0, 24.0], controller_rate_hz=40.0,
+              parked=[False, False, True, False])
+    with JsbsimFleet(45.0, 8.0, pos, **kw) as one, WorkerFleet(45.0, 8.0, pos, workers=2, **kw) as two:
+        assert two.workers == 2 and len(set(two.worker_pids)) == 2
+        for k in range(12):
+            for f in (one, two):
+                if k == 4:
+                    f.launch([2])
+                if k == 8:
+                    f.park([1], [10.0, 10.0], 0.3)
+                f.command(np.radians([10.0, -15.0, 20.0, 5.0]) * np.cos(k))
+                f.step(0.1)
+            assert np.array_equal(one.block, two.block) and np.array_equal(one.heading_rad(), two.heading_rad())
+        assert np.array_equal(one.flying, two.flying) and one.aircraft_fdm_steps == two.aircraft_fdm_steps
+        with pytest.raises(AttributeError, match="worker processes"):
+            two.controllers
+
+
+def _gone(pid: int, within_s: float = 20.0) -> bool:
+    """Whether process ``pid`` has ended (or is a zombie) before the deadline."""
+    deadline = time.monotonic() + within_s
+    while time.monotonic() < deadline:
+        try:
+            with open(f"/proc/{pid}/stat") as f:
+                if f.read().rsplit(")", 1)[1].split()[0] == "Z":
+                    return True
+        except FileNotFoundError:
+            return True
+        time.sleep(0.05)
+    return False
+
+
+def test_a_dead_worker_ends_the_run_naming_itself_and_its_aircraft():
+    from fdm.fleet_workers import WorkerDied, WorkerFleet
+
+    pos = np.column_stack((np.arange(5) * 60.0, np.zeros(5)))
+    with WorkerFleet(45.0, 8.0, pos, 0.0, 20.0, workers=2) as fleet:
+        fleet.step(0.1)
+        victim = fleet.worker_pids[1]
+        os.kill(victim, signal.SIGKILL)
+        assert _gone(victim)
+        with pytest.raises(WorkerDied, match=rf"JSBSim worker 1 \(pid {victim}\) died \(killed by SIGKILL\); "
+                                             r"it flew aircraft \[1, 3\]"):
+            for _ in range(3):
+                fleet.command(np.zeros(5))
+                fleet.step(0.1)
+        survivor = fleet.worker_pids[0]
+    assert _gone(survivor)  # close() stopped the other one
+
+
+def test_a_dead_worker_in_a_batch_run_is_a_clear_shoal_error(tmp_path, monkeypatch):
+    from fdm.fleet_workers import WorkerFleet
+
+    killed = []
+    step = WorkerFleet.step
+
+    def step_and_kill(self, dt_s):
+        if not killed and self.sim_time_s >= 1.0:
+            killed.append(self.worker_pids[0])
+            os.kill(killed[0], signal.SIGKILL)
+            _gone(killed[0])
+        step(self, dt_s)
+
+    monkeypatch.setattr(WorkerFleet, "step", step_and_kill)
+    with pytest.raises(ShoalError, match=r"<test workers: band>: JSBSim worker 0 \(pid \d+\) died "
+                                         r"\(killed by SIGKILL\); it flew aircraft \[0, 2, 4\]"):
+        batch.run(_band(n=5, duration_s=5.0, turbulence=False), tmp_path / "out", workers=2)
+
+
+_HOLDER = textwrap.dedent("""
+    import sys, time
+    import numpy as np
+    from fdm.fleet_workers import WorkerFleet
+    fleet = WorkerFleet(45.0, 8.0, np.array([[0.0, 0.0], [80.0, 0.0]]), 0.0, 20.0, workers=2)
+    print(*fleet.worker_pids, flush=True)
+    if sys.argv[1] == "raise":
+        raise RuntimeError("the parent fails")
+    while True:
+        fleet.step(0.1)
+""")
+
+
+@pytest.mark.parametrize("how", ["SIGKILL", "SIGTERM", "raise"])
+def test_workers_do_not_outlive_their_parent(how):
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])}
+    p = subprocess.Popen([sys.executable, "-c", _HOLDER, how], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                         text=True, env=env, cwd=ROOT)
+    try:
+        pids = [int(x) for x in p.stdout.readline().split()]
+        assert len(pids) == 2, p.stderr.read()
+        if how != "raise":
+            os.kill(p.pid, getattr(signal, how))
+        p.wait(timeout=60)
+        if how == "raise":
+            assert p.returncode == 1 and "the parent fails" in p.stderr.read()
+        else:
+            assert p.returncode == -getattr(signal, how)
+        for pid in pids:
+            assert _gone(pid), f"worker {pid} outlived its parent ({how})"
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait()
+
+
+def test_ctrl_c_ends_a_run_with_workers_cleanly(tmp_path):
+    f = tmp_path / "band.toml"
+    f.write_text(fw_scenario(name="band", duration_s=600.0, speeds=[16.0, 20.0, 24.0],
+                             positions=[[300.0, 0.0], [0.0, 300.0], [-300.0, 0.0]],
+                             headings_rad=[1.57, 3.14, -1.57], guidance="ke = 1.0"))
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])}
+    p = subprocess.Popen([sys.executable, "-m", "shoal.cli", "run", str(f), "--out", str(tmp_path / "out"),
+                          "--workers", "2"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         env=env, cwd=ROOT)
+    try:
+        deadline = time.monotonic() + 120
+        workers = []
+        while len(workers) < 2 and time.monotonic() < deadline and p.poll() is None:
+            out = subprocess.run(["pgrep", "-P", str(p.pid)], capture_output=True, text=True).stdout
+            workers = [int(x) for x in out.split()]
+            time.sleep(0.2)
+        assert len(workers) == 2, "the run's two workers never appeared"
+        time.sleep(1.0)  # flying
+        p.send_signal(signal.SIGINT)
+        _, err = p.communicate(timeout=120)
+        assert p.returncode == 130, err
+        assert "interrupted by SIGINT" in err
+        for pid in workers:
+            assert _gone(pid), f"worker {pid} outlived the interrupted run"
+        assert pq.read_table(tmp_path / "out" / "trajectory.parquet").num_rows > 0
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait()
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--workers", "2", "--mavlink"], "MAVLink in the loop runs in one process"),
+    (["--workers", "2", "--mode", "sitl"], "--workers splits a batch run's JSBSim fleet"),
+    (["--workers", "0"], "expected a whole number >= 1 or 'auto'"),
+])
+def test_workers_are_refused_where_they_do_not_apply(tmp_path, args, message):
+    f = tmp_path / "two.toml"
+    f.write_text(fw_scenario(name="two", duration_s=1.0, speeds=[18.0, 22.0], positions=[[300.0, 0.0], [0.0, 300.0]],
+                             headings_rad=[1.57, 3.14], guidance="ke = 1.0"))
+    r = subprocess.run([sys.executable, "-m", "shoal.cli", "run", str(f), "--out", str(tmp_path / "out"), *args],
+                       capture_output=True, text=True, cwd=ROOT,
+                       env={**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])})
+    assert r.returncode == 2 and message in r.stderr, r.stderr
+
+
+def test_the_unicycle_backend_refuses_workers(tmp_path):
+    sc = scenario.load(ROOT / "scenarios" / "pair_overtaking.toml")
+    assert sc.backend is scenario.Backend.UNICYCLE
+    with pytest.raises(ShoalError, match="backend 'unicycle' runs in one process"):
+        batch.run(sc, None, workers=2)
