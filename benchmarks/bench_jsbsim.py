@@ -40,8 +40,21 @@ Real-time factors are simulated time over the process's CPU time (``time.process
 all threads): on a shared machine that is what one idle core would give, where wall-clock
 figures swing with the other users' load. The wall-clock ratio is printed beside it.
 
+**Workers** (a second table): the runner on ``--workers-sizes`` aircraft (default 100)
+with its JSBSim fleet in 1 and in 2 worker processes (``batch.run(workers=...)``, as
+``shoal run --workers`` does; guidance and logs in the parent), back to back in each
+round. Here the clock is the wall clock, from the end of the first tick to the closed log
+files: the parent's CPU time would leave out the workers' (the point of them). The figure
+is the median over the rounds of the paired 2-worker RTF over the 1-worker RTF (target >=
+1.7 on two idle cores); the machine's load average is recorded beside it, since on a
+shared machine the second core may not be idle. Beside it, in the same rounds, the
+ceiling any split can reach on the machine at that moment: bare JSBSim stepping of the
+same aircraft in one process, and split over two independent processes (aircraft i in
+process i % 2, no exchange at all, started together once trimmed; RTF over the slower).
+
 Run on demand (not a test): ``.venv/bin/python benchmarks/bench_jsbsim.py [--quick]
-[--sizes 10 50 100] [--duration 60] [--repeats 5] [--json out.json]``. One core is used.
+[--sizes 10 50 100] [--duration 60] [--repeats 5] [--workers-sizes 100] [--workers-only]
+[--json out.json]``. One core is used, but for the workers table (two).
 """
 
 from __future__ import annotations
@@ -50,6 +63,7 @@ import argparse
 import json
 import platform
 import shutil
+import subprocess
 import sys
 import tempfile
 import time
@@ -101,12 +115,15 @@ def model_without_autopilot(tmp: Path) -> str:
     return str(root)
 
 
-def bare_rtf(sc: scenario.Scenario, root_dir: str | None = None) -> dict:
+def bare_rtf(sc: scenario.Scenario, root_dir: str | None = None, share: tuple[int, int] = (0, 1),
+             ready=None) -> dict:
     """Real-time factors (``cpu``: over this process's CPU time, ``wall``: over wall-clock
     time) of bare ``run()`` stepping of the scenario's aircraft.
 
     ``root_dir`` None: the shipped model, its autopilot engaged at the scenario's rate with
-    fixed setpoints; otherwise a model directory without the autopilot system."""
+    fixed setpoints; otherwise a model directory without the autopilot system.
+    ``share`` (k, m): only aircraft i with i % m == k (a worker's share); ``ready``: called
+    once they are trimmed, before the clock starts (returns when stepping may begin)."""
     spec = spec_from_scenario(sc)
     core = core_from_scenario(sc, spec)
     pos, heading, _, _ = initial_states(sc, spec, core.path)
@@ -115,7 +132,7 @@ def bare_rtf(sc: scenario.Scenario, root_dir: str | None = None) -> dict:
     lat, lon, h = enu_to_geodetic(pos[:, 0], pos[:, 1], np.full(spec.n, ac.altitude_m), origin)
     every = int(round(ac.fdm_rate_hz / ac.controller_rate_hz))
     fdms = []
-    for i in range(spec.n):
+    for i in range(share[0], spec.n, share[1]):
         f = make_trimmed_fdm(float(lat[i]), float(lon[i]), float(h[i]), float(heading[i]),
                              float(spec.airspeed_m_s[i]), fdm_rate_hz=ac.fdm_rate_hz, terrain_m=ac.origin_h_m,
                              root_dir=MODEL_ROOT_DIR if root_dir is None else root_dir)
@@ -126,6 +143,8 @@ def bare_rtf(sc: scenario.Scenario, root_dir: str | None = None) -> dict:
     n_sub = int(round(sc.dt_s * ac.fdm_rate_hz))
     n_ticks = int(round(sc.duration_s / sc.dt_s))
     sub = range(n_sub)
+    if ready is not None:
+        ready()
     c0, t0 = time.process_time(), time.perf_counter()
     for _ in range(n_ticks):
         for run in runs:
@@ -136,25 +155,28 @@ def bare_rtf(sc: scenario.Scenario, root_dir: str | None = None) -> dict:
     return {"cpu": n_ticks * sc.dt_s / cpu, "wall": n_ticks * sc.dt_s / wall}
 
 
-def runner_rtf(sc: scenario.Scenario, fast_tick: bool = True) -> dict:
+def runner_rtf(sc: scenario.Scenario, fast_tick: bool = True, workers: int = 1) -> dict:
     """``shoal.batch.run`` with both logs (or as ``sc`` says); real-time factors over the
-    process's CPU time and over wall-clock time of the stepping loop. ``fast_tick``
-    False: the general path on every tick (what wind, ships, MAVLink or the exchange get)."""
-    marks = []  # (simulated s, process CPU s) after the first tick
+    process's CPU time and over wall-clock time of the stepping loop (``wall``: of the whole
+    run, set-up included; ``wall_stepping``: from the end of the first tick to the closed
+    logs, as the CPU figure). ``fast_tick`` False: the general path on every tick (what
+    wind, ships, MAVLink or the exchange get). ``workers``: JSBSim worker processes."""
+    marks = []  # (simulated s, process CPU s, wall s) after the first tick
 
     def progress(t_sim, _duration, _wall):
         if not marks:  # only the first: reading the process CPU clock is a system call
-            marks.append((t_sim, time.process_time()))
+            marks.append((t_sim, time.process_time(), time.perf_counter()))
 
     with tempfile.TemporaryDirectory(prefix="bench_jsbsim_") as tmp:
         res = batch.run(sc, Path(tmp), write_summary=False, progress=progress, progress_every_s=0.0,
-                        metrics=False, fast_tick=fast_tick)
-        c_end = time.process_time()  # the log files are closed
+                        metrics=False, fast_tick=fast_tick, workers=workers)
+        c_end, w_end = time.process_time(), time.perf_counter()  # the log files are closed
         s = res.summary
         s.update(analysis.summarize(Path(tmp), sc))
     # the CPU clock runs from the end of the first tick to the closed log files
-    t_a, c_a = marks[0]
+    t_a, c_a, w_a = marks[0]
     return {"cpu": (sc.duration_s - t_a) / (c_end - c_a), "wall": s["real_time_factor"], "wall_s": s["wall_time_s"],
+            "wall_stepping": (sc.duration_s - t_a) / (w_end - w_a),
             "fdm_step_wall_s": s.get("fdm_step_wall_s", float("nan")),
             "min_separation_m": s["min_separation"], "violations": s["separation_violations"]}
 
@@ -200,7 +222,68 @@ def measure(n: int, duration_s: float, repeats: int, no_ap_root: str) -> dict:
             "min_separation_m": top["min_separation_m"], "violations": top["violations"]}
 
 
+def bare_split_rtf(n: int, duration_s: float, parts: int) -> float:
+    """Wall-clock RTF of bare JSBSim stepping of ``n`` aircraft split over ``parts``
+    independent processes (aircraft i in process i % parts, no exchange between them),
+    started together once all are trimmed: duration over the slowest one's wall time. The
+    most any split of the fleet can gain on this machine at this moment."""
+    procs = [subprocess.Popen([sys.executable, __file__, "--bare-share", str(n), str(duration_s), str(k), str(parts)],
+                              stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True) for k in range(parts)]
+    for p in procs:
+        if p.stdout.readline().strip() != "ready":
+            raise RuntimeError("bench_jsbsim: a bare-share process did not start")
+    for p in procs:
+        p.stdin.write("go\n")
+        p.stdin.flush()
+    walls = [float(p.communicate()[0].strip()) for p in procs]
+    if any(p.returncode for p in procs):
+        raise RuntimeError("bench_jsbsim: a bare-share process failed")
+    return duration_s / max(walls)
+
+
+def _bare_share_child(n: int, duration_s: float, k: int, parts: int) -> None:
+    def ready():
+        print("ready", flush=True)
+        sys.stdin.readline()
+
+    r = bare_rtf(bench_scenario(n, duration_s), share=(k, parts), ready=ready)
+    print(f"{duration_s / r['wall']!r}", flush=True)  # this process's wall seconds
+
+
+def measure_workers(n: int, duration_s: float, repeats: int, counts=(1, 2)) -> dict:
+    """The runner on ``n`` aircraft with its fleet in each of ``counts`` worker processes,
+    back to back in each round; wall-clock RTFs of the stepping loop."""
+    sc = bench_scenario(n, duration_s)
+    load_start = load()
+    rounds, bare_1, bare_2 = [], [], []
+    for _ in range(repeats):
+        rounds.append({w: runner_rtf(sc, workers=w) for w in counts})
+        bare_1.append(bare_rtf(sc)["wall"])
+        bare_2.append(bare_split_rtf(n, duration_s, 2))
+    base = counts[0]
+    out = {"n": n, "duration_s": duration_s, "clock": "wall clock", "workers": list(counts),
+           "load_start": load_start, "load_end": load()}
+    for w in counts:
+        out[f"wall_rtf_{w}"] = max(r[w]["wall_stepping"] for r in rounds)
+        if w != base:
+            paired = sorted(r[w]["wall_stepping"] / r[base]["wall_stepping"] for r in rounds)
+            out[f"speedup_{w}"] = float(np.median(paired))
+            out[f"speedup_{w}_range"] = [paired[0], paired[-1]]
+    bare_paired = sorted(b2 / b1 for b1, b2 in zip(bare_1, bare_2))
+    out["bare_wall_rtf_1"], out["bare_wall_rtf_2"] = max(bare_1), max(bare_2)
+    out["bare_split_speedup"] = float(np.median(bare_paired))
+    out["bare_split_speedup_range"] = [bare_paired[0], bare_paired[-1]]
+    out["all"] = [{str(w): {k: r[w][k] for k in ("wall_stepping", "cpu", "min_separation_m")} for w in counts}
+                  for r in rounds]
+    out["all_bare_wall_1"], out["all_bare_wall_split_2"] = bare_1, bare_2
+    return out
+
+
 def main() -> None:
+    if sys.argv[1:2] == ["--bare-share"]:  # one process of bare_split_rtf
+        n, duration_s, k, parts = sys.argv[2:6]
+        _bare_share_child(int(n), float(duration_s), int(k), int(parts))
+        return
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", type=int, nargs="+", default=[10, 50, 100])
     ap.add_argument("--duration", type=float, default=60.0, help="simulated seconds per run")
@@ -208,6 +291,9 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="20 s runs, one repeat")
     ap.add_argument("--json", type=Path, default=None, help="also write the results here")
     ap.add_argument("--doc", type=Path, default=None, help="also write the table here (markdown: docs/bench_jsbsim.md)")
+    ap.add_argument("--workers-sizes", type=int, nargs="*", default=[100],
+                    help="fleet sizes flown on 1 and on 2 worker processes (none: skip that table)")
+    ap.add_argument("--workers-only", action="store_true", help="only the workers table")
     args = ap.parse_args()
     load0 = load()
     duration, repeats = (20.0, 1) if args.quick else (args.duration, args.repeats)
@@ -229,7 +315,7 @@ def main() -> None:
     print("\n".join(table))
     with tempfile.TemporaryDirectory(prefix="bench_jsbsim_model_") as tmp:
         no_ap_root = model_without_autopilot(Path(tmp))
-        for n in args.sizes:
+        for n in ([] if args.workers_only else args.sizes):
             r = measure(n, duration, repeats, no_ap_root)
             rows.append(r)
             table.append(f"| {n} | {r['bare_rtf']:.1f} | {r['runner_rtf']:.1f} | **{r['ratio']:.2f}** "
@@ -242,22 +328,50 @@ def main() -> None:
                          f"{100 * r['fdm_share']:.0f} % | "
                          f"{r['wall_bare_rtf']:.1f} / {r['wall_runner_rtf']:.1f}, {r['wall_ratio']:.2f} |")
             print(table[-1], flush=True)
+    wtable = ["| aircraft | 1 worker: wall RTF | 2 workers: wall RTF | 2 workers / 1 worker: median of paired runs "
+              "(their range) | bare JSBSim, 1 process / split over 2 independent processes: wall RTF, ratio "
+              "(the machine's ceiling) | load average at the start; at the end |",
+              "| --- | --- | --- | --- | --- | --- |"]
+    wrows = []
+    if args.workers_sizes:
+        print("# workers: the runner with its JSBSim fleet in 1 and in 2 worker processes (guidance and logs in "
+              "this one), back to back; RTF = simulated time / WALL-CLOCK time from the end of the first tick "
+              "to the closed logs (the workers' CPU is not this process's); target 2/1 >= 1.7 on two idle cores")
+        print("\n".join(wtable))
+        for n in args.workers_sizes:
+            r = measure_workers(n, duration, repeats)
+            wrows.append(r)
+            lo, hi = r["speedup_2_range"]
+            blo, bhi = r["bare_split_speedup_range"]
+            wtable.append(f"| {n} | {r['wall_rtf_1']:.2f} | {r['wall_rtf_2']:.2f} | **{r['speedup_2']:.2f}** "
+                          f"({lo:.2f}-{hi:.2f}) | {r['bare_wall_rtf_1']:.2f} / {r['bare_wall_rtf_2']:.2f}, "
+                          f"{r['bare_split_speedup']:.2f} ({blo:.2f}-{bhi:.2f}) | {r['load_start']}; {r['load_end']} |")
+            print(wtable[-1], flush=True)
     big = [r for r in rows if r["n"] >= 100]
     verdict = {
         "ratio_target_0_8_met": all(r["ratio"] >= 0.8 for r in rows),
         "ratio_target_0_8_met_wall_clock": all(r["wall_ratio"] >= 0.8 for r in rows),
         "faster_than_real_time_at_100": bool(big and all(r["wall_runner_rtf"] > 1.0 for r in big)),
     }
+    if wrows:
+        verdict["workers_2_over_1_target_1_7_met"] = all(r["speedup_2"] >= 1.7 for r in wrows)
     print(json.dumps(verdict))
     if args.json is not None:
-        args.json.write_text(json.dumps({"rows": rows, **verdict}, indent=2))
+        args.json.write_text(json.dumps({"rows": rows, "workers": wrows, **verdict}, indent=2))
     if args.doc is not None:
         body = [f"The batch runner on N JSBSim aircraft beside bare JSBSim stepping of the same model files "
                 f"(the module docstring of benchmarks/bench_jsbsim.py says what each column runs): {duration:g} s "
                 f"simulated per run, {repeats} rounds, FDM 120 Hz, autopilot 40 Hz, guidance 10 Hz. RTF = "
                 "simulated time over this process's CPU time; the ratio is the median over the rounds of the "
-                "runner's RTF over the bare RTF of the same round (target >= 0.8).", "", *table, "",
-                f"Verdict: {json.dumps(verdict)}"]
+                "runner's RTF over the bare RTF of the same round (target >= 0.8).", "", *table, ""]
+        if wrows:
+            body += ["The runner with its JSBSim fleet in 1 and in 2 worker processes (`shoal run --workers`; "
+                     "guidance and logs in the parent, in lockstep), back to back in each round. RTF = simulated "
+                     "time over WALL-CLOCK time from the end of the first tick to the closed logs (the parent's "
+                     "CPU time would leave out the workers'); the ratio is the median over the rounds of the "
+                     "paired 2-worker RTF over the 1-worker RTF (target >= 1.7 on two idle cores).", "",
+                     *wtable, ""]
+        body.append(f"Verdict: {json.dumps(verdict)}")
         write_doc(args.doc, "Benchmark: fixed-wing batch runner against bare JSBSim", body, load0)
 
 

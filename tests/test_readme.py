@@ -63,6 +63,8 @@ HOW = {
         Run("", r"min_separation", ("runs/pair/trajectory.parquet", "runs/pair/panels.png")),
     "shoal run scenarios/fw_mother_ship.toml --out runs/fw_ms --plots":
         Run("--duration 5", r"min_separation", ("runs/fw_ms/trajectory.parquet", "runs/fw_ms/trajectories.png")),
+    "shoal run scenarios/fw_mother_ship.toml --out runs/fw_ms2 --workers 2":
+        Run("--duration 5", r"min_separation", ("runs/fw_ms2/trajectory.parquet",)),
     "shoal run scenarios/fw_mother_ship.toml --out runs/fw_mav --mavlink --tlog":
         Run("--duration 5", r"min_separation", ("runs/fw_mav/tlogs/aircraft_000.tlog",)),
     "shoal run scenarios/fw_counter_rotating.toml --out runs/sitl --mode sitl --hosts 2":
