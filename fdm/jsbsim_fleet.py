@@ -26,6 +26,11 @@ of FDM steps; :attr:`JsbsimFleet.sim_time_s` keeps the total.
 Parked aircraft (e.g. on a mother ship) have no JSBSim instance: they are
 reported where :meth:`JsbsimFleet.park` put them and are created, trimmed and
 started by :meth:`JsbsimFleet.launch`.
+
+Processes. :class:`fdm.fleet_workers.WorkerFleet` is this fleet with its JSBSim
+instances in worker processes (``shoal run --workers``): it overrides the few methods
+that touch them (see "internals" below) and keeps the rest, so both build the same
+state from the same property reads.
 """
 
 from __future__ import annotations
