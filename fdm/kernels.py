@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import math
 
-from numba import njit
+from guidance.jit import njit
 
 from fdm.geo import east_north
 from guidance.units import FT_TO_M  # frozen into the compiled kernels as a constant

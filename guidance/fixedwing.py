@@ -29,7 +29,7 @@ shoal.fast_tick inlines around numpy's arctangent.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from guidance.jit import njit
 
 from guidance.units import G0_M_S2
 

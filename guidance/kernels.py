@@ -23,7 +23,7 @@ import enum
 import math
 
 import numpy as np
-from numba import guvectorize, njit
+from guidance.jit import guvectorize, njit
 
 _EPS = 1e-12
 _F8 = "float64"
@@ -350,7 +350,7 @@ def pairs_all(pos, idx, radius2):
 def decide_all(pos, course, ground_speed, pos_c, vel_c, omega_last, ref, ci, cj, omega_known, members,
                half_skin2, radius2, sigma, k, kd, published, c, omega_max, r_c3bf_m, d, gamma, lg_guard):
     """One guidance tick of a fleet whose robots are all active, on an ellipse, every pair
-    overtaking, in still air (shoal.swarm.GuidanceCore.decide's usual case), in one call: the Verlet
+    overtaking, in still air (guidance.core.GuidanceCore.decide's usual case), in one call: the Verlet
     check, the GVF turn rates (:func:`gvf_omega_ellipse`, at the true states pos, course,
     ground_speed), the pairs within range (:func:`pairs_closer` of the candidates ci, cj built
     at positions ``ref``) and the swarm law (:func:`swarm_pairs`, at the states pos_c,

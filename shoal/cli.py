@@ -216,7 +216,7 @@ def build_parser() -> argparse.ArgumentParser:
     w.add_argument("--report-only", action="store_true",
                    help="run nothing; rewrite report.md and the plots from results.csv")
     w.add_argument("--scheduler", default=None, metavar="ADDR",
-                   help="run on Dask (pip install shoal[dask]): 'local' starts a LocalCluster here, "
+                   help="run on Dask (pip install -e '.[dask]' from the checkout): 'local' starts a LocalCluster here, "
                         "tcp://HOST:8786 uses a running cluster (default: local worker processes)")
     w.add_argument("--workers", type=int, default=None, metavar="N",
                    help="--scheduler local: worker processes (default: os.cpu_count())")

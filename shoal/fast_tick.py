@@ -23,7 +23,7 @@ exchange, relations, the outward guard) takes the general path.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from guidance.jit import njit
 
 from fdm.kernels import COURSE, GS, LAT, LON, PHI, UP, VT
 from guidance.fixedwing import clip_bank, tan_bank_cmd

@@ -58,7 +58,7 @@ class Assessment:
 
 
 #: what a roll-response measurement depends on besides its arguments (shoal.cache)
-ROLL_RESPONSE_FILES = ("fdm/*.py", "aircraft/models/**/*")
+ROLL_RESPONSE_FILES = ("fdm/*.py", "guidance/*.py", "aircraft/models/**/*")  # guidance: units, bank, wind
 ROLL_RESPONSE_DISTS = ("jsbsim", "numba", "numpy")
 
 

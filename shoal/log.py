@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
-from numba import njit
+from guidance.jit import njit
 
 from guidance.kernels import Flag, Term
 

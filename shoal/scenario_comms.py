@@ -80,8 +80,8 @@ STALE_KEYS = {
     "rate_change_max": Key("float", default=math.inf, lo=0.0, lo_open=True, unit="rad/s^2",
                            doc="finite: a neighbour's turn rate is within this x age of its last "
                                 "value (roll-limited airframes); replaces rate_trust_s"),
-    "margin": Key("bool", default=True, doc="widen the C3BF's working radius (r plus any fixed-wing margin) by the prediction's error bound"),
-    "margin_cap_r": Key("float", default=2.0, lo=0.0, doc="the widening is at most this many C3BF working radii (r plus any fixed-wing margin)"),
+    "margin": Key("bool", default=True, doc="widen the C3BF's working radius (r plus its margin: the fixed-wing roll response or the kinematic step) by the prediction's error bound"),
+    "margin_cap_r": Key("float", default=2.0, lo=0.0, doc="the widening is at most this many C3BF working radii (r plus its margin)"),
     "margin_rise": Key("float", default=0.5, lo=0.0, unit="s/s",
                        doc="the margin uses a persistent age that rises at most this fast "
                             "(a fixed delay gets its margin, independent loss almost none)"),

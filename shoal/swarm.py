@@ -72,7 +72,7 @@ class MotherShip:
     """A ship moving in a straight line that releases its robots one at a time.
 
     A robot leaves once the ship is more than ``clearance_r`` x r from every launched
-    robot (DESIGN: 2 r, the seed's caption says 2.5 r), in id order, at most one per tick.
+    robot (2 r by default, the seed's caption says 2.5 r), in id order, at most one per tick.
     """
 
     members: np.ndarray  # robot ids carried, in launch order

@@ -644,6 +644,10 @@ class Engine:
     (:class:`shoal.sweep_dask.DaskEngine`). :func:`run_sweep` writes results.csv from the rows an
     engine hands to ``record``, the same code whichever engine flew the run."""
 
+    #: whether :func:`run_sweep` flies a few ticks here first (:func:`warm_kernels`): the workers
+    #: share this machine's numba cache
+    warm_here = False
+
     def prepare(self, out: Path) -> None:
         """Get ready to fly runs whose directories go under ``out/runs/`` (called once, when
         there is something to run, before :meth:`describe`)."""
@@ -658,11 +662,26 @@ class Engine:
         raise NotImplementedError
 
 
+def warm_kernels(task: dict) -> None:
+    """Fly a few ticks of one run here, before the workers start, so that numba's cache
+    holds the kernels a run compiles on its first ticks: worker processes compiling the same
+    kernels into one empty cache at the same moment can load each other's half-written
+    entries and die with a segfault (seen here: a cold cache killed a two-process sweep in 1
+    of 2 tries; with this, 0 of 6). A run that fails here fails again in its worker, as a row."""
+    import tempfile
+
+    with tempfile.TemporaryDirectory(prefix="shoal-warm-") as tmp:
+        data = task["data"]
+        dt = float((data.get("scenario") or {}).get("dt_s", 0.05)) if isinstance(data, dict) else 0.05
+        run_one(dict(task, run_dir=str(Path(tmp) / "run"), duration_s=max(3 * dt, 1e-3), keep_logs=False))
+
+
 class LocalPool(Engine):
     """``jobs`` worker processes on this machine ('spawn'); a worker that dies makes its run an error row."""
 
     def __init__(self, jobs: int | None = None) -> None:
         self.jobs = max(1, int(jobs or os.cpu_count() or 1))
+        self.warm_here = self.jobs > 1
 
     def describe(self, n_tasks: int) -> str:
         return f"{min(self.jobs, n_tasks)} worker process(es)"
@@ -727,6 +746,8 @@ def run_sweep(sweep: Sweep, out_dir: str | Path, *, jobs: int | None = None, kee
     try:
         if tasks:
             engine.prepare(out)
+            if engine.warm_here:
+                warm_kernels(tasks[0][1])
             if progress:
                 progress(f"sweep {sweep.name}: {len(tasks)} runs on {engine.describe(len(tasks))}")
             engine.run(tasks, record)

@@ -41,7 +41,7 @@ from shoal.sweep import Engine, RecordFn, SweepError, Task, run_one
 
 #: a LocalCluster's retries of a run whose worker died (distributed.scheduler.allowed-failures)
 DEFAULT_RETRIES = 3
-_MARKER = ".shoal-shared-dir"
+_MARKER = ".shoal-shared-dir"  # + "-<this sweep's token>": two sweeps on one directory keep their own
 
 
 def _worker_versions() -> dict[str, str]:
@@ -65,15 +65,27 @@ def _sees_marker(path: str, token: str) -> bool:
         return False
 
 
-def fly(task: dict, shared_dir: str | None, token: str) -> dict:
-    """One run on a worker: ``{"row": run_one's row, "files": {name: bytes} or None}``."""
+def _error(task: dict, msg: str) -> dict:
+    return {"row": {"run_id": task["run_id"], "duration_s": task.get("duration_s"), "status": "error",
+                    "error": msg, "wall_time_s": 0.0}, "files": None}
+
+
+def fly(task: dict, shared_dir: str | None, token: str, versions: dict[str, str] | None = None) -> dict:
+    """One run on a worker: ``{"row": run_one's row, "files": {name: bytes} or None}``.
+    ``versions``: the client's (:func:`_worker_versions`); a worker that joined after the
+    start-up check and runs other versions makes the run an error row instead of flying it."""
+    if versions is not None:
+        mine = _worker_versions()
+        diff = {k: (mine.get(k), v) for k, v in versions.items() if mine.get(k) != v}
+        if diff:
+            return _error(task, f"worker {_worker_address()} runs other versions than the sweep's machine: "
+                          + ", ".join(f"{k} {w} (there {h})" for k, (w, h) in diff.items()))
     if shared_dir is not None:
-        if not _sees_marker(os.path.join(shared_dir, _MARKER), token):
+        if not _sees_marker(os.path.join(shared_dir, f"{_MARKER}-{token}"), token):
             msg = (f"worker {_worker_address()} cannot see the shared directory {shared_dir} "
-                   f"(no {_MARKER} written by this sweep there); mount it on the workers at the same "
+                   f"(no {_MARKER}-{token} written by this sweep there); mount it on the workers at the same "
                    f"path, or leave --shared-dir out to have the run directories sent back")
-            return {"row": {"run_id": task["run_id"], "duration_s": task.get("duration_s"), "status": "error",
-                            "error": msg, "wall_time_s": 0.0}, "files": None}
+            return _error(task, msg)
         task = dict(task, run_dir=os.path.join(shared_dir, "runs", task["run_id"]))
         return {"row": run_one(task), "files": None}
     tmp = tempfile.mkdtemp(prefix="shoal-run-")
@@ -93,7 +105,7 @@ class DaskEngine(Engine):
     to run starts nothing."""
 
     def __init__(self, scheduler: str, *, workers: int | None = None, shared_dir: str | Path | None = None,
-                 retries: int | None = DEFAULT_RETRIES, dashboard_address: str | None = ":8787") -> None:
+                 retries: int | None = DEFAULT_RETRIES, dashboard_address: str | None = "127.0.0.1:8787") -> None:
         if scheduler != "local" and "://" not in scheduler:
             raise SweepError(f"--scheduler: expected 'local' or a scheduler address such as tcp://HOST:8786, "
                              f"got {scheduler!r}")
@@ -105,6 +117,8 @@ class DaskEngine(Engine):
         self.client = None
         self.cluster = None
         self._token = secrets.token_hex(8)
+        self.warm_here = scheduler == "local"  # a LocalCluster's workers share this machine's numba cache
+        self._versions: dict[str, str] | None = None  # this machine's, set by the start-up check
         self._marker: Path | None = None
         self._out = Path(".")
 
@@ -135,14 +149,15 @@ class DaskEngine(Engine):
             from distributed import Client, LocalCluster
         except ImportError as exc:
             raise SweepError(f"--scheduler needs Dask's distributed package ({exc}): "
-                             f"pip install 'shoal[dask]'") from None
+                             f"pip install -e '.[dask]' from shoal's checkout") from None
 
         if self.scheduler == "local":
             if self.shared_dir is None:
                 self.shared_dir = str(out.resolve())  # the workers are on this machine
             with dask.config.set({"distributed.scheduler.allowed-failures": self.retries}):
                 self.cluster = LocalCluster(n_workers=self.workers or os.cpu_count() or 1, threads_per_worker=1,
-                                            processes=True, dashboard_address=self.dashboard_address)
+                                            processes=True, dashboard_address=self.dashboard_address,
+                                            memory_limit=0)  # no nanny memory kill: resources.check sizes runs
             self.client = Client(self.cluster)
         else:
             try:
@@ -164,7 +179,7 @@ class DaskEngine(Engine):
             except TimeoutError:
                 raise SweepError(f"--scheduler {self.scheduler}: no worker joined the cluster within 60 s "
                                  f"(start some: dask worker {self.client.scheduler.address} --nthreads 1)") from None
-        here = _worker_versions()
+        here = self._versions = _worker_versions()
         try:
             theirs = self.client.run(_worker_versions)
         except (ImportError, AttributeError) as exc:  # shoal missing (or another shoal) on a worker
@@ -177,7 +192,7 @@ class DaskEngine(Engine):
                     f"{k} {w} (here {h})" for k, (w, h) in diff.items()) + "; a run's figures depend on them, "
                     "install the same ones on every worker")
         if self.shared_dir is not None:
-            marker = Path(self.shared_dir) / _MARKER
+            marker = Path(self.shared_dir) / f"{_MARKER}-{self._token}"
             try:
                 marker.parent.mkdir(parents=True, exist_ok=True)
                 marker.write_text(self._token)
@@ -230,7 +245,7 @@ class DaskEngine(Engine):
         client = self.client
         futs = {}
         for run, task in tasks:
-            fut = client.submit(fly, task, self.shared_dir, self._token, key=f"shoal-{run.run_id}-{self._token}",
+            fut = client.submit(fly, task, self.shared_dir, self._token, self._versions, key=f"shoal-{run.run_id}-{self._token}",
                                 pure=False)
             futs[fut] = run
         try:
@@ -269,6 +284,12 @@ def _worker_address() -> str:
 
 
 def _write_run_dir(run_dir: Path, files: dict[str, bytes]) -> None:
+    """A run's files as a worker sent them; a name that would leave ``run_dir`` (absolute,
+    or with a '..' part) is refused: a worker is not trusted with this machine's paths."""
+    for name in files:
+        parts = Path(name).parts
+        if not parts or Path(name).is_absolute() or ".." in parts:
+            raise OSError(f"a worker sent a file name outside its run directory: {name!r}")
     if run_dir.is_dir():
         shutil.rmtree(run_dir)
     elif run_dir.exists():

@@ -171,7 +171,7 @@ def test_a_run_that_raises_is_an_error_row_on_a_local_cluster(tmp_path, capsys):
         else:
             assert row["status"] == "ok"
             assert (out / "runs" / run.run_id / "trajectory.parquet").exists()  # --keep-logs
-    assert not (out / ".shoal-shared-dir").exists()  # the visibility marker is cleaned up
+    assert not list(out.glob(".shoal-shared-dir*"))  # the visibility marker is cleaned up
 
 
 def test_a_worker_that_cannot_see_the_shared_dir_records_an_error_row(tmp_path):
@@ -181,6 +181,29 @@ def test_a_worker_that_cannot_see_the_shared_dir_records_an_error_row(tmp_path):
     assert res["files"] is None and res["row"]["status"] == "error"
     assert "cannot see the shared directory" in res["row"]["error"] and "--shared-dir" in res["row"]["error"]
     assert not (tmp_path / "elsewhere").exists()
+
+
+def test_a_worker_that_joined_late_with_other_versions_flies_nothing(tmp_path):
+    # the start-up check saw only the workers present then; each task carries the client's versions
+    from shoal.sweep_dask import _worker_versions
+
+    theirs = dict(_worker_versions(), numpy="0.0.1")
+    res = fly({"run_id": "p000-x", "data": {}, "label": "x", "duration_s": 2.0, "run_dir": str(tmp_path / "r")},
+              None, "token", theirs)
+    assert res["files"] is None and res["row"]["status"] == "error"
+    assert "other versions" in res["row"]["error"] and "numpy" in res["row"]["error"], res["row"]["error"]
+    assert not (tmp_path / "r").exists()
+
+
+def test_file_names_a_worker_sends_back_stay_inside_the_run_directory(tmp_path):
+    from shoal.sweep_dask import _write_run_dir
+
+    for bad in ("../escaped.txt", "/tmp/abs.txt", "a/../../b.txt"):
+        with pytest.raises(OSError, match="outside its run directory"):
+            _write_run_dir(tmp_path / "runs" / "r1", {"summary.json": b"{}", bad: b"x"})
+    assert not (tmp_path / "escaped.txt").exists() and not (tmp_path / "runs" / "r1").exists()
+    _write_run_dir(tmp_path / "runs" / "r1", {"summary.json": b"{}", "sub/log.parquet": b"y"})
+    assert (tmp_path / "runs" / "r1" / "sub" / "log.parquet").read_bytes() == b"y"
 
 
 def test_cluster_flags_are_checked(tmp_path, capsys):
