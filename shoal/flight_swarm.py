@@ -554,16 +554,13 @@ def analyse(sc, out: Path, *, n: int, wall_s: float, cpu: dict, opts: SwarmOptio
         if d is not None and ts:
             t = _time_of(d)
             m = t >= min(ts)
-            p = np.stack((d["x_m"][m], d["y_m"][m]), -1)
-            on = np.flatnonzero(np.abs(path.phi(p)) / np.maximum(np.hypot(*path.grad(p).T), 1e-9) < JOIN_TOL_M)
-            join_s = float(t[m][on[0]] - min(ts)) if on.size else None
+            first = _first_on_path(path, t[m], d["x_m"][m], d["y_m"][m])
+            join_s = float(first - min(ts)) if first is not None else None
             # on the path? the telemetry over the last JOIN_WINDOW_S of its flight under shoal
             t = _time_of(d)
             m = (t >= max(ts) - JOIN_WINDOW_S) & (t <= max(ts))
             if m.any():
-                p = np.stack((d["x_m"][m], d["y_m"][m]), -1)
-                lvl = np.abs(path.phi(p)) / np.maximum(np.hypot(*path.grad(p).T), 1e-9)
-                joined = float(np.median(lvl))
+                joined = float(np.median(_path_distances(path, d["x_m"][m], d["y_m"][m])))
         flown = j.get("flown_s") or 0.0
         per.append({"aircraft": i, "exit_code": j.get("exit_code"), "reason": j.get("reason", "no fly_K.json (killed?)"),
                     "flown_s": flown, "decisions": j.get("decisions"), "turn_gain_final": j.get("turn_gain_final"),
@@ -689,9 +686,8 @@ def overtakes(tel: dict, sc, fly_rows: dict[int, list[dict]]) -> dict:
         if m.sum() < 10:
             continue
         tracks[a] = (t[m], d["x_m"][m], d["y_m"][m])
-        xy = np.stack((d["x_m"][m], d["y_m"][m]), -1)
-        on = np.flatnonzero(np.abs(path.phi(xy)) / np.maximum(np.hypot(*path.grad(xy).T), 1e-9) < JOIN_TOL_M)
-        joined_at[a] = float(t[m][on[0]]) if on.size else np.inf
+        first = _first_on_path(path, t[m], d["x_m"][m], d["y_m"][m])
+        joined_at[a] = np.inf if first is None else first
     events, while_joining = [], 0
     keys = sorted(tracks)
     for ii in range(len(keys)):
@@ -732,6 +728,18 @@ def overtakes(tel: dict, sc, fly_rows: dict[int, list[dict]]) -> dict:
                                "overtaken_path_m": lu, "outside": bool(lo_ > lu)})
     return {"count": len(events), "outside": sum(e["outside"] for e in events), "events": events,
             "while_joining": while_joining}
+
+
+def _path_distances(path, x, y) -> np.ndarray:
+    """Unsigned distance from the path to first order, |phi| / |grad phi|, at each (x, y)."""
+    p = np.stack((x, y), -1)
+    return np.abs(path.phi(p)) / np.maximum(np.hypot(*path.grad(p).T), 1e-9)
+
+
+def _first_on_path(path, t, x, y) -> float | None:
+    """The first time t (s) the track is within JOIN_TOL_M of the path (joined), or None."""
+    on = np.flatnonzero(_path_distances(path, x, y) < JOIN_TOL_M)
+    return float(t[on[0]]) if on.size else None
 
 
 def _path_distance(path, p) -> float:

@@ -670,10 +670,14 @@ def warm_kernels(task: dict) -> None:
     of 2 tries; with this, 0 of 6). A run that fails here fails again in its worker, as a row."""
     import tempfile
 
+    from shoal import scenario
+
+    try:
+        dt_s = scenario.parse(task["data"], task["label"]).dt_s
+    except Exception:  # noqa: BLE001 -- the run fails again in its worker, as a row
+        return
     with tempfile.TemporaryDirectory(prefix="shoal-warm-") as tmp:
-        data = task["data"]
-        dt = float((data.get("scenario") or {}).get("dt_s", 0.05)) if isinstance(data, dict) else 0.05
-        run_one(dict(task, run_dir=str(Path(tmp) / "run"), duration_s=max(3 * dt, 1e-3), keep_logs=False))
+        run_one(dict(task, run_dir=str(Path(tmp) / "run"), duration_s=3 * dt_s, keep_logs=False))
 
 
 class LocalPool(Engine):
