@@ -158,9 +158,14 @@ def _worker_main(fd: int) -> None:
                     continue
                 op, args = pickle.loads(msg[1:])
                 if op == "quit":
-                    fleet.close()
+                    # straight out: freeing the JSBSim instances one by one and tearing down the
+                    # interpreter (numba, numpy) took 0.4 s of a 100-aircraft run's wall clock,
+                    # which the parent waits for; the kernel frees it all at once, and a
+                    # worker has no file of its own to flush
                     conn.send_bytes(_OK)
-                    return
+                    sys.stdout.flush()
+                    sys.stderr.flush()
+                    os._exit(0)
                 _call(fleet, op, args)
                 _write_reads(fleet, raw)
                 conn.send_bytes(_OK)
