@@ -51,6 +51,8 @@ shared machine the second core may not be idle. Beside it, in the same rounds, t
 ceiling any split can reach on the machine at that moment: bare JSBSim stepping of the
 same aircraft in one process, and split over two independent processes (aircraft i in
 process i % 2, no exchange at all, started together once trimmed; RTF over the slower).
+Per core, the runner on two workers, fast tick on and off (its general path), over that
+split: how much of bare JSBSim on the same two cores the runner keeps (target >= 0.9).
 
 Run on demand (not a test): ``.venv/bin/python benchmarks/bench_jsbsim.py [--quick]
 [--sizes 10 50 100] [--duration 60] [--repeats 5] [--workers-sizes 100] [--workers-only]
@@ -255,11 +257,13 @@ def measure_workers(n: int, duration_s: float, repeats: int, counts=(1, 2)) -> d
     back to back in each round; wall-clock RTFs of the stepping loop."""
     sc = bench_scenario(n, duration_s)
     load_start = load()
-    rounds, bare_1, bare_2 = [], [], []
+    rounds, bare_1, bare_2, general = [], [], [], []
+    top = max(counts)
     for _ in range(repeats):
         rounds.append({w: runner_rtf(sc, workers=w) for w in counts})
         bare_1.append(bare_rtf(sc)["wall"])
-        bare_2.append(bare_split_rtf(n, duration_s, 2))
+        bare_2.append(bare_split_rtf(n, duration_s, top))
+        general.append(runner_rtf(sc, fast_tick=False, workers=top)["wall_stepping"])
     base = counts[0]
     out = {"n": n, "duration_s": duration_s, "clock": "wall clock", "workers": list(counts),
            "load_start": load_start, "load_end": load()}
@@ -273,6 +277,16 @@ def measure_workers(n: int, duration_s: float, repeats: int, counts=(1, 2)) -> d
     out["bare_wall_rtf_1"], out["bare_wall_rtf_2"] = max(bare_1), max(bare_2)
     out["bare_split_speedup"] = float(np.median(bare_paired))
     out["bare_split_speedup_range"] = [bare_paired[0], bare_paired[-1]]
+    # per core: the runner on `top` workers against bare JSBSim split over as many
+    # independent processes in the same round (the same cores, no guidance, no log)
+    per_core = sorted(r[top]["wall_stepping"] / b for r, b in zip(rounds, bare_2))
+    per_core_general = sorted(g / b for g, b in zip(general, bare_2))
+    out["per_core"] = float(np.median(per_core))
+    out["per_core_range"] = [per_core[0], per_core[-1]]
+    out["general_wall_rtf"] = max(general)
+    out["per_core_general"] = float(np.median(per_core_general))
+    out["per_core_general_range"] = [per_core_general[0], per_core_general[-1]]
+    out["all_general_wall"] = general
     out["all"] = [{str(w): {k: r[w][k] for k in ("wall_stepping", "cpu", "min_separation_m")} for w in counts}
                   for r in rounds]
     out["all_bare_wall_1"], out["all_bare_wall_split_2"] = bare_1, bare_2
@@ -330,8 +344,9 @@ def main() -> None:
             print(table[-1], flush=True)
     wtable = ["| aircraft | 1 worker: wall RTF | 2 workers: wall RTF | 2 workers / 1 worker: median of paired runs "
               "(their range) | bare JSBSim, 1 process / split over 2 independent processes: wall RTF, ratio "
-              "(the machine's ceiling) | load average at the start; at the end |",
-              "| --- | --- | --- | --- | --- | --- |"]
+              "(the machine's ceiling) | 2 workers / bare split over 2: runner; general path (fast tick off), "
+              "its wall RTF | load average at the start; at the end |",
+              "| --- | --- | --- | --- | --- | --- | --- |"]
     wrows = []
     if args.workers_sizes:
         print("# workers: the runner with its JSBSim fleet in 1 and in 2 worker processes (guidance and logs in "
@@ -345,7 +360,11 @@ def main() -> None:
             blo, bhi = r["bare_split_speedup_range"]
             wtable.append(f"| {n} | {r['wall_rtf_1']:.2f} | {r['wall_rtf_2']:.2f} | **{r['speedup_2']:.2f}** "
                           f"({lo:.2f}-{hi:.2f}) | {r['bare_wall_rtf_1']:.2f} / {r['bare_wall_rtf_2']:.2f}, "
-                          f"{r['bare_split_speedup']:.2f} ({blo:.2f}-{bhi:.2f}) | {r['load_start']}; {r['load_end']} |")
+                          f"{r['bare_split_speedup']:.2f} ({blo:.2f}-{bhi:.2f}) | "
+                          f"**{r['per_core']:.2f}** ({r['per_core_range'][0]:.2f}-{r['per_core_range'][1]:.2f}); "
+                          f"**{r['per_core_general']:.2f}** ({r['per_core_general_range'][0]:.2f}-"
+                          f"{r['per_core_general_range'][1]:.2f}), {r['general_wall_rtf']:.2f} | "
+                          f"{r['load_start']}; {r['load_end']} |")
             print(wtable[-1], flush=True)
     big = [r for r in rows if r["n"] >= 100]
     verdict = {
@@ -355,6 +374,9 @@ def main() -> None:
     }
     if wrows:
         verdict["workers_2_over_1_target_1_7_met"] = all(r["speedup_2"] >= 1.7 for r in wrows)
+        verdict["workers_general_path_per_core_target_0_9_met"] = all(r["per_core_general"] >= 0.9 for r in wrows)
+    if rows:
+        verdict["general_path_target_0_9_met"] = all(r["ratio_general_path"] >= 0.9 for r in rows)
     print(json.dumps(verdict))
     if args.json is not None:
         args.json.write_text(json.dumps({"rows": rows, "workers": wrows, **verdict}, indent=2))
@@ -369,7 +391,9 @@ def main() -> None:
                      "guidance and logs in the parent, in lockstep), back to back in each round. RTF = simulated "
                      "time over WALL-CLOCK time from the end of the first tick to the closed logs (the parent's "
                      "CPU time would leave out the workers'); the ratio is the median over the rounds of the "
-                     "paired 2-worker RTF over the 1-worker RTF (target >= 1.7 on two idle cores).", "",
+                     "paired 2-worker RTF over the 1-worker RTF (target >= 1.7 on two idle cores). Per core: "
+                     "the 2-worker runner's RTF, and the same on its general path (fast tick off), over bare "
+                     "JSBSim split over two independent processes in the same round (target >= 0.9).", "",
                      *wtable, ""]
         body.append(f"Verdict: {json.dumps(verdict)}")
         write_doc(args.doc, "Benchmark: fixed-wing batch runner against bare JSBSim", body, load0)
