@@ -203,6 +203,7 @@ def run(sc: Scenario, out_dir: str | Path | None, *, progress: ProgressFn | None
         "agent_steps_per_s": spec.n * n_ticks / wall if wall > 0 else float("inf"),
         "neighbour_list_builds": core.neighbours.builds,
         "fast_ticks": fast.ticks if fast is not None else 0,
+        "workers": workers,  # JSBSim worker processes (1: this one); the logs are the same whatever
     }
     if fdm_wall is not None:
         summary["fdm_step_wall_s"] = fdm_wall

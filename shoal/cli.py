@@ -80,14 +80,21 @@ class Progress:
 
 def main_run(sc: Scenario, out_dir: Path, *, plots: bool = False, quiet: bool = False,
              mavlink=None, hosts: int = 2, realtime: bool = False, keys: Path | None = None,
-             insecure: bool = False, stop=None, tick_timeout_s: float = 60.0, workers: int = 1) -> dict:
+             insecure: bool = False, stop=None, tick_timeout_s: float = 60.0,
+             workers: int | str = 1) -> dict:
     """Run a loaded scenario, write its outputs, return the summary.
 
     ``mavlink``: :class:`shoal.mavlink_loop.MavlinkOptions` for MAVLink in the loop.
-    ``workers``: JSBSim worker processes of a batch run (``shoal run --workers``).
+    ``workers``: JSBSim worker processes of a batch run (``shoal run --workers``), or
+    ``"auto"`` (``shoal.fleets.auto_workers``: one per core where they pay, else one).
     ``stop``: a :class:`shoal.interrupt.StopOnSignal` (SIGINT / SIGTERM end the run at a
     tick, logs whole, summary ``interrupted``)."""
     from shoal import batch
+
+    if workers == "auto":
+        from shoal.fleets import auto_workers
+
+        workers = 1 if sc.mode is Mode.SITL else auto_workers(sc, mavlink is not None)
 
     progress = None if quiet else Progress()
     try:
@@ -124,15 +131,10 @@ def _brief(s: dict) -> str:
     return "\n".join(lines)
 
 
-def _workers(text: str) -> int:
-    """``--workers``: a whole number >= 1, or ``auto`` (one per core this process may use)."""
+def _workers(text: str) -> int | str:
+    """``--workers``: a whole number >= 1, or ``auto`` (kept as "auto": main_run decides)."""
     if text == "auto":
-        import os
-
-        try:
-            return len(os.sched_getaffinity(0))
-        except AttributeError:  # not Linux
-            return os.cpu_count() or 1
+        return "auto"  # resolved per run by main_run (shoal.fleets.auto_workers)
     try:
         n = int(text)
     except ValueError:
@@ -184,11 +186,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="UTC time of the run's start in the .tlogs and the vehicles' SYSTEM_TIME, e.g. "
                         "2026-05-01T12:00:00Z (no offset = UTC; default: the wall clock at the start)")
     r.add_argument("--quiet", action="store_true", help="no progress line")
-    r.add_argument("--workers", type=_workers, default=1, metavar="N|auto",
+    r.add_argument("--workers", type=_workers, default="auto", metavar="N|auto",
                    help="fly the JSBSim aircraft in N worker processes, the guidance in this one in "
-                        "lockstep (auto: one per core); the logs are bit-identical whatever N. "
-                        "Default 1: one process. Batch runs of backend 'jsbsim' only: --mavlink and "
-                        "--mode sitl stay single-process and refuse it")
+                        "lockstep; the logs are bit-identical whatever N. Default auto: one per core for a "
+                        "JSBSim batch run of at least 3000 aircraft-seconds (aircraft x simulated s), one "
+                        "process for shorter runs, other backends, --mavlink and --mode sitl (which refuse "
+                        "an N > 1)")
     r.add_argument("--hosts", type=int, default=2,
                    help="--mode sitl: number of host processes the aircraft are spread over")
     r.add_argument("--realtime", action="store_true",

@@ -142,6 +142,35 @@ class JsbsimAdapter:
         self.fleet.close()
 
 
+#: ``--workers auto`` flies one process below this many aircraft-seconds (aircraft times
+#: simulated seconds): a worker's start-up (a fresh interpreter importing numpy, numba
+#: and JSBSim) costs about 0.6 s of wall clock, which the split of JSBSim's stepping pays
+#: back from roughly 1,500 aircraft-seconds on this project's 2-core test machine (10 to
+#: 20 aircraft for 60 s: 1.2-2.3 s on two workers against 0.8-1.6 s on one; 50 aircraft
+#: for 360 s: 17-19 s against 24-26 s, measured 2026-12-17 under a load average of 1.7);
+#: twice that, so that auto never costs time where it cannot gain much
+AUTO_WORKERS_MIN_AIRCRAFT_S = 3000.0
+
+
+def auto_workers(sc: Scenario, mavlink: bool, cores: int | None = None) -> int:
+    """What ``--workers auto`` (the CLI's default) picks for this run: one worker per core
+    (``cores``, default the cores this process may run on), at most one per aircraft, for
+    a JSBSim batch run without MAVLink in the loop of at least
+    :data:`AUTO_WORKERS_MIN_AIRCRAFT_S`; one process otherwise (the unicycle backend,
+    MAVLink in the loop and SITL run in one; a short run would spend longer starting
+    workers than they save). The logs are the same whatever it picks."""
+    if sc.backend is not Backend.JSBSIM or mavlink:
+        return 1
+    n = sc.n
+    if n * sc.duration_s < AUTO_WORKERS_MIN_AIRCRAFT_S:
+        return 1
+    if cores is None:
+        from fdm.fleet_workers import default_workers
+
+        cores = default_workers()
+    return max(1, min(int(cores), n))
+
+
 def make_fleet(sc: Scenario, spec: SwarmSpec, pos0: np.ndarray, course0_rad: np.ndarray,
                parked: np.ndarray | None = None, workers: int = 1):
     """An adapter around the scenario's backend, with robots at pos0 (N, 2), flying courses course0_rad (N,).

@@ -5,6 +5,7 @@ ship's parking and launches, the vertical layers' altitude offsets), a dead work
 the run with an error naming it and its aircraft, and no worker outliving its parent
 (SIGKILL, SIGTERM, an exception, Ctrl-C through the CLI)."""
 
+import json
 import os
 import signal
 import subprocess
@@ -255,3 +256,34 @@ def test_the_unicycle_backend_refuses_workers(tmp_path):
     assert sc.backend is scenario.Backend.UNICYCLE
     with pytest.raises(ShoalError, match="backend 'unicycle' runs in one process"):
         batch.run(sc, None, workers=2)
+
+
+def test_auto_workers_picks_one_per_core_only_where_workers_pay():
+    from shoal.fleets import AUTO_WORKERS_MIN_AIRCRAFT_S, auto_workers
+
+    fw = scenario.load(ROOT / "scenarios" / "fw_mother_ship.toml")  # 50 aircraft, 360 s: 18,000 aircraft-s
+    assert fw.n * fw.duration_s >= AUTO_WORKERS_MIN_AIRCRAFT_S
+    assert auto_workers(fw, mavlink=False, cores=2) == 2
+    assert auto_workers(fw, mavlink=False, cores=16) == 16
+    assert auto_workers(fw, mavlink=False, cores=64) == fw.n  # never more workers than aircraft
+    assert auto_workers(fw, mavlink=True, cores=2) == 1  # MAVLink in the loop: one process
+    short = fw.with_duration(AUTO_WORKERS_MIN_AIRCRAFT_S / fw.n * 0.99)
+    assert auto_workers(short, mavlink=False, cores=2) == 1  # starting workers would cost more than they save
+    assert auto_workers(short.with_duration(AUTO_WORKERS_MIN_AIRCRAFT_S / fw.n), mavlink=False, cores=2) == 2
+    kin = scenario.load(ROOT / "scenarios" / "mother_ship.toml")
+    assert auto_workers(kin.with_duration(1e6), mavlink=False, cores=2) == 1  # unicycles: one process
+
+
+def test_the_cli_default_is_auto_and_the_summary_says_what_it_picked(tmp_path):
+    f = tmp_path / "two.toml"
+    f.write_text(fw_scenario(name="two", duration_s=1.0, speeds=[18.0, 22.0], positions=[[300.0, 0.0], [0.0, 300.0]],
+                             headings_rad=[1.57, 3.14], guidance="ke = 1.0"))
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])}
+    for args, want in (([], 1), (["--workers", "2"], 2)):  # 2 aircraft-seconds: auto flies one process
+        out = tmp_path / f"out{len(args)}"
+        r = subprocess.run([sys.executable, "-m", "shoal.cli", "run", str(f), "--out", str(out), "--quiet", *args],
+                           capture_output=True, text=True, cwd=ROOT, env=env)
+        assert r.returncode == 0, r.stderr
+        assert json.loads((out / "summary.json").read_text())["workers"] == want
+    a, b = (pq.read_table(tmp_path / f"out{k}" / "trajectory.parquet") for k in (0, 2))
+    assert a.equals(b)
