@@ -336,7 +336,7 @@ def main_router(args: argparse.Namespace) -> int:
             raise ShoalError(f"--report must be positive, got {args.report}")
         return router(args.keys, args.listen, args.prefix, ids, report_s=args.report, duration_s=args.duration)
     except ShoalError as exc:
-        print(f"shoal router: error: {exc}", file=sys.stderr)
+        print(f"shoal: error: {exc}", file=sys.stderr)
         return 2
 
 
@@ -353,7 +353,7 @@ def main_keys(args: argparse.Namespace) -> int:
             ids = parse_ids(args.ids)
         return keys(args.dir, ids, hosts=tuple(args.host), force=args.force)
     except ShoalError as exc:
-        print(f"shoal keys: error: {exc}", file=sys.stderr)
+        print(f"shoal: error: {exc}", file=sys.stderr)
         return 2
 
 
@@ -386,7 +386,7 @@ def main_fly(args: argparse.Namespace) -> int:
                         keys=keys, signing_key_file=args.signing_key, insecure=args.insecure)
         return fly(args.scenario, cfg)
     except (ShoalError, ValueError) as exc:
-        print(f"shoal fly: error: {exc}", file=sys.stderr)
+        print(f"shoal: error: {exc}", file=sys.stderr)
         return 2
 
 
