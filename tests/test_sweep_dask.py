@@ -224,3 +224,46 @@ def test_the_default_sweep_does_not_import_dask():
             "print(sorted(m for m in sys.modules if m.split('.')[0] in ('dask', 'distributed')))")
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]", out.stdout
+
+
+@pytest.mark.skipif(not Path("/proc").is_dir(), reason="needs /proc to find the Dask worker processes")
+@pytest.mark.parametrize("sig, status", [("SIGINT", 130), ("SIGTERM", 143)])
+def test_a_stopped_dask_sweep_leaves_no_worker_running(tmp_path, sig, status):
+    import subprocess
+    import sys
+
+    from tests.test_sweep import _alive, _children
+
+    # 600 s runs (some 30 CPU-s each): both workers are flying when the signal comes
+    f = _write(tmp_path, 'seeds = 4\nseed_key = "speeds.shuffle_seed"\nduration_s = 600.0\n')
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-m", "shoal.cli", "sweep", str(f), "--out", str(out),
+                             "--scheduler", "local", "--workers", "2"], cwd=ROOT, stderr=subprocess.PIPE, text=True,
+                            # a job started in the background inherits SIGINT ignored (POSIX shells): undone
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    try:
+        kids: set[int] = set()
+        deadline = time.monotonic() + 90
+        while time.monotonic() < deadline and proc.poll() is None:  # the cluster's processes are up and flying
+            time.sleep(0.5)
+            kids = _children(proc.pid)
+            if len(kids) >= 2 and (out / "results.csv").exists():
+                break
+        assert proc.poll() is None and len(kids) >= 2, "the sweep never started its cluster"
+        time.sleep(3.0)
+        kids = _children(proc.pid)
+        sent = time.monotonic()
+        proc.send_signal(getattr(signal, sig))
+        _, err = proc.communicate(timeout=90)
+        assert proc.returncode == status, err
+        assert "resumes" in err, err
+        assert time.monotonic() - sent < 60.0, "the sweep waited for its runs instead of stopping them"
+        assert (out / "results.csv").read_text().startswith("run_id,")  # the header is whole
+        deadline = time.monotonic() + 20
+        while any(_alive(k) for k in kids) and time.monotonic() < deadline:
+            time.sleep(0.2)
+        assert not [k for k in kids if _alive(k)], f"Dask processes outlived the sweep after {sig}"
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
