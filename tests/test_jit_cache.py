@@ -44,3 +44,31 @@ def test_a_process_uses_the_cache_directory_of_its_code(tmp_path):
     env["NUMBA_CACHE_DIR"] = str(tmp_path / "mine")  # the user's own choice is left alone
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=env, capture_output=True, text=True, check=True)
     assert out.stdout.split() == [str(tmp_path / "mine")] * 2
+
+
+def test_a_ufunc_is_built_under_the_cache_directory_lock(tmp_path):
+    """While another process holds the cache directory's build lock, a process that builds a
+    generalized ufunc waits (numba writes a ufunc's two cache files one after the other: two
+    builders at once can leave a mismatched pair, after which every call segfaults), and it
+    finishes once the lock is let go."""
+    import fcntl
+    import time
+
+    cache = tmp_path / "cache"
+    cache.mkdir()
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(cache), PYTHONPATH=str(ROOT))
+    code = ("import numpy as np, guidance.kernels as k; print('building', flush=True); "
+            "k.gvf_field; print('built', flush=True)")
+    with open(cache / jit.LOCK_NAME, "a") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        p = subprocess.Popen([sys.executable, "-c", code], env=env, stdout=subprocess.PIPE, text=True)
+        try:
+            assert p.stdout.readline().strip() == "building"
+            time.sleep(3.0)
+            assert p.poll() is None, "the ufunc was built while the lock was held"
+            assert not list(cache.rglob("*.nbc")), "cache files were written while the lock was held"
+        finally:
+            fcntl.flock(lock, fcntl.LOCK_UN)
+    out, _ = p.communicate(timeout=300)
+    assert p.returncode == 0 and out.strip() == "built"
+    assert list(cache.rglob("guf-*.nbc")), "the ufunc's cache files were not written"
