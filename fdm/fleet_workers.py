@@ -226,6 +226,8 @@ class WorkerFleet(JsbsimFleet):
         self._shm_path: list = []  # the shared file until every worker has mapped it
         self._finalizer = None
         self._commanded = False
+        self._in_flight: int | None = None  # FDM steps begun by begin_step, not yet collected
+        self._psi_seen = None  # the yaws of the last collected step (the shared block is rewritten by the next)
         try:
             super().__init__(*args, **kwargs)
         except BaseException:
@@ -253,6 +255,8 @@ class WorkerFleet(JsbsimFleet):
                              "(use a JsbsimFleet, one process, to reach them)")
 
     def command(self, values) -> None:
+        if self._in_flight is not None:
+            raise RuntimeError("WorkerFleet.command: a step begun by begin_step must be finished by step() first")
         v = np.array(values, dtype=float).reshape(-1)
         if v.shape[0] != self._n:
             raise ValueError(f"expected {self._n} bank commands, got {v.shape[0]}")
@@ -331,7 +335,19 @@ class WorkerFleet(JsbsimFleet):
         if self._shm is None:
             self._spawn()
 
-    def _advance(self, n_sub: int) -> None:
+    def begin_step(self, dt_s: float) -> None:
+        """Wake the workers for the next :meth:`step` now: they fly it while the caller
+        logs the tick it has just decided; :meth:`step` collects it. Until then the shared
+        block is being rewritten, so the state and headings read are the ones kept from the
+        last step, and any other call is refused."""
+        if self._in_flight is not None:
+            raise RuntimeError("WorkerFleet.begin_step: a step is already in flight")
+        n_sub = self._steps_for(dt_s)
+        self._psi_keep()
+        self._send_step(n_sub)
+        self._in_flight = n_sub
+
+    def _send_step(self, n_sub: int) -> None:
         msg = _STEP + struct.pack(_STEP_FMT, n_sub, 1 if self._commanded else 0)
         for w, c in enumerate(self._conns):
             try:
@@ -339,7 +355,16 @@ class WorkerFleet(JsbsimFleet):
             except OSError:
                 self._died(w)
         self._commanded = False
+
+    def _advance(self, n_sub: int) -> None:
+        begun, self._in_flight = self._in_flight, None
+        if begun is None:
+            self._send_step(n_sub)
+        elif begun != n_sub:  # a step of another length was begun: it is flown, then this one
+            self._collect(range(self._n_workers))
+            raise RuntimeError(f"WorkerFleet.step: {n_sub} FDM steps asked, {begun} begun by begin_step")
         self._collect(range(self._n_workers))
+        self._psi_seen = None
 
     def _launch(self, todo: list[int]) -> None:
         ids = np.asarray(todo, dtype=np.int64)
@@ -366,11 +391,18 @@ class WorkerFleet(JsbsimFleet):
         return self._raw[self._flying_idx, :RAW_COLS - 1].ravel()
 
     def _psi(self) -> np.ndarray:
+        if self._psi_seen is not None:  # a step is in flight: the yaws as they were
+            return self._psi_seen
         return self._raw[self._flying_idx, RAW_COLS - 1]
+
+    def _psi_keep(self) -> None:
+        self._psi_seen = self._raw[self._flying_idx, RAW_COLS - 1].copy()
 
     # ------------------------------------------------------------ messaging
     def _ask(self, calls: dict) -> None:
         """Send each worker w its call ``calls[w]`` = (op, args), then wait for every answer."""
+        if self._in_flight is not None:
+            raise RuntimeError("WorkerFleet: a step begun by begin_step must be finished by step() first")
         for w, call in calls.items():
             try:
                 self._conns[w].send_bytes(_CALL + pickle.dumps(call))

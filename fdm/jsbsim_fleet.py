@@ -388,10 +388,21 @@ class JsbsimFleet:
         self._airspeed_sp[i] = float(airspeed_m_s)
         self.launch([i])
 
-    def step(self, dt_s: float) -> None:
+    def begin_step(self, dt_s: float) -> None:
+        """Let the next :meth:`step` of ``dt_s`` start now, where the fleet can overlap it
+        with the caller's work (its worker processes, :mod:`fdm.fleet_workers`); here, in
+        one process, nothing happens before :meth:`step`. Between the two the caller may
+        read :meth:`state` and :meth:`heading_rad` as they were, and call nothing else."""
+        self._steps_for(dt_s)
+
+    def _steps_for(self, dt_s: float) -> int:
         n_sub = int(round(dt_s * self.fdm_rate_hz))
         if n_sub < 1:
             raise ValueError(f"dt_s={dt_s} is shorter than one FDM step ({self.fdm_dt_s} s)")
+        return n_sub
+
+    def step(self, dt_s: float) -> None:
+        n_sub = self._steps_for(dt_s)
         prev_course = self._block[COURSE]
         t0 = time.perf_counter()
         self._advance(n_sub)

@@ -10,6 +10,8 @@ Tick order (t = k dt):
 
 from __future__ import annotations
 
+import functools
+
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -125,8 +127,15 @@ def run(sc: Scenario, out_dir: str | Path | None, *, progress: ProgressFn | None
         fast = (FastTick.build(core, fleet, traj, cons, sc.constraint_log is ConstraintLog.OVERTAKING, exchange)
                 if fast_tick and vertical is None else None)
         everyone = bool(active.all())  # every robot in the swarm (changes with launches only)
+        # a fleet that can fly the next step while this process logs the tick (JSBSim worker
+        # processes) is woken once the tick's commands are out, before the log is written
+        begin_step = getattr(fleet, "begin_step", None)
         for k in range(n_ticks + 1):
             t = k * sc.dt_s
+            # decided before the tick, so that its step can begin before its log is written:
+            # a signal during this tick ends the run after the next, whole and logged
+            stepping = k < n_ticks and (stop is None or stop.signal is None)
+            begin = functools.partial(begin_step, sc.dt_s) if stepping and begin_step is not None else None
             if ships:
                 for ship in ships:
                     waiting = ship.waiting()
@@ -140,7 +149,7 @@ def run(sc: Scenario, out_dir: str | Path | None, *, progress: ProgressFn | None
                         fleet.launch(np.array([rid]))
                         everyone = bool(active.all())
             if fast is not None and everyone:  # the usual fixed-wing tick, compiled (shoal.fast_tick)
-                omega = fast(t, omega_last, traj is not None and k % sc.log_every == 0)
+                omega = fast(t, omega_last, traj is not None and k % sc.log_every == 0, begin)
             else:
                 st = fleet.state()
                 vel = st.vel_m_s
@@ -163,20 +172,23 @@ def run(sc: Scenario, out_dir: str | Path | None, *, progress: ProgressFn | None
                     if not np.array_equal(new, offsets):
                         offsets = new
                         fleet.command_altitude(offsets)
-                if traj is not None and k % sc.log_every == 0:
-                    extra = fleet.extra_columns(st, cmd)
+                log_now = traj is not None and k % sc.log_every == 0
+                if log_now:
+                    extra = fleet.extra_columns(st, cmd)  # reads the fleet: before its next step begins
                     if exchange is not None:
                         extra["nbr_age_max"] = exchange.max_age(t)
                         extra["nbr_lost"] = np.bincount(pairs.i[pairs.lost], minlength=spec.n).astype(np.int32)
                         extra["cooperating"] = coop.copy()
+                if begin is not None:
+                    begin()
+                if log_now:
                     traj.append(t, st, dec, active, extra)
                     _log_constraints(cons, sc, t, st, dec)
                 omega = dec.omega
             ticks_done = k
-            if k == n_ticks:
-                break
-            if stop is not None and stop.signal is not None:
-                interrupted = stop.signal  # after a whole tick: it is logged, the next is not begun
+            if not stepping:
+                if k < n_ticks:
+                    interrupted = stop.signal  # after a whole tick: it is logged, the next is not begun
                 break
             fleet.step(sc.dt_s)
             omega_last = fleet.applied_turn_rate(omega)

@@ -140,9 +140,12 @@ class FastTick:
             return None
         return cls(core, fleet, traj, cons, overtaking_only)
 
-    def __call__(self, t: float, omega_last: np.ndarray, log: bool) -> np.ndarray:
+    def __call__(self, t: float, omega_last: np.ndarray, log: bool, begin=None) -> np.ndarray:
         """Decide, log (when ``log``) and command one tick at the fleet's present state
-        (every aircraft in the swarm); returns the turn rates."""
+        (every aircraft in the swarm); returns the turn rates. ``begin``: called once the
+        commands are out and the fleet is read, before the log rows are taken in (which
+        may write a row group): the fleet's ``begin_step``, so that worker processes fly
+        the next step meanwhile."""
         core, n = self.core, self.n
         nb = core.neighbours
         block, pos, vel = self.fleet.arrays()
@@ -177,9 +180,12 @@ class FastTick:
             # the airframe headings: read from JSBSim here, not in the kernel (the buffers
             # are taken again: a rebuild in with_fresh_list may have replaced them)
             traj.reserve(n, self._traj_like)[0]["_heading"][t_row:t_row + n] = self.fleet.heading_rad()
+        self.fleet.command(x)
+        if begin is not None:
+            begin()
+        if traj is not None:
             traj.commit(n)
         if cons is not None:
             cons.commit(written)
-        self.fleet.command(x)
         self.ticks += 1
         return omega

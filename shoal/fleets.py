@@ -113,6 +113,18 @@ class JsbsimAdapter:
     def state(self) -> FleetState:
         return self.fleet.state()
 
+    def begin_step(self, dt_s: float) -> None:
+        """Start the next :meth:`step` where the fleet can overlap it with the caller's
+        logging (JSBSim worker processes); the state read until :meth:`step` is the last one."""
+        try:
+            self.fleet.begin_step(dt_s)
+        except RuntimeError as exc:
+            from fdm.fleet_workers import WorkerDied
+
+            if isinstance(exc, WorkerDied):
+                raise ShoalError(f"{self.source}: {exc}") from None
+            raise
+
     def step(self, dt_s: float) -> None:
         try:
             self.fleet.step(dt_s)

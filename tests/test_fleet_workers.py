@@ -118,6 +118,35 @@ def test_a_fleet_of_workers_reads_what_a_single_process_fleet_reads():
             two.controllers
 
 
+def test_a_step_begun_early_flies_what_step_flies_and_nothing_may_come_between():
+    from fdm.fleet_workers import WorkerFleet
+    from fdm.flight_controller import FlightMode
+    from fdm.jsbsim_fleet import JsbsimFleet
+
+    pos = np.array([[0.0, 0.0], [80.0, 0.0], [0.0, 80.0]])
+    kw = dict(course_rad=[0.0, 0.5, 1.0], airspeed_m_s=[18.0, 20.0, 22.0], controller_rate_hz=40.0)
+    with JsbsimFleet(45.0, 8.0, pos, **kw) as one, WorkerFleet(45.0, 8.0, pos, workers=2, **kw) as two:
+        for k in range(6):
+            bank = np.radians([10.0, -15.0, 20.0]) * np.cos(k)
+            for f in (one, two):
+                f.command(bank)
+                before = (f.block.copy(), f.heading_rad())
+                f.begin_step(0.1)
+                # while the workers fly, the state and headings read are the last step's
+                assert np.array_equal(f.block, before[0]) and np.array_equal(f.heading_rad(), before[1])
+                f.step(0.1)
+            assert np.array_equal(one.block, two.block) and np.array_equal(one.heading_rad(), two.heading_rad())
+        two.begin_step(0.1)
+        with pytest.raises(RuntimeError, match="finished by step"):
+            two.command(np.zeros(3))
+        with pytest.raises(RuntimeError, match="finished by step"):
+            two.set_mode(FlightMode.WINGS_LEVEL)
+        with pytest.raises(RuntimeError, match="already in flight"):
+            two.begin_step(0.1)
+        with pytest.raises(RuntimeError, match="24 FDM steps asked, 12 begun"):
+            two.step(0.2)
+
+
 def _gone(pid: int, within_s: float = 20.0) -> bool:
     """Whether process ``pid`` has ended (or is a zombie) before the deadline."""
     deadline = time.monotonic() + within_s
