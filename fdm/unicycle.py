@@ -9,10 +9,13 @@ command is updated, never the path flown for a given command.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from fdm.base import CommandKind, FleetState
 from guidance.angles import wrap_pi_incl_pi
+from guidance.jit import njit
 
 
 def arc_step(pos: np.ndarray, heading: np.ndarray, speed: np.ndarray, omega: np.ndarray,
@@ -23,15 +26,37 @@ def arc_step(pos: np.ndarray, heading: np.ndarray, speed: np.ndarray, omega: np.
     guidance.stale.predict is the same arc with its own arithmetic (docs/architecture.md,
     design choice 17): the two are kept apart because merging them changes logged bits.
     """
-    dth = omega * dt_s
-    h1 = heading + dth
-    small = np.abs(dth) < 1e-9
-    safe_w = np.where(small, 1.0, omega)
-    ax = np.where(small, speed * dt_s * np.cos(heading + 0.5 * dth),
-                  speed / safe_w * (np.sin(h1) - np.sin(heading)))
-    ay = np.where(small, speed * dt_s * np.sin(heading + 0.5 * dth),
-                  -speed / safe_w * (np.cos(h1) - np.cos(heading)))
-    return pos + np.stack((ax, ay), axis=-1), wrap_pi_incl_pi(h1)
+    pos = np.asarray(pos, dtype=float)
+    shape = np.broadcast_shapes(np.shape(heading), np.shape(speed), np.shape(omega))
+    heading, speed, omega = (np.ascontiguousarray(np.broadcast_to(np.asarray(x, dtype=float), shape))
+                             for x in (heading, speed, omega))
+    out_pos, out_heading = np.empty(pos.shape), np.empty(heading.shape)
+    arc_into(np.ascontiguousarray(pos).reshape(-1, 2), heading.reshape(-1), speed.reshape(-1), omega.reshape(-1),
+             float(dt_s), out_pos.reshape(-1, 2), out_heading.reshape(-1))
+    return out_pos, out_heading
+
+
+@njit(cache=True)
+def arc_into(pos, heading, speed, omega, dt_s, out_pos, out_heading):
+    """:func:`arc_step` into ``out_pos`` (N, 2), ``out_heading`` (N,), which may be ``pos``
+    and ``heading`` themselves (each robot is read before it is written). The turn of less
+    than 1e-9 rad a step is flown as a straight line along the mean heading; the heading is
+    wrapped into (-pi, pi] as guidance.angles.wrap_pi_incl_pi does."""
+    for a in range(pos.shape[0]):
+        h0 = heading[a]
+        s = speed[a]
+        w = omega[a]
+        dth = w * dt_s
+        h1 = h0 + dth
+        if abs(dth) < 1e-9:
+            ax = s * dt_s * math.cos(h0 + 0.5 * dth)
+            ay = s * dt_s * math.sin(h0 + 0.5 * dth)
+        else:
+            ax = s / w * (math.sin(h1) - math.sin(h0))
+            ay = -s / w * (math.cos(h1) - math.cos(h0))
+        out_pos[a, 0] = pos[a, 0] + ax
+        out_pos[a, 1] = pos[a, 1] + ay
+        out_heading[a] = np.pi - np.mod(np.pi - h1, 2 * np.pi)
 
 
 class UnicycleFleet:
@@ -64,7 +89,8 @@ class UnicycleFleet:
         self._omega = np.asarray(values, dtype=float).reshape(self.n)
 
     def step(self, dt_s: float) -> None:
-        self.pos, self.heading = arc_step(self.pos, self.heading, self.speed, self._omega, dt_s)
+        # in place: state() and the logs take copies
+        arc_into(self.pos, self.heading, self.speed, self._omega, float(dt_s), self.pos, self.heading)
 
     def place(self, index: np.ndarray, pos: np.ndarray, heading_rad: np.ndarray) -> None:
         """Teleport robots (used for robots riding a mother ship before launch)."""
