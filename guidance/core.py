@@ -32,7 +32,7 @@ from guidance import kernels
 from guidance import wind as windlaw
 from guidance.gvf import field as gvf_field
 from guidance.gvf import omega_ref_fleet as gvf_omega_ref
-from guidance.neighbours import VerletPairs
+from guidance.neighbours import CellSorted, VerletPairs
 from guidance.paths import Path
 from guidance.stale import predict as stale_predict
 from guidance.swarm_law import SwarmStep, outward_guard, swarm_law, swarm_law_pairs
@@ -133,6 +133,7 @@ class GuidanceCore:
         f8 = lambda x: np.ascontiguousarray(x, dtype=float)  # noqa: E731
         sigma, omega_max, r_c3bf_m, d, gamma = (f8(x) for x in (spec.sigma, spec.omega_max_rad_s, spec.r_c3bf_m,
                                                                 spec.d, spec.gamma))
+        self._cells: CellSorted | None = None  # decide(pair_blocks=False)'s work arrays, made on first use
         self.fused_args = FusedArgs(self._known, self._all, self.neighbours.half_skin2, self.neighbours.radius2,
                                     sigma, float(ke), float(kd), law is GvfLaw.PUBLISHED, self._ellipse, omega_max,
                                     r_c3bf_m, d, gamma, float(lg_guard))
@@ -151,17 +152,23 @@ class GuidanceCore:
         return members, w_ref
 
     def decide(self, pos_m: np.ndarray, vel_m_s: np.ndarray, course_rad: np.ndarray,
-               ground_speed_m_s: np.ndarray, active: np.ndarray, omega_last_rad_s: np.ndarray) -> Decision:
+               ground_speed_m_s: np.ndarray, active: np.ndarray, omega_last_rad_s: np.ndarray,
+               pair_blocks: bool = True) -> Decision:
         """Turn rates for the active robots (inactive ones get 0), from true states.
 
         pos_m, vel_m_s : (N, 2) positions and ground velocities (ENU); course_rad,
         ground_speed_m_s : (N,) the ground velocity's course and speed; active : (N,) bool;
         omega_last_rad_s : (N,) last applied rates (course rates, as measured). In a mean
         wind (``spec.windy``) the decision's turn rates (omega, omega_ref, u_safe) are
-        air-relative heading rates (guidance.wind).
+        air-relative heading rates (guidance.wind). ``pair_blocks`` False: the caller reads
+        only the per-robot arrays, so the fused path may leave the pairs out (``pair_i``,
+        ``pair_j`` empty, ``step`` None; kernels.decide_cells); the per-robot arrays are the
+        same bit for bit. Their arrays are then reused two calls later: copy what you keep.
         """
         sp = self.spec
         if self.fused and active.all():
+            if not pair_blocks:
+                return self._decide_cells(pos_m, vel_m_s, course_rad, ground_speed_m_s, active, omega_last_rad_s)
             return self._decide_fused(pos_m, vel_m_s, course_rad, ground_speed_m_s, active, omega_last_rad_s)
         members, w_ref = self._reference(pos_m, course_rad, ground_speed_m_s, active)
         if w_ref is None:
@@ -199,6 +206,27 @@ class GuidanceCore:
             pos, course, ground_speed, pos_c, vel_c, omega_last, nb.ref, nb.ci, nb.cj, *self.fused_args))
         step = SwarmStep(omega, u_safe, n_active, blocks=(terms, flags))
         return self._finish(pos, course, active, mem, w_ref, step, pi, pj)
+
+    def _decide_cells(self, pos, vel, course, ground_speed, active, omega_last) -> Decision:
+        """:meth:`_decide_fused`'s per-robot results without the pairs: one compiled call on
+        the cell-sorted work arrays (guidance.neighbours.CellSorted), nothing allocated."""
+        f8 = np.asarray
+        pos, vel, course, ground_speed = f8(pos, dtype=float), f8(vel, dtype=float), f8(course, dtype=float), \
+            f8(ground_speed, dtype=float)
+        omega_last = f8(omega_last, dtype=float)
+        cw = self._cells
+        if cw is None:
+            cw = self._cells = CellSorted(self.spec.n, self.neighbours.radius)
+        pos_c, vel_c = self.lead(pos, course, ground_speed, omega_last, vel)
+        a = self.fused_args
+        w_ref, u_safe, omega, n_active = cw.outputs()
+        cw.pairs = kernels.decide_cells(pos, course, ground_speed, pos_c, vel_c, omega_last, a.omega_known, a.sigma,
+                                        a.ke, a.kd, a.published, a.ellipse, a.omega_max_rad_s, a.r_c3bf_m, a.d,
+                                        a.gamma, a.lg_guard, cw.radius, cw.first, cw.order, cw.keys, cw.soa,
+                                        cw.known, cw.cells, w_ref, u_safe, omega, n_active)
+        cw.first = False
+        return self._finish(pos, course, active, self._all, w_ref, _PerRobot(omega, u_safe, n_active, None), _NONE,
+                            _NONE)
 
     def with_fresh_list(self, pos_m: np.ndarray, attempt: Callable[[], tuple]) -> tuple:
         """``attempt()``'s result with the Verlet list fresh for every robot at ``pos_m``.
@@ -252,7 +280,7 @@ class GuidanceCore:
         if members.size < sp.n:
             omega = np.where(active, omega, 0.0)
             u_safe = np.where(active, u_safe, 0.0)
-        return Decision(omega, w_ref, u_safe, step.n_active, pi, pj, step)
+        return Decision(omega, w_ref, u_safe, step.n_active, pi, pj, step if isinstance(step, SwarmStep) else None)
 
     def decide_pairs(self, pos_m: np.ndarray, vel_m_s: np.ndarray, course_rad: np.ndarray,
                      ground_speed_m_s: np.ndarray, active: np.ndarray, pairs,
@@ -333,3 +361,16 @@ def _idle(n: int) -> Decision:
     z = np.zeros(n)
     e = np.empty(0, dtype=np.int64)
     return Decision(z, z, z, np.zeros(n, dtype=np.int64), e, e, None)
+
+
+class _PerRobot(NamedTuple):
+    """What :meth:`GuidanceCore._finish` reads of a SwarmStep, when there are no pairs to keep."""
+
+    omega: np.ndarray
+    u_safe: np.ndarray
+    n_active: np.ndarray
+    blocks: None
+
+
+_NONE = np.empty(0, dtype=np.int64)
+_NONE.flags.writeable = False

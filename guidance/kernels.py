@@ -378,3 +378,157 @@ def decide_all(pos, course, ground_speed, pos_c, vel_c, omega_last, ref, ci, cj,
     swarm_pairs(pos_c, vel_c, omega_ref, pi, pj, omega_last, omega_known, none, none, omega_max, r_c3bf_m, d, gamma,
                 sigma, lg_guard, 0.0, 0.0, terms, flags, u_safe, omega, n_active)
     return True, omega_ref, pi, pj, terms, flags, u_safe, omega, n_active
+
+
+# --- the kinematic fused tick: cell-sorted structure of arrays, search fused with the pair terms ---
+
+_SORT_SHIFTS_PER_ROBOT = 8  # an insertion sort doing more shifts than this per robot gives way to a merge sort
+
+
+@njit(cache=True)
+def _sort_by_cell(keys, order, first):
+    """``order`` permuted so that keys[order] ascends: the last tick's order insertion-sorted
+    (robots change cells rarely, so nearly no shifts), or merge-sorted from scratch on the
+    ``first`` call or when the insertion sort would shift too much."""
+    n = keys.shape[0]
+    if not first:
+        budget = _SORT_SHIFTS_PER_ROBOT * n
+        for s in range(1, n):
+            o = order[s]
+            kk = keys[o]
+            t = s - 1
+            while t >= 0 and keys[order[t]] > kk:
+                order[t + 1] = order[t]
+                t -= 1
+                budget -= 1
+            order[t + 1] = o
+            if budget < 0:
+                first = True
+                break
+    if first:
+        order[:] = np.argsort(keys, kind="mergesort")
+
+
+@njit(cache=True, inline="always")
+def _pair_both(a, b, cpx, cpy, vx, vy, wl, wr, kn, sg, om, rc, dd, gm, lg_guard, us, na):
+    """Both directed pairs of the unordered pair (a, b) of the sorted arrays, in range: the
+    terms once when both robots have the same C3BF radius and exponent (the pair's (rho, q,
+    h, Lf h, |p|) are then the same both ways, c flips sign and Lg h^i, Lg h^j swap, bit for
+    bit), then the overtaking rule each way and each robot's running max of sigma u_safe^ij."""
+    px = cpx[b] - cpx[a]
+    py = cpy[b] - cpy[a]
+    rho, qq, h, lf, lg_i, lg_j, dn, inside = _terms(px, py, vx[a], vy[a], vx[b], vy[b], rc[a], dd[a], 0.0, 0.0)
+    if rc[a] == rc[b] and dd[a] == dd[b]:
+        lf_b, h_b, lgi_b, lgj_b = lf, h, lg_j, lg_i
+    else:
+        _, _, h_b, lf_b, lgi_b, lgj_b, _, _ = _terms(-px, -py, vx[b], vy[b], vx[a], vy[a], rc[b], dd[b], 0.0, 0.0)
+    _, u_ab, _, act_ab, _ = _rule(lf, lg_i, lg_j, h, wr[a], wl[b], kn[b], math.nan, om[b], gm[a], sg[a], lg_guard)
+    _, u_ba, _, act_ba, _ = _rule(lf_b, lgi_b, lgj_b, h_b, wr[b], wl[a], kn[a], math.nan, om[a], gm[b], sg[b],
+                                  lg_guard)
+    if act_ab:
+        na[a] += 1
+        su = sg[a] * u_ab
+        if su > us[a]:
+            us[a] = su
+    if act_ba:
+        na[b] += 1
+        su = sg[b] * u_ba
+        if su > us[b]:
+            us[b] = su
+
+
+@njit(cache=True)
+def decide_cells(pos, course, ground_speed, pos_c, vel_c, omega_last, omega_known, sigma, k, kd, published, c,
+                 omega_max, r_c3bf_m, d, gamma, lg_guard, radius, first, order, keys, soa, kn, cells,
+                 omega_ref, u_safe, omega, n_active):
+    """:func:`decide_all`'s per-robot results (omega_ref, u_safe, omega, n_active, written into
+    the given arrays) without its per-pair blocks or any candidate list: the robots binned in
+    cells of side ``radius`` (the sensing range) at ``pos``, sorted by cell (``order``, kept
+    from the last call: pass ``first`` on the first), their states gathered cell-sorted into
+    the (14, N) work block ``soa`` (and ``kn``), then per cell the pairs with itself and its
+    four forward neighbours (each unordered pair once), the range check and the pair terms
+    in the same loop. The per-robot reductions are a max and a count, so the results are
+    decide_all's bit for bit whatever the order. ``keys`` (N,) and ``cells`` (2, N + 1)
+    int64 are work arrays too. Returns the number of pairs within range (directed)."""
+    n = pos.shape[0]
+    gvf_omega_ellipse(pos, course, ground_speed, sigma, k, kd, published, c, omega_ref)
+    if n == 0:
+        return 0
+    # cells a hair wider than the range: a pair within range is never two cells apart after rounding
+    inv = 1.0 / (radius * (1.0 + 1e-9))
+    ix0 = iy0 = np.iinfo(np.int64).max
+    iy1 = np.iinfo(np.int64).min
+    for a in range(n):
+        cx = math.floor(pos[a, 0] * inv)
+        cy = math.floor(pos[a, 1] * inv)
+        ix0 = min(ix0, cx)
+        iy0 = min(iy0, cy)
+        iy1 = max(iy1, cy)
+    ny = iy1 - iy0 + 3
+    for a in range(n):
+        keys[a] = (math.floor(pos[a, 0] * inv) - ix0 + 1) * ny + (math.floor(pos[a, 1] * inv) - iy0 + 1)
+    _sort_by_cell(keys, order, first)
+    sx, sy, cpx, cpy, vx, vy, wl, wr, sg, om, rc, dd, gm, us = (soa[0], soa[1], soa[2], soa[3], soa[4], soa[5],
+                                                               soa[6], soa[7], soa[8], soa[9], soa[10], soa[11],
+                                                               soa[12], soa[13])
+    na = n_active  # counted in sorted order, put back in id order at the end (via keys as scratch)
+    ckey, cstart = cells[0], cells[1]
+    nc = 0
+    for s in range(n):
+        o = order[s]
+        sx[s], sy[s], cpx[s], cpy[s] = pos[o, 0], pos[o, 1], pos_c[o, 0], pos_c[o, 1]
+        vx[s], vy[s], wl[s], wr[s] = vel_c[o, 0], vel_c[o, 1], omega_last[o], omega_ref[o]
+        kn[s], sg[s], om[s], rc[s], dd[s], gm[s] = omega_known[o], sigma[o], omega_max[o], r_c3bf_m[o], d[o], gamma[o]
+        us[s] = 0.0
+        na[s] = 0
+        kk = keys[o]
+        if nc == 0 or ckey[nc - 1] != kk:
+            ckey[nc] = kk
+            cstart[nc] = s
+            nc += 1
+    cstart[nc] = n
+    r2 = radius * radius
+    pairs = 0
+    fwd = 0  # the first cell at or past the next column's (cy - 1) neighbour: moves forward only
+    for ci in range(nc):
+        kc = ckey[ci]
+        lo, hi = cstart[ci], cstart[ci + 1]
+        for a in range(lo, hi):  # within the cell
+            for b in range(a + 1, hi):
+                dx = sx[b] - sx[a]
+                dy = sy[b] - sy[a]
+                if dx * dx + dy * dy <= r2:
+                    _pair_both(a, b, cpx, cpy, vx, vy, wl, wr, kn, sg, om, rc, dd, gm, lg_guard, us, na)
+                    pairs += 2
+        # the forward neighbours: (cx, cy + 1) is the next key, (cx + 1, cy - 1 .. cy + 1) three consecutive ones
+        while fwd < nc and ckey[fwd] < kc + ny - 1:
+            fwd += 1
+        for nb in range(4):
+            if nb == 0:
+                if ci + 1 >= nc or ckey[ci + 1] != kc + 1:
+                    continue
+                blo, bhi = cstart[ci + 1], cstart[ci + 2]
+            else:
+                q = fwd
+                target = kc + ny - 2 + nb
+                while q < nc and ckey[q] < target:
+                    q += 1
+                if q >= nc or ckey[q] != target:
+                    continue
+                blo, bhi = cstart[q], cstart[q + 1]
+            for a in range(lo, hi):
+                for b in range(blo, bhi):
+                    dx = sx[b] - sx[a]
+                    dy = sy[b] - sy[a]
+                    if dx * dx + dy * dy <= r2:
+                        _pair_both(a, b, cpx, cpy, vx, vy, wl, wr, kn, sg, om, rc, dd, gm, lg_guard, us, na)
+                        pairs += 2
+    for s in range(n):
+        keys[s] = na[s]
+    for s in range(n):
+        o = order[s]
+        n_active[o] = keys[s]
+        u = us[s] * sigma[o]
+        u_safe[o] = u
+        omega[o] = min(max(omega_ref[o] + u, -omega_max[o]), omega_max[o])
+    return pairs

@@ -137,3 +137,34 @@ class VerletPairs:
         self._members = mem.copy()
         self._members_src = mem
         self.builds += 1
+
+
+class CellSorted:
+    """The work arrays of :func:`guidance.kernels.decide_cells` for a fleet of ``n``: the
+    robots' cell-sorted order (kept from tick to tick: robots change cells rarely, so each
+    tick's sort is an almost free insertion sort), the cell-sorted structure of arrays the
+    pair loops read, and the per-robot results. Allocated once; nothing per tick.
+
+    No candidate list is kept: each tick searches the cells (side = the sensing range) in the
+    same loop that evaluates the pairs, each unordered pair once."""
+
+    def __init__(self, n: int, radius: float) -> None:
+        if not (radius > 0 and np.isfinite(radius)):
+            raise ValueError(f"the cell search needs a finite sensing radius > 0, got {radius!r}")
+        self.radius = float(radius)
+        self.first = True  # the next tick sorts from scratch
+        self.order = np.arange(n, dtype=np.int64)
+        self.keys = np.empty(n, dtype=np.int64)
+        self.soa = np.empty((14, n))
+        self.known = np.empty(n, dtype=np.bool_)
+        self.cells = np.empty((2, n + 1), dtype=np.int64)
+        self.pairs = 0  # directed pairs within range at the last tick
+        # the results: two sets used in turn, so a tick's arrays stay valid through the next
+        # tick (the runner passes a tick's omega back as the next one's omega_last)
+        self._out = [tuple(np.empty(n) for _ in range(3)) + (np.empty(n, dtype=np.int64),) for _ in range(2)]
+        self._turn = 0
+
+    def outputs(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """This tick's (omega_ref, u_safe, omega, n_active) arrays to fill."""
+        self._turn ^= 1
+        return self._out[self._turn]

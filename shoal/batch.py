@@ -145,7 +145,8 @@ def run(sc: Scenario, out_dir: str | Path | None, *, progress: ProgressFn | None
                 st = fleet.state()
                 vel = st.vel_m_s
                 if exchange is None:
-                    dec = core.decide(st.pos_m, vel, st.course_rad, st.ground_speed_m_s, active, omega_last)
+                    dec = core.decide(st.pos_m, vel, st.course_rad, st.ground_speed_m_s, active, omega_last,
+                                      pair_blocks=cons is not None or vertical is not None)
                 else:
                     coop = getattr(fleet, "cooperating", None)
                     coop = np.ones(spec.n, bool) if coop is None else coop()
