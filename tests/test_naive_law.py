@@ -1,7 +1,7 @@
 """benchmarks/naive_law.py, the all-pairs numpy baseline of bench_batch, computes the law
 the runner flies: the same turn rates (to 1e-9 rad/s) and the same active constraints
 as GuidanceCore.decide, at a random dense state and at logged states of two shipped
-scenarios, and the same unicycle step as fdm.unicycle."""
+scenarios, and the same unicycle step as fdm.unicycle, bit for bit."""
 
 from __future__ import annotations
 
@@ -79,5 +79,6 @@ def test_step_matches_unicycle():
     omega = np.concatenate((rng.uniform(-6, 6, 290), np.zeros(10)))
     p1, h1 = naive_law.step(pos, heading, speed, omega, 1 / 60)
     p2, h2 = arc_step(pos, heading, speed, omega, 1 / 60)
-    np.testing.assert_allclose(p1, p2, rtol=0, atol=1e-9)
-    np.testing.assert_allclose(h1, h2, rtol=0, atol=1e-12)
+    # the naive step is numpy's arithmetic, the runner's is compiled: the same bits
+    np.testing.assert_array_equal(p1, p2)
+    np.testing.assert_array_equal(h1, h2)
