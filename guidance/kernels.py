@@ -7,7 +7,8 @@ written once, as scalar functions inlined into two kinds of driver: element-wise
 generalized ufuncs (``gvf_field``, ``gvf_omega``, ``c3bf_terms``, ``overtaking_rule``,
 ``ellipse_terms``), whose arguments broadcast like numpy's, and loops over a whole
 fleet or pair list for the guidance tick (``swarm_pairs``, ``gvf_omega_ellipse``, the
-neighbour filters). One call does in a single pass what took some forty numpy
+neighbour filters, ``decide_all``), and the kinematic tick that needs no pair list at all
+(``decide_cells``: cell-sorted arrays, the cell search fused with the pair terms). One call does in a single pass what took some forty numpy
 operations and as many temporaries; for a fleet of ten that is the difference between
 guidance costing about as much as JSBSim's stepping and a fraction of it
 (benchmarks/bench_jsbsim.py).
@@ -454,17 +455,20 @@ def decide_cells(pos, course, ground_speed, pos_c, vel_c, omega_last, omega_know
     gvf_omega_ellipse(pos, course, ground_speed, sigma, k, kd, published, c, omega_ref)
     if n == 0:
         return 0
-    # cells a hair wider than the range: a pair within range is never two cells apart after rounding
-    inv = 1.0 / (radius * (1.0 + 1e-9))
-    ix0 = iy0 = np.iinfo(np.int64).max
-    iy1 = np.iinfo(np.int64).min
+    # cells a hair wider than the range: a pair within range is never two cells apart after
+    # rounding; wider still (x 2 until the keys fit an int64) for a range tiny against the spread
+    x0 = x1 = pos[0, 0]
+    y0 = y1 = pos[0, 1]
     for a in range(n):
-        cx = math.floor(pos[a, 0] * inv)
-        cy = math.floor(pos[a, 1] * inv)
-        ix0 = min(ix0, cx)
-        iy0 = min(iy0, cy)
-        iy1 = max(iy1, cy)
-    ny = iy1 - iy0 + 3
+        x0, x1 = min(x0, pos[a, 0]), max(x1, pos[a, 0])
+        y0, y1 = min(y0, pos[a, 1]), max(y1, pos[a, 1])
+    side = radius * (1.0 + 1e-9)
+    while ((x1 - x0) / side + 4.0) * ((y1 - y0) / side + 4.0) > 1e18:
+        side *= 2.0
+    inv = 1.0 / side
+    ix0 = math.floor(x0 * inv)
+    iy0 = math.floor(y0 * inv)
+    ny = math.floor(y1 * inv) - iy0 + 3
     for a in range(n):
         keys[a] = (math.floor(pos[a, 0] * inv) - ix0 + 1) * ny + (math.floor(pos[a, 1] * inv) - iy0 + 1)
     _sort_by_cell(keys, order, first)

@@ -91,3 +91,22 @@ def test_batch_trajectory_without_constraint_log(tmp_path, name):
     assert a.equals(b)
     assert int(np.sum(a.column("n_constraints").to_numpy())) > 0
     assert with_log.ticks == without.ticks
+
+
+def test_range_tiny_against_the_spread():
+    """Cells of a 1 um range over 100 km would overflow the cell keys: the kernel widens
+    them (still exact: the range check decides) and finds the one close pair."""
+    rng = np.random.default_rng(5)
+    base = core_from_scenario(dense_scenario(150, 3.0, 1))
+    cores = [GuidanceCore(base.spec, base.path, base.ke, base.kd, base.law, 1e-6, base.lg_guard, base.neighbour_rate,
+                          0.0) for _ in range(2)]
+    pos = rng.uniform(-5e4, 5e4, (150, 2))
+    pos[1] = pos[0] + (3e-7, 0.0)
+    course = rng.uniform(-np.pi, np.pi, 150)
+    speed = rng.uniform(6.0, 11.0, 150)
+    vel = speed[:, None] * np.stack((np.cos(course), np.sin(course)), axis=-1)
+    every = np.ones(150, dtype=bool)
+    a = cores[0].decide(pos, vel, course, speed, every, np.zeros(150))
+    b = cores[1].decide(pos, vel, course, speed, every, np.zeros(150), pair_blocks=False)
+    _same(a, b)
+    assert a.pair_i.size == cores[1]._cells.pairs == 2
