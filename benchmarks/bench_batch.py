@@ -136,7 +136,9 @@ def main() -> None:
     ap.add_argument("--doc", type=Path, default=None, help="also write the table here (markdown: docs/bench_batch.md)")
     args = ap.parse_args()
     load0 = load()
-    steps = ({50: 600, 500: 300, 5000: 120, 50000: 60} if not args.quick else {50: 60, 500: 30, 5000: 12, 50000: 6})
+    steps = ({50: 600, 500: 300, 5000: 120, 50000: 40} if not args.quick else {50: 60, 500: 30, 5000: 12, 50000: 4})
+    for rng in (3.0, float("inf")):  # compiled code loaded (or compiled, after an edit) before anything is timed
+        measure(50, rng, 5, 1)
     rows = [measure(n, 3.0, steps[n], 3) for n in (50, 500, 5000, 50000)]
     base = [measure(n, float("inf"), steps[n] // (1 if n == 50 else 3), 1) for n in (50, 500)]
     naive_steps = {50: 200, 500: 20, 1000: 6} if not args.quick else {50: 20, 500: 2, 1000: 1}
