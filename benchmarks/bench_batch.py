@@ -6,7 +6,7 @@ Dense ellipse: N unicycles evenly spaced along an ellipse whose perimeter grows 
 linspace(6, 11) shuffled, the mother-ship gains, a sensing range of 3.0 L (5 r), dt 1/60.
 No logging: this measures guidance + neighbour search + integration, i.e. the fused
 kinematic path (guidance.kernels.decide_cells: cell-sorted arrays, the cell search fused
-with the pair terms, each unordered pair's terms once; fdm.unicycle.arc_into in place).
+with the pair terms, each unordered pair's terms once; fdm.unicycle.ArcStepper in place).
 
 Reported in the same run, so the ratios do not depend on the machine's speed:
 * agent-steps/s for N = 50, 500, 5000, 50,000 with the sensing range;

@@ -9,13 +9,10 @@ command is updated, never the path flown for a given command.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from fdm.base import CommandKind, FleetState
 from guidance.angles import wrap_pi_incl_pi
-from guidance.jit import njit
 
 
 def arc_step(pos: np.ndarray, heading: np.ndarray, speed: np.ndarray, omega: np.ndarray,
@@ -26,37 +23,53 @@ def arc_step(pos: np.ndarray, heading: np.ndarray, speed: np.ndarray, omega: np.
     guidance.stale.predict is the same arc with its own arithmetic (docs/architecture.md,
     design choice 17): the two are kept apart because merging them changes logged bits.
     """
-    pos = np.asarray(pos, dtype=float)
     shape = np.broadcast_shapes(np.shape(heading), np.shape(speed), np.shape(omega))
-    heading, speed, omega = (np.ascontiguousarray(np.broadcast_to(np.asarray(x, dtype=float), shape))
-                             for x in (heading, speed, omega))
-    out_pos, out_heading = np.empty(pos.shape), np.empty(heading.shape)
-    arc_into(np.ascontiguousarray(pos).reshape(-1, 2), heading.reshape(-1), speed.reshape(-1), omega.reshape(-1),
-             float(dt_s), out_pos.reshape(-1, 2), out_heading.reshape(-1))
-    return out_pos, out_heading
+    new_pos = np.array(np.broadcast_to(np.asarray(pos, dtype=float), shape + (2,)))
+    new_heading = np.array(np.broadcast_to(np.asarray(heading, dtype=float), shape))
+    speed, omega = (np.broadcast_to(np.asarray(x, dtype=float), shape).reshape(-1) for x in (speed, omega))
+    ArcStepper(speed.size).step(new_pos.reshape(-1, 2), new_heading.reshape(-1), speed, omega, dt_s)
+    return new_pos, new_heading
 
 
-@njit(cache=True)
-def arc_into(pos, heading, speed, omega, dt_s, out_pos, out_heading):
-    """:func:`arc_step` into ``out_pos`` (N, 2), ``out_heading`` (N,), which may be ``pos``
-    and ``heading`` themselves (each robot is read before it is written). The turn of less
-    than 1e-9 rad a step is flown as a straight line along the mean heading; the heading is
-    wrapped into (-pi, pi] as guidance.angles.wrap_pi_incl_pi does."""
-    for a in range(pos.shape[0]):
-        h0 = heading[a]
-        s = speed[a]
-        w = omega[a]
-        dth = w * dt_s
-        h1 = h0 + dth
-        if abs(dth) < 1e-9:
-            ax = s * dt_s * math.cos(h0 + 0.5 * dth)
-            ay = s * dt_s * math.sin(h0 + 0.5 * dth)
-        else:
-            ax = s / w * (math.sin(h1) - math.sin(h0))
-            ay = -s / w * (math.cos(h1) - math.cos(h0))
-        out_pos[a, 0] = pos[a, 0] + ax
-        out_pos[a, 1] = pos[a, 1] + ay
-        out_heading[a] = np.pi - np.mod(np.pi - h1, 2 * np.pi)
+class ArcStepper:
+    """:func:`arc_step` in place, on work arrays allocated once for a fleet of ``n``: a
+    step allocates nothing. numpy's own sin, cos and mod (not compiled ones: numpy's SIMD
+    loops need not round as libm does, and the logs keep numpy's bits)."""
+
+    def __init__(self, n: int) -> None:
+        # one allocation each, as numpy's temporaries were (the SIMD loops' alignment)
+        self._w = [np.empty(n) for _ in range(10)]
+        self._small = np.empty(n, dtype=bool)
+
+    def step(self, pos: np.ndarray, heading: np.ndarray, speed: np.ndarray, omega: np.ndarray, dt_s: float) -> None:
+        """pos (N, 2) and heading (N,) stepped in place by dt_s at constant (speed, omega)."""
+        dth, h1, mid, w, q, sdt, ax, ay, t1, t2 = self._w
+        small = self._small
+        np.multiply(omega, dt_s, out=dth)
+        np.add(heading, dth, out=h1)
+        np.less(np.abs(dth, out=t1), 1e-9, out=small)  # a turn below 1e-9 rad: straight along the mean heading
+        np.copyto(w, omega)
+        np.copyto(w, 1.0, where=small)
+        np.divide(speed, w, out=q)
+        np.multiply(speed, dt_s, out=sdt)
+        np.multiply(0.5, dth, out=mid)
+        np.add(heading, mid, out=mid)
+        # x: s / w (sin h1 - sin h0), or s dt cos(mid)
+        np.subtract(np.sin(h1, out=t1), np.sin(heading, out=t2), out=t1)
+        np.multiply(q, t1, out=ax)
+        np.multiply(sdt, np.cos(mid, out=t2), out=t2)
+        np.copyto(ax, t2, where=small)
+        # y: -s / w (cos h1 - cos h0), or s dt sin(mid)
+        np.subtract(np.cos(h1, out=t1), np.cos(heading, out=t2), out=t1)
+        np.multiply(np.negative(q, out=t2), t1, out=ay)
+        np.multiply(sdt, np.sin(mid, out=t2), out=t2)
+        np.copyto(ay, t2, where=small)
+        pos[:, 0] += ax
+        pos[:, 1] += ay
+        # guidance.angles.wrap_pi_incl_pi, into heading
+        np.subtract(np.pi, h1, out=t1)
+        np.mod(t1, 2 * np.pi, out=t1)
+        np.subtract(np.pi, t1, out=heading)
 
 
 class UnicycleFleet:
@@ -80,6 +93,7 @@ class UnicycleFleet:
         if np.any(self.speed <= 0):
             raise ValueError(f"unicycle speeds must be > 0, got min {self.speed.min()!r}")
         self._omega = np.zeros(n)
+        self._arc = ArcStepper(n)
 
     @property
     def n(self) -> int:
@@ -90,7 +104,7 @@ class UnicycleFleet:
 
     def step(self, dt_s: float) -> None:
         # in place: state() and the logs take copies
-        arc_into(self.pos, self.heading, self.speed, self._omega, float(dt_s), self.pos, self.heading)
+        self._arc.step(self.pos, self.heading, self.speed, self._omega, dt_s)
 
     def place(self, index: np.ndarray, pos: np.ndarray, heading_rad: np.ndarray) -> None:
         """Teleport robots (used for robots riding a mother ship before launch)."""
