@@ -19,17 +19,18 @@ Reported in the same run, so the ratios do not depend on the machine's speed:
   agent-steps/s at N = 5000 over the naive law's at N = 500 (the target is >= 200);
 * the operation count: floating-point operations of one agent-step, counted by hand from
   the kernels' source (guidance/kernels.py, fdm/unicycle.py), one per +, -, *, /, sqrt,
-  pow, sin, cos, min/max or comparison, and the cost per operation that gives:
+  pow, sin, cos, floor, min/max or comparison, and the cost per operation that gives:
   OPS_PAIR per unordered pair within range (the C3BF terms once, 53, of which 1 pow,
   3 sqrt and 4 divisions; the overtaking rule, Psi, u_safe^ij and the running max, 17,
   each way), OPS_CANDIDATE per pair the cell search looks at (the range check), and
-  OPS_AGENT per agent (GVF field and turn rate on the ellipse 71, of which sin and cos;
-  the QP's closed form 4; the ground velocity 4, with sin and cos; the exact arc 19, with
-  two sin and two cos). The pairs within range and the candidates are counted at the
+  OPS_AGENT per agent (GVF field and turn rate on the ellipse 73, of which sin, cos, a
+  sqrt and two divisions; the QP's closed form 5; the ground velocity 4, with sin and cos;
+  the exact arc 25, both branches as numpy evaluates them, with three sin and three cos;
+  the cell binning 8). The pairs within range and the candidates are counted at the
   start state.
 
 Run: ``.venv/bin/python benchmarks/bench_batch.py [--quick]``; one core is used; the full
-run takes about a minute on an idle 2-core machine.
+run takes under half a minute on this 2-core machine.
 """
 
 from __future__ import annotations
@@ -53,7 +54,7 @@ from shoal.swarm import core_from_scenario, initial_states  # noqa: E402
 
 OPS_PAIR = 53 + 2 * 17  # one unordered pair within range: the terms once, the rule both ways
 OPS_CANDIDATE = 6  # the range check of a pair the cell search looks at
-OPS_AGENT = 71 + 4 + 4 + 19  # GVF, the QP's closed form, the ground velocity, the arc
+OPS_AGENT = 73 + 5 + 4 + 25 + 8  # GVF, the QP's closed form, the ground velocity, the arc, the cell binning
 
 
 def dense_scenario(n: int, sensing_range: float, steps: int) -> scenario.Scenario:
@@ -200,8 +201,9 @@ def main() -> None:
                     f"so {OPS_AGENT} + {ops['directed_pairs_per_robot'] / 2:.1f} x {OPS_PAIR} + "
                     f"{ops['candidates_per_robot']:.1f} x {OPS_CANDIDATE} = {ops['ops_per_agent_step']:.0f} "
                     f"floating-point operations per agent-step (counted by hand from the kernels' source, one per "
-                    f"+, -, *, /, sqrt, pow, sin, cos, min/max or comparison: per agent the GVF 71, the QP's "
-                    f"closed form 4, the ground velocity 4, the arc 19; per unordered pair the C3BF terms 53, "
+                    f"+, -, *, /, sqrt, pow, sin, cos, floor, min/max or comparison: per agent the GVF 73, the "
+                    f"QP's closed form 5, the ground velocity 4, the arc 25 (both branches, as numpy evaluates "
+                    f"them), the cell binning 8; per unordered pair the C3BF terms 53, "
                     f"evaluated once for both directions, with 1 pow, 3 sqrt and 4 divisions, and the rule "
                     f"17 each way; per candidate the range check 6): {ns_per_op:.2f} ns per operation.")
         for b in base:
