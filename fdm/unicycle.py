@@ -13,6 +13,7 @@ import numpy as np
 
 from fdm.base import CommandKind, FleetState
 from guidance.angles import wrap_pi_incl_pi
+from guidance.jit import njit
 
 
 def arc_step(pos: np.ndarray, heading: np.ndarray, speed: np.ndarray, omega: np.ndarray,
@@ -33,43 +34,62 @@ def arc_step(pos: np.ndarray, heading: np.ndarray, speed: np.ndarray, omega: np.
 
 class ArcStepper:
     """:func:`arc_step` in place, on work arrays allocated once for a fleet of ``n``: a
-    step allocates nothing. numpy's own sin, cos and mod (not compiled ones: numpy's SIMD
-    loops need not round as libm does, and the logs keep numpy's bits)."""
+    step allocates nothing. The sines, cosines and the wrap's mod are numpy's (compiled ones
+    need not round as numpy's SIMD loops do, and the logs keep numpy's bits); the rest, plain
+    IEEE arithmetic in the same order, is compiled (``_arc_prepare``, ``_arc_finish``)."""
 
     def __init__(self, n: int) -> None:
         # one allocation each, as numpy's temporaries were (the SIMD loops' alignment)
-        self._w = [np.empty(n) for _ in range(10)]
-        self._small = np.empty(n, dtype=bool)
+        self._w = [np.empty(n) for _ in range(11)]
+        self._small = np.empty(n, dtype=np.bool_)
 
     def step(self, pos: np.ndarray, heading: np.ndarray, speed: np.ndarray, omega: np.ndarray, dt_s: float) -> None:
         """pos (N, 2) and heading (N,) stepped in place by dt_s at constant (speed, omega)."""
-        dth, h1, mid, w, q, sdt, ax, ay, t1, t2 = self._w
-        small = self._small
-        np.multiply(omega, dt_s, out=dth)
-        np.add(heading, dth, out=h1)
-        np.less(np.abs(dth, out=t1), 1e-9, out=small)  # a turn below 1e-9 rad: straight along the mean heading
-        np.copyto(w, omega)
-        np.copyto(w, 1.0, where=small)
-        np.divide(speed, w, out=q)
-        np.multiply(speed, dt_s, out=sdt)
-        np.multiply(0.5, dth, out=mid)
-        np.add(heading, mid, out=mid)
-        # x: s / w (sin h1 - sin h0), or s dt cos(mid)
-        np.subtract(np.sin(h1, out=t1), np.sin(heading, out=t2), out=t1)
-        np.multiply(q, t1, out=ax)
-        np.multiply(sdt, np.cos(mid, out=t2), out=t2)
-        np.copyto(ax, t2, where=small)
-        # y: -s / w (cos h1 - cos h0), or s dt sin(mid)
-        np.subtract(np.cos(h1, out=t1), np.cos(heading, out=t2), out=t1)
-        np.multiply(np.negative(q, out=t2), t1, out=ay)
-        np.multiply(sdt, np.sin(mid, out=t2), out=t2)
-        np.copyto(ay, t2, where=small)
-        pos[:, 0] += ax
-        pos[:, 1] += ay
+        h1, mid, q, sdt, s1, s0, c1, c0, cm, sm, t = self._w
+        any_small = _arc_prepare(heading, speed, omega, float(dt_s), h1, mid, q, sdt, self._small)
+        np.sin(h1, out=s1)
+        np.sin(heading, out=s0)
+        np.cos(h1, out=c1)
+        np.cos(heading, out=c0)
+        if any_small:  # a turn below 1e-9 rad flies straight along the mean heading
+            np.cos(mid, out=cm)
+            np.sin(mid, out=sm)
+        _arc_finish(pos, h1, q, sdt, s1, s0, c1, c0, cm, sm, self._small, any_small, t)
         # guidance.angles.wrap_pi_incl_pi, into heading
-        np.subtract(np.pi, h1, out=t1)
-        np.mod(t1, 2 * np.pi, out=t1)
-        np.subtract(np.pi, t1, out=heading)
+        np.mod(t, 2 * np.pi, out=t)
+        np.subtract(np.pi, t, out=heading)
+
+
+@njit(cache=True)
+def _arc_prepare(heading, speed, omega, dt_s, h1, mid, q, sdt, small):
+    """The arc's angles and factors: h1 = heading + omega dt, the mean heading, speed / omega
+    (speed / 1 for a turn below 1e-9 rad, flagged in ``small``) and speed dt; returns
+    whether any turn is that small."""
+    any_small = False
+    for a in range(heading.shape[0]):
+        dth = omega[a] * dt_s
+        h1[a] = heading[a] + dth
+        mid[a] = heading[a] + 0.5 * dth
+        sm = abs(dth) < 1e-9
+        small[a] = sm
+        any_small |= sm
+        q[a] = speed[a] / (1.0 if sm else omega[a])
+        sdt[a] = speed[a] * dt_s
+    return any_small
+
+
+@njit(cache=True)
+def _arc_finish(pos, h1, q, sdt, s1, s0, c1, c0, cm, sm, small, any_small, t):
+    """The displacement s / w (sin h1 - sin h0, -(cos h1 - cos h0)), or s dt (cos, sin) of the
+    mean heading for a small turn, added to pos; t = pi - h1 for the wrap."""
+    for a in range(pos.shape[0]):
+        if any_small and small[a]:
+            pos[a, 0] += sdt[a] * cm[a]
+            pos[a, 1] += sdt[a] * sm[a]
+        else:
+            pos[a, 0] += q[a] * (s1[a] - s0[a])
+            pos[a, 1] += -q[a] * (c1[a] - c0[a])
+        t[a] = np.pi - h1[a]
 
 
 class UnicycleFleet:
