@@ -152,6 +152,7 @@ def main() -> None:
     ns_per_op = 1e3 * by_n[5000]["us_per_agent_step"] / ops["ops_per_agent_step"]
     print(f"batch kinematic runner, {platform.python_implementation()} {platform.python_version()}, "
           f"numpy {np.__version__}")
+    # list builds: the Verlet list's (0 on the paths that keep none: the cell search, the all-pairs search)
     print(f"{'N':>6} {'range':>6} {'agent-steps/s':>15} {'us/agent-step':>14} {'vs N=50':>8} {'list builds':>12}")
     for r in rows + base:
         print(f"{r['n']:6d} {r['sensing_range']:6.1f} {r['agent_steps_per_s']:15,.0f} "
