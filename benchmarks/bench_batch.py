@@ -172,7 +172,8 @@ def main() -> None:
           f"{ns_per_op:.2f} ns per operation")
     if args.json:
         with open(args.json, "w") as f:
-            json.dump({"rows": rows, "all_pairs": base, "naive": naive, "ops": ops, "speedup_5000_vs_naive_500": speedup,
+            json.dump({"rows": rows, "all_pairs": base, "naive": naive, "ops": ops,
+                       "speedup_5000_vs_naive_500": speedup,
                        "scaling_50000_vs_500": scaling, "ns_per_op": ns_per_op}, f, indent=2)
     if args.doc is not None:
         body = [f"Batch kinematic runner on a dense ellipse (1.0 L of path per robot, sensing range 3.0 L, "

@@ -8,10 +8,10 @@ generalized ufuncs (``gvf_field``, ``gvf_omega``, ``c3bf_terms``, ``overtaking_r
 ``ellipse_terms``), whose arguments broadcast like numpy's, and loops over a whole
 fleet or pair list for the guidance tick (``swarm_pairs``, ``gvf_omega_ellipse``, the
 neighbour filters, ``decide_all``), and the kinematic tick that needs no pair list at all
-(``decide_cells``: cell-sorted arrays, the cell search fused with the pair terms). One call does in a single pass what took some forty numpy
-operations and as many temporaries; for a fleet of ten that is the difference between
-guidance costing about as much as JSBSim's stepping and a fraction of it
-(benchmarks/bench_jsbsim.py).
+(``decide_cells``: cell-sorted arrays, the cell search fused with the pair terms). One
+call does in a single pass what took some forty numpy operations and as many
+temporaries; for a fleet of ten that is the difference between guidance costing
+about as much as JSBSim's stepping and a fraction of it (benchmarks/bench_jsbsim.py).
 
 Compiled once and cached next to this file (``cache=True``): the first use on a machine
 takes a few seconds, later ones load the cache. Each generalized ufunc is built when first
