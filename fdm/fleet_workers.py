@@ -357,12 +357,13 @@ class WorkerFleet(JsbsimFleet):
         self._commanded = False
 
     def _advance(self, n_sub: int) -> None:
-        begun, self._in_flight = self._in_flight, None
+        begun = self._in_flight
+        if begun is not None and begun != n_sub:  # refused before anything is collected or counted:
+            # the begun step stays in flight, for a step() of its own length to finish
+            raise RuntimeError(f"WorkerFleet.step: {n_sub} FDM steps asked, {begun} begun by begin_step")
+        self._in_flight = None
         if begun is None:
             self._send_step(n_sub)
-        elif begun != n_sub:  # a step of another length was begun: it is flown, then this one
-            self._collect(range(self._n_workers))
-            raise RuntimeError(f"WorkerFleet.step: {n_sub} FDM steps asked, {begun} begun by begin_step")
         self._collect(range(self._n_workers))
         self._psi_seen = None
 

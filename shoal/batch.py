@@ -75,6 +75,7 @@ def run(sc: Scenario, out_dir: str | Path | None, *, progress: ProgressFn | None
         raise ShoalError(f"{sc.source}: MAVLink in the loop runs in one process: --workers {workers} "
                          f"cannot be used with --mavlink (drop one of them)")
     fleet = make_fleet(sc, spec, pos0, course0, parked=~active, workers=workers)
+    workers_used = getattr(getattr(fleet, "fleet", None), "workers", 1)  # at most one per aircraft
     if mavlink is not None:
         if not fleet.fixed_wing:
             fleet.close()
@@ -216,7 +217,7 @@ def run(sc: Scenario, out_dir: str | Path | None, *, progress: ProgressFn | None
         "agent_steps_per_s": spec.n * n_ticks / wall if wall > 0 else float("inf"),
         "neighbour_list_builds": core.neighbours.builds,
         "fast_ticks": fast.ticks if fast is not None else 0,
-        "workers": workers,  # JSBSim worker processes (1: this one); the logs are the same whatever
+        "workers": workers_used,  # JSBSim worker processes (1: this one); the logs are the same whatever
     }
     if fdm_wall is not None:
         summary["fdm_step_wall_s"] = fdm_wall

@@ -145,6 +145,9 @@ def test_a_step_begun_early_flies_what_step_flies_and_nothing_may_come_between()
             two.begin_step(0.1)
         with pytest.raises(RuntimeError, match="24 FDM steps asked, 12 begun"):
             two.step(0.2)
+        two.step(0.1)  # the begun step, still in flight, is finished by a step of its length
+        one.step(0.1)
+        assert np.array_equal(one.block, two.block) and one.sim_time_s == two.sim_time_s
 
 
 def _gone(pid: int, within_s: float = 20.0) -> bool:
@@ -316,3 +319,8 @@ def test_the_cli_default_is_auto_and_the_summary_says_what_it_picked(tmp_path):
         assert json.loads((out / "summary.json").read_text())["workers"] == want
     a, b = (pq.read_table(tmp_path / f"out{k}" / "trajectory.parquet") for k in (0, 2))
     assert a.equals(b)
+
+
+def test_the_summary_counts_the_workers_that_flew():
+    s = batch.run(_mother_ship().with_duration(0.3), None, write_summary=False, metrics=False, workers=8).summary
+    assert s["workers"] == 5  # 5 aircraft: one worker each, not the 8 asked for

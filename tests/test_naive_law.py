@@ -23,7 +23,7 @@ ROOT = Path(__file__).resolve().parent.parent
 
 
 def _compare(core, pos, course, speed, omega_last):
-    """Both laws at one state; returns the runner's number of active constraints."""
+    """Both laws at one state; returns the runner's number of active constraints and its decision."""
     vel = speed[:, None] * np.stack((np.cos(course), np.sin(course)), axis=1)
     n = len(pos)
     dec = core.decide(pos, vel, course, speed, np.ones(n, dtype=bool), omega_last)
@@ -36,7 +36,7 @@ def _compare(core, pos, course, speed, omega_last):
     naive = set(zip(*(x.tolist() for x in np.nonzero(ref.active))))
     assert runner == naive
     np.testing.assert_array_equal(ref.active.sum(axis=1), dec.n_active)
-    return len(runner)
+    return len(runner), dec
 
 
 def test_random_dense_state():
@@ -50,7 +50,7 @@ def test_random_dense_state():
     speed = rng.uniform(6.0, 11.0, 400)
     omega_last = rng.uniform(-3.0, 3.0, 400)
     assert core.fused  # the runner's compiled path is the one compared
-    assert _compare(core, pos, course, speed, omega_last) > 20
+    assert _compare(core, pos, course, speed, omega_last)[0] > 20
 
 
 @pytest.mark.parametrize("name, min_active", [("pair_overtaking", 1), ("mother_ship", 20)])
@@ -68,7 +68,9 @@ def test_logged_states(tmp_path, name, min_active):
     pos = now[["x", "y"]].to_numpy()
     course, speed = now.course.to_numpy(), now.speed.to_numpy()
     core = core_from_scenario(sc)
-    assert _compare(core, pos, course, speed, before.omega.to_numpy()) >= min_active
+    active, dec = _compare(core, pos, course, speed, before.omega.to_numpy())
+    assert active >= min_active
+    np.testing.assert_allclose(dec.omega, now.omega.to_numpy(), rtol=0, atol=1e-12)  # the log's own decision
 
 
 def test_step_matches_unicycle():

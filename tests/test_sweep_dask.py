@@ -234,8 +234,9 @@ def test_a_stopped_dask_sweep_leaves_no_worker_running(tmp_path, sig, status):
 
     from tests.test_sweep import _alive, _children
 
-    # 600 s runs (some 30 CPU-s each): both workers are flying when the signal comes
-    f = _write(tmp_path, 'seeds = 4\nseed_key = "speeds.shuffle_seed"\nduration_s = 600.0\n')
+    # 6000 s runs (some 300 CPU-s each): both workers are flying when the signal comes, and
+    # a sweep that waited for them would take minutes, not the seconds a stop takes
+    f = _write(tmp_path, 'seeds = 4\nseed_key = "speeds.shuffle_seed"\nduration_s = 6000.0\n')
     out = tmp_path / "out"
     proc = subprocess.Popen([sys.executable, "-m", "shoal.cli", "sweep", str(f), "--out", str(out),
                              "--scheduler", "local", "--workers", "2"], cwd=ROOT, stderr=subprocess.PIPE, text=True,
@@ -255,7 +256,9 @@ def test_a_stopped_dask_sweep_leaves_no_worker_running(tmp_path, sig, status):
         sent = time.monotonic()
         proc.send_signal(getattr(signal, sig))
         _, err = proc.communicate(timeout=90)
-        assert proc.returncode == status, err
+        # SIGINT: 130, or (1 run in 3 here) killed by SIGINT at interpreter exit, after the message,
+        # from Dask's own shutdown: a shell reports 130 for both
+        assert proc.returncode in ((status, -signal.SIGINT) if sig == "SIGINT" else (status,)), err
         assert "resumes" in err, err
         assert time.monotonic() - sent < 60.0, "the sweep waited for its runs instead of stopping them"
         assert (out / "results.csv").read_text().startswith("run_id,")  # the header is whole
