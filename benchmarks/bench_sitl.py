@@ -84,19 +84,23 @@ def main() -> None:
     ap.add_argument("--duration", type=float, default=20.0)
     ap.add_argument("--hosts", type=int, default=2)
     ap.add_argument("--exchanges", nargs="+", default=["all", "spatial"])
+    ap.add_argument("--skip-batch", action="store_true", help="do not fly the batch baseline")
     ap.add_argument("-v", "--verbose", action="store_true", help="also print where the hosts spent their time")
     args = ap.parse_args()
     print(f"{'N':>4} {'exchange':>8} {'batch xRT':>9} {'SITL xRT':>8} {'setup s':>7} "
           f"{'CPU s/ac/sim s':>14} {'RSS MB/ac':>9} {'deliv/s':>8} {'per msg':>7} "
-          f"{'lat med ms':>10} {'p99 ms':>7} {'fetches':>7} {'late':>4}", flush=True)
+          f"{'lat med ms':>10} {'p99 ms':>7} {'fetches':>7} {'late':>4} {'e2e med':>7} {'e2e p99':>7}", flush=True)
     for n in args.sizes:
         with tempfile.TemporaryDirectory() as tmp:
             p = Path(tmp) / "s.toml"
             _toml(n, args.duration, p)
             sc = scenario.load(p)
             t0 = time.perf_counter()
-            batch.run(sc, Path(tmp) / "batch")
-            rt_batch = args.duration / (time.perf_counter() - t0)
+            if args.skip_batch:
+                rt_batch = float("nan")
+            else:
+                batch.run(sc, Path(tmp) / "batch")
+                rt_batch = args.duration / (time.perf_counter() - t0)
             for ex in args.exchanges:
                 me0 = resource.getrusage(resource.RUSAGE_SELF)
                 s = run_sitl(sc, Path(tmp) / f"sitl_{ex}", hosts=args.hosts, exchange=ex)
@@ -108,7 +112,8 @@ def main() -> None:
                 print(f"{n:4d} {ex:>8} {rt_batch:9.1f} {s['flight_real_time_factor']:8.2f} {s['setup_s']:7.1f} "
                       f"{cpu / n / args.duration:14.4f} {rss:9.1f} {st['deliveries_per_s']:8.0f} "
                       f"{st['deliveries_per_message']:7.1f} {st['latency_median_ms']:10.2f} "
-                      f"{st['latency_p99_ms']:7.1f} {st['fetch_requests']:7d} {st['late_ticks']:4d}", flush=True)
+                      f"{st['latency_p99_ms']:7.1f} {st['fetch_requests']:7d} {st['late_ticks']:4d} "
+                      f"{st['e2e_median_ms']:7.1f} {st['e2e_p99_ms']:7.1f}", flush=True)
                 if args.verbose:
                     print("     time in (s):", [h["time_in"] for h in st["hosts"]], flush=True)
 

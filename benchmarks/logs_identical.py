@@ -46,7 +46,7 @@ CASES: tuple[tuple[str, str, tuple[str, ...]], ...] = (
 WALL_CLOCK = {"cmd_latency_s", "wall_s", "cpu_s", "elapsed_s", "wall_time_s", "real_time_factor",
               "agent_steps_per_s", "fdm_step_wall_s", "cmd_latency_max_s", "cmd_latency_median_s",
               "cmd_latency_p99_s", "flight_real_time_factor", "setup_s", "deliveries_per_s", "hosts",
-              "latency_median_ms", "latency_p99_ms", "dropped", "fetch_requests", "fetched_states", "started_utc", "finished_utc", "host", "python", "versions", "source"}
+              "latency_median_ms", "latency_p99_ms", "e2e_median_ms", "e2e_p99_ms", "dropped", "fetch_requests", "fetched_states", "started_utc", "finished_utc", "host", "python", "versions", "source"}
 # the lockstep SITL hosts' exchange counters (summed in summary.json's sitl section too:
 # sitl.dropped, fetch_requests, fetched_states, hosts' CPU and time split) (fetches, duplicates, latency histogram) follow the wall clock
 WALL_CLOCK_FILES = (".stats.json",)

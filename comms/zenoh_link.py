@@ -15,10 +15,18 @@ see each other)::
 Declaration order (subscribers, queryable, then the liveliness token) makes a seen
 token mean "this companion's subscriptions are declared": a lockstep host waits for
 every peer's token (:meth:`NeighbourLink.wait_for_peers`) before it reports ready.
-Every state goes out with an 8-byte attachment, the sender's wall clock at publish
-(``<q`` ns since the epoch, ``time.time_ns``); receivers histogram publish-to-delivery
-latency from it (meaningful across machines only with synchronised clocks). The
+Every state goes out with a 16-byte attachment, two wall clocks (``<qq`` ns since the
+epoch, ``time.time_ns``): the sender's at publish and when the autopilot telemetry that
+completed the state arrived (the same when the caller gives none). Receivers histogram
+publish-to-delivery latency from the first and keep the second per (sender, sequence)
+(:meth:`NeighbourLink.telemetry_ns`), so the decision that uses a state can measure
+telemetry-to-decision latency end to end (meaningful across machines only with
+synchronised clocks); an 8-byte attachment (publish time only) is still read. The
 48-byte payload is unchanged, so receivers that ignore attachments are unaffected.
+``express=True`` makes the publisher express (Zenoh writes each state at once instead of
+queueing it for a batch). Measured (benchmarks/bench_sitl.py, 50 aircraft, 2 hosts): with
+Zenoh's default congestion control (drop) express states sent in a burst are dropped at
+the router, 996 fetches in 20 s against none; so it is off by default.
 
 Cells are ``cell_m`` on a side (at least the sensing range), with integer indices
 floor(x / cell_m), floor(y / cell_m); negative indices are written as e.g. ``m3``.
@@ -53,6 +61,11 @@ from comms.neighbour_msg import NeighbourState, from_wire, to_wire
 from comms.neighbour_table import NeighbourTable
 
 _WALL = struct.Struct("<q")
+_STAMPS = struct.Struct("<qq")  # publish wall ns, telemetry wall ns
+_SEQ = struct.Struct("<I")  # comms.neighbour_msg wire layout: the sequence number ...
+_SEQ_AT = 8  # ... at this offset
+#: per sender, how many (sequence, telemetry time) pairs a link keeps for telemetry_ns()
+STAMP_HISTORY = 16
 POLL_QUEUE = 16384  # samples a deliver="poll" subscription holds until poll() drains it
 
 #: latency histogram: bin b holds delays in [10^(b/BINS_PER_DECADE - 6), next) s
@@ -236,7 +249,8 @@ class NeighbourLink:
     def __init__(self, config: ZenohConfig, aircraft_id: int, table: NeighbourTable,
                  cell_m: float | None = None, clock: Callable[[], float] = time.monotonic,
                  on_lost: Callable[[int], None] | None = None, history: int = 8,
-                 initial_cell: tuple[int, int] | None = None, deliver: str = "callback") -> None:
+                 initial_cell: tuple[int, int] | None = None, deliver: str = "callback",
+                 express: bool = False) -> None:
         import zenoh
 
         if cell_m is not None and not (cell_m > 0 and math.isfinite(cell_m)):
@@ -244,6 +258,7 @@ class NeighbourLink:
         if deliver not in ("callback", "poll"):
             raise ValueError(f"deliver must be 'callback' or 'poll', got {deliver!r}")
         self._poll = deliver == "poll"
+        self._express = bool(express)
         self.config, self.aircraft_id, self.table = config, aircraft_id, table
         self.keys = Keys(config.prefix)
         self.cell_m = cell_m
@@ -253,6 +268,8 @@ class NeighbourLink:
         self.fetched = 0  # states received as query replies
         self.fetch_requests = 0
         self.latency_hist = [0] * LAT_BINS  # publish-to-delivery wall-clock delays
+        # sender -> ring of (seq, telemetry wall ns) of its last states, slot seq % STAMP_HISTORY
+        self._tel_ns: dict[int, list] = {}
         self._sent: deque[tuple[int, bytes]] = deque(maxlen=max(1, int(history)))
         self._sent_lock = threading.Lock()
         self._alive_cv = threading.Condition()
@@ -300,14 +317,38 @@ class NeighbourLink:
         if sender == self.aircraft_id:
             return  # our own publication echoed back
         self.received += 1
+        data = sample.payload.to_bytes()
         att = sample.attachment
         if att is not None:
             raw = att.to_bytes()
-            if len(raw) == _WALL.size:
-                self.latency_hist[latency_bin((time.time_ns() - _WALL.unpack(raw)[0]) * 1e-9)] += 1
+            if len(raw) == _STAMPS.size:
+                pub_ns, tel_ns = _STAMPS.unpack(raw)
+                if sender is not None and len(data) >= _SEQ_AT + _SEQ.size:
+                    ring = self._tel_ns.get(sender)
+                    if ring is None and len(self._tel_ns) < self.table.plausibility.capacity:
+                        ring = self._tel_ns[sender] = [None] * STAMP_HISTORY
+                    if ring is not None:
+                        seq = _SEQ.unpack_from(data, _SEQ_AT)[0]
+                        ring[seq % STAMP_HISTORY] = (seq, tel_ns)  # one store: safe against readers
+            elif len(raw) == _WALL.size:
+                (pub_ns,) = _WALL.unpack(raw)
+            else:
+                pub_ns = None
+            if pub_ns is not None:
+                self.latency_hist[latency_bin((time.time_ns() - pub_ns) * 1e-9)] += 1
         # the key names the sender (the router's access control ties it to the sender's
         # certificate): a payload claiming another aircraft is dropped (sender_mismatch)
-        self.table.feed(sample.payload.to_bytes(), self._clock(), sender=sender if sender is not None else -1)
+        self.table.feed(data, self._clock(), sender=sender if sender is not None else -1)
+
+    def telemetry_ns(self, sender: int, seq: int) -> int | None:
+        """When the telemetry that completed ``sender``'s state ``seq`` arrived at its
+        companion (wall ns, from the state's attachment), if that state came recently."""
+        ring = self._tel_ns.get(sender)
+        if ring is None:
+            return None
+        want = seq & 0xFFFFFFFF
+        got = ring[want % STAMP_HISTORY]
+        return got[1] if got is not None and got[0] == want else None
 
     def _on_alive(self, sample) -> None:
         aid = Keys.id_of(str(sample.key_expr))
@@ -379,9 +420,11 @@ class NeighbourLink:
     def cell_of(self, x_m: float, y_m: float) -> tuple[int, int]:
         return cell_of(x_m, y_m, self.cell_m)
 
-    def publish(self, state: NeighbourState) -> bytes:
+    def publish(self, state: NeighbourState, telemetry_ns: int | None = None) -> bytes:
         """Publish this aircraft's state (in its current cell when spatially keyed) and
-        keep it for the queryable; returns the wire bytes.
+        keep it for the queryable; returns the wire bytes. ``telemetry_ns``: when the
+        autopilot telemetry this state comes from arrived (``time.time_ns``; default: now),
+        carried in the attachment for end-to-end latency.
 
         The cell is computed from the position as it goes on the wire (f32), so a
         receiver computing it from the decoded message finds the same cell."""
@@ -399,9 +442,10 @@ class NeighbourLink:
         if key != self._pub_key:
             if self._pub is not None:
                 self._pub.undeclare()
-            self._pub = self._session.declare_publisher(key)
+            self._pub = self._session.declare_publisher(key, express=self._express)
             self._pub_key = key
-        self._pub.put(data, attachment=_WALL.pack(time.time_ns()))
+        now_ns = time.time_ns()
+        self._pub.put(data, attachment=_STAMPS.pack(now_ns, now_ns if telemetry_ns is None else int(telemetry_ns)))
         return data
 
     def _move_to(self, cell: tuple[int, int]) -> None:

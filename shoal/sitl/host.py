@@ -22,7 +22,7 @@ import numpy as np
 
 from comms.lockstep import STOP_TICK, LockstepParticipant
 from comms.neighbour_table import Plausibility
-from comms.zenoh_link import LAT_BINS, TlsIdentity, ZenohConfig
+from comms.zenoh_link import LAT_BINS, TlsIdentity, ZenohConfig, latency_bin
 from guidance import GvfLaw
 from shoal import exchange as ex
 from shoal import scenario
@@ -177,7 +177,8 @@ def host_main(spec: dict) -> int:
     acs: list[HostAircraft] = []
     writer = part = None
     late_ticks = fetches = published = 0
-    prof = dict.fromkeys(("wait_s", "decide_s", "log_s", "step_s", "publish_s"), 0.0)
+    prof = dict.fromkeys(("wait_s", "decide_s", "rows_s", "log_s", "step_s", "publish_s"), 0.0)
+    e2e_hist = [0] * LAT_BINS  # a neighbour's telemetry -> the bank target of the decision using it
     group_name = np.asarray(sspec.group_names, dtype=object)[sspec.group]
     try:
         for aid in ids:
@@ -200,6 +201,7 @@ def host_main(spec: dict) -> int:
         published += len(acs)
         part = LockstepParticipant(client_of(ids[0]), spec["name"])
         got = part.announce_ready(report, timeout_s=600.0)
+        poll_links = [a.link for a in acs] if DELIVER == "poll" else []
         dt = sc.dt_s
         last_tick = int(round(sc.duration_s / dt))
         tick_wait_s = float(spec.get("tick_wait_s", 600.0))
@@ -225,8 +227,7 @@ def host_main(spec: dict) -> int:
             if plan.spatial and prev_plan is not None:
                 moved = set(np.flatnonzero(np.any(plan.cells != prev_plan.cells, axis=1)).tolist())
             prev_plan = plan
-            complete, nf = _wait_for_states(k, want, arrivals, wait_s, moved,
-                                            [a.link for a in acs] if DELIVER == "poll" else ())
+            complete, nf = _wait_for_states(k, want, arrivals, wait_s, moved, poll_links)
             t1 = time.perf_counter()
             prof["wait_s"] += t1 - t0
             fetches += nf
@@ -237,6 +238,11 @@ def host_main(spec: dict) -> int:
                     nb = a.table.states_at(k, plan.expected(a.aid)) if not a.parked else []
                     d = decide_companion(a.core, a.aid, o, nb, plan.launches)
                     rows.append((o, d, a.bank_for(d.omega, o)))
+                    now_ns = time.time_ns()  # the bank target exists
+                    for s_j in nb:
+                        tel_ns = a.link.telemetry_ns(s_j.aircraft_id, k)
+                        if tel_ns is not None:
+                            e2e_hist[latency_bin((now_ns - tel_ns) * 1e-9)] += 1
             else:
                 pairs = _exchange_pairs(exch, acs, own, plan, k, t_s, sspec, sc)
                 for a, o in zip(acs, own):
@@ -247,7 +253,7 @@ def host_main(spec: dict) -> int:
             prof["decide_s"] += t2 - t1
             m = len(acs)
             col = lambda f: np.array([f(r) for r in rows], dtype=float)  # noqa: E731
-            writer.append({"tick": np.full(m, k, dtype=np.int64), "t": np.full(m, round(k * dt, T_DECIMALS)),
+            log_rows = ({"tick": np.full(m, k, dtype=np.int64), "t": np.full(m, round(k * dt, T_DECIMALS)),
                            "id": np.array(ids, dtype=np.int32),
                            "group": group_name[ids], "x": col(lambda r: r[0].x), "y": col(lambda r: r[0].y),
                            "course": col(lambda r: r[0].course),
@@ -267,20 +273,31 @@ def host_main(spec: dict) -> int:
                               "nbr_lost": np.array([int(np.sum(pairs.lost[pairs.i == a.aid])) for a in acs],
                                                    dtype=np.int32),
                               "cooperating": np.ones(m, dtype=bool)}))
+            prof["rows_s"] += time.perf_counter() - t2
+            # tick k + 1: every aircraft steps, then the states go out together (each one's
+            # telemetry time, stamped as its vehicle sent it, rides along), the tick is reported
+            # done, and only then is tick k logged (off the critical path). Publishing each state
+            # right after its own step was measured: no gain in lockstep (every decision of tick
+            # k + 1 waits for the last state of the tick anyway) and +45 % CPU per aircraft
+            # (25 small Zenoh writes per tick instead of one batch, on every link and the router)
             t3 = time.perf_counter()
-            prof["log_s"] += t3 - t2
             if k >= last_tick:
                 part.done(k)
             else:
                 for a, r in zip(acs, rows):
                     a.step(t_s, dt, r[2])
-                own = [a.own_state() for a in acs]
+                tel = [a.own_state() for a in acs]
                 t4 = time.perf_counter()
                 prof["step_s"] += t4 - t3
-                report = b"".join(a.publish(k + 1, t_s + dt, o) for a, o in zip(acs, own))
-                prof["publish_s"] += time.perf_counter() - t4
+                report = b"".join(a.publish(k + 1, t_s + dt, o) for a, o in zip(acs, tel))
                 published += len(acs)
                 part.done(k, report)
+                prof["publish_s"] += time.perf_counter() - t4
+            t6 = time.perf_counter()
+            writer.append(log_rows)  # after the tick is released: the log is off the critical path
+            prof["log_s"] += time.perf_counter() - t6
+            if k < last_tick:
+                own = tel
             expect = k + 1
             got = part.wait(k, timeout_s=tick_wait_s)
         if got is None:
@@ -293,7 +310,7 @@ def host_main(spec: dict) -> int:
         return 0
     finally:
         if spec.get("stats"):
-            _write_stats(spec["stats"], acs, late_ticks, fetches, published, prof)
+            _write_stats(spec["stats"], acs, late_ticks, fetches, published, prof, e2e_hist)
         if writer is not None:
             writer.close()
         for a in acs:
@@ -337,7 +354,8 @@ def _subset(pairs, sel):
                              for f in fields(pairs)})
 
 
-def _write_stats(path: str, acs, late_ticks: int, fetches: int, published: int, prof: dict) -> None:
+def _write_stats(path: str, acs, late_ticks: int, fetches: int, published: int, prof: dict,
+                 e2e_hist: list[int]) -> None:
 
     hist = [0] * LAT_BINS
     dropped: dict[str, int] = {}
@@ -350,6 +368,7 @@ def _write_stats(path: str, acs, late_ticks: int, fetches: int, published: int, 
           "fetched_states": sum(a.link.fetched for a in acs), "late_ticks": late_ticks,
           "stale_telemetry": sum(a.stale_telemetry for a in acs), "published": published,
           "dropped": dropped, "latency_hist": {str(b): c for b, c in enumerate(hist) if c},
+          "e2e_hist": {str(b): c for b, c in enumerate(e2e_hist) if c},
           "aircraft": len(acs), "max_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
           # MAVLink signing, as the vehicles counted it (a vehicle's counters outlive nothing: read here)
           "mavlink_signed_rx": sum(a.vehicle.counters.signed_rx for a in acs if a.vehicle is not None),

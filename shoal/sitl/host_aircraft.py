@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 import os
+import select
 import threading
 import time
 from dataclasses import replace
@@ -94,6 +95,9 @@ class HostAircraft:
         self.stale_telemetry = 0
         self._gpi = 0
         self._fresh = False
+        #: when this aircraft's latest telemetry went out (wall ns): its vehicle's send, over
+        #: loopback UDP at the companion's socket at once (the end-to-end latency's start)
+        self.telemetry_ns = time.time_ns()
         if not parked:
             self._attach(0.0)
 
@@ -112,6 +116,7 @@ class HostAircraft:
             ccfg = replace(ccfg, signing_key=key)
         self.companion = Companion(ccfg)
         attach_guided(self.companion, self.vehicle, t_s, 50, f"aircraft {self.aid}")
+        self.telemetry_ns = time.time_ns()
         self._gpi = self.companion.counters.rx_by_type.get("GlobalPositionInt", 0)
         self._fresh = True  # the handshake just brought the launch state in
 
@@ -134,12 +139,18 @@ class HostAircraft:
         c.pump()
         if self.fresh_every_tick and not self._fresh:
             # the vehicle sent this tick's telemetry over loopback UDP: make sure it is in
+            # (the vehicle is in this process and has sent it: normally already read above)
             deadline = time.monotonic() + 2.0
+            fd = c.link.fileno()
             while c.counters.rx_by_type.get("GlobalPositionInt", 0) == self._gpi:
-                if time.monotonic() > deadline:
+                left = deadline - time.monotonic()
+                if left <= 0:
                     self.stale_telemetry += 1
                     break
-                time.sleep(0.0002)
+                if fd >= 0:
+                    select.select([fd], [], [], left)  # wakes as the datagram comes
+                else:
+                    time.sleep(min(left, 0.0002))
                 c.pump()
         self._gpi = c.counters.rx_by_type.get("GlobalPositionInt", 0)
         self._fresh = False
@@ -151,7 +162,8 @@ class HostAircraft:
     def publish(self, seq: int, t_s: float, own: OwnState) -> bytes:
         tas = own.airspeed if math.isfinite(own.airspeed) else own.speed
         return self.link.publish(NeighbourState(self.aid, self.group, seq, t_s, own.x, own.y, own.z, own.course,
-                                                own.speed, self.omega_last, tas, parked=own.parked))
+                                                own.speed, self.omega_last, tas, parked=own.parked),
+                                 telemetry_ns=self.telemetry_ns)
 
     def bank_for(self, omega: float, own: OwnState) -> float:
         if own.parked:
@@ -167,6 +179,7 @@ class HostAircraft:
             self.fleet.step(dt_s)  # keeps the fleet's clock with the swarm's
             self.fleet.park([0], self.ship.position(t_s + dt_s), self.ship.course_rad)
             self.omega_last = 0.0
+            self.telemetry_ns = time.time_ns()
             return
         c, v = self.companion, self.vehicle
         c.set_bank(bank)
@@ -174,6 +187,7 @@ class HostAircraft:
         v.service(t_s)
         self.fleet.step(dt_s)
         v.publish(t_s + dt_s)
+        self.telemetry_ns = time.time_ns()
         self.omega_last = float(self.fleet.turn_rate_rad_s[0])
 
     def close(self) -> None:

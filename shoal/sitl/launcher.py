@@ -325,6 +325,7 @@ def _merge_stats(paths, wall_s: float, exchange: str, cell_m) -> dict:
            "fetch_requests": 0, "fetched_states": 0, "late_ticks": 0, "stale_telemetry": 0,
            "published": 0, "dropped": {}, "mavlink_signed_rx": 0, "mavlink_unsigned_refused": 0}
     hist = [0] * LAT_BINS
+    e2e = [0] * LAT_BINS
     tot["hosts"] = []
     for p in paths:
         try:
@@ -340,10 +341,16 @@ def _merge_stats(paths, wall_s: float, exchange: str, cell_m) -> dict:
             tot["dropped"][k] = tot["dropped"].get(k, 0) + int(v)
         for b, c in st.get("latency_hist", {}).items():
             hist[int(b)] += int(c)
+        for b, c in st.get("e2e_hist", {}).items():
+            e2e[int(b)] += int(c)
     tot["deliveries_per_s"] = tot["deliveries"] / wall_s if wall_s > 0 else math.nan
     tot["deliveries_per_message"] = tot["deliveries"] / tot["published"] if tot["published"] else math.nan
     tot["latency_samples"] = int(sum(hist))
     tot["latency_median_ms"] = 1e3 * latency_quantile(hist, 0.5)
     tot["latency_p99_ms"] = 1e3 * latency_quantile(hist, 0.99)
+    # end to end: a neighbour's telemetry in -> the bank target of the decision that used it
+    tot["e2e_samples"] = int(sum(e2e))
+    tot["e2e_median_ms"] = 1e3 * latency_quantile(e2e, 0.5)
+    tot["e2e_p99_ms"] = 1e3 * latency_quantile(e2e, 0.99)
     return tot
 
