@@ -17,19 +17,30 @@ What is measured (from ``summary.json['sitl']``, which the hosts fill):
   Zenoh attachment; the receiving link histograms delivery-callback time minus that
   (log bins, 1 % wide); median and p99 over every delivery of the run (all on one
   machine, so one clock);
+* end to end (e2e): a neighbour's telemetry (its vehicle's position report, stamped as
+  sent; loopback UDP) -> the bank target of the decision that uses that state, carried in
+  the same attachment; in lockstep every decision of tick k + 1 waits for the last state
+  of the tick, so this is bounded below by the hosts' step loop, not by the transport;
 * deliveries: states handed to companions by their subscriptions, per wall second of
   the whole run and per published state (all-to-all: N - 1).
 
-Run on demand: ``.venv/bin/python benchmarks/bench_sitl.py [--duration 20] [--hosts 2]``.
+The load average is printed (and written with ``--doc``) beside the figures.
+
+Run on demand: ``.venv/bin/python benchmarks/bench_sitl.py [--duration 20] [--hosts 2] [--doc]``
+(``--doc`` writes docs/bench_sitl.md: run it on an otherwise idle machine).
 """
 
 from __future__ import annotations
 
 import argparse
 import resource
+import sys
 import tempfile
 import time
 from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import _doc  # noqa: E402
 
 from shoal import batch  # noqa: E402
 from shoal.sitl import run_sitl  # noqa: E402
@@ -84,9 +95,13 @@ def main() -> None:
     ap.add_argument("--duration", type=float, default=20.0)
     ap.add_argument("--hosts", type=int, default=2)
     ap.add_argument("--exchanges", nargs="+", default=["all", "spatial"])
+    ap.add_argument("--doc", action="store_true", help="write docs/bench_sitl.md")
     ap.add_argument("--skip-batch", action="store_true", help="do not fly the batch baseline")
     ap.add_argument("-v", "--verbose", action="store_true", help="also print where the hosts spent their time")
     args = ap.parse_args()
+    load0 = _doc.load()
+    print(load0, flush=True)
+    rows = []
     print(f"{'N':>4} {'exchange':>8} {'batch xRT':>9} {'SITL xRT':>8} {'setup s':>7} "
           f"{'CPU s/ac/sim s':>14} {'RSS MB/ac':>9} {'deliv/s':>8} {'per msg':>7} "
           f"{'lat med ms':>10} {'p99 ms':>7} {'fetches':>7} {'late':>4} {'e2e med':>7} {'e2e p99':>7}", flush=True)
@@ -114,8 +129,28 @@ def main() -> None:
                       f"{st['deliveries_per_message']:7.1f} {st['latency_median_ms']:10.2f} "
                       f"{st['latency_p99_ms']:7.1f} {st['fetch_requests']:7d} {st['late_ticks']:4d} "
                       f"{st['e2e_median_ms']:7.1f} {st['e2e_p99_ms']:7.1f}", flush=True)
+                rows.append((n, ex, rt_batch, s, st, cpu, rss, _doc.load()))
                 if args.verbose:
                     print("     time in (s):", [h["time_in"] for h in st["hosts"]], flush=True)
+                print("     " + rows[-1][-1], flush=True)
+    if args.doc:
+        body = [f"Lockstep SITL, {args.hosts} host processes, {args.duration:g} s simulated, the fw-mother-ship "
+                "parameters with every aircraft flying from t = 0; batch = the same swarm in the batch runner. "
+                "Zenoh = publish -> the receiving table; e2e = a neighbour's telemetry -> the bank target of the "
+                "decision using it (wall clock, one machine). Target (issue 18): 50 aircraft at >= 2x real time "
+                "on an otherwise idle machine.", "",
+                "| N | exchange | batch x real time | SITL x real time | set-up s | CPU s/aircraft/sim s | "
+                "RSS MB/aircraft | deliveries/s | per message | Zenoh p50 ms | Zenoh p99 ms | e2e p50 ms | "
+                "e2e p99 ms | fetches | late ticks | load |",
+                "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+        for n, ex, rtb, s, st, cpu, rss, ld in rows:
+            body.append(f"| {n} | {ex} | {rtb:.1f} | {s['flight_real_time_factor']:.2f} | {s['setup_s']:.1f} | "
+                        f"{cpu / n / args.duration:.4f} | {rss:.1f} | {st['deliveries_per_s']:.0f} | "
+                        f"{st['deliveries_per_message']:.1f} | {st['latency_median_ms']:.2f} | "
+                        f"{st['latency_p99_ms']:.1f} | {st['e2e_median_ms']:.1f} | {st['e2e_p99_ms']:.1f} | "
+                        f"{st['fetch_requests']} | {st['late_ticks']} | {ld} |")
+        _doc.write_doc(Path(__file__).resolve().parent.parent / "docs" / "bench_sitl.md",
+                       "Lockstep SITL: real-time factor and neighbour latency", body, load0)
 
 
 if __name__ == "__main__":

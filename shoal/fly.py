@@ -322,6 +322,7 @@ class Flight:
         self._seq = 0
         self._last_gpi_boot = math.nan
         self._last_gpi_wall = math.nan
+        self._last_gpi_ns: int | None = None
         self._course_prev = math.nan
         self._omega_ach = 0.0
         self._omega_cmd = 0.0
@@ -346,6 +347,9 @@ class Flight:
         self._held: dict[int, tuple] = {}  # neighbour id -> (last state, its receive time)
         self.join_results: dict[str, bool] = {}
         self.latencies: list[float] = []
+        # a neighbour's telemetry -> the bank target of this companion's first decision using that state
+        self.neighbour_e2e: list[float] = []
+        self._used_seq: dict[int, int] = {}  # neighbour -> sequence number of its state last used
         self.track_err: list[float] = []
         self.ages: list[float] = []
         out = Path(config.out) if config.out is not None else None
@@ -439,6 +443,7 @@ class Flight:
         dt = v.time_boot_s - self._last_gpi_boot if math.isfinite(self._last_gpi_boot) else math.nan
         self._last_gpi_boot = v.time_boot_s
         self._last_gpi_wall = now
+        self._last_gpi_ns = time.time_ns()  # the telemetry's arrival, carried with the state
         crs = v.course_rad
         if math.isfinite(dt) and dt > 0 and math.isfinite(crs) and math.isfinite(self._course_prev):
             d = (crs - self._course_prev + math.pi) % (2 * math.pi) - math.pi
@@ -487,7 +492,7 @@ class Flight:
                            min(max(tas, 0.0), 199.0), omega_known=self._cooperating(), parked=self._on_ground(v))
         self._seq += 1
         try:
-            self.link.publish(s)
+            self.link.publish(s, telemetry_ns=self._last_gpi_ns)
         except WireError as exc:  # our own state would not decode: not sent, counted
             self.bad_own_states += 1
             self._say(f"own state not published: {exc}") if self.bad_own_states == 1 else None
@@ -865,6 +870,7 @@ class Flight:
         dec = decide_from_pairs(self.core, self.aid, own, pairs)
         bank = self.bank_for(dec.omega, own.speed)
         self.companion.send_bank_now(bank)
+        self._note_neighbour_latency(pairs.j, time.time_ns())
         lat = time.monotonic() - self._last_gpi_wall
         self.latencies.append(lat)
         self.ages.append(max_age)
@@ -872,6 +878,20 @@ class Flight:
         self._omega_cmd = dec.omega
         self._log_row(omega_cmd=dec.omega, omega_ref=dec.omega_ref, bank_cmd=bank, n_constraints=dec.n_constraints,
                       n_neighbours=int(pairs.j.size), max_age=max_age, latency=lat)
+
+    def _note_neighbour_latency(self, ids, bank_ns: int) -> None:
+        """End to end: for each neighbour in this decision whose state is new to it, the time
+        from that state's telemetry (the sender's attachment) to this bank target."""
+        if self.link is None:
+            return
+        for j in ids.tolist():
+            held = self._held.get(j)
+            if held is None or self._used_seq.get(j) == held[0].seq:
+                continue
+            self._used_seq[j] = held[0].seq
+            tel = self.link.telemetry_ns(j, held[0].seq)
+            if tel is not None and len(self.neighbour_e2e) < 1_000_000:
+                self.neighbour_e2e.append((bank_ns - tel) * 1e-9)
 
     def _log_row(self, **d) -> None:
         v = self.companion.view
@@ -938,6 +958,7 @@ class Flight:
         lat = np.array(self.latencies)
         err = np.abs(np.array(self.track_err[1:]))
         ages = np.array(self.ages)
+        e2e = np.array(self.neighbour_e2e)
         flew = (self._now_unix() - self._fly_start_t) if self._fly_start_t is not None else 0.0
         summary = {
             "aircraft": self.aid, "autopilot": self.cfg.autopilot, "reason": self.reason, "exit_code": self.exit_code,
@@ -951,6 +972,9 @@ class Flight:
             "turn_error_p95_deg_s": float(np.degrees(np.percentile(err, 95))) if err.size else None,
             "neighbour_age_p50_ms": float(np.percentile(ages, 50) * 1e3) if ages.size else None,
             "neighbour_age_p99_ms": float(np.percentile(ages, 99) * 1e3) if ages.size else None,
+            # wall clocks of two machines: meaningful with synchronised clocks (one machine: one clock)
+            "neighbour_e2e_p50_ms": float(np.percentile(e2e, 50) * 1e3) if e2e.size else None,
+            "neighbour_e2e_p99_ms": float(np.percentile(e2e, 99) * 1e3) if e2e.size else None,
             "zenoh_received": self.link.received if self.link is not None else None,
             "mavlink": {k: v for k, v in vars(self.companion.counters).items() if isinstance(v, int)},
             "mavlink_signing": None if self.companion.signing is None else {
