@@ -24,24 +24,31 @@ today: a neighbour's state waits for the receiver's next report, up to 1 / rate)
 process's decision loop waits on a condition the Zenoh callbacks notify, with the next
 report as its deadline (no polling), and takes every companion with new in-range states.
 
+Exchange (``--exchanges``): ``all`` is ``shoal fly``'s all-to-all subscription;
+``spatial`` is the spatially keyed layout of :mod:`comms.zenoh_link` (200 m cells, the
+3 x 3 cells around), which ``shoal fly`` does not use today: it shows what the number of
+deliveries costs.
+
 Reported: deliveries per second, publish-to-table latency (Zenoh), end to end (telemetry
 -> first decision using that state -> its bank target, counted once per state and
 receiver, neighbours within sensing range only), decisions per second, report lateness
 (a report handled this long after it was due: a saturated machine), CPU per companion.
 
-Run: ``.venv/bin/python benchmarks/bench_fly_exchange.py [--n 50] [--seconds 20] [--doc]``.
+Run: ``.venv/bin/python benchmarks/bench_fly_exchange.py [--n 25 50] [--seconds 15] [--doc]`` (the
+default, 8 runs, takes about 5 minutes; ``--doc`` writes docs/bench_fly_exchange.md: run it on an
+otherwise idle machine).
 """
 
 from __future__ import annotations
 
 import argparse
+import itertools
 import math
 import multiprocessing as mp
 import resource
 import socket
 import sys
 import tempfile
-import threading
 import time
 from pathlib import Path
 
@@ -60,10 +67,10 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def _worker(ids, n, endpoint, prefix, rate_hz, seconds, trigger, go, start_box, ready, out_q) -> None:
+def _worker(ids, n, endpoint, prefix, rate_hz, seconds, trigger, cell_m, go, start_box, ready, out_q) -> None:
     from comms.neighbour_msg import NeighbourState
     from comms.neighbour_table import NeighbourTable, Plausibility
-    from comms.zenoh_link import NeighbourLink, ZenohConfig
+    from comms.zenoh_link import NeighbourLink, ZenohConfig, cell_of
     from guidance.fixedwing import bank_for_turn_rate
     from shoal import scenario
     from shoal.sitl import OwnState, decide_companion
@@ -82,7 +89,27 @@ def _worker(ids, n, endpoint, prefix, rate_hz, seconds, trigger, go, start_box, 
     plaus = Plausibility(roster=frozenset(range(n)), time_window_s=10.0, parked_max_speed_m_s=3.0,
                          max_seq_rate_hz=5.0 * rate_hz)
     tables = {i: NeighbourTable(i, notify=arrivals, plausibility=plaus) for i in ids}
-    links = {i: NeighbourLink(cfg, i, tables[i], clock=time.time) for i in ids}
+    speed = {i: float(spec.airspeed_m_s[i]) for i in ids}
+    theta0 = {i: 2 * math.pi * i / n for i in ids}
+    r_mean = 0.5 * (a_m + b_m)
+    start_at = 0.0
+
+    def state_of(i: int, t: float) -> OwnState:
+        th = theta0[i] + speed[i] * (t - start_at) / r_mean
+        ex, ey = a_m * math.cos(th), b_m * math.sin(th)
+        vx, vy = -a_m * math.sin(th), b_m * math.cos(th)
+        c, s = math.cos(rot), math.sin(rot)
+        x, y = c * ex - s * ey, s * ex + c * ey
+        crs = math.atan2(s * vx + c * vy, c * vx - s * vy)
+        return OwnState(x, y, 100.0, crs, speed[i], speed[i], 0.0, 0.0, 0.0, 0.0)
+
+    def cell0(i: int):
+        if cell_m is None:
+            return None
+        o = state_of(i, start_at)
+        return cell_of(float(np.float32(o.x)), float(np.float32(o.y)), cell_m)
+
+    links = {i: NeighbourLink(cfg, i, tables[i], clock=time.time, cell_m=cell_m, initial_cell=cell0(i)) for i in ids}
     for i in ids:
         missing = links[i].wait_for_peers(set(range(n)), 120.0)
         if missing:
@@ -93,10 +120,8 @@ def _worker(ids, n, endpoint, prefix, rate_hz, seconds, trigger, go, start_box, 
         decide_companion(core, j, OwnState(10.0 * j + 3.0, 0.0, 100.0, 0.2, 20.0, 20.0, 0.0, 0.0, 0.0, 0.0), warm)
     ready.put(len(ids))
     go.wait(300.0)
-    start_at = start_box.value  # the same for every process
+    start_at = start_box.value  # the same for every process (state_of's time origin)
     time.sleep(max(0.0, start_at - time.time()))
-    speed = {i: float(spec.airspeed_m_s[i]) for i in ids}
-    theta0 = {i: 2 * math.pi * i / n for i in ids}
     period = 1.0 / rate_hz
     phase = {i: period * ((i * 0.618034) % 1.0) for i in ids}  # spread report times
     nxt = {i: start_at + phase[i] for i in ids}
@@ -107,16 +132,6 @@ def _worker(ids, n, endpoint, prefix, rate_hz, seconds, trigger, go, start_box, 
     e2e_ns: list[int] = []
     late_s: list[float] = []
     decisions = 0
-    r_mean = 0.5 * (a_m + b_m)
-
-    def state_of(i: int, t: float) -> OwnState:
-        th = theta0[i] + speed[i] * (t - start_at) / r_mean
-        ex, ey = a_m * math.cos(th), b_m * math.sin(th)
-        vx, vy = -a_m * math.sin(th), b_m * math.cos(th)
-        c, s = math.cos(rot), math.sin(rot)
-        x, y = c * ex - s * ey, s * ex + c * ey
-        crs = math.atan2(s * vx + c * vy, c * vx - s * vy)
-        return OwnState(x, y, 100.0, crs, speed[i], speed[i], 0.0, 0.0, 0.0, 0.0)
 
     def decide(i: int) -> None:
         nonlocal decisions
@@ -199,7 +214,7 @@ def _worker(ids, n, endpoint, prefix, rate_hz, seconds, trigger, go, start_box, 
         lk.close()
 
 
-def run(n: int, procs: int, seconds: float, rate_hz: float, trigger: str) -> dict:
+def run(n: int, procs: int, seconds: float, rate_hz: float, trigger: str, exchange: str = "all") -> dict:
     import zenoh
 
     from comms.zenoh_link import ZenohConfig, latency_quantile
@@ -217,7 +232,8 @@ def run(n: int, procs: int, seconds: float, rate_hz: float, trigger: str) -> dic
     try:
         for g in groups:
             p = ctx.Process(target=_worker, args=([int(i) for i in g], n, endpoint, prefix, rate_hz, seconds,
-                                                  trigger, go, start_box, ready, out_q), daemon=True)
+                                                  trigger, None if exchange == "all" else 200.0, go, start_box,
+                                                  ready, out_q), daemon=True)
             p.start()
             ws.append(p)
         for _ in groups:  # every companion has seen every other's token
@@ -236,7 +252,7 @@ def run(n: int, procs: int, seconds: float, rate_hz: float, trigger: str) -> dic
     late = np.concatenate([np.asarray(r["late_s"], dtype=float) for r in res]) * 1e3
     hist = np.sum([r["hist"] for r in res], axis=0)
     cpu = sum(r["cpu_s"] for r in res) + (ru1.ru_utime - ru0.ru_utime) + (ru1.ru_stime - ru0.ru_stime)
-    return {"n": n, "procs": len(groups), "trigger": trigger, "rate_hz": rate_hz, "seconds": seconds,
+    return {"n": n, "procs": len(groups), "trigger": trigger, "exchange": exchange, "rate_hz": rate_hz, "seconds": seconds,
             "deliveries_per_s": sum(r["deliveries"] for r in res) / seconds,
             "per_msg": sum(r["deliveries"] for r in res) / max(1, sum(r["published"] for r in res)),
             "deliv_p50_ms": 1e3 * latency_quantile(hist, 0.5), "deliv_p99_ms": 1e3 * latency_quantile(hist, 0.99),
@@ -249,44 +265,44 @@ def run(n: int, procs: int, seconds: float, rate_hz: float, trigger: str) -> dic
             "cpu_per_companion": cpu / n / seconds}
 
 
-HEAD = (f"{'N':>4} {'procs':>5} {'trigger':>8} {'deliv/s':>8} {'per msg':>7} {'deliv p50':>9} {'p99':>6} "
+HEAD = (f"{'N':>4} {'procs':>5} {'exchange':>8} {'trigger':>8} {'deliv/s':>8} {'per msg':>7} {'deliv p50':>9} {'p99':>6} "
         f"{'e2e p50':>7} {'e2e p99':>7} {'decis/s':>7} {'late p99':>8} {'CPU/comp':>8} {'load 1 min':>10}")
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--n", type=int, nargs="+", default=[50])
+    ap.add_argument("--n", type=int, nargs="+", default=[25, 50])
     ap.add_argument("--procs", type=int, nargs="+", default=[5])
-    ap.add_argument("--seconds", type=float, default=20.0)
+    ap.add_argument("--seconds", type=float, default=15.0)
     ap.add_argument("--rate", type=float, default=20.0, help="position reports per second per aircraft")
     ap.add_argument("--trigger", nargs="+", default=["own", "arrival"], choices=["own", "arrival"])
+    ap.add_argument("--exchanges", nargs="+", default=["all", "spatial"], choices=["all", "spatial"],
+                    help="all-to-all (shoal fly) or spatially keyed (200 m cells, the 3 x 3 around)")
     ap.add_argument("--doc", action="store_true", help="write docs/bench_fly_exchange.md")
     args = ap.parse_args()
     load0 = _doc.load()
     print(load0, flush=True)
     print(HEAD, flush=True)
     rows = []
-    for n in args.n:
-        for procs in args.procs:
-            for trig in args.trigger:
-                r = run(n, procs, args.seconds, args.rate, trig)
-                r["load"] = _doc.load()
-                rows.append(r)
-                print(f"{r['n']:4d} {r['procs']:5d} {trig:>8} {r['deliveries_per_s']:8.0f} {r['per_msg']:7.1f} "
-                      f"{r['deliv_p50_ms']:9.2f} {r['deliv_p99_ms']:6.1f} {r['e2e_p50_ms']:7.1f} "
-                      f"{r['e2e_p99_ms']:7.1f} {r['decisions_per_s']:7.0f} {r['late_p99_ms']:8.1f} "
-                      f"{r['cpu_per_companion']:8.3f} {r['load'].split()[2]:>10}", flush=True)
+    for n, procs, ex, trig in itertools.product(args.n, args.procs, args.exchanges, args.trigger):
+        r = run(n, procs, args.seconds, args.rate, trig, ex)
+        r["load"] = _doc.load()
+        rows.append(r)
+        print(f"{r['n']:4d} {r['procs']:5d} {ex:>8} {trig:>8} {r['deliveries_per_s']:8.0f} {r['per_msg']:7.1f} "
+              f"{r['deliv_p50_ms']:9.2f} {r['deliv_p99_ms']:6.1f} {r['e2e_p50_ms']:7.1f} "
+              f"{r['e2e_p99_ms']:7.1f} {r['decisions_per_s']:7.0f} {r['late_p99_ms']:8.1f} "
+              f"{r['cpu_per_companion']:8.3f} {r['load'].split()[2]:>10}", flush=True)
     if args.doc:
         body = ["N companions, each its own Zenoh client session through a router on loopback, "
                 f"{args.rate:g} Hz synthetic position reports (driven: no MAVLink vehicles), real tables, "
                 "plausibility checks and per-aircraft decisions; see the script's docstring for what is real "
                 "and what is driven. e2e = a companion's position report -> the bank target of a neighbour's "
                 "first decision using that state (neighbours within sensing range), wall clock, one machine.",
-                "", "| N | processes | decides on | deliveries/s | per message | Zenoh p50 ms | Zenoh p99 ms | "
+                "", "| N | processes | exchange | decides on | deliveries/s | per message | Zenoh p50 ms | Zenoh p99 ms | "
                 "e2e p50 ms | e2e p99 ms | decisions/s | report late p99 ms | CPU s/companion/s | load |",
-                "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+                "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
         for r in rows:
-            body.append(f"| {r['n']} | {r['procs']} | {r['trigger']} | {r['deliveries_per_s']:.0f} | "
+            body.append(f"| {r['n']} | {r['procs']} | {r['exchange']} | {r['trigger']} | {r['deliveries_per_s']:.0f} | "
                         f"{r['per_msg']:.1f} | {r['deliv_p50_ms']:.2f} | {r['deliv_p99_ms']:.1f} | "
                         f"{r['e2e_p50_ms']:.1f} | {r['e2e_p99_ms']:.1f} | {r['decisions_per_s']:.0f} | "
                         f"{r['late_p99_ms']:.1f} | {r['cpu_per_companion']:.3f} | {r['load']} |")

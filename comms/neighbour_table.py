@@ -223,9 +223,11 @@ class NeighbourTable:
                 self.dropped[why] += 1
                 return False
             h = self._hist.setdefault(aid, deque(maxlen=self._history))
-            if any(x.seq == s.seq for x in h):
-                self.dropped["duplicate"] += 1
-                return False
+            seq = s.seq
+            for x in h:  # (a plain loop: this runs for every delivery)
+                if x.seq == seq:
+                    self.dropped["duplicate"] += 1
+                    return False
             if old is not None and not _newer(s.seq, old.seq):
                 if self._stale(aid, recv_s):
                     # the newest held went quiet while older-numbered states keep coming

@@ -270,6 +270,7 @@ class NeighbourLink:
         self.latency_hist = [0] * LAT_BINS  # publish-to-delivery wall-clock delays
         # sender -> ring of (seq, telemetry wall ns) of its last states, slot seq % STAMP_HISTORY
         self._tel_ns: dict[int, list] = {}
+        self._sender_of: dict[str, int | None] = {}  # key -> the sender id it names
         self._sent: deque[tuple[int, bytes]] = deque(maxlen=max(1, int(history)))
         self._sent_lock = threading.Lock()
         self._alive_cv = threading.Condition()
@@ -313,7 +314,12 @@ class NeighbourLink:
         return got
 
     def _on_sample(self, sample) -> None:
-        sender = Keys.id_of(str(sample.key_expr))
+        key = str(sample.key_expr)
+        sender = self._sender_of.get(key, -2)
+        if sender == -2:  # a key not seen yet (a bounded set: one per sender and cell)
+            sender = Keys.id_of(key)
+            if len(self._sender_of) < 65536:
+                self._sender_of[key] = sender
         if sender == self.aircraft_id:
             return  # our own publication echoed back
         self.received += 1
