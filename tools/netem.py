@@ -10,7 +10,7 @@ nftables and Python:
   datagrams of one port (``numgen random mod 10000 < round(10000 p)``, so p has a
   resolution of 1e-4), **only those at least ``min_len`` bytes long** (the UDP length
   field: 8-byte header plus payload). Zenoh over UDP carries one batch per datagram; a
-  neighbour state (48-byte payload + 8-byte wall-clock attachment + key + framing) is
+  neighbour state (48-byte payload + 16-byte wall-clock attachment + key + framing) is
   never shorter than 64 bytes, while Zenoh keepalives are 1-2 bytes of payload (UDP
   length 9-10). Dropping only the long ones drops data and spares the keepalives, so
   the session (lease) survives the loss the way a radio link that loses data frames
