@@ -50,7 +50,7 @@ from fdm.geo import GeoOrigin, enu_to_geodetic
 from fdm.kernels import COURSE, GS, H_SL, LAT, LON, PARKED_VE, PARKED_VN, PHI, TURN, VT
 from guidance.fixedwing import turn_rate_for_bank
 from guidance.wind import heading_for_course
-from guidance.units import FT_TO_M, M_TO_FT
+from guidance.units import M_TO_FT
 
 import jsbsim
 
