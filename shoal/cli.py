@@ -188,8 +188,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--quiet", action="store_true", help="no progress line")
     r.add_argument("--workers", type=_workers, default="auto", metavar="N|auto",
                    help="fly the JSBSim aircraft in N worker processes, the guidance in this one in "
-                        "lockstep; the logs are bit-identical whatever N. Default auto: one per core for a "
-                        "JSBSim batch run of at least 3000 aircraft-seconds (aircraft x simulated s), one "
+                        "lockstep; the logs are bit-identical whatever N. Default auto: one per core (at most "
+                        "one per 10 aircraft) for a JSBSim batch run of at least 3000 aircraft-seconds (aircraft x simulated s), one "
                         "process for shorter runs, other backends, --mavlink and --mode sitl (which refuse "
                         "an N > 1)")
     r.add_argument("--hosts", type=int, default=2,

@@ -162,11 +162,18 @@ class JsbsimAdapter:
 #: for 360 s: 17-19 s against 24-26 s, measured 2026-12-17 under a load average of 1.7);
 #: twice that, so that auto never costs time where it cannot gain much
 AUTO_WORKERS_MIN_AIRCRAFT_S = 3000.0
+#: and gives each worker at least this many aircraft: a lockstep round costs some 30 us
+#: per worker (60 us with two, measured), against about 1.3 ms of JSBSim stepping a tick
+#: for 10 aircraft, so more workers than N / 10 would spend more on the round than they
+#: save (a reasoned bound: this project's test machine has 2 cores, where it never binds
+#: above 20 aircraft)
+AUTO_AIRCRAFT_PER_WORKER = 10
 
 
 def auto_workers(sc: Scenario, mavlink: bool, cores: int | None = None) -> int:
     """What ``--workers auto`` (the CLI's default) picks for this run: one worker per core
-    (``cores``, default the cores this process may run on), at most one per aircraft, for
+    (``cores``, default the cores this process may run on), at most one per
+    :data:`AUTO_AIRCRAFT_PER_WORKER` aircraft, for
     a JSBSim batch run without MAVLink in the loop of at least
     :data:`AUTO_WORKERS_MIN_AIRCRAFT_S`; one process otherwise (the unicycle backend,
     MAVLink in the loop and SITL run in one; a short run would spend longer starting
@@ -180,7 +187,7 @@ def auto_workers(sc: Scenario, mavlink: bool, cores: int | None = None) -> int:
         from fdm.fleet_workers import default_workers
 
         cores = default_workers()
-    return max(1, min(int(cores), n))
+    return max(1, min(int(cores), n // AUTO_AIRCRAFT_PER_WORKER))
 
 
 def make_fleet(sc: Scenario, spec: SwarmSpec, pos0: np.ndarray, course0_rad: np.ndarray,

@@ -296,8 +296,12 @@ def test_auto_workers_picks_one_per_core_only_where_workers_pay():
     fw = scenario.load(ROOT / "scenarios" / "fw_mother_ship.toml")  # 50 aircraft, 360 s: 18,000 aircraft-s
     assert fw.n * fw.duration_s >= AUTO_WORKERS_MIN_AIRCRAFT_S
     assert auto_workers(fw, mavlink=False, cores=2) == 2
-    assert auto_workers(fw, mavlink=False, cores=16) == 16
-    assert auto_workers(fw, mavlink=False, cores=64) == fw.n  # never more workers than aircraft
+    assert auto_workers(fw, mavlink=False, cores=4) == 4
+    assert auto_workers(fw, mavlink=False, cores=64) == fw.n // 10  # at least 10 aircraft a worker
+    doc = tomllib.loads((ROOT / "scenarios" / "fw_mother_ship.toml").read_text())
+    for count, want in ((15, 1), (25, 2)):  # long enough for workers, but 10 aircraft a worker at least
+        doc["group"][0]["count"] = count
+        assert auto_workers(scenario.parse(doc, "<count>").with_duration(1e4), mavlink=False, cores=2) == want
     assert auto_workers(fw, mavlink=True, cores=2) == 1  # MAVLink in the loop: one process
     short = fw.with_duration(AUTO_WORKERS_MIN_AIRCRAFT_S / fw.n * 0.99)
     assert auto_workers(short, mavlink=False, cores=2) == 1  # starting workers would cost more than they save
