@@ -270,7 +270,8 @@ class WorkerFleet(JsbsimFleet):
         for i in idx:
             if not self._flying[i]:
                 raise ValueError(f"aircraft {i} is parked; launch it first")
-        self._ask({w: ("mode", (FlightMode(mode).value, [i for i in idx if i % self._n_workers == w]))
+        ids = np.asarray(idx, dtype=np.int64)
+        self._ask({w: ("mode", (FlightMode(mode).value, ids[self._owner[ids] == w].tolist()))
                    for w in range(self._n_workers)})
 
     def close(self) -> None:
@@ -343,7 +344,7 @@ class WorkerFleet(JsbsimFleet):
         if self._in_flight is not None:
             raise RuntimeError("WorkerFleet.begin_step: a step is already in flight")
         n_sub = self._steps_for(dt_s)
-        self._psi_keep()
+        self._psi_seen = self._raw[self._flying_idx, RAW_COLS - 1].copy()
         self._send_step(n_sub)
         self._in_flight = n_sub
 
@@ -368,22 +369,21 @@ class WorkerFleet(JsbsimFleet):
         self._psi_seen = None
 
     def _launch(self, todo: list[int]) -> None:
-        ids = np.asarray(todo, dtype=np.int64)
-        self._ask({int(w): ("launch", (ids[self._owner[ids] == w], self._park_pos[ids[self._owner[ids] == w]],
-                                       self._park_course[ids[self._owner[ids] == w]],
-                                       self._alt_sp[ids[self._owner[ids] == w]],
-                                       self._airspeed_sp[ids[self._owner[ids] == w]],
-                                       self._bank_cmd[ids[self._owner[ids] == w]]))
-                   for w in np.unique(self._owner[ids])})
+        self._ask({w: ("launch", (ids, self._park_pos[ids], self._park_course[ids], self._alt_sp[ids],
+                                  self._airspeed_sp[ids], self._bank_cmd[ids]))
+                   for w, ids in self._shares(todo)})
         for i in todo:
             self._flying[i] = True
             self.launches += 1
 
     def _drop(self, idx: np.ndarray) -> None:
+        self._ask({w: ("park", (ids, self._park_pos[ids], self._park_course[ids])) for w, ids in self._shares(idx)})
+
+    def _shares(self, idx):
+        """(worker, its aircraft among ``idx``) for each worker that flies some of them."""
         idx = np.asarray(idx, dtype=np.int64)
-        self._ask({int(w): ("park", (idx[self._owner[idx] == w], self._park_pos[idx[self._owner[idx] == w]],
-                                     self._park_course[idx[self._owner[idx] == w]]))
-                   for w in np.unique(self._owner[idx])})
+        owner = self._owner[idx]
+        return [(int(w), idx[owner == w]) for w in np.unique(owner)]
 
     def _apply_altitude_offsets(self) -> None:
         self._ask({w: ("altitude", (self._alt_off,)) for w in range(self._n_workers)})
@@ -395,9 +395,6 @@ class WorkerFleet(JsbsimFleet):
         if self._psi_seen is not None:  # a step is in flight: the yaws as they were
             return self._psi_seen
         return self._raw[self._flying_idx, RAW_COLS - 1]
-
-    def _psi_keep(self) -> None:
-        self._psi_seen = self._raw[self._flying_idx, RAW_COLS - 1].copy()
 
     # ------------------------------------------------------------ messaging
     def _ask(self, calls: dict) -> None:

@@ -197,27 +197,32 @@ class GuidanceCore:
         """:meth:`decide` with every robot active, on an ellipse, every pair overtaking, in one
         compiled call (the same arithmetic in the same order: bit-identical results)."""
         nb, mem = self.neighbours, self._all
-        f8 = np.asarray  # float64 arrays as given (the fleets' are) pass through without a copy
-        pos, vel, course, ground_speed = f8(pos, dtype=float), f8(vel, dtype=float), f8(course, dtype=float), \
-            f8(ground_speed, dtype=float)
-        omega_last = f8(omega_last, dtype=float)
-        pos_c, vel_c = self.lead(pos, course, ground_speed, omega_last, vel)
+        pos, vel, course, ground_speed, omega_last, pos_c, vel_c = self._fused_inputs(
+            pos, vel, course, ground_speed, omega_last)
         _, w_ref, pi, pj, terms, flags, u_safe, omega, n_active = self.with_fresh_list(pos, lambda: kernels.decide_all(
             pos, course, ground_speed, pos_c, vel_c, omega_last, nb.ref, nb.ci, nb.cj, *self.fused_args))
         step = SwarmStep(omega, u_safe, n_active, blocks=(terms, flags))
         return self._finish(pos, course, active, mem, w_ref, step, pi, pj)
 
-    def _decide_cells(self, pos, vel, course, ground_speed, active, omega_last) -> Decision:
-        """:meth:`_decide_fused`'s per-robot results without the pairs: one compiled call on
-        the cell-sorted work arrays (guidance.neighbours.CellSorted), nothing allocated."""
+    def _fused_inputs(self, pos, vel, course, ground_speed, omega_last) -> tuple:
+        """The fused kernels' inputs as float64 arrays (the fleets' pass through without a
+        copy), then the C3BF's states (:meth:`lead`): (pos, vel, course, ground_speed,
+        omega_last, pos_c, vel_c)."""
         f8 = np.asarray
         pos, vel, course, ground_speed = f8(pos, dtype=float), f8(vel, dtype=float), f8(course, dtype=float), \
             f8(ground_speed, dtype=float)
         omega_last = f8(omega_last, dtype=float)
+        pos_c, vel_c = self.lead(pos, course, ground_speed, omega_last, vel)
+        return pos, vel, course, ground_speed, omega_last, pos_c, vel_c
+
+    def _decide_cells(self, pos, vel, course, ground_speed, active, omega_last) -> Decision:
+        """:meth:`_decide_fused`'s per-robot results without the pairs: one compiled call on
+        the cell-sorted work arrays (guidance.neighbours.CellSorted), nothing allocated."""
+        pos, vel, course, ground_speed, omega_last, pos_c, vel_c = self._fused_inputs(
+            pos, vel, course, ground_speed, omega_last)
         cw = self._cells
         if cw is None:
             cw = self._cells = CellSorted(self.spec.n, self.neighbours.radius)
-        pos_c, vel_c = self.lead(pos, course, ground_speed, omega_last, vel)
         a = self.fused_args
         w_ref, u_safe, omega, n_active = cw.outputs()
         cw.pairs = kernels.decide_cells(pos, course, ground_speed, pos_c, vel_c, omega_last, a.omega_known, a.sigma,

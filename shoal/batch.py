@@ -11,7 +11,6 @@ Tick order (t = k dt):
 from __future__ import annotations
 
 import functools
-
 import time
 from dataclasses import dataclass, field
 from pathlib import Path

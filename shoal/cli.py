@@ -94,7 +94,7 @@ def main_run(sc: Scenario, out_dir: Path, *, plots: bool = False, quiet: bool = 
     if workers == "auto":
         from shoal.fleets import auto_workers
 
-        workers = 1 if sc.mode is Mode.SITL else auto_workers(sc, mavlink is not None)
+        workers = auto_workers(sc, mavlink is not None)
 
     progress = None if quiet else Progress()
     try:

@@ -17,6 +17,7 @@ from fdm.unicycle import UnicycleFleet
 from guidance.core import SwarmSpec
 from guidance.fixedwing import bank_for_turn_rate, bank_for_turn_rate_fleet
 from shoal.errors import ShoalError
+from shoal.modes import Mode
 from shoal.scenario import Backend, Scenario
 
 
@@ -116,22 +117,20 @@ class JsbsimAdapter:
     def begin_step(self, dt_s: float) -> None:
         """Start the next :meth:`step` where the fleet can overlap it with the caller's
         logging (JSBSim worker processes); the state read until :meth:`step` is the last one."""
-        try:
-            self.fleet.begin_step(dt_s)
-        except RuntimeError as exc:
-            from fdm.fleet_workers import WorkerDied
-
-            if isinstance(exc, WorkerDied):
-                raise ShoalError(f"{self.source}: {exc}") from None
-            raise
+        self._stepping(self.fleet.begin_step, dt_s)
 
     def step(self, dt_s: float) -> None:
+        self._stepping(self.fleet.step, dt_s)
+
+    def _stepping(self, call, dt_s: float) -> None:
+        """``call(dt_s)``, a worker process's death (only a fleet split over processes has
+        them) turned into this run's error."""
         try:
-            self.fleet.step(dt_s)
+            call(dt_s)
         except RuntimeError as exc:
             from fdm.fleet_workers import WorkerDied  # jsbsim is loaded by now
 
-            if isinstance(exc, WorkerDied):  # only a fleet split over processes raises it
+            if isinstance(exc, WorkerDied):
                 raise ShoalError(f"{self.source}: {exc}") from None
             raise
 
@@ -178,7 +177,7 @@ def auto_workers(sc: Scenario, mavlink: bool, cores: int | None = None) -> int:
     :data:`AUTO_WORKERS_MIN_AIRCRAFT_S`; one process otherwise (the unicycle backend,
     MAVLink in the loop and SITL run in one; a short run would spend longer starting
     workers than they save). The logs are the same whatever it picks."""
-    if sc.backend is not Backend.JSBSIM or mavlink:
+    if sc.backend is not Backend.JSBSIM or mavlink or sc.mode is Mode.SITL:
         return 1
     n = sc.n
     if n * sc.duration_s < AUTO_WORKERS_MIN_AIRCRAFT_S:

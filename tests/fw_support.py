@@ -1,4 +1,24 @@
-"""A small JSBSim scenario for tests: one group of aircraft at explicit starts, as TOML text."""
+"""Small JSBSim scenarios for tests: one group of aircraft at explicit starts, as TOML text,
+and the shipped mother-ship scenario cut down."""
+
+import tomllib
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def fw_mother_ship(count: int, duration_s: float, name: str):
+    """scenarios/fw_mother_ship.toml with ``count`` aircraft, the last one boosted, flying
+    ``duration_s`` (its settle time too): parked on the ship, launched one by one."""
+    from shoal import scenario
+
+    with open(ROOT / "scenarios" / "fw_mother_ship.toml", "rb") as f:
+        doc = tomllib.load(f)
+    doc["group"][0]["count"] = count
+    doc["speeds"]["boost_last"] = 1
+    doc["scenario"]["duration_s"] = doc["scenario"]["settle_s"] = float(duration_s)
+    return scenario.parse(doc, name)
+
 
 
 def fw_scenario(*, name: str, duration_s: float, speeds, positions, headings_rad, aircraft: str = "",

@@ -4,7 +4,6 @@ Each case runs the same JSBSim scenario twice, with ``fast_tick`` on and off, an
 that every column of both logs is equal bit for bit, and that the fast tick really took
 the ticks it should (counted in the summary) and that the run without it took none."""
 
-import tomllib
 
 import numpy as np
 import pyarrow.parquet as pq
@@ -12,6 +11,7 @@ import pytest
 
 from shoal import batch, scenario
 from shoal.fast_tick import TRAJECTORY_BLOCK, FastTick
+from tests.fw_support import fw_mother_ship
 
 
 def _band(n=8, lead_s=0.0, constraint_log="overtaking", log_every=1, duration_s=40.0, wind=None):
@@ -34,12 +34,7 @@ def _band(n=8, lead_s=0.0, constraint_log="overtaking", log_every=1, duration_s=
 
 def _small_mother_ship():
     """fw_mother_ship.toml with 6 aircraft: launches (general path) then the swarm (fast)."""
-    with open("scenarios/fw_mother_ship.toml", "rb") as f:
-        doc = tomllib.load(f)
-    doc["group"][0]["count"] = 6
-    doc["speeds"]["boost_last"] = 1
-    doc["scenario"]["duration_s"] = doc["scenario"]["settle_s"] = 60.0
-    return scenario.parse(doc, "<test fast tick: small mother ship>")
+    return fw_mother_ship(6, 60.0, "<test fast tick: small mother ship>")
 
 
 def _core_and_fleet(sc):

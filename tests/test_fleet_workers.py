@@ -12,7 +12,6 @@ import subprocess
 import sys
 import textwrap
 import time
-import tomllib
 from pathlib import Path
 
 import numpy as np
@@ -21,7 +20,7 @@ import pytest
 
 from shoal import batch, scenario
 from shoal.errors import ShoalError
-from tests.fw_support import fw_scenario
+from tests.fw_support import fw_mother_ship, fw_scenario
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -45,12 +44,7 @@ def _band(n=7, duration_s=15.0, turbulence=True):
 
 def _mother_ship():
     """fw_mother_ship.toml with 5 aircraft: parked on the ship, launched one by one (general path)."""
-    with open(ROOT / "scenarios" / "fw_mother_ship.toml", "rb") as f:
-        doc = tomllib.load(f)
-    doc["group"][0]["count"] = 5
-    doc["speeds"]["boost_last"] = 1
-    doc["scenario"]["duration_s"] = doc["scenario"]["settle_s"] = 40.0
-    return scenario.parse(doc, "<test workers: mother ship>")
+    return fw_mother_ship(5, 40.0, "<test workers: mother ship>")
 
 
 def _head_on_vertical(tmp_path):
@@ -298,11 +292,14 @@ def test_auto_workers_picks_one_per_core_only_where_workers_pay():
     assert auto_workers(fw, mavlink=False, cores=2) == 2
     assert auto_workers(fw, mavlink=False, cores=4) == 4
     assert auto_workers(fw, mavlink=False, cores=64) == fw.n // 10  # at least 10 aircraft a worker
-    doc = tomllib.loads((ROOT / "scenarios" / "fw_mother_ship.toml").read_text())
     for count, want in ((15, 1), (25, 2)):  # long enough for workers, but 10 aircraft a worker at least
-        doc["group"][0]["count"] = count
-        assert auto_workers(scenario.parse(doc, "<count>").with_duration(1e4), mavlink=False, cores=2) == want
+        assert auto_workers(fw_mother_ship(count, 1e4, "<count>"), mavlink=False, cores=2) == want
     assert auto_workers(fw, mavlink=True, cores=2) == 1  # MAVLink in the loop: one process
+    from dataclasses import replace
+
+    from shoal.modes import Mode
+
+    assert auto_workers(replace(fw, mode=Mode.SITL), mavlink=False, cores=2) == 1  # SITL: its own hosts
     short = fw.with_duration(AUTO_WORKERS_MIN_AIRCRAFT_S / fw.n * 0.99)
     assert auto_workers(short, mavlink=False, cores=2) == 1  # starting workers would cost more than they save
     assert auto_workers(short.with_duration(AUTO_WORKERS_MIN_AIRCRAFT_S / fw.n), mavlink=False, cores=2) == 2
