@@ -176,7 +176,6 @@ def host_main(spec: dict) -> int:
     arrivals = Arrivals()
     acs: list[HostAircraft] = []
     writer = part = None
-    log_rows = None  # a finished tick's rows not yet written (the log follows the tick's release)
     late_ticks = fetches = published = 0
     prof = dict.fromkeys(("wait_s", "decide_s", "rows_s", "log_s", "step_s", "publish_s"), 0.0)
     e2e_hist = [0] * LAT_BINS  # a neighbour's telemetry -> the bank target of the decision using it
@@ -296,7 +295,6 @@ def host_main(spec: dict) -> int:
                 prof["publish_s"] += time.perf_counter() - t4
             t6 = time.perf_counter()
             writer.append(log_rows)  # after the tick is released: the log is off the critical path
-            log_rows = None
             prof["log_s"] += time.perf_counter() - t6
             if k < last_tick:
                 own = tel
@@ -314,11 +312,7 @@ def host_main(spec: dict) -> int:
         if spec.get("stats"):
             _write_stats(spec["stats"], acs, late_ticks, fetches, published, prof, e2e_hist)
         if writer is not None:
-            try:
-                if log_rows is not None:  # ended (SIGTERM) between a tick's release and its log write
-                    writer.append(log_rows)
-            finally:
-                writer.close()
+            writer.close()
         for a in acs:
             a.close()
         if part is not None:
