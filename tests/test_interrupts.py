@@ -202,6 +202,31 @@ def test_a_stopped_host_is_dropped_makes_the_status_non_zero_and_logs_no_mislabe
     assert s["min_separation"] > 0 and s["separation_violations"] == 0
 
 
+_RELEASE_WINDOW_PROBE = """
+import os, signal, sys, time
+from shoal.sitl import host
+host._end_with_launcher(None)
+with host._RELEASING:
+    os.kill(os.getpid(), signal.SIGTERM)
+    time.sleep(0.2)  # the signal has been delivered: the window holds it
+    print("logged inside the window", flush=True)
+print("never reached", flush=True)
+"""
+
+
+def test_sigterm_inside_a_hosts_release_window_waits_for_the_log_write_then_ends_the_host():
+    """The window from a tick's done report to its log write holds SIGTERM (else the
+    launcher would count a tick the host never logged, the stopped-host race above): the
+    code inside runs to its end, the signal is raised as the window closes, the host ends
+    143. Outside the window SIGTERM ends the host at once."""
+    r = subprocess.run([PY, "-c", _RELEASE_WINDOW_PROBE], cwd=ROOT, capture_output=True, text=True, timeout=30)
+    assert r.returncode == 143, r.stderr
+    assert r.stdout.splitlines() == ["logged inside the window"]
+    outside = _RELEASE_WINDOW_PROBE.replace("with host._RELEASING:", "if True:")
+    r = subprocess.run([PY, "-c", outside], cwd=ROOT, capture_output=True, text=True, timeout=30)
+    assert r.returncode == 143 and r.stdout == "", (r.returncode, r.stdout)
+
+
 def test_when_every_host_goes_silent_the_run_ends_with_an_error_a_merged_log_and_no_host(tmp_path):
     """One host, stopped at tick 10 and never continued: the clock has no one to wait for.
     The run ends with a ShoalError naming the tick (no traceback from the lockstep layer),

@@ -103,6 +103,36 @@ def _exit_after(delay_s: float, status: int) -> None:
     os._exit(status)
 
 
+class _Releasing:
+    """The window from a tick's done report to its rows in the log, in which SIGTERM waits.
+
+    The launcher counts tick k flown once the host reports it done, and the host writes
+    tick k's rows after that report (the log is off the lockstep's critical path). A
+    SIGTERM raised between the two would end the host with tick k counted but not logged;
+    one raised inside the write could leave it half written. Inside this window the
+    signal is held and raised as the window closes, so the rows in the log and the ticks
+    reported done always agree. The grace timer still runs: a host stuck in the window
+    ends PARENT_GRACE_S later all the same."""
+
+    def __init__(self) -> None:
+        self.depth = 0
+        self.pending: int | None = None
+
+    def __enter__(self) -> "_Releasing":
+        self.depth += 1
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.depth -= 1
+        if self.depth == 0 and self.pending is not None:
+            status, self.pending = self.pending, None
+            if exc[0] is None:
+                raise SystemExit(status)
+
+
+_RELEASING = _Releasing()
+
+
 def _end_with_launcher(launcher_pid: int | None) -> None:
     """Make this host end with its launcher (no orphan process holding sockets and
     hundreds of MB): SIGTERM when the parent dies (Linux prctl PR_SET_PDEATHSIG, through
@@ -115,6 +145,9 @@ def _end_with_launcher(launcher_pid: int | None) -> None:
         # the finally clauses close the log first; closing Zenoh sessions whose router is
         # gone can block, so the process ends PARENT_GRACE_S later in any case
         threading.Thread(target=_exit_after, args=(PARENT_GRACE_S, 128 + signum), daemon=True).start()
+        if _RELEASING.depth:  # a tick reported done but not yet logged: log it, then end
+            _RELEASING.pending = 128 + signum
+            return
         raise SystemExit(128 + signum)
 
     signal.signal(signal.SIGTERM, _terminate)
@@ -281,9 +314,7 @@ def host_main(spec: dict) -> int:
             # k + 1 waits for the last state of the tick anyway) and +45 % CPU per aircraft
             # (25 small Zenoh writes per tick instead of one batch, on every link and the router)
             t3 = time.perf_counter()
-            if k >= last_tick:
-                part.done(k)
-            else:
+            if k < last_tick:
                 for a, r in zip(acs, rows):
                     a.step(t_s, dt, r[2])
                 tel = [a.own_state() for a in acs]
@@ -291,11 +322,15 @@ def host_main(spec: dict) -> int:
                 prof["step_s"] += t4 - t3
                 report = b"".join(a.publish(k + 1, t_s + dt, o) for a, o in zip(acs, tel))
                 published += len(acs)
-                part.done(k, report)
-                prof["publish_s"] += time.perf_counter() - t4
-            t6 = time.perf_counter()
-            writer.append(log_rows)  # after the tick is released: the log is off the critical path
-            prof["log_s"] += time.perf_counter() - t6
+            with _RELEASING:  # done reported <=> rows logged, whatever signal comes between
+                if k >= last_tick:
+                    part.done(k)
+                else:
+                    part.done(k, report)
+                    prof["publish_s"] += time.perf_counter() - t4
+                t6 = time.perf_counter()
+                writer.append(log_rows)  # after the tick is released: the log is off the critical path
+                prof["log_s"] += time.perf_counter() - t6
             if k < last_tick:
                 own = tel
             expect = k + 1
