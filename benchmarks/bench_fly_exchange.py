@@ -18,11 +18,13 @@ What is real and what is driven:
   arrival of a position report), stamped with that time (``time.time_ns``, carried in the
   Zenoh attachment); all processes share one clock.
 
-Decisions (``--trigger``): ``own`` decides on each own position report (``shoal fly``
-today: a neighbour's state waits for the receiver's next report, up to 1 / rate);
-``arrival`` also decides as soon as a neighbour state within sensing range arrives: the
-process's decision loop waits on a condition the Zenoh callbacks notify, with the next
-report as its deadline (no polling), and takes every companion with new in-range states.
+Decisions (``--trigger``): ``own`` decides on each own position report only (``shoal fly
+--decide-on own``: a neighbour's state waits for the receiver's next report, up to
+1 / rate); ``arrival`` (``shoal fly``'s default) also decides as soon as a neighbour state
+within sensing range arrives, with shoal fly's own rule (:class:`comms.arrivals.ArrivalTrigger`:
+a state no decision has considered, at most ``--max-hz`` decisions a second per companion).
+The process's decision loop waits on a condition the Zenoh callbacks notify, with the next
+report or the cap's deadline as its timeout (no polling).
 
 Exchange (``--exchanges``): ``all`` is ``shoal fly``'s all-to-all subscription;
 ``spatial`` is the spatially keyed layout of :mod:`comms.zenoh_link` (200 m cells, the
@@ -67,7 +69,9 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def _worker(ids, n, endpoint, prefix, rate_hz, seconds, trigger, cell_m, go, start_box, ready, out_q) -> None:
+def _worker(ids, n, endpoint, prefix, rate_hz, seconds, trigger, cell_m, max_hz, go, start_box, ready,
+            out_q) -> None:
+    from comms.arrivals import ArrivalTrigger
     from comms.neighbour_msg import NeighbourState
     from comms.neighbour_table import NeighbourTable, Plausibility
     from comms.zenoh_link import NeighbourLink, ZenohConfig, cell_of
@@ -128,7 +132,7 @@ def _worker(ids, n, endpoint, prefix, rate_hz, seconds, trigger, cell_m, go, sta
     seq = dict.fromkeys(ids, 0)
     own_now: dict[int, OwnState] = {}
     used: dict[int, dict[int, int]] = {i: {} for i in ids}  # receiver -> sender -> last seq used
-    seen_ver = dict.fromkeys(ids, 0)
+    trig = {i: ArrivalTrigger(rng_m, max_hz) for i in ids}  # shoal fly's rule, one per companion
     e2e_ns: list[int] = []
     late_s: list[float] = []
     decisions = 0
@@ -139,11 +143,13 @@ def _worker(ids, n, endpoint, prefix, rate_hz, seconds, trigger, cell_m, go, sta
         if own is None:
             return
         tab = tables[i]
+        version = tab.version
         nb = [s for j in tab.known_ids() if (s := tab.get(j)) is not None]
         d = decide_companion(core, i, own, nb)
         bank_for_turn_rate(d.omega, max(own.speed, 1.0), float(sc.aircraft.bank_cmd_limit_rad),
                            float(sc.aircraft.turn_gain))
         t_bank = time.time_ns()  # the bank target exists
+        trig[i].decided(time.monotonic(), version, nb)
         decisions += 1
         u = used[i]
         for s in nb:
@@ -155,28 +161,15 @@ def _worker(ids, n, endpoint, prefix, rate_hz, seconds, trigger, cell_m, go, sta
             if tel is not None:
                 e2e_ns.append(t_bank - tel)
 
-    def in_range_news(i: int) -> bool:
-        own = own_now.get(i)
-        tab = tables[i]
-        if own is None or tab.version == seen_ver[i]:
-            return False
-        seen_ver[i] = tab.version
-        u = used[i]
-        for j in tab.known_ids():
-            s = tab.get(j)
-            if s is not None and u.get(j) != s.seq and \
-                    (s.x_m - own.x) ** 2 + (s.y_m - own.y) ** 2 <= rng_m * rng_m:
-                return True
-        return False
-
     ru0 = resource.getrusage(resource.RUSAGE_SELF)
     end = start_at + seconds
     seen = arrivals.count
+    cap_at = math.inf  # the earliest time (time.time) a capped arrival decision may be made
     while True:
         now = time.time()
         if now >= end:
             break
-        due = min(nxt.values())
+        due = min(min(nxt.values()), cap_at)
         if due > now:
             with arrivals:
                 if trigger == "arrival":  # wake on a neighbour state, or at the next report
@@ -196,11 +189,17 @@ def _worker(ids, n, endpoint, prefix, rate_hz, seconds, trigger, cell_m, go, sta
                 seq[i] += 1
                 nxt[i] += period
                 decide(i)
-                seen_ver[i] = tables[i].version
         if trigger == "arrival":
+            cap_at = math.inf
             for i in ids:
-                if in_range_news(i):
+                o = own_now.get(i)
+                if o is None or not trig[i].news(tables[i], o.x, o.y):
+                    continue
+                left = trig[i].wait_s(time.monotonic())
+                if left <= 0.0:
                     decide(i)
+                else:
+                    cap_at = min(cap_at, time.time() + left)
     ru1 = resource.getrusage(resource.RUSAGE_SELF)
     hist = np.zeros(len(links[ids[0]].latency_hist), dtype=np.int64)
     for lk in links.values():
@@ -214,7 +213,8 @@ def _worker(ids, n, endpoint, prefix, rate_hz, seconds, trigger, cell_m, go, sta
         lk.close()
 
 
-def run(n: int, procs: int, seconds: float, rate_hz: float, trigger: str, exchange: str = "all") -> dict:
+def run(n: int, procs: int, seconds: float, rate_hz: float, trigger: str, exchange: str = "all",
+        max_hz: float = 100.0) -> dict:
     import zenoh
 
     from comms.zenoh_link import ZenohConfig, latency_quantile
@@ -232,8 +232,8 @@ def run(n: int, procs: int, seconds: float, rate_hz: float, trigger: str, exchan
     try:
         for g in groups:
             p = ctx.Process(target=_worker, args=([int(i) for i in g], n, endpoint, prefix, rate_hz, seconds,
-                                                  trigger, None if exchange == "all" else 200.0, go, start_box,
-                                                  ready, out_q), daemon=True)
+                                                  trigger, None if exchange == "all" else 200.0, max_hz, go,
+                                                  start_box, ready, out_q), daemon=True)
             p.start()
             ws.append(p)
         for _ in groups:  # every companion has seen every other's token
@@ -278,6 +278,9 @@ def main() -> None:
     ap.add_argument("--trigger", nargs="+", default=["own", "arrival"], choices=["own", "arrival"])
     ap.add_argument("--exchanges", nargs="+", default=["all", "spatial"], choices=["all", "spatial"],
                     help="all-to-all (shoal fly) or spatially keyed (200 m cells, the 3 x 3 around)")
+    ap.add_argument("--max-hz", type=float, default=100.0,
+                    help="arrival decisions: at most this many a second per companion (shoal fly's "
+                         "--max-decision-hz, default 100)")
     ap.add_argument("--doc", action="store_true", help="write docs/bench_fly_exchange.md")
     args = ap.parse_args()
     load0 = _doc.load()
@@ -285,7 +288,7 @@ def main() -> None:
     print(HEAD, flush=True)
     rows = []
     for n, procs, ex, trig in itertools.product(args.n, args.procs, args.exchanges, args.trigger):
-        r = run(n, procs, args.seconds, args.rate, trig, ex)
+        r = run(n, procs, args.seconds, args.rate, trig, ex, args.max_hz)
         r["load"] = _doc.load()
         rows.append(r)
         print(f"{r['n']:4d} {r['procs']:5d} {ex:>8} {trig:>8} {r['deliveries_per_s']:8.0f} {r['per_msg']:7.1f} "

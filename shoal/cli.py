@@ -256,6 +256,12 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--handback", choices=["RTL", "LOITER"], default="RTL",
                    help="mode set when the companion hands the aircraft back (default %(default)s)")
     f.add_argument("--rate", type=float, default=20.0, help="attitude target rate, Hz (10-25)")
+    f.add_argument("--decide-on", choices=["arrival", "own"], default="arrival",
+                   help="decide on each own position report and as soon as a neighbour state within "
+                        "sensing range arrives (arrival, the default), or on own reports only (own)")
+    f.add_argument("--max-decision-hz", type=float, default=100.0,
+                   help="at most this many decisions (bank targets) a second on arrivals (default 100; "
+                        "lower it on a slow autopilot link: a signed target is 66 bytes)")
     f.add_argument("--out", type=Path, default=None, help="directory for fly_K.csv and fly_K.json")
     f.add_argument("--progress", action="store_true", help="print phases and a line every 5 s")
     f.add_argument("--keys", type=Path, default=None, metavar="DIR",
@@ -383,7 +389,8 @@ def main_fly(args: argparse.Namespace) -> int:
                         target_system=args.sysid, rate_hz=args.rate, progress=args.progress,
                         launch_at_unix_s=args.launch_at, end_at_unix_s=args.end_at,
                         take_control=args.take_control, age_by=args.age_by, at_end=args.at_end,
-                        keys=keys, signing_key_file=args.signing_key, insecure=args.insecure)
+                        keys=keys, signing_key_file=args.signing_key, insecure=args.insecure,
+                        decide_on=args.decide_on, max_decision_hz=args.max_decision_hz)
         return fly(args.scenario, cfg)
     except (ShoalError, ValueError) as exc:
         print(f"shoal: error: {exc}", file=sys.stderr)

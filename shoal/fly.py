@@ -77,6 +77,7 @@ from pathlib import Path
 import numpy as np
 
 from comms.ardupilot import PlaneMode
+from comms.arrivals import ArrivalTrigger, WakePipe
 from comms.zenoh_link import ZenohConfig
 from guidance.fixedwing import bank_for_turn_rate, turn_rate_for_bank
 from shoal.errors import ShoalError
@@ -149,6 +150,11 @@ class FlyConfig:
     #: neighbour states whose time is further than this from the swarm's time base now are
     #: dropped (comms.neighbour_table.Plausibility.time_window_s), s
     neighbour_window_s: float = 10.0
+    #: when to decide: "arrival" (on each own position report, and as soon as a neighbour
+    #: state within sensing range arrives, at most max_decision_hz) or "own" (on own reports only)
+    decide_on: str = "arrival"
+    #: the cap on decisions (and so on bank targets sent) triggered by arrivals, per second
+    max_decision_hz: float = 100.0
 
     def __post_init__(self) -> None:
         if self.handback not in (PlaneMode.RTL, PlaneMode.LOITER):
@@ -161,6 +167,11 @@ class FlyConfig:
             raise FlyError(f"at_end must be 'park' or 'handback', got {self.at_end!r}")
         if not 10.0 <= self.rate_hz <= 25.0:
             raise FlyError(f"rate_hz must be 10..25 Hz (ArduPlane drops a target after 3 s), got {self.rate_hz}")
+        if self.decide_on not in ("arrival", "own"):
+            raise FlyError(f"decide_on must be 'arrival' or 'own', got {self.decide_on!r}")
+        if not (math.isfinite(self.max_decision_hz) and self.rate_hz <= self.max_decision_hz <= 500.0):
+            raise FlyError(f"max_decision_hz must be {self.rate_hz:g}..500 Hz (at least the target rate), "
+                           f"got {self.max_decision_hz}")
         if not (self.neighbour_window_s > 0 and math.isfinite(self.neighbour_window_s)):
             raise FlyError(f"neighbour_window_s must be a finite time > 0, got {self.neighbour_window_s}")
 
@@ -232,7 +243,7 @@ class _Log:
     COLUMNS = ("wall_s", "t_s", "phase", "mode", "armed", "cooperating", "x_m", "y_m", "z_m", "lat_deg",
                "lon_deg", "course_rad", "ground_speed_m_s", "airspeed_m_s", "bank_rad", "bank_cmd_rad",
                "omega_cmd_rad_s", "omega_ref_rad_s", "omega_ach_rad_s", "turn_gain", "n_constraints",
-               "n_neighbours", "max_age_s", "latency_s")
+               "n_neighbours", "max_age_s", "latency_s", "trigger")
 
     def __init__(self, path: Path | None) -> None:
         self._f = None
@@ -303,7 +314,12 @@ class Flight:
         self.signing_result: str | None = None  # "already", "set up", or why not
         # plausibility of what neighbours send (docs: comms/neighbour_table.py): the roster, UTC within
         # the window, parked = on the ground (not armed, below 5 m): no more than walking speed
-        self.table = NeighbourTable(self.aid, plausibility=Plausibility(
+        # a neighbour state wakes the main loop's select (comms/arrivals.py), as telemetry does
+        self._wake = WakePipe()
+        self.trigger = ArrivalTrigger(float(self.core.neighbours.radius), config.max_decision_hz)
+        self._on_arrival = config.decide_on == "arrival"
+        self.decisions_on = {"own": 0, "arrival": 0}
+        self.table = NeighbourTable(self.aid, notify=self._wake, plausibility=Plausibility(
             roster=frozenset(range(n)), time_window_s=config.neighbour_window_s, parked_max_speed_m_s=3.0,
             max_seq_rate_hz=5.0 * 20.0))
         self._zenoh_error: str | None = None
@@ -423,10 +439,17 @@ class Flight:
                 return
             self._wait(min(0.02, end - now))
 
-    def _wait(self, timeout: float) -> None:
+    def _wait(self, timeout: float, arrivals: bool = False) -> None:
+        """Wait for telemetry, at most ``timeout`` s; with ``arrivals``, a neighbour state
+        wakes it too."""
         fd = self.companion.link.fileno()
-        if fd >= 0:
-            select.select([fd], [], [], max(0.0, timeout))
+        fds = [fd] if fd >= 0 else []
+        if arrivals:
+            fds.append(self._wake.fileno())
+        if fds:
+            ready, _, _ = select.select(fds, [], [], max(0.0, timeout))
+            if arrivals and self._wake.fileno() in ready:
+                self._wake.drain()
         else:
             time.sleep(max(0.0, timeout))
 
@@ -740,6 +763,16 @@ class Flight:
                 return
             if fresh:
                 self._decide_and_send()
+            wait = min(period, 0.02)
+            if self._on_arrival and not self._stop.is_set():
+                x, y, _ = self.companion.view.pos_enu_m
+                if self.trigger.news(self.table, x, y):
+                    left = self.trigger.wait_s(time.monotonic())
+                    if left <= 0.0:
+                        self._decide_and_send(trigger="arrival")
+                    else:  # the cap: decide at its deadline (the select's timeout), not later
+                        self.trigger.deferred += 1
+                        wait = min(wait, left)
             done = None
             if self.cfg.duration_s is not None and self._now_unix() - self._fly_start_t >= self.cfg.duration_s:
                 done = f"flew {self.cfg.duration_s:g} s"
@@ -764,7 +797,7 @@ class Flight:
                 self._say(f"t+{self._now_unix() - self._fly_start_t:6.1f} s  x={v.pos_enu_m[0]:7.1f} "
                           f"y={v.pos_enu_m[1]:7.1f} z={v.pos_enu_m[2]:6.1f}  gain {self.gain:.3f}  "
                           f"neighbours {len(self.table.known_ids())}")
-            self._wait(min(period, 0.02))
+            self._wait(wait, arrivals=self._on_arrival)
 
     def _zenoh_fault(self, now: float) -> str | None:
         """A fault of this companion's own Zenoh link, or None.
@@ -857,7 +890,9 @@ class Flight:
         positive) at ``ground_speed``, with the measured turn gain."""
         return float(bank_for_turn_rate(omega, max(ground_speed, 1.0), self.bank_cmd_limit_rad, self.gain))
 
-    def _decide_and_send(self) -> None:
+    def _decide_and_send(self, trigger: str = "own") -> None:
+        """Decide from the own state and the neighbour states held, send the bank target.
+        ``trigger``: "own" (a fresh position report) or "arrival" (a neighbour's state)."""
         from shoal.sitl import decide_from_pairs
 
         if self._stop.is_set() or self._watchdog_fired:
@@ -866,18 +901,23 @@ class Flight:
         if not all(math.isfinite(a) for a in (own.x, own.y, own.speed)):
             return
         t = self._state_time() if self.cfg.age_by == "sender" else self._now_unix()
+        version = self.table.version  # before the states are read: one arriving meanwhile is news
         pairs, max_age = self.pairs_now(t, own)
         dec = decide_from_pairs(self.core, self.aid, own, pairs)
         bank = self.bank_for(dec.omega, own.speed)
         self.companion.send_bank_now(bank)
         self._note_neighbour_latency(pairs.j, time.time_ns())
-        lat = time.monotonic() - self._last_gpi_wall
-        self.latencies.append(lat)
+        self.trigger.decided(time.monotonic(), version, [s_j for s_j, _ in self._held.values()])
+        self.decisions_on[trigger] += 1
+        # own telemetry -> target: for a decision on a position report (an arrival's is e2e above)
+        lat = time.monotonic() - self._last_gpi_wall if trigger == "own" else None
+        if lat is not None:
+            self.latencies.append(lat)
         self.ages.append(max_age)
         self.track_err.append(self._omega_ach - self._omega_cmd)
         self._omega_cmd = dec.omega
         self._log_row(omega_cmd=dec.omega, omega_ref=dec.omega_ref, bank_cmd=bank, n_constraints=dec.n_constraints,
-                      n_neighbours=int(pairs.j.size), max_age=max_age, latency=lat)
+                      n_neighbours=int(pairs.j.size), max_age=max_age, latency=lat, trigger=trigger)
 
     def _note_neighbour_latency(self, ids, bank_ns: int) -> None:
         """End to end: for each neighbour in this decision whose state is new to it, the time
@@ -903,7 +943,8 @@ class Flight:
                      airspeed_m_s=v.airspeed_m_s, bank_rad=v.bank_rad, bank_cmd_rad=d.get("bank_cmd"),
                      omega_cmd_rad_s=d.get("omega_cmd"), omega_ref_rad_s=d.get("omega_ref"),
                      omega_ach_rad_s=self._omega_ach, turn_gain=self.gain, n_constraints=d.get("n_constraints"),
-                     n_neighbours=d.get("n_neighbours"), max_age_s=d.get("max_age"), latency_s=d.get("latency"))
+                     n_neighbours=d.get("n_neighbours"), max_age_s=d.get("max_age"), latency_s=d.get("latency"),
+                     trigger=d.get("trigger"))
 
     # ----------------------------------------------------------- hand back
     def _hand_back(self, reason: str, code: int, send: bool = True) -> None:
@@ -964,7 +1005,10 @@ class Flight:
             "aircraft": self.aid, "autopilot": self.cfg.autopilot, "reason": self.reason, "exit_code": self.exit_code,
             "handback_mode": self.handback_mode, "handback_accepted": self.handback_accepted,
             "watchdog_fired": self._watchdog_fired, "flown_s": flew, "join_results": self.join_results,
-            "age_by": self.cfg.age_by, "turn_gain_scenario": float(self.sc.aircraft.turn_gain), "decisions": int(lat.size),
+            "age_by": self.cfg.age_by, "turn_gain_scenario": float(self.sc.aircraft.turn_gain),
+            "decisions": sum(self.decisions_on.values()), "decide_on": self.cfg.decide_on,
+            "max_decision_hz": self.cfg.max_decision_hz, "decisions_on_report": self.decisions_on["own"],
+            "decisions_on_arrival": self.decisions_on["arrival"], "arrivals_deferred_by_cap": self.trigger.deferred,
             "cpu_s": ru.ru_utime + ru.ru_stime, "turn_gain_final": self.gain,
             "latency_p50_ms": float(np.percentile(lat, 50) * 1e3) if lat.size else None,
             "latency_p99_ms": float(np.percentile(lat, 99) * 1e3) if lat.size else None,
@@ -990,6 +1034,7 @@ class Flight:
                 self.link.close()
         finally:
             self.companion.close()
+            self._wake.close()
         self._say(f"done: {self.reason} (exit {self.exit_code})")
 
 

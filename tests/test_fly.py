@@ -215,6 +215,18 @@ def test_three_shoal_vehicles_fly_as_a_swarm_of_three_fly_processes_in_real_time
         sig = a["mavlink_signing"]  # keys made in OUT/keys: each vehicle has its passphrase, all signed
         assert sig["confirmed"] and sig["result"] == "already" and sig["refused"] == 0, sig
         assert a["latency_p99_ms"] is not None and a["turn_error_p95_deg_s"] is not None
+    # decisions on a neighbour's arrival as well as on the own report, the arrival ones spaced
+    # by the cap at least (the log's wall times, one row per decision in order)
+    for i in range(3):
+        j = json.loads((out / "fly" / f"fly_{i}.json").read_text())
+        assert j["decide_on"] == "arrival" and j["decisions_on_report"] > 100, j
+        rows = [r for r in csv.DictReader((out / "fly" / f"fly_{i}.csv").open()) if r["trigger"]]
+        on = [r["trigger"] for r in rows]
+        assert on.count("arrival") == j["decisions_on_arrival"] > 20 and on.count("own") == j["decisions_on_report"]
+        wall = [float(r["wall_s"]) for r in rows]
+        gaps = [b - a for a, b, t in zip(wall, wall[1:], on[1:]) if t == "arrival"]
+        assert min(gaps) >= 0.8 / j["max_decision_hz"], min(gaps)
+        assert all(r["latency_s"] == "" for r in rows if r["trigger"] == "arrival")
     # the slowest is overtaken, never overtakes: it ends on the path (the others may be passing outside)
     assert s["aircraft"][0]["median_path_distance_end_m"] < 10.0, s["aircraft"][0]
     assert s["overtakes"] == s["overtakes_outside"]
