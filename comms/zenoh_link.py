@@ -202,6 +202,9 @@ class Keys:
     def all_states(self) -> str:
         return f"{self.prefix}/state/*"
 
+    def all_cells(self) -> str:
+        return f"{self.prefix}/cell/*/*/*"
+
     def cell(self, cx: int, cy: int, aid: int) -> str:
         return f"{self.prefix}/cell/{_idx(cx)}/{_idx(cy)}/{aid}"
 
@@ -282,8 +285,13 @@ class NeighbourLink:
         self._token = self._alive_sub = self._queryable = None
         self._session = zenoh.open(config.to_zenoh())
         try:
+            # every link hears both layouts' publishers, so a swarm whose companions are keyed
+            # differently (one all-to-all, one by cells) still has every pair in range exchange:
+            # all-to-all takes every state key and every cell; by cells takes the all-to-all
+            # publishers' key too (nobody publishes there when every companion is keyed by cells)
+            self._subs[self.keys.all_states()] = self._subscribe(self.keys.all_states())
             if cell_m is None:
-                self._subs[self.keys.all_states()] = self._subscribe(self.keys.all_states())
+                self._subs[self.keys.all_cells()] = self._subscribe(self.keys.all_cells())
             elif initial_cell is not None:
                 self._move_to(tuple(initial_cell))
             self._queryable = self._session.declare_queryable(self.keys.hist(aircraft_id), self._on_query)
@@ -456,6 +464,7 @@ class NeighbourLink:
 
     def _move_to(self, cell: tuple[int, int]) -> None:
         want = {self.keys.cell_sub(cell[0] + dx, cell[1] + dy) for dx in (-1, 0, 1) for dy in (-1, 0, 1)}
+        want.add(self.keys.all_states())  # the all-to-all publishers' key stays (see __init__)
         for key in list(self._subs):
             if key not in want:
                 sub = self._subs.pop(key)

@@ -259,6 +259,10 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--decide-on", choices=["arrival", "own"], default="arrival",
                    help="decide on each own position report and as soon as a neighbour state within "
                         "sensing range arrives (arrival, the default), or on own reports only (own)")
+    f.add_argument("--exchange", choices=["all", "spatial"], default="all",
+                   help="neighbour states: to every companion (all, the default) or keyed by cells of the "
+                        "sensing range, each companion hearing the 3 x 3 cells around it (spatial: fewer "
+                        "deliveries in a large swarm; companions of either kind hear each other)")
     f.add_argument("--max-decision-hz", type=float, default=100.0,
                    help="at most this many decisions (bank targets) a second on arrivals (default 100; "
                         "lower it on a slow autopilot link: a signed target is 66 bytes)")
@@ -292,6 +296,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--insecure", action="store_true",
                    help="lab use only: plain TCP Zenoh without authentication or access control, unsigned MAVLink")
     s.add_argument("--force", action="store_true", help="replace an earlier run in --out")
+    s.add_argument("--exchange", choices=["all", "spatial"], default="all",
+                   help="every companion's neighbour exchange (shoal fly --exchange; default all)")
     s.add_argument("--quiet", action="store_true", help="no progress lines")
     k = sub.add_parser("keys", help="make a swarm's key directory: MAVLink signing passphrases and Zenoh "
                        "TLS identities (one per aircraft and one for the launcher)")
@@ -390,7 +396,8 @@ def main_fly(args: argparse.Namespace) -> int:
                         launch_at_unix_s=args.launch_at, end_at_unix_s=args.end_at,
                         take_control=args.take_control, age_by=args.age_by, at_end=args.at_end,
                         keys=keys, signing_key_file=args.signing_key, insecure=args.insecure,
-                        decide_on=args.decide_on, max_decision_hz=args.max_decision_hz)
+                        decide_on=args.decide_on, max_decision_hz=args.max_decision_hz,
+                        exchange=args.exchange)
         return fly(args.scenario, cfg)
     except (ShoalError, ValueError) as exc:
         print(f"shoal: error: {exc}", file=sys.stderr)
@@ -410,7 +417,7 @@ def main_swarm(args: argparse.Namespace) -> int:
         opts = SwarmOptions(vehicles=args.vehicles, arduplane=args.arduplane or os.environ.get("SHOAL_ARDUPLANE"),
                             speedup=args.speedup, duration_s=args.duration, plots=args.plots, faults=faults,
                             progress=not args.quiet, keys=args.keys, insecure=args.insecure,
-                            force=args.force)
+                            force=args.force, exchange=args.exchange)
         if args.insecure:
             if args.keys is not None:
                 raise ShoalError("--insecure with --keys: choose one")

@@ -113,6 +113,7 @@ class SwarmOptions:
     keys: Path | None = None  # a key directory made by `shoal keys`; None: one is made in OUT/keys
     insecure: bool = False  # lab use: no Zenoh TLS/ACL and no MAVLink signing
     force: bool = False  # --out may hold an earlier run, replaced
+    exchange: str = "all"  # each shoal fly's --exchange: "all" or "spatial" (keyed by cells)
 
 
 def _free_port(kind: int = socket.SOCK_STREAM) -> int:
@@ -329,6 +330,7 @@ def run_swarm(sc, out_dir: str | Path, opts: SwarmOptions) -> dict:
             cmd = fly_cmd + ["--id", str(i), "--autopilot", urls_fly[i], "--zenoh", router,
                              "--zenoh-prefix", prefix, "--out", str(fly_dir), "--progress"]
             cmd += ["--age-by", "arrival"]  # SITL clocks drift apart (docs/fly.md): age by arrival
+            cmd += ["--exchange", opts.exchange]
             cmd += ["--insecure"] if keystore is None else ["--keys", str(keystore.root)]
             if opts.vehicles == "arduplane":  # slots and the end on the autopilots' common clock
                 cmd += ["--takeoff", "--launch-at", f"{epoch + BOOT_S + la.launch_time_s(i):.3f}",

@@ -155,6 +155,9 @@ class FlyConfig:
     decide_on: str = "arrival"
     #: the cap on decisions (and so on bank targets sent) triggered by arrivals, per second
     max_decision_hz: float = 100.0
+    #: neighbour exchange: "all" (every state to every companion) or "spatial" (keyed by
+    #: cells of the sensing range: a companion hears the 3 x 3 cells around it)
+    exchange: str = "all"
 
     def __post_init__(self) -> None:
         if self.handback not in (PlaneMode.RTL, PlaneMode.LOITER):
@@ -167,6 +170,8 @@ class FlyConfig:
             raise FlyError(f"at_end must be 'park' or 'handback', got {self.at_end!r}")
         if not 10.0 <= self.rate_hz <= 25.0:
             raise FlyError(f"rate_hz must be 10..25 Hz (ArduPlane drops a target after 3 s), got {self.rate_hz}")
+        if self.exchange not in ("all", "spatial"):
+            raise FlyError(f"exchange must be 'all' or 'spatial', got {self.exchange!r}")
         if self.decide_on not in ("arrival", "own"):
             raise FlyError(f"decide_on must be 'arrival' or 'own', got {self.decide_on!r}")
         if not (math.isfinite(self.max_decision_hz) and self.rate_hz <= self.max_decision_hz <= 500.0):
@@ -323,13 +328,24 @@ class Flight:
             roster=frozenset(range(n)), time_window_s=config.neighbour_window_s, parked_max_speed_m_s=3.0,
             max_seq_rate_hz=5.0 * 20.0))
         self._zenoh_error: str | None = None
+        # spatially keyed: cells of the sensing range, so every neighbour in range is in the 3 x 3
+        # cells around (comms/zenoh_link.py); the cells are subscribed at the first publish
+        self.cell_m = None
+        if config.exchange == "spatial":
+            rng = float(self.core.neighbours.radius)
+            if not math.isfinite(rng):
+                self.companion.close()
+                self._wake.close()
+                raise FlyError("exchange = spatial needs a finite [guidance] sensing_range (the cell size)")
+            self.cell_m = rng
         zcfg = config.zenoh
         if config.keys is not None:
             zcfg = secured_client(zcfg, config.keys, config.aid)
         try:
-            self.link = NeighbourLink(zcfg, self.aid, self.table, cell_m=None, clock=self._now_unix)
+            self.link = NeighbourLink(zcfg, self.aid, self.table, cell_m=self.cell_m, clock=self._now_unix)
         except Exception as exc:
             self.companion.close()
+            self._wake.close()
             raise FlyError(f"cannot open the Zenoh session ({config.zenoh.mode}, connect "
                            f"{list(config.zenoh.connect)}): {exc}") from None
         self.phase = Phase.CONNECTING
@@ -907,6 +923,7 @@ class Flight:
         bank = self.bank_for(dec.omega, own.speed)
         self.companion.send_bank_now(bank)
         self._note_neighbour_latency(pairs.j, time.time_ns())
+        decided_wall = time.time()  # the row's time: the decision's, as the cap counts it
         self.trigger.decided(time.monotonic(), version, [s_j for s_j, _ in self._held.values()])
         self.decisions_on[trigger] += 1
         # own telemetry -> target: for a decision on a position report (an arrival's is e2e above)
@@ -917,7 +934,8 @@ class Flight:
         self.track_err.append(self._omega_ach - self._omega_cmd)
         self._omega_cmd = dec.omega
         self._log_row(omega_cmd=dec.omega, omega_ref=dec.omega_ref, bank_cmd=bank, n_constraints=dec.n_constraints,
-                      n_neighbours=int(pairs.j.size), max_age=max_age, latency=lat, trigger=trigger)
+                      n_neighbours=int(pairs.j.size), max_age=max_age, latency=lat, trigger=trigger,
+                      wall_s=decided_wall)
 
     def _note_neighbour_latency(self, ids, bank_ns: int) -> None:
         """End to end: for each neighbour in this decision whose state is new to it, the time
@@ -936,7 +954,7 @@ class Flight:
     def _log_row(self, **d) -> None:
         v = self.companion.view
         x, y, z = v.pos_enu_m
-        self.log.row(wall_s=time.time(), t_s=self._state_time() if v.position_time_s is not None else None,
+        self.log.row(wall_s=d.get("wall_s", time.time()), t_s=self._state_time() if v.position_time_s is not None else None,
                      phase=self.phase.value, mode=v.mode.name if v.mode is not None else v.custom_mode,
                      armed=v.armed, cooperating=self._cooperating(), x_m=x, y_m=y, z_m=z, lat_deg=v.lat_deg,
                      lon_deg=v.lon_deg, course_rad=v.course_rad, ground_speed_m_s=v.ground_speed_m_s,
@@ -1007,7 +1025,8 @@ class Flight:
             "watchdog_fired": self._watchdog_fired, "flown_s": flew, "join_results": self.join_results,
             "age_by": self.cfg.age_by, "turn_gain_scenario": float(self.sc.aircraft.turn_gain),
             "decisions": sum(self.decisions_on.values()), "decide_on": self.cfg.decide_on,
-            "max_decision_hz": self.cfg.max_decision_hz, "decisions_on_report": self.decisions_on["own"],
+            "max_decision_hz": self.cfg.max_decision_hz, "exchange": self.cfg.exchange,
+            "cell_m": self.cell_m, "decisions_on_report": self.decisions_on["own"],
             "decisions_on_arrival": self.decisions_on["arrival"], "arrivals_deferred_by_cap": self.trigger.deferred,
             "cpu_s": ru.ru_utime + ru.ru_stime, "turn_gain_final": self.gain,
             "latency_p50_ms": float(np.percentile(lat, 50) * 1e3) if lat.size else None,

@@ -233,6 +233,22 @@ def test_three_shoal_vehicles_fly_as_a_swarm_of_three_fly_processes_in_real_time
     assert s["turn_error_median_deg_s"] is not None and s["latency_p50_ms"] is not None
 
 
+def test_a_swarm_keyed_by_cells_flies_as_safely_hearing_its_neighbours(tmp_path):
+    """shoal swarm --exchange spatial: each companion hears the 3 x 3 cells of the sensing
+    range around it (comms/zenoh_link.py); separation judged from the recorder's telemetry."""
+    sc = scenario.load(_scenario(tmp_path, 3, 12.0))
+    out = tmp_path / "run"
+    s = run_swarm(sc, out, SwarmOptions(vehicles="shoal", duration_s=40.0, progress=False, exchange="spatial"))
+    _check_swarm(s, out, 3)
+    assert s["pair_ticks_below_r_3d"] == 0, s["closest_pair"]
+    for i in range(3):
+        j = json.loads((out / "fly" / f"fly_{i}.json").read_text())
+        assert j["exchange"] == "spatial" and j["cell_m"] == sc.guidance.sensing_range, j
+        assert j["exit_code"] == 0 and j["zenoh_received"] > 100, j
+        rows = [r for r in csv.DictReader((out / "fly" / f"fly_{i}.csv").open()) if r["trigger"]]
+        assert max(int(r["n_neighbours"]) for r in rows) >= 1  # neighbours in range were heard and used
+
+
 def test_a_second_run_into_the_same_directory_is_refused(tmp_path):
     (tmp_path / "summary.json").write_text("{}")
     sc = scenario.load(SCENARIO)

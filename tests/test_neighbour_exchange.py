@@ -161,6 +161,35 @@ def test_spatially_keyed_exchange_reaches_only_nearby_cells():
             link.close()
 
 
+def test_companions_keyed_differently_still_hear_each_other():
+    """One companion all-to-all, its neighbour keyed by cells (a swarm configured unevenly):
+    each gets the other's states, so a pair within range never goes unseen for a setting."""
+    port = _port()
+    cfg = lambda **k: ZenohConfig(prefix="shoal/mixed", **k)  # noqa: E731
+    t_all, t_cell = NeighbourTable(1), NeighbourTable(2)
+    by_all = NeighbourLink(cfg(listen=(f"tcp/127.0.0.1:{port}",)), 1, t_all)
+    by_cell = NeighbourLink(cfg(connect=(f"tcp/127.0.0.1:{port}",)), 2, t_cell, cell_m=50.0)
+    try:
+        seq = iter(range(1, 10_000))
+
+        def round_():
+            k = next(seq)
+            by_all.publish(_state(1, 10.0, 10.0, k))
+            by_cell.publish(_state(2, 60.0, 10.0, k))  # on its cell's key
+            return t_all.get(2) is not None and t_cell.get(1) is not None
+
+        assert _wait(round_)
+        assert t_all.get(2).x_m == 60.0 and t_cell.get(1).x_m == 10.0
+        # moving to another cell keeps the all-to-all publishers' key
+        k = next(seq)
+        by_cell.publish(_state(2, 260.0, 10.0, k))
+        n0 = by_cell.received
+        assert _wait(lambda: (by_all.publish(_state(1, 10.0, 10.0, next(seq))), by_cell.received > n0 + 2)[1])
+    finally:
+        by_all.close()
+        by_cell.close()
+
+
 def test_config_validation():
     with pytest.raises(ValueError, match="mode"):
         ZenohConfig(mode="mesh")
