@@ -15,8 +15,8 @@ that wait without polling:
   It also caps the decision rate. A decision waits until ``1 / max_hz`` after the last
   one; the wait is a deadline for the main loop's ``select``, not a poll.
 
-Why a cap: each decision sends a bank target (SET_ATTITUDE_TARGET, 53 bytes in MAVLink 2,
-66 signed) to the autopilot. With 10-20 neighbours at 20 Hz, deciding on every arrival
+Why a cap: each decision sends a bank target (SET_ATTITUDE_TARGET, 51 bytes in MAVLink 2,
+64 signed) to the autopilot. With 10-20 neighbours at 20 Hz, deciding on every arrival
 would send 200-400 a second. The cap bounds that to ``max_hz`` and bounds how long a new
 state can wait, to ``1 / max_hz`` plus the decision itself.
 """

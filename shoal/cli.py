@@ -265,7 +265,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "deliveries in a large swarm; companions of either kind hear each other)")
     f.add_argument("--max-decision-hz", type=float, default=100.0,
                    help="at most this many decisions (bank targets) a second on arrivals (default 100; "
-                        "lower it on a slow autopilot link: a signed target is 66 bytes)")
+                        "on a serial autopilot link it is lowered so that targets take at most half the line: "
+                        "45 at 57600 baud, signed)")
     f.add_argument("--out", type=Path, default=None, help="directory for fly_K.csv and fly_K.json")
     f.add_argument("--progress", action="store_true", help="print phases and a line every 5 s")
     f.add_argument("--keys", type=Path, default=None, metavar="DIR",

@@ -99,6 +99,26 @@ SIGNED_HEARTBEAT_S = 3.0  # HEARTBEAT is 1 Hz: a signed one within this, or sign
 M_AUTOPILOT_ARDUPILOT = 3  # MAV_AUTOPILOT_ARDUPILOTMEGA
 PLANE_TYPES = (1, 19, 20, 21, 22, 23, 24, 25)  # MAV_TYPE fixed wing and the VTOL planes (common.xml)
 FLY_TELEMETRY_HZ = ((M_GPI, 20.0), (M_ATT, 20.0), (M_VFR, 4.0), (M_SYS, 1.0), (M_TIME, 1.0))
+#: one SET_ATTITUDE_TARGET frame, MAVLink 2: 39 bytes of payload + 12 (pymavlink's pack), + 13 signed
+TARGET_FRAME_BYTES = 51
+SIGNATURE_BYTES = 13
+#: on a serial autopilot link the bank targets take at most this share of its byte rate
+TARGET_LINK_SHARE = 0.5
+
+
+def decision_cap_hz(autopilot_url: str, max_decision_hz: float, rate_hz: float, signed: bool) -> float:
+    """The cap on decisions (one bank target each) for this autopilot link: ``max_decision_hz``,
+    lowered on a serial line so that the targets take at most TARGET_LINK_SHARE of its bytes
+    (8N1: 10 bits a byte), and never below the target stream's own ``rate_hz``. UDP and TCP
+    links are not lowered."""
+    from comms.mavlink_url import parse_url
+
+    url = parse_url(autopilot_url)
+    if url.kind != "serial":
+        return float(max_decision_hz)
+    frame = TARGET_FRAME_BYTES + (SIGNATURE_BYTES if signed else 0)
+    link_hz = TARGET_LINK_SHARE * url.baud / 10.0 / frame
+    return float(max(rate_hz, min(max_decision_hz, link_hz)))
 
 
 class FlyError(ShoalError):
@@ -321,7 +341,10 @@ class Flight:
         # the window, parked = on the ground (not armed, below 5 m): no more than walking speed
         # a neighbour state wakes the main loop's select (comms/arrivals.py), as telemetry does
         self._wake = WakePipe()
-        self.trigger = ArrivalTrigger(float(self.core.neighbours.radius), config.max_decision_hz)
+        # the cap: lowered on a slow serial link to the autopilot (decision_cap_hz)
+        self.decision_cap_hz = decision_cap_hz(config.autopilot, config.max_decision_hz, config.rate_hz,
+                                               signed=self.signing_key is not None)
+        self.trigger = ArrivalTrigger(float(self.core.neighbours.radius), self.decision_cap_hz)
         self._on_arrival = config.decide_on == "arrival"
         self.decisions_on = {"own": 0, "arrival": 0}
         self.table = NeighbourTable(self.aid, notify=self._wake, plausibility=Plausibility(
@@ -1025,7 +1048,7 @@ class Flight:
             "watchdog_fired": self._watchdog_fired, "flown_s": flew, "join_results": self.join_results,
             "age_by": self.cfg.age_by, "turn_gain_scenario": float(self.sc.aircraft.turn_gain),
             "decisions": sum(self.decisions_on.values()), "decide_on": self.cfg.decide_on,
-            "max_decision_hz": self.cfg.max_decision_hz, "exchange": self.cfg.exchange,
+            "max_decision_hz": self.decision_cap_hz, "exchange": self.cfg.exchange,
             "cell_m": self.cell_m, "decisions_on_report": self.decisions_on["own"],
             "decisions_on_arrival": self.decisions_on["arrival"], "arrivals_deferred_by_cap": self.trigger.deferred,
             "cpu_s": ru.ru_utime + ru.ru_stime, "turn_gain_final": self.gain,

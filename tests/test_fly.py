@@ -77,6 +77,19 @@ def test_bank_with_a_turn_gain_flies_the_asked_turn_rate_and_its_inverse_agrees(
     assert abs(bank_for_turn_rate(0.2, v, 1.5, 0.745)) > abs(bank_for_turn_rate(0.2, v, 1.5, 1.0))
 
 
+def test_the_decision_cap_leaves_a_slow_serial_autopilot_link_half_free():
+    """Bank targets (51 bytes, 64 signed) take at most half a serial line's bytes: 57600 baud
+    carries 5760 bytes/s, so at most 45 signed targets a second; a fast line or UDP keeps
+    the configured cap; never below the stream's own rate."""
+    from shoal.fly import decision_cap_hz
+
+    assert decision_cap_hz("/dev/ttyUSB0,57600", 100.0, 20.0, signed=True) == pytest.approx(0.5 * 5760 / 64)
+    assert decision_cap_hz("/dev/ttyUSB0,57600", 100.0, 20.0, signed=False) == pytest.approx(0.5 * 5760 / 51)
+    assert decision_cap_hz("serial:/dev/ttyAMA0:921600", 100.0, 20.0, signed=True) == 100.0
+    assert decision_cap_hz("udpin:0.0.0.0:14550", 100.0, 20.0, signed=True) == 100.0
+    assert decision_cap_hz("/dev/ttyS1,9600", 100.0, 20.0, signed=True) == 20.0
+
+
 def test_park_points_lie_outside_the_path_and_apart():
     sc = scenario.load(SCENARIO)
     path = sc.path.build()
