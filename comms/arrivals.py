@@ -12,13 +12,15 @@ that wait without polling:
   reads it.
 * :class:`ArrivalTrigger`: says whether the table holds a state that no decision has
   considered yet, from a neighbour within sensing range of the aircraft's own position.
-  It also caps the decision rate. A decision waits until ``1 / max_hz`` after the last
-  one; the wait is a deadline for the main loop's ``select``, not a poll.
+  It also caps the rate of these decisions: one waits until ``1 / max_hz`` after the last
+  decision of either kind; the wait is a deadline for the main loop's ``select``, not a
+  poll. Decisions on the own reports are not held back, so the targets sent are at most
+  ``max_hz`` plus the report rate a second.
 
 Why a cap: each decision sends a bank target (SET_ATTITUDE_TARGET, 51 bytes in MAVLink 2,
 64 signed) to the autopilot. With 10-20 neighbours at 20 Hz, deciding on every arrival
-would send 200-400 a second. The cap bounds that to ``max_hz`` and bounds how long a new
-state can wait, to ``1 / max_hz`` plus the decision itself.
+would send 200-400 a second. The cap bounds that, and bounds how long a new state can
+wait, to ``1 / max_hz`` plus the decision itself.
 """
 
 from __future__ import annotations
@@ -80,7 +82,7 @@ class ArrivalTrigger:
     """When to decide on a neighbour's arrival (see the module docstring).
 
     ``range_m``: the sensing range (a state from farther away changes no decision);
-    ``max_hz``: at most this many decisions per second, whatever triggers them."""
+    ``max_hz``: decisions on arrivals come at least ``1 / max_hz`` after the last decision."""
 
     def __init__(self, range_m: float, max_hz: float) -> None:
         if not (max_hz > 0 and math.isfinite(max_hz)):
@@ -91,7 +93,8 @@ class ArrivalTrigger:
         self._seen_version = -1
         self._considered: dict[int, int] = {}  # neighbour id -> seq of its state at the last decision
         self._pending = False
-        self.deferred = 0  # arrivals that waited for the cap
+        self._deferring = False
+        self.deferred = 0  # times news waited for the cap (once per wait, however many wake-ups)
 
     def news(self, table, own_x: float, own_y: float) -> bool:
         """Does ``table`` hold an in-range state that no decision has considered?"""
@@ -113,8 +116,12 @@ class ArrivalTrigger:
         return False
 
     def wait_s(self, now_s: float) -> float:
-        """How long until a decision may be made (0: now)."""
-        return max(0.0, self.last_s + self.min_interval_s - now_s)
+        """How long until a decision may be made (0: now); a wait is counted in :attr:`deferred`."""
+        left = max(0.0, self.last_s + self.min_interval_s - now_s)
+        if left > 0.0 and not self._deferring:
+            self._deferring = True
+            self.deferred += 1
+        return left
 
     def decided(self, now_s: float, version: int, states) -> None:
         """A decision was made at ``now_s`` from ``states`` (the neighbour states it read,
@@ -123,6 +130,7 @@ class ArrivalTrigger:
         came in while the decision ran is newer than the version and still counts."""
         self.last_s = now_s
         self._pending = False
+        self._deferring = False
         self._seen_version = version
         for s in states:
             self._considered[s.aircraft_id] = s.seq

@@ -106,18 +106,33 @@ SIGNATURE_BYTES = 13
 TARGET_LINK_SHARE = 0.5
 
 
+#: an arrival decision flies the own state forward from its last report by at most this
+ARRIVAL_OWN_PREDICT_MAX_S = 0.25
+
+
+def _own_ahead(own, dt: float):
+    """``own`` flown ``dt`` s forward along its measured turn (guidance.stale.predict's arc)."""
+    from guidance.stale import predict
+
+    if dt <= 0.0:
+        return own
+    x, y, c = predict(np.array([own.x]), np.array([own.y]), np.array([own.course]), np.array([own.speed]),
+                      np.array([own.omega_last]), np.array([dt]), np.array([True]))
+    return replace(own, x=float(x[0]), y=float(y[0]), course=float(c[0]))
+
+
 def decision_cap_hz(autopilot_url: str, max_decision_hz: float, rate_hz: float, signed: bool) -> float:
-    """The cap on decisions (one bank target each) for this autopilot link: ``max_decision_hz``,
-    lowered on a serial line so that the targets take at most TARGET_LINK_SHARE of its bytes
-    (8N1: 10 bits a byte), and never below the target stream's own ``rate_hz``. UDP and TCP
-    links are not lowered."""
+    """The cap on decisions on arrivals for this autopilot link: ``max_decision_hz``, lowered
+    on a serial line so that all bank targets (the own reports' decisions, at the position
+    rate, plus the capped ones) take at most TARGET_LINK_SHARE of its bytes (8N1: 10 bits a
+    byte); never below the target stream's own ``rate_hz``. UDP and TCP are not lowered."""
     from comms.mavlink_url import parse_url
 
     url = parse_url(autopilot_url)
     if url.kind != "serial":
         return float(max_decision_hz)
     frame = TARGET_FRAME_BYTES + (SIGNATURE_BYTES if signed else 0)
-    link_hz = TARGET_LINK_SHARE * url.baud / 10.0 / frame
+    link_hz = TARGET_LINK_SHARE * url.baud / 10.0 / frame - dict(FLY_TELEMETRY_HZ)[M_GPI]
     return float(max(rate_hz, min(max_decision_hz, link_hz)))
 
 
@@ -337,33 +352,35 @@ class Flight:
             origin_lon_deg=ac.origin_lon_deg, origin_h_m=ac.origin_h_m, command_rate_hz=config.rate_hz,
             telemetry_hz=FLY_TELEMETRY_HZ, signing_key=self.signing_key))
         self.signing_result: str | None = None  # "already", "set up", or why not
-        # plausibility of what neighbours send (docs: comms/neighbour_table.py): the roster, UTC within
-        # the window, parked = on the ground (not armed, below 5 m): no more than walking speed
-        # a neighbour state wakes the main loop's select (comms/arrivals.py), as telemetry does
-        self._wake = WakePipe()
-        # the cap: lowered on a slow serial link to the autopilot (decision_cap_hz)
-        self.decision_cap_hz = decision_cap_hz(config.autopilot, config.max_decision_hz, config.rate_hz,
-                                               signed=self.signing_key is not None)
-        self.trigger = ArrivalTrigger(float(self.core.neighbours.radius), self.decision_cap_hz)
-        self._on_arrival = config.decide_on == "arrival"
-        self.decisions_on = {"own": 0, "arrival": 0}
-        self.table = NeighbourTable(self.aid, notify=self._wake, plausibility=Plausibility(
-            roster=frozenset(range(n)), time_window_s=config.neighbour_window_s, parked_max_speed_m_s=3.0,
-            max_seq_rate_hz=5.0 * 20.0))
         self._zenoh_error: str | None = None
         # spatially keyed: cells of the sensing range, so every neighbour in range is in the 3 x 3
         # cells around (comms/zenoh_link.py); the cells are subscribed at the first publish
         self.cell_m = None
-        if config.exchange == "spatial":
-            rng = float(self.core.neighbours.radius)
-            if not math.isfinite(rng):
-                self.companion.close()
-                self._wake.close()
-                raise FlyError("exchange = spatial needs a finite [guidance] sensing_range (the cell size)")
-            self.cell_m = rng
-        zcfg = config.zenoh
-        if config.keys is not None:
-            zcfg = secured_client(zcfg, config.keys, config.aid)
+        try:
+            if config.exchange == "spatial":
+                rng = float(self.core.neighbours.radius)
+                if not math.isfinite(rng):
+                    raise FlyError("exchange = spatial needs a finite [guidance] sensing_range (the cell size)")
+                self.cell_m = rng
+            zcfg = config.zenoh
+            if config.keys is not None:
+                zcfg = secured_client(zcfg, config.keys, config.aid)
+            # the cap: lowered on a slow serial link to the autopilot (decision_cap_hz)
+            self.decision_cap_hz = decision_cap_hz(config.autopilot, config.max_decision_hz, config.rate_hz,
+                                                   signed=self.signing_key is not None)
+        except Exception:
+            self.companion.close()
+            raise
+        self.trigger = ArrivalTrigger(float(self.core.neighbours.radius), self.decision_cap_hz)
+        self._on_arrival = config.decide_on == "arrival"
+        self.decisions_on = {"own": 0, "arrival": 0}
+        # a neighbour state wakes the main loop's select (comms/arrivals.py), as telemetry does
+        self._wake = WakePipe()
+        # plausibility of what neighbours send (docs: comms/neighbour_table.py): the roster, UTC within
+        # the window, parked = on the ground (not armed, below 5 m): no more than walking speed
+        self.table = NeighbourTable(self.aid, notify=self._wake, plausibility=Plausibility(
+            roster=frozenset(range(n)), time_window_s=config.neighbour_window_s, parked_max_speed_m_s=3.0,
+            max_seq_rate_hz=5.0 * 20.0))
         try:
             self.link = NeighbourLink(zcfg, self.aid, self.table, cell_m=self.cell_m, clock=self._now_unix)
         except Exception as exc:
@@ -810,7 +827,6 @@ class Flight:
                     if left <= 0.0:
                         self._decide_and_send(trigger="arrival")
                     else:  # the cap: decide at its deadline (the select's timeout), not later
-                        self.trigger.deferred += 1
                         wait = min(wait, left)
             done = None
             if self.cfg.duration_s is not None and self._now_unix() - self._fly_start_t >= self.cfg.duration_s:
@@ -844,7 +860,8 @@ class Flight:
         * a publish that raised;
         * client mode: no router connected for ``zenoh_timeout_s`` (a closed session counts);
         * neighbours whose liveliness tokens are still there but whose states stopped
-          arriving for ``zenoh_timeout_s`` (the data path is broken).
+          arriving for ``zenoh_timeout_s`` (the data path is broken); keyed by cells, only
+          the neighbours that should be in the cells heard count (:meth:`_audible_alive`).
         Neighbours that all left (tokens gone, router still connected) are not a fault of
         ours: they have handed back or ended, and are then lost obstacles, then forgotten."""
         if self._zenoh_error is not None:
@@ -865,12 +882,37 @@ class Flight:
         if got > self._rx_seen:  # armed by the first neighbour state heard
             self._rx_seen = got
             self._heard_neighbour_wall = now
-        alive = len(self.link.alive_ids)
+        alive = self._audible_alive()
         if (self._heard_neighbour_wall is not None and alive
                 and now - self._heard_neighbour_wall > self.cfg.zenoh_timeout_s):
             return (f"Zenoh lost: {alive} neighbour(s) alive but no state from any for "
                     f"{now - self._heard_neighbour_wall:.1f} s")
         return None
+
+    def _audible_alive(self) -> int:
+        """How many neighbours whose liveliness token is there should be heard now. All of them
+        when every state goes to everyone; keyed by cells, only those that, flown straight on
+        from their last state, are within half a cell of this aircraft: a neighbour farther
+        away may have left the 3 x 3 cells heard, and its silence is no fault of the link."""
+        alive = list(self.link.alive_ids)
+        if self.cell_m is None:
+            return len(alive)
+        x, y, _ = self.companion.view.pos_enu_m
+        if not (math.isfinite(x) and math.isfinite(y)):
+            return 0
+        now = self._now_unix()
+        near = 0
+        for j in alive:
+            s_j, recv = self.table.get(j), self.table.recv_time(j)
+            if s_j is None or recv is None:
+                if j not in self._held:
+                    continue  # never heard: where it is is unknown
+                s_j, recv = self._held[j]
+            dt = max(0.0, now - recv)
+            px = s_j.x_m + s_j.ground_speed_m_s * math.cos(s_j.course_rad) * dt
+            py = s_j.y_m + s_j.ground_speed_m_s * math.sin(s_j.course_rad) * dt
+            near += math.hypot(px - x, py - y) < 0.5 * self.cell_m
+        return near
 
     # ------------------------------------------------------------ decision
     def own_state(self):
@@ -940,6 +982,13 @@ class Flight:
         if not all(math.isfinite(a) for a in (own.x, own.y, own.speed)):
             return
         t = self._state_time() if self.cfg.age_by == "sender" else self._now_unix()
+        if trigger == "arrival":
+            # between own reports: the own state is flown forward to now along its turn (up to one
+            # report period, 50 ms), and the neighbours are brought to the same time
+            dt = min(max(time.monotonic() - self._last_gpi_wall, 0.0), ARRIVAL_OWN_PREDICT_MAX_S)
+            own = _own_ahead(own, dt)
+            if self.cfg.age_by == "sender":
+                t += dt
         version = self.table.version  # before the states are read: one arriving meanwhile is news
         pairs, max_age = self.pairs_now(t, own)
         dec = decide_from_pairs(self.core, self.aid, own, pairs)
@@ -953,8 +1002,9 @@ class Flight:
         lat = time.monotonic() - self._last_gpi_wall if trigger == "own" else None
         if lat is not None:
             self.latencies.append(lat)
-        self.ages.append(max_age)
-        self.track_err.append(self._omega_ach - self._omega_cmd)
+        if trigger == "own":  # both measured report to report, as before arrivals were decided on
+            self.ages.append(max_age)
+            self.track_err.append(self._omega_ach - self._omega_cmd)
         self._omega_cmd = dec.omega
         self._log_row(omega_cmd=dec.omega, omega_ref=dec.omega_ref, bank_cmd=bank, n_constraints=dec.n_constraints,
                       n_neighbours=int(pairs.j.size), max_age=max_age, latency=lat, trigger=trigger,

@@ -79,15 +79,47 @@ def test_bank_with_a_turn_gain_flies_the_asked_turn_rate_and_its_inverse_agrees(
 
 def test_the_decision_cap_leaves_a_slow_serial_autopilot_link_half_free():
     """Bank targets (51 bytes, 64 signed) take at most half a serial line's bytes: 57600 baud
-    carries 5760 bytes/s, so at most 45 signed targets a second; a fast line or UDP keeps
-    the configured cap; never below the stream's own rate."""
+    carries 5760 bytes/s, so at most 45 signed targets a second, 20 of them the position
+    reports' decisions: 25 on arrivals. A fast line or UDP keeps the configured cap; never
+    below the stream's own rate."""
     from shoal.fly import decision_cap_hz
 
-    assert decision_cap_hz("/dev/ttyUSB0,57600", 100.0, 20.0, signed=True) == pytest.approx(0.5 * 5760 / 64)
-    assert decision_cap_hz("/dev/ttyUSB0,57600", 100.0, 20.0, signed=False) == pytest.approx(0.5 * 5760 / 51)
+    assert decision_cap_hz("/dev/ttyUSB0,57600", 100.0, 20.0, signed=True) == pytest.approx(0.5 * 5760 / 64 - 20)
+    assert decision_cap_hz("/dev/ttyUSB0,57600", 100.0, 20.0, signed=False) == pytest.approx(0.5 * 5760 / 51 - 20)
+    assert decision_cap_hz("/dev/ttyUSB0,115200", 100.0, 20.0, signed=True) == pytest.approx(70.0)
     assert decision_cap_hz("serial:/dev/ttyAMA0:921600", 100.0, 20.0, signed=True) == 100.0
     assert decision_cap_hz("udpin:0.0.0.0:14550", 100.0, 20.0, signed=True) == 100.0
     assert decision_cap_hz("/dev/ttyS1,9600", 100.0, 20.0, signed=True) == 20.0
+
+
+def test_keyed_by_cells_a_silent_neighbour_far_off_is_no_link_fault_but_one_nearby_is():
+    """Keyed by cells, a neighbour that flew out of the 3 x 3 cells heard goes silent while its
+    liveliness token stays: that must not hand the aircraft back. One still flying (as last
+    heard) within half a cell is expected to be heard, and its silence is a fault."""
+    import dataclasses
+
+    from comms.neighbour_msg import NeighbourState
+
+    sc = scenario.load(SCENARIO)
+    f = Flight(sc, FlyConfig(aid=0, autopilot="udpout:127.0.0.1:9", zenoh=_zenoh("cells"), exchange="spatial",
+                             insecure=True))
+    try:
+        cell = f.cell_m
+        assert cell == sc.guidance.sensing_range
+        f.companion._view = dataclasses.replace(f.companion.view, pos_enu_m=(0.0, 0.0, 80.0))
+        now = f._now_unix()
+        f.link.alive_ids.update({1, 2, 3})  # 3: alive, never heard (position unknown)
+        f.table.put(NeighbourState(1, 0, 5, now, 1.5 * cell, 0.0, 80.0, 0.0, 20.0, 0.0, 20.0), now)  # far, flying away
+        assert f._audible_alive() == 0
+        f.table.put(NeighbourState(2, 0, 5, now, 0.2 * cell, 0.0, 80.0, math.pi, 20.0, 0.0, 20.0), now)  # near
+        assert f._audible_alive() == 1
+        f.link.alive_ids.add(4)
+        f.table.put(NeighbourState(4, 0, 5, now - 5.0, 0.6 * cell, 0.0, 80.0, math.pi, 20.0, 0.0, 20.0),
+                    now - 5.0)  # heard 5 s ago heading this way: by now it is near
+        assert f._audible_alive() == 2
+    finally:
+        f.companion.close()
+        f.link.close()
 
 
 def test_park_points_lie_outside_the_path_and_apart():

@@ -126,8 +126,7 @@ class _Releasing:
         self.depth -= 1
         if self.depth == 0 and self.pending is not None:
             status, self.pending = self.pending, None
-            if exc[0] is None:
-                raise SystemExit(status)
+            raise SystemExit(status) from exc[1]  # ended by the signal, whatever else went wrong
 
 
 _RELEASING = _Releasing()
