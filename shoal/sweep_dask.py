@@ -35,6 +35,7 @@ import os
 import secrets
 import shutil
 import tempfile
+import time
 from pathlib import Path
 
 from shoal.sweep import Engine, RecordFn, SweepError, Task, run_one
@@ -130,16 +131,35 @@ class DaskEngine(Engine):
     def __exit__(self, *exc) -> None:
         self.close()
 
-    def close(self) -> None:
+    def close(self, timeout_s: float | None = None) -> None:
+        """Close the client and the cluster this engine started. ``timeout_s`` (a stop): give
+        each that long, then kill the LocalCluster's worker processes that are still there: a
+        worker busy flying a run (CPU-bound, on a loaded machine) can take minutes to close."""
         if self._marker is not None:
             self._marker.unlink(missing_ok=True)
             self._marker = None
-        if self.client is not None:
-            self.client.close()
-            self.client = None
-        if self.cluster is not None:
-            self.cluster.close()
-            self.cluster = None
+        try:
+            if self.client is not None:
+                client, self.client = self.client, None
+                if timeout_s is None:
+                    client.close()
+                else:
+                    try:
+                        client.close(timeout=timeout_s)
+                    except Exception:  # noqa: BLE001 -- stopping: the workers go below either way
+                        pass
+            if self.cluster is not None:
+                cluster, self.cluster = self.cluster, None
+                if timeout_s is None:
+                    cluster.close()
+                else:
+                    try:
+                        cluster.close(timeout=timeout_s)
+                    except Exception:  # noqa: BLE001
+                        pass
+        finally:
+            if timeout_s is not None and self.scheduler == "local":
+                _kill_local_workers()
 
     def _connect(self, out: Path) -> None:
         if self.client is not None:
@@ -249,7 +269,7 @@ class DaskEngine(Engine):
                                 pure=False)
             futs[fut] = run
         try:
-            for fut in as_completed(list(futs)):
+            for fut in _completed(as_completed(list(futs))):
                 run = futs.pop(fut)
                 try:
                     res = fut.result()
@@ -269,9 +289,42 @@ class DaskEngine(Engine):
                                                                 f"{exc.strerror or exc}")
                 record(run, res["row"])
         except BaseException:  # Ctrl-C or SIGTERM: drop what has not finished; the rows written stay
-            client.cancel(list(futs), force=True)
-            self.close()  # a LocalCluster's worker processes go with it
+            if self.cluster is None:  # a running cluster's workers would fly on: cancel there
+                try:
+                    client.cancel(list(futs), force=True)
+                except Exception:  # noqa: BLE001 -- stopping: the interrupt is what is raised
+                    pass
+            else:  # our own workers: their runs are dropped, so they go at once, not after them
+                _kill_local_workers()
+            self.close(timeout_s=STOP_TIMEOUT_S)  # a LocalCluster's worker processes go with it
             raise
+
+
+def _completed(ac):
+    """The futures of ``ac`` (distributed.as_completed) as they finish, waiting in short
+    sleeps, not in one blocking wait: a SIGINT or SIGTERM the kernel hands to one of Dask's
+    threads does not interrupt a wait in the main thread, which then slept on until a run
+    finished (hours; seen: the sweep hung on Ctrl-C in about 1 stop in 4). Python raises the
+    signal in the main thread at the end of the next short sleep."""
+    while not ac.is_empty():
+        batch = ac.next_batch(block=False)
+        if not batch:
+            time.sleep(0.1)
+        yield from batch
+
+
+#: on a stop, how long the client and then the LocalCluster get to close before its workers are killed
+STOP_TIMEOUT_S = 10.0
+
+
+def _kill_local_workers() -> None:
+    """Kill this process's multiprocessing children (a LocalCluster's worker processes) still alive."""
+    import multiprocessing
+
+    for p in multiprocessing.active_children():
+        p.kill()
+    for p in multiprocessing.active_children():
+        p.join(timeout=5.0)
 
 
 def _worker_address() -> str:
