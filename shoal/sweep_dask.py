@@ -138,25 +138,23 @@ class DaskEngine(Engine):
         if self._marker is not None:
             self._marker.unlink(missing_ok=True)
             self._marker = None
+        def shut(part) -> None:
+            if part is None:
+                return
+            if timeout_s is None:
+                part.close()
+                return
+            try:
+                part.close(timeout=timeout_s)
+            except Exception:  # noqa: BLE001 -- stopping: the workers are killed below either way
+                pass
+
+        client, cluster, self.client, self.cluster = self.client, self.cluster, None, None
         try:
-            if self.client is not None:
-                client, self.client = self.client, None
-                if timeout_s is None:
-                    client.close()
-                else:
-                    try:
-                        client.close(timeout=timeout_s)
-                    except Exception:  # noqa: BLE001 -- stopping: the workers go below either way
-                        pass
-            if self.cluster is not None:
-                cluster, self.cluster = self.cluster, None
-                if timeout_s is None:
-                    cluster.close()
-                else:
-                    try:
-                        cluster.close(timeout=timeout_s)
-                    except Exception:  # noqa: BLE001
-                        pass
+            try:
+                shut(client)  # the client first: it talks to the cluster
+            finally:
+                shut(cluster)
         finally:
             if timeout_s is not None and self.scheduler == "local":
                 _kill_local_workers()
