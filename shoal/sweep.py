@@ -50,7 +50,7 @@ import sys
 import time
 import tomllib
 import traceback
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -780,6 +780,16 @@ def _worker_init(parent_pid: int) -> None:
 _SINGLE_THREAD = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 
 
+def _as_they_finish(futs):
+    """``futs`` as they finish, waiting at most 0.1 s at a time: a SIGINT or SIGTERM the kernel
+    hands to the executor's own threads does not interrupt a long wait in the main thread;
+    Python raises it there when the short wait ends (shoal.sweep_dask._completed, the same)."""
+    pending = set(futs)
+    while pending:
+        done, pending = wait(pending, timeout=0.1, return_when=FIRST_COMPLETED)
+        yield from done
+
+
 def _run_pool(tasks: list[Task], jobs: int, record: RecordFn) -> None:
     import multiprocessing
 
@@ -791,7 +801,7 @@ def _run_pool(tasks: list[Task], jobs: int, record: RecordFn) -> None:
                              initializer=_worker_init, initargs=(os.getpid(),))
     try:
         futs = {ex.submit(run_one, task): run for run, task in tasks}
-        for fut in as_completed(futs):
+        for fut in _as_they_finish(futs):
             run = futs[fut]
             try:
                 row = fut.result()
