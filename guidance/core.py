@@ -134,6 +134,12 @@ class GuidanceCore:
         sigma, omega_max, r_c3bf_m, d, gamma = (f8(x) for x in (spec.sigma, spec.omega_max_rad_s, spec.r_c3bf_m,
                                                                 spec.d, spec.gamma))
         self._cells: CellSorted | None = None  # decide(pair_blocks=False)'s work arrays, made on first use
+        # one companion's decision in one compiled call (kernels.decide_single): the fused
+        # tick's conditions but for the sensing range (the companion's pairs are given), and
+        # the U-turn guard off
+        self.single_fast = (self._ellipse is not None and not self.windy and self.max_outward_rad >= np.pi
+                            and not (self._any_static or self._any_ignore or self._any_obstacle))
+        self._single = (sigma, omega_max, d, gamma)
         self.fused_args = FusedArgs(self._known, self._all, self.neighbours.half_skin2, self.neighbours.radius2,
                                     sigma, float(ke), float(kd), law is GvfLaw.PUBLISHED, self._ellipse, omega_max,
                                     r_c3bf_m, d, gamma, float(lg_guard))
@@ -340,6 +346,47 @@ class GuidanceCore:
                                omega_max=sp.omega_max_rad_s, d=sp.d, gamma=sp.gamma, sigma=sp.sigma,
                                lg_guard=self.lg_guard, pj_spread=spread, wind=self.wind)
         return self._finish(pos_m, course_rad, active, members, w_ref, step, pi, pj)
+
+    def decide_single(self, aid: int, x_m: float, y_m: float, course_rad: float, ground_speed_m_s: float,
+                      omega_own_rad_s: float, pairs) -> tuple[float, float, float, int]:
+        """One companion's decision, as :meth:`decide_one` (same arguments) gives it for
+        robot ``aid``: (omega, omega_ref, u_safe, n_active) as Python numbers. In the usual
+        case (``single_fast``: an ellipse, still air, every pair overtaking, no U-turn guard)
+        one compiled call (kernels.decide_single), some ten times cheaper than
+        :meth:`decide_one`'s arrays; otherwise :meth:`decide_one` itself."""
+        if not self.single_fast:
+            dec = self.decide_one(aid, x_m, y_m, course_rad, ground_speed_m_s, omega_own_rad_s, pairs)
+            return float(dec.omega[aid]), float(dec.omega_ref[aid]), float(dec.u_safe[aid]), int(dec.n_active[aid])
+        sigma, omega_max, d, gamma = self._single
+        spread = getattr(pairs, "spread", None)
+        f8 = np.asarray
+        m = len(pairs.j)
+        om, ref, us, na = kernels.decide_single(
+            float(x_m), float(y_m), float(course_rad), float(ground_speed_m_s), float(omega_own_rad_s), sigma[aid],
+            float(self.ke), float(self.kd), self.law is GvfLaw.PUBLISHED, self._ellipse, omega_max[aid], d[aid], gamma[aid],
+            float(self.lg_guard), self.lead_s, self.neighbour_rate is NeighbourRate.KNOWN,
+            f8(pairs.pos, dtype=float).reshape(m, 2), f8(pairs.vel, dtype=float).reshape(m, 2),
+            f8(pairs.omega, dtype=float), f8(pairs.known, dtype=bool), omega_max[f8(pairs.j, dtype=np.int64)],
+            f8(pairs.r_c3bf_m, dtype=float), np.full(m, np.nan) if spread is None else f8(spread, dtype=float))
+        return om, ref, us, na
+
+    def decide_states(self, aid: int, x_m: float, y_m: float, course_rad: float, ground_speed_m_s: float,
+                      omega_own_rad_s: float, states: np.ndarray) -> tuple[float, float, float, int]:
+        """:meth:`decide_single` (``single_fast`` only) from neighbour states as received:
+        ``states`` (M, 6) float rows (id, x, y, course, ground speed, turn rate), each rate
+        trusted (as ``neighbour_rate`` allows), robot ``aid``'s own working radius towards
+        each; those beyond the sensing range (at the states held) are left out
+        (kernels.decide_states). Returns (omega, omega_ref, u_safe, n_active)."""
+        if not self.single_fast:
+            raise ValueError("decide_states: this guidance needs decide_one (a path other than an ellipse, wind, "
+                             "group relations or the U-turn guard)")
+        sigma, omega_max, d, gamma = self._single
+        om, ref, us, na, _ = kernels.decide_states(
+            float(x_m), float(y_m), float(course_rad), float(ground_speed_m_s), float(omega_own_rad_s), sigma[aid],
+            float(self.ke), float(self.kd), self.law is GvfLaw.PUBLISHED, self._ellipse, omega_max[aid], d[aid],
+            gamma[aid], float(self.lg_guard), self.lead_s, self.neighbour_rate is NeighbourRate.KNOWN,
+            float(self.spec.r_c3bf_m[aid]), self.neighbours.radius2, omega_max, np.asarray(states, dtype=float))
+        return om, ref, us, na
 
     def decide_one(self, aid: int, x_m: float, y_m: float, course_rad: float, ground_speed_m_s: float,
                    omega_own_rad_s: float, pairs) -> Decision:

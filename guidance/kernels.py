@@ -536,3 +536,115 @@ def decide_cells(pos, course, ground_speed, pos_c, vel_c, omega_last, omega_know
         u_safe[o] = u
         omega[o] = min(max(omega_ref[o] + u, -omega_max[o]), omega_max[o])
     return pairs
+
+
+# --- one companion's decision from its own view of its neighbours ---
+
+@njit(cache=True, inline="always")
+def _arc(x, y, course, speed, w, age):
+    """guidance.stale.predict for one state, turning: (x, y, course) flown ``age`` s along an
+    exact arc of rate w (a straight line where |w age| < 1e-9), in predict's order of
+    operations (its results bit for bit)."""
+    dchi = w * age
+    if abs(dchi) < 1e-9:
+        dx = speed * age * math.cos(course)
+        dy = speed * age * math.sin(course)
+    else:
+        s0 = math.sin(course)
+        c0 = math.cos(course)
+        s1 = math.sin(course + dchi)
+        c1 = math.cos(course + dchi)
+        dx = speed * (s1 - s0) / w
+        dy = -speed * (c1 - c0) / w
+    return x + dx, y + dy, course + dchi
+
+
+@njit(cache=True, inline="always")
+def _one_pair(xi, yi, vix, viy, w_ref, xj, yj, vjx, vjy, omega_j, known, spread, omega_max_j, r_c3bf_m, d_i, gamma_i,
+              sigma_i, lg_guard, lead_s):
+    """(active, sigma_i u_safe^ij) of the pair (i, j) for :func:`decide_single`: i at (xi, yi)
+    with ground velocity (vix, viy) already ``lead_s`` ahead, j as held, flown ``lead_s``
+    ahead here (along its rate where ``known``, straight otherwise)."""
+    if lead_s > 0.0:
+        sj = math.hypot(vjx, vjy)
+        xj, yj, cj = _arc(xj, yj, math.atan2(vjy, vjx), sj, omega_j if known else 0.0, lead_s)
+        vjx = sj * math.cos(cj)
+        vjy = sj * math.sin(cj)
+    rho, qq, h, lf, lg_i, lg_j, dn, inside = _terms(xj - xi, yj - yi, vix, viy, vjx, vjy, r_c3bf_m, d_i, 0.0, 0.0)
+    psi, u_ij, in_ni, active, guarded = _rule(lf, lg_i, lg_j, h, w_ref, omega_j, known, spread, omega_max_j, gamma_i,
+                                              sigma_i, lg_guard)
+    return active, sigma_i * u_ij
+
+
+@njit(cache=True, inline="always")
+def _own_single(x, y, course, ground_speed, omega_own, sigma_i, k, kd, published, c, lead_s):
+    """(omega_ref, x, y, vx, vy) for :func:`decide_single`: the GVF at the present state, the
+    state the C3BF looks at ``lead_s`` ahead along the measured turn."""
+    e, nx, ny = _ellipse(x, y, c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7])
+    w_ref = _omega(e, nx, ny, c[8], c[9], c[10], c[11], sigma_i, k, kd, course, ground_speed, published)
+    xi, yi, ci = x, y, course
+    if lead_s > 0.0:
+        xi, yi, ci = _arc(x, y, course, ground_speed, omega_own, lead_s)
+    return w_ref, xi, yi, ground_speed * math.cos(ci), ground_speed * math.sin(ci)
+
+
+@njit(cache=True)
+def decide_single(x, y, course, ground_speed, omega_own, sigma_i, k, kd, published, c, omega_max_i, d_i, gamma_i,
+                  lg_guard, lead_s, rates_known, pj_pos, pj_vel, pj_omega, pj_known, pj_omega_max, pj_r_c3bf_m,
+                  pj_spread):
+    """One companion's decision (guidance.core.GuidanceCore.decide_one's usual case: an ellipse,
+    every neighbour overtaken, still air, no U-turn guard) in one call, from its own state
+    (ENU position, course, ground speed, measured turn rate) and its P neighbours as it
+    holds them: pj_pos, pj_vel (P, 2), pj_omega, pj_omega_max, pj_r_c3bf_m (its working radius
+    towards each), pj_spread (NaN: none) (P,) float, pj_known (P,) bool (``rates_known``
+    False: every neighbour's rate is distrusted, ``neighbour_rate`` not "known").
+
+    The GVF at the present state; the C3BF at the states ``lead_s`` ahead along each turn
+    (the own one at its measured rate, a neighbour at its rate where trusted, straight
+    otherwise), as GuidanceCore.lead does them. Returns (omega, omega_ref, u_safe, n_active).
+    Same arithmetic in the same order as decide_one's arrays (tests/test_decide_single.py)."""
+    w_ref, xi, yi, vix, viy = _own_single(x, y, course, ground_speed, omega_own, sigma_i, k, kd, published, c, lead_s)
+    best = 0.0
+    n_active = 0
+    for p in range(pj_pos.shape[0]):
+        active, su = _one_pair(xi, yi, vix, viy, w_ref, pj_pos[p, 0], pj_pos[p, 1], pj_vel[p, 0], pj_vel[p, 1],
+                               pj_omega[p], pj_known[p] and rates_known, pj_spread[p], pj_omega_max[p],
+                               pj_r_c3bf_m[p], d_i, gamma_i, sigma_i, lg_guard, lead_s)
+        if active:
+            n_active += 1
+            if su > best:  # max_j sigma_i u_safe^ij (>= 0)
+                best = su
+    u_safe = sigma_i * best
+    return min(max(w_ref + u_safe, -omega_max_i), omega_max_i), w_ref, u_safe, n_active
+
+
+@njit(cache=True)
+def decide_states(x, y, course, ground_speed, omega_own, sigma_i, k, kd, published, c, omega_max_i, d_i, gamma_i,
+                  lg_guard, lead_s, rates_known, r_c3bf_i, radius2, omega_max, states):
+    """:func:`decide_single` from the neighbour states as received (shoal.sitl.decide_companion):
+    ``states`` (M, 6) rows (id, x, y, course, ground speed, turn rate), each rate trusted (as
+    ``rates_known`` allows), i's own working radius towards each, no rate band; those
+    farther than the sensing range (|p_j - p_i|^2 > radius2, at the states held) are not
+    neighbours. ``omega_max`` (N,): every robot's turn-rate limit. Returns (omega,
+    omega_ref, u_safe, n_active, neighbours in range)."""
+    w_ref, xi, yi, vix, viy = _own_single(x, y, course, ground_speed, omega_own, sigma_i, k, kd, published, c, lead_s)
+    best = 0.0
+    n_active = 0
+    n_in = 0
+    for p in range(states.shape[0]):
+        xj, yj = states[p, 1], states[p, 2]
+        dx = xj - x
+        dy = yj - y
+        if not dx * dx + dy * dy <= radius2:
+            continue
+        n_in += 1
+        cj, sj = states[p, 3], states[p, 4]
+        active, su = _one_pair(xi, yi, vix, viy, w_ref, xj, yj, sj * math.cos(cj), sj * math.sin(cj), states[p, 5],
+                               rates_known, math.nan, omega_max[int(states[p, 0])], r_c3bf_i, d_i, gamma_i, sigma_i,
+                               lg_guard, lead_s)
+        if active:
+            n_active += 1
+            if su > best:
+                best = su
+    u_safe = sigma_i * best
+    return min(max(w_ref + u_safe, -omega_max_i), omega_max_i), w_ref, u_safe, n_active, n_in

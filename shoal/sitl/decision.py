@@ -61,21 +61,21 @@ def decide_companion(core, aid: int, own: OwnState, neighbours, launched_now=())
     sp = core.spec
     n = sp.n
     launched = set(launched_now)
-    nb = sorted((s for s in neighbours if s.aircraft_id != aid and 0 <= s.aircraft_id < n
-                 and (not s.parked or s.aircraft_id in launched)), key=lambda s: s.aircraft_id)
-    jid = np.array([s.aircraft_id for s in nb], dtype=np.int64)
-    pj = np.array([(s.x_m, s.y_m) for s in nb], dtype=float).reshape(-1, 2)
-    crs = np.array([s.course_rad for s in nb], dtype=float)
-    spd = np.array([s.ground_speed_m_s for s in nb], dtype=float)
-    wj = np.array([s.omega_rad_s for s in nb], dtype=float)
+    rows = [(s.aircraft_id, s.x_m, s.y_m, s.course_rad, s.ground_speed_m_s, s.omega_rad_s) for s in neighbours
+            if s.aircraft_id != aid and 0 <= s.aircraft_id < n and (not s.parked or s.aircraft_id in launched)]
+    a = np.array(rows, dtype=float).reshape(-1, 6)
+    if core.single_fast:  # one compiled call: the same numbers (tests/test_decide_single.py), in any order
+        return CompanionDecision(*core.decide_states(aid, own.x, own.y, own.course, own.speed, own.omega_last, a))
+    a = a[np.argsort(a[:, 0], kind="stable")]
     rng = core.neighbours.radius
-    if math.isfinite(rng) and jid.size:
-        dx, dy = pj[:, 0] - own.x, pj[:, 1] - own.y
-        keep = dx * dx + dy * dy <= rng * rng
-        jid, pj, crs, spd, wj = jid[keep], pj[keep], crs[keep], spd[keep], wj[keep]
-    m = jid.size
+    if math.isfinite(rng) and len(a):
+        dx, dy = a[:, 1] - own.x, a[:, 2] - own.y
+        a = a[dx * dx + dy * dy <= rng * rng]
+    m = len(a)
+    jid = a[:, 0].astype(np.int64)
+    crs, spd = a[:, 3], a[:, 4]
     vj = (spd[:, None] * np.stack((np.cos(crs), np.sin(crs)), -1)).reshape(m, 2)
-    pairs = PairSet(i=np.full(m, aid, dtype=np.int64), j=jid, pos=pj, vel=vj, omega=wj,
+    pairs = PairSet(i=np.full(m, aid, dtype=np.int64), j=jid, pos=a[:, 1:3], vel=vj, omega=a[:, 5],
                     known=np.ones(m, dtype=bool), r_c3bf_m=np.full(m, sp.r_c3bf_m[aid]), age=np.zeros(m),
                     lost=np.zeros(m, dtype=bool))
     return decide_from_pairs(core, aid, own, pairs)
@@ -87,7 +87,5 @@ def decide_from_pairs(core, aid: int, own: OwnState, pairs) -> CompanionDecision
     the pairs come from :class:`shoal.exchange.Exchange`, as in a batch run)."""
     if own.parked:
         return CompanionDecision(0.0, 0.0, 0.0, 0)
-    dec = core.decide_one(aid, own.x, own.y, own.course, own.speed, own.omega_last, pairs)
-    return CompanionDecision(float(dec.omega[aid]), float(dec.omega_ref[aid]), float(dec.u_safe[aid]),
-                             int(dec.n_active[aid]))
+    return CompanionDecision(*core.decide_single(aid, own.x, own.y, own.course, own.speed, own.omega_last, pairs))
 
