@@ -299,6 +299,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--force", action="store_true", help="replace an earlier run in --out")
     s.add_argument("--exchange", choices=["all", "spatial"], default="all",
                    help="every companion's neighbour exchange (shoal fly --exchange; default all)")
+    s.add_argument("--decide-on", choices=["arrival", "own"], default="arrival",
+                   help="every companion's decision rule (shoal fly --decide-on; default arrival)")
     s.add_argument("--quiet", action="store_true", help="no progress lines")
     k = sub.add_parser("keys", help="make a swarm's key directory: MAVLink signing passphrases and Zenoh "
                        "TLS identities (one per aircraft and one for the launcher)")
@@ -418,7 +420,7 @@ def main_swarm(args: argparse.Namespace) -> int:
         opts = SwarmOptions(vehicles=args.vehicles, arduplane=args.arduplane or os.environ.get("SHOAL_ARDUPLANE"),
                             speedup=args.speedup, duration_s=args.duration, plots=args.plots, faults=faults,
                             progress=not args.quiet, keys=args.keys, insecure=args.insecure,
-                            force=args.force, exchange=args.exchange)
+                            force=args.force, exchange=args.exchange, decide_on=args.decide_on)
         if args.insecure:
             if args.keys is not None:
                 raise ShoalError("--insecure with --keys: choose one")

@@ -114,6 +114,7 @@ class SwarmOptions:
     insecure: bool = False  # lab use: no Zenoh TLS/ACL and no MAVLink signing
     force: bool = False  # --out may hold an earlier run, replaced
     exchange: str = "all"  # each shoal fly's --exchange: "all" or "spatial" (keyed by cells)
+    decide_on: str = "arrival"  # each shoal fly's --decide-on: "arrival" or "own" (own position reports only)
 
 
 def _free_port(kind: int = socket.SOCK_STREAM) -> int:
@@ -243,6 +244,10 @@ def run_swarm(sc, out_dir: str | Path, opts: SwarmOptions) -> dict:
         raise SwarmError(f"--vehicles must be arduplane or shoal, got {opts.vehicles!r}")
     if not opts.speedup > 0:
         raise SwarmError(f"--speedup must be positive, got {opts.speedup}")
+    if opts.exchange not in ("all", "spatial"):
+        raise SwarmError(f"--exchange must be all or spatial, got {opts.exchange!r}")
+    if opts.decide_on not in ("arrival", "own"):
+        raise SwarmError(f"--decide-on must be arrival or own, got {opts.decide_on!r}")
     for f in opts.faults:
         if not 0 <= f.aid < n:
             raise SwarmError(f"fault on aircraft {f.aid}: the scenario has aircraft 0..{n - 1}")
@@ -330,7 +335,7 @@ def run_swarm(sc, out_dir: str | Path, opts: SwarmOptions) -> dict:
             cmd = fly_cmd + ["--id", str(i), "--autopilot", urls_fly[i], "--zenoh", router,
                              "--zenoh-prefix", prefix, "--out", str(fly_dir), "--progress"]
             cmd += ["--age-by", "arrival"]  # SITL clocks drift apart (docs/fly.md): age by arrival
-            cmd += ["--exchange", opts.exchange]
+            cmd += ["--exchange", opts.exchange, "--decide-on", opts.decide_on]
             cmd += ["--insecure"] if keystore is None else ["--keys", str(keystore.root)]
             if opts.vehicles == "arduplane":  # slots and the end on the autopilots' common clock
                 cmd += ["--takeoff", "--launch-at", f"{epoch + BOOT_S + la.launch_time_s(i):.3f}",

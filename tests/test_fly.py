@@ -301,6 +301,17 @@ def test_a_second_run_into_the_same_directory_is_refused(tmp_path):
         run_swarm(sc, tmp_path, SwarmOptions(vehicles="shoal", progress=False))
 
 
+@pytest.mark.parametrize("field, value", [("exchange", "cells"), ("decide_on", "report")])
+def test_swarm_options_are_checked_before_anything_starts(tmp_path, field, value):
+    from dataclasses import replace
+
+    sc = scenario.load(SCENARIO)
+    opts = replace(SwarmOptions(vehicles="shoal", progress=False), **{field: value})
+    with pytest.raises(Exception, match=f"--{field.replace('_', '-')} must be"):
+        run_swarm(sc, tmp_path / "run", opts)
+    assert not (tmp_path / "run").exists()
+
+
 def test_fault_options_are_checked():
     assert parse_fault("2@30", "kill").aid == 2
     for bad in ("2", "x@3", "1@-2", "1@soon"):
