@@ -226,6 +226,15 @@ class GuidanceCore:
         the cell-sorted work arrays (guidance.neighbours.CellSorted), nothing allocated."""
         pos, vel, course, ground_speed, omega_last, pos_c, vel_c = self._fused_inputs(
             pos, vel, course, ground_speed, omega_last)
+        w_ref, u_safe, omega, n_active = self.cell_results(pos, course, ground_speed, pos_c, vel_c, omega_last)
+        return self._finish(pos, course, active, self._all, w_ref, _PerRobot(omega, u_safe, n_active, None), _NONE,
+                            _NONE)
+
+    def cell_results(self, pos, course, ground_speed, pos_c, vel_c, omega_last) -> tuple:
+        """(omega_ref, u_safe, omega, n_active) of the fused tick from float64 inputs, the
+        C3BF's states (pos_c, vel_c, :meth:`lead`) given: one compiled call on the
+        cell-sorted work arrays (kernels.decide_cells; decide_all's per-robot results bit
+        for bit). The arrays are reused two calls later: copy what you keep."""
         cw = self._cells
         if cw is None:
             cw = self._cells = CellSorted(self.spec.n, self.neighbours.radius)
@@ -236,8 +245,7 @@ class GuidanceCore:
                                         a.gamma, a.lg_guard, cw.radius, cw.first, cw.order, cw.keys, cw.soa,
                                         cw.known, cw.cells, w_ref, u_safe, omega, n_active)
         cw.first = False
-        return self._finish(pos, course, active, self._all, w_ref, _PerRobot(omega, u_safe, n_active, None), _NONE,
-                            _NONE)
+        return w_ref, u_safe, omega, n_active
 
     def with_fresh_list(self, pos_m: np.ndarray, attempt: Callable[[], tuple]) -> tuple:
         """``attempt()``'s result with the Verlet list fresh for every robot at ``pos_m``.

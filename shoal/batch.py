@@ -153,9 +153,16 @@ def run(sc: Scenario, out_dir: str | Path | None, *, progress: ProgressFn | None
             else:
                 st = fleet.state()
                 vel = st.vel_m_s
+                log_now = traj is not None and k % sc.log_every == 0
+                # worker processes wait for the commands: on the fused path the pairs the constraint
+                # log needs are computed once the step has begun (the per-robot results are the
+                # same bit for bit either way, tests/test_cell_kernel.py), so only the turn rates
+                # are on the critical path
+                later = (begin is not None and exchange is None and vertical is None and cons is not None
+                         and core.fused and everyone)
                 if exchange is None:
                     dec = core.decide(st.pos_m, vel, st.course_rad, st.ground_speed_m_s, active, omega_last,
-                                      pair_blocks=cons is not None or vertical is not None)
+                                      pair_blocks=(cons is not None or vertical is not None) and not later)
                 else:
                     coop = getattr(fleet, "cooperating", None)
                     coop = np.ones(spec.n, bool) if coop is None else coop()
@@ -173,7 +180,6 @@ def run(sc: Scenario, out_dir: str | Path | None, *, progress: ProgressFn | None
                     if not np.array_equal(new, offsets):
                         offsets = new
                         fleet.command_altitude(offsets)
-                log_now = traj is not None and k % sc.log_every == 0
                 if log_now:
                     extra = fleet.extra_columns(st, cmd)  # reads the fleet: before its next step begins
                     if exchange is not None:
@@ -184,8 +190,12 @@ def run(sc: Scenario, out_dir: str | Path | None, *, progress: ProgressFn | None
                     begin()
                 if log_now:
                     traj.append(t, st, dec, active, extra)
-                    _log_constraints(cons, sc, t, st, dec)
-                omega = dec.omega
+                    if later:  # the same tick with its pairs, while the workers fly the next step
+                        _log_constraints(cons, sc, t, st, core.decide(st.pos_m, vel, st.course_rad,
+                                                                      st.ground_speed_m_s, active, omega_last))
+                    else:
+                        _log_constraints(cons, sc, t, st, dec)
+                omega = dec.omega.copy() if later else dec.omega  # decide_cells reuses its arrays
             ticks_done = k
             if not stepping:
                 if k < n_ticks:

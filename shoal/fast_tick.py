@@ -104,6 +104,14 @@ def limit_bank(x, lim, traj_f, traj_row):
             traj_f[traj_row + a, _BANK_CMD] = b
 
 
+@njit(cache=True)
+def bank_tangents(neg_va, omega, x):
+    """x = -V_a omega / g per aircraft, as :func:`fixed_wing_tick` computes it (the bank's
+    tangent before numpy's arctangent)."""
+    for a in range(omega.shape[0]):
+        x[a] = tan_bank_cmd(neg_va[a], omega[a])
+
+
 class FastTick:
     """The usual fixed-wing batch tick (see the module's text); :meth:`build` says when."""
 
@@ -172,17 +180,35 @@ class FastTick:
                                              tf, tp, tt, t_row, cf, ct, c_row, self.overtaking_only)
             return fresh, written, tf, t_row
 
+        early = begin is not None
+        if early:
+            # worker processes wait for the commands: the turn rates alone first (decide_cells:
+            # decide_all's per-robot results bit for bit), the banks, the commands, the step
+            # begun; then, on a logged tick, the whole tick again below for the log, while the
+            # workers fly
+            w = core.cell_results(pos, course, ground_speed, pos_c, vel_c, omega_last)[2].copy()
+            xc = np.empty(n)
+            bank_tangents(self._neg_va, w, xc)
+            np.arctan(xc, out=xc)
+            limit_bank(xc, self._lim, self._none_f, -1)
+            self.fleet.command(xc)
+            begin()
+            if traj is None and cons is None:
+                self.ticks += 1
+                return w
         _, written, tf, t_row = core.with_fresh_list(pos, attempt)
         # bank_for's still-air path from here on: numpy's arctangent, then the limits
         np.arctan(x, out=x)
         limit_bank(x, self._lim, tf, t_row)
         if traj is not None:
             # the airframe headings: read from JSBSim here, not in the kernel (the buffers
-            # are taken again: a rebuild in with_fresh_list may have replaced them)
+            # are taken again: a rebuild in with_fresh_list may have replaced them); a fleet
+            # of workers whose step has begun gives the headings of the state decided on
             traj.reserve(n, self._traj_like)[0]["_heading"][t_row:t_row + n] = self.fleet.heading_rad()
-        self.fleet.command(x)
-        if begin is not None:
-            begin()
+        if not early:
+            self.fleet.command(x)
+            if begin is not None:
+                begin()
         if traj is not None:
             traj.commit(n)
         if cons is not None:

@@ -43,6 +43,7 @@ import csv
 import json
 import math
 import os
+import shutil
 import signal
 import socket
 import subprocess
@@ -115,6 +116,16 @@ class SwarmOptions:
     force: bool = False  # --out may hold an earlier run, replaced
     exchange: str = "all"  # each shoal fly's --exchange: "all" or "spatial" (keyed by cells)
     decide_on: str = "arrival"  # each shoal fly's --decide-on: "arrival" or "own" (own position reports only)
+
+
+def _ending_with_us(cmd: list[str]) -> list[str]:
+    """``cmd`` started so that the kernel sends it SIGTERM when this process ends, however it
+    ends (SIGKILL included): Linux ``PR_SET_PDEATHSIG``, set by util-linux ``setpriv`` just
+    before it execs the command (kept across exec; no code runs between fork and exec here).
+    A companion that gets it hands its aircraft back, a vehicle or an ArduPlane ends. The
+    command as it is where ``setpriv`` is missing (then only a clean end stops them)."""
+    sp = shutil.which("setpriv") if sys.platform.startswith("linux") else None
+    return [sp, "--pdeathsig", "TERM", "--", *cmd] if sp else list(cmd)
 
 
 def _free_port(kind: int = socket.SOCK_STREAM) -> int:
@@ -312,8 +323,9 @@ def run_swarm(sc, out_dir: str | Path, opts: SwarmOptions) -> dict:
                        "--home", f"{float(lat):.7f},{float(lon):.7f},{ac.origin_h_m:g},{la.heading_deg % 360:g}"]
                 lf = open(wd / "arduplane.log", "w")
                 logs.append(lf)
-                procs[f"arduplane{i}"] = subprocess.Popen(cmd, cwd=wd, stdout=lf, stderr=subprocess.STDOUT,
-                                                          stdin=subprocess.DEVNULL, start_new_session=True)
+                procs[f"arduplane{i}"] = subprocess.Popen(_ending_with_us(cmd), cwd=wd, stdout=lf,
+                                                          stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                                                          start_new_session=True)
                 urls_fly[i] = f"tcp:127.0.0.1:{ARDUPLANE_PORT0 + 10 * i + COMPANION_PORT_OFFSET}"  # SERIAL2
                 urls_rec[i] = f"tcp:127.0.0.1:{ARDUPLANE_PORT0 + 10 * i + RECORDER_PORT_OFFSET}"  # SERIAL1
             say(f"{n} ArduPlane SITL instances starting (speedup {K:g})")
@@ -345,8 +357,8 @@ def run_swarm(sc, out_dir: str | Path, opts: SwarmOptions) -> dict:
                         "--take-control"]
             lf = open(fly_dir / f"fly_{i}.log", "w")
             logs.append(lf)
-            procs[f"fly{i}"] = subprocess.Popen(cmd, stdout=lf, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                                                env=env, start_new_session=True)
+            procs[f"fly{i}"] = subprocess.Popen(_ending_with_us(cmd), stdout=lf, stderr=subprocess.STDOUT,
+                                                stdin=subprocess.DEVNULL, env=env, start_new_session=True)
 
         def start_vehicle(i: int) -> None:
             port = int(urls_fly[i].rsplit(":", 1)[1])
@@ -358,8 +370,8 @@ def run_swarm(sc, out_dir: str | Path, opts: SwarmOptions) -> dict:
             lf = open(fly_dir / f"vehicle_{i}.log", "w")
             logs.append(lf)
             procs[f"vehicle{i}"] = subprocess.Popen(
-                [sys.executable, "-m", "shoal.flight_swarm", "vehicle", json.dumps(spec)], stdout=lf,
-                stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env, start_new_session=True)
+                _ending_with_us([sys.executable, "-m", "shoal.flight_swarm", "vehicle", json.dumps(spec)]),
+                stdout=lf, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env, start_new_session=True)
 
         # ------------------------------------------------------------ the flight
         t0 = time.monotonic()

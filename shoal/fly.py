@@ -900,19 +900,23 @@ class Flight:
         x, y, _ = self.companion.view.pos_enu_m
         if not (math.isfinite(x) and math.isfinite(y)):
             return 0
+        from guidance.stale import predict
+
         now = self._now_unix()
-        near = 0
+        last = []
         for j in alive:
             s_j, recv = self.table.get(j), self.table.recv_time(j)
             if s_j is None or recv is None:
                 if j not in self._held:
                     continue  # never heard: where it is is unknown
                 s_j, recv = self._held[j]
-            dt = max(0.0, now - recv)
-            px = s_j.x_m + s_j.ground_speed_m_s * math.cos(s_j.course_rad) * dt
-            py = s_j.y_m + s_j.ground_speed_m_s * math.sin(s_j.course_rad) * dt
-            near += math.hypot(px - x, py - y) < 0.5 * self.cell_m
-        return near
+            last.append((s_j.x_m, s_j.y_m, s_j.course_rad, s_j.ground_speed_m_s, max(0.0, now - recv)))
+        if not last:
+            return 0
+        a = np.array(last)
+        straight = np.zeros(len(a), dtype=bool)
+        px, py, _ = predict(a[:, 0], a[:, 1], a[:, 2], a[:, 3], np.zeros(len(a)), a[:, 4], straight)
+        return int(np.count_nonzero(np.hypot(px - x, py - y) < 0.5 * self.cell_m))
 
     # ------------------------------------------------------------ decision
     def own_state(self):

@@ -21,14 +21,15 @@ import pytest
 from shoal import batch, scenario
 from shoal.errors import ShoalError
 from tests.fw_support import fw_mother_ship, fw_scenario
+from tests.proc_support import process_gone
 
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def _band(n=7, duration_s=15.0, turbulence=True):
+def _band(n=7, duration_s=15.0, turbulence=True, log_every=1):
     doc = {
         "scenario": {"name": "workers", "backend": "jsbsim", "duration_s": duration_s, "dt_s": 0.1,
-                     "settle_s": duration_s, "constraint_log": "all_negative"},
+                     "settle_s": duration_s, "constraint_log": "all_negative", "log_every": log_every},
         "aircraft": {"altitude_m": 100.0, "bank_limit_deg": 45.0, "bank_cmd_margin_deg": 2.0,
                      "fdm_rate_hz": 120.0, "controller_rate_hz": 40.0, "r_margin_m": 6.0},
         "path": {"kind": "ellipse", "a": 250.0, "b": 160.0, "rotation_rad": -0.7},
@@ -73,16 +74,26 @@ def _assert_same_logs(a_dir: Path, b_dir: Path) -> None:
                 assert np.array_equal(x, y), f"{name}: column {col} differs"
 
 
-@pytest.mark.parametrize("case", ["band-turbulence-fast-tick", "mother-ship", "vertical-layers"])
+@pytest.mark.parametrize("case", ["band-turbulence-fast-tick", "band-fast-tick-every-3rd-logged",
+                                  "band-general-path", "mother-ship", "vertical-layers"])
 def test_logs_are_bit_identical_whatever_the_number_of_workers(tmp_path, case):
-    sc = {"band-turbulence-fast-tick": _band, "mother-ship": _mother_ship,
+    sc = {"band-turbulence-fast-tick": _band, "band-fast-tick-every-3rd-logged": lambda: _band(log_every=3),
+          "band-general-path": lambda: _band(log_every=3),
+          "mother-ship": _mother_ship,
           "vertical-layers": lambda: _head_on_vertical(tmp_path)}[case]()
-    runs = {w: batch.run(sc, tmp_path / f"w{w}", write_summary=False, metrics=False, workers=w) for w in (1, 2, 3)}
+    # with workers the turn rates are decided first and the log's pairs once the step has begun
+    # (shoal.batch, shoal.fast_tick): one process decides them together
+    fast = case != "band-general-path"
+    runs = {w: batch.run(sc, tmp_path / f"w{w}", write_summary=False, metrics=False, workers=w, fast_tick=fast)
+            for w in (1, 2, 3)}
     for w in (2, 3):
         _assert_same_logs(tmp_path / "w1", tmp_path / f"w{w}")
         assert runs[w].summary["fast_ticks"] == runs[1].summary["fast_ticks"]
-    if case == "band-turbulence-fast-tick":
+    if case.startswith("band-") and "fast-tick" in case:
         assert runs[1].summary["fast_ticks"] == round(sc.duration_s / sc.dt_s) + 1  # the compiled tick ran
+    if case == "band-general-path":
+        assert runs[2].summary["fast_ticks"] == 0
+        assert pq.read_table(tmp_path / "w2" / "constraints.parquet").num_rows > 20  # pairs logged (82 here)
     if case == "vertical-layers":
         assert runs[2].summary["vertical_triggers"] == runs[1].summary["vertical_triggers"] > 0
         z = pq.read_table(tmp_path / "w2" / "trajectory.parquet").column("z").to_numpy()
@@ -144,20 +155,6 @@ def test_a_step_begun_early_flies_what_step_flies_and_nothing_may_come_between()
         assert np.array_equal(one.block, two.block) and one.sim_time_s == two.sim_time_s
 
 
-def _gone(pid: int, within_s: float = 20.0) -> bool:
-    """Whether process ``pid`` has ended (or is a zombie) before the deadline."""
-    deadline = time.monotonic() + within_s
-    while time.monotonic() < deadline:
-        try:
-            with open(f"/proc/{pid}/stat") as f:
-                if f.read().rsplit(")", 1)[1].split()[0] == "Z":
-                    return True
-        except FileNotFoundError:
-            return True
-        time.sleep(0.05)
-    return False
-
-
 def test_a_dead_worker_ends_the_run_naming_itself_and_its_aircraft():
     from fdm.fleet_workers import WorkerDied, WorkerFleet
 
@@ -166,14 +163,14 @@ def test_a_dead_worker_ends_the_run_naming_itself_and_its_aircraft():
         fleet.step(0.1)
         victim = fleet.worker_pids[1]
         os.kill(victim, signal.SIGKILL)
-        assert _gone(victim)
+        assert process_gone(victim)
         with pytest.raises(WorkerDied, match=rf"JSBSim worker 1 \(pid {victim}\) died \(killed by SIGKILL\); "
                                              r"it flew aircraft \[1, 3\]"):
             for _ in range(3):
                 fleet.command(np.zeros(5))
                 fleet.step(0.1)
         survivor = fleet.worker_pids[0]
-    assert _gone(survivor)  # close() stopped the other one
+    assert process_gone(survivor)  # close() stopped the other one
 
 
 def test_a_dead_worker_in_a_batch_run_is_a_clear_shoal_error(tmp_path, monkeypatch):
@@ -186,7 +183,7 @@ def test_a_dead_worker_in_a_batch_run_is_a_clear_shoal_error(tmp_path, monkeypat
         if not killed and self.sim_time_s >= 1.0:
             killed.append(self.worker_pids[0])
             os.kill(killed[0], signal.SIGKILL)
-            _gone(killed[0])
+            process_gone(killed[0])
         step(self, dt_s)
 
     monkeypatch.setattr(WorkerFleet, "step", step_and_kill)
@@ -224,7 +221,7 @@ def test_workers_do_not_outlive_their_parent(how):
         else:
             assert p.returncode == -getattr(signal, how)
         for pid in pids:
-            assert _gone(pid), f"worker {pid} outlived its parent ({how})"
+            assert process_gone(pid), f"worker {pid} outlived its parent ({how})"
     finally:
         if p.poll() is None:
             p.kill()
@@ -254,7 +251,7 @@ def test_ctrl_c_ends_a_run_with_workers_cleanly(tmp_path):
         assert p.returncode == 130, err
         assert "interrupted by SIGINT" in err
         for pid in workers:
-            assert _gone(pid), f"worker {pid} outlived the interrupted run"
+            assert process_gone(pid), f"worker {pid} outlived the interrupted run"
         assert pq.read_table(tmp_path / "out" / "trajectory.parquet").num_rows > 0
     finally:
         if p.poll() is None:

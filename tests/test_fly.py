@@ -312,6 +312,57 @@ def test_swarm_options_are_checked_before_anything_starts(tmp_path, field, value
     assert not (tmp_path / "run").exists()
 
 
+_SWARM_HOLDER = """
+import sys
+from shoal import scenario
+from shoal.flight_swarm import SwarmOptions, run_swarm
+run_swarm(scenario.load(sys.argv[1]), sys.argv[2], SwarmOptions(vehicles="shoal", duration_s=600.0, progress=False,
+                                                                 insecure=True))
+"""
+
+
+def test_a_swarm_killed_outright_leaves_no_vehicle_or_companion_flying(tmp_path):
+    """SIGKILL gives shoal swarm no chance to stop its children: the kernel does (each is
+    started with PR_SET_PDEATHSIG through setpriv), so no simulated vehicle flies on and no
+    companion keeps commanding one."""
+    import shutil
+
+    from tests.proc_support import descendants, process_gone
+
+    if shutil.which("setpriv") is None:
+        pytest.skip("util-linux setpriv is not installed: swarm children cannot be tied to their parent here")
+    sc_path = _scenario(tmp_path, 2, 5.0)
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])}
+    err = tmp_path / "holder.err"
+    with err.open("w") as ef:
+        p = subprocess.Popen([sys.executable, "-c", _SWARM_HOLDER, str(sc_path), str(tmp_path / "run")], cwd=ROOT,
+                             env=env, stdout=subprocess.DEVNULL, stderr=ef)
+    kids: dict[int, str] = {}
+    try:
+        deadline = time.monotonic() + 120.0
+        while time.monotonic() < deadline and p.poll() is None:
+            kids = descendants(p.pid)
+            if sum("flight_swarm vehicle" in c for c in kids.values()) >= 2 and \
+                    sum(" fly " in c for c in kids.values()) >= 2:
+                break
+            time.sleep(0.2)
+        assert p.poll() is None, err.read_text()
+        assert sum("flight_swarm vehicle" in c for c in kids.values()) >= 2, kids
+        time.sleep(1.0)
+        p.kill()
+        p.wait(timeout=30)
+        for pid, cmd in kids.items():
+            assert process_gone(pid, within_s=30.0), f"{cmd} outlived its killed shoal swarm"
+    finally:
+        if p.poll() is None:
+            p.kill()
+        for pid in kids:
+            try:
+                os.kill(pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+
+
 def test_fault_options_are_checked():
     assert parse_fault("2@30", "kill").aid == 2
     for bad in ("2", "x@3", "1@-2", "1@soon"):
