@@ -14,8 +14,9 @@ the median and largest end distance, the closest pair (3-D, from the recorder's 
 and the pairs below the safety radius. Nothing here was tuned on these runs; they are the
 swarm the test flies.
 
-Run: ``.venv/bin/python benchmarks/swarm_decide_rules.py [--runs 5] [--doc]`` (about 90 s per
-run, 2 runs per pair; ``--doc`` writes docs/swarm_decide_rules.md).
+Run: ``.venv/bin/python benchmarks/swarm_decide_rules.py [--runs 5] [--doc] [--from-rows FILE]``
+(about 130 s per run, 2 runs per pair; ``--doc`` writes docs/swarm_decide_rules.md;
+``--from-rows`` reports the JSON lines an earlier run printed, without flying).
 """
 
 from __future__ import annotations
@@ -63,19 +64,25 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=5, help="pairs of runs (one with each rule)")
     ap.add_argument("--doc", action="store_true", help="write docs/swarm_decide_rules.md")
+    ap.add_argument("--from-rows", type=Path, default=None, metavar="FILE",
+                    help="report the runs printed by an earlier run (its JSON lines) instead of flying")
     args = ap.parse_args()
     if args.runs < 1:
         ap.error("--runs must be at least 1")
     load0 = _doc.load()
     print(load0, flush=True)
     rows = []
-    with tempfile.TemporaryDirectory(prefix="shoal_rules_") as d:
-        tmp = Path(d)
-        for k in range(args.runs):
-            for rule in (("own", "arrival") if k % 2 == 0 else ("arrival", "own")):
-                r = fly_once(rule, tmp, k)
-                rows.append(r)
-                print(json.dumps(r), flush=True)
+    if args.from_rows is not None:
+        rows = [json.loads(x) for x in args.from_rows.read_text().splitlines() if x.startswith('{"rule"')]
+        args.runs = len(rows) // 2
+    else:
+        with tempfile.TemporaryDirectory(prefix="shoal_rules_") as d:
+            tmp = Path(d)
+            for k in range(args.runs):
+                for rule in (("own", "arrival") if k % 2 == 0 else ("arrival", "own")):
+                    r = fly_once(rule, tmp, k)
+                    rows.append(r)
+                    print(json.dumps(r), flush=True)
     lines = ["| rule | runs | slowest aircraft off the path at the end (> 10 m) | its end distance: median, "
              "largest (m) | closest pair, smallest over the runs (m) | pair ticks below r | every exit 0 |",
              "|---|---|---|---|---|---|---|"]
@@ -90,11 +97,28 @@ def main() -> None:
                      f"{min(closest, default=float('nan')):.1f} | {sum(r['below_r'] for r in rs)} | "
                      f"{all(e == 0 for r in rs for e in r['exits'])} |")
         verdict[rule] = {"runs": len(rs), "off_path": off, "below_r": sum(r["below_r"] for r in rs)}
+    with_overtakes = sum(1 for r in rows if r["overtakes"])
+    # what the counts can tell: with no run off the path out of m, a failure rate p would show
+    # none that often, (1 - p)^m
+    m = min(v["runs"] for v in verdict.values())
+    caveat = (f"What this shows and does not: {with_overtakes} of the {len(rows)} runs saw an overtake "
+              f"complete. The failure seen before came with an aircraft held outside by an active "
+              f"constraint, so these runs rarely reached that situation. With none off the path in {m} runs "
+              f"of a rule, a failure rate of 1 in 5 would still give that result "
+              f"{100 * 0.8 ** m:.0f} % of the time. So this does not clear either rule; it bounds how often the "
+              f"test's swarm fails (0 of {m} each).")
+    lines += ["", caveat]
     print("\n".join(lines))
     print(json.dumps(verdict))
     if args.doc:
+        src = ""
+        if args.from_rows is not None:
+            from datetime import datetime, timezone
+
+            done = datetime.fromtimestamp(args.from_rows.stat().st_mtime, timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
+            src = f" (flown by an earlier run of this script, its last line written {done}; reported with --from-rows)"
         body = [__doc__.split("\n\n")[1].replace("\n", " "), "",
-                f"{args.runs} pairs of runs, alternating which rule flies first.", "", *lines, "",
+                f"{args.runs} pairs of runs, alternating which rule flies first{src}.", "", *lines, "",
                 "Every run:", "", "```", *(json.dumps(r) for r in rows), "```", "",
                 f"Verdict: {json.dumps(verdict)}"]
         _doc.write_doc(ROOT / "docs" / "swarm_decide_rules.md",

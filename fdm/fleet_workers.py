@@ -213,6 +213,8 @@ class WorkerFleet(JsbsimFleet):
     """:class:`JsbsimFleet`'s parameters and behaviour, its aircraft flown by ``workers``
     processes (at most one per aircraft; see the module's text)."""
 
+    overlaps_step = True  # begin_step starts the step in the workers: the caller's work overlaps it
+
     def __init__(self, *args, workers: int, **kwargs) -> None:
         if int(workers) < 1:
             raise ValueError(f"workers must be at least 1, got {workers}")

@@ -388,6 +388,10 @@ class JsbsimFleet:
         self._airspeed_sp[i] = float(airspeed_m_s)
         self.launch([i])
 
+    #: whether :meth:`begin_step` starts the step elsewhere, so that the caller's work between
+    #: it and :meth:`step` overlaps the stepping (worker processes); here, one process, it does not
+    overlaps_step = False
+
     def begin_step(self, dt_s: float) -> None:
         """Let the next :meth:`step` of ``dt_s`` start now, where the fleet can overlap it
         with the caller's work (its worker processes, :mod:`fdm.fleet_workers`); here, in

@@ -247,6 +247,14 @@ class GuidanceCore:
         cw.first = False
         return w_ref, u_safe, omega, n_active
 
+    def refresh_list(self, pos_m: np.ndarray) -> None:
+        """The Verlet list made fresh at ``pos_m`` exactly when :meth:`with_fresh_list` would
+        rebuild it (not built for every robot, or some robot more than the half skin from
+        where it was built), without a decision: a tick that decides from
+        :meth:`cell_results` alone keeps the list's rebuilds on the ticks a decide_all tick
+        has them, so the pairs of later ticks come in the same order."""
+        self.neighbours.refresh(pos_m, self._all)
+
     def with_fresh_list(self, pos_m: np.ndarray, attempt: Callable[[], tuple]) -> tuple:
         """``attempt()``'s result with the Verlet list fresh for every robot at ``pos_m``.
 
@@ -388,12 +396,19 @@ class GuidanceCore:
         if not self.single_fast:
             raise ValueError("decide_states: this guidance needs decide_one (a path other than an ellipse, wind, "
                              "group relations or the U-turn guard)")
+        states = np.asarray(states, dtype=float)
+        if states.ndim != 2 or states.shape[1] != 6:
+            raise ValueError(f"decide_states: states must be (M, 6) rows (id, x, y, course, speed, rate), "
+                             f"got shape {states.shape}")
+        ids = states[:, 0]
+        if ids.size and not (np.all(ids == np.floor(ids)) and ids.min() >= 0 and ids.max() < self.spec.n):
+            raise ValueError(f"decide_states: neighbour ids must be whole numbers 0..{self.spec.n - 1}")
         sigma, omega_max, d, gamma = self._single
         om, ref, us, na, _ = kernels.decide_states(
             float(x_m), float(y_m), float(course_rad), float(ground_speed_m_s), float(omega_own_rad_s), sigma[aid],
             float(self.ke), float(self.kd), self.law is GvfLaw.PUBLISHED, self._ellipse, omega_max[aid], d[aid],
             gamma[aid], float(self.lg_guard), self.lead_s, self.neighbour_rate is NeighbourRate.KNOWN,
-            float(self.spec.r_c3bf_m[aid]), self.neighbours.radius2, omega_max, np.asarray(states, dtype=float))
+            float(self.spec.r_c3bf_m[aid]), self.neighbours.radius2, omega_max, states)
         return om, ref, us, na
 
     def decide_one(self, aid: int, x_m: float, y_m: float, course_rad: float, ground_speed_m_s: float,

@@ -120,9 +120,14 @@ class VerletPairs:
         mem = np.arange(len(pos)) if members is None else np.asarray(members, dtype=np.int64)
         if not np.isfinite(self.radius):
             return pairs_within(pos, self.radius, mem)
+        self.refresh(pos, mem)
+        return kernels.pairs_closer(pos, self.ci, self.cj, self.radius2)
+
+    def refresh(self, pos: np.ndarray, mem: np.ndarray) -> None:
+        """Rebuild the list at ``pos`` if it was not built for ``mem`` or some member has moved
+        more than the half skin since (then pairs within ``radius`` may be missing)."""
         if not self.built_for(pos, mem) or kernels.max_displacement2(pos, self.ref, mem) > self.half_skin2:
             self.build(pos, mem)
-        return kernels.pairs_closer(pos, self.ci, self.cj, self.radius2)
 
     def built_for(self, pos: np.ndarray, mem: np.ndarray) -> bool:
         """Whether the current list was built for these members (its positions may be stale)."""

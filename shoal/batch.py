@@ -130,6 +130,7 @@ def run(sc: Scenario, out_dir: str | Path | None, *, progress: ProgressFn | None
         # a fleet that can fly the next step while this process logs the tick (JSBSim worker
         # processes) is woken once the tick's commands are out, before the log is written
         begin_step = getattr(fleet, "begin_step", None)
+        overlapped = bool(getattr(fleet, "overlaps_step", False))  # the step runs in worker processes
         for k in range(n_ticks + 1):
             t = k * sc.dt_s
             # decided before the tick, so that its step can begin before its log is written:
@@ -158,8 +159,8 @@ def run(sc: Scenario, out_dir: str | Path | None, *, progress: ProgressFn | None
                 # log needs are computed once the step has begun (the per-robot results are the
                 # same bit for bit either way, tests/test_cell_kernel.py), so only the turn rates
                 # are on the critical path
-                later = (begin is not None and exchange is None and vertical is None and cons is not None
-                         and core.fused and everyone)
+                later = (overlapped and begin is not None and exchange is None and vertical is None
+                         and cons is not None and core.fused and everyone)
                 if exchange is None:
                     dec = core.decide(st.pos_m, vel, st.course_rad, st.ground_speed_m_s, active, omega_last,
                                       pair_blocks=(cons is not None or vertical is not None) and not later)
@@ -188,6 +189,8 @@ def run(sc: Scenario, out_dir: str | Path | None, *, progress: ProgressFn | None
                         extra["cooperating"] = coop.copy()
                 if begin is not None:
                     begin()
+                if later and not log_now:  # the list's rebuilds on the ticks one process has them
+                    core.refresh_list(st.pos_m)
                 if log_now:
                     traj.append(t, st, dec, active, extra)
                     if later:  # the same tick with its pairs, while the workers fly the next step
@@ -195,7 +198,7 @@ def run(sc: Scenario, out_dir: str | Path | None, *, progress: ProgressFn | None
                                                                       st.ground_speed_m_s, active, omega_last))
                     else:
                         _log_constraints(cons, sc, t, st, dec)
-                omega = dec.omega.copy() if later else dec.omega  # decide_cells reuses its arrays
+                omega = dec.omega
             ticks_done = k
             if not stepping:
                 if k < n_ticks:

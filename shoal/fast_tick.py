@@ -180,7 +180,7 @@ class FastTick:
                                              tf, tp, tt, t_row, cf, ct, c_row, self.overtaking_only)
             return fresh, written, tf, t_row
 
-        early = begin is not None
+        early = begin is not None and self.fleet.overlaps_step  # a one-process fleet steps in step()
         if early:
             # worker processes wait for the commands: the turn rates alone first (decide_cells:
             # decide_all's per-robot results bit for bit), the banks, the commands, the step
@@ -193,7 +193,8 @@ class FastTick:
             limit_bank(xc, self._lim, self._none_f, -1)
             self.fleet.command(xc)
             begin()
-            if traj is None and cons is None:
+            if traj is None and cons is None:  # the list's rebuilds on the ticks one process has them
+                core.refresh_list(pos)
                 self.ticks += 1
                 return w
         _, written, tf, t_row = core.with_fresh_list(pos, attempt)

@@ -118,13 +118,27 @@ class SwarmOptions:
     decide_on: str = "arrival"  # each shoal fly's --decide-on: "arrival" or "own" (own position reports only)
 
 
+_SETPRIV: list[str | None] = []  # [setpriv's path, or None], found once per process
+
+
 def _ending_with_us(cmd: list[str]) -> list[str]:
     """``cmd`` started so that the kernel sends it SIGTERM when this process ends, however it
     ends (SIGKILL included): Linux ``PR_SET_PDEATHSIG``, set by util-linux ``setpriv`` just
     before it execs the command (kept across exec; no code runs between fork and exec here).
     A companion that gets it hands its aircraft back, a vehicle or an ArduPlane ends. The
-    command as it is where ``setpriv`` is missing (then only a clean end stops them)."""
-    sp = shutil.which("setpriv") if sys.platform.startswith("linux") else None
+    command as it is where ``setpriv`` is missing or too old for ``--pdeathsig`` (util-linux
+    before 2.33): then only a clean end stops them."""
+    if not _SETPRIV:
+        sp = shutil.which("setpriv") if sys.platform.startswith("linux") else None
+        if sp is not None:
+            try:
+                ok = subprocess.run([sp, "--pdeathsig", "TERM", "--", "true"], stdin=subprocess.DEVNULL,
+                                    stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, timeout=10).returncode == 0
+            except (OSError, subprocess.SubprocessError):
+                ok = False
+            sp = sp if ok else None
+        _SETPRIV.append(sp)
+    sp = _SETPRIV[0]
     return [sp, "--pdeathsig", "TERM", "--", *cmd] if sp else list(cmd)
 
 

@@ -5,8 +5,10 @@ lead, rate bands, distrusted rates and active constraints all exercised."""
 
 from __future__ import annotations
 
+import copy
 import math
 import random
+from dataclasses import astuple, replace
 
 import numpy as np
 import pytest
@@ -15,6 +17,7 @@ from comms.neighbour_msg import NeighbourState
 from shoal import scenario
 from shoal.exchange import PairSet
 from shoal.sitl import OwnState, decide_companion
+from guidance.types import NeighbourRate
 from shoal.swarm import core_from_scenario, spec_from_scenario
 
 FAST = ["fw_mother_ship", "arduplane_ellipse", "mother_ship", "pair_overtaking"]
@@ -40,8 +43,10 @@ def _same(a, b) -> None:
         assert a[3] == b[3] and np.allclose(a[:3], b[:3], rtol=0.0, atol=1e-12)
 
 
-def _core(name):
+def _core(name, change=None):
     sc = scenario.load(f"scenarios/{name}.toml")
+    if change is not None:
+        sc = change(sc)
     sp = spec_from_scenario(sc)
     return sp, core_from_scenario(sc, sp)
 
@@ -60,10 +65,22 @@ def _encounter(rng, sp, aid):
     return own, j, pos, c, s, rng.uniform(-0.3, 0.3, m) * (rng.random(m) < 0.8)
 
 
-@pytest.mark.parametrize("name", FAST)
+# guidance the kernel must hand to decide_one (single_fast False), and one it covers itself
+VARIANTS = {
+    "wind": (lambda sc: replace(sc, aircraft=replace(sc.aircraft, wind_enu_m_s=(4.0, -2.0, 0.0))), False),
+    "u-turn guard": (lambda sc: replace(sc, guidance=replace(sc.guidance, max_outward_deg=100.0)), False),
+    "superellipse": (lambda sc: replace(sc, path=replace(sc.path, kind="superellipse", n=4.0)), False),
+    "rates distrusted": (lambda sc: replace(sc, guidance=replace(sc.guidance, neighbour_rate=NeighbourRate.WORST_CASE)),
+                         True),
+}
+
+
+@pytest.mark.parametrize("name", [*FAST, *(f"fw_mother_ship+{v}" for v in VARIANTS)])
 def test_decide_single_is_decide_one(name):
-    sp, core = _core(name)
-    assert core.single_fast
+    base, _, variant = name.partition("+")
+    change, fast = VARIANTS[variant] if variant else (None, True)
+    sp, core = _core(base, change)
+    assert core.single_fast is fast
     rng = np.random.default_rng(11)
     active = 0
     for _ in range(1500):
@@ -89,6 +106,8 @@ def test_decide_companion_from_states_is_the_array_path(name):
     """decide_companion's compiled path (range filter, velocities and law in one call) gives
     what the PairSet + decide_one path gives; the neighbours' order changes no bit."""
     sp, core = _core(name)
+    arrays = copy.copy(core)
+    arrays.single_fast = False  # decide_companion's array branch (PairSet, decide_one), as other guidance takes
     rng = np.random.default_rng(12)
     f = lambda v: float(np.float32(v))  # noqa: E731  (as on the wire)
     active = 0
@@ -100,20 +119,7 @@ def test_decide_companion_from_states_is_the_array_path(name):
                              f(w[k]), f(s[k])) for k, q in enumerate(j)]
         o = OwnState(own[0], own[1], 100.0, own[2], own[3], own[3], 0.0, 0.0, 0.0, own[4])
         got = decide_companion(core, aid, o, nb)
-        # the array path, as decide_companion built it before the compiled call
-        keep = [s_ for s_ in sorted(nb, key=lambda s_: s_.aircraft_id)
-                if (s_.x_m - o.x) ** 2 + (s_.y_m - o.y) ** 2 <= core.neighbours.radius ** 2]
-        m = len(keep)
-        crs = np.array([s_.course_rad for s_ in keep])
-        spd = np.array([s_.ground_speed_m_s for s_ in keep])
-        ps = PairSet(i=np.full(m, aid), j=np.array([s_.aircraft_id for s_ in keep], dtype=np.int64),
-                     pos=np.array([(s_.x_m, s_.y_m) for s_ in keep]).reshape(m, 2),
-                     vel=(spd[:, None] * np.stack((np.cos(crs), np.sin(crs)), -1)).reshape(m, 2),
-                     omega=np.array([s_.omega_rad_s for s_ in keep]), known=np.ones(m, dtype=bool),
-                     r_c3bf_m=np.full(m, sp.r_c3bf_m[aid]), age=np.zeros(m), lost=np.zeros(m, dtype=bool))
-        d = core.decide_one(aid, o.x, o.y, o.course, o.speed, o.omega_last, ps)
-        _same((got.omega, got.omega_ref, got.u_safe, got.n_constraints),
-              (float(d.omega[aid]), float(d.omega_ref[aid]), float(d.u_safe[aid]), int(d.n_active[aid])))
+        _same(astuple(decide_companion(arrays, aid, o, nb)), astuple(got))  # the same function's array branch
         random.Random(aid).shuffle(nb)
         assert decide_companion(core, aid, o, nb) == got
         active += got.n_constraints > 0

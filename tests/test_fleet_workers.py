@@ -89,6 +89,8 @@ def test_logs_are_bit_identical_whatever_the_number_of_workers(tmp_path, case):
     for w in (2, 3):
         _assert_same_logs(tmp_path / "w1", tmp_path / f"w{w}")
         assert runs[w].summary["fast_ticks"] == runs[1].summary["fast_ticks"]
+        # the Verlet list rebuilt on the same ticks (pairs in the same order, above 200 aircraft too)
+        assert runs[w].summary["neighbour_list_builds"] == runs[1].summary["neighbour_list_builds"]
     if case.startswith("band-") and "fast-tick" in case:
         assert runs[1].summary["fast_ticks"] == round(sc.duration_s / sc.dt_s) + 1  # the compiled tick ran
     if case == "band-general-path":
@@ -98,6 +100,24 @@ def test_logs_are_bit_identical_whatever_the_number_of_workers(tmp_path, case):
         assert runs[2].summary["vertical_triggers"] == runs[1].summary["vertical_triggers"] > 0
         z = pq.read_table(tmp_path / "w2" / "trajectory.parquet").column("z").to_numpy()
         assert np.ptp(z) > 5.0  # the altitude offsets reached the aircraft in the workers
+
+
+@pytest.mark.parametrize("fast", [True, False])
+def test_only_a_fleet_of_workers_decides_the_turn_rates_apart(tmp_path, monkeypatch, fast):
+    """The turn rates alone before the commands, the logged tick again after: worth it only
+    while worker processes fly the step; one process would pay both on its critical path."""
+    from guidance.core import GuidanceCore
+
+    calls = []
+    real = GuidanceCore.cell_results
+    monkeypatch.setattr(GuidanceCore, "cell_results", lambda self, *a: calls.append(1) or real(self, *a))
+    sc = _band(duration_s=3.0, turbulence=False)
+    for w in (1, 2):
+        calls.clear()
+        batch.run(sc, tmp_path / f"w{w}", write_summary=False, metrics=False, workers=w, fast_tick=fast)
+        ticks = round(sc.duration_s / sc.dt_s) + 1
+        # the general path's turn rates come through decide (pair_blocks=False) -> cell_results
+        assert len(calls) == (0 if w == 1 else ticks - 1), (w, len(calls))  # the last tick begins no step
 
 
 def test_a_fleet_of_workers_reads_what_a_single_process_fleet_reads():
