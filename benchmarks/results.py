@@ -34,6 +34,8 @@ SOURCES: tuple[tuple[str, str], ...] = (
     ("bench_jsbsim.md", "the fixed-wing runner against bare JSBSim, on one and two worker processes"),
     ("bench_sitl.md", "lockstep SITL's real-time factor and neighbour latency"),
     ("bench_fly_exchange.md", "the real-time companions' neighbour exchange, telemetry to bank target"),
+    ("bench_decide_one.md", "one companion's decision, compiled against the array path"),
+    ("swarm_decide_rules.md", "real-time swarms deciding on arrivals or on own reports"),
     ("bench_cli.md", "the command line's start-up"),
     ("arduplane_swarm.md", "ArduPlane SITL swarms flown by `shoal fly`"),
     ("fuzz.md", "fuzzing of every input"),
