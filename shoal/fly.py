@@ -882,9 +882,10 @@ class Flight:
         if got > self._rx_seen:  # armed by the first neighbour state heard
             self._rx_seen = got
             self._heard_neighbour_wall = now
-        alive = self._audible_alive()
-        if (self._heard_neighbour_wall is not None and alive
-                and now - self._heard_neighbour_wall > self.cfg.zenoh_timeout_s):
+        if self._heard_neighbour_wall is None or now - self._heard_neighbour_wall <= self.cfg.zenoh_timeout_s:
+            return None
+        alive = self._audible_alive()  # counted only once the silence is long enough to matter
+        if alive:
             return (f"Zenoh lost: {alive} neighbour(s) alive but no state from any for "
                     f"{now - self._heard_neighbour_wall:.1f} s")
         return None

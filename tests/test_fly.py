@@ -117,6 +117,13 @@ def test_keyed_by_cells_a_silent_neighbour_far_off_is_no_link_fault_but_one_near
         f.table.put(NeighbourState(4, 0, 5, now - 5.0, 0.6 * cell, 0.0, 80.0, math.pi, 20.0, 0.0, 20.0),
                     now - 5.0)  # heard 5 s ago heading this way: by now it is near
         assert f._audible_alive() == 2
+        # the fault itself: silence longer than the timeout with audible neighbours, not shorter
+        f._rx_seen = f.link.received
+        t = time.monotonic()
+        f._heard_neighbour_wall = t - 0.5 * f.cfg.zenoh_timeout_s
+        assert f._zenoh_fault(t) is None
+        f._heard_neighbour_wall = t - 2.0 * f.cfg.zenoh_timeout_s
+        assert f._zenoh_fault(t).startswith("Zenoh lost: 2 neighbour(s) alive but no state")
     finally:
         f.companion.close()
         f.link.close()
@@ -278,17 +285,20 @@ def test_three_shoal_vehicles_fly_as_a_swarm_of_three_fly_processes_in_real_time
     assert s["turn_error_median_deg_s"] is not None and s["latency_p50_ms"] is not None
 
 
-def test_a_swarm_keyed_by_cells_flies_as_safely_hearing_its_neighbours(tmp_path):
+def test_a_swarm_keyed_by_cells_deciding_on_own_reports_flies_as_safely_hearing_its_neighbours(tmp_path):
     """shoal swarm --exchange spatial: each companion hears the 3 x 3 cells of the sensing
-    range around it (comms/zenoh_link.py); separation judged from the recorder's telemetry."""
+    range around it (comms/zenoh_link.py); separation judged from the recorder's telemetry.
+    Flown with --decide-on own (the other test flies the default rule)."""
     sc = scenario.load(_scenario(tmp_path, 3, 12.0))
     out = tmp_path / "run"
-    s = run_swarm(sc, out, SwarmOptions(vehicles="shoal", duration_s=40.0, progress=False, exchange="spatial"))
+    s = run_swarm(sc, out, SwarmOptions(vehicles="shoal", duration_s=40.0, progress=False, exchange="spatial",
+                                        decide_on="own"))
     _check_swarm(s, out, 3)
     assert s["pair_ticks_below_r_3d"] == 0, s["closest_pair"]
     for i in range(3):
         j = json.loads((out / "fly" / f"fly_{i}.json").read_text())
         assert j["exchange"] == "spatial" and j["cell_m"] == sc.guidance.sensing_range, j
+        assert j["decide_on"] == "own" and j["decisions_on_arrival"] == 0 and j["decisions_on_report"] > 100, j
         assert j["exit_code"] == 0 and j["zenoh_received"] > 100, j
         rows = [r for r in csv.DictReader((out / "fly" / f"fly_{i}.csv").open()) if r["trigger"]]
         assert max(int(r["n_neighbours"]) for r in rows) >= 1  # neighbours in range were heard and used
