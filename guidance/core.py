@@ -139,7 +139,6 @@ class GuidanceCore:
         # the U-turn guard off
         self.single_fast = (self._ellipse is not None and not self.windy and self.max_outward_rad >= np.pi
                             and not (self._any_static or self._any_ignore or self._any_obstacle))
-        self._single = (sigma, omega_max, d, gamma)
         self.fused_args = FusedArgs(self._known, self._all, self.neighbours.half_skin2, self.neighbours.radius2,
                                     sigma, float(ke), float(kd), law is GvfLaw.PUBLISHED, self._ellipse, omega_max,
                                     r_c3bf_m, d, gamma, float(lg_guard))
@@ -373,18 +372,23 @@ class GuidanceCore:
         if not self.single_fast:
             dec = self.decide_one(aid, x_m, y_m, course_rad, ground_speed_m_s, omega_own_rad_s, pairs)
             return float(dec.omega[aid]), float(dec.omega_ref[aid]), float(dec.u_safe[aid]), int(dec.n_active[aid])
-        sigma, omega_max, d, gamma = self._single
         spread = getattr(pairs, "spread", None)
         f8 = np.asarray
         m = len(pairs.j)
-        om, ref, us, na = kernels.decide_single(
-            float(x_m), float(y_m), float(course_rad), float(ground_speed_m_s), float(omega_own_rad_s), sigma[aid],
-            float(self.ke), float(self.kd), self.law is GvfLaw.PUBLISHED, self._ellipse, omega_max[aid], d[aid], gamma[aid],
-            float(self.lg_guard), self.lead_s, self.neighbour_rate is NeighbourRate.KNOWN,
+        return kernels.decide_single(
+            *self._single_args(aid, x_m, y_m, course_rad, ground_speed_m_s, omega_own_rad_s),
             f8(pairs.pos, dtype=float).reshape(m, 2), f8(pairs.vel, dtype=float).reshape(m, 2),
-            f8(pairs.omega, dtype=float), f8(pairs.known, dtype=bool), omega_max[f8(pairs.j, dtype=np.int64)],
-            f8(pairs.r_c3bf_m, dtype=float), np.full(m, np.nan) if spread is None else f8(spread, dtype=float))
-        return om, ref, us, na
+            f8(pairs.omega, dtype=float), f8(pairs.known, dtype=bool),
+            self.fused_args.omega_max_rad_s[f8(pairs.j, dtype=np.int64)], f8(pairs.r_c3bf_m, dtype=float),
+            np.full(m, np.nan) if spread is None else f8(spread, dtype=float))
+
+    def _single_args(self, aid: int, x_m, y_m, course_rad, ground_speed_m_s, omega_own_rad_s) -> tuple:
+        """The arguments kernels.decide_single and decide_states share, in their order: the own
+        state, robot ``aid``'s constants, the law's (from :attr:`fused_args`)."""
+        a = self.fused_args
+        return (float(x_m), float(y_m), float(course_rad), float(ground_speed_m_s), float(omega_own_rad_s),
+                a.sigma[aid], a.ke, a.kd, a.published, a.ellipse, a.omega_max_rad_s[aid], a.d[aid], a.gamma[aid],
+                a.lg_guard, self.lead_s, self.neighbour_rate is NeighbourRate.KNOWN)
 
     def decide_states(self, aid: int, x_m: float, y_m: float, course_rad: float, ground_speed_m_s: float,
                       omega_own_rad_s: float, states: np.ndarray) -> tuple[float, float, float, int]:
@@ -403,13 +407,9 @@ class GuidanceCore:
         ids = states[:, 0]
         if ids.size and not (np.all(ids == np.floor(ids)) and ids.min() >= 0 and ids.max() < self.spec.n):
             raise ValueError(f"decide_states: neighbour ids must be whole numbers 0..{self.spec.n - 1}")
-        sigma, omega_max, d, gamma = self._single
-        om, ref, us, na, _ = kernels.decide_states(
-            float(x_m), float(y_m), float(course_rad), float(ground_speed_m_s), float(omega_own_rad_s), sigma[aid],
-            float(self.ke), float(self.kd), self.law is GvfLaw.PUBLISHED, self._ellipse, omega_max[aid], d[aid],
-            gamma[aid], float(self.lg_guard), self.lead_s, self.neighbour_rate is NeighbourRate.KNOWN,
-            float(self.spec.r_c3bf_m[aid]), self.neighbours.radius2, omega_max, states)
-        return om, ref, us, na
+        return kernels.decide_states(*self._single_args(aid, x_m, y_m, course_rad, ground_speed_m_s, omega_own_rad_s),
+                                     float(self.spec.r_c3bf_m[aid]), self.neighbours.radius2,
+                                     self.fused_args.omega_max_rad_s, states)
 
     def decide_one(self, aid: int, x_m: float, y_m: float, course_rad: float, ground_speed_m_s: float,
                    omega_own_rad_s: float, pairs) -> Decision:

@@ -626,18 +626,16 @@ def decide_states(x, y, course, ground_speed, omega_own, sigma_i, k, kd, publish
     ``rates_known`` allows), i's own working radius towards each, no rate band; those
     farther than the sensing range (|p_j - p_i|^2 > radius2, at the states held) are not
     neighbours. ``omega_max`` (N,): every robot's turn-rate limit. Returns (omega,
-    omega_ref, u_safe, n_active, neighbours in range)."""
+    omega_ref, u_safe, n_active)."""
     w_ref, xi, yi, vix, viy = _own_single(x, y, course, ground_speed, omega_own, sigma_i, k, kd, published, c, lead_s)
     best = 0.0
     n_active = 0
-    n_in = 0
     for p in range(states.shape[0]):
         xj, yj = states[p, 1], states[p, 2]
         dx = xj - x
         dy = yj - y
         if not dx * dx + dy * dy <= radius2:
             continue
-        n_in += 1
         cj, sj = states[p, 3], states[p, 4]
         active, su = _one_pair(xi, yi, vix, viy, w_ref, xj, yj, sj * math.cos(cj), sj * math.sin(cj), states[p, 5],
                                rates_known, math.nan, omega_max[int(states[p, 0])], r_c3bf_i, d_i, gamma_i, sigma_i,
@@ -647,4 +645,4 @@ def decide_states(x, y, course, ground_speed, omega_own, sigma_i, k, kd, publish
             if su > best:
                 best = su
     u_safe = sigma_i * best
-    return min(max(w_ref + u_safe, -omega_max_i), omega_max_i), w_ref, u_safe, n_active, n_in
+    return min(max(w_ref + u_safe, -omega_max_i), omega_max_i), w_ref, u_safe, n_active

@@ -38,6 +38,14 @@ _BANK_CMD = TRAJECTORY_BLOCK.index("bank_cmd")
 
 
 @njit(cache=True)
+def bank_tangents(neg_va, omega, x):
+    """x = -V_a omega / g per aircraft, the bank's tangent before numpy's arctangent
+    (guidance.fixedwing.tan_bank_cmd; :func:`fixed_wing_tick` and the workers' early commands)."""
+    for a in range(omega.shape[0]):
+        x[a] = tan_bank_cmd(neg_va[a], omega[a])
+
+
+@njit(cache=True)
 def fixed_wing_tick(pos, course, ground_speed, pos_c, vel_c, omega_last, ref, ci, cj, omega_known, members,
                     half_skin2, radius2, sigma, k, kd, published, c, omega_max, r_c3bf_m, d, gamma, lg_guard,
                     neg_va, block, t, omega, x,
@@ -61,9 +69,8 @@ def fixed_wing_tick(pos, course, ground_speed, pos_c, vel_c, omega_last, ref, ci
     if not fresh:
         return False, 0
     n = pos.shape[0]
-    for a in range(n):
-        omega[a] = om[a]
-        x[a] = tan_bank_cmd(neg_va[a], om[a])
+    omega[:] = om
+    bank_tangents(neg_va, om, x)
     # the buffers' sizes are the caller's promise; compiled code does not check its indices
     if traj_row >= 0 and (traj_row + n > traj_f.shape[0] or traj_row + n > traj_pos.shape[0]
                           or traj_row + n > traj_t.shape[0] or traj_f.shape[1] != len(TRAJECTORY_BLOCK)):
@@ -102,14 +109,6 @@ def limit_bank(x, lim, traj_f, traj_row):
         x[a] = b
         if traj_row >= 0:
             traj_f[traj_row + a, _BANK_CMD] = b
-
-
-@njit(cache=True)
-def bank_tangents(neg_va, omega, x):
-    """x = -V_a omega / g per aircraft, as :func:`fixed_wing_tick` computes it (the bank's
-    tangent before numpy's arctangent)."""
-    for a in range(omega.shape[0]):
-        x[a] = tan_bank_cmd(neg_va[a], omega[a])
 
 
 class FastTick:

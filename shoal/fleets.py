@@ -118,7 +118,7 @@ class JsbsimAdapter:
     def overlaps_step(self) -> bool:
         """Whether :meth:`begin_step` starts the step in worker processes (then work done
         between it and :meth:`step` costs no time on the critical path)."""
-        return bool(getattr(self.fleet, "overlaps_step", False))
+        return self.fleet.overlaps_step
 
     def begin_step(self, dt_s: float) -> None:
         """Start the next :meth:`step` where the fleet can overlap it with the caller's

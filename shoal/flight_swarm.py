@@ -40,6 +40,7 @@ SIGUSR1, which closes its Zenoh session (the companion must notice and hand back
 from __future__ import annotations
 
 import csv
+import functools
 import json
 import math
 import os
@@ -118,7 +119,19 @@ class SwarmOptions:
     decide_on: str = "arrival"  # each shoal fly's --decide-on: "arrival" or "own" (own position reports only)
 
 
-_SETPRIV: list[str | None] = []  # [setpriv's path, or None], found once per process
+@functools.cache
+def _setpriv() -> str | None:
+    """util-linux ``setpriv``'s path if it runs here with ``--pdeathsig`` (util-linux 2.33 and
+    later, Linux only), else None; probed once per process."""
+    sp = shutil.which("setpriv") if sys.platform.startswith("linux") else None
+    if sp is None:
+        return None
+    try:
+        ok = subprocess.run([sp, "--pdeathsig", "TERM", "--", "true"], stdin=subprocess.DEVNULL,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, timeout=10).returncode == 0
+    except (OSError, subprocess.SubprocessError):
+        ok = False
+    return sp if ok else None
 
 
 def _ending_with_us(cmd: list[str]) -> list[str]:
@@ -128,17 +141,7 @@ def _ending_with_us(cmd: list[str]) -> list[str]:
     A companion that gets it hands its aircraft back, a vehicle or an ArduPlane ends. The
     command as it is where ``setpriv`` is missing or too old for ``--pdeathsig`` (util-linux
     before 2.33): then only a clean end stops them."""
-    if not _SETPRIV:
-        sp = shutil.which("setpriv") if sys.platform.startswith("linux") else None
-        if sp is not None:
-            try:
-                ok = subprocess.run([sp, "--pdeathsig", "TERM", "--", "true"], stdin=subprocess.DEVNULL,
-                                    stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, timeout=10).returncode == 0
-            except (OSError, subprocess.SubprocessError):
-                ok = False
-            sp = sp if ok else None
-        _SETPRIV.append(sp)
-    sp = _SETPRIV[0]
+    sp = _setpriv()
     return [sp, "--pdeathsig", "TERM", "--", *cmd] if sp else list(cmd)
 
 
