@@ -352,10 +352,8 @@ def test_a_swarm_killed_outright_leaves_no_vehicle_or_companion_flying(tmp_path)
         deadline = time.monotonic() + 120.0
         while time.monotonic() < deadline and p.poll() is None:
             kids = descendants(p.pid)
-            # every child past setpriv's exec: a parent killed before setpriv set the death signal
-            # leaves that one child orphaned (setpriv does not check its parent afterwards)
             if sum("flight_swarm vehicle" in c for c in kids.values()) >= 2 and \
-                    sum(" fly " in c for c in kids.values()) >= 2 and not any("setpriv" in c for c in kids.values()):
+                    sum(" fly " in c for c in kids.values()) >= 2:
                 break
             time.sleep(0.2)
         assert p.poll() is None, err.read_text()
