@@ -40,11 +40,9 @@ SIGUSR1, which closes its Zenoh session (the companion must notice and hand back
 from __future__ import annotations
 
 import csv
-import functools
 import json
 import math
 import os
-import shutil
 import signal
 import socket
 import subprocess
@@ -55,7 +53,7 @@ from pathlib import Path
 
 import numpy as np
 
-from shoal import outdir
+from shoal import lifeline, outdir
 from shoal.errors import ShoalError
 
 RECORD_HZ = 10.0
@@ -119,30 +117,13 @@ class SwarmOptions:
     decide_on: str = "arrival"  # each shoal fly's --decide-on: "arrival" or "own" (own position reports only)
 
 
-@functools.cache
-def _setpriv() -> str | None:
-    """util-linux ``setpriv``'s path if it runs here with ``--pdeathsig`` (util-linux 2.33 and
-    later, Linux only), else None; probed once per process."""
-    sp = shutil.which("setpriv") if sys.platform.startswith("linux") else None
-    if sp is None:
-        return None
-    try:
-        ok = subprocess.run([sp, "--pdeathsig", "TERM", "--", "true"], stdin=subprocess.DEVNULL,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, timeout=10).returncode == 0
-    except (OSError, subprocess.SubprocessError):
-        ok = False
-    return sp if ok else None
-
-
 def _ending_with_us(cmd: list[str]) -> list[str]:
     """``cmd`` started so that the kernel sends it SIGTERM when this process ends, however it
-    ends (SIGKILL included): Linux ``PR_SET_PDEATHSIG``, set by util-linux ``setpriv`` just
-    before it execs the command (kept across exec; no code runs between fork and exec here).
-    A companion that gets it hands its aircraft back, a vehicle or an ArduPlane ends. The
-    command as it is where ``setpriv`` is missing or too old for ``--pdeathsig`` (util-linux
-    before 2.33): then only a clean end stops them."""
-    sp = _setpriv()
-    return [sp, "--pdeathsig", "TERM", "--", *cmd] if sp else list(cmd)
+    ends (SIGKILL included): Linux ``PR_SET_PDEATHSIG``, through :mod:`shoal.lifeline` (which
+    also closes the race of a parent ending before the child has set it). A companion that
+    gets it hands its aircraft back, a vehicle or an ArduPlane ends. Elsewhere the command
+    as it is: then only a clean end stops them."""
+    return lifeline.command(cmd)
 
 
 def _free_port(kind: int = socket.SOCK_STREAM) -> int:

@@ -333,14 +333,13 @@ run_swarm(scenario.load(sys.argv[1]), sys.argv[2], SwarmOptions(vehicles="shoal"
 
 def test_a_swarm_killed_outright_leaves_no_vehicle_or_companion_flying(tmp_path):
     """SIGKILL gives shoal swarm no chance to stop its children: the kernel does (each is
-    started with PR_SET_PDEATHSIG through setpriv), so no simulated vehicle flies on and no
-    companion keeps commanding one."""
-    import shutil
-
+    started with PR_SET_PDEATHSIG through shoal.lifeline), so no simulated vehicle flies on
+    and no companion keeps commanding one."""
+    from shoal import lifeline
     from tests.proc_support import descendants, process_gone
 
-    if shutil.which("setpriv") is None:
-        pytest.skip("util-linux setpriv is not installed: swarm children cannot be tied to their parent here")
+    if not lifeline.supported():
+        pytest.skip("PR_SET_PDEATHSIG needs Linux prctl: swarm children cannot be tied to their parent here")
     sc_path = _scenario(tmp_path, 2, 5.0)
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])}
     err = tmp_path / "holder.err"
