@@ -5,7 +5,9 @@ neighbour's decision that first uses it, p50 / p99.
 What is real and what is driven:
 
 * real: one Zenoh client session per companion (:class:`comms.zenoh_link.NeighbourLink`,
-  callback delivery as in ``shoal fly``) through a Zenoh router (a router-mode session in
+  callback delivery as in ``shoal fly``), or with ``--sessions process`` one per process
+  shared by its companions (``NeighbourLink(session=...)``: what a host of several
+  companions can do when unsecured), through a Zenoh router (a router-mode session in
   this process, loopback TCP, not secured: the TLS + ACL path is tested in tests/, not
   timed here), ``shoal fly``'s neighbour table and plausibility checks, the per-aircraft
   guidance decision (:func:`shoal.sitl.decide_companion`: GVF + C3BF over the neighbours
@@ -36,9 +38,13 @@ Reported: deliveries per second, publish-to-table latency (Zenoh), end to end (t
 receiver, neighbours within sensing range only), decisions per second, report lateness
 (a report handled this long after it was due: a saturated machine), CPU per companion.
 
-Run: ``.venv/bin/python benchmarks/bench_fly_exchange.py [--n 25 50] [--seconds 15] [--doc]`` (the
-default, 8 runs, takes about 5 minutes; ``--doc`` writes docs/bench_fly_exchange.md: run it on an
-otherwise idle machine).
+Each configuration runs ``--repeats`` times, the configurations interleaved within each
+repeat so that they share the machine's conditions; the table gives every run and, per
+configuration, the median and the worst e2e p99.
+
+Run: ``.venv/bin/python benchmarks/bench_fly_exchange.py [--n 25 50] [--seconds 15] [--repeats 1] [--doc]``
+(the default, 16 runs, takes about 8 minutes; ``--doc`` writes docs/bench_fly_exchange.md: run it
+on an otherwise idle machine).
 """
 
 from __future__ import annotations
@@ -69,7 +75,7 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def _worker(ids, n, endpoint, prefix, rate_hz, seconds, trigger, cell_m, max_hz, go, start_box, ready,
+def _worker(ids, n, endpoint, prefix, rate_hz, seconds, trigger, cell_m, max_hz, session, go, start_box, ready,
             out_q) -> None:
     from comms.arrivals import ArrivalTrigger
     from comms.neighbour_msg import NeighbourState
@@ -113,7 +119,11 @@ def _worker(ids, n, endpoint, prefix, rate_hz, seconds, trigger, cell_m, max_hz,
         o = state_of(i, start_at)
         return cell_of(float(np.float32(o.x)), float(np.float32(o.y)), cell_m)
 
-    links = {i: NeighbourLink(cfg, i, tables[i], clock=time.time, cell_m=cell_m, initial_cell=cell0(i)) for i in ids}
+    import zenoh
+
+    shared = zenoh.open(cfg.to_zenoh()) if session == "process" else None  # the process's links share it
+    links = {i: NeighbourLink(cfg, i, tables[i], clock=time.time, cell_m=cell_m, initial_cell=cell0(i), session=shared)
+             for i in ids}
     for i in ids:
         missing = links[i].wait_for_peers(set(range(n)), 120.0)
         if missing:
@@ -211,10 +221,12 @@ def _worker(ids, n, endpoint, prefix, rate_hz, seconds, trigger, cell_m, max_hz,
                "cpu_s": (ru1.ru_utime - ru0.ru_utime) + (ru1.ru_stime - ru0.ru_stime)})
     for lk in links.values():
         lk.close()
+    if shared is not None:
+        shared.close()
 
 
 def run(n: int, procs: int, seconds: float, rate_hz: float, trigger: str, exchange: str = "all",
-        max_hz: float = 100.0) -> dict:
+        max_hz: float = 100.0, session: str = "companion") -> dict:
     import zenoh
 
     from comms.zenoh_link import ZenohConfig, latency_quantile
@@ -232,7 +244,7 @@ def run(n: int, procs: int, seconds: float, rate_hz: float, trigger: str, exchan
     try:
         for g in groups:
             p = ctx.Process(target=_worker, args=([int(i) for i in g], n, endpoint, prefix, rate_hz, seconds,
-                                                  trigger, None if exchange == "all" else 200.0, max_hz, go,
+                                                  trigger, None if exchange == "all" else 200.0, max_hz, session, go,
                                                   start_box, ready, out_q), daemon=True)
             p.start()
             ws.append(p)
@@ -252,7 +264,7 @@ def run(n: int, procs: int, seconds: float, rate_hz: float, trigger: str, exchan
     late = np.concatenate([np.asarray(r["late_s"], dtype=float) for r in res]) * 1e3
     hist = np.sum([r["hist"] for r in res], axis=0)
     cpu = sum(r["cpu_s"] for r in res) + (ru1.ru_utime - ru0.ru_utime) + (ru1.ru_stime - ru0.ru_stime)
-    return {"n": n, "procs": len(groups), "trigger": trigger, "exchange": exchange, "rate_hz": rate_hz, "seconds": seconds,
+    return {"n": n, "procs": len(groups), "session": session, "trigger": trigger, "exchange": exchange, "rate_hz": rate_hz, "seconds": seconds,
             "deliveries_per_s": sum(r["deliveries"] for r in res) / seconds,
             "per_msg": sum(r["deliveries"] for r in res) / max(1, sum(r["published"] for r in res)),
             "deliv_p50_ms": 1e3 * latency_quantile(hist, 0.5), "deliv_p99_ms": 1e3 * latency_quantile(hist, 0.99),
@@ -265,7 +277,7 @@ def run(n: int, procs: int, seconds: float, rate_hz: float, trigger: str, exchan
             "cpu_per_companion": cpu / n / seconds}
 
 
-HEAD = (f"{'N':>4} {'procs':>5} {'exchange':>8} {'trigger':>8} {'deliv/s':>8} {'per msg':>7} {'deliv p50':>9} {'p99':>6} "
+HEAD = (f"{'N':>4} {'procs':>5} {'session':>9} {'exchange':>8} {'trigger':>8} {'deliv/s':>8} {'per msg':>7} {'deliv p50':>9} {'p99':>6} "
         f"{'e2e p50':>7} {'e2e p99':>7} {'decis/s':>7} {'late p99':>8} {'CPU/comp':>8} {'load 1 min':>10}")
 
 
@@ -281,17 +293,26 @@ def main() -> None:
     ap.add_argument("--max-hz", type=float, default=100.0,
                     help="arrival decisions: at most this many a second per companion (shoal fly's "
                          "--max-decision-hz, default 100)")
+    ap.add_argument("--sessions", nargs="+", default=["companion", "process"], choices=["companion", "process"],
+                    help="a Zenoh session per companion (as each shoal fly has) or one per process, shared "
+                         "by its companions (NeighbourLink(session=...): a sample crosses the network once "
+                         "per process)")
+    ap.add_argument("--repeats", type=int, default=1, help="runs of each configuration (default 1)")
     ap.add_argument("--doc", action="store_true", help="write docs/bench_fly_exchange.md")
     args = ap.parse_args()
     load0 = _doc.load()
     print(load0, flush=True)
     print(HEAD, flush=True)
     rows = []
-    for n, procs, ex, trig in itertools.product(args.n, args.procs, args.exchanges, args.trigger):
-        r = run(n, procs, args.seconds, args.rate, trig, ex, args.max_hz)
+    if args.repeats < 1:
+        ap.error("--repeats must be at least 1")
+    configs = list(itertools.product(args.n, args.procs, args.exchanges, args.trigger, args.sessions))
+    for rep, (n, procs, ex, trig, ses) in itertools.product(range(args.repeats), configs):
+        r = run(n, procs, args.seconds, args.rate, trig, ex, args.max_hz, ses)
         r["load"] = _doc.load()
+        r["repeat"] = rep + 1
         rows.append(r)
-        print(f"{r['n']:4d} {r['procs']:5d} {ex:>8} {trig:>8} {r['deliveries_per_s']:8.0f} {r['per_msg']:7.1f} "
+        print(f"{r['n']:4d} {r['procs']:5d} {ses:>9} {ex:>8} {trig:>8} {r['deliveries_per_s']:8.0f} {r['per_msg']:7.1f} "
               f"{r['deliv_p50_ms']:9.2f} {r['deliv_p99_ms']:6.1f} {r['e2e_p50_ms']:7.1f} "
               f"{r['e2e_p99_ms']:7.1f} {r['decisions_per_s']:7.0f} {r['late_p99_ms']:8.1f} "
               f"{r['cpu_per_companion']:8.3f} {r['load'].split()[2]:>10}", flush=True)
@@ -301,14 +322,22 @@ def main() -> None:
                 "plausibility checks and per-aircraft decisions; see the script's docstring for what is real "
                 "and what is driven. e2e = a companion's position report -> the bank target of a neighbour's "
                 "first decision using that state (neighbours within sensing range), wall clock, one machine.",
-                "", "| N | processes | exchange | decides on | deliveries/s | per message | Zenoh p50 ms | Zenoh p99 ms | "
+                "", "| N | processes | Zenoh session per | exchange | decides on | deliveries/s | per message | Zenoh p50 ms | Zenoh p99 ms | "
                 "e2e p50 ms | e2e p99 ms | decisions/s | report late p99 ms | CPU s/companion/s | load |",
-                "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+                "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
         for r in rows:
-            body.append(f"| {r['n']} | {r['procs']} | {r['exchange']} | {r['trigger']} | {r['deliveries_per_s']:.0f} | "
+            body.append(f"| {r['n']} | {r['procs']} | {r['session']} | {r['exchange']} | {r['trigger']} | {r['deliveries_per_s']:.0f} | "
                         f"{r['per_msg']:.1f} | {r['deliv_p50_ms']:.2f} | {r['deliv_p99_ms']:.1f} | "
                         f"{r['e2e_p50_ms']:.1f} | {r['e2e_p99_ms']:.1f} | {r['decisions_per_s']:.0f} | "
                         f"{r['late_p99_ms']:.1f} | {r['cpu_per_companion']:.3f} | {r['load']} |")
+        body += ["", f"Per configuration, over its {args.repeats} run(s): e2e p99 median / worst (ms).", "",
+                 "| N | processes | Zenoh session per | exchange | decides on | runs | e2e p99 median ms | e2e p99 worst ms |",
+                 "|---|---|---|---|---|---|---|---|"]
+        for n, procs, ex, trig, ses in configs:
+            p99 = [r["e2e_p99_ms"] for r in rows if (r["n"], r["procs"], r["exchange"], r["trigger"], r["session"]) ==
+                   (n, procs, ex, trig, ses)]
+            body.append(f"| {n} | {procs} | {ses} | {ex} | {trig} | {len(p99)} | {float(np.median(p99)):.1f} | "
+                        f"{max(p99):.1f} |")
         body += ["", f"Target (issue 18): 50 companions, e2e p99 < {LAT_BINS_MS:g} ms on an otherwise idle machine."]
         _doc.write_doc(Path(__file__).resolve().parent.parent / "docs" / "bench_fly_exchange.md",
                        "Real-time neighbour exchange: telemetry to a neighbour's bank target", body, load0)

@@ -247,19 +247,29 @@ class NeighbourLink:
         or ``"poll"`` (samples wait in Zenoh's queue until :meth:`poll` is called: no
         Python code runs on Zenoh's threads, so a process with many links does not
         fight over the interpreter lock; latency then counts until the poll).
+    session : None (default: the link opens its own session from ``config`` and closes it),
+        or an open Zenoh session the links of one process share (opened from a config with
+        the same prefix, closed by whoever opened it once its links are closed). A sample
+        then crosses the network once per process, not once per link, and Zenoh hands it
+        to each link's own subscriptions there (each table still gets only what its own
+        keys select). Insecure configurations only: under TLS + access control every
+        aircraft publishes through a session holding its own certificate.
     """
 
     def __init__(self, config: ZenohConfig, aircraft_id: int, table: NeighbourTable,
                  cell_m: float | None = None, clock: Callable[[], float] = time.monotonic,
                  on_lost: Callable[[int], None] | None = None, history: int = 8,
                  initial_cell: tuple[int, int] | None = None, deliver: str = "callback",
-                 express: bool = False) -> None:
+                 express: bool = False, session=None) -> None:
         import zenoh
 
         if cell_m is not None and not (cell_m > 0 and math.isfinite(cell_m)):
             raise ValueError(f"cell_m must be a finite length > 0, got {cell_m!r}")
         if deliver not in ("callback", "poll"):
             raise ValueError(f"deliver must be 'callback' or 'poll', got {deliver!r}")
+        if session is not None and config.secured:
+            raise ValueError("a shared Zenoh session holds one identity: under TLS + access control each "
+                             "aircraft's link needs its own session (session=None)")
         self._poll = deliver == "poll"
         self._express = bool(express)
         self.config, self.aircraft_id, self.table = config, aircraft_id, table
@@ -283,7 +293,8 @@ class NeighbourLink:
         self._pub_key: str | None = None
         self._pub = None
         self._token = self._alive_sub = self._queryable = None
-        self._session = zenoh.open(config.to_zenoh())
+        self._own_session = session is None
+        self._session = zenoh.open(config.to_zenoh()) if session is None else session
         try:
             # every link hears both layouts' publishers, so a swarm whose companions are keyed
             # differently (one all-to-all, one by cells) still has every pair in range exchange:
@@ -300,7 +311,8 @@ class NeighbourLink:
             # last: a peer that sees this token knows our subscriptions are declared
             self._token = self._session.liveliness().declare_token(self.keys.alive(aircraft_id))
         except Exception:
-            self._session.close()
+            if self._own_session:
+                self._session.close()
             raise
 
     # -- receive ---------------------------------------------------------------
@@ -488,7 +500,8 @@ class NeighbourLink:
                 if d is not None:
                     d.undeclare()
         finally:
-            self._session.close()
+            if self._own_session:
+                self._session.close()
             self._session = None
 
     def __enter__(self) -> "NeighbourLink":
