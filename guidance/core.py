@@ -404,12 +404,12 @@ class GuidanceCore:
         if states.ndim != 2 or states.shape[1] != 6:
             raise ValueError(f"decide_states: states must be (M, 6) rows (id, x, y, course, speed, rate), "
                              f"got shape {states.shape}")
-        ids = states[:, 0]
-        if ids.size and not (np.all(ids == np.floor(ids)) and ids.min() >= 0 and ids.max() < self.spec.n):
+        out = kernels.decide_states(*self._single_args(aid, x_m, y_m, course_rad, ground_speed_m_s, omega_own_rad_s),
+                                    float(self.spec.r_c3bf_m[aid]), self.neighbours.radius2,
+                                    self.fused_args.omega_max_rad_s, states)
+        if out[3] < 0:  # the kernel checks the ids (a numpy check here cost as much as the decision)
             raise ValueError(f"decide_states: neighbour ids must be whole numbers 0..{self.spec.n - 1}")
-        return kernels.decide_states(*self._single_args(aid, x_m, y_m, course_rad, ground_speed_m_s, omega_own_rad_s),
-                                     float(self.spec.r_c3bf_m[aid]), self.neighbours.radius2,
-                                     self.fused_args.omega_max_rad_s, states)
+        return out
 
     def decide_one(self, aid: int, x_m: float, y_m: float, course_rad: float, ground_speed_m_s: float,
                    omega_own_rad_s: float, pairs) -> Decision:

@@ -626,7 +626,13 @@ def decide_states(x, y, course, ground_speed, omega_own, sigma_i, k, kd, publish
     ``rates_known`` allows), i's own working radius towards each, no rate band; those
     farther than the sensing range (|p_j - p_i|^2 > radius2, at the states held) are not
     neighbours. ``omega_max`` (N,): every robot's turn-rate limit. Returns (omega,
-    omega_ref, u_safe, n_active)."""
+    omega_ref, u_safe, n_active); n_active = -1 (and nothing else meant) if a row's id is
+    not a whole number in 0..N-1, checked for every row before any is used."""
+    n = omega_max.shape[0]
+    for p in range(states.shape[0]):
+        idf = states[p, 0]
+        if not (idf == math.floor(idf) and 0.0 <= idf < n):  # NaN and inf fail too
+            return math.nan, math.nan, math.nan, -1
     w_ref, xi, yi, vix, viy = _own_single(x, y, course, ground_speed, omega_own, sigma_i, k, kd, published, c, lead_s)
     best = 0.0
     n_active = 0

@@ -142,3 +142,19 @@ def test_guidance_the_kernel_does_not_cover_takes_the_array_path(name):
                                                  float(d.u_safe[aid]), int(d.n_active[aid]))
     with pytest.raises(ValueError, match="decide_states: this guidance needs decide_one"):
         core.decide_states(aid, *own, np.zeros((0, 6)))
+
+
+@pytest.mark.parametrize("bad", [1.5, -1.0, "n", math.nan, math.inf])
+def test_decide_states_names_a_neighbour_id_outside_the_roster(bad):
+    """The compiled call checks every row's id before using any (a bad one is an error,
+    even in a row beyond the sensing range, and whatever its place among the rows)."""
+    sp, core = _core("fw_mother_ship")
+    assert core.single_fast
+    own = (0.0, 0.0, 0.3, 20.0, 0.0)
+    good = np.array([[1.0, 30.0, 5.0, 0.3, 18.0, 0.0]])
+    assert core.decide_states(0, *own, good)[3] >= 0
+    far = [2.0, 1e6, 1e6, 0.0, 18.0, 0.0]
+    far[0] = float(sp.n) if bad == "n" else bad
+    for rows in ([far, good[0]], [good[0], far]):
+        with pytest.raises(ValueError, match=f"neighbour ids must be whole numbers 0..{sp.n - 1}"):
+            core.decide_states(0, *own, np.array(rows))
