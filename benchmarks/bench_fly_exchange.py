@@ -264,7 +264,8 @@ def run(n: int, procs: int, seconds: float, rate_hz: float, trigger: str, exchan
     late = np.concatenate([np.asarray(r["late_s"], dtype=float) for r in res]) * 1e3
     hist = np.sum([r["hist"] for r in res], axis=0)
     cpu = sum(r["cpu_s"] for r in res) + (ru1.ru_utime - ru0.ru_utime) + (ru1.ru_stime - ru0.ru_stime)
-    return {"n": n, "procs": len(groups), "session": session, "trigger": trigger, "exchange": exchange, "rate_hz": rate_hz, "seconds": seconds,
+    return {"n": n, "procs": len(groups), "session": session, "trigger": trigger, "exchange": exchange,
+            "rate_hz": rate_hz, "seconds": seconds,
             "deliveries_per_s": sum(r["deliveries"] for r in res) / seconds,
             "per_msg": sum(r["deliveries"] for r in res) / max(1, sum(r["published"] for r in res)),
             "deliv_p50_ms": 1e3 * latency_quantile(hist, 0.5), "deliv_p99_ms": 1e3 * latency_quantile(hist, 0.99),
@@ -317,7 +318,7 @@ def main() -> None:
               f"{r['e2e_p99_ms']:7.1f} {r['decisions_per_s']:7.0f} {r['late_p99_ms']:8.1f} "
               f"{r['cpu_per_companion']:8.3f} {r['load'].split()[2]:>10}", flush=True)
     if args.doc:
-        body = ["N companions, each its own Zenoh client session through a router on loopback, "
+        body = ["N companions, each with its own Zenoh client session or sharing one per process (the session column), through a router on loopback, "
                 f"{args.rate:g} Hz synthetic position reports (driven: no MAVLink vehicles), real tables, "
                 "plausibility checks and per-aircraft decisions; see the script's docstring for what is real "
                 "and what is driven. e2e = a companion's position report -> the bank target of a neighbour's "
