@@ -307,11 +307,12 @@ def main() -> None:
     rows = []
     if args.repeats < 1:
         ap.error("--repeats must be at least 1")
-    configs = list(itertools.product(args.n, args.procs, args.exchanges, args.trigger, args.sessions))
+    configs = list(dict.fromkeys(itertools.product(args.n, args.procs, args.exchanges, args.trigger, args.sessions)))
     for rep, (n, procs, ex, trig, ses) in itertools.product(range(args.repeats), configs):
         r = run(n, procs, args.seconds, args.rate, trig, ex, args.max_hz, ses)
         r["load"] = _doc.load()
         r["repeat"] = rep + 1
+        r["config"] = (n, procs, ex, trig, ses)  # as asked (r["procs"] counts the non-empty groups)
         rows.append(r)
         print(f"{r['n']:4d} {r['procs']:5d} {ses:>9} {ex:>8} {trig:>8} {r['deliveries_per_s']:8.0f} {r['per_msg']:7.1f} "
               f"{r['deliv_p50_ms']:9.2f} {r['deliv_p99_ms']:6.1f} {r['e2e_p50_ms']:7.1f} "
@@ -335,9 +336,8 @@ def main() -> None:
                  "| N | processes | Zenoh session per | exchange | decides on | runs | e2e p99 median ms | e2e p99 worst ms |",
                  "|---|---|---|---|---|---|---|---|"]
         for n, procs, ex, trig, ses in configs:
-            p99 = [r["e2e_p99_ms"] for r in rows if (r["n"], r["procs"], r["exchange"], r["trigger"], r["session"]) ==
-                   (n, procs, ex, trig, ses)]
-            body.append(f"| {n} | {procs} | {ses} | {ex} | {trig} | {len(p99)} | {float(np.median(p99)):.1f} | "
+            p99 = [r["e2e_p99_ms"] for r in rows if r["config"] == (n, procs, ex, trig, ses)]
+            body.append(f"| {n} | {rows[configs.index((n, procs, ex, trig, ses))]['procs']} | {ses} | {ex} | {trig} | {len(p99)} | {float(np.median(p99)):.1f} | "
                         f"{max(p99):.1f} |")
         body += ["", f"Target (issue 18): 50 companions, e2e p99 < {LAT_BINS_MS:g} ms on an otherwise idle machine."]
         _doc.write_doc(Path(__file__).resolve().parent.parent / "docs" / "bench_fly_exchange.md",

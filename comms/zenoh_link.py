@@ -252,8 +252,8 @@ class NeighbourLink:
         the same prefix, closed by whoever opened it once its links are closed). A sample
         then crosses the network once per process, not once per link, and Zenoh hands it
         to each link's own subscriptions there (each table still gets only what its own
-        keys select). Insecure configurations only: under TLS + access control every
-        aircraft publishes through a session holding its own certificate.
+        keys select). Insecure configurations only: under TLS every aircraft publishes through
+        a session holding its own certificate.
     """
 
     def __init__(self, config: ZenohConfig, aircraft_id: int, table: NeighbourTable,
@@ -268,8 +268,8 @@ class NeighbourLink:
         if deliver not in ("callback", "poll"):
             raise ValueError(f"deliver must be 'callback' or 'poll', got {deliver!r}")
         if session is not None and config.secured:
-            raise ValueError("a shared Zenoh session holds one identity: under TLS + access control each "
-                             "aircraft's link needs its own session (session=None)")
+            raise ValueError("a shared Zenoh session holds one identity: under TLS each aircraft's link "
+                             "needs its own session (session=None)")
         self._poll = deliver == "poll"
         self._express = bool(express)
         self.config, self.aircraft_id, self.table = config, aircraft_id, table
@@ -313,6 +313,9 @@ class NeighbourLink:
         except Exception:
             if self._own_session:
                 self._session.close()
+            else:  # a shared session lives on: take back what this link declared on it
+                self._undeclare_all()
+            self._session = None
             raise
 
     # -- receive ---------------------------------------------------------------
@@ -488,17 +491,23 @@ class NeighbourLink:
             self._subs[key] = self._subscribe(key)
         self._cell = cell
 
+    def _undeclare_all(self) -> None:
+        """Undeclare every subscription, publisher, queryable and token of this link, each
+        on its own (one that fails does not keep the others declared on a shared session)."""
+        for d in (*self._subs.values(), self._pub, self._queryable, self._alive_sub, self._token):
+            if d is not None:
+                try:
+                    d.undeclare()
+                except Exception:
+                    pass
+        self._subs.clear()
+        self._pub = self._queryable = self._alive_sub = self._token = None
+
     def close(self) -> None:
         if self._session is None:
             return
         try:
-            for s in self._subs.values():
-                s.undeclare()
-            if self._pub is not None:
-                self._pub.undeclare()
-            for d in (self._queryable, self._alive_sub, self._token):
-                if d is not None:
-                    d.undeclare()
+            self._undeclare_all()
         finally:
             if self._own_session:
                 self._session.close()

@@ -631,7 +631,7 @@ def decide_states(x, y, course, ground_speed, omega_own, sigma_i, k, kd, publish
     n = omega_max.shape[0]
     for p in range(states.shape[0]):
         idf = states[p, 0]
-        if not (idf == math.floor(idf) and 0.0 <= idf < n):  # NaN and inf fail too
+        if not (0.0 <= idf < n and idf == math.floor(idf)):  # NaN and inf fail the range first
             return math.nan, math.nan, math.nan, -1
     w_ref, xi, yi, vix, viy = _own_single(x, y, course, ground_speed, omega_own, sigma_i, k, kd, published, c, lead_s)
     best = 0.0

@@ -15,13 +15,20 @@ with :data:`PARENT_GONE` without starting anything.
 Elsewhere (not Linux, or no ``prctl`` in the C library) :func:`command` returns the command
 unchanged: then only a clean end of the parent stops its children.
 
-Usage (what :func:`command` builds): ``python -m shoal.lifeline PARENT_PID -- CMD [ARG...]``.
+Usage (what :func:`command` builds): ``python -I -S .../shoal/lifeline.py PARENT_PID -- CMD
+[ARG...]`` (run by its path, standard library only, so it works wherever the interpreter
+does, whatever the working directory). Exit status when it starts nothing: 2 bad
+arguments, 125 ``prctl`` refused, :data:`PARENT_GONE`, 126 / 127 the command cannot be run /
+found.
+
+The death signal comes when the *thread* that started the child ends: call :func:`command`
+and start the child from a thread that outlives it (``shoal swarm`` starts every child
+from its main thread).
 """
 
 from __future__ import annotations
 
 import ctypes
-import ctypes.util
 import functools
 import os
 import signal
@@ -37,8 +44,7 @@ def _prctl():
     if not sys.platform.startswith("linux"):
         return None
     try:
-        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
-        return libc.prctl
+        return ctypes.CDLL(None, use_errno=True).prctl  # the C library already loaded
     except (OSError, AttributeError):
         return None
 
@@ -67,26 +73,28 @@ def command(cmd: list[str], parent_pid: int | None = None) -> list[str]:
     if not supported():
         return list(cmd)
     pid = os.getpid() if parent_pid is None else int(parent_pid)
-    return [sys.executable, "-m", "shoal.lifeline", str(pid), "--", *cmd]
+    return [sys.executable, "-I", "-S", os.path.abspath(__file__), str(pid), "--", *cmd]
 
 
 def main(argv: list[str]) -> int:
     if len(argv) < 3 or argv[1] != "--" or not argv[0].isdigit():
-        sys.stderr.write("usage: python -m shoal.lifeline PARENT_PID -- CMD [ARG...]\n")
+        sys.stderr.write("usage: python shoal/lifeline.py PARENT_PID -- CMD [ARG...]\n")
         return 2
     try:
         alive = tie_to_parent(int(argv[0]))
     except OSError as exc:
         sys.stderr.write(f"shoal.lifeline: cannot tie {argv[2]!r} to its parent: {exc}\n")
-        return 2
+        return 125
     if not alive:
         sys.stderr.write(f"shoal.lifeline: parent {argv[0]} already ended: not starting {argv[2]!r}\n")
         return PARENT_GONE
+    for sig in (signal.SIGPIPE, signal.SIGXFSZ):  # Python ignores these; the command gets the defaults
+        signal.signal(sig, signal.SIG_DFL)
     try:
         os.execvp(argv[2], argv[2:])
     except OSError as exc:
         sys.stderr.write(f"shoal.lifeline: cannot start {argv[2]!r}: {exc}\n")
-        return 127
+        return 127 if isinstance(exc, FileNotFoundError) else 126
 
 
 if __name__ == "__main__":

@@ -36,17 +36,21 @@ def _middleman(tmp_path, tied: bool):
     child = [sys.executable, "-c", f"import pathlib, time; pathlib.Path({str(mark)!r}).write_text('x'); time.sleep(120)"]
     m = subprocess.Popen([sys.executable, "-c", _MIDDLE, json.dumps(child), "tied" if tied else "plain"],
                          stdout=subprocess.PIPE, text=True)
-    pid = int(m.stdout.readline())
-    deadline = time.monotonic() + 30.0
-    while not mark.exists() and time.monotonic() < deadline:  # the command itself runs
-        time.sleep(0.02)
-    assert mark.exists(), "the wrapped command never started"
+    try:
+        pid = int(m.stdout.readline())
+        deadline = time.monotonic() + 30.0
+        while not mark.exists() and time.monotonic() < deadline:  # the command itself runs
+            time.sleep(0.02)
+        assert mark.exists(), "the wrapped command never started"
+    except BaseException:
+        m.kill()
+        raise
     return m, pid
 
 
 def test_the_launcher_runs_the_command_in_its_own_process():
     cmd = lifeline.command([sys.executable, "-c", "import os; print(os.getpid())"])
-    assert cmd[:3] == [sys.executable, "-m", "shoal.lifeline"] and cmd[3] == str(os.getpid())
+    assert cmd[0] == sys.executable and cmd[3].endswith("lifeline.py") and cmd[4] == str(os.getpid())
     p = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
     assert p.returncode == 0, p.stderr
     # exec, not a grandchild: the pid subprocess knows is the command's
@@ -71,6 +75,23 @@ def test_a_tied_child_ends_when_its_parent_is_killed(tmp_path, tied):
             pass
 
 
+def test_the_command_starts_with_default_signal_dispositions(tmp_path):
+    """Python ignores SIGPIPE and SIGXFSZ; the launcher must not hand that on (ArduPlane
+    and other non-Python children expect the defaults, as subprocess gives them)."""
+    cmd = lifeline.command(["sh", "-c", "grep SigIgn /proc/self/status"])
+    out = subprocess.run(cmd, capture_output=True, text=True, timeout=60).stdout
+    ignored = int(out.split()[1], 16)
+    for sig in (signal.SIGPIPE, signal.SIGXFSZ):
+        assert not ignored & (1 << (sig - 1)), out
+
+
+def test_the_launcher_runs_from_any_directory_without_shoal_installed(tmp_path):
+    """Run by its path with -I -S: no shoal import, so a cwd elsewhere (ArduPlane's) is fine."""
+    cmd = lifeline.command([sys.executable, "-c", "print('ran')"])
+    p = subprocess.run(cmd, capture_output=True, text=True, timeout=60, cwd=tmp_path, env={"PATH": os.environ["PATH"]})
+    assert p.returncode == 0 and p.stdout.strip() == "ran", p.stderr
+
+
 def test_a_launcher_whose_parent_has_already_ended_starts_nothing(tmp_path):
     """The race setting the signal in the child leaves open: the parent ended first. The
     launcher sees it (its parent is no longer the pid it was given) and does not exec."""
@@ -84,8 +105,9 @@ def test_a_launcher_whose_parent_has_already_ended_starts_nothing(tmp_path):
     assert not mark.exists()
 
 
-@pytest.mark.parametrize("argv, says", [([], "usage"), (["12", "sleep", "1"], "usage"), (["x", "--", "true"], "usage"),
-                                        ([str(os.getpid()), "--", "/nonexistent/shoal-cmd"], "cannot start")])
-def test_bad_launcher_arguments_are_named(argv, says):
-    p = subprocess.run([sys.executable, "-m", "shoal.lifeline", *argv], capture_output=True, text=True, timeout=60)
-    assert p.returncode != 0 and says in p.stderr
+@pytest.mark.parametrize("argv, says, code", [([], "usage", 2), (["12", "sleep", "1"], "usage", 2),
+                                              (["x", "--", "true"], "usage", 2),
+                                              ([str(os.getpid()), "--", "/nonexistent/shoal-cmd"], "cannot start", 127)])
+def test_bad_launcher_arguments_are_named(argv, says, code):
+    p = subprocess.run([sys.executable, lifeline.__file__, *argv], capture_output=True, text=True, timeout=60)
+    assert p.returncode == code and says in p.stderr

@@ -59,11 +59,42 @@ def test_links_on_one_shared_session_exchange_with_a_link_of_their_own(cell_m):
         assert links[0].received >= 2 and links[1].received >= 2
         links[0].close()  # the shared session stays open for link 1
         assert links[1].routers_connected() == 1
-        del links[0], tables[0]
+        closed = tables.pop(0)
+        del links[0]
         assert _exchange(links, tables, 2)
+        # the closed link undeclared what it had on the shared session: no more states for
+        # its table, and its token's end reached the link beside it
+        assert closed.state_at(1, 2) is None and closed.state_at(2, 2) is None
+        end = time.monotonic() + 10.0
+        while 0 in links[1].alive_ids and time.monotonic() < end:
+            time.sleep(0.05)
+        assert 0 not in links[1].alive_ids
     finally:
         for lk in links.values():
             lk.close()
+        shared.close()
+        router.close()
+
+
+def test_a_link_that_fails_to_start_takes_back_what_it_declared_on_a_shared_session():
+    prefix = f"shoal/shared{_port()}"
+    ep = f"tcp/127.0.0.1:{_port()}"
+    router = zenoh.open(ZenohConfig(prefix=prefix, mode="router", listen=(ep,)).to_zenoh())
+    cfg = ZenohConfig(prefix=prefix, mode="client", connect=(ep,))
+    shared = zenoh.open(cfg.to_zenoh())
+    try:
+        bad_table = NeighbourTable(0)
+        with pytest.raises(Exception):  # fails after its first subscription is declared
+            NeighbourLink(cfg, 0, bad_table, cell_m=200.0, initial_cell=("x",), session=shared)
+        tables = {1: NeighbourTable(1), 2: NeighbourTable(2)}
+        links = {i: NeighbourLink(cfg, i, tables[i], session=shared) for i in tables}
+        try:
+            assert _exchange(links, tables, 1)
+            assert bad_table.state_at(1, 1) is None and bad_table.state_at(2, 1) is None
+        finally:
+            for lk in links.values():
+                lk.close()
+    finally:
         shared.close()
         router.close()
 
