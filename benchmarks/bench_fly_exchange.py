@@ -301,12 +301,12 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=1, help="runs of each configuration (default 1)")
     ap.add_argument("--doc", action="store_true", help="write docs/bench_fly_exchange.md")
     args = ap.parse_args()
+    if args.repeats < 1:
+        ap.error("--repeats must be at least 1")
     load0 = _doc.load()
     print(load0, flush=True)
     print(HEAD, flush=True)
     rows = []
-    if args.repeats < 1:
-        ap.error("--repeats must be at least 1")
     configs = list(dict.fromkeys(itertools.product(args.n, args.procs, args.exchanges, args.trigger, args.sessions)))
     for rep, (n, procs, ex, trig, ses) in itertools.product(range(args.repeats), configs):
         r = run(n, procs, args.seconds, args.rate, trig, ex, args.max_hz, ses)
@@ -335,10 +335,12 @@ def main() -> None:
         body += ["", f"Per configuration, over its {args.repeats} run(s): e2e p99 median / worst (ms).", "",
                  "| N | processes | Zenoh session per | exchange | decides on | runs | e2e p99 median ms | e2e p99 worst ms |",
                  "|---|---|---|---|---|---|---|---|"]
-        for n, procs, ex, trig, ses in configs:
-            p99 = [r["e2e_p99_ms"] for r in rows if r["config"] == (n, procs, ex, trig, ses)]
-            body.append(f"| {n} | {rows[configs.index((n, procs, ex, trig, ses))]['procs']} | {ses} | {ex} | {trig} | {len(p99)} | {float(np.median(p99)):.1f} | "
-                        f"{max(p99):.1f} |")
+        for cfg in configs:
+            runs = [r for r in rows if r["config"] == cfg]
+            p99 = [r["e2e_p99_ms"] for r in runs]
+            n, _, ex, trig, ses = cfg
+            body.append(f"| {n} | {runs[0]['procs']} | {ses} | {ex} | {trig} | {len(p99)} | "
+                        f"{float(np.median(p99)):.1f} | {max(p99):.1f} |")
         body += ["", f"Target (issue 18): 50 companions, e2e p99 < {LAT_BINS_MS:g} ms on an otherwise idle machine."]
         _doc.write_doc(Path(__file__).resolve().parent.parent / "docs" / "bench_fly_exchange.md",
                        "Real-time neighbour exchange: telemetry to a neighbour's bank target", body, load0)

@@ -117,15 +117,6 @@ class SwarmOptions:
     decide_on: str = "arrival"  # each shoal fly's --decide-on: "arrival" or "own" (own position reports only)
 
 
-def _ending_with_us(cmd: list[str]) -> list[str]:
-    """``cmd`` started so that the kernel sends it SIGTERM when this process ends, however it
-    ends (SIGKILL included): Linux ``PR_SET_PDEATHSIG``, through :mod:`shoal.lifeline` (which
-    also closes the race of a parent ending before the child has set it). A companion that
-    gets it hands its aircraft back, a vehicle or an ArduPlane ends. Elsewhere the command
-    as it is: then only a clean end stops them."""
-    return lifeline.command(cmd)
-
-
 def _free_port(kind: int = socket.SOCK_STREAM) -> int:
     with socket.socket(socket.AF_INET, kind) as s:
         s.bind(("127.0.0.1", 0))
@@ -321,7 +312,9 @@ def run_swarm(sc, out_dir: str | Path, opts: SwarmOptions) -> dict:
                        "--home", f"{float(lat):.7f},{float(lon):.7f},{ac.origin_h_m:g},{la.heading_deg % 360:g}"]
                 lf = open(wd / "arduplane.log", "w")
                 logs.append(lf)
-                procs[f"arduplane{i}"] = subprocess.Popen(_ending_with_us(cmd), cwd=wd, stdout=lf,
+                # every child is tied to this process (shoal.lifeline): if it is killed outright,
+                # the kernel sends them SIGTERM (a companion hands back, a vehicle or ArduPlane ends)
+                procs[f"arduplane{i}"] = subprocess.Popen(lifeline.command(cmd), cwd=wd, stdout=lf,
                                                           stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
                                                           start_new_session=True)
                 urls_fly[i] = f"tcp:127.0.0.1:{ARDUPLANE_PORT0 + 10 * i + COMPANION_PORT_OFFSET}"  # SERIAL2
@@ -355,7 +348,7 @@ def run_swarm(sc, out_dir: str | Path, opts: SwarmOptions) -> dict:
                         "--take-control"]
             lf = open(fly_dir / f"fly_{i}.log", "w")
             logs.append(lf)
-            procs[f"fly{i}"] = subprocess.Popen(_ending_with_us(cmd), stdout=lf, stderr=subprocess.STDOUT,
+            procs[f"fly{i}"] = subprocess.Popen(lifeline.command(cmd), stdout=lf, stderr=subprocess.STDOUT,
                                                 stdin=subprocess.DEVNULL, env=env, start_new_session=True)
 
         def start_vehicle(i: int) -> None:
@@ -368,7 +361,7 @@ def run_swarm(sc, out_dir: str | Path, opts: SwarmOptions) -> dict:
             lf = open(fly_dir / f"vehicle_{i}.log", "w")
             logs.append(lf)
             procs[f"vehicle{i}"] = subprocess.Popen(
-                _ending_with_us([sys.executable, "-m", "shoal.flight_swarm", "vehicle", json.dumps(spec)]),
+                lifeline.command([sys.executable, "-m", "shoal.flight_swarm", "vehicle", json.dumps(spec)]),
                 stdout=lf, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env, start_new_session=True)
 
         # ------------------------------------------------------------ the flight
