@@ -6,8 +6,8 @@ What is real and what is driven:
 
 * real: one Zenoh client session per companion (:class:`comms.zenoh_link.NeighbourLink`,
   callback delivery as in ``shoal fly``), or with ``--sessions process`` one per process
-  shared by its companions (``NeighbourLink(session=...)``: what a host of several
-  companions can do when unsecured), through a Zenoh router (a router-mode session in
+  shared by its companions, subscriptions included (:class:`comms.zenoh_link.SessionHub`:
+  what a host of several companions can do when unsecured), through a Zenoh router (a router-mode session in
   this process, loopback TCP, not secured: the TLS + ACL path is tested in tests/, not
   timed here), ``shoal fly``'s neighbour table and plausibility checks, the per-aircraft
   guidance decision (:func:`shoal.sitl.decide_companion`: GVF + C3BF over the neighbours
@@ -80,7 +80,7 @@ def _worker(ids, n, endpoint, prefix, rate_hz, seconds, trigger, cell_m, max_hz,
     from comms.arrivals import ArrivalTrigger
     from comms.neighbour_msg import NeighbourState
     from comms.neighbour_table import NeighbourTable, Plausibility
-    from comms.zenoh_link import NeighbourLink, ZenohConfig, cell_of
+    from comms.zenoh_link import NeighbourLink, SessionHub, ZenohConfig, cell_of
     from guidance.fixedwing import bank_for_turn_rate
     from shoal import scenario
     from shoal.sitl import OwnState, decide_companion
@@ -119,9 +119,8 @@ def _worker(ids, n, endpoint, prefix, rate_hz, seconds, trigger, cell_m, max_hz,
         o = state_of(i, start_at)
         return cell_of(float(np.float32(o.x)), float(np.float32(o.y)), cell_m)
 
-    import zenoh
 
-    shared = zenoh.open(cfg.to_zenoh()) if session == "process" else None  # the process's links share it
+    shared = SessionHub(cfg) if session == "process" else None  # the process's links share it
     links = {i: NeighbourLink(cfg, i, tables[i], clock=time.time, cell_m=cell_m, initial_cell=cell0(i), session=shared)
              for i in ids}
     for i in ids:
@@ -154,7 +153,7 @@ def _worker(ids, n, endpoint, prefix, rate_hz, seconds, trigger, cell_m, max_hz,
             return
         tab = tables[i]
         version = tab.version
-        nb = [s for j in tab.known_ids() if (s := tab.get(j)) is not None]
+        nb = tab.latest()
         d = decide_companion(core, i, own, nb)
         bank_for_turn_rate(d.omega, max(own.speed, 1.0), float(sc.aircraft.bank_cmd_limit_rad),
                            float(sc.aircraft.turn_gain))
@@ -296,8 +295,8 @@ def main() -> None:
                          "--max-decision-hz, default 100)")
     ap.add_argument("--sessions", nargs="+", default=["companion", "process"], choices=["companion", "process"],
                     help="a Zenoh session per companion (as each shoal fly has) or one per process, shared "
-                         "by its companions (NeighbourLink(session=...): a sample crosses the network once "
-                         "per process)")
+                         "by its companions with one subscription per key (SessionHub: a sample crosses the "
+                         "network and reaches Python once per process and key)")
     ap.add_argument("--repeats", type=int, default=1, help="runs of each configuration (default 1)")
     ap.add_argument("--doc", action="store_true", help="write docs/bench_fly_exchange.md")
     args = ap.parse_args()
@@ -319,7 +318,7 @@ def main() -> None:
               f"{r['e2e_p99_ms']:7.1f} {r['decisions_per_s']:7.0f} {r['late_p99_ms']:8.1f} "
               f"{r['cpu_per_companion']:8.3f} {r['load'].split()[2]:>10}", flush=True)
     if args.doc:
-        body = ["N companions, each with its own Zenoh client session or sharing one per process (the session column), through a router on loopback, "
+        body = ["N companions, each with its own Zenoh client session or sharing one per process, subscriptions included (SessionHub; the session column), through a router on loopback, "
                 f"{args.rate:g} Hz synthetic position reports (driven: no MAVLink vehicles), real tables, "
                 "plausibility checks and per-aircraft decisions; see the script's docstring for what is real "
                 "and what is driven. e2e = a companion's position report -> the bank target of a neighbour's "

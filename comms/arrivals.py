@@ -106,9 +106,8 @@ class ArrivalTrigger:
         self._seen_version = v
         seen = self._considered
         r2 = self.range2
-        for j in table.known_ids():
-            s = table.get(j)
-            if s is None or seen.get(j) == s.seq:
+        for s in table.latest():
+            if seen.get(s.aircraft_id) == s.seq:
                 continue
             if (s.x_m - own_x) ** 2 + (s.y_m - own_y) ** 2 <= r2:
                 self._pending = True

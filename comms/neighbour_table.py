@@ -335,6 +335,14 @@ class NeighbourTable:
         with self._lock:
             return self._states.get(aircraft_id)
 
+    def latest(self) -> list[NeighbourState]:
+        """The newest state held of every aircraft, sorted by id, read under one lock (what
+        ``[get(j) for j in known_ids()]`` gives, without a lock per aircraft; a real-time
+        companion reads it on every decision)."""
+        with self._lock:
+            held = self._states
+            return [held[j] for j in sorted(held)]
+
     def snapshot(self, now_s: float, max_age_s: float = float("inf"),
                  at_seq: int | None = None) -> Snapshot:
         """Every neighbour whose state is at most ``max_age_s`` old at ``now_s``.

@@ -231,6 +231,118 @@ def cell_of(x_m: float, y_m: float, cell_m: float) -> tuple[int, int]:
     return (math.floor(x_m / cell_m), math.floor(y_m / cell_m))
 
 
+class SessionHub:
+    """One Zenoh session for the links of one process, with one subscription per key.
+
+    A host of several companions (a SITL host, a benchmark) gives each of its links
+    ``session=hub``. A state then crosses the network once per process and reaches Python
+    once per process and subscribed key, on one of the hub's subscriptions, which hands it
+    to every link that asked for that key (:meth:`NeighbourLink._take`; each link still
+    does its own checks and stamps). Without the hub, ten links around one cell each hold
+    that cell's subscription, and every state in it wakes ten Zenoh callback threads, each
+    of which must take the interpreter lock: on 2 cores that, not the guidance, is what a
+    host of many companions spends its time on (docs/bench_fly_exchange.md).
+
+    Insecure configurations only (a session holds one TLS identity, and the router's
+    access control ties every aircraft's keys to its own). Close the links first, then the
+    hub; :meth:`close` undeclares what is left and closes the session.
+    """
+
+    def __init__(self, config: ZenohConfig) -> None:
+        import zenoh
+
+        if config.secured:
+            raise ValueError("a SessionHub holds one identity: under TLS each aircraft's link needs its own "
+                             "session")
+        self.config = config
+        self.session = zenoh.open(config.to_zenoh())
+        self._lock = threading.Lock()
+        self._routes: dict[str, tuple] = {}  # key -> the links it feeds (replaced, never mutated)
+        self._subs: dict[str, object] = {}
+        # per key, the samples its subscription delivered (each count written by its own
+        # callback thread only, so none is lost); kept after the key goes
+        self._samples: dict[str, int] = {}
+
+    def subscribe(self, key: str, link: "NeighbourLink") -> "_HubSubscription":
+        """Feed ``link`` every sample on ``key`` (declaring the key's subscription if it is the first)."""
+        with self._lock:
+            if self.session is None:
+                raise RuntimeError("the SessionHub is closed")
+            links = self._routes.get(key, ())
+            if not any(lk is link for lk in links):
+                self._routes[key] = links + (link,)  # before the declaration: its first samples go somewhere
+            if key not in self._subs:
+                try:
+                    self._subs[key] = self.session.declare_subscriber(key, lambda s, k=key: self._deliver(k, s))
+                except Exception:
+                    self._routes.pop(key, None)
+                    raise
+        return _HubSubscription(self, key, link)
+
+    def unsubscribe(self, key: str, link: "NeighbourLink") -> None:
+        """``link`` no longer wants ``key``; the last one to leave undeclares the subscription."""
+        with self._lock:
+            links = tuple(lk for lk in self._routes.get(key, ()) if lk is not link)
+            if links:
+                self._routes[key] = links
+                return
+            self._routes.pop(key, None)
+            sub = self._subs.pop(key, None)
+        if sub is not None:
+            sub.undeclare()
+
+    @property
+    def samples(self) -> int:
+        """Samples the hub's subscriptions delivered so far (before the links' own filters)."""
+        return sum(list(self._samples.values()))
+
+    @property
+    def keys(self) -> list[str]:
+        """The keys the hub holds a subscription on now."""
+        with self._lock:
+            return sorted(self._subs)
+
+    def _deliver(self, key: str, sample) -> None:
+        links = self._routes.get(key)
+        if not links:
+            return
+        self._samples[key] = self._samples.get(key, 0) + 1
+        att = sample.attachment
+        k, data, raw = str(sample.key_expr), sample.payload.to_bytes(), None if att is None else att.to_bytes()
+        for lk in links:
+            lk._take(k, data, raw)
+
+    def close(self) -> None:
+        with self._lock:
+            subs, self._subs, self._routes = list(self._subs.values()), {}, {}
+            session, self.session = self.session, None
+        for sub in subs:
+            try:
+                sub.undeclare()
+            except Exception:
+                pass
+        if session is not None:
+            session.close()
+
+    def __enter__(self) -> "SessionHub":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+@dataclass(frozen=True)
+class _HubSubscription:
+    """A link's share of one of the hub's subscriptions (what ``undeclare`` gives back)."""
+
+    hub: SessionHub
+    key: str
+    link: object
+
+    def undeclare(self) -> None:
+        self.hub.unsubscribe(self.key, self.link)
+
+
 class NeighbourLink:
     """One companion's Zenoh identity: publishes its state, feeds its table.
 
@@ -248,12 +360,12 @@ class NeighbourLink:
         Python code runs on Zenoh's threads, so a process with many links does not
         fight over the interpreter lock; latency then counts until the poll).
     session : None (default: the link opens its own session from ``config`` and closes it),
-        or an open Zenoh session the links of one process share (opened from a config with
-        the same prefix, closed by whoever opened it once its links are closed). A sample
-        then crosses the network once per process, not once per link, and Zenoh hands it
-        to each link's own subscriptions there (each table still gets only what its own
-        keys select). Insecure configurations only: under TLS every aircraft publishes through
-        a session holding its own certificate.
+        or a :class:`SessionHub` the links of one process share (same prefix; closed by
+        whoever opened it once its links are closed). A sample then crosses the network
+        once per process, not once per link, and reaches Python once per process and key:
+        the hub hands it to each link whose keys select it (each table still gets only
+        what its own keys select). Insecure configurations only: under TLS every aircraft
+        publishes through a session holding its own certificate.
     """
 
     def __init__(self, config: ZenohConfig, aircraft_id: int, table: NeighbourTable,
@@ -267,9 +379,16 @@ class NeighbourLink:
             raise ValueError(f"cell_m must be a finite length > 0, got {cell_m!r}")
         if deliver not in ("callback", "poll"):
             raise ValueError(f"deliver must be 'callback' or 'poll', got {deliver!r}")
-        if session is not None and config.secured:
-            raise ValueError("a shared Zenoh session holds one identity: under TLS each aircraft's link "
-                             "needs its own session (session=None)")
+        if session is not None:
+            if config.secured:
+                raise ValueError("a shared Zenoh session holds one identity: under TLS each aircraft's link "
+                                 "needs its own session (session=None)")
+            if not isinstance(session, SessionHub):
+                raise TypeError(f"session must be a SessionHub (or None), got {type(session).__name__}")
+            if session.config.prefix != config.prefix:
+                raise ValueError(f"the hub's prefix {session.config.prefix!r} is not the link's {config.prefix!r}")
+            if deliver != "callback":
+                raise ValueError("links on a SessionHub take callback delivery (the hub's subscriptions call them)")
         self._poll = deliver == "poll"
         self._express = bool(express)
         self.config, self.aircraft_id, self.table = config, aircraft_id, table
@@ -294,7 +413,8 @@ class NeighbourLink:
         self._pub = None
         self._token = self._alive_sub = self._queryable = None
         self._own_session = session is None
-        self._session = zenoh.open(config.to_zenoh()) if session is None else session
+        self._hub = session
+        self._session = zenoh.open(config.to_zenoh()) if session is None else session.session
         try:
             # every link hears both layouts' publishers, so a swarm whose companions are keyed
             # differently (one all-to-all, one by cells) still has every pair in range exchange:
@@ -325,6 +445,8 @@ class NeighbourLink:
 
             # a FIFO queue, drained by poll(); it holds far more than one lockstep tick
             return self._session.declare_subscriber(key, zenoh.handlers.FifoChannel(POLL_QUEUE))
+        if self._hub is not None:
+            return self._hub.subscribe(key, self)
         return self._session.declare_subscriber(key, self._on_sample)
 
     def poll(self) -> int:
@@ -337,7 +459,11 @@ class NeighbourLink:
         return got
 
     def _on_sample(self, sample) -> None:
-        key = str(sample.key_expr)
+        att = sample.attachment
+        self._take(str(sample.key_expr), sample.payload.to_bytes(), None if att is None else att.to_bytes())
+
+    def _take(self, key: str, data: bytes, raw: bytes | None) -> None:
+        """One sample: its key, payload and attachment (None: none)."""
         sender = self._sender_of.get(key, -2)
         if sender == -2:  # a key not seen yet (a bounded set: one per sender and cell)
             sender = Keys.id_of(key)
@@ -346,10 +472,7 @@ class NeighbourLink:
         if sender == self.aircraft_id:
             return  # our own publication echoed back
         self.received += 1
-        data = sample.payload.to_bytes()
-        att = sample.attachment
-        if att is not None:
-            raw = att.to_bytes()
+        if raw is not None:
             if len(raw) == _STAMPS.size:
                 pub_ns, tel_ns = _STAMPS.unpack(raw)
                 if sender is not None and len(data) >= _SEQ_AT + _SEQ.size:

@@ -68,6 +68,21 @@ def test_table_drops_and_counts_bad_input_and_keeps_the_newest():
     assert t.known_ids() == [] and t.lost == {2}
 
 
+def test_latest_is_the_newest_state_of_every_aircraft_by_id():
+    t = NeighbourTable(own_id=0)
+    assert t.latest() == []
+    for seq in (1, 2):
+        for aid in (7, 3, 5):  # fed out of id order
+            t.feed(to_wire(NeighbourState(aid, 0, seq, float(seq), 10.0 * aid + seq, 0.0, 0.0, 0.0, 10.0, 0.0, 10.0)),
+                   float(seq))
+    t.feed(to_wire(NeighbourState(5, 0, 1, 1.0, 51.0, 0.0, 0.0, 0.0, 10.0, 0.0, 10.0)), 3.0)  # a repeat, older
+    got = t.latest()
+    assert [s.aircraft_id for s in got] == [3, 5, 7] and [s.seq for s in got] == [2, 2, 2]
+    assert got == [t.get(j) for j in t.known_ids()]
+    t.mark_lost(5)
+    assert [s.aircraft_id for s in t.latest()] == [3, 7]
+
+
 # --------------------------------------------------------------------------- Zenoh
 
 from comms.zenoh_link import NeighbourLink, ZenohConfig  # noqa: E402

@@ -1,6 +1,8 @@
-"""Links of one process sharing one Zenoh session (NeighbourLink(session=...)), over real
-sessions on loopback: every table gets the others' states and not its own, a closed link
-leaves the shared session open for the rest, and a secured configuration refuses it."""
+"""Links of one process sharing one Zenoh session and its subscriptions
+(NeighbourLink(session=SessionHub(...))), over real sessions on loopback: every table gets
+the others' states and not its own, the hub holds one subscription per key whoever asks
+for it and lets it go with the last link, a closed link leaves the hub open for the rest,
+and a secured configuration (or anything but a hub) is refused."""
 
 import socket
 import time
@@ -11,7 +13,7 @@ import zenoh
 
 from comms.neighbour_msg import NeighbourState
 from comms.neighbour_table import NeighbourTable
-from comms.zenoh_link import NeighbourLink, TlsIdentity, ZenohConfig
+from comms.zenoh_link import Keys, NeighbourLink, SessionHub, TlsIdentity, ZenohConfig
 
 
 def _port() -> int:
@@ -43,7 +45,7 @@ def test_links_on_one_shared_session_exchange_with_a_link_of_their_own(cell_m):
     ep = f"tcp/127.0.0.1:{_port()}"
     router = zenoh.open(ZenohConfig(prefix=prefix, mode="router", listen=(ep,)).to_zenoh())
     cfg = ZenohConfig(prefix=prefix, mode="client", connect=(ep,))
-    shared = zenoh.open(cfg.to_zenoh())
+    shared = SessionHub(cfg)
     tables = {i: NeighbourTable(i) for i in (0, 1, 2)}
     cell0 = None if cell_m is None else (0, 0)
     links = {0: NeighbourLink(cfg, 0, tables[0], cell_m=cell_m, initial_cell=cell0, session=shared),
@@ -81,7 +83,7 @@ def test_a_link_that_fails_to_start_takes_back_what_it_declared_on_a_shared_sess
     ep = f"tcp/127.0.0.1:{_port()}"
     router = zenoh.open(ZenohConfig(prefix=prefix, mode="router", listen=(ep,)).to_zenoh())
     cfg = ZenohConfig(prefix=prefix, mode="client", connect=(ep,))
-    shared = zenoh.open(cfg.to_zenoh())
+    shared = SessionHub(cfg)
     try:
         bad_table = NeighbourTable(0)
         with pytest.raises(Exception):  # fails after its first subscription is declared
@@ -91,6 +93,9 @@ def test_a_link_that_fails_to_start_takes_back_what_it_declared_on_a_shared_sess
         try:
             assert _exchange(links, tables, 1)
             assert bad_table.state_at(1, 1) is None and bad_table.state_at(2, 1) is None
+            # nothing of the failed link's is left on the hub: the all-to-all keys only
+            k = Keys(prefix)
+            assert shared.keys == sorted([k.all_states(), k.all_cells()])
         finally:
             for lk in links.values():
                 lk.close()
@@ -106,3 +111,64 @@ def test_a_secured_configuration_refuses_a_shared_session(tmp_path: Path):
                       tls=TlsIdentity(tmp_path / "ca.pem", tmp_path / "cert.pem", tmp_path / "key.pem"))
     with pytest.raises(ValueError, match="shared Zenoh session holds one identity"):
         NeighbourLink(cfg, 0, NeighbourTable(0), session=object())
+    with pytest.raises(ValueError, match="SessionHub holds one identity"):
+        SessionHub(cfg)
+
+
+def test_only_a_hub_of_the_same_prefix_is_taken_as_a_shared_session():
+    cfg = ZenohConfig(prefix="shoal/a", mode="client", connect=("tcp/127.0.0.1:9",))
+    with pytest.raises(TypeError, match="session must be a SessionHub"):
+        NeighbourLink(cfg, 0, NeighbourTable(0), session=object())
+
+
+def test_the_hub_holds_one_subscription_per_key_and_feeds_each_link_only_its_own_keys():
+    prefix = f"shoal/hub{_port()}"
+    ep = f"tcp/127.0.0.1:{_port()}"
+    router = zenoh.open(ZenohConfig(prefix=prefix, mode="router", listen=(ep,)).to_zenoh())
+    cfg = ZenohConfig(prefix=prefix, mode="client", connect=(ep,))
+    k = Keys(prefix)
+    hub = SessionHub(cfg)
+    # 0 and 1 in cell (0, 0), 2 in cell (5, 5): far apart, so 2 shares only the all-states key
+    cells = {0: (0, 0), 1: (0, 0), 2: (5, 5)}
+    tables = {i: NeighbourTable(i) for i in cells}
+    links = {i: NeighbourLink(cfg, i, tables[i], cell_m=200.0, initial_cell=cells[i], session=hub) for i in cells}
+    other = ZenohConfig(prefix=f"{prefix}x", mode="client", connect=(ep,))
+    try:
+        with pytest.raises(ValueError, match="prefix"):
+            NeighbourLink(other, 3, NeighbourTable(3), session=hub)
+        with pytest.raises(ValueError, match="callback delivery"):
+            NeighbourLink(cfg, 3, NeighbourTable(3), deliver="poll", session=hub)
+        around = lambda c: {k.cell_sub(c[0] + dx, c[1] + dy) for dx in (-1, 0, 1) for dy in (-1, 0, 1)}
+        assert set(hub.keys) == around((0, 0)) | around((5, 5)) | {k.all_states()}  # 19, not 30
+        for lk in links.values():
+            assert not lk.wait_for_peers(set(cells), 10.0)
+        before = hub.samples
+        for seq in range(1, 6):  # 0 and 2 publish in their own cells (cell_m 200 m)
+            links[0].publish(NeighbourState(0, 0, seq, 0.1 * seq, 10.0, 10.0 + seq, 100.0, 0.0, 20.0, 0.0, 20.0))
+            links[2].publish(NeighbourState(2, 0, seq, 0.1 * seq, 1010.0, 1010.0 + seq, 100.0, 0.0, 20.0, 0.0, 20.0))
+            time.sleep(0.05)
+        end = time.monotonic() + 10.0
+        while tables[1].state_at(0, 5) is None and time.monotonic() < end:
+            time.sleep(0.05)
+        assert tables[1].state_at(0, 5) is not None  # 0's cell is 1's cell
+        assert tables[0].get(2) is None and tables[1].get(2) is None  # 2's cell is none of theirs
+        assert tables[2].get(0) is None and tables[2].get(1) is None
+        assert tables[0].get(0) is None and not any(t.dropped for t in tables.values())
+        # one sample per publication reached the hub's cell (0, 0) subscription and fed two
+        # links (0 drops its own echo), plus 2's own echo: 10 samples, not one per link
+        assert hub.samples - before == 10, hub.samples - before
+        assert links[1].received == 5 and links[0].received == 0 and links[2].received == 0
+        links[0].close()  # 1 still holds the cells around (0, 0)
+        assert set(hub.keys) == around((0, 0)) | around((5, 5)) | {k.all_states()}
+        links[1].close()  # the last one around (0, 0): its 9 subscriptions go
+        assert set(hub.keys) == around((5, 5)) | {k.all_states()}
+        links[2].publish(NeighbourState(2, 0, 6, 0.6, 250.0, 10.0, 100.0, 0.0, 20.0, 0.0, 20.0))  # moves to (1, 0)
+        assert set(hub.keys) == around((1, 0)) | {k.all_states()}
+    finally:
+        for lk in links.values():
+            lk.close()
+        assert hub.keys == []
+        hub.close()
+        router.close()
+    with pytest.raises(RuntimeError, match="closed"):
+        hub.subscribe(k.all_states(), links[0])
