@@ -119,7 +119,6 @@ def _worker(ids, n, endpoint, prefix, rate_hz, seconds, trigger, cell_m, max_hz,
         o = state_of(i, start_at)
         return cell_of(float(np.float32(o.x)), float(np.float32(o.y)), cell_m)
 
-
     shared = SessionHub(cfg) if session == "process" else None  # the process's links share it
     links = {i: NeighbourLink(cfg, i, tables[i], clock=time.time, cell_m=cell_m, initial_cell=cell0(i), session=shared)
              for i in ids}

@@ -234,14 +234,20 @@ def cell_of(x_m: float, y_m: float, cell_m: float) -> tuple[int, int]:
 class SessionHub:
     """One Zenoh session for the links of one process, with one subscription per key.
 
-    A host of several companions (a SITL host, a benchmark) gives each of its links
+    A host of several companions (a benchmark; a SITL host could) gives each of its links
     ``session=hub``. A state then crosses the network once per process and reaches Python
     once per process and subscribed key, on one of the hub's subscriptions, which hands it
     to every link that asked for that key (:meth:`NeighbourLink._take`; each link still
     does its own checks and stamps). Without the hub, ten links around one cell each hold
-    that cell's subscription, and every state in it wakes ten Zenoh callback threads, each
-    of which must take the interpreter lock: on 2 cores that, not the guidance, is what a
-    host of many companions spends its time on (docs/bench_fly_exchange.md).
+    that cell's subscription, and every state in it wakes ten Zenoh callback threads (zenoh-
+    python runs one per subscription), each of which must take the interpreter lock.
+
+    Each declared subscription has its own route (the links it feeds), emptied when the
+    last link leaves: samples the old subscription still had queued go nowhere, and a new
+    subscription of the same key starts with its own route, so no link gets a sample
+    twice. A link that raises on a sample (counted in :attr:`errors`) does not keep it from
+    the others. As with a session of its own, a sample already being delivered may still
+    reach a link just after it leaves.
 
     Insecure configurations only (a session holds one TLS identity, and the router's
     access control ties every aircraft's keys to its own). Close the links first, then the
@@ -257,44 +263,52 @@ class SessionHub:
         self.config = config
         self.session = zenoh.open(config.to_zenoh())
         self._lock = threading.Lock()
-        self._routes: dict[str, tuple] = {}  # key -> the links it feeds (replaced, never mutated)
+        # key -> [links it feeds (a tuple, replaced, never mutated), samples delivered]: one
+        # holder per declared subscription, the only one its callback reads and counts in
+        self._routes: dict[str, list] = {}
         self._subs: dict[str, object] = {}
-        # per key, the samples its subscription delivered (each count written by its own
-        # callback thread only, so none is lost); kept after the key goes
-        self._samples: dict[str, int] = {}
+        self._retired = 0  # samples counted by routes since emptied
+        self.errors = 0  # samples a link raised on
 
     def subscribe(self, key: str, link: "NeighbourLink") -> "_HubSubscription":
         """Feed ``link`` every sample on ``key`` (declaring the key's subscription if it is the first)."""
         with self._lock:
             if self.session is None:
                 raise RuntimeError("the SessionHub is closed")
-            links = self._routes.get(key, ())
-            if not any(lk is link for lk in links):
-                self._routes[key] = links + (link,)  # before the declaration: its first samples go somewhere
-            if key not in self._subs:
+            route = self._routes.get(key)
+            if route is None:
+                route = [(link,), 0]  # routed before the declaration: its first samples go somewhere
                 try:
-                    self._subs[key] = self.session.declare_subscriber(key, lambda s, k=key: self._deliver(k, s))
+                    sub = self.session.declare_subscriber(key, lambda s, r=route: self._deliver(r, s))
                 except Exception:
-                    self._routes.pop(key, None)
+                    route[0] = ()
                     raise
+                self._routes[key], self._subs[key] = route, sub
+            elif not any(lk is link for lk in route[0]):
+                route[0] = route[0] + (link,)
         return _HubSubscription(self, key, link)
 
     def unsubscribe(self, key: str, link: "NeighbourLink") -> None:
         """``link`` no longer wants ``key``; the last one to leave undeclares the subscription."""
         with self._lock:
-            links = tuple(lk for lk in self._routes.get(key, ()) if lk is not link)
-            if links:
-                self._routes[key] = links
+            route = self._routes.get(key)
+            if route is None:
                 return
-            self._routes.pop(key, None)
-            sub = self._subs.pop(key, None)
-        if sub is not None:
-            sub.undeclare()
+            links = tuple(lk for lk in route[0] if lk is not link)
+            if links:
+                route[0] = links
+                return
+            route[0] = ()  # what the subscription still has queued goes nowhere
+            self._retired += route[1]
+            del self._routes[key]
+            sub = self._subs.pop(key)
+        sub.undeclare()
 
     @property
     def samples(self) -> int:
-        """Samples the hub's subscriptions delivered so far (before the links' own filters)."""
-        return sum(list(self._samples.values()))
+        """Samples the hub's subscriptions handed to at least one link so far."""
+        with self._lock:
+            return self._retired + sum(r[1] for r in self._routes.values())
 
     @property
     def keys(self) -> list[str]:
@@ -302,18 +316,23 @@ class SessionHub:
         with self._lock:
             return sorted(self._subs)
 
-    def _deliver(self, key: str, sample) -> None:
-        links = self._routes.get(key)
+    def _deliver(self, route: list, sample) -> None:
+        links = route[0]
         if not links:
             return
-        self._samples[key] = self._samples.get(key, 0) + 1
+        route[1] += 1  # only this subscription's callback thread writes it
         att = sample.attachment
         k, data, raw = str(sample.key_expr), sample.payload.to_bytes(), None if att is None else att.to_bytes()
         for lk in links:
-            lk._take(k, data, raw)
+            try:
+                lk._take(k, data, raw)
+            except Exception:
+                self.errors += 1
 
     def close(self) -> None:
         with self._lock:
+            for route in self._routes.values():
+                route[0] = ()
             subs, self._subs, self._routes = list(self._subs.values()), {}, {}
             session, self.session = self.session, None
         for sub in subs:
@@ -412,8 +431,7 @@ class NeighbourLink:
         self._pub_key: str | None = None
         self._pub = None
         self._token = self._alive_sub = self._queryable = None
-        self._own_session = session is None
-        self._hub = session
+        self._hub = session  # None: the link's own session
         self._session = zenoh.open(config.to_zenoh()) if session is None else session.session
         try:
             # every link hears both layouts' publishers, so a swarm whose companions are keyed
@@ -431,7 +449,7 @@ class NeighbourLink:
             # last: a peer that sees this token knows our subscriptions are declared
             self._token = self._session.liveliness().declare_token(self.keys.alive(aircraft_id))
         except Exception:
-            if self._own_session:
+            if self._hub is None:
                 self._session.close()
             else:  # a shared session lives on: take back what this link declared on it
                 self._undeclare_all()
@@ -580,6 +598,8 @@ class NeighbourLink:
 
         The cell is computed from the position as it goes on the wire (f32), so a
         receiver computing it from the decoded message finds the same cell."""
+        if self._hub is not None and self._hub.session is None:
+            raise RuntimeError(f"aircraft {self.aircraft_id}'s link: its SessionHub is closed")
         data = to_wire(state)
         with self._sent_lock:
             self._sent.append((state.seq & 0xFFFFFFFF, data))
@@ -632,7 +652,7 @@ class NeighbourLink:
         try:
             self._undeclare_all()
         finally:
-            if self._own_session:
+            if self._hub is None:
                 self._session.close()
             self._session = None
 

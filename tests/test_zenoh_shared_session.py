@@ -86,16 +86,16 @@ def test_a_link_that_fails_to_start_takes_back_what_it_declared_on_a_shared_sess
     shared = SessionHub(cfg)
     try:
         bad_table = NeighbourTable(0)
-        with pytest.raises(Exception):  # fails after its first subscription is declared
-            NeighbourLink(cfg, 0, bad_table, cell_m=200.0, initial_cell=("x",), session=shared)
+        with pytest.raises(Exception, match="forbidden"):  # its cells are subscribed, its queryable's key is bad
+            NeighbourLink(cfg, "#", bad_table, cell_m=200.0, initial_cell=(0, 0), session=shared)
+        assert shared.keys == []  # the nine cells and the all-states key went with it
         tables = {1: NeighbourTable(1), 2: NeighbourTable(2)}
         links = {i: NeighbourLink(cfg, i, tables[i], session=shared) for i in tables}
         try:
             assert _exchange(links, tables, 1)
             assert bad_table.state_at(1, 1) is None and bad_table.state_at(2, 1) is None
-            # nothing of the failed link's is left on the hub: the all-to-all keys only
             k = Keys(prefix)
-            assert shared.keys == sorted([k.all_states(), k.all_cells()])
+            assert shared.keys == sorted([k.all_states(), k.all_cells()])  # the all-to-all links' only
         finally:
             for lk in links.values():
                 lk.close()
@@ -115,10 +115,51 @@ def test_a_secured_configuration_refuses_a_shared_session(tmp_path: Path):
         SessionHub(cfg)
 
 
-def test_only_a_hub_of_the_same_prefix_is_taken_as_a_shared_session():
+def test_a_raw_session_is_not_taken_as_a_shared_one():
     cfg = ZenohConfig(prefix="shoal/a", mode="client", connect=("tcp/127.0.0.1:9",))
     with pytest.raises(TypeError, match="session must be a SessionHub"):
         NeighbourLink(cfg, 0, NeighbourTable(0), session=object())
+
+
+class _Sample:  # what the hub reads of a Zenoh sample
+    def __init__(self, key, data):
+        self.key_expr, self.attachment = key, None
+        self.payload = type("P", (), {"to_bytes": lambda _self: data})()
+
+
+def test_a_key_subscribed_again_gets_a_route_of_its_own_and_a_raising_link_keeps_no_sample_from_the_others():
+    cfg = ZenohConfig(prefix=f"shoal/route{_port()}", mode="peer")  # no network needed
+    k = Keys(cfg.prefix)
+    with SessionHub(cfg) as hub:
+        got = {"a": [], "b": [], "c": []}
+
+        class Rec:
+            def __init__(self, name, fail=False):
+                self.name, self.fail = name, fail
+
+            def _take(self, key, data, raw):
+                got[self.name].append(data)
+                if self.fail:
+                    raise RuntimeError("a broken link")
+
+        a, b, c = Rec("a", fail=True), Rec("b"), Rec("c")
+        key = k.cell_sub(0, 0)
+        sa = hub.subscribe(key, a)
+        old = hub._routes[key]
+        sa.undeclare()  # the last one: the old subscription's route is emptied ...
+        assert hub.keys == []
+        hub.subscribe(key, b)
+        new = hub._routes[key]
+        assert new is not old and old[0] == ()
+        hub._deliver(old, _Sample(k.cell(0, 0, 7), b"late"))  # ... so what it still had queued goes nowhere
+        assert got == {"a": [], "b": [], "c": []}
+        hub.subscribe(key, a)
+        hub.subscribe(key, c)
+        hub._deliver(new, _Sample(k.cell(0, 0, 7), b"s1"))  # a raises: b and c still get it, once each
+        assert got == {"a": [b"s1"], "b": [b"s1"], "c": [b"s1"]}
+        assert hub.errors == 1 and hub.samples == 1
+    with pytest.raises(RuntimeError, match="closed"):
+        hub.subscribe(key, b)
 
 
 def test_the_hub_holds_one_subscription_per_key_and_feeds_each_link_only_its_own_keys():
@@ -147,9 +188,10 @@ def test_the_hub_holds_one_subscription_per_key_and_feeds_each_link_only_its_own
             links[0].publish(NeighbourState(0, 0, seq, 0.1 * seq, 10.0, 10.0 + seq, 100.0, 0.0, 20.0, 0.0, 20.0))
             links[2].publish(NeighbourState(2, 0, seq, 0.1 * seq, 1010.0, 1010.0 + seq, 100.0, 0.0, 20.0, 0.0, 20.0))
             time.sleep(0.05)
-        end = time.monotonic() + 10.0
-        while tables[1].state_at(0, 5) is None and time.monotonic() < end:
+        end = time.monotonic() + 10.0  # every publication reached the hub
+        while (tables[1].state_at(0, 5) is None or hub.samples - before < 10) and time.monotonic() < end:
             time.sleep(0.05)
+        time.sleep(0.3)  # and nothing more comes
         assert tables[1].state_at(0, 5) is not None  # 0's cell is 1's cell
         assert tables[0].get(2) is None and tables[1].get(2) is None  # 2's cell is none of theirs
         assert tables[2].get(0) is None and tables[2].get(1) is None
@@ -172,3 +214,13 @@ def test_the_hub_holds_one_subscription_per_key_and_feeds_each_link_only_its_own
         router.close()
     with pytest.raises(RuntimeError, match="closed"):
         hub.subscribe(k.all_states(), links[0])
+
+
+def test_a_link_on_a_closed_hub_says_so_when_it_publishes():
+    cfg = ZenohConfig(prefix=f"shoal/closed{_port()}", mode="peer")
+    hub = SessionHub(cfg)
+    lk = NeighbourLink(cfg, 0, NeighbourTable(0), session=hub)
+    hub.close()
+    with pytest.raises(RuntimeError, match="aircraft 0's link: its SessionHub is closed"):
+        lk.publish(_state(0, 1))
+    lk.close()
