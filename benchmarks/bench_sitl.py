@@ -105,6 +105,10 @@ def main() -> None:
     print(f"{'N':>4} {'exchange':>8} {'batch xRT':>9} {'SITL xRT':>8} {'setup s':>7} "
           f"{'CPU s/ac/sim s':>14} {'RSS MB/ac':>9} {'deliv/s':>8} {'per msg':>7} "
           f"{'lat med ms':>10} {'p99 ms':>7} {'fetches':>7} {'late':>4} {'e2e med':>7} {'e2e p99':>7}", flush=True)
+    if not args.skip_batch:  # compile the guidance kernels here, not in the first size's timed batch run
+        with tempfile.TemporaryDirectory() as tmp:
+            _toml(args.sizes[0], 1.0, Path(tmp) / "s.toml")
+            batch.run(scenario.load(Path(tmp) / "s.toml"), Path(tmp) / "warm")
     for n in args.sizes:
         with tempfile.TemporaryDirectory() as tmp:
             p = Path(tmp) / "s.toml"
