@@ -22,6 +22,14 @@ def _port() -> int:
         return s.getsockname()[1]
 
 
+def _network(stem: str):
+    """A router on a free loopback port and the client configuration to reach it."""
+    prefix = f"shoal/{stem}{_port()}"
+    ep = f"tcp/127.0.0.1:{_port()}"
+    router = zenoh.open(ZenohConfig(prefix=prefix, mode="router", listen=(ep,)).to_zenoh())
+    return prefix, router, ZenohConfig(prefix=prefix, mode="client", connect=(ep,))
+
+
 def _state(aid, seq):
     return NeighbourState(aid, 0, seq, 0.1 * seq, 5.0 * aid, 6.0 + seq, 100.0, 0.0, 20.0, 0.0, 20.0)
 
@@ -41,10 +49,7 @@ def _exchange(links, tables, seq, timeout_s=10.0):
 
 @pytest.mark.parametrize("cell_m", [None, 200.0])
 def test_links_on_one_shared_session_exchange_with_a_link_of_their_own(cell_m):
-    prefix = f"shoal/shared{_port()}"
-    ep = f"tcp/127.0.0.1:{_port()}"
-    router = zenoh.open(ZenohConfig(prefix=prefix, mode="router", listen=(ep,)).to_zenoh())
-    cfg = ZenohConfig(prefix=prefix, mode="client", connect=(ep,))
+    prefix, router, cfg = _network("shared")
     shared = SessionHub(cfg)
     tables = {i: NeighbourTable(i) for i in (0, 1, 2)}
     cell0 = None if cell_m is None else (0, 0)
@@ -79,10 +84,7 @@ def test_links_on_one_shared_session_exchange_with_a_link_of_their_own(cell_m):
 
 
 def test_a_link_that_fails_to_start_takes_back_what_it_declared_on_a_shared_session():
-    prefix = f"shoal/shared{_port()}"
-    ep = f"tcp/127.0.0.1:{_port()}"
-    router = zenoh.open(ZenohConfig(prefix=prefix, mode="router", listen=(ep,)).to_zenoh())
-    cfg = ZenohConfig(prefix=prefix, mode="client", connect=(ep,))
+    prefix, router, cfg = _network("shared")
     shared = SessionHub(cfg)
     try:
         bad_table = NeighbourTable(0)
@@ -163,17 +165,14 @@ def test_a_key_subscribed_again_gets_a_route_of_its_own_and_a_raising_link_keeps
 
 
 def test_the_hub_holds_one_subscription_per_key_and_feeds_each_link_only_its_own_keys():
-    prefix = f"shoal/hub{_port()}"
-    ep = f"tcp/127.0.0.1:{_port()}"
-    router = zenoh.open(ZenohConfig(prefix=prefix, mode="router", listen=(ep,)).to_zenoh())
-    cfg = ZenohConfig(prefix=prefix, mode="client", connect=(ep,))
+    prefix, router, cfg = _network("hub")
     k = Keys(prefix)
     hub = SessionHub(cfg)
     # 0 and 1 in cell (0, 0), 2 in cell (5, 5): far apart, so 2 shares only the all-states key
     cells = {0: (0, 0), 1: (0, 0), 2: (5, 5)}
     tables = {i: NeighbourTable(i) for i in cells}
     links = {i: NeighbourLink(cfg, i, tables[i], cell_m=200.0, initial_cell=cells[i], session=hub) for i in cells}
-    other = ZenohConfig(prefix=f"{prefix}x", mode="client", connect=(ep,))
+    other = ZenohConfig(prefix=f"{prefix}x", mode="client", connect=cfg.connect)
     try:
         with pytest.raises(ValueError, match="prefix"):
             NeighbourLink(other, 3, NeighbourTable(3), session=hub)
