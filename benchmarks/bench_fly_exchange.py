@@ -28,10 +28,10 @@ a state no decision has considered, at most ``--max-hz`` decisions a second per 
 The process's decision loop waits on a condition the Zenoh callbacks notify, with the next
 report or the cap's deadline as its timeout (no polling).
 
-Exchange (``--exchanges``): ``all`` is ``shoal fly``'s all-to-all subscription;
-``spatial`` is the spatially keyed layout of :mod:`comms.zenoh_link` (200 m cells, the
-3 x 3 cells around), which ``shoal fly`` does not use today: it shows what the number of
-deliveries costs.
+Exchange (``--exchanges``): ``all`` is ``shoal fly``'s default all-to-all subscription;
+``spatial`` is ``shoal fly --exchange spatial``, the spatially keyed layout of
+:mod:`comms.zenoh_link` (cells of the sensing range, 200 m in this scenario, the 3 x 3
+cells around): it shows what the number of deliveries costs.
 
 Reported: deliveries per second, publish-to-table latency (Zenoh), end to end (telemetry
 -> first decision using that state -> its bank target, counted once per state and
