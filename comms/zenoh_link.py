@@ -333,6 +333,7 @@ class SessionHub:
         with self._lock:
             for route in self._routes.values():
                 route[0] = ()
+                self._retired += route[1]
             subs, self._subs, self._routes = list(self._subs.values()), {}, {}
             session, self.session = self.session, None
         for sub in subs:

@@ -160,6 +160,7 @@ def test_a_key_subscribed_again_gets_a_route_of_its_own_and_a_raising_link_keeps
         hub._deliver(new, _Sample(k.cell(0, 0, 7), b"s1"))  # a raises: b and c still get it, once each
         assert got == {"a": [b"s1"], "b": [b"s1"], "c": [b"s1"]}
         assert hub.errors == 1 and hub.samples == 1
+    assert hub.samples == 1  # still counted once the hub is closed
     with pytest.raises(RuntimeError, match="closed"):
         hub.subscribe(key, b)
 
