@@ -226,6 +226,12 @@ class Keys:
         return int(tail) if tail.isascii() and tail.isdigit() else None
 
 
+def _sample_parts(sample) -> tuple[str, bytes, bytes | None]:
+    """What a link reads of a Zenoh sample: its key, payload and attachment (None: none)."""
+    att = sample.attachment
+    return str(sample.key_expr), sample.payload.to_bytes(), None if att is None else att.to_bytes()
+
+
 def cell_of(x_m: float, y_m: float, cell_m: float) -> tuple[int, int]:
     """Grid cell of a position (floor(x / cell_m), floor(y / cell_m))."""
     return (math.floor(x_m / cell_m), math.floor(y_m / cell_m))
@@ -321,8 +327,7 @@ class SessionHub:
         if not links:
             return
         route[1] += 1  # only this subscription's callback thread writes it
-        att = sample.attachment
-        k, data, raw = str(sample.key_expr), sample.payload.to_bytes(), None if att is None else att.to_bytes()
+        k, data, raw = _sample_parts(sample)  # once for every link it feeds
         for lk in links:
             try:
                 lk._take(k, data, raw)
@@ -478,8 +483,7 @@ class NeighbourLink:
         return got
 
     def _on_sample(self, sample) -> None:
-        att = sample.attachment
-        self._take(str(sample.key_expr), sample.payload.to_bytes(), None if att is None else att.to_bytes())
+        self._take(*_sample_parts(sample))
 
     def _take(self, key: str, data: bytes, raw: bytes | None) -> None:
         """One sample: its key, payload and attachment (None: none)."""
