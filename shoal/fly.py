@@ -1138,20 +1138,21 @@ class Flight:
 def main_fly(scenario_path, config: FlyConfig) -> int:
     """``shoal fly``: signals hand back before exiting (SIGINT 130, SIGTERM 143); SIGUSR1
     cuts this companion's Zenoh session (fault injection for tests and drills)."""
+    from comms.signals import EventOnSignal
+
     flight = Flight.from_file(scenario_path, config)
     codes = {signal.SIGINT: 130, signal.SIGTERM: 143}
 
-    def on_signal(signum, _frame):
-        flight.request_stop(f"signal {signal.Signals(signum).name}")
-        flight.signal_code = codes.get(signum, 130)
+    def on_signal(sig: signal.Signals) -> None:  # the first signal only; a burst is one stop
+        flight.signal_code = codes.get(sig, 130)
+        flight.request_stop(f"signal {sig.name}")
 
-    old = {s: signal.signal(s, on_signal) for s in codes}
-    old_usr1 = signal.signal(signal.SIGUSR1, lambda *_: flight.cut_zenoh())
+    # the handler takes no lock (comms/signals.py): a swarm killed outright sends a burst
+    old_usr1 = signal.signal(signal.SIGUSR1, lambda *_: flight.cut_zenoh())  # sets a flag only
     try:
-        code = flight.run()
+        with EventOnSignal(signals=codes, then=on_signal):
+            code = flight.run()
     finally:
-        for s, h in old.items():
-            signal.signal(s, h)
         signal.signal(signal.SIGUSR1, old_usr1)
     if code == 130 and flight.signal_code is not None:
         code = flight.signal_code

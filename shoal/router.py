@@ -12,12 +12,12 @@ every ``--report`` seconds and stops on SIGINT/SIGTERM.
 
 from __future__ import annotations
 
-import signal
 import sys
 import threading
 import time
 from pathlib import Path
 
+from comms.signals import EventOnSignal
 from shoal.errors import ShoalError
 
 
@@ -34,8 +34,7 @@ def main_router(keys_dir: Path, listen: str, prefix: str, ids: list[int], report
     ks.zenoh_key("launcher")  # present and private, or a clear error before Zenoh sees it
     cfg = secured_router(prefix, listen, ks, ids)
     stop = threading.Event()
-    previous = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
-    try:
+    with EventOnSignal(stop):  # SIGINT / SIGTERM stop it; a handler free of locks (comms/signals.py)
         try:
             session = zenoh.open(cfg.to_zenoh())
         except Exception as exc:  # zenoh raises its own ZError: name what failed
@@ -51,8 +50,5 @@ def main_router(keys_dir: Path, listen: str, prefix: str, ids: list[int], report
                 out.write(f"shoal router: {len(list(info.peers_zid()))} peers, "
                           f"{len(list(info.routers_zid()))} routers connected\n")
                 out.flush()
-    finally:
-        for s, h in previous.items():
-            signal.signal(s, h)
     out.write("shoal router: stopped\n")
     return 0

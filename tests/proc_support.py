@@ -37,3 +37,15 @@ def descendants(pid: int) -> dict[int, str]:
                     continue
                 todo.append(c)
     return out
+
+
+def describe(pid: int) -> str:
+    """What /proc says of a process still running (state, parent, signal masks, where it
+    waits in the kernel), for the message of a test that expected it gone."""
+    try:
+        status = Path(f"/proc/{pid}/status").read_text().splitlines()
+        wchan = Path(f"/proc/{pid}/wchan").read_text()
+    except (FileNotFoundError, ProcessLookupError):
+        return f"pid {pid}: gone"
+    keep = [line.replace("\t", " ") for line in status if line.startswith(("State", "PPid", "Threads", "Sig", "Shd"))]
+    return f"pid {pid}: " + "; ".join(keep) + f"; wchan {wchan or '?'}"

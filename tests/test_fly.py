@@ -336,7 +336,7 @@ def test_a_swarm_killed_outright_leaves_no_vehicle_or_companion_flying(tmp_path)
     started with PR_SET_PDEATHSIG through shoal.lifeline), so no simulated vehicle flies on
     and no companion keeps commanding one."""
     from shoal import lifeline
-    from tests.proc_support import descendants, process_gone
+    from tests.proc_support import descendants, describe, process_gone
 
     if not lifeline.supported():
         pytest.skip("PR_SET_PDEATHSIG needs Linux prctl: swarm children cannot be tied to their parent here")
@@ -361,7 +361,9 @@ def test_a_swarm_killed_outright_leaves_no_vehicle_or_companion_flying(tmp_path)
         p.kill()
         p.wait(timeout=30)
         for pid, cmd in kids.items():
-            assert process_gone(pid, within_s=30.0), f"{cmd} outlived its killed shoal swarm"
+            if not process_gone(pid, within_s=30.0):
+                logs = {f.name: f.read_text()[-600:] for f in sorted((tmp_path / "run").glob("fly/*.log"))}
+                pytest.fail(f"{cmd} outlived its killed shoal swarm: {describe(pid)}; logs {logs}")
     finally:
         if p.poll() is None:
             p.kill()

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import signal
 import sys
 import threading
 import time
@@ -20,6 +19,7 @@ from comms.ardupilot import PlaneMode
 from comms.errors import CommsError
 from comms.frames import course_ned_to_enu
 from comms.mavlink_link import parse_host_port
+from comms.signals import EventOnSignal
 from comms.terminal import StatusLine
 from fdm.flight_controller import FlightMode
 
@@ -78,30 +78,27 @@ def main(config: VehicleConfig, duration_s: float | None = None, stop: threading
         flyer = threading.Thread(target=fly, name=f"vehicle-{v.sysid}", daemon=True)
         status = StatusLine(out)
         next_status = time.monotonic() + (status_period_s or 0.0)
-        previous = {}
-        if threading.current_thread() is threading.main_thread():
-            for sig in (signal.SIGINT, signal.SIGTERM):
-                previous[sig] = signal.signal(sig, lambda signum, frame: halt.set())
-        if status_period_s is None and stop is None:  # nothing to watch: fly in this thread
-            flyer.run()
-        else:
-            flyer.start()
-        try:
-            while flyer.is_alive() and not halt.wait(0.05):
-                if stop is not None and stop.is_set():
-                    break
-                if status_period_s is not None and time.monotonic() >= next_status:
-                    status.show(status_text(v))
-                    next_status += status_period_s
-        except KeyboardInterrupt:
-            pass
-        finally:
-            halt.set()
-            if flyer.is_alive():
-                flyer.join()
-            status.end()
-            for sig, handler in previous.items():
-                signal.signal(sig, handler)
+        # SIGINT / SIGTERM stop the flight; the handler takes no lock (comms/signals.py): a
+        # vehicle whose shoal swarm is killed outright gets a burst of SIGTERMs
+        with EventOnSignal(halt):
+            if status_period_s is None and stop is None:  # nothing to watch: fly in this thread
+                flyer.run()
+            else:
+                flyer.start()
+            try:
+                while flyer.is_alive() and not halt.wait(0.05):
+                    if stop is not None and stop.is_set():
+                        break
+                    if status_period_s is not None and time.monotonic() >= next_status:
+                        status.show(status_text(v))
+                        next_status += status_period_s
+            except KeyboardInterrupt:
+                pass
+            finally:
+                halt.set()
+                if flyer.is_alive():
+                    flyer.join()
+                status.end()
         if failed:
             raise failed[0]
         lc = v.link_counters

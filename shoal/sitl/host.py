@@ -140,7 +140,14 @@ def _end_with_launcher(launcher_pid: int | None) -> None:
     if the host has not ended PARENT_GRACE_S later (stuck in native code), exits at once.
     SIGTERM ends the host through its ``finally`` (log closed); SIGINT is ignored: the
     launcher stops the hosts (a terminal's Ctrl-C reaches the whole process group)."""
+    ending: list[int] = []
+
     def _terminate(signum, frame):
+        # once: a launcher killed outright sends a burst of death signals (comms/signals.py),
+        # and a second SystemExit would cut the finally clauses that close the log short
+        if ending:
+            return
+        ending.append(signum)
         # the finally clauses close the log first; closing Zenoh sessions whose router is
         # gone can block, so the process ends PARENT_GRACE_S later in any case
         threading.Thread(target=_exit_after, args=(PARENT_GRACE_S, 128 + signum), daemon=True).start()
