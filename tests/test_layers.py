@@ -219,15 +219,20 @@ def test_a_cycle_between_bottom_layers_is_caught():
 
 def test_the_wheel_ships_every_package_and_no_tool():
     """pyproject's package list is every directory with an ``__init__.py`` under the five packages
-    (subpackages such as aircraft.vehicle included: setuptools installs only what it names) and
-    none of the tools' directories."""
+    (subpackages such as aircraft.vehicle included: setuptools installs only what it names), every
+    directory of the JSBSim model files (data only: setuptools warns that it will stop shipping
+    data directories it is not told of) and none of the tools' directories."""
     import tomllib
 
     pyproject = tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))
     listed = set(pyproject["tool"]["setuptools"]["packages"])
-    on_disk = {init.parent.relative_to(ROOT).as_posix().replace("/", ".")
-               for pkg in PACKAGES for init in (ROOT / pkg).rglob("__init__.py")
-               if "models" not in init.relative_to(ROOT).parts}
+    code = {init.parent.relative_to(ROOT).as_posix().replace("/", ".")
+            for pkg in PACKAGES for init in (ROOT / pkg).rglob("__init__.py")}
+    models = ROOT / "aircraft" / "models"
+    data = {d.relative_to(ROOT).as_posix().replace("/", ".") for d in [models, *models.rglob("*")]
+            if d.is_dir() and "__pycache__" not in d.parts}
+    assert not any(name.startswith("aircraft.models") for name in code)  # the models stay data only
+    on_disk = code | data
     assert listed == on_disk, f"pyproject lists {sorted(listed - on_disk)} not on disk, misses {sorted(on_disk - listed)}"
     for tool in NOT_INSTALLED:
         assert (ROOT / tool / "__init__.py").is_file()
