@@ -263,7 +263,11 @@ def test_three_shoal_vehicles_fly_as_a_swarm_of_three_fly_processes_in_real_time
     assert s["pair_ticks_below_r_3d"] == 0, s["closest_pair"]
     for a in s["aircraft"]:
         assert a["exit_code"] == 0 and "end time" in a["reason"], a
-        assert a["join_time_s"] is not None and a["join_time_s"] < 75.0, a  # reached the path
+        if not (a["join_time_s"] is not None and a["join_time_s"] < 75.0):  # reached the path
+            rows = list(csv.DictReader((out / "fly" / f"fly_{a['aircraft']}.csv").open()))
+            held = sum(1 for r in rows if r["n_constraints"] not in ("", "0"))
+            pytest.fail(f"aircraft {a['aircraft']} joined at {a['join_time_s']} s (bound 75 s); a constraint was "
+                        f"active in {held} of its {len(rows)} logged decisions; {a}")
         sig = a["mavlink_signing"]  # keys made in OUT/keys: each vehicle has its passphrase, all signed
         assert sig["confirmed"] and sig["result"] == "already" and sig["refused"] == 0, sig
         assert a["latency_p99_ms"] is not None and a["turn_error_p95_deg_s"] is not None
