@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import os
 import signal
+import sys
 import threading
 from collections.abc import Callable, Iterable
 
@@ -31,9 +32,12 @@ class EventOnSignal:
     """Context manager: while inside, the first of ``signals`` calls ``then(signal)`` (if
     given) and sets ``event`` (if given), both from a helper thread.
 
-    :attr:`first` is the first signal seen (None: none yet), :attr:`count` how many came.
-    Outside the main thread (where Python cannot install handlers) it does nothing. The
-    previous handlers are restored on exit."""
+    :attr:`first` is the first signal handled (None: none yet; of several pending at once,
+    Python handles the lowest-numbered first), :attr:`count` about how many came (a count
+    in a re-entered handler can be lost). If ``then`` raises, the event is set all the same,
+    the error is reported by :func:`threading.excepthook`, and the next signal calls ``then``
+    again. Outside the main thread (where Python cannot install handlers) it does nothing.
+    The previous handlers are restored on exit."""
 
     def __init__(self, event: threading.Event | None = None, signals: Iterable[int] = STOP_SIGNALS,
                  then: Callable[[signal.Signals], None] | None = None) -> None:
@@ -43,6 +47,7 @@ class EventOnSignal:
         self.signals = tuple(signal.Signals(s) for s in signals)
         self.count = 0
         self._first_num: int | None = None
+        self._woken = False  # a byte is in the pipe for the watcher (cleared if ``then`` failed)
         self._previous: dict[int, object] = {}
         self._r = self._w = -1
         self._thread: threading.Thread | None = None
@@ -52,47 +57,61 @@ class EventOnSignal:
         return None if self._first_num is None else signal.Signals(self._first_num)
 
     def _handle(self, signum, frame) -> None:
-        # runs in the main thread wherever it stands: no locks, no allocation worth naming
+        # runs in the main thread wherever it stands: attribute stores and one write only
         self.count += 1
         if self._first_num is None:
             self._first_num = signum
+        if not self._woken:
+            self._woken = True
             try:
                 os.write(self._w, b"!")
-            except OSError:  # the pipe is full or closed: the byte already there will do
+            except OSError:  # the pipe is full or closed: a byte is already there, or we are leaving
                 pass
 
-    def _watch(self) -> None:
+    def _watch(self, r: int) -> None:
         try:
-            got = os.read(self._r, 1)
+            while os.read(r, 1):  # empty: __exit__ closed the write end
+                try:
+                    if self.then is not None:
+                        self.then(self.first)
+                except Exception:
+                    threading.excepthook(threading.ExceptHookArgs((*sys.exc_info(), threading.current_thread())))
+                    self._woken = False  # the next signal tries again
+                    continue
+                finally:
+                    if self.event is not None:
+                        self.event.set()
+                return
         except OSError:
             return
-        if not got:  # closed by __exit__ with no signal
-            return
-        try:
-            if self.then is not None:
-                self.then(self.first)
         finally:
-            if self.event is not None:
-                self.event.set()
+            os.close(r)  # here, not in __exit__: no fd number is closed under a thread still reading it
 
     def __enter__(self) -> "EventOnSignal":
         if threading.current_thread() is not threading.main_thread():
             return self
-        self._r, self._w = os.pipe()  # not inherited by children (PEP 446)
-        os.set_blocking(self._w, False)
-        self._thread = threading.Thread(target=self._watch, name="signal-watch", daemon=True)
-        self._thread.start()
-        for s in self.signals:
-            self._previous[s] = signal.signal(s, self._handle)
+        try:
+            self._r, self._w = os.pipe()  # not inherited by children (PEP 446)
+            os.set_blocking(self._w, False)
+            self._thread = threading.Thread(target=self._watch, args=(self._r,), name="signal-watch", daemon=True)
+            self._thread.start()
+            for s in self.signals:
+                self._previous[s] = signal.signal(s, self._handle)
+        except BaseException:
+            self.__exit__(None, None, None)
+            raise
         return self
 
     def __exit__(self, *exc) -> None:
         for s, h in self._previous.items():  # first: no handler of ours runs after this
             signal.signal(s, h)
         self._previous.clear()
-        if self._thread is None:
-            return
-        os.close(self._w)  # the watcher reads the byte if one came, else the end of the pipe
-        self._thread.join(timeout=5.0)
-        os.close(self._r)
-        self._thread = None
+        if self._w >= 0:
+            os.close(self._w)  # the watcher reads the byte if one came, else the end of the pipe
+            self._w = -1
+        if self._thread is not None:
+            self._thread.join(timeout=5.0)
+            self._thread = None
+        elif self._r >= 0:  # the pipe was made but its watcher never started
+            os.close(self._r)
+        self._r = -1

@@ -59,26 +59,61 @@ def test_a_signal_inside_the_events_own_lock_still_sets_it():
     assert r.stdout.strip() == "set [<Signals.SIGTERM: 15>]", r.stdout
 
 
-_BURST = """
-import os, signal, threading, time
+# Another process sends SIGTERM as fast as it can while this one runs Python: handlers
+# run back to back and one can start inside another (how often is up to the scheduler).
+_STORM = """
+import os, signal, subprocess, sys, threading, time
 from comms.signals import EventOnSignal
 ev = threading.Event()
 calls = []
 with EventOnSignal(ev, then=calls.append) as latch:
-    for _ in range(300):
-        os.kill(os.getpid(), signal.SIGTERM if _ % 2 else signal.SIGINT)
+    storm = subprocess.Popen([sys.executable, "-c", "import os, signal, sys, time\\n"
+                              "end = time.monotonic() + 1.0\\n"
+                              "while time.monotonic() < end: os.kill(int(sys.argv[1]), signal.SIGTERM)",
+                              str(os.getpid())])
+    x = 0
+    while storm.poll() is None:
+        x += 1
     assert ev.wait(5.0)
-    time.sleep(0.2)  # any later call would come by now
+    time.sleep(0.2)  # a second call would have come by now
 print(len(calls), calls[0].name, latch.first.name, latch.count, flush=True)
 """
 
 
-def test_a_burst_of_signals_is_one_stop():
-    r = _run(_BURST)
+def test_a_storm_of_signals_from_another_process_is_one_stop():
+    r = _run(_STORM)
     assert r.returncode == 0, r.stderr
     n_calls, first_call, first, count = r.stdout.split()
-    assert n_calls == "1" and first_call == first == "SIGINT", r.stdout  # the first one sent
-    assert 1 <= int(count) <= 300, r.stdout
+    assert n_calls == "1" and first_call == first == "SIGTERM", r.stdout
+    assert int(count) >= 1, r.stdout
+
+
+def test_a_function_that_fails_is_reported_the_event_set_and_the_next_signal_tries_again():
+    ev = threading.Event()
+    calls = []
+
+    def then(sig):
+        calls.append(sig)
+        if len(calls) == 1:
+            raise RuntimeError("the first call fails")
+
+    seen = []
+    old_hook = threading.excepthook
+    threading.excepthook = lambda args: seen.append(args.exc_value)
+    try:
+        with EventOnSignal(ev, signals=(signal.SIGUSR2,), then=then):
+            os.kill(os.getpid(), signal.SIGUSR2)
+            assert ev.wait(5.0)
+            deadline = time.monotonic() + 5.0
+            while not seen and time.monotonic() < deadline:
+                time.sleep(0.01)
+            os.kill(os.getpid(), signal.SIGUSR2)
+            while len(calls) < 2 and time.monotonic() < deadline:
+                time.sleep(0.01)
+    finally:
+        threading.excepthook = old_hook
+    assert calls == [signal.SIGUSR2, signal.SIGUSR2]
+    assert len(seen) == 1 and "the first call fails" in str(seen[0])
 
 
 def test_in_process_it_sets_the_event_and_restores_the_handler_it_replaced():
@@ -129,14 +164,19 @@ def test_it_needs_something_to_do():
 # the kernel re-parents the child to each next thread as the threads end, and signals it
 # each time. The child must stop cleanly, once.
 _CHILD = """
-import sys, threading
+import os, sys, threading
 from comms.signals import EventOnSignal
 ev = threading.Event()
-with EventOnSignal(ev) as latch:
-    open(sys.argv[1] + ".ready", "w").close()
+calls = []
+with EventOnSignal(ev, then=calls.append) as latch:
+    with open(sys.argv[1] + ".ready", "w") as f:
+        f.write(str(os.getpid()))
     ok = ev.wait(60.0)
-    with open(sys.argv[1], "w") as f:
-        f.write(f"{'stopped' if ok else 'timed out'} {latch.first.name if latch.first else None} {latch.count}")
+    threading.Event().wait(0.3)  # any second call would come by now
+with open(sys.argv[1] + ".tmp", "w") as f:
+    f.write(f"{'stopped' if ok else 'timed out'} {latch.first.name if latch.first else None} {latch.count} "
+            f"{len(calls)}")
+os.replace(sys.argv[1] + ".tmp", sys.argv[1])  # whole or not at all
 """
 
 _PARENT = """
@@ -150,22 +190,31 @@ subprocess.Popen(lifeline.command([sys.executable, "-c", sys.argv[1], sys.argv[2
 deadline = time.monotonic() + 30.0
 while not os.path.exists(sys.argv[2] + ".ready") and time.monotonic() < deadline:
     time.sleep(0.02)
+time.sleep(0.1)  # its pid written
 os.kill(os.getpid(), signal.SIGKILL)
 """
 
 
 def test_a_child_tied_to_a_many_threaded_parent_that_is_killed_stops_once(tmp_path):
     from shoal import lifeline
+    from tests.proc_support import describe
 
     if not lifeline.supported():
         pytest.skip("PR_SET_PDEATHSIG needs Linux prctl: children cannot be tied to their parent here")
     result = tmp_path / "child.txt"
     p = subprocess.run([sys.executable, "-c", _PARENT, _CHILD, str(result)], cwd=ROOT, env=ENV, timeout=60)
     assert p.returncode == -signal.SIGKILL
+    pid = int((tmp_path / "child.txt.ready").read_text())
     deadline = time.monotonic() + 20.0
     while not result.exists() and time.monotonic() < deadline:
         time.sleep(0.05)
-    time.sleep(0.2)  # let the child finish its one write
-    state, first, count = result.read_text().split()
-    assert state == "stopped" and first == "SIGTERM", (state, first, count)
+    if not result.exists():
+        why = describe(pid)
+        try:
+            os.kill(pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+        pytest.fail(f"the tied child did not stop within 20 s of its parent's death: {why}")
+    state, first, count, calls = result.read_text().split()
+    assert state == "stopped" and first == "SIGTERM" and calls == "1", (state, first, count, calls)
     assert int(count) >= 1

@@ -62,13 +62,14 @@ import os
 import random
 import selectors
 import shutil
-import signal
 import socket
 import struct
 import subprocess
 import sys
 import threading
 import time
+
+from comms.signals import EventOnSignal
 
 # --------------------------------------------------------------------------- nftables
 
@@ -370,15 +371,14 @@ def main(argv=None) -> int:
                      args.seed, args.fifo)
     if args.realtime:
         relay.raise_priority()
-    for sig in (signal.SIGTERM, signal.SIGINT):
-        signal.signal(sig, lambda *_: relay._stop.set())
-    print("ready", flush=True)
-    try:
-        relay.run()
-    finally:
-        stats = relay.stats()
-        relay.stop()
-        print(json.dumps(stats), flush=True)
+    with EventOnSignal(relay._stop):  # SIGTERM / SIGINT stop it (a handler free of locks)
+        print("ready", flush=True)
+        try:
+            relay.run()
+        finally:
+            stats = relay.stats()
+            relay.stop()
+            print(json.dumps(stats), flush=True)
     return 0
 
 

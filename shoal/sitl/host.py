@@ -141,6 +141,15 @@ def _end_with_launcher(launcher_pid: int | None) -> None:
     SIGTERM ends the host through its ``finally`` (log closed); SIGINT is ignored: the
     launcher stops the hosts (a terminal's Ctrl-C reaches the whole process group)."""
     ending: list[int] = []
+    # the grace timer's thread waits from the start: a handler that started a thread would
+    # take threading's own lock wherever the main thread stands (comms/signals.py)
+    grace_r, grace_w = os.pipe()
+
+    def grace() -> None:
+        got = os.read(grace_r, 1)
+        _exit_after(PARENT_GRACE_S, 128 + (got[0] if got else int(signal.SIGTERM)))
+
+    threading.Thread(target=grace, name="shoal-grace", daemon=True).start()
 
     def _terminate(signum, frame):
         # once: a launcher killed outright sends a burst of death signals (comms/signals.py),
@@ -150,7 +159,7 @@ def _end_with_launcher(launcher_pid: int | None) -> None:
         ending.append(signum)
         # the finally clauses close the log first; closing Zenoh sessions whose router is
         # gone can block, so the process ends PARENT_GRACE_S later in any case
-        threading.Thread(target=_exit_after, args=(PARENT_GRACE_S, 128 + signum), daemon=True).start()
+        os.write(grace_w, bytes((signum,)))
         if _RELEASING.depth:  # a tick reported done but not yet logged: log it, then end
             _RELEASING.pending = 128 + signum
             return
