@@ -82,8 +82,6 @@ class EventOnSignal:
                     if self.event is not None:
                         self.event.set()
                 return
-        except OSError:
-            return
         finally:
             os.close(r)  # here, not in __exit__: no fd number is closed under a thread still reading it
 

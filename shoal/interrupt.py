@@ -16,7 +16,7 @@ from __future__ import annotations
 import signal
 import threading
 
-SIGNALS = (signal.SIGINT, signal.SIGTERM)
+from comms.signals import STOP_SIGNALS as SIGNALS  # the stops' one list (SIGINT, SIGTERM)
 
 
 def exit_status(signal_name: str) -> int:

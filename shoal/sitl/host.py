@@ -145,9 +145,8 @@ def _end_with_launcher(launcher_pid: int | None) -> None:
     # take threading's own lock wherever the main thread stands (comms/signals.py)
     grace_r, grace_w = os.pipe()
 
-    def grace() -> None:
-        got = os.read(grace_r, 1)
-        _exit_after(PARENT_GRACE_S, 128 + (got[0] if got else int(signal.SIGTERM)))
+    def grace() -> None:  # the write end stays open: the read returns the signal's number
+        _exit_after(PARENT_GRACE_S, 128 + os.read(grace_r, 1)[0])
 
     threading.Thread(target=grace, name="shoal-grace", daemon=True).start()
 
