@@ -50,7 +50,6 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 from comms import ardupilot as ap
 from comms.ardupilot import PlaneMode
 from comms.errors import CommsError
-from comms.frames import ned_to_enu
 from comms.mavlink_link import LinkCounters, UdpLink, parse_host_port
 from comms.mavlink_signing import SigningConfig, SigningState
 from comms.mavlink_messages import (
@@ -530,7 +529,8 @@ class Companion:
                 autopilot=m.autopilot)
         elif isinstance(m, GlobalPositionInt):
             e, n, u = geodetic_to_enu(m.lat_deg, m.lon_deg, m.alt_msl_m, self.origin)
-            vel = tuple(float(c) for c in ned_to_enu(m.vel_ned_m_s))
+            vn, ve, vd = m.vel_ned_m_s
+            vel = (float(ve), float(vn), -float(vd))  # NED -> ENU: (e, n, -d), as comms.frames.ned_to_enu
             gs = math.hypot(vel[0], vel[1])
             self._view = dataclasses.replace(
                 v, lat_deg=m.lat_deg, lon_deg=m.lon_deg, pos_enu_m=(float(e), float(n), float(u)),

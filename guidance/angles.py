@@ -23,6 +23,9 @@ def _scalar_or_array(a: np.ndarray):
 
 def wrap_2pi(angle_rad):
     """Angle wrapped into [0, 2 pi) (float for a scalar, array otherwise)."""
+    if type(angle_rad) is float:  # the same doubles as np.mod (Python's float % is its rule), 20x cheaper
+        a = angle_rad % TWO_PI
+        return 0.0 if a >= TWO_PI else a
     a = np.mod(np.asarray(angle_rad, dtype=float), TWO_PI)
     # np.mod can round up to exactly 2 pi for tiny negative inputs
     return _scalar_or_array(np.where(a >= TWO_PI, 0.0, a))
@@ -30,6 +33,9 @@ def wrap_2pi(angle_rad):
 
 def wrap_pi(angle_rad):
     """Angle wrapped into [-pi, pi) (float for a scalar, array otherwise)."""
+    if type(angle_rad) is float:
+        a = (angle_rad + math.pi) % TWO_PI
+        return (0.0 if a >= TWO_PI else a) - math.pi
     a = np.mod(np.asarray(angle_rad, dtype=float) + math.pi, TWO_PI)
     return _scalar_or_array(np.where(a >= TWO_PI, 0.0, a) - math.pi)
 

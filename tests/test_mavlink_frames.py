@@ -86,6 +86,24 @@ def test_wrap_ranges():
     assert wrap_2pi(np.array([-0.1, 7.0])).shape == (2,)
 
 
+def test_wrap_of_a_float_is_the_same_double_as_the_array_path():
+    """A Python float takes the scalar shortcut; an array the numpy path. Every log was
+    recorded with the latter's doubles, so the two must agree to the bit, signed zeros,
+    the 2 pi round-up, huge and non-finite inputs included."""
+    rng = np.random.default_rng(7)
+    xs = [0.0, -0.0, 1e-300, -1e-300, 5e-324, -5e-324, -1e-17, -1e-18, math.pi, -math.pi, 2 * math.pi,
+          -2 * math.pi, 1e300, -1e300, math.inf, -math.inf, math.nan, *rng.normal(0.0, 10.0, 4000),
+          *rng.uniform(-1e6, 1e6, 1000), *(k * math.pi + d for k in range(-8, 9) for d in (-1e-15, 0.0, 1e-15))]
+    xs = [float(x) for x in xs]
+    arr = np.array(xs)
+    with np.errstate(invalid="ignore"):
+        for f in (wrap_2pi, wrap_pi):
+            want = f(arr)
+            got = [f(x) for x in xs]
+            assert all(type(g) is float for g in got)
+            # the bytes of the doubles: equal values, the same sign of zero, NaN where NaN
+            assert np.array(got).tobytes() == want.tobytes(), f.__name__
+
 def test_pure_roll_quaternion():
     """Right wing down 30 deg is a +30 deg rotation about body x (forward)."""
     q = quat_from_euler(math.radians(30), 0.0, 0.0)

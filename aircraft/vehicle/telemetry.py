@@ -9,7 +9,7 @@ from __future__ import annotations
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from comms import ardupilot as ap
-from comms.frames import course_enu_to_ned, enu_to_ned, ned_to_enu
+from comms.frames import course_enu_to_ned, enu_to_ned
 from guidance.angles import wrap_2pi, wrap_pi
 from guidance.units import FT_TO_M
 from comms.mavlink_messages import (
@@ -52,6 +52,10 @@ class TelemetryMixin:
         self._rd_vel_ned_fps = tuple(node(f"velocities/v-{a}-fps").get_double_value
                                      for a in ("north", "east", "down"))
         self._rd_throttle = node("fcs/throttle-cmd-norm").get_double_value
+
+    def _vel_ned(self) -> tuple[float, float, float]:
+        """The ground velocity, NED, m/s."""
+        return tuple(r() * FT_TO_M for r in self._rd_vel_ned_fps)
 
     def _statustext(self, severity: int, text: str, address=None) -> None:
         """Send a STATUSTEXT to every peer (or to ``address``), within the rate limit (simulated clock)."""
@@ -99,28 +103,28 @@ class TelemetryMixin:
             f = ap.sensor_flags(self.arming_check, self.armed, prearm_ok=True)
             return SysStatus(f.present, f.enabled, f.health, load_frac=self._load_frac,
                              drop_rate_comm_frac=dropped / total if total else 0.0, errors_comm=dropped)
+        # each message reads only what it carries (the same doubles as reading everything)
         st = self.fleet.state()
         i = self.index
-        x, y = (float(v) for v in st.pos_m[i])
-        up = float(st.alt_m[i])
-        course = float(st.course_rad[i])
-        gs = float(st.ground_speed_m_s[i])
-        vel_ned = tuple(r() * FT_TO_M for r in self._rd_vel_ned_fps)
-        climb_m_s = float(ned_to_enu(vel_ned)[2])
-        psi = float(wrap_2pi(self._rd_psi()))  # JSBSim psi is already the NED heading
-        alt_msl = up + self.config.origin_h_m
+        psi = wrap_2pi(self._rd_psi())  # JSBSim psi is already the NED heading
         if msg_id == M.MAVLINK_MSG_ID_ATTITUDE:
-            return Attitude(now_s, float(st.bank_rad[i]), self._rd_theta(), float(wrap_pi(psi)),
+            return Attitude(now_s, float(st.bank_rad[i]), self._rd_theta(), wrap_pi(psi),
                             self._rd_p(), self._rd_q(), self._rd_r())
+        up = float(st.alt_m[i])
+        alt_msl = up + self.config.origin_h_m
         if msg_id == M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
-            return GlobalPositionInt(now_s, float(st.lat_deg[i]), float(st.lon_deg[i]), alt_msl, up, vel_ned, psi)
+            return GlobalPositionInt(now_s, float(st.lat_deg[i]), float(st.lon_deg[i]), alt_msl, up,
+                                     self._vel_ned(), psi)
         if msg_id == M.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
-            return LocalPositionNed(now_s, tuple(float(v) for v in enu_to_ned((x, y, up))), vel_ned)
+            x, y = (float(v) for v in st.pos_m[i])
+            return LocalPositionNed(now_s, tuple(float(v) for v in enu_to_ned((x, y, up))), self._vel_ned())
+        gs = float(st.ground_speed_m_s[i])
         if msg_id == M.MAVLINK_MSG_ID_VFR_HUD:
+            climb_m_s = -self._vel_ned()[2]  # ENU up = -NED down, exactly
             return VfrHud(float(st.airspeed_m_s[i]), gs, psi, self._rd_throttle(), alt_msl, climb_m_s)
         if msg_id == M.MAVLINK_MSG_ID_GPS_RAW_INT:
             return GpsRawInt(now_s, M.GPS_FIX_TYPE_3D_FIX, float(st.lat_deg[i]), float(st.lon_deg[i]), alt_msl,
                              hdop=0.8, vdop=1.2, ground_speed_m_s=gs,
-                             course_ned_rad=float(course_enu_to_ned(course)), satellites_visible=14)
+                             course_ned_rad=float(course_enu_to_ned(float(st.course_rad[i]))), satellites_visible=14)
         return None
 
