@@ -207,6 +207,19 @@ class VehicleView:
     autopilot: int | None = None
     unix_offset_s: float | None = None
 
+    def updated(self, **changes) -> "VehicleView":
+        """A copy with ``changes`` (field: value): what ``dataclasses.replace`` gives, without
+        its per-field ``__init__`` (this view has no ``__post_init__``), a few times cheaper:
+        the companion makes one per telemetry message."""
+        new = object.__new__(type(self))
+        d = new.__dict__
+        d.update(self.__dict__)
+        for k in changes:
+            if k not in d:
+                raise TypeError(f"VehicleView has no field {k!r}")
+        d.update(changes)
+        return new
+
     @property
     def heard(self) -> bool:
         return self.heartbeat_time_s is not None
@@ -523,8 +536,8 @@ class Companion:
             if m.autopilot == M.MAV_AUTOPILOT_INVALID:
                 return  # another GCS / companion on the vehicle's system id
             self.counters.heartbeats_rx += 1
-            self._view = dataclasses.replace(
-                v, sysid=r.src_system, mode=ap.plane_mode_of(m.custom_mode), custom_mode=m.custom_mode,
+            self._view = v.updated(
+                sysid=r.src_system, mode=ap.plane_mode_of(m.custom_mode), custom_mode=m.custom_mode,
                 armed=m.armed, system_status=m.system_status, heartbeat_time_s=t, mav_type=m.mav_type,
                 autopilot=m.autopilot)
         elif isinstance(m, GlobalPositionInt):
@@ -532,20 +545,20 @@ class Companion:
             vn, ve, vd = m.vel_ned_m_s
             vel = (float(ve), float(vn), -float(vd))  # NED -> ENU: (e, n, -d), as comms.frames.ned_to_enu
             gs = math.hypot(vel[0], vel[1])
-            self._view = dataclasses.replace(
-                v, lat_deg=m.lat_deg, lon_deg=m.lon_deg, pos_enu_m=(float(e), float(n), float(u)),
+            self._view = v.updated(
+                lat_deg=m.lat_deg, lon_deg=m.lon_deg, pos_enu_m=(float(e), float(n), float(u)),
                 vel_enu_m_s=vel, ground_speed_m_s=gs,
                 course_rad=math.atan2(vel[1], vel[0]) if gs > 0.05 else math.nan, position_time_s=t,
                 time_boot_s=m.time_boot_s, relative_alt_m=m.relative_alt_m)
         elif isinstance(m, Attitude):
-            self._view = dataclasses.replace(v, bank_rad=m.roll_rad, pitch_rad=m.pitch_rad,
-                                             heading_ned_rad=float(wrap_2pi(m.yaw_rad)), attitude_time_s=t,
-                                             attitude_boot_s=m.time_boot_s)
+            self._view = v.updated(bank_rad=m.roll_rad, pitch_rad=m.pitch_rad,
+                                   heading_ned_rad=float(wrap_2pi(m.yaw_rad)), attitude_time_s=t,
+                                   attitude_boot_s=m.time_boot_s)
         elif isinstance(m, SystemTime):
             if m.time_unix_s > 1.0e9:  # 0 until the autopilot's clock is set (GPS time)
-                self._view = dataclasses.replace(v, unix_offset_s=m.time_unix_s - m.time_boot_s)
+                self._view = v.updated(unix_offset_s=m.time_unix_s - m.time_boot_s)
         elif isinstance(m, VfrHud):
-            self._view = dataclasses.replace(v, airspeed_m_s=m.airspeed_m_s)
+            self._view = v.updated(airspeed_m_s=m.airspeed_m_s)
         elif isinstance(m, CommandAck):
             self.counters.acks_signed += r.signed
             self._handle_ack(m, r.signed)

@@ -87,6 +87,26 @@ def test_view_follows_the_vehicle(pair):
     assert abs(view.bank_rad - st.bank_rad[0]) < math.radians(0.5)
 
 
+def test_view_updated_is_dataclasses_replace():
+    """The companion's cheap copy-with-changes gives what dataclasses.replace gives, leaves
+    the original as it was, and refuses a field the view does not have."""
+    import dataclasses
+
+    from aircraft.companion import VehicleView
+
+    v = VehicleView(sysid=3, armed=True, pos_enu_m=(1.0, 2.0, 3.0), bank_rad=0.25)
+    for changes in ({}, {"bank_rad": -0.5}, {"pos_enu_m": (4.0, 5.0, 6.0), "position_time_s": 1.5, "armed": False},
+                    {f.name: getattr(v, f.name) for f in dataclasses.fields(v)}):
+        got = v.updated(**changes)
+        want = dataclasses.replace(v, **changes)
+        assert got == want and type(got) is VehicleView and got is not v
+    assert v.bank_rad == 0.25 and v.armed
+    with pytest.raises(TypeError, match="no field 'bank'"):
+        v.updated(bank=0.1)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        v.updated(bank_rad=0.1).bank_rad = 0.2
+
+
 def test_telemetry_rates_requested(pair):
     pair.run(1.0)
     assert all(pc.accepted for pc in pair.c._interval_requests.values())

@@ -8,7 +8,7 @@ Part of :mod:`shoal.sitl` (its package docstring describes the lockstep protocol
 from __future__ import annotations
 
 import struct
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -45,15 +45,21 @@ class TickPlan:
     present: np.ndarray  # (n,) bool: has a tick-k state
     cells: np.ndarray  # (n, 2) int: cell at tick k (spatial), 0 otherwise
     spatial: bool
+    #: expected() per aircraft, worked out once per plan (a host asks for each of its
+    #: aircraft several times a tick)
+    _expected: dict = field(default_factory=dict, init=False, repr=False, compare=False)
 
     def expected(self, aid: int) -> list[int]:
         """The aircraft whose tick-k state companion ``aid`` must have before deciding."""
-        ids = np.flatnonzero(self.present)
-        if self.spatial:
-            c = self.cells[aid]
-            near = np.all(np.abs(self.cells[ids] - c) <= 1, axis=1)
-            ids = ids[near]
-        return [int(j) for j in ids if j != aid]
+        got = self._expected.get(aid)
+        if got is None:
+            ids = np.flatnonzero(self.present)
+            if self.spatial:
+                c = self.cells[aid]
+                near = np.all(np.abs(self.cells[ids] - c) <= 1, axis=1)
+                ids = ids[near]
+            got = self._expected[aid] = tuple(int(j) for j in ids if j != aid)
+        return list(got)
 
 
 def encode_plan(plan: TickPlan) -> bytes:
