@@ -50,8 +50,8 @@ def _wait_for_states(k: int, want: list, arrivals: Arrivals, wait_s: float,
     """Block until every (aircraft, expected ids) pair has tick k's states (or the ids
     are lost); fetch the missing ones from their senders' queryables after
     FETCH_AFTER_S (FETCH_AFTER_MOVE_S for pairs with an aircraft in ``moved``), again
-    every REFETCH_S. ``links`` (deliver="poll"): drained on every look. Returns
-    (complete, fetch requests made)."""
+    every REFETCH_S. ``links`` (deliver="poll"): all drained on the first look, then those
+    of the aircraft still waiting. Returns (complete, fetch requests made)."""
     t0 = time.monotonic()
     deadline = t0 + wait_s
     fetches = 0
@@ -65,13 +65,18 @@ def _wait_for_states(k: int, want: list, arrivals: Arrivals, wait_s: float,
         return due[key]
 
     pending = list(want)
+    polling = links
     while True:
         seen = arrivals.count
-        for link in links:
+        for link in polling:
             link.poll()
         pending = [(a, miss) for a, ids in pending if (miss := a.table.missing(k, ids))]
         if not pending:
             return True, fetches
+        if links:  # after one look at every link, only the links still short of a state: every
+            # other queue keeps what comes for the next tick's first look (25 links x up to 10
+            # subscriptions polled every 0.3 ms took CPU the other host could use)
+            polling = [a.link for a, _ in pending]
         now = time.monotonic()
         if now >= deadline:
             return False, fetches
