@@ -57,13 +57,18 @@ def cores_now(n: int = 2_000_000) -> str:
     """How many cores the machine gives a CPU-bound loop now: one process's time over that
     of one process per core at once, times the core count (best of 3 each, about 1 s in all).
     On a shared or virtual machine it can be well below the core count (a neighbour on the
-    same physical cores), and then every multi-process figure beside it is capped by it."""
+    same physical cores), and then every multi-process figure beside it is capped by it.
+
+    Also how fast one core runs that loop (millions of iterations per second, the process's
+    start included): a virtual machine's cores can run a third slower at one hour than at
+    another, and this is the figure to compare two pages by."""
     k = os.cpu_count() or 1
     if sys.platform != "linux":
         return f"{k} cores (not measured)"
     one = min(_timed_spins(n, 1) for _ in range(3))
     many = min(_timed_spins(n, k) for _ in range(3))
-    return f"{k * one / many:.2f} of {k} cores given to a CPU-bound loop in {k} processes"
+    return (f"{k * one / many:.2f} of {k} cores given to a CPU-bound loop in {k} processes, "
+            f"one of them at {n / one / 1e6:.1f} M loop iterations/s")
 
 
 def write_doc(path: Path, title: str, body: list[str], load_at_start: str) -> None:
