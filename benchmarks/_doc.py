@@ -68,7 +68,7 @@ def cores_now(n: int = 2_000_000) -> str:
     one = min(_timed_spins(n, 1) for _ in range(3))
     many = min(_timed_spins(n, k) for _ in range(3))
     return (f"{k * one / many:.2f} of {k} cores given to a CPU-bound loop in {k} processes, "
-            f"one of them at {n / one / 1e6:.1f} M loop iterations/s")
+            f"one process alone at {n / one / 1e6:.1f} M loop iterations/s")
 
 
 def write_doc(path: Path, title: str, body: list[str], load_at_start: str) -> None:

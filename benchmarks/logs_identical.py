@@ -51,9 +51,9 @@ WALL_CLOCK = {"cmd_latency_s", "wall_s", "cpu_s", "elapsed_s", "wall_time_s", "r
               "source",
               # the SITL hosts' deliveries: a state is counted when its receiver drains it, and an
               # aircraft still parked on its ship decides nothing, so nothing waits for its queue: a
-              # host may close with some of the last tick's states still in it (16-72 of 492,450
-              # uncounted in 5 of 30 runs of fw_mother_ship_sitl_20s, the logs identical; traced in
-              # one: every uncounted state was on its way to an aircraft parked all run)
+              # host may close with some of the last tick's states still in it (at 744d0b8: 16-72
+              # of 492,450 uncounted in 5 of 30 runs of fw_mother_ship_sitl_20s, the logs identical;
+              # traced in one: every uncounted state was on its way to an aircraft parked all run)
               "deliveries", "deliveries_per_message", "latency_samples"}
 # the lockstep SITL hosts' exchange counters (summed in summary.json's sitl section too:
 # sitl.dropped, fetch_requests, fetched_states, hosts' CPU and time split) (fetches, duplicates, latency histogram) follow the wall clock

@@ -103,6 +103,9 @@ def test_view_updated_is_dataclasses_replace():
     assert v.bank_rad == 0.25 and v.armed
     with pytest.raises(TypeError, match="no field 'bank'"):
         v.updated(bank=0.1)
+    # what updated() leans on: nothing to run on construction, and a __dict__ to copy
+    assert not hasattr(VehicleView, "__post_init__") and "__slots__" not in VehicleView.__dict__
+    assert all(f.init for f in dataclasses.fields(VehicleView))
     with pytest.raises(dataclasses.FrozenInstanceError):
         v.updated(bank_rad=0.1).bank_rad = 0.2
 

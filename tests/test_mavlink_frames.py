@@ -104,6 +104,7 @@ def test_wrap_of_a_float_is_the_same_double_as_the_array_path():
             # the bytes of the doubles: equal values, the same sign of zero, NaN where NaN
             assert np.array(got).tobytes() == want.tobytes(), f.__name__
 
+
 def test_pure_roll_quaternion():
     """Right wing down 30 deg is a +30 deg rotation about body x (forward)."""
     q = quat_from_euler(math.radians(30), 0.0, 0.0)

@@ -3,8 +3,8 @@
 The tables are real (comms.neighbour_table); the links stand in for Zenoh subscriptions: each
 poll() hands its table the samples that have "arrived" by then (the real Zenoh path is flown
 end to end in tests/test_sitl.py). What is checked here is the waiting itself: every link is
-looked at once, then only the links of aircraft still short of a state, and nothing is
-fetched that came in time; and what a tick plan says each aircraft waits for (its answers
+looked at once, then only the links of aircraft still short of a state, then every link
+once more as the wait ends, and nothing is fetched that came in time; and what a tick plan says each aircraft waits for (its answers
 are kept per plan, so a caller's list must be its own).
 """
 
@@ -58,9 +58,33 @@ def test_after_one_look_only_the_links_still_waiting_are_polled():
     assert complete and fetches == 0
     assert [s.aircraft_id for s in a.table.states_at(K, [5])] == [5]
     assert [s.aircraft_id for s in b.table.states_at(K, [6])] == [6]
-    assert a.link.polls == 1 and parked.link.polls == 1  # the first look only
-    assert b.link.polls == 4  # looked at until its state came
+    # the first look, then none until the wait ends, then one more look at every link
+    assert a.link.polls == 2 and parked.link.polls == 2
+    assert b.link.polls == 5  # looked at until its state came (the 4th look), then the last look
     assert a.link.fetches == b.link.fetches == []
+
+
+def test_a_state_that_comes_at_the_last_look_counts_the_wait_complete():
+    """The last look at every link, as the deadline passes, can bring the missing state: the
+    decision will have it, so the tick is not counted late."""
+    notify = Arrivals()
+    a = _aircraft(1, {0: [_state(5, K)]}, notify)
+    # a parked aircraft's link, which brings a's missing state on its second poll (standing in
+    # for a state that lands in a queue only the last look drains)
+    b = _aircraft(2, {}, notify)
+    late = _state(6, K)
+    polls = []
+
+    def b_poll() -> int:
+        polls.append(1)
+        if len(polls) == 2:
+            a.table.feed(late, 0.1 * K)
+        return 0
+
+    b.link.poll = b_poll
+    complete, _ = _wait_for_states(K, [(a, [5, 6])], notify, wait_s=0.005, links=[a.link, b.link])
+    assert len(polls) == 2  # the first look and the last
+    assert complete and [s.aircraft_id for s in a.table.states_at(K, [5, 6])] == [5, 6]
 
 
 def test_a_state_that_does_not_come_is_fetched_and_the_wait_ends_incomplete():

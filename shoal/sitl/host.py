@@ -51,7 +51,8 @@ def _wait_for_states(k: int, want: list, arrivals: Arrivals, wait_s: float,
     are lost); fetch the missing ones from their senders' queryables after
     FETCH_AFTER_S (FETCH_AFTER_MOVE_S for pairs with an aircraft in ``moved``), again
     every REFETCH_S. ``links`` (deliver="poll"): all drained on the first look, then those
-    of the aircraft still waiting. Returns (complete, fetch requests made)."""
+    of the aircraft still waiting, then all again as the wait ends. Returns (complete, fetch
+    requests made)."""
     t0 = time.monotonic()
     deadline = t0 + wait_s
     fetches = 0
@@ -71,15 +72,17 @@ def _wait_for_states(k: int, want: list, arrivals: Arrivals, wait_s: float,
         for link in polling:
             link.poll()
         pending = [(a, miss) for a, ids in pending if (miss := a.table.missing(k, ids))]
-        if not pending:
-            return True, fetches
-        if links:  # after one look at every link, only the links still short of a state: every
-            # other queue keeps what comes for the next tick's first look (25 links x up to 10
-            # subscriptions polled every 0.3 ms took CPU the other host could use)
-            polling = [a.link for a, _ in pending]
         now = time.monotonic()
-        if now >= deadline:
-            return False, fetches
+        if not pending or now >= deadline:
+            if polling is not links:  # one more look at every link as the wait ends: what came
+                for link in links:  # meanwhile is taken in (and its latency stamped) now
+                    link.poll()
+                pending = [(a, miss) for a, ids in pending if (miss := a.table.missing(k, ids))]
+            return not pending, fetches
+        if links:  # after one look at every link, only the links still short of a state until
+            # the wait ends (25 links x up to 10 subscriptions polled every 0.3 ms took CPU the
+            # other host could use)
+            polling = [a.link for a, _ in pending]
         soonest = deadline
         for a, miss in pending:
             for j in miss:
