@@ -4,8 +4,9 @@ The tables are real (comms.neighbour_table); the links stand in for Zenoh subscr
 poll() hands its table the samples that have "arrived" by then (the real Zenoh path is flown
 end to end in tests/test_sitl.py). What is checked here is the waiting itself: every link is
 looked at once, then only the links of aircraft still short of a state, then every link
-once more as the wait ends, and nothing is fetched that came in time; and what a tick plan says each aircraft waits for (its answers
-are kept per plan, so a caller's list must be its own).
+once more as the wait ends, and nothing is fetched that came in time; and what a tick plan
+says each aircraft waits for (its answers are kept per plan, so a caller's list must be its
+own).
 """
 
 from __future__ import annotations

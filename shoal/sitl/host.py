@@ -65,19 +65,23 @@ def _wait_for_states(k: int, want: list, arrivals: Arrivals, wait_s: float,
             due[key] = t0 + (FETCH_AFTER_MOVE_S if fast else FETCH_AFTER_S)
         return due[key]
 
+    def short(pairs) -> list:
+        """(aircraft, ids it still has no tick-k state of), for those still short of one."""
+        return [(a, miss) for a, ids in pairs if (miss := a.table.missing(k, ids))]
+
     pending = list(want)
     polling = links
     while True:
         seen = arrivals.count
         for link in polling:
             link.poll()
-        pending = [(a, miss) for a, ids in pending if (miss := a.table.missing(k, ids))]
+        pending = short(pending)
         now = time.monotonic()
         if not pending or now >= deadline:
             if polling is not links:  # one more look at every link as the wait ends: what came
                 for link in links:  # meanwhile is taken in (and its latency stamped) now
                     link.poll()
-                pending = [(a, miss) for a, ids in pending if (miss := a.table.missing(k, ids))]
+                pending = short(pending)
             return not pending, fetches
         if links:  # after one look at every link, only the links still short of a state until
             # the wait ends (25 links x up to 10 subscriptions polled every 0.3 ms took CPU the

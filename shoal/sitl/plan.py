@@ -46,7 +46,7 @@ class TickPlan:
     cells: np.ndarray  # (n, 2) int: cell at tick k (spatial), 0 otherwise
     spatial: bool
     #: expected() per aircraft, worked out once per plan (a host asks for each of its
-    #: aircraft several times a tick)
+    #: aircraft twice a tick: to wait for the states, then to read them)
     _expected: dict = field(default_factory=dict, init=False, repr=False, compare=False)
 
     def expected(self, aid: int) -> list[int]:
